@@ -7,6 +7,14 @@ threshold sweep all call it; only where the measurement comes from differs.
 Order within a step (the seed's): x_m advances; u = theta' phi is commanded and clipped;
 e = y - x_m; theta advances by the law and is projected; the monitors advance; the score
 is formed; the supervisor decides (and may jump theta).
+
+A step is two halves. :func:`sense` is what the measurements alone determine: the
+reference model, the implementation checks, the regressor, the law's drive, E, G and
+lambda_min, and the error and excitation terms of the score. :func:`act` is the rest,
+which depends on theta, P and the supervisor. Their operations are those of one step
+in the seed's order (no result of one half is read by the other before it is formed), so
+the split changes no bit; it lets a threshold sweep run :func:`sense` once for all
+controllers that see the same measurements.
 """
 
 from __future__ import annotations
@@ -41,9 +49,17 @@ from ..records import (
     R_SENSOR_INVALID,
 )
 from ._jit import jit
-from .law import adapt, fill_regressor, integrate
+from .law import adapt, fill_regressor, integrate, measured_law
 from .layout import COUNT_CAP, SUP_HYBRID
-from .monitors import boundary_ratio, crossing_bits, score, update_monitors
+from .monitors import (
+    boundary_ratio,
+    crossing_bits,
+    score,
+    signal_terms,
+    state_score,
+    update_signal_monitors,
+    update_state_monitors,
+)
 
 # strategy codes (records.STRATEGY_CODES)
 _FREEZE, _SOFT, _HARD, _COV, _COV_SOFT, _COV_HARD, _FALLBACK = 0, 1, 2, 3, 4, 5, 6
@@ -294,19 +310,9 @@ def _supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, 
 
 
 @jit
-def _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, p, full):
-    """Advance the monitored controller by one sample; write its record; return u_act.
-
-    q, st: parameter and state records; y: measured output (may be NaN); r: reference;
-    u_limit: actuator limit in force (inf when only control_limit applies); age: seconds
-    since y was sampled; overrun: 1 when the previous step overran its budget.
-    rec: the sample record to fill; events/ectl: the event ring and its [head, tail].
-    p: the parameter dimension (a compile-time constant on the p = 2 path).
-    full: write the whole sample record (else only the monitor signals a sweep shares).
-    """
+def _sense(q, st, y, r, age, overrun, p):
+    """The measurement half of a step (see the module doc); returns (e, reason, dead)."""
     dt = q["dt"]
-    k = st["k"]
-    events_before = ectl[0]
     st["x_m"] = st["x_m"] + dt * (q["a_m"] * st["x_m"] + q["b_m"] * r)
     x_m = st["x_m"]
 
@@ -325,10 +331,24 @@ def _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, p, f
     valid = (reason & INVALID_MASK) == 0
     if valid:
         st["y_last"] = y
+    fill_regressor(q, y_ctrl, r, st["phi"])
+    dead = measured_law(q, st, e, p)
+    update_signal_monitors(q, st, e, st["phi"], valid, p)
+    signal_terms(q, st["E"], st["lambda_min"], st["terms"])
+    return e, reason, dead
+
+
+@jit
+def _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl, p, full):
+    """The state half of a step, after :func:`_sense` gave (e, reason, dead_zone)."""
+    dt = q["dt"]
+    k = st["k"]
+    events_before = ectl[0]
+    x_m = st["x_m"]
+    valid = (reason & INVALID_MASK) == 0
 
     # control with bumpless transfer, then the actuator limit
     phi = st["phi"]
-    fill_regressor(q, y_ctrl, r, phi)
     u = current_gains_output(q, st, phi, p)
     if st["blend_left"] > 0:
         u = u + st["blend_offset"] * (st["blend_left"] / q["n_blend"])
@@ -359,7 +379,7 @@ def _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, p, f
         for i in range(p):
             theta_dot[i] = 0.0
     else:
-        dead = adapt(q, st, phi, e, theta_dot, p)
+        dead = adapt(q, st, e, dead_zone, theta_dot, p)
     projected = integrate(q, theta, theta_dot, st["P"], st["work"], st["work2"], p)
 
     # monitors and score
@@ -369,10 +389,10 @@ def _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, p, f
         st["invalid_run"] = 0
     else:
         st["invalid_run"] += 1
-    update_monitors(q, st, e, theta_dot, u_cmd, u_act, phi, valid, p)
+    update_state_monitors(q, st, theta_dot, u_cmd, u_act, p)
     B = boundary_ratio(q, theta, p)
     terms = st["terms"]
-    J, override = score(q, st["E"], st["R"], B, st["S"], st["lambda_min"], terms)
+    J, override = state_score(q, st["R"], B, st["S"], terms)
     bits = crossing_bits(q, terms, B)
     if override:
         bits |= R_NEAR_BOUND
@@ -474,6 +494,21 @@ def _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, p, f
     return u_act
 
 
+@jit
+def _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, p, full):
+    """Advance the monitored controller by one sample; write its record; return u_act.
+
+    q, st: parameter and state records; y: measured output (may be NaN); r: reference;
+    u_limit: actuator limit in force (inf when only control_limit applies); age: seconds
+    since y was sampled; overrun: 1 when the previous step overran its budget.
+    rec: the sample record to fill; events/ectl: the event ring and its [head, tail].
+    p: the parameter dimension (a compile-time constant on the p = 2 path).
+    full: write the whole sample record (else only the monitor signals a sweep shares).
+    """
+    e, reason, dead_zone = _sense(q, st, y, r, age, overrun, p)
+    return _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl, p, full)
+
+
 # Public entry points. Loops over the parameter vector run with a compile-time trip count on
 # the p = 2 path (the seed's dimension), which LLVM unrolls: about a third of the step's cost.
 
@@ -502,6 +537,23 @@ def controller_step_lean(q, st, y, r, u_limit, age, overrun, rec, events, ectl):
     if q["p"] == 2:
         return _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, 2, False)
     return _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, q["p"], False)
+
+
+@jit
+def sense(q, st, y, r, age, overrun):
+    """The measurement half of :func:`controller_step` (see the module doc); returns (e, reason, dead_zone)."""
+    if q["p"] == 2:
+        return _sense(q, st, y, r, age, overrun, 2)
+    return _sense(q, st, y, r, age, overrun, q["p"])
+
+
+@jit
+def act_lean(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl):
+    """The state half of :func:`controller_step_lean`, given what :func:`sense` returned
+    (and left in the state) for this sample."""
+    if q["p"] == 2:
+        return _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl, 2, False)
+    return _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl, q["p"], False)
 
 
 @jit

@@ -39,14 +39,21 @@ def leakage_rate(q, theta, theta_dot, p):
 
 
 @jit
-def gradient_rate(q, theta, phi, e, m2, theta_dot, p):
-    """theta_dot = -Gamma phi e sgn(b) / m2 - sigma (theta - theta_0)."""
+def gradient_drive(q, phi, e, m2, drive, p):
+    """drive = -Gamma phi e sgn(b) / m2: the gradient law's measurement-driven part."""
     s = e * q["b_sign"]
-    leak = q["leakage"]
     gamma = q["gamma"]
+    for i in range(p):
+        drive[i] = -gamma[i] * phi[i] * s / m2
+
+
+@jit
+def gradient_rate(q, theta, drive, theta_dot, p):
+    """theta_dot = -Gamma phi e sgn(b) / m2 - sigma (theta - theta_0), from the drive."""
+    leak = q["leakage"]
     center = q["theta_center"]
     for i in range(p):
-        theta_dot[i] = -gamma[i] * phi[i] * s / m2 - leak * (theta[i] - center[i])
+        theta_dot[i] = drive[i] - leak * (theta[i] - center[i])
 
 
 @jit
@@ -155,14 +162,30 @@ def integrate(q, theta, theta_dot, P, grad, direction, p):
 
 
 @jit
-def adapt(q, st, phi, e, theta_dot, p):
-    """One step of the configured law; returns 1 when the dead zone suppressed it (leakage only)."""
+def measured_law(q, st, e, p):
+    """The law's part that the measurement alone determines (not theta, not P).
+
+    Returns 1 inside the dead zone; otherwise stores m2 and, for the gradient law, the drive
+    into the state for :func:`adapt`.
+    """
     if abs(e) <= q["dead_zone"]:
+        return 1
+    m2 = regressor_norm(q, st["phi"], p)
+    st["m2"] = m2
+    if q["law"] != LAW_RLS:
+        gradient_drive(q, st["phi"], e, m2, st["drive"], p)
+    return 0
+
+
+@jit
+def adapt(q, st, e, dead, theta_dot, p):
+    """One step of the configured law after :func:`measured_law`; returns ``dead`` (1: the
+    dead zone suppressed it, leakage only)."""
+    if dead:
         leakage_rate(q, st["theta"], theta_dot, p)
         return 1
-    m2 = regressor_norm(q, phi, p)
     if q["law"] == LAW_RLS:
-        rls_rate(q, st["theta"], st["P"], phi, e, m2, theta_dot, st["work"], p)
+        rls_rate(q, st["theta"], st["P"], st["phi"], e, st["m2"], theta_dot, st["work"], p)
     else:
-        gradient_rate(q, st["theta"], phi, e, m2, theta_dot, p)
+        gradient_rate(q, st["theta"], st["drive"], theta_dot, p)
     return 0

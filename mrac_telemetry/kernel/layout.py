@@ -126,6 +126,8 @@ STATE_DTYPE = np.dtype(
         ("n_resets", "<i8"),
         # scratch, so that the step never allocates
         ("phi", "<f8", (MAX_P,)),
+        ("m2", "<f8"),
+        ("drive", "<f8", (MAX_P,)),
         ("theta_dot", "<f8", (MAX_P,)),
         ("work", "<f8", (MAX_P,)),
         ("work2", "<f8", (MAX_P,)),

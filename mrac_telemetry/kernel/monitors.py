@@ -1,7 +1,8 @@
 """Drift monitors (section 5) and the composite score (section 5.6).
 
 E_k (tracking residual), R_k (update rate), S_k (saturation) and the information
-matrix G_k are exponentially weighted; B_theta is the normalized boundary proximity;
+matrix G_k are exponentially weighted (E and G depend on the measurements alone, R and S
+on the controller's state: the two halves of a step, see :mod:`.controller`); B_theta is the normalized boundary proximity;
 lambda_min(G) is closed-form for p = 2 and cyclic Jacobi on preallocated scratch for
 p up to 8. Expressions keep the seed's evaluation order.
 """
@@ -70,25 +71,17 @@ def lambda_min_jacobi(G, p, A):
 
 
 @jit
-def update_monitors(q, st, e, theta_dot, u_cmd, u_act, phi, use_signal, p):
-    """Advance E, R, S and G by one sample and refresh lambda_min(G).
+def update_signal_monitors(q, st, e, phi, use_signal, p):
+    """Advance E and G by one sample and refresh lambda_min(G): the monitors that the
+    measurements alone drive.
 
-    ``use_signal`` is 0 for an invalid sample: E and G then hold their values (a NaN
-    must not enter a memory), while R and S still advance. Returns the saturation
-    indicator of this sample (0.0 or 1.0).
+    ``use_signal`` is 0 for an invalid sample: E and G then hold their values (a NaN must
+    not enter a memory).
     """
     be = q["beta_e"]
-    br = q["beta_r"]
-    bs = q["beta_s"]
     bg = q["beta_g"]
     if use_signal:
         st["E"] = be * st["E"] + (1.0 - be) * e * e
-    rate_sq = 0.0
-    for i in range(p):
-        rate_sq = rate_sq + theta_dot[i] * theta_dot[i]
-    st["R"] = br * st["R"] + (1.0 - br) * rate_sq
-    saturated = 1.0 if abs(u_cmd - u_act) > q["saturation_tolerance"] else 0.0
-    st["S"] = bs * st["S"] + (1.0 - bs) * saturated
     G = st["G"]
     if use_signal:
         for i in range(p):
@@ -100,6 +93,20 @@ def update_monitors(q, st, e, theta_dot, u_cmd, u_act, phi, use_signal, p):
         st["lambda_min"] = lambda_min_2x2(G[0, 0], G[0, 1], G[1, 1])
     else:
         st["lambda_min"] = lambda_min_jacobi(G, p, st["jacobi"])
+
+
+@jit
+def update_state_monitors(q, st, theta_dot, u_cmd, u_act, p):
+    """Advance R and S by one sample (they advance on invalid samples too); returns the
+    saturation indicator of this sample (0.0 or 1.0)."""
+    br = q["beta_r"]
+    bs = q["beta_s"]
+    rate_sq = 0.0
+    for i in range(p):
+        rate_sq = rate_sq + theta_dot[i] * theta_dot[i]
+    st["R"] = br * st["R"] + (1.0 - br) * rate_sq
+    saturated = 1.0 if abs(u_cmd - u_act) > q["saturation_tolerance"] else 0.0
+    st["S"] = bs * st["S"] + (1.0 - bs) * saturated
     return saturated
 
 
@@ -116,21 +123,23 @@ def boundary_ratio(q, theta, p):
 
 
 @jit
-def score(q, E, R, B, S, lam, terms):
-    """Composite score J with the near-bound override; fills the 5 weighted terms.
-
-    terms = (error, boundary, rate, saturation, excitation), summed in the seed's order.
-    Returns (J, override) where override is 1 when B > near_bound_ratio raised J.
-    """
+def signal_terms(q, E, lam, terms):
+    """The score's error and excitation terms (terms[0] and terms[4])."""
     error_metric = math.sqrt(E) / q["error_scale"]
-    rate_metric = math.sqrt(R) / q["rate_scale"]
     floor = q["excitation_floor"]
     deficit = max(0.0, (floor - lam) / floor)
     terms[0] = q["w_error"] * error_metric
+    terms[4] = q["w_excitation"] * deficit
+
+
+@jit
+def state_score(q, R, B, S, terms):
+    """J from terms[0] and terms[4] already formed (:func:`signal_terms`) and the boundary,
+    rate and saturation terms formed here; see :func:`score`."""
+    rate_metric = math.sqrt(R) / q["rate_scale"]
     terms[1] = q["w_boundary"] * B
     terms[2] = q["w_rate"] * rate_metric
     terms[3] = q["w_saturation"] * S
-    terms[4] = q["w_excitation"] * deficit
     J = terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
     override = 0
     if B > q["near_bound_ratio"]:
@@ -139,6 +148,17 @@ def score(q, E, R, B, S, lam, terms):
             override = 1
         J = raised
     return J, override
+
+
+@jit
+def score(q, E, R, B, S, lam, terms):
+    """Composite score J with the near-bound override; fills the 5 weighted terms.
+
+    terms = (error, boundary, rate, saturation, excitation), summed in the seed's order.
+    Returns (J, override) where override is 1 when B > near_bound_ratio raised J.
+    """
+    signal_terms(q, E, lam, terms)
+    return state_score(q, R, B, S, terms)
 
 
 @jit

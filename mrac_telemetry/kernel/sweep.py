@@ -15,11 +15,26 @@ Two drivers, one result (the decisions of every configuration, bit for bit):
   weights (:func:`score`) and runs its own supervisor (:func:`supervise_seed` /
   :func:`supervise_hybrid`) on its private counters (``PRIVATE_FIELDS``). The moment a
   member's supervisor would act (it writes an event), the member rebuilds the exact state
-  entering that step (the base run re-run from the block start), restores its private
+  entering that step (the base run re-run from its last snapshot), restores its private
   counters and continues with its own full :func:`controller_step`. At block ends,
   detached members whose full state (``SHARED_FIELDS``) and non-decision parameters
   coincide form a group again. No math is re-implemented: every number comes from the
   kernel's own functions.
+
+Three further shares, each exact by construction and checked against the reference in the
+tests:
+
+* *snapshots* -- a base keeps its state every ``SNAPSHOT_EVERY`` steps, so a detaching
+  member re-runs at most that many steps to rebuild its state;
+* *shared sense* -- groups whose measurement-half parameters (``SIGNAL_FIELDS``) and
+  measurement state (``SIGNAL_STATE_FIELDS``) agree see the same :func:`sense` results
+  (reference model, checks, regressor, the law's drive, E, G, lambda_min and two score
+  terms): one *root* computes them once per step and each group runs only
+  :func:`act_lean` on them;
+* *classes* -- seed-supervised members of one group that differ only in their
+  persistence and dwell times (``SEED_GATE_FIELDS``) and agree on their counters
+  (``SEED_COUNTERS``) step alike until the most eager of them fires, so one
+  representative (their smallest gate values) takes the light steps for all of them.
 
 Per-configuration arrays (row c): prms[c] PARAM_DTYPE, states[c] STATE_DTYPE, scratch[c]
 sample record, events[c] EVENT_DTYPE ring (power of two, drained after every step),
@@ -51,7 +66,8 @@ from ._jit import jit, parallel_jit
 # the member's light step runs a thousand times per base step: inline it into its loop
 # (a call between separately compiled numba functions is not inlined by LLVM)
 inline_jit = numba.njit(nogil=True, error_model="numpy", inline="always")
-from .controller import controller_step, controller_step_lean, supervise_hybrid, supervise_seed
+from ..records import MAX_P
+from .controller import act_lean, controller_step, controller_step_lean, sense, supervise_hybrid, supervise_seed
 from .layout import PARAM_DTYPE, STATE_DTYPE, SUP_HYBRID, SUP_SEED
 from .monitors import score
 
@@ -84,6 +100,10 @@ else:
             _hybrid_p(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, q["p"])
 
 EVENT_RING = 16  # a step emits at most 5 events; the ring is drained after every step
+# a group's state is kept every this many steps: a detaching member re-runs at most this many
+SNAPSHOT_EVERY = 32
+# members are handed to the threads in chunks this large (their costs differ a hundredfold)
+MEMBER_CHUNK = 16
 
 # ----------------------------------------------------------------------- field partitions
 # parameters that only the supervisor's decision reads
@@ -101,16 +121,33 @@ EVENT_ONLY_FIELDS = (
     "supervisor", "strategy", "reset_fraction", "covariance_reset_fraction", "n_freeze",
     "bumpless", "theta_safe", "rls_p0",
 )
+# The seed supervisor reads these only in its firing condition, where a smaller value never
+# fires later (exceed*dt >= persistence_time, t - last_reset >= dwell_time), and the counts
+# not at all (they are the hybrid's): members that differ only in them evolve alike until
+# the one with the smallest values fires, so one representative steps for them all
+SEED_GATE_FIELDS = ("persistence_time", "dwell_time", "n_persist", "n_dwell")
+# the seed supervisor's counters that change on a step where it does not fire
+SEED_COUNTERS = ("exceed", "alarm")
 # state: the supervisor's own counters (each member keeps its own)
 PRIVATE_FIELDS = ("exceed", "alarm", "recovery", "n_resets", "blocked_reported")
 # state: overwritten every step before it is read (scratch)
-SCRATCH_FIELDS = ("terms", "lambda_min", "phi", "theta_dot", "work", "work2", "jacobi")
+SCRATCH_FIELDS = ("terms", "lambda_min", "phi", "m2", "drive", "theta_dot", "work", "work2", "jacobi")
 # state: everything else -- equal for every member of a group
 SHARED_FIELDS = (
     "k", "x_m", "theta", "P", "E", "R", "S", "G", "freeze", "last_reset_time", "since_reset",
     "since_switch", "mode", "invalid_run", "overrun_run", "overflow_run", "y_last", "u_prev", "blend_left",
     "blend_offset", "rate_active",
 )
+# parameters the measurement half of a step (controller.sense) reads: controllers that agree
+# on them and on SIGNAL_STATE_FIELDS see the same sense results, computed once per step
+SIGNAL_FIELDS = (
+    "dt", "p", "a_m", "b_m", "x_m0", "sensor_limit", "max_delay", "plausibility_limit", "bias_regressor",
+    "dead_zone", "normalization", "law", "b_sign", "gamma", "beta_e", "beta_g", "error_scale", "w_error",
+    "excitation_floor", "w_excitation",
+)
+# state that sense carries from step to step (its other outputs are scratch: phi, m2, drive,
+# lambda_min, terms[0] and terms[4], all rewritten every step)
+SIGNAL_STATE_FIELDS = ("x_m", "y_last", "E", "G")
 # shared state the supervisors read before they decide (copied into a member each step)
 # k, since_reset, since_switch, invalid_run, mode, freeze, last_reset_time
 
@@ -131,6 +168,26 @@ TRACE_DTYPE = np.dtype(
         ("freeze", "<i8"),
         ("valid", "<i8"),
         ("base_event", "<i8"),
+    ]
+)
+
+
+# what one step of sense produced: its return values and the state it wrote
+SENSED_DTYPE = np.dtype(
+    [
+        ("e", "<f8"),
+        ("reason", "<i8"),
+        ("dead_zone", "<i8"),
+        ("x_m", "<f8"),
+        ("y_last", "<f8"),
+        ("E", "<f8"),
+        ("lambda_min", "<f8"),
+        ("m2", "<f8"),
+        ("term_error", "<f8"),
+        ("term_excitation", "<f8"),
+        ("phi", "<f8", (MAX_P,)),
+        ("drive", "<f8", (MAX_P,)),
+        ("G", "<f8", (MAX_P, MAX_P)),
     ]
 )
 
@@ -186,21 +243,98 @@ def sweep_block(prms, states, y, r, u_limit, age, overrun, k0, k1, scratch, even
 # ----------------------------------------------------------------------- shared trajectories
 
 
+@jit
+def catch_up_roots(rprm, rst, root_k, which, y, r, age, overrun, k0):
+    """Advance the roots in ``which`` to step k0 (a root is stepped only while groups use it)."""
+    for idx in range(which.shape[0]):
+        h = which[idx]
+        q = rprm[h]
+        s = rst[h]
+        for k in range(root_k[h], k0):
+            sense(q, s, y[k], r[k], age[k], overrun[k])
+        root_k[h] = max(root_k[h], k0)
+
+
+@jit
+def sense_roots(rprm, rst, root_k, which, y, r, age, overrun, k0, k1, sensed):
+    """The roots in ``which`` (at step k0) sense k0..k1-1, kept in ``sensed[idx, k - k0]``."""
+    for idx in range(which.shape[0]):
+        h = which[idx]
+        q = rprm[h]
+        s = rst[h]
+        n = q["p"]
+        for k in range(k0, k1):
+            e, reason, dead_zone = sense(q, s, y[k], r[k], age[k], overrun[k])
+            out = sensed[idx, k - k0]
+            out["e"] = e
+            out["reason"] = reason
+            out["dead_zone"] = dead_zone
+            out["x_m"] = s["x_m"]
+            out["y_last"] = s["y_last"]
+            out["E"] = s["E"]
+            out["lambda_min"] = s["lambda_min"]
+            out["m2"] = s["m2"]
+            out["term_error"] = s["terms"][0]
+            out["term_excitation"] = s["terms"][4]
+            for i in range(n):
+                out["phi"][i] = s["phi"][i]
+                out["drive"][i] = s["drive"][i]
+                for j in range(n):
+                    out["G"][i, j] = s["G"][i, j]
+        root_k[h] = k1
+
+
+@jit
+def take_sensed(s, got, n):
+    """Write one step's sense results into a controller state (what sense itself would write)."""
+    s["x_m"] = got["x_m"]
+    s["y_last"] = got["y_last"]
+    s["E"] = got["E"]
+    s["lambda_min"] = got["lambda_min"]
+    s["m2"] = got["m2"]
+    s["terms"][0] = got["term_error"]
+    s["terms"][4] = got["term_excitation"]
+    for i in range(n):
+        s["phi"][i] = got["phi"][i]
+        s["drive"][i] = got["drive"][i]
+        for j in range(n):
+            s["G"][i, j] = got["G"][i, j]
+
+
 @parallel_jit
-def advance_groups(active, gprm, gst, gstart_u8, gst_u8, grec, gev, gectl, y, r, u_limit, age, overrun, k0, k1, trace):
-    """Run each active group's base step k0..k1-1 and record what its members need."""
+def advance_groups(active, gprm, gst, gsnap, gst_u8, grec, gev, gectl, y, r, u_limit, age, overrun, k0, k1, trace,
+                   root_of, sensed):
+    """Run each active group's base step k0..k1-1 and record what its members need.
+
+    gsnap[a, j] receives the group's state entering step k0 + j * SNAPSHOT_EVERY, from
+    which a detaching member rebuilds the state entering its own step. A group with
+    root_of[a] >= 0 sees the same measurements as the root kept in sensed[root_of[a]]: it
+    takes the root's sense results and runs only the state half of the step (until an
+    overflow reset clears its residual memory, after which it senses on its own).
+    """
     for a in numba.prange(active.shape[0]):
         g = active[a]
-        gstart_u8[a, :] = gst_u8[g, :]
         q = gprm[g]
         s = gst[g]
         rec = grec[g]
         ev = gev[g]
         ctl = gectl[g]
         mask = ev.shape[0] - 1
+        root = root_of[a]
+        n = q["p"]
         for k in range(k0, k1):
             i = k - k0
-            controller_step_lean(q, s, y[k], r[k], u_limit[k], age[k], overrun[k], rec, ev, ctl)
+            if i % SNAPSHOT_EVERY == 0:
+                gsnap[a, i // SNAPSHOT_EVERY, :] = gst_u8[g, :]
+            if root >= 0:
+                got = sensed[root, i]
+                take_sensed(s, got, n)
+                act_lean(q, s, y[k], r[k], u_limit[k], age[k], overrun[k], got["e"], got["reason"], got["dead_zone"],
+                         rec, ev, ctl)
+                if s["overflow_run"] > 0:
+                    root = -1
+            else:
+                controller_step_lean(q, s, y[k], r[k], u_limit[k], age[k], overrun[k], rec, ev, ctl)
             t = trace[a, i]
             # an overflow reset (reported or not) acts on the state the way each member's own
             # supervisor settings say: every member rebuilds and takes this step itself
@@ -258,12 +392,13 @@ def _light_step(q, s, t, hybrid, use_base_score, ev, ctl):
 
 
 @inline_jit
-def _light_run(q, s, trace, a, k0, k1, hybrid, use_base_score, ev, ctl):
-    """Light steps from k0 until a step at which the member would act.
+def _light_run(q, s, trace, a, k0, ks, k1, hybrid, use_base_score, ev, ctl):
+    """Light steps from ks (in the block that starts at k0) until a step at which the member
+    would act.
 
     Returns (that step or k1, and the member's private counters entering it).
     """
-    for k in range(k0, k1):
+    for k in range(ks, k1):
         t = trace[a, k - k0]
         exceed = s["exceed"]
         alarm = s["alarm"]
@@ -274,42 +409,182 @@ def _light_run(q, s, trace, a, k0, k1, hybrid, use_base_score, ev, ctl):
     return k1, 0, 0, 0, 0
 
 
+@inline_jit
+def _member_steps(c, ks, prms, states, states_u8, group_slot, use_base_score, gprm, active, gsnap, trace,
+                  y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,
+                  dec_step, dec_kind, dec_reason, dec_count, detached_at):
+    """Configuration c from step ks to k1: light steps while attached, full steps once detached."""
+    q = prms[c]
+    s = states[c]
+    rec = scratch[c]
+    ev = events[c]
+    ctl = ectl[c]
+    a = group_slot[c]
+    k = ks
+    if a >= 0:
+        k, exceed, alarm, recovery, n_resets = _light_run(
+            q, s, trace, a, k0, ks, k1, q["supervisor"] == SUP_HYBRID, use_base_score[c] == 1, ev, ctl
+        )
+        if k == k1:
+            return
+        # rebuild the exact state entering step k: the base re-run from the last snapshot
+        j = (k - k0) // SNAPSHOT_EVERY
+        states_u8[c, :] = gsnap[a, j, :]
+        qb = gprm[active[a]]
+        for m in range(k0 + j * SNAPSHOT_EVERY, k):
+            controller_step(qb, s, y[m], r[m], u_limit[m], age[m], overrun[m], rec, ev, ctl)
+            ctl[1] = ctl[0]
+        s["exceed"] = exceed
+        s["alarm"] = alarm
+        s["recovery"] = recovery
+        s["n_resets"] = n_resets
+        detached_at[c] = k
+    _full_steps(q, s, y, r, u_limit, age, overrun, k, k1, rec, ev, ctl, c, dec_step, dec_kind, dec_reason, dec_count)
+
+
 @parallel_jit
-def advance_members(prms, states, states_u8, group_slot, use_base_score, gprm, active, gstart_u8, trace,
+def advance_members(unit_first, unit_size, unit_members, rep_prm, rep_st, rep_u8, rep_end,
+                    prms, states, states_u8, group_slot, use_base_score, gprm, active, gsnap, trace,
                     y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,
                     dec_step, dec_kind, dec_reason, dec_count, detached_at):
     """Every configuration over k0..k1-1: light steps while attached to a group, full steps otherwise.
 
-    group_slot[c]: index into ``active`` (and ``trace``, ``gstart_u8``) of c's group, -1 when detached.
-    detached_at[c] receives the step at which c left its group in this block (-1: it did not).
+    Work comes in units: unit u is unit_members[unit_first[u] : unit_first[u] + unit_size[u]].
+    A unit of one is a configuration on its own. A larger unit is a *class* (see
+    :meth:`SharedSweep.classes`): seed-supervised members of one group whose supervisors
+    evolve alike until one of them fires. Its representative (rep_prm[u], the members'
+    parameters with their smallest persistence and dwell times, so it fires no later than
+    any of them) runs the light steps for all; at the step where it would act (rep_end[u])
+    each member takes the shared counters and goes on alone.
+
+    group_slot[c]: index into ``active`` (and ``trace``, ``gsnap``) of c's group, -1 when
+    detached. detached_at[c] receives the step at which c left its group in this block
+    (-1: it did not).
     """
-    for c in numba.prange(prms.shape[0]):
-        q = prms[c]
-        s = states[c]
-        rec = scratch[c]
-        ev = events[c]
-        ctl = ectl[c]
-        a = group_slot[c]
-        detached_at[c] = -1
-        k = k0
-        if a >= 0:
-            k, exceed, alarm, recovery, n_resets = _light_run(
-                q, s, trace, a, k0, k1, q["supervisor"] == SUP_HYBRID, use_base_score[c] == 1, ev, ctl
+    for u in numba.prange(unit_first.shape[0]):
+        first = unit_first[u]
+        size = unit_size[u]
+        ks = k0
+        if size > 1:
+            lead = unit_members[first]
+            rep_u8[u, :] = states_u8[lead, :]
+            rs = rep_st[u]
+            ks, exceed, alarm, _, _ = _light_run(
+                rep_prm[u], rs, trace, group_slot[lead], k0, k0, k1, False, use_base_score[lead] == 1,
+                events[lead], ectl[lead]
             )
-            if k == k1:
-                continue
-            # rebuild the exact state entering step k: the base re-run from the block start
-            states_u8[c, :] = gstart_u8[a, :]
-            qb = gprm[active[a]]
-            for j in range(k0, k):
-                controller_step(qb, s, y[j], r[j], u_limit[j], age[j], overrun[j], rec, ev, ctl)
-                ctl[1] = ctl[0]
-            s["exceed"] = exceed
-            s["alarm"] = alarm
-            s["recovery"] = recovery
-            s["n_resets"] = n_resets
-            detached_at[c] = k
-        _full_steps(q, s, y, r, u_limit, age, overrun, k, k1, rec, ev, ctl, c, dec_step, dec_kind, dec_reason, dec_count)
+            rep_end[u] = ks
+            if ks == k1:  # nobody acts in this block: the members end as the representative
+                exceed = rs["exceed"]
+                alarm = rs["alarm"]
+            for i in range(first, first + size):
+                c = unit_members[i]
+                st = states[c]
+                st["exceed"] = exceed
+                st["alarm"] = alarm
+                st["k"] = rs["k"]
+                st["last_reset_time"] = rs["last_reset_time"]
+                detached_at[c] = -1
+        for i in range(first, first + size):
+            c = unit_members[i]
+            detached_at[c] = -1
+            if ks < k1:
+                _member_steps(c, ks, prms, states, states_u8, group_slot, use_base_score, gprm, active, gsnap,
+                              trace, y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,
+                              dec_step, dec_kind, dec_reason, dec_count, detached_at)
+
+
+@jit
+def _key_less(c, d, use_base, seed_class_id, states):
+    """Order of two members by (score source, parameter class, exceed, alarm)."""
+    if use_base[c] != use_base[d]:
+        return use_base[c] < use_base[d]
+    if seed_class_id[c] != seed_class_id[d]:
+        return seed_class_id[c] < seed_class_id[d]
+    if states[c]["exceed"] != states[d]["exceed"]:
+        return states[c]["exceed"] < states[d]["exceed"]
+    return states[c]["alarm"] < states[d]["alarm"]
+
+
+@jit
+def form_units(group_slot, n_slots, use_base, seed_class_id, seed_supervised, states, prms, prm_u8,
+               rep_prm, rep_u8, unit_first, unit_size, unit_members, slot_start, bucket, in_class):
+    """Split the configurations into this block's work units; returns (units, classes).
+
+    A class gathers seed-supervised members of one group that agree on every parameter but
+    SEED_GATE_FIELDS (``seed_class_id``), on SEED_COUNTERS and on where their score comes
+    from; its representative's parameters (rep_prm[u]) are the first member's with the
+    smallest gate values of the class. Classes come first; every other configuration is a
+    unit of its own. slot_start (n + 1), bucket and in_class (n) are scratch.
+    """
+    n = group_slot.shape[0]
+    # the seed-supervised attached members, bucketed by group (a counting sort)
+    slot_start[:] = 0
+    for c in range(n):
+        a = group_slot[c]
+        if a >= 0 and seed_supervised[c]:
+            slot_start[a + 1] += 1
+    for a in range(n_slots):
+        slot_start[a + 1] += slot_start[a]
+    for c in range(n):  # in_class serves as each bucket's fill count for now
+        in_class[c] = 0
+    for c in range(n):
+        a = group_slot[c]
+        if a >= 0 and seed_supervised[c]:
+            bucket[slot_start[a] + in_class[a]] = c
+            in_class[a] += 1
+    for c in range(n):
+        in_class[c] = 0
+    units = 0
+    used = 0
+    for a in range(n_slots):
+        lo = slot_start[a]
+        hi = slot_start[a + 1]
+        gap = 1
+        while gap < (hi - lo) // 3:
+            gap = 3 * gap + 1
+        while gap >= 1:  # Shell sort (in place; a first block has every configuration in one group)
+            for i in range(lo + gap, hi):
+                c = bucket[i]
+                j = i - gap
+                while j >= lo and _key_less(c, bucket[j], use_base, seed_class_id, states):
+                    bucket[j + gap] = bucket[j]
+                    j -= gap
+                bucket[j + gap] = c
+            gap //= 3
+        i = lo
+        while i < hi:
+            j = i + 1
+            while j < hi and not _key_less(bucket[i], bucket[j], use_base, seed_class_id, states):
+                j += 1  # bucket[j] is not greater, and the bucket is sorted: an equal key
+            if j - i >= 2:
+                lead = bucket[i]
+                unit_first[units] = used
+                unit_size[units] = j - i
+                for b in range(prm_u8.shape[1]):
+                    rep_u8[units, b] = prm_u8[lead, b]
+                rep = rep_prm[units]
+                for m in range(i, j):
+                    c = bucket[m]
+                    unit_members[used] = c
+                    used += 1
+                    in_class[c] = 1
+                    q = prms[c]  # the smallest of each of SEED_GATE_FIELDS
+                    rep["persistence_time"] = min(rep["persistence_time"], q["persistence_time"])
+                    rep["dwell_time"] = min(rep["dwell_time"], q["dwell_time"])
+                    rep["n_persist"] = min(rep["n_persist"], q["n_persist"])
+                    rep["n_dwell"] = min(rep["n_dwell"], q["n_dwell"])
+                units += 1
+            i = j
+    classes = units
+    for c in range(n):
+        if not in_class[c]:
+            unit_first[units] = used
+            unit_size[units] = 1
+            unit_members[used] = c
+            used += 1
+            units += 1
+    return units, classes
 
 
 def _byte_index(dtype: np.dtype, names, p: int | None = None) -> np.ndarray:
@@ -341,6 +616,10 @@ ACTION_FIELDS = tuple(
     n for n in PARAM_DTYPE.names if n not in DECISION_FIELDS + SCORE_FIELDS + EVENT_ONLY_FIELDS
 )
 ACTION_BYTES = _byte_index(PARAM_DTYPE, ACTION_FIELDS)
+SIGNAL_BYTES = _byte_index(PARAM_DTYPE, SIGNAL_FIELDS)
+SEED_CLASS_BYTES = _byte_index(
+    PARAM_DTYPE, tuple(f for f in DECISION_FIELDS + SCORE_FIELDS if f not in SEED_GATE_FIELDS)
+)
 SCORE_BYTES = _byte_index(PARAM_DTYPE, SCORE_FIELDS)
 
 
@@ -352,9 +631,9 @@ def _row_ids(u8: np.ndarray, columns: np.ndarray) -> np.ndarray:
     return ids.ravel()
 
 
-def base_params(prm_row: np.ndarray) -> np.ndarray:
-    """A group's base parameters: the member's, with a supervisor that never acts."""
-    base = prm_row.copy()
+def base_params(prms: np.ndarray) -> np.ndarray:
+    """Each row's group base parameters: its own, with a supervisor that never acts."""
+    base = prms.copy()
     base["supervisor"] = SUP_SEED
     base["score_on"] = math.inf
     base["release_level"] = -math.inf
@@ -381,13 +660,39 @@ class SharedSweep:
         self.dec_reason = np.zeros((n, capacity), np.uint32)
         self.dec_count = np.zeros(n, np.int64)
         self.detached_at = np.full(n, -1, np.int64)
-        prm_u8 = prms.view(np.uint8).reshape(n, PARAM_DTYPE.itemsize)
+        prm_u8 = self.prm_u8 = prms.view(np.uint8).reshape(n, PARAM_DTYPE.itemsize)
+        # work units and the class representatives (at most one unit per configuration)
+        self.seed_class_id = _row_ids(prm_u8, SEED_CLASS_BYTES)
+        self.seed_supervised = prms["supervisor"] == SUP_SEED
+        self.rep_prm = np.zeros(n, PARAM_DTYPE)
+        self.rep_prm_u8 = self.rep_prm.view(np.uint8).reshape(n, PARAM_DTYPE.itemsize)
+        self.rep_st = np.zeros(n, STATE_DTYPE)
+        self.rep_u8 = self.rep_st.view(np.uint8).reshape(n, STATE_DTYPE.itemsize)
+        self.rep_end = np.zeros(n, np.int64)
+        self.unit_first = np.zeros(n, np.int64)
+        self.unit_size = np.zeros(n, np.int64)
+        self.unit_members = np.zeros(n, np.int64)
+        self.slot_start = np.zeros(n + 1, np.int64)
+        self.bucket = np.zeros(n, np.int64)
+        self.in_class = np.zeros(n, np.int64)
         self.action_id = _row_ids(prm_u8, ACTION_BYTES)
         self.score_id = _row_ids(prm_u8, SCORE_BYTES)
         self.signature_bytes = signature_bytes(int(prms["p"].max()))
+        # roots: one sense per distinct set of SIGNAL_FIELDS, stepped while two or more groups use it
+        signal_id = _row_ids(prm_u8, SIGNAL_BYTES)
+        first = np.unique(signal_id, return_index=True)[1]
+        self.signal_id = signal_id
+        self.rprm = prms[first].copy()
+        self.rst = states[first].copy()
+        self.rst_u8 = self.rst.view(np.uint8).reshape(len(first), STATE_DTYPE.itemsize)
+        self.root_k = np.zeros(len(first), np.int64)
+        self.sensed = np.empty((0, block), SENSED_DTYPE)
+        self.signal_state_bytes = _byte_index(STATE_DTYPE, SIGNAL_STATE_FIELDS, int(prms["p"].max()))
         # groups: a group has at least two members, so n // 2 of them can exist at once
         g = max(1, n // 2)
+        self.base_u8 = base_params(prms).view(np.uint8).reshape(n, PARAM_DTYPE.itemsize)
         self.gprm = np.zeros(g, PARAM_DTYPE)
+        self.gprm_u8 = self.gprm.view(np.uint8).reshape(g, PARAM_DTYPE.itemsize)
         self.gst = np.zeros(g, STATE_DTYPE)
         self.gst_u8 = self.gst.view(np.uint8).reshape(g, STATE_DTYPE.itemsize)
         self.grec = np.zeros(g, sample_dtype)
@@ -395,13 +700,16 @@ class SharedSweep:
         self.gectl = np.zeros((g, 2), np.int64)
         self.g_action = np.full(g, -1, np.int64)
         self.g_score = np.full(g, -1, np.int64)
+        self.g_signal = np.full(g, -1, np.int64)
         self.trace = np.empty((g, block), TRACE_DTYPE)  # every field is written before it is read
-        self.gstart = np.empty((g, STATE_DTYPE.itemsize), np.uint8)
+        snapshots = -(-block // SNAPSHOT_EVERY)
+        self.gsnap = np.empty((g, snapshots, STATE_DTYPE.itemsize), np.uint8)
         self.group_of = np.full(n, -1, np.int64)  # group id per configuration, -1: detached
         self.free = list(range(g - 1, -1, -1))
         self.live: list[int] = []
         self.regroup_due = True
-        self.stats = {"full_steps": 0, "light_steps": 0, "base_steps": 0, "rebuild_steps": 0, "groups_formed": 0}
+        self.stats = {"full_steps": 0, "light_steps": 0, "class_steps": 0, "base_steps": 0, "rebuild_steps": 0,
+                      "shared_sense_steps": 0, "groups_formed": 0}
 
     # ----------------------------------------------------------------------- grouping
 
@@ -453,13 +761,43 @@ class SharedSweep:
 
     def _create(self, c: int) -> int:
         g = self.free.pop()
-        self.gprm[g] = base_params(self.prms[c : c + 1])[0]
+        self.gprm_u8[g] = self.base_u8[c]
         self.gst_u8[g] = self.states_u8[c]
         self.gectl[g] = 0
         self.g_action[g] = self.action_id[c]
         self.g_score[g] = self.score_id[c]
+        self.g_signal[g] = self.signal_id[c]
         self.stats["groups_formed"] += 1
         return g
+
+    def classes(self, group_slot: np.ndarray, use_base: np.ndarray, n_slots: int):
+        """This block's work units (see :func:`form_units`); returns (unit_first, unit_size,
+        unit_members, number of classes), the representatives' parameters in rep_prm."""
+        n_units, n_classes = form_units(
+            group_slot, n_slots, use_base, self.seed_class_id, self.seed_supervised, self.states,
+            self.prms, self.prm_u8, self.rep_prm, self.rep_prm_u8, self.unit_first, self.unit_size,
+            self.unit_members, self.slot_start, self.bucket, self.in_class,
+        )
+        return self.unit_first[:n_units], self.unit_size[:n_units], self.unit_members, n_classes
+
+    def sense_shared(self, active: np.ndarray, inputs, k0: int, k1: int) -> np.ndarray:
+        """Sense k0..k1-1 once for each set of two or more active groups that see the same
+        measurements; returns each active group's row of ``self.sensed`` (-1: none)."""
+        y, r, _, age, overrun = inputs
+        root = self.g_signal[active]
+        users = np.bincount(root, minlength=len(self.rprm))
+        which = np.flatnonzero(users >= 2)
+        if len(which) == 0:
+            return np.full(len(active), -1, np.int64)
+        catch_up_roots(self.rprm, self.rst, self.root_k, which, y, r, age, overrun, k0)
+        cols = self.signal_state_bytes
+        same = np.all(self.gst_u8[active][:, cols] == self.rst_u8[root][:, cols], axis=1)
+        row_of_root = np.full(len(self.rprm), -1, np.int64)
+        row_of_root[which] = np.arange(len(which))
+        if len(self.sensed) < len(which):
+            self.sensed = np.empty((len(which), self.block), SENSED_DTYPE)
+        sense_roots(self.rprm, self.rst, self.root_k, which, y, r, age, overrun, k0, k1, self.sensed)
+        return np.where(same, row_of_root[root], -1)
 
     # ----------------------------------------------------------------------- stepping
 
@@ -480,20 +818,26 @@ class SharedSweep:
             group_slot = np.where(attached, slot_of_group[g], -1)
             use_base = (attached & (self.score_id == self.g_score[g])).astype(np.uint8)
             trace = self.trace[: max(1, len(active)), : k1 - k0]
-            gstart = self.gstart[: max(1, len(active))]
+            gsnap = self.gsnap[: max(1, len(active))]
             if len(active):
-                advance_groups(active, self.gprm, self.gst, gstart, self.gst_u8, self.grec, self.gev, self.gectl,
-                               y, r, u_limit, age, overrun, k0, k1, trace)
-            advance_members(self.prms, self.states, self.states_u8, group_slot, use_base,
-                            self.gprm, active, gstart, trace, y, r, u_limit, age, overrun, k0, k1,
-                            self.scratch, self.events, self.ectl,
-                            self.dec_step, self.dec_kind, self.dec_reason, self.dec_count, self.detached_at)
+                root_of = self.sense_shared(active, inputs, k0, k1)
+                self.stats["shared_sense_steps"] += (k1 - k0) * int((root_of >= 0).sum())
+                advance_groups(active, self.gprm, self.gst, gsnap, self.gst_u8, self.grec, self.gev, self.gectl,
+                               y, r, u_limit, age, overrun, k0, k1, trace, root_of, self.sensed)
+            unit_first, unit_size, unit_members, n_classes = self.classes(group_slot, use_base, len(active))
+            with numba.parallel_chunksize(MEMBER_CHUNK):
+                advance_members(unit_first, unit_size, unit_members, self.rep_prm, self.rep_st, self.rep_u8,
+                                self.rep_end, self.prms, self.states, self.states_u8, group_slot, use_base,
+                                self.gprm, active, gsnap, trace, y, r, u_limit, age, overrun, k0, k1,
+                                self.scratch, self.events, self.ectl,
+                                self.dec_step, self.dec_kind, self.dec_reason, self.dec_count, self.detached_at)
+            self.stats["class_steps"] += int((self.rep_end[:n_classes] - k0).sum())
             steps = k1 - k0
             left = attached & (self.detached_at >= 0)
             tail = int((k1 - self.detached_at[left]).sum())
             self.stats["base_steps"] += steps * len(active)
             self.stats["full_steps"] += steps * int((~attached).sum()) + tail
-            self.stats["rebuild_steps"] += int((self.detached_at[left] - k0).sum())
+            self.stats["rebuild_steps"] += int(((self.detached_at[left] - k0) % SNAPSHOT_EVERY).sum())
             self.stats["light_steps"] += steps * int(attached.sum()) - tail
             if left.any():
                 self.group_of[left] = -1

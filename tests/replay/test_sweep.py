@@ -21,7 +21,9 @@ from replay.sweep import (
     baselines,
     candidates_from_spec,
     load_grid,
+    parameter_records,
     pareto_mask,
+    run_kernel,
     run_sweep,
     score_decisions,
     sweep_log,
@@ -91,6 +93,42 @@ def test_shared_equals_bruteforce_threshold_grid(seed_log, seed_config):
     assert shared.stats["light_steps"] > 0  # the sharing really happened
 
 
+def benchmark_grid(cfg):
+    """The benchmark's 1,000 configurations: J_on x J_off x T_p x T_d = 10 x 2 x 10 x 5."""
+    return [
+        cfg.with_overrides({
+            "supervisor.score_on": float(on), "supervisor.score_off": off,
+            "supervisor.persistence_time": float(tp), "supervisor.dwell_time": td,
+        })
+        for on in np.linspace(0.45, 0.8, 10) for off in (0.3, 0.36)
+        for tp in np.linspace(0.2, 1.6, 10) for td in (4.0, 8.0, 12.0, 20.0, 30.0)
+    ]
+
+
+def test_shared_equals_bruteforce_benchmark_grid(seed_log, seed_config):
+    """The benchmark's grid (hundreds of members per group, classes, one shared sense): identical decisions."""
+    configs = benchmark_grid(seed_config)
+    shared = sweep_log(seed_log, configs)
+    brute = sweep_log(seed_log, configs, method="bruteforce")
+    assert same_decisions(shared, brute)
+    assert shared.stats["class_steps"] > 0 and shared.stats["shared_sense_steps"] > 0
+
+
+def test_sweep_through_overflow(seed_log, seed_config):
+    """An absurd but in-range measurement overflows theta in every configuration: the group
+    senses on its own after its overflow reset, and the decisions stay the reference's."""
+    base = seed_config.with_overrides({"monitor.sensor_limit": 1e308, "monitor.plausibility_limit": 1e308})
+    configs = threshold_grid(base)
+    y, r, u_limit, age, overrun = (np.array(seed_log.samples[n]) for n in ("y", "r", "u_limit", "age", "overrun"))
+    y[3000:3002] = 1e300
+    prms, states = parameter_records(configs)
+    inputs = (y, r, u_limit, age, overrun)
+    shared = run_kernel(prms, states.copy(), inputs, seed_log.samples.dtype)
+    brute = run_kernel(prms, states.copy(), inputs, seed_log.samples.dtype, method="bruteforce")
+    assert same_decisions(shared, brute)
+    assert all(3000 in [s for s, _ in brute.of(c)] for c in range(len(configs)))
+
+
 def test_shared_equals_bruteforce_random_seed(seed_log, seed_config):
     """Same with random weights, normalizers, reset fractions and freeze times."""
     configs = random_configs(seed_config, 60, seed=11)
@@ -115,6 +153,10 @@ def test_field_partitions_cover_the_layouts():
     assert not set(K.SHARED_FIELDS) & set(K.PRIVATE_FIELDS)
     classified = set(K.ACTION_FIELDS) | set(K.DECISION_FIELDS) | set(K.SCORE_FIELDS) | set(K.EVENT_ONLY_FIELDS)
     assert classified == set(PARAM_DTYPE.names)
+    assert set(K.SIGNAL_FIELDS) <= set(PARAM_DTYPE.names)
+    assert set(K.SIGNAL_STATE_FIELDS) <= set(K.SHARED_FIELDS)
+    assert set(K.SEED_GATE_FIELDS) <= set(K.DECISION_FIELDS)
+    assert set(K.SEED_COUNTERS) <= set(K.PRIVATE_FIELDS)
 
 
 def test_decision_overflow_counted(seed_log, seed_config):
