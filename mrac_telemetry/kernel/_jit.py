@@ -44,3 +44,6 @@ numba.config.CACHE_DIR = _kernel_cache_dir()
 
 jit = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 parallel_jit = numba.njit(cache=True, nogil=True, error_model="numpy", parallel=True)
+# helpers on a hot loop's every iteration: inlined into their caller at numba's level (LLVM
+# does not inline a call between separately compiled functions)
+inline_jit = numba.njit(nogil=True, error_model="numpy", _nrt=False, inline="always")

@@ -60,44 +60,38 @@ from ..records import (
     EV_SENSOR_INVALID,
     EV_SOFT_RESET,
     EVENT_DTYPE,
+    MAX_P,
 )
-from ._jit import jit, parallel_jit
-
-# the member's light step runs a thousand times per base step: inline it into its loop
-# (a call between separately compiled numba functions is not inlined by LLVM)
-inline_jit = numba.njit(nogil=True, error_model="numpy", inline="always")
-from ..records import MAX_P
-from .controller import act_lean, controller_step, controller_step_lean, sense, supervise_hybrid, supervise_seed
+from ._jit import inline_jit, jit, parallel_jit
+from .controller import _supervise_hybrid as _hybrid_impl
+from .controller import _supervise_seed as _seed_impl
+from .controller import act_lean, controller_step, controller_step_lean, sense
 from .layout import PARAM_DTYPE, STATE_DTYPE, SUP_HYBRID, SUP_SEED
 from .monitors import score
 
+
 # The kernel's own supervisors, compiled once more to be inlined into the light step (the
-# same Python functions: the math is not copied). The p-specialized implementations behind
-# the public entry points save a call per light step (about 3 ns of 7); should they be
-# renamed, the public entry points give the same decisions, a little slower.
-try:
-    from .controller import _supervise_hybrid as _hybrid_impl
-    from .controller import _supervise_seed as _seed_impl
-except ImportError:  # pragma: no cover - depends on the controller's private layout
-    _supervise_seed = inline_jit(supervise_seed.py_func)
-    _supervise_hybrid = inline_jit(supervise_hybrid.py_func)
-else:
-    _seed_p = inline_jit(_seed_impl.py_func)
-    _hybrid_p = inline_jit(_hybrid_impl.py_func)
+# same Python functions: the math is not copied), with the public entry points' p = 2
+# dispatch: a call between separately compiled functions costs about 3 ns of a 7 ns step.
+_seed_p = inline_jit(_seed_impl.py_func)
+_hybrid_p = inline_jit(_hybrid_impl.py_func)
 
-    @inline_jit
-    def _supervise_seed(q, st, events, ectl, J, bits, B, y, e, u_cmd):
-        if q["p"] == 2:
-            _seed_p(q, st, events, ectl, J, bits, B, y, e, u_cmd, 2)
-        else:
-            _seed_p(q, st, events, ectl, J, bits, B, y, e, u_cmd, q["p"])
 
-    @inline_jit
-    def _supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid):
-        if q["p"] == 2:
-            _hybrid_p(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, 2)
-        else:
-            _hybrid_p(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, q["p"])
+@inline_jit
+def _supervise_seed(q, st, events, ectl, J, bits, B, y, e, u_cmd):
+    if q["p"] == 2:
+        _seed_p(q, st, events, ectl, J, bits, B, y, e, u_cmd, 2)
+    else:
+        _seed_p(q, st, events, ectl, J, bits, B, y, e, u_cmd, q["p"])
+
+
+@inline_jit
+def _supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid):
+    if q["p"] == 2:
+        _hybrid_p(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, 2)
+    else:
+        _hybrid_p(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, q["p"])
+
 
 EVENT_RING = 16  # a step emits at most 5 events; the ring is drained after every step
 # a group's state is kept every this many steps: a detaching member re-runs at most this many
@@ -138,8 +132,9 @@ SHARED_FIELDS = (
     "since_switch", "mode", "invalid_run", "overrun_run", "overflow_run", "y_last", "u_prev", "blend_left",
     "blend_offset", "rate_active",
 )
-# parameters the measurement half of a step (controller.sense) reads: controllers that agree
-# on them and on SIGNAL_STATE_FIELDS see the same sense results, computed once per step
+# parameters that decide the measurement half of a step (those controller.sense reads, and
+# x_m0, its initial state): controllers that agree on them and on SIGNAL_STATE_FIELDS see
+# the same sense results, computed once per step
 SIGNAL_FIELDS = (
     "dt", "p", "a_m", "b_m", "x_m0", "sensor_limit", "max_delay", "plausibility_limit", "bias_regressor",
     "dead_zone", "normalization", "law", "b_sign", "gamma", "beta_e", "beta_g", "error_scale", "w_error",
@@ -172,7 +167,8 @@ TRACE_DTYPE = np.dtype(
 )
 
 
-# what one step of sense produced: its return values and the state it wrote
+# what one step of sense produced: its return values, then the state it wrote (under the
+# state's own field names, so that one copy serves both directions)
 SENSED_DTYPE = np.dtype(
     [
         ("e", "<f8"),
@@ -183,8 +179,7 @@ SENSED_DTYPE = np.dtype(
         ("E", "<f8"),
         ("lambda_min", "<f8"),
         ("m2", "<f8"),
-        ("term_error", "<f8"),
-        ("term_excitation", "<f8"),
+        ("terms", "<f8", (5,)),
         ("phi", "<f8", (MAX_P,)),
         ("drive", "<f8", (MAX_P,)),
         ("G", "<f8", (MAX_P, MAX_P)),
@@ -269,36 +264,25 @@ def sense_roots(rprm, rst, root_k, which, y, r, age, overrun, k0, k1, sensed):
             out["e"] = e
             out["reason"] = reason
             out["dead_zone"] = dead_zone
-            out["x_m"] = s["x_m"]
-            out["y_last"] = s["y_last"]
-            out["E"] = s["E"]
-            out["lambda_min"] = s["lambda_min"]
-            out["m2"] = s["m2"]
-            out["term_error"] = s["terms"][0]
-            out["term_excitation"] = s["terms"][4]
-            for i in range(n):
-                out["phi"][i] = s["phi"][i]
-                out["drive"][i] = s["drive"][i]
-                for j in range(n):
-                    out["G"][i, j] = s["G"][i, j]
+            copy_sensed(out, s, n)
         root_k[h] = k1
 
 
 @jit
-def take_sensed(s, got, n):
-    """Write one step's sense results into a controller state (what sense itself would write)."""
-    s["x_m"] = got["x_m"]
-    s["y_last"] = got["y_last"]
-    s["E"] = got["E"]
-    s["lambda_min"] = got["lambda_min"]
-    s["m2"] = got["m2"]
-    s["terms"][0] = got["term_error"]
-    s["terms"][4] = got["term_excitation"]
+def copy_sensed(dst, src, n):
+    """The state sense writes, from src to dst (a state or a SENSED_DTYPE record, either way)."""
+    dst["x_m"] = src["x_m"]
+    dst["y_last"] = src["y_last"]
+    dst["E"] = src["E"]
+    dst["lambda_min"] = src["lambda_min"]
+    dst["m2"] = src["m2"]
+    dst["terms"][0] = src["terms"][0]  # the error and excitation terms; act forms the others
+    dst["terms"][4] = src["terms"][4]
     for i in range(n):
-        s["phi"][i] = got["phi"][i]
-        s["drive"][i] = got["drive"][i]
+        dst["phi"][i] = src["phi"][i]
+        dst["drive"][i] = src["drive"][i]
         for j in range(n):
-            s["G"][i, j] = got["G"][i, j]
+            dst["G"][i, j] = src["G"][i, j]
 
 
 @parallel_jit
@@ -328,7 +312,7 @@ def advance_groups(active, gprm, gst, gsnap, gst_u8, grec, gev, gectl, y, r, u_l
                 gsnap[a, i // SNAPSHOT_EVERY, :] = gst_u8[g, :]
             if root >= 0:
                 got = sensed[root, i]
-                take_sensed(s, got, n)
+                copy_sensed(s, got, n)
                 act_lean(q, s, y[k], r[k], u_limit[k], age[k], overrun[k], got["e"], got["reason"], got["dead_zone"],
                          rec, ev, ctl)
                 if s["overflow_run"] > 0:
@@ -484,7 +468,6 @@ def advance_members(unit_first, unit_size, unit_members, rep_prm, rep_st, rep_u8
                 st["alarm"] = alarm
                 st["k"] = rs["k"]
                 st["last_reset_time"] = rs["last_reset_time"]
-                detached_at[c] = -1
         for i in range(first, first + size):
             c = unit_members[i]
             detached_at[c] = -1
@@ -569,7 +552,7 @@ def form_units(group_slot, n_slots, use_base, seed_class_id, seed_supervised, st
                     unit_members[used] = c
                     used += 1
                     in_class[c] = 1
-                    q = prms[c]  # the smallest of each of SEED_GATE_FIELDS
+                    q = prms[c]  # the smallest of each of SEED_GATE_FIELDS (spelled out for numba)
                     rep["persistence_time"] = min(rep["persistence_time"], q["persistence_time"])
                     rep["dwell_time"] = min(rep["dwell_time"], q["dwell_time"])
                     rep["n_persist"] = min(rep["n_persist"], q["n_persist"])

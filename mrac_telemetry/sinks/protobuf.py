@@ -22,7 +22,7 @@ import attrs
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
 
-from ..kernel._jit import jit
+from ..kernel._jit import inline_jit, jit
 from ..records import EVENT_DTYPE, sample_dtype
 
 FDP = descriptor_pb2.FieldDescriptorProto
@@ -357,63 +357,46 @@ def _runs(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     return np.column_stack([src[starts], dst[starts], lengths]).astype(np.int64)
 
 
+@inline_jit
+def _move(dst, d, src, a, width):
+    """dst[d : d + width] = src[a : a + width]; width is 8, 4 or 1 (the loop unrolls)."""
+    for b in range(width):
+        dst[d + b] = src[a + b]
+
+
+@inline_jit
+def _move_fields(dst, dst_offset, src, src_offset, p8, p4, p1, to_wire):
+    """Copy every field between a record and its wire row (to the wire or back).
+
+    Column 0 of a pair table is the field's offset in the record, column 1 in the row.
+    """
+    d = 1 if to_wire else 0
+    a = 1 - d
+    for j in range(p8.shape[0]):
+        _move(dst, dst_offset + p8[j, d], src, src_offset + p8[j, a], 8)
+    for j in range(p4.shape[0]):
+        _move(dst, dst_offset + p4[j, d], src, src_offset + p4[j, a], 4)
+    for j in range(p1.shape[0]):
+        _move(dst, dst_offset + p1[j, d], src, src_offset + p1[j, a], 1)
+
+
 @jit
 def _encode(src, out, offset, template, consts, p8, p4, p1):
     for i in range(src.shape[0]):
-        record = src[i]
         row = out[i]
         for j in range(consts.shape[0]):
             row[offset + consts[j]] = template[consts[j]]
-        for j in range(p8.shape[0]):
-            a = p8[j, 0]
-            b = offset + p8[j, 1]
-            row[b] = record[a]
-            row[b + 1] = record[a + 1]
-            row[b + 2] = record[a + 2]
-            row[b + 3] = record[a + 3]
-            row[b + 4] = record[a + 4]
-            row[b + 5] = record[a + 5]
-            row[b + 6] = record[a + 6]
-            row[b + 7] = record[a + 7]
-        for j in range(p4.shape[0]):
-            a = p4[j, 0]
-            b = offset + p4[j, 1]
-            row[b] = record[a]
-            row[b + 1] = record[a + 1]
-            row[b + 2] = record[a + 2]
-            row[b + 3] = record[a + 3]
-        for j in range(p1.shape[0]):
-            row[offset + p1[j, 1]] = record[p1[j, 0]]
+        _move_fields(row, offset, src[i], 0, p8, p4, p1, True)
 
 
 @jit
 def _decode(wire, offset, template, consts, p8, p4, p1, out):
     for i in range(wire.shape[0]):
         row = wire[i]
-        record = out[i]
         for j in range(consts.shape[0]):
             if row[offset + consts[j]] != template[consts[j]]:
                 return i
-        for j in range(p8.shape[0]):
-            a = p8[j, 0]
-            b = offset + p8[j, 1]
-            record[a] = row[b]
-            record[a + 1] = row[b + 1]
-            record[a + 2] = row[b + 2]
-            record[a + 3] = row[b + 3]
-            record[a + 4] = row[b + 4]
-            record[a + 5] = row[b + 5]
-            record[a + 6] = row[b + 6]
-            record[a + 7] = row[b + 7]
-        for j in range(p4.shape[0]):
-            a = p4[j, 0]
-            b = offset + p4[j, 1]
-            record[a] = row[b]
-            record[a + 1] = row[b + 1]
-            record[a + 2] = row[b + 2]
-            record[a + 3] = row[b + 3]
-        for j in range(p1.shape[0]):
-            record[p1[j, 0]] = row[offset + p1[j, 1]]
+        _move_fields(out[i], 0, row, offset, p8, p4, p1, False)
     return -1
 
 

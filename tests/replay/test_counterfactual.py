@@ -78,22 +78,14 @@ def long_dwell(seed_config):
 REMOVERS = [("supervisor.dwell_time", 20.0), ("supervisor.score_off", 0.2)]
 
 
+@pytest.mark.parametrize("counterfactual", [shadow, resimulate])
 @pytest.mark.parametrize("key, value", REMOVERS)
-def test_second_reset_removed_shadow(seed_log, seed_config, key, value):
-    """Shadow keeps the reset at 43.30 s and removes the one at 58.40 s."""
-    sh = shadow(seed_log, seed_config.with_overrides({key: value}))
-    assert [d.step for d in sh.diff.unchanged] == [4330]
-    assert [d.step for d in sh.diff.removed] == [5840]
-    assert not sh.diff.added and not sh.diff.shifted
-
-
-@pytest.mark.parametrize("key, value", REMOVERS)
-def test_second_reset_removed_resimulate(seed_log, seed_config, key, value):
-    """The closed-loop counterfactual shows the same removal."""
-    rs = resimulate(seed_log, seed_config.with_overrides({key: value}))
-    assert [d.step for d in rs.diff.unchanged] == [4330]
-    assert [d.step for d in rs.diff.removed] == [5840]
-    assert not rs.diff.added and not rs.diff.shifted
+def test_second_reset_removed(seed_log, seed_config, key, value, counterfactual):
+    """Shadow and the closed-loop counterfactual keep the reset at 43.30 s and remove the one at 58.40 s."""
+    report = counterfactual(seed_log, seed_config.with_overrides({key: value}))
+    assert [d.step for d in report.diff.unchanged] == [4330]
+    assert [d.step for d in report.diff.removed] == [5840]
+    assert not report.diff.added and not report.diff.shifted
 
 
 @pytest.mark.parametrize("key, value", REMOVERS)
