@@ -48,7 +48,7 @@ from ..records import (
     R_SCORE_CLEARED,
     R_SENSOR_INVALID,
 )
-from ._jit import jit
+from ._jit import inline_jit, jit
 from .law import adapt, fill_regressor, integrate, measured_law
 from .layout import COUNT_CAP, SUP_HYBRID
 from .monitors import (
@@ -227,7 +227,7 @@ def reset_action(q, st, events, ectl, reason, J, B, y, e, u_cmd, phi, p):
     end_event(q, st, events, slot, u_new, p)
 
 
-@jit
+@inline_jit  # into the step, and into the sweep's light step (a call costs ~3 ns of 7)
 def _supervise_seed(q, st, events, ectl, J, bits, B, y, e, u_cmd, p):
     """The seed's supervisor: leaky persistence counter, hysteresis alarm, dwell, soft reset, freeze."""
     if J > q["score_on"]:
@@ -251,7 +251,7 @@ def _supervise_seed(q, st, events, ectl, J, bits, B, y, e, u_cmd, p):
         st["alarm"] = 0
 
 
-@jit
+@inline_jit  # into the step, and into the sweep's light step (a call costs ~3 ns of 7)
 def _supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, p):
     """Section 7 state machine: NORMAL -> RESET -> HOLD -> NORMAL | FALLBACK -> HOLD."""
     if J > q["score_on"]:

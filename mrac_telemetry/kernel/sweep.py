@@ -63,34 +63,15 @@ from ..records import (
     MAX_P,
 )
 from ._jit import inline_jit, jit, parallel_jit
-from .controller import _supervise_hybrid as _hybrid_impl
-from .controller import _supervise_seed as _seed_impl
-from .controller import act_lean, controller_step, controller_step_lean, sense
+from .controller import act_lean, controller_step, controller_step_lean, sense, supervise_hybrid, supervise_seed
 from .layout import PARAM_DTYPE, STATE_DTYPE, SUP_HYBRID, SUP_SEED
 from .monitors import score
 
 
-# The kernel's own supervisors, compiled once more to be inlined into the light step (the
-# same Python functions: the math is not copied), with the public entry points' p = 2
-# dispatch: a call between separately compiled functions costs about 3 ns of a 7 ns step.
-_seed_p = inline_jit(_seed_impl.py_func)
-_hybrid_p = inline_jit(_hybrid_impl.py_func)
-
-
-@inline_jit
-def _supervise_seed(q, st, events, ectl, J, bits, B, y, e, u_cmd):
-    if q["p"] == 2:
-        _seed_p(q, st, events, ectl, J, bits, B, y, e, u_cmd, 2)
-    else:
-        _seed_p(q, st, events, ectl, J, bits, B, y, e, u_cmd, q["p"])
-
-
-@inline_jit
-def _supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid):
-    if q["p"] == 2:
-        _hybrid_p(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, 2)
-    else:
-        _hybrid_p(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, q["p"])
+# The kernel's own supervisors (the same Python functions, their p-specialized bodies
+# already inlining), compiled once more to be inlined into the light step as well.
+_supervise_seed = inline_jit(supervise_seed.py_func)
+_supervise_hybrid = inline_jit(supervise_hybrid.py_func)
 
 
 EVENT_RING = 16  # a step emits at most 5 events; the ring is drained after every step
