@@ -13,8 +13,12 @@ reference model, the implementation checks, the regressor, the law's drive, E, G
 lambda_min, and the error and excitation terms of the score. :func:`act` is the rest,
 which depends on theta, P and the supervisor. Their operations are those of one step
 in the seed's order (no result of one half is read by the other before it is formed), so
-the split changes no bit; it lets a threshold sweep run :func:`sense` once for all
-controllers that see the same measurements.
+the split changes no bit.
+
+The halves and the step are inlined (at numba's level) into every compiled caller: a call
+of a whole step with its dozen arguments costs a third of the step, and inlined, LLVM keeps
+the parameters in registers across a caller's loop. Each caller pays for that with a few
+seconds of compilation per inlined body, so only the loops that run the step call it.
 """
 
 from __future__ import annotations
@@ -309,7 +313,7 @@ def _supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, 
         st["alarm"] = 0
 
 
-@jit
+@inline_jit
 def _sense(q, st, y, r, age, overrun, p):
     """The measurement half of a step (see the module doc); returns (e, reason, dead)."""
     dt = q["dt"]
@@ -338,9 +342,13 @@ def _sense(q, st, y, r, age, overrun, p):
     return e, reason, dead
 
 
-@jit
-def _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl, p, full):
-    """The state half of a step, after :func:`_sense` gave (e, reason, dead_zone)."""
+@inline_jit
+def _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl, p, full, supervised):
+    """The state half of a step, after :func:`_sense` gave (e, reason, dead_zone).
+
+    supervised=False leaves the supervisor out, for a controller whose supervisor never acts
+    (a threshold sweep's shared trajectory, whose parameters give score_on = inf: the seed
+    supervisor then only compares); state, record and events are otherwise the same."""
     dt = q["dt"]
     k = st["k"]
     events_before = ectl[0]
@@ -393,9 +401,6 @@ def _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, 
     B = boundary_ratio(q, theta, p)
     terms = st["terms"]
     J, override = state_score(q, st["R"], B, st["S"], terms)
-    bits = crossing_bits(q, terms, B)
-    if override:
-        bits |= R_NEAR_BOUND
 
     # events for implementation conditions, then the supervisor
     overflow = not math.isfinite(J)
@@ -438,7 +443,10 @@ def _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, 
             end_event(q, st, events, slot, u_cmd, p)
     else:
         st["overrun_run"] = 0
-    if not overflow:
+    if supervised and not overflow:
+        bits = crossing_bits(q, terms, B)
+        if override:
+            bits |= R_NEAR_BOUND
         if q["supervisor"] == SUP_HYBRID:
             _supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, p)
         else:
@@ -494,8 +502,8 @@ def _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, 
     return u_act
 
 
-@jit
-def _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, p, full):
+@inline_jit
+def _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, p, full, supervised):
     """Advance the monitored controller by one sample; write its record; return u_act.
 
     q, st: parameter and state records; y: measured output (may be NaN); r: reference;
@@ -504,9 +512,10 @@ def _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, p, f
     rec: the sample record to fill; events/ectl: the event ring and its [head, tail].
     p: the parameter dimension (a compile-time constant on the p = 2 path).
     full: write the whole sample record (else only the monitor signals a sweep shares).
+    supervised: run the supervisor (see :func:`_act`).
     """
     e, reason, dead_zone = _sense(q, st, y, r, age, overrun, p)
-    return _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl, p, full)
+    return _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl, p, full, supervised)
 
 
 # Public entry points. Loops over the parameter vector run with a compile-time trip count on
@@ -523,37 +532,8 @@ def controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl):
     rec: the sample record to fill; events/ectl: the event ring and its [head, tail].
     """
     if q["p"] == 2:
-        return _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, 2, True)
-    return _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, q["p"], True)
-
-
-@jit
-def controller_step_lean(q, st, y, r, u_limit, age, overrun, rec, events, ectl):
-    """:func:`controller_step` writing only E, R, B, lambda_min, S, J and sensor_invalid into rec.
-
-    The same state update and events; for the shared trajectories of a threshold sweep,
-    which need only the monitor signals of each step.
-    """
-    if q["p"] == 2:
-        return _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, 2, False)
-    return _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, q["p"], False)
-
-
-@jit
-def sense(q, st, y, r, age, overrun):
-    """The measurement half of :func:`controller_step` (see the module doc); returns (e, reason, dead_zone)."""
-    if q["p"] == 2:
-        return _sense(q, st, y, r, age, overrun, 2)
-    return _sense(q, st, y, r, age, overrun, q["p"])
-
-
-@jit
-def act_lean(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl):
-    """The state half of :func:`controller_step_lean`, given what :func:`sense` returned
-    (and left in the state) for this sample."""
-    if q["p"] == 2:
-        return _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl, 2, False)
-    return _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl, q["p"], False)
+        return _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, 2, True, True)
+    return _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, q["p"], True, True)
 
 
 @jit

@@ -4,33 +4,28 @@ drive every configuration, as in a shadow replay).
 
 Two drivers, one result (the decisions of every configuration, bit for bit):
 
-* :func:`sweep_block` -- every configuration runs :func:`controller_step` on its own state
+* :func:`sweep_block` -- every configuration runs the kernel's step on its own state
   record every step (the reference);
 * :class:`SharedSweep` -- configurations whose controller states coincide share one
   trajectory. Between two supervisor events, the state of a controller evolves the same
   for every configuration that differs only in decision thresholds, score weights and
   normalizers, and event-only settings (``DECISION_FIELDS``, ``SCORE_FIELDS``,
-  ``EVENT_ONLY_FIELDS``): one *base* run of :func:`controller_step` per group carries
-  the shared state, and each member only scores the base's monitor values with its own
+  ``EVENT_ONLY_FIELDS``): one *base* run of the step per group (its supervisor, which
+  never acts on a base, left out) carries the shared state, and each member only scores the base's monitor values with its own
   weights (:func:`score`) and runs its own supervisor (:func:`supervise_seed` /
   :func:`supervise_hybrid`) on its private counters (``PRIVATE_FIELDS``). The moment a
   member's supervisor would act (it writes an event), the member rebuilds the exact state
   entering that step (the base run re-run from its last snapshot), restores its private
-  counters and continues with its own full :func:`controller_step`. At block ends,
+  counters and continues with its own full step. At block ends,
   detached members whose full state (``SHARED_FIELDS``) and non-decision parameters
   coincide form a group again. No math is re-implemented: every number comes from the
   kernel's own functions.
 
-Three further shares, each exact by construction and checked against the reference in the
+Two further shares, each exact by construction and checked against the reference in the
 tests:
 
 * *snapshots* -- a base keeps its state every ``SNAPSHOT_EVERY`` steps, so a detaching
   member re-runs at most that many steps to rebuild its state;
-* *shared sense* -- groups whose measurement-half parameters (``SIGNAL_FIELDS``) and
-  measurement state (``SIGNAL_STATE_FIELDS``) agree see the same :func:`sense` results
-  (reference model, checks, regressor, the law's drive, E, G, lambda_min and two score
-  terms): one *root* computes them once per step and each group runs only
-  :func:`act_lean` on them;
 * *classes* -- seed-supervised members of one group that differ only in their
   persistence and dwell times (``SEED_GATE_FIELDS``) and agree on their counters
   (``SEED_COUNTERS``) step alike until the most eager of them fires, so one
@@ -40,6 +35,10 @@ Per-configuration arrays (row c): prms[c] PARAM_DTYPE, states[c] STATE_DTYPE, sc
 sample record, events[c] EVENT_DTYPE ring (power of two, drained after every step),
 ectl[c] its [head, tail]; decisions: dec_step/dec_kind/dec_reason[c, j] the j-th
 decision, dec_count[c] decisions seen (beyond the capacity: counted, not stored).
+
+The step is inlined into the loops that run it (:func:`_full_steps`, :func:`advance_group`);
+each parallel loop calls one such compiled function per item, since a step inlined into a
+``prange`` body compiles for minutes.
 """
 
 from __future__ import annotations
@@ -60,10 +59,9 @@ from ..records import (
     EV_SENSOR_INVALID,
     EV_SOFT_RESET,
     EVENT_DTYPE,
-    MAX_P,
 )
 from ._jit import inline_jit, jit, parallel_jit
-from .controller import act_lean, controller_step, controller_step_lean, sense, supervise_hybrid, supervise_seed
+from .controller import _controller_step, controller_step, supervise_hybrid, supervise_seed
 from .layout import PARAM_DTYPE, STATE_DTYPE, SUP_HYBRID, SUP_SEED
 from .monitors import score
 
@@ -72,6 +70,30 @@ from .monitors import score
 # already inlining), compiled once more to be inlined into the light step as well.
 _supervise_seed = inline_jit(supervise_seed.py_func)
 _supervise_hybrid = inline_jit(supervise_hybrid.py_func)
+
+
+# The step inlined into the sweep's loops on the seed's p = 2 path (the one a sweep runs
+# millions of times); other dimensions call the live kernel's compiled controller_step, the
+# same state update, rather than compile one more inlined body.
+
+
+@inline_jit
+def _own_step(q, s, y, r, u_limit, age, overrun, rec, ev, ctl):
+    """A configuration's own step (on p = 2, writing only the monitor signals into rec)."""
+    if q["p"] == 2:
+        _controller_step(q, s, y, r, u_limit, age, overrun, rec, ev, ctl, 2, False, True)
+    else:
+        controller_step(q, s, y, r, u_limit, age, overrun, rec, ev, ctl)
+
+
+@inline_jit
+def _base_step(q, s, y, r, u_limit, age, overrun, rec, ev, ctl):
+    """A group base's step: on p = 2 without the supervisor, which never acts on a base (its
+    parameters give score_on = inf), so the supervised step elsewhere is the same update."""
+    if q["p"] == 2:
+        _controller_step(q, s, y, r, u_limit, age, overrun, rec, ev, ctl, 2, False, False)
+    else:
+        controller_step(q, s, y, r, u_limit, age, overrun, rec, ev, ctl)
 
 
 EVENT_RING = 16  # a step emits at most 5 events; the ring is drained after every step
@@ -113,17 +135,6 @@ SHARED_FIELDS = (
     "since_switch", "mode", "invalid_run", "overrun_run", "overflow_run", "y_last", "u_prev", "blend_left",
     "blend_offset", "rate_active",
 )
-# parameters that decide the measurement half of a step (those controller.sense reads, and
-# x_m0, its initial state): controllers that agree on them and on SIGNAL_STATE_FIELDS see
-# the same sense results, computed once per step
-SIGNAL_FIELDS = (
-    "dt", "p", "a_m", "b_m", "x_m0", "sensor_limit", "max_delay", "plausibility_limit", "bias_regressor",
-    "dead_zone", "normalization", "law", "b_sign", "gamma", "beta_e", "beta_g", "error_scale", "w_error",
-    "excitation_floor", "w_excitation",
-)
-# state that sense carries from step to step (its other outputs are scratch: phi, m2, drive,
-# lambda_min, terms[0] and terms[4], all rewritten every step)
-SIGNAL_STATE_FIELDS = ("x_m", "y_last", "E", "G")
 # shared state the supervisors read before they decide (copied into a member each step)
 # k, since_reset, since_switch, invalid_run, mode, freeze, last_reset_time
 
@@ -144,26 +155,6 @@ TRACE_DTYPE = np.dtype(
         ("freeze", "<i8"),
         ("valid", "<i8"),
         ("base_event", "<i8"),
-    ]
-)
-
-
-# what one step of sense produced: its return values, then the state it wrote (under the
-# state's own field names, so that one copy serves both directions)
-SENSED_DTYPE = np.dtype(
-    [
-        ("e", "<f8"),
-        ("reason", "<i8"),
-        ("dead_zone", "<i8"),
-        ("x_m", "<f8"),
-        ("y_last", "<f8"),
-        ("E", "<f8"),
-        ("lambda_min", "<f8"),
-        ("m2", "<f8"),
-        ("terms", "<f8", (5,)),
-        ("phi", "<f8", (MAX_P,)),
-        ("drive", "<f8", (MAX_P,)),
-        ("G", "<f8", (MAX_P, MAX_P)),
     ]
 )
 
@@ -201,10 +192,15 @@ def drain_decisions(c, ev, ctl, dec_step, dec_kind, dec_reason, dec_count):
 
 @jit
 def _full_steps(q, s, y, r, u_limit, age, overrun, k0, k1, rec, ev, ctl, c, dec_step, dec_kind, dec_reason, dec_count):
+    """Configuration c's own steps k0..k1-1, its decisions recorded in row c; c = -1 drops them
+    (a rebuild re-runs steps whose only events were the base's)."""
     for k in range(k0, k1):
-        controller_step(q, s, y[k], r[k], u_limit[k], age[k], overrun[k], rec, ev, ctl)
+        _own_step(q, s, y[k], r[k], u_limit[k], age[k], overrun[k], rec, ev, ctl)
         if ctl[0] != ctl[1]:
-            drain_decisions(c, ev, ctl, dec_step, dec_kind, dec_reason, dec_count)
+            if c >= 0:
+                drain_decisions(c, ev, ctl, dec_step, dec_kind, dec_reason, dec_count)
+            else:
+                ctl[1] = ctl[0]
 
 
 @parallel_jit
@@ -212,118 +208,72 @@ def sweep_block(prms, states, y, r, u_limit, age, overrun, k0, k1, scratch, even
                 dec_step, dec_kind, dec_reason, dec_count):
     """Reference driver: every configuration runs its own full step, k0..k1-1."""
     for c in numba.prange(prms.shape[0]):
+        # prange indices are typed differently in the parallel and the serial version of a loop:
+        # one type for the callee, or it compiles twice
         _full_steps(prms[c], states[c], y, r, u_limit, age, overrun, k0, k1, scratch[c], events[c], ectl[c],
-                    c, dec_step, dec_kind, dec_reason, dec_count)
+                    np.int64(c), dec_step, dec_kind, dec_reason, dec_count)
 
 
 # ----------------------------------------------------------------------- shared trajectories
 
 
-@jit
-def catch_up_roots(rprm, rst, root_k, which, y, r, age, overrun, k0):
-    """Advance the roots in ``which`` to step k0 (a root is stepped only while groups use it)."""
-    for idx in range(which.shape[0]):
-        h = which[idx]
-        q = rprm[h]
-        s = rst[h]
-        for k in range(root_k[h], k0):
-            sense(q, s, y[k], r[k], age[k], overrun[k])
-        root_k[h] = max(root_k[h], k0)
-
-
-@jit
-def sense_roots(rprm, rst, root_k, which, y, r, age, overrun, k0, k1, sensed):
-    """The roots in ``which`` (at step k0) sense k0..k1-1, kept in ``sensed[idx, k - k0]``."""
-    for idx in range(which.shape[0]):
-        h = which[idx]
-        q = rprm[h]
-        s = rst[h]
-        n = q["p"]
-        for k in range(k0, k1):
-            e, reason, dead_zone = sense(q, s, y[k], r[k], age[k], overrun[k])
-            out = sensed[idx, k - k0]
-            out["e"] = e
-            out["reason"] = reason
-            out["dead_zone"] = dead_zone
-            copy_sensed(out, s, n)
-        root_k[h] = k1
-
-
-@jit
-def copy_sensed(dst, src, n):
-    """The state sense writes, from src to dst (a state or a SENSED_DTYPE record, either way)."""
-    dst["x_m"] = src["x_m"]
-    dst["y_last"] = src["y_last"]
-    dst["E"] = src["E"]
-    dst["lambda_min"] = src["lambda_min"]
-    dst["m2"] = src["m2"]
-    dst["terms"][0] = src["terms"][0]  # the error and excitation terms; act forms the others
-    dst["terms"][4] = src["terms"][4]
-    for i in range(n):
-        dst["phi"][i] = src["phi"][i]
-        dst["drive"][i] = src["drive"][i]
-        for j in range(n):
-            dst["G"][i, j] = src["G"][i, j]
+@inline_jit
+def copy_bytes(dst, src):
+    """dst[:] = src for two 1-d byte rows (a slice assignment would need the runtime)."""
+    for b in range(dst.shape[0]):
+        dst[b] = src[b]
 
 
 @parallel_jit
-def advance_groups(active, gprm, gst, gsnap, gst_u8, grec, gev, gectl, y, r, u_limit, age, overrun, k0, k1, trace,
-                   root_of, sensed):
+def advance_groups(active, gprm, gst, gsnap, gst_u8, grec, gev, gectl, y, r, u_limit, age, overrun, k0, k1, trace):
     """Run each active group's base step k0..k1-1 and record what its members need.
 
     gsnap[a, j] receives the group's state entering step k0 + j * SNAPSHOT_EVERY, from
-    which a detaching member rebuilds the state entering its own step. A group with
-    root_of[a] >= 0 sees the same measurements as the root kept in sensed[root_of[a]]: it
-    takes the root's sense results and runs only the state half of the step (until an
-    overflow reset clears its residual memory, after which it senses on its own).
+    which a detaching member rebuilds the state entering its own step.
     """
     for a in numba.prange(active.shape[0]):
-        g = active[a]
-        q = gprm[g]
-        s = gst[g]
-        rec = grec[g]
-        ev = gev[g]
-        ctl = gectl[g]
-        mask = ev.shape[0] - 1
-        root = root_of[a]
-        n = q["p"]
-        for k in range(k0, k1):
-            i = k - k0
-            if i % SNAPSHOT_EVERY == 0:
-                gsnap[a, i // SNAPSHOT_EVERY, :] = gst_u8[g, :]
-            if root >= 0:
-                got = sensed[root, i]
-                copy_sensed(s, got, n)
-                act_lean(q, s, y[k], r[k], u_limit[k], age[k], overrun[k], got["e"], got["reason"], got["dead_zone"],
-                         rec, ev, ctl)
-                if s["overflow_run"] > 0:
-                    root = -1
-            else:
-                controller_step_lean(q, s, y[k], r[k], u_limit[k], age[k], overrun[k], rec, ev, ctl)
-            t = trace[a, i]
-            # an overflow reset (reported or not) acts on the state the way each member's own
-            # supervisor settings say: every member rebuilds and takes this step itself
-            flag = 1 if s["overflow_run"] > 0 else 0
-            while ctl[1] < ctl[0]:
-                kind = ev[ctl[1] & mask]["kind"]
-                if kind != EV_SENSOR_INVALID and kind != EV_OVERRUN:
-                    flag = 1
-                ctl[1] += 1
-            t["base_event"] = flag
-            t["J"] = rec["J"]
-            t["E"] = rec["E"]
-            t["R"] = rec["R"]
-            t["B"] = rec["B"]
-            t["S"] = rec["S"]
-            t["lambda_min"] = rec["lambda_min"]
-            t["valid"] = 1 - rec["sensor_invalid"]
-            t["k"] = k
-            t["since_reset"] = s["since_reset"]
-            t["since_switch"] = s["since_switch"]
-            t["invalid_run"] = s["invalid_run"]
-            t["mode"] = s["mode"]
-            t["freeze"] = s["freeze"]
-            t["last_reset_time"] = s["last_reset_time"]
+        advance_group(np.int64(a), active[a], gprm, gst, gsnap, gst_u8, grec, gev, gectl, y, r, u_limit, age, overrun, k0, k1,
+                      trace)
+
+
+@jit  # the parallel loops call one compiled function per item: their own bodies stay small
+def advance_group(a, g, gprm, gst, gsnap, gst_u8, grec, gev, gectl, y, r, u_limit, age, overrun, k0, k1, trace):
+    """One group's base over k0..k1-1 (see :func:`advance_groups`)."""
+    q = gprm[g]
+    s = gst[g]
+    rec = grec[g]
+    ev = gev[g]
+    ctl = gectl[g]
+    mask = ev.shape[0] - 1
+    for k in range(k0, k1):
+        i = k - k0
+        if i % SNAPSHOT_EVERY == 0:
+            copy_bytes(gsnap[a, i // SNAPSHOT_EVERY], gst_u8[g])
+        _base_step(q, s, y[k], r[k], u_limit[k], age[k], overrun[k], rec, ev, ctl)
+        t = trace[a, i]
+        # an overflow reset (reported or not) acts on the state the way each member's own
+        # supervisor settings say: every member rebuilds and takes this step itself
+        flag = 1 if s["overflow_run"] > 0 else 0
+        while ctl[1] < ctl[0]:
+            kind = ev[ctl[1] & mask]["kind"]
+            if kind != EV_SENSOR_INVALID and kind != EV_OVERRUN:
+                flag = 1
+            ctl[1] += 1
+        t["base_event"] = flag
+        t["J"] = rec["J"]
+        t["E"] = rec["E"]
+        t["R"] = rec["R"]
+        t["B"] = rec["B"]
+        t["S"] = rec["S"]
+        t["lambda_min"] = rec["lambda_min"]
+        t["valid"] = 1 - rec["sensor_invalid"]
+        t["k"] = k
+        t["since_reset"] = s["since_reset"]
+        t["since_switch"] = s["since_switch"]
+        t["invalid_run"] = s["invalid_run"]
+        t["mode"] = s["mode"]
+        t["freeze"] = s["freeze"]
+        t["last_reset_time"] = s["last_reset_time"]
 
 
 @inline_jit
@@ -394,11 +344,9 @@ def _member_steps(c, ks, prms, states, states_u8, group_slot, use_base_score, gp
             return
         # rebuild the exact state entering step k: the base re-run from the last snapshot
         j = (k - k0) // SNAPSHOT_EVERY
-        states_u8[c, :] = gsnap[a, j, :]
-        qb = gprm[active[a]]
-        for m in range(k0 + j * SNAPSHOT_EVERY, k):
-            controller_step(qb, s, y[m], r[m], u_limit[m], age[m], overrun[m], rec, ev, ctl)
-            ctl[1] = ctl[0]
+        copy_bytes(states_u8[c], gsnap[a, j])
+        _full_steps(gprm[active[a]], s, y, r, u_limit, age, overrun, k0 + j * SNAPSHOT_EVERY, k, rec, ev, ctl, np.int64(-1),
+                    dec_step, dec_kind, dec_reason, dec_count)
         s["exceed"] = exceed
         s["alarm"] = alarm
         s["recovery"] = recovery
@@ -427,35 +375,47 @@ def advance_members(unit_first, unit_size, unit_members, rep_prm, rep_st, rep_u8
     (-1: it did not).
     """
     for u in numba.prange(unit_first.shape[0]):
-        first = unit_first[u]
-        size = unit_size[u]
-        ks = k0
-        if size > 1:
-            lead = unit_members[first]
-            rep_u8[u, :] = states_u8[lead, :]
-            rs = rep_st[u]
-            ks, exceed, alarm, _, _ = _light_run(
-                rep_prm[u], rs, trace, group_slot[lead], k0, k0, k1, False, use_base_score[lead] == 1,
-                events[lead], ectl[lead]
-            )
-            rep_end[u] = ks
-            if ks == k1:  # nobody acts in this block: the members end as the representative
-                exceed = rs["exceed"]
-                alarm = rs["alarm"]
-            for i in range(first, first + size):
-                c = unit_members[i]
-                st = states[c]
-                st["exceed"] = exceed
-                st["alarm"] = alarm
-                st["k"] = rs["k"]
-                st["last_reset_time"] = rs["last_reset_time"]
+        advance_unit(np.int64(u), unit_first, unit_size, unit_members, rep_prm, rep_st, rep_u8, rep_end,
+                     prms, states, states_u8, group_slot, use_base_score, gprm, active, gsnap, trace,
+                     y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,
+                     dec_step, dec_kind, dec_reason, dec_count, detached_at)
+
+
+@jit  # called from the parallel loop (see advance_group)
+def advance_unit(u, unit_first, unit_size, unit_members, rep_prm, rep_st, rep_u8, rep_end,
+                 prms, states, states_u8, group_slot, use_base_score, gprm, active, gsnap, trace,
+                 y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,
+                 dec_step, dec_kind, dec_reason, dec_count, detached_at):
+    """Work unit u over k0..k1-1 (see :func:`advance_members`)."""
+    first = unit_first[u]
+    size = unit_size[u]
+    ks = k0
+    if size > 1:
+        lead = unit_members[first]
+        copy_bytes(rep_u8[u], states_u8[lead])
+        rs = rep_st[u]
+        ks, exceed, alarm, _, _ = _light_run(
+            rep_prm[u], rs, trace, group_slot[lead], k0, k0, k1, False, use_base_score[lead] == 1,
+            events[lead], ectl[lead]
+        )
+        rep_end[u] = ks
+        if ks == k1:  # nobody acts in this block: the members end as the representative
+            exceed = rs["exceed"]
+            alarm = rs["alarm"]
         for i in range(first, first + size):
             c = unit_members[i]
-            detached_at[c] = -1
-            if ks < k1:
-                _member_steps(c, ks, prms, states, states_u8, group_slot, use_base_score, gprm, active, gsnap,
-                              trace, y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,
-                              dec_step, dec_kind, dec_reason, dec_count, detached_at)
+            st = states[c]
+            st["exceed"] = exceed
+            st["alarm"] = alarm
+            st["k"] = rs["k"]
+            st["last_reset_time"] = rs["last_reset_time"]
+    for i in range(first, first + size):
+        c = unit_members[i]
+        detached_at[c] = -1
+        if ks < k1:
+            _member_steps(c, ks, prms, states, states_u8, group_slot, use_base_score, gprm, active, gsnap,
+                          trace, y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,
+                          dec_step, dec_kind, dec_reason, dec_count, detached_at)
 
 
 @jit
@@ -551,6 +511,79 @@ def form_units(group_slot, n_slots, use_base, seed_class_id, seed_supervised, st
     return units, classes
 
 
+@jit
+def prepare_block(group_of, slot_of_group, score_id, g_score, group_slot, use_base):
+    """Each configuration's slot in this block's active groups (-1: detached) and whether
+    its group's base scores with its own weights (then the member takes the base's J)."""
+    for c in range(group_of.shape[0]):
+        g = group_of[c]
+        if g >= 0:
+            group_slot[c] = slot_of_group[g]
+            use_base[c] = 1 if score_id[c] == g_score[g] else 0
+        else:
+            group_slot[c] = -1
+            use_base[c] = 0
+
+
+@jit
+def finish_block(k0, k1, group_of, group_slot, detached_at, counts):
+    """Detach the members that left their group in this block; add the block's work to
+    counts (full, light, rebuild steps) and return how many left."""
+    steps = k1 - k0
+    left = 0
+    for c in range(group_of.shape[0]):
+        if group_slot[c] < 0:
+            counts[0] += steps
+        elif detached_at[c] >= 0:
+            counts[0] += k1 - detached_at[c]
+            counts[1] += detached_at[c] - k0
+            counts[2] += (detached_at[c] - k0) % SNAPSHOT_EVERY
+            group_of[c] = -1
+            left += 1
+        else:
+            counts[1] += steps
+    return left
+
+
+@jit
+def row_hashes(words, hashes):
+    """FNV-1a over each row's 64-bit words."""
+    for i in range(words.shape[0]):
+        h = np.uint64(14695981039346656037)
+        for j in range(words.shape[1]):
+            h = (h ^ words[i, j]) * np.uint64(1099511628211)
+        hashes[i] = h
+
+
+@jit
+def canonical_rows(words, hashes, order, canon):
+    """canon[i] = the first row equal to row i, given the rows' hashes and their stable
+    order by hash (exact: the hash only orders the comparisons)."""
+    m = words.shape[0]
+    i = 0
+    while i < m:
+        j = i
+        while j < m and hashes[order[j]] == hashes[order[i]]:
+            j += 1
+        for a in range(i, j):  # a run of equal hashes (almost always equal rows)
+            ra = order[a]
+            canon[ra] = ra
+            for b in range(i, a):
+                rb = order[b]
+                if canon[rb] == rb and _rows_equal(words, ra, rb):
+                    canon[ra] = rb
+                    break
+        i = j
+
+
+@jit
+def _rows_equal(words, a, b):
+    for j in range(words.shape[1]):
+        if words[a, j] != words[b, j]:
+            return False
+    return True
+
+
 def _byte_index(dtype: np.dtype, names, p: int | None = None) -> np.ndarray:
     """Byte offsets of the named fields; with ``p``, only the first p (p x p) entries of vectors (matrices)."""
     idx = []
@@ -571,6 +604,14 @@ def _byte_index(dtype: np.dtype, names, p: int | None = None) -> np.ndarray:
     return np.array(sorted(idx), np.int64)
 
 
+def _words(idx: np.ndarray) -> np.ndarray:
+    """Byte indices (whole aligned 8-byte fields) as word indices."""
+    words = idx[::8] // 8
+    if not np.array_equal(idx, (words[:, None] * 8 + np.arange(8)).ravel()):
+        raise TypeError("the fields must be whole aligned 64-bit words")
+    return words
+
+
 def signature_bytes(p: int) -> np.ndarray:
     """The state bytes that must agree for two controllers to share a trajectory (entries
     beyond p are never written by the kernel and are left out)."""
@@ -579,20 +620,21 @@ def signature_bytes(p: int) -> np.ndarray:
 ACTION_FIELDS = tuple(
     n for n in PARAM_DTYPE.names if n not in DECISION_FIELDS + SCORE_FIELDS + EVENT_ONLY_FIELDS
 )
-ACTION_BYTES = _byte_index(PARAM_DTYPE, ACTION_FIELDS)
-SIGNAL_BYTES = _byte_index(PARAM_DTYPE, SIGNAL_FIELDS)
-SEED_CLASS_BYTES = _byte_index(
+ACTION_WORDS = _words(_byte_index(PARAM_DTYPE, ACTION_FIELDS))
+SEED_CLASS_WORDS = _words(_byte_index(
     PARAM_DTYPE, tuple(f for f in DECISION_FIELDS + SCORE_FIELDS if f not in SEED_GATE_FIELDS)
-)
-SCORE_BYTES = _byte_index(PARAM_DTYPE, SCORE_FIELDS)
+))
+SCORE_WORDS = _words(_byte_index(PARAM_DTYPE, SCORE_FIELDS))
 
 
-def _row_ids(u8: np.ndarray, columns: np.ndarray) -> np.ndarray:
-    """Equal rows (over the given byte columns) get equal ids."""
-    sub = np.ascontiguousarray(u8[:, columns])
-    keys = sub.view(np.dtype((np.void, sub.shape[1]))).ravel()
-    _, ids = np.unique(keys, return_inverse=True)
-    return ids.ravel()
+def equal_row_ids(words: np.ndarray) -> np.ndarray:
+    """Equal rows (of 64-bit words) get equal ids: each row's id is the first row equal to it."""
+    words = np.ascontiguousarray(words)
+    hashes = np.empty(len(words), np.uint64)
+    row_hashes(words, hashes)
+    canon = np.empty(len(words), np.int64)
+    canonical_rows(words, hashes, np.argsort(hashes, kind="stable"), canon)
+    return canon
 
 
 def base_params(prms: np.ndarray) -> np.ndarray:
@@ -624,9 +666,10 @@ class SharedSweep:
         self.dec_reason = np.zeros((n, capacity), np.uint32)
         self.dec_count = np.zeros(n, np.int64)
         self.detached_at = np.full(n, -1, np.int64)
-        prm_u8 = self.prm_u8 = prms.view(np.uint8).reshape(n, PARAM_DTYPE.itemsize)
+        self.prm_u8 = prms.view(np.uint8).reshape(n, PARAM_DTYPE.itemsize)
         # work units and the class representatives (at most one unit per configuration)
-        self.seed_class_id = _row_ids(prm_u8, SEED_CLASS_BYTES)
+        prm_words = prms.view(np.uint64).reshape(n, PARAM_DTYPE.itemsize // 8)
+        self.seed_class_id = equal_row_ids(prm_words[:, SEED_CLASS_WORDS])
         self.seed_supervised = prms["supervisor"] == SUP_SEED
         self.rep_prm = np.zeros(n, PARAM_DTYPE)
         self.rep_prm_u8 = self.rep_prm.view(np.uint8).reshape(n, PARAM_DTYPE.itemsize)
@@ -639,19 +682,10 @@ class SharedSweep:
         self.slot_start = np.zeros(n + 1, np.int64)
         self.bucket = np.zeros(n, np.int64)
         self.in_class = np.zeros(n, np.int64)
-        self.action_id = _row_ids(prm_u8, ACTION_BYTES)
-        self.score_id = _row_ids(prm_u8, SCORE_BYTES)
-        self.signature_bytes = signature_bytes(int(prms["p"].max()))
-        # roots: one sense per distinct set of SIGNAL_FIELDS, stepped while two or more groups use it
-        signal_id = _row_ids(prm_u8, SIGNAL_BYTES)
-        first = np.unique(signal_id, return_index=True)[1]
-        self.signal_id = signal_id
-        self.rprm = prms[first].copy()
-        self.rst = states[first].copy()
-        self.rst_u8 = self.rst.view(np.uint8).reshape(len(first), STATE_DTYPE.itemsize)
-        self.root_k = np.zeros(len(first), np.int64)
-        self.sensed = np.empty((0, block), SENSED_DTYPE)
-        self.signal_state_bytes = _byte_index(STATE_DTYPE, SIGNAL_STATE_FIELDS, int(prms["p"].max()))
+        self.action_id = equal_row_ids(prm_words[:, ACTION_WORDS])
+        self.score_id = equal_row_ids(prm_words[:, SCORE_WORDS])
+        self.signature_words = _words(signature_bytes(int(prms["p"].max())))
+        self.states_words = states.view(np.uint64).reshape(n, STATE_DTYPE.itemsize // 8)
         # groups: a group has at least two members, so n // 2 of them can exist at once
         g = max(1, n // 2)
         self.base_u8 = base_params(prms).view(np.uint8).reshape(n, PARAM_DTYPE.itemsize)
@@ -659,12 +693,12 @@ class SharedSweep:
         self.gprm_u8 = self.gprm.view(np.uint8).reshape(g, PARAM_DTYPE.itemsize)
         self.gst = np.zeros(g, STATE_DTYPE)
         self.gst_u8 = self.gst.view(np.uint8).reshape(g, STATE_DTYPE.itemsize)
+        self.gst_words = self.gst.view(np.uint64).reshape(g, STATE_DTYPE.itemsize // 8)
         self.grec = np.zeros(g, sample_dtype)
         self.gev = np.zeros((g, EVENT_RING), EVENT_DTYPE)
         self.gectl = np.zeros((g, 2), np.int64)
         self.g_action = np.full(g, -1, np.int64)
         self.g_score = np.full(g, -1, np.int64)
-        self.g_signal = np.full(g, -1, np.int64)
         self.trace = np.empty((g, block), TRACE_DTYPE)  # every field is written before it is read
         snapshots = -(-block // SNAPSHOT_EVERY)
         self.gsnap = np.empty((g, snapshots, STATE_DTYPE.itemsize), np.uint8)
@@ -673,44 +707,41 @@ class SharedSweep:
         self.live: list[int] = []
         self.regroup_due = True
         self.stats = {"full_steps": 0, "light_steps": 0, "class_steps": 0, "base_steps": 0, "rebuild_steps": 0,
-                      "shared_sense_steps": 0, "groups_formed": 0}
+                      "groups_formed": 0}
 
     # ----------------------------------------------------------------------- grouping
 
-    def _signatures(self, u8: np.ndarray, action: np.ndarray) -> np.ndarray:
-        sub = u8[:, self.signature_bytes]
-        key = np.concatenate([sub, action.astype("<i8").view(np.uint8).reshape(-1, 8)], axis=1)
-        return np.ascontiguousarray(key).view(np.dtype((np.void, key.shape[1]))).ravel()
+    def _keys(self, words: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """Rows of 64-bit words that are equal exactly when two controllers can share a trajectory."""
+        return np.concatenate([words[:, self.signature_words], action.astype(np.uint64)[:, None]], axis=1)
 
     def regroup(self) -> None:
         """Join detached configurations to groups with the same state; merge equal groups."""
         detached = np.flatnonzero(self.group_of < 0)
         live = np.array(self.live, np.int64)
-        if len(detached) == 0 and len(live) < 2:
+        n_live = len(live)
+        if len(detached) == 0 and n_live < 2:
             return
-        keys = []
-        if len(live):
-            keys.append(self._signatures(self.gst_u8[live], self.g_action[live]))
-        if len(detached):
-            keys.append(self._signatures(self.states_u8[detached], self.action_id[detached]))
-        _, ids = np.unique(np.concatenate(keys), return_inverse=True)
-        ids = ids.ravel()
-        g_ids, d_ids = ids[: len(live)], ids[len(live):]
-        owner_of_key = np.full(len(ids), -1, np.int64)
-        remap = {}
-        for g, key in zip(live.tolist(), g_ids.tolist()):
-            if owner_of_key[key] >= 0:  # two groups on one trajectory: one base suffices
-                remap[g] = int(owner_of_key[key])
-            else:
-                owner_of_key[key] = g
-        if remap:
-            old = self.group_of.copy()
-            for g, keep in remap.items():
-                self.group_of[old == g] = keep
-        owners = owner_of_key[d_ids]
-        joins = owners >= 0
-        self.group_of[detached[joins]] = owners[joins]
-        rest, rest_keys = detached[~joins], d_ids[~joins]
+        words = np.ascontiguousarray(np.concatenate([
+            self._keys(self.gst_words[live], self.g_action[live]),
+            self._keys(self.states_words[detached], self.action_id[detached]),
+        ]))
+        hashes = np.empty(len(words), np.uint64)
+        row_hashes(words, hashes)
+        canon = np.empty(len(words), np.int64)
+        canonical_rows(words, hashes, np.argsort(hashes, kind="stable"), canon)
+        # rows are the live groups, then the detached: a row's canonical row is a group if any
+        # group has its key, the first such group
+        g_canon, d_canon = canon[:n_live], canon[n_live:]
+        merged = np.flatnonzero(g_canon != np.arange(n_live))
+        if len(merged):  # two groups on one trajectory: one base suffices
+            target = np.arange(len(self.gprm))
+            target[live[merged]] = live[g_canon[merged]]
+            attached = self.group_of >= 0
+            self.group_of[attached] = target[self.group_of[attached]]
+        joins = d_canon < n_live
+        self.group_of[detached[joins]] = live[d_canon[joins]]
+        rest, rest_keys = detached[~joins], d_canon[~joins]
         if len(rest):
             order = np.argsort(rest_keys, kind="stable")
             keys_sorted = rest_keys[order]
@@ -730,7 +761,6 @@ class SharedSweep:
         self.gectl[g] = 0
         self.g_action[g] = self.action_id[c]
         self.g_score[g] = self.score_id[c]
-        self.g_signal[g] = self.signal_id[c]
         self.stats["groups_formed"] += 1
         return g
 
@@ -744,31 +774,15 @@ class SharedSweep:
         )
         return self.unit_first[:n_units], self.unit_size[:n_units], self.unit_members, n_classes
 
-    def sense_shared(self, active: np.ndarray, inputs, k0: int, k1: int) -> np.ndarray:
-        """Sense k0..k1-1 once for each set of two or more active groups that see the same
-        measurements; returns each active group's row of ``self.sensed`` (-1: none)."""
-        y, r, _, age, overrun = inputs
-        root = self.g_signal[active]
-        users = np.bincount(root, minlength=len(self.rprm))
-        which = np.flatnonzero(users >= 2)
-        if len(which) == 0:
-            return np.full(len(active), -1, np.int64)
-        catch_up_roots(self.rprm, self.rst, self.root_k, which, y, r, age, overrun, k0)
-        cols = self.signal_state_bytes
-        same = np.all(self.gst_u8[active][:, cols] == self.rst_u8[root][:, cols], axis=1)
-        row_of_root = np.full(len(self.rprm), -1, np.int64)
-        row_of_root[which] = np.arange(len(which))
-        if len(self.sensed) < len(which):
-            self.sensed = np.empty((len(which), self.block), SENSED_DTYPE)
-        sense_roots(self.rprm, self.rst, self.root_k, which, y, r, age, overrun, k0, k1, self.sensed)
-        return np.where(same, row_of_root[root], -1)
-
     # ----------------------------------------------------------------------- stepping
 
     def run(self, inputs, progress=None) -> None:
         y, r, u_limit, age, overrun = inputs
         n = len(y)
         slot_of_group = np.full(len(self.gprm), -1, np.int64)
+        group_slot = np.empty(self.n, np.int64)
+        use_base = np.empty(self.n, np.uint8)
+        counts = np.zeros(3, np.int64)  # full, light, rebuild steps
         for k0 in range(0, n, self.block):
             k1 = min(n, k0 + self.block)
             if self.regroup_due:  # only a detachment creates new chances to share
@@ -777,17 +791,12 @@ class SharedSweep:
             active = np.array(self.live, np.int64)
             slot_of_group[:] = -1
             slot_of_group[active] = np.arange(len(active))
-            attached = self.group_of >= 0
-            g = np.maximum(self.group_of, 0)
-            group_slot = np.where(attached, slot_of_group[g], -1)
-            use_base = (attached & (self.score_id == self.g_score[g])).astype(np.uint8)
+            prepare_block(self.group_of, slot_of_group, self.score_id, self.g_score, group_slot, use_base)
             trace = self.trace[: max(1, len(active)), : k1 - k0]
             gsnap = self.gsnap[: max(1, len(active))]
             if len(active):
-                root_of = self.sense_shared(active, inputs, k0, k1)
-                self.stats["shared_sense_steps"] += (k1 - k0) * int((root_of >= 0).sum())
                 advance_groups(active, self.gprm, self.gst, gsnap, self.gst_u8, self.grec, self.gev, self.gectl,
-                               y, r, u_limit, age, overrun, k0, k1, trace, root_of, self.sensed)
+                               y, r, u_limit, age, overrun, k0, k1, trace)
             unit_first, unit_size, unit_members, n_classes = self.classes(group_slot, use_base, len(active))
             with numba.parallel_chunksize(MEMBER_CHUNK):
                 advance_members(unit_first, unit_size, unit_members, self.rep_prm, self.rep_st, self.rep_u8,
@@ -796,15 +805,10 @@ class SharedSweep:
                                 self.scratch, self.events, self.ectl,
                                 self.dec_step, self.dec_kind, self.dec_reason, self.dec_count, self.detached_at)
             self.stats["class_steps"] += int((self.rep_end[:n_classes] - k0).sum())
-            steps = k1 - k0
-            left = attached & (self.detached_at >= 0)
-            tail = int((k1 - self.detached_at[left]).sum())
-            self.stats["base_steps"] += steps * len(active)
-            self.stats["full_steps"] += steps * int((~attached).sum()) + tail
-            self.stats["rebuild_steps"] += int(((self.detached_at[left] - k0) % SNAPSHOT_EVERY).sum())
-            self.stats["light_steps"] += steps * int(attached.sum()) - tail
-            if left.any():
-                self.group_of[left] = -1
+            self.stats["base_steps"] += (k1 - k0) * len(active)
+            if finish_block(k0, k1, self.group_of, group_slot, self.detached_at, counts):
                 self.regroup_due = True
             if progress is not None:
-                progress.update(steps * self.n)
+                progress.update((k1 - k0) * self.n)
+        for name, count in zip(("full_steps", "light_steps", "rebuild_steps"), counts.tolist()):
+            self.stats[name] += count

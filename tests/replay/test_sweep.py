@@ -106,17 +106,17 @@ def benchmark_grid(cfg):
 
 
 def test_shared_equals_bruteforce_benchmark_grid(seed_log, seed_config):
-    """The benchmark's grid (hundreds of members per group, classes, one shared sense): identical decisions."""
+    """The benchmark's grid (hundreds of members per group, classes, snapshot rebuilds): identical decisions."""
     configs = benchmark_grid(seed_config)
     shared = sweep_log(seed_log, configs)
     brute = sweep_log(seed_log, configs, method="bruteforce")
     assert same_decisions(shared, brute)
-    assert shared.stats["class_steps"] > 0 and shared.stats["shared_sense_steps"] > 0
+    assert shared.stats["class_steps"] > 0 and shared.stats["rebuild_steps"] > 0
 
 
 def test_sweep_through_overflow(seed_log, seed_config):
-    """An absurd but in-range measurement overflows theta in every configuration: the group
-    senses on its own after its overflow reset, and the decisions stay the reference's."""
+    """An absurd but in-range measurement overflows theta in every configuration: every member
+    rebuilds and takes its own overflow reset, and the decisions stay the reference's."""
     base = seed_config.with_overrides({"monitor.sensor_limit": 1e308, "monitor.plausibility_limit": 1e308})
     configs = threshold_grid(base)
     y, r, u_limit, age, overrun = (np.array(seed_log.samples[n]) for n in ("y", "r", "u_limit", "age", "overrun"))
@@ -146,6 +146,44 @@ def test_shared_equals_bruteforce_hybrid(fault_logs, recommended, scenario):
     assert set(np.unique(brute.kinds[brute.steps >= 0])) - {0} >= {5}  # fallbacks were exercised
 
 
+@pytest.mark.parametrize("family", ["bias-regressor", "rls"])
+def test_shared_equals_bruteforce_off_the_seed_path(recommended, family):
+    """p = 3 (bias regressor) and the RLS law take the kernel's general path: identical
+    decisions, and each configuration's resets are shadow replay's."""
+    from mrac_telemetry.loop import simulate
+    from mrac_telemetry.scenarios import make_scenario
+    from replay.logs import RunLog
+
+    extra = {
+        "bias-regressor": {"adaptation.regressor": "state_reference_bias", "adaptation.gamma": [10.0, 8.0, 2.0],
+                           "adaptation.lower": [-3.0, 0.2, -1.0], "adaptation.upper": [1.0, 3.0, 1.0]},
+        "rls": {"adaptation.law": "rls"},
+    }[family]
+    cfg = recommended.with_overrides(extra)
+    configs = random_configs(cfg, 24, seed=9, hybrid=True)
+    log = RunLog.from_result(simulate(cfg, make_scenario("combined", cfg)))
+    shared = sweep_log(log, configs)
+    assert same_decisions(shared, sweep_log(log, configs, method="bruteforce"))
+    assert shared.stats["light_steps"] > 0
+    assert sum(len(shared.reset_steps(i)) for i in range(len(configs))) > 0
+    for i in (0, 7, 23):
+        assert shared.reset_steps(i) == shadow(log, configs[i]).reset_steps
+
+
+@given(st.lists(st.lists(st.integers(0, 2), min_size=3, max_size=3), min_size=1, max_size=40), st.booleans())
+@settings(max_examples=60, deadline=None)
+def test_canonical_rows_exact_under_hash_collisions(rows, collide):
+    """Each row's canonical row is the first row equal to it, even when every hash collides."""
+    words = np.array(rows, np.uint64)
+    hashes = np.zeros(len(words), np.uint64)
+    if not collide:
+        K.row_hashes(words, hashes)
+    canon = np.empty(len(words), np.int64)
+    K.canonical_rows(words, hashes, np.argsort(hashes, kind="stable"), canon)
+    expected = [next(j for j in range(len(rows)) if rows[j] == rows[i]) for i in range(len(rows))]
+    assert canon.tolist() == expected
+
+
 def test_field_partitions_cover_the_layouts():
     """Every state field is shared, private or scratch, and every parameter is classified."""
     state = set(K.SHARED_FIELDS) | set(K.PRIVATE_FIELDS) | set(K.SCRATCH_FIELDS)
@@ -153,9 +191,8 @@ def test_field_partitions_cover_the_layouts():
     assert not set(K.SHARED_FIELDS) & set(K.PRIVATE_FIELDS)
     classified = set(K.ACTION_FIELDS) | set(K.DECISION_FIELDS) | set(K.SCORE_FIELDS) | set(K.EVENT_ONLY_FIELDS)
     assert classified == set(PARAM_DTYPE.names)
-    assert set(K.SIGNAL_FIELDS) <= set(PARAM_DTYPE.names)
-    assert set(K.SIGNAL_STATE_FIELDS) <= set(K.SHARED_FIELDS)
     assert set(K.SEED_GATE_FIELDS) <= set(K.DECISION_FIELDS)
+    assert len(K._words(K.signature_bytes(8))) * 8 == len(K.signature_bytes(8))  # whole words
     assert set(K.SEED_COUNTERS) <= set(K.PRIVATE_FIELDS)
 
 
