@@ -27,9 +27,10 @@ tests:
 * *snapshots* -- a base keeps its state every ``SNAPSHOT_EVERY`` steps, so a detaching
   member re-runs at most that many steps to rebuild its state;
 * *classes* -- seed-supervised members of one group that differ only in their
-  persistence and dwell times (``SEED_GATE_FIELDS``) and agree on their counters
-  (``SEED_COUNTERS``) step alike until the most eager of them fires, so one
-  representative (their smallest gate values) takes the light steps for all of them.
+  persistence and dwell times (``SEED_GATE_FIELDS``; with their alarm down, also in
+  ``SEED_ALARM_FIELDS``) and agree on their counters (``SEED_COUNTERS``) step alike
+  until the most eager of them fires, so one representative (their smallest gate values)
+  takes the light steps for all of them.
 
 Per-configuration arrays (row c): prms[c] PARAM_DTYPE, states[c] STATE_DTYPE, scratch[c]
 sample record, events[c] EVENT_DTYPE ring (power of two, drained after every step),
@@ -125,6 +126,9 @@ EVENT_ONLY_FIELDS = (
 SEED_GATE_FIELDS = ("persistence_time", "dwell_time", "n_persist", "n_dwell")
 # the seed supervisor's counters that change on a step where it does not fire
 SEED_COUNTERS = ("exceed", "alarm")
+# ... and the parameters it reads only while its alarm is up (the alarm rises only when it
+# fires): members whose alarm is down need not agree on them either
+SEED_ALARM_FIELDS = ("score_off",)
 # state: the supervisor's own counters (each member keeps its own)
 PRIVATE_FIELDS = ("exceed", "alarm", "recovery", "n_resets", "blocked_reported")
 # state: overwritten every step before it is read (scratch)
@@ -218,26 +222,26 @@ def sweep_block(prms, states, y, r, u_limit, age, overrun, k0, k1, scratch, even
 
 
 @inline_jit
-def copy_bytes(dst, src):
-    """dst[:] = src for two 1-d byte rows (a slice assignment would need the runtime)."""
+def copy_words(dst, src):
+    """dst[:] = src for two rows of 64-bit words (a slice assignment would need the runtime)."""
     for b in range(dst.shape[0]):
         dst[b] = src[b]
 
 
 @parallel_jit
-def advance_groups(active, gprm, gst, gsnap, gst_u8, grec, gev, gectl, y, r, u_limit, age, overrun, k0, k1, trace):
+def advance_groups(active, gprm, gst, gsnap, gst_words, grec, gev, gectl, y, r, u_limit, age, overrun, k0, k1, trace):
     """Run each active group's base step k0..k1-1 and record what its members need.
 
     gsnap[a, j] receives the group's state entering step k0 + j * SNAPSHOT_EVERY, from
     which a detaching member rebuilds the state entering its own step.
     """
     for a in numba.prange(active.shape[0]):
-        advance_group(np.int64(a), active[a], gprm, gst, gsnap, gst_u8, grec, gev, gectl, y, r, u_limit, age, overrun, k0, k1,
+        advance_group(np.int64(a), active[a], gprm, gst, gsnap, gst_words, grec, gev, gectl, y, r, u_limit, age, overrun, k0, k1,
                       trace)
 
 
 @jit  # the parallel loops call one compiled function per item: their own bodies stay small
-def advance_group(a, g, gprm, gst, gsnap, gst_u8, grec, gev, gectl, y, r, u_limit, age, overrun, k0, k1, trace):
+def advance_group(a, g, gprm, gst, gsnap, gst_words, grec, gev, gectl, y, r, u_limit, age, overrun, k0, k1, trace):
     """One group's base over k0..k1-1 (see :func:`advance_groups`)."""
     q = gprm[g]
     s = gst[g]
@@ -248,7 +252,7 @@ def advance_group(a, g, gprm, gst, gsnap, gst_u8, grec, gev, gectl, y, r, u_limi
     for k in range(k0, k1):
         i = k - k0
         if i % SNAPSHOT_EVERY == 0:
-            copy_bytes(gsnap[a, i // SNAPSHOT_EVERY], gst_u8[g])
+            copy_words(gsnap[a, i // SNAPSHOT_EVERY], gst_words[g])
         _base_step(q, s, y[k], r[k], u_limit[k], age[k], overrun[k], rec, ev, ctl)
         t = trace[a, i]
         # an overflow reset (reported or not) acts on the state the way each member's own
@@ -325,7 +329,7 @@ def _light_run(q, s, trace, a, k0, ks, k1, hybrid, use_base_score, ev, ctl):
 
 
 @inline_jit
-def _member_steps(c, ks, prms, states, states_u8, group_slot, use_base_score, gprm, active, gsnap, trace,
+def _member_steps(c, ks, prms, states, states_words, group_slot, use_base_score, gprm, active, gsnap, trace,
                   y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,
                   dec_step, dec_kind, dec_reason, dec_count, detached_at):
     """Configuration c from step ks to k1: light steps while attached, full steps once detached."""
@@ -344,7 +348,7 @@ def _member_steps(c, ks, prms, states, states_u8, group_slot, use_base_score, gp
             return
         # rebuild the exact state entering step k: the base re-run from the last snapshot
         j = (k - k0) // SNAPSHOT_EVERY
-        copy_bytes(states_u8[c], gsnap[a, j])
+        copy_words(states_words[c], gsnap[a, j])
         _full_steps(gprm[active[a]], s, y, r, u_limit, age, overrun, k0 + j * SNAPSHOT_EVERY, k, rec, ev, ctl, np.int64(-1),
                     dec_step, dec_kind, dec_reason, dec_count)
         s["exceed"] = exceed
@@ -356,8 +360,8 @@ def _member_steps(c, ks, prms, states, states_u8, group_slot, use_base_score, gp
 
 
 @parallel_jit
-def advance_members(unit_first, unit_size, unit_members, rep_prm, rep_st, rep_u8, rep_end,
-                    prms, states, states_u8, group_slot, use_base_score, gprm, active, gsnap, trace,
+def advance_members(unit_first, unit_size, unit_members, rep_prm, rep_st, rep_words, rep_end,
+                    prms, states, states_words, group_slot, use_base_score, gprm, active, gsnap, trace,
                     y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,
                     dec_step, dec_kind, dec_reason, dec_count, detached_at):
     """Every configuration over k0..k1-1: light steps while attached to a group, full steps otherwise.
@@ -375,15 +379,15 @@ def advance_members(unit_first, unit_size, unit_members, rep_prm, rep_st, rep_u8
     (-1: it did not).
     """
     for u in numba.prange(unit_first.shape[0]):
-        advance_unit(np.int64(u), unit_first, unit_size, unit_members, rep_prm, rep_st, rep_u8, rep_end,
-                     prms, states, states_u8, group_slot, use_base_score, gprm, active, gsnap, trace,
+        advance_unit(np.int64(u), unit_first, unit_size, unit_members, rep_prm, rep_st, rep_words, rep_end,
+                     prms, states, states_words, group_slot, use_base_score, gprm, active, gsnap, trace,
                      y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,
                      dec_step, dec_kind, dec_reason, dec_count, detached_at)
 
 
 @jit  # called from the parallel loop (see advance_group)
-def advance_unit(u, unit_first, unit_size, unit_members, rep_prm, rep_st, rep_u8, rep_end,
-                 prms, states, states_u8, group_slot, use_base_score, gprm, active, gsnap, trace,
+def advance_unit(u, unit_first, unit_size, unit_members, rep_prm, rep_st, rep_words, rep_end,
+                 prms, states, states_words, group_slot, use_base_score, gprm, active, gsnap, trace,
                  y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,
                  dec_step, dec_kind, dec_reason, dec_count, detached_at):
     """Work unit u over k0..k1-1 (see :func:`advance_members`)."""
@@ -392,7 +396,7 @@ def advance_unit(u, unit_first, unit_size, unit_members, rep_prm, rep_st, rep_u8
     ks = k0
     if size > 1:
         lead = unit_members[first]
-        copy_bytes(rep_u8[u], states_u8[lead])
+        copy_words(rep_words[u], states_words[lead])
         rs = rep_st[u]
         ks, exceed, alarm, _, _ = _light_run(
             rep_prm[u], rs, trace, group_slot[lead], k0, k0, k1, False, use_base_score[lead] == 1,
@@ -413,41 +417,41 @@ def advance_unit(u, unit_first, unit_size, unit_members, rep_prm, rep_st, rep_u8
         c = unit_members[i]
         detached_at[c] = -1
         if ks < k1:
-            _member_steps(c, ks, prms, states, states_u8, group_slot, use_base_score, gprm, active, gsnap,
+            _member_steps(c, ks, prms, states, states_words, group_slot, use_base_score, gprm, active, gsnap,
                           trace, y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,
                           dec_step, dec_kind, dec_reason, dec_count, detached_at)
 
 
-@jit
-def _key_less(c, d, use_base, seed_class_id, states):
-    """Order of two members by (score source, parameter class, exceed, alarm)."""
-    if use_base[c] != use_base[d]:
-        return use_base[c] < use_base[d]
-    if seed_class_id[c] != seed_class_id[d]:
-        return seed_class_id[c] < seed_class_id[d]
-    if states[c]["exceed"] != states[d]["exceed"]:
-        return states[c]["exceed"] < states[d]["exceed"]
-    return states[c]["alarm"] < states[d]["alarm"]
+@inline_jit
+def _key_less(c, d, key_hi, key_lo):
+    return key_hi[c] < key_hi[d] or (key_hi[c] == key_hi[d] and key_lo[c] < key_lo[d])
 
 
 @jit
-def form_units(group_slot, n_slots, use_base, seed_class_id, seed_supervised, states, prms, prm_u8,
-               rep_prm, rep_u8, unit_first, unit_size, unit_members, slot_start, bucket, in_class):
+def form_units(group_slot, n_slots, use_base, seed_class_id, alarm_free_id, seed_supervised, states, prms, prm_words,
+               rep_prm, rep_words, unit_first, unit_size, unit_members, slot_start, bucket, in_class, key_hi, key_lo):
     """Split the configurations into this block's work units; returns (units, classes).
 
     A class gathers seed-supervised members of one group that agree on every parameter but
-    SEED_GATE_FIELDS (``seed_class_id``), on SEED_COUNTERS and on where their score comes
+    SEED_GATE_FIELDS (``seed_class_id``; with the alarm down, but SEED_GATE_FIELDS and
+    SEED_ALARM_FIELDS: ``alarm_free_id``), on SEED_COUNTERS and on where their score comes
     from; its representative's parameters (rep_prm[u]) are the first member's with the
     smallest gate values of the class. Classes come first; every other configuration is a
-    unit of its own. slot_start (n + 1), bucket and in_class (n) are scratch.
+    unit of its own. slot_start (n + 1), bucket, in_class, key_hi and key_lo (n) are scratch.
     """
     n = group_slot.shape[0]
-    # the seed-supervised attached members, bucketed by group (a counting sort)
+    # the seed-supervised attached members, bucketed by group (a counting sort); each one's
+    # sort key: (alarm, score source, parameter class) and exceed
     slot_start[:] = 0
     for c in range(n):
         a = group_slot[c]
         if a >= 0 and seed_supervised[c]:
             slot_start[a + 1] += 1
+            alarm = states[c]["alarm"]
+            # with the alarm down, SEED_ALARM_FIELDS are not read before the member fires
+            cid = alarm_free_id[c] if alarm == 0 else seed_class_id[c]
+            key_hi[c] = (alarm * 2 + use_base[c]) * n + cid  # injective: use_base is 0 or 1, ids are < n
+            key_lo[c] = states[c]["exceed"]
     for a in range(n_slots):
         slot_start[a + 1] += slot_start[a]
     for c in range(n):  # in_class serves as each bucket's fill count for now
@@ -471,7 +475,7 @@ def form_units(group_slot, n_slots, use_base, seed_class_id, seed_supervised, st
             for i in range(lo + gap, hi):
                 c = bucket[i]
                 j = i - gap
-                while j >= lo and _key_less(c, bucket[j], use_base, seed_class_id, states):
+                while j >= lo and _key_less(c, bucket[j], key_hi, key_lo):
                     bucket[j + gap] = bucket[j]
                     j -= gap
                 bucket[j + gap] = c
@@ -479,14 +483,14 @@ def form_units(group_slot, n_slots, use_base, seed_class_id, seed_supervised, st
         i = lo
         while i < hi:
             j = i + 1
-            while j < hi and not _key_less(bucket[i], bucket[j], use_base, seed_class_id, states):
+            while j < hi and not _key_less(bucket[i], bucket[j], key_hi, key_lo):
                 j += 1  # bucket[j] is not greater, and the bucket is sorted: an equal key
             if j - i >= 2:
                 lead = bucket[i]
                 unit_first[units] = used
                 unit_size[units] = j - i
-                for b in range(prm_u8.shape[1]):
-                    rep_u8[units, b] = prm_u8[lead, b]
+                for b in range(prm_words.shape[1]):
+                    rep_words[units, b] = prm_words[lead, b]
                 rep = rep_prm[units]
                 for m in range(i, j):
                     c = bucket[m]
@@ -624,6 +628,10 @@ ACTION_WORDS = _words(_byte_index(PARAM_DTYPE, ACTION_FIELDS))
 SEED_CLASS_WORDS = _words(_byte_index(
     PARAM_DTYPE, tuple(f for f in DECISION_FIELDS + SCORE_FIELDS if f not in SEED_GATE_FIELDS)
 ))
+ALARM_FREE_WORDS = _words(_byte_index(
+    PARAM_DTYPE,
+    tuple(f for f in DECISION_FIELDS + SCORE_FIELDS if f not in SEED_GATE_FIELDS + SEED_ALARM_FIELDS),
+))
 SCORE_WORDS = _words(_byte_index(PARAM_DTYPE, SCORE_FIELDS))
 
 
@@ -657,7 +665,7 @@ class SharedSweep:
         self.block = block
         self.prms = prms
         self.states = states
-        self.states_u8 = states.view(np.uint8).reshape(n, STATE_DTYPE.itemsize)
+        self.states_words = states.view(np.uint64).reshape(n, STATE_DTYPE.itemsize // 8)
         self.scratch = np.zeros(n, sample_dtype)
         self.events = np.zeros((n, EVENT_RING), EVENT_DTYPE)
         self.ectl = np.zeros((n, 2), np.int64)
@@ -666,15 +674,16 @@ class SharedSweep:
         self.dec_reason = np.zeros((n, capacity), np.uint32)
         self.dec_count = np.zeros(n, np.int64)
         self.detached_at = np.full(n, -1, np.int64)
-        self.prm_u8 = prms.view(np.uint8).reshape(n, PARAM_DTYPE.itemsize)
+        self.prm_words = prms.view(np.uint64).reshape(n, PARAM_DTYPE.itemsize // 8)
         # work units and the class representatives (at most one unit per configuration)
         prm_words = prms.view(np.uint64).reshape(n, PARAM_DTYPE.itemsize // 8)
         self.seed_class_id = equal_row_ids(prm_words[:, SEED_CLASS_WORDS])
+        self.alarm_free_id = equal_row_ids(prm_words[:, ALARM_FREE_WORDS])
         self.seed_supervised = prms["supervisor"] == SUP_SEED
         self.rep_prm = np.zeros(n, PARAM_DTYPE)
-        self.rep_prm_u8 = self.rep_prm.view(np.uint8).reshape(n, PARAM_DTYPE.itemsize)
+        self.rep_prm_words = self.rep_prm.view(np.uint64).reshape(n, PARAM_DTYPE.itemsize // 8)
         self.rep_st = np.zeros(n, STATE_DTYPE)
-        self.rep_u8 = self.rep_st.view(np.uint8).reshape(n, STATE_DTYPE.itemsize)
+        self.rep_words = self.rep_st.view(np.uint64).reshape(n, STATE_DTYPE.itemsize // 8)
         self.rep_end = np.zeros(n, np.int64)
         self.unit_first = np.zeros(n, np.int64)
         self.unit_size = np.zeros(n, np.int64)
@@ -682,17 +691,17 @@ class SharedSweep:
         self.slot_start = np.zeros(n + 1, np.int64)
         self.bucket = np.zeros(n, np.int64)
         self.in_class = np.zeros(n, np.int64)
+        self.key_hi = np.zeros(n, np.int64)
+        self.key_lo = np.zeros(n, np.int64)
         self.action_id = equal_row_ids(prm_words[:, ACTION_WORDS])
         self.score_id = equal_row_ids(prm_words[:, SCORE_WORDS])
         self.signature_words = _words(signature_bytes(int(prms["p"].max())))
-        self.states_words = states.view(np.uint64).reshape(n, STATE_DTYPE.itemsize // 8)
         # groups: a group has at least two members, so n // 2 of them can exist at once
         g = max(1, n // 2)
-        self.base_u8 = base_params(prms).view(np.uint8).reshape(n, PARAM_DTYPE.itemsize)
+        self.base_words = base_params(prms).view(np.uint64).reshape(n, PARAM_DTYPE.itemsize // 8)
         self.gprm = np.zeros(g, PARAM_DTYPE)
-        self.gprm_u8 = self.gprm.view(np.uint8).reshape(g, PARAM_DTYPE.itemsize)
+        self.gprm_words = self.gprm.view(np.uint64).reshape(g, PARAM_DTYPE.itemsize // 8)
         self.gst = np.zeros(g, STATE_DTYPE)
-        self.gst_u8 = self.gst.view(np.uint8).reshape(g, STATE_DTYPE.itemsize)
         self.gst_words = self.gst.view(np.uint64).reshape(g, STATE_DTYPE.itemsize // 8)
         self.grec = np.zeros(g, sample_dtype)
         self.gev = np.zeros((g, EVENT_RING), EVENT_DTYPE)
@@ -701,7 +710,7 @@ class SharedSweep:
         self.g_score = np.full(g, -1, np.int64)
         self.trace = np.empty((g, block), TRACE_DTYPE)  # every field is written before it is read
         snapshots = -(-block // SNAPSHOT_EVERY)
-        self.gsnap = np.empty((g, snapshots, STATE_DTYPE.itemsize), np.uint8)
+        self.gsnap = np.empty((g, snapshots, STATE_DTYPE.itemsize // 8), np.uint64)
         self.group_of = np.full(n, -1, np.int64)  # group id per configuration, -1: detached
         self.free = list(range(g - 1, -1, -1))
         self.live: list[int] = []
@@ -756,8 +765,8 @@ class SharedSweep:
 
     def _create(self, c: int) -> int:
         g = self.free.pop()
-        self.gprm_u8[g] = self.base_u8[c]
-        self.gst_u8[g] = self.states_u8[c]
+        self.gprm_words[g] = self.base_words[c]
+        self.gst_words[g] = self.states_words[c]
         self.gectl[g] = 0
         self.g_action[g] = self.action_id[c]
         self.g_score[g] = self.score_id[c]
@@ -768,9 +777,9 @@ class SharedSweep:
         """This block's work units (see :func:`form_units`); returns (unit_first, unit_size,
         unit_members, number of classes), the representatives' parameters in rep_prm."""
         n_units, n_classes = form_units(
-            group_slot, n_slots, use_base, self.seed_class_id, self.seed_supervised, self.states,
-            self.prms, self.prm_u8, self.rep_prm, self.rep_prm_u8, self.unit_first, self.unit_size,
-            self.unit_members, self.slot_start, self.bucket, self.in_class,
+            group_slot, n_slots, use_base, self.seed_class_id, self.alarm_free_id, self.seed_supervised, self.states,
+            self.prms, self.prm_words, self.rep_prm, self.rep_prm_words, self.unit_first, self.unit_size,
+            self.unit_members, self.slot_start, self.bucket, self.in_class, self.key_hi, self.key_lo,
         )
         return self.unit_first[:n_units], self.unit_size[:n_units], self.unit_members, n_classes
 
@@ -795,12 +804,12 @@ class SharedSweep:
             trace = self.trace[: max(1, len(active)), : k1 - k0]
             gsnap = self.gsnap[: max(1, len(active))]
             if len(active):
-                advance_groups(active, self.gprm, self.gst, gsnap, self.gst_u8, self.grec, self.gev, self.gectl,
+                advance_groups(active, self.gprm, self.gst, gsnap, self.gst_words, self.grec, self.gev, self.gectl,
                                y, r, u_limit, age, overrun, k0, k1, trace)
             unit_first, unit_size, unit_members, n_classes = self.classes(group_slot, use_base, len(active))
             with numba.parallel_chunksize(MEMBER_CHUNK):
-                advance_members(unit_first, unit_size, unit_members, self.rep_prm, self.rep_st, self.rep_u8,
-                                self.rep_end, self.prms, self.states, self.states_u8, group_slot, use_base,
+                advance_members(unit_first, unit_size, unit_members, self.rep_prm, self.rep_st, self.rep_words,
+                                self.rep_end, self.prms, self.states, self.states_words, group_slot, use_base,
                                 self.gprm, active, gsnap, trace, y, r, u_limit, age, overrun, k0, k1,
                                 self.scratch, self.events, self.ectl,
                                 self.dec_step, self.dec_kind, self.dec_reason, self.dec_count, self.detached_at)

@@ -194,6 +194,7 @@ def test_field_partitions_cover_the_layouts():
     assert set(K.SEED_GATE_FIELDS) <= set(K.DECISION_FIELDS)
     assert len(K._words(K.signature_bytes(8))) * 8 == len(K.signature_bytes(8))  # whole words
     assert set(K.SEED_COUNTERS) <= set(K.PRIVATE_FIELDS)
+    assert set(K.SEED_ALARM_FIELDS) <= set(K.DECISION_FIELDS) - set(K.SEED_GATE_FIELDS)
 
 
 def test_decision_overflow_counted(seed_log, seed_config):
