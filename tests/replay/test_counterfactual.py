@@ -133,6 +133,27 @@ def test_no_score_on_removes_only_the_second_reset(seed_log, seed_config, score_
         assert not (first_kept and not second_kept), (report.command, [d.t for d in report.new_decisions])
 
 
+def test_no_score_on_on_a_fine_grid_removes_only_the_second_reset(seed_log, seed_config):
+    """Open loop (the sweep is shadow replay's decisions, bit for bit), J_on from 0.65 to 0.80
+    in steps of 0.0005: every J_on that keeps the 43.30 s reset keeps the 58.40 s one too.
+    The recorded score peaks at 0.750 before the first reset and at 0.795 before the second."""
+    from replay.sweep import sweep_log
+
+    ons = np.round(np.arange(0.65, 0.8001, 0.0005), 4)
+    configs = [seed_config.with_overrides({"supervisor.score_on": float(on)}) for on in ons]
+    swept = sweep_log(seed_log, configs)
+    kept_first = 0
+    for i, on in enumerate(ons):
+        steps = swept.reset_steps(i)
+        first = any(abs(k - 4330) < 100 for k in steps)
+        second = any(abs(k - 5840) < 100 for k in steps)
+        assert second or not first, (on, steps)
+        kept_first += first
+    assert 0 < kept_first < len(ons)  # the grid spans J_on that keep and that remove the first reset
+    scores = seed_log.samples["J"]
+    assert scores[4000:4331].max() < scores[4331:5841].max()
+
+
 def test_shadow_note_says_indicative(seed_log, long_dwell):
     """After a divergence the shadow report says the open-loop result is only indicative."""
     sh = shadow(seed_log, long_dwell)
