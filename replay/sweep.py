@@ -57,9 +57,8 @@ import numpy as np
 from mrac_telemetry.config import Config, load_config
 from mrac_telemetry.errors import ConfigError, MracTelemetryError
 from mrac_telemetry.kernel.layout import build_params, initial_state
-from mrac_telemetry.records import EVENT_DTYPE, EVENT_KIND_NAMES, RESET_KINDS, EV_FALLBACK
-
-from mrac_telemetry.kernel.sweep import EVENT_RING
+from mrac_telemetry.kernel.sweep import SharedSweep, config_buffers, sweep_block
+from mrac_telemetry.records import EVENT_KIND_NAMES, RESET_KINDS, EV_FALLBACK
 
 from .logs import RunLog
 
@@ -263,8 +262,6 @@ def run_kernel(prms, states, inputs, sample_dtype, progress=None, capacity: int 
                method: str = "shared") -> SweepDecisions:
     """The compiled sweep: ``shared`` trajectories (default) or every configuration on its own
     (``bruteforce``, the reference); both give the same decisions bit for bit."""
-    from mrac_telemetry.kernel.sweep import SharedSweep, sweep_block
-
     if method not in METHODS:
         raise ConfigError(f"unknown sweep method {method!r} (expected one of {', '.join(METHODS)})")
     n = len(inputs[0])
@@ -274,13 +271,7 @@ def run_kernel(prms, states, inputs, sample_dtype, progress=None, capacity: int 
         return SweepDecisions(sw.dec_step, sw.dec_kind, sw.dec_reason, sw.dec_count, n, sw.stats)
     y, r, u_limit, age, overrun = inputs
     n_cfg = len(prms)
-    scratch = np.zeros(n_cfg, sample_dtype)
-    events = np.zeros((n_cfg, EVENT_RING), EVENT_DTYPE)
-    ectl = np.zeros((n_cfg, 2), np.int64)
-    dec_step = np.full((n_cfg, capacity), -1, np.int64)
-    dec_kind = np.zeros((n_cfg, capacity), np.int32)
-    dec_reason = np.zeros((n_cfg, capacity), np.uint32)
-    dec_count = np.zeros(n_cfg, np.int64)
+    scratch, events, ectl, dec_step, dec_kind, dec_reason, dec_count = config_buffers(n_cfg, sample_dtype, capacity)
     for k0 in range(0, n, BLOCK):
         k1 = min(n, k0 + BLOCK)
         sweep_block(prms, states, y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,

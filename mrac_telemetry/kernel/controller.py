@@ -8,17 +8,18 @@ Order within a step (the seed's): x_m advances; u = theta' phi is commanded and 
 e = y - x_m; theta advances by the law and is projected; the monitors advance; the score
 is formed; the supervisor decides (and may jump theta).
 
-A step is two halves. :func:`sense` is what the measurements alone determine: the
+A step is two halves. :func:`_sense` is what the measurements alone determine: the
 reference model, the implementation checks, the regressor, the law's drive, E, G and
-lambda_min, and the error and excitation terms of the score. :func:`act` is the rest,
+lambda_min, and the error and excitation terms of the score. :func:`_act` is the rest,
 which depends on theta, P and the supervisor. Their operations are those of one step
 in the seed's order (no result of one half is read by the other before it is formed), so
 the split changes no bit.
 
-The halves and the step are inlined (at numba's level) into every compiled caller: a call
-of a whole step with its dozen arguments costs a third of the step, and inlined, LLVM keeps
-the parameters in registers across a caller's loop. Each caller pays for that with a few
-seconds of compilation per inlined body, so only the loops that run the step call it.
+The halves and the step are inlined (at numba's level) into :func:`controller_step` and
+into the threshold sweep's loops: a call of a whole step with its dozen arguments costs a
+third of the step, and inlined, LLVM keeps the parameters in registers across the loop.
+Each inlined body costs seconds of compilation, so only those loops inline it; the live
+loops call :func:`controller_step`.
 """
 
 from __future__ import annotations

@@ -489,8 +489,7 @@ def form_units(group_slot, n_slots, use_base, seed_class_id, alarm_free_id, seed
                 lead = bucket[i]
                 unit_first[units] = used
                 unit_size[units] = j - i
-                for b in range(prm_words.shape[1]):
-                    rep_words[units, b] = prm_words[lead, b]
+                copy_words(rep_words[units], prm_words[lead])
                 rep = rep_prm[units]
                 for m in range(i, j):
                     c = bucket[m]
@@ -588,51 +587,43 @@ def _rows_equal(words, a, b):
     return True
 
 
-def _byte_index(dtype: np.dtype, names, p: int | None = None) -> np.ndarray:
-    """Byte offsets of the named fields; with ``p``, only the first p (p x p) entries of vectors (matrices)."""
+def _word_index(dtype: np.dtype, names, p: int | None = None) -> np.ndarray:
+    """Indices of the named fields' 64-bit words in a record; with ``p``, only the first p
+    (p x p) entries of vectors (matrices). Rows then compare and hash word by word."""
     idx = []
     for name in names:
         sub, offset = dtype.fields[name][:2]
+        if sub.base.itemsize != 8 or offset % 8:
+            raise TypeError(f"field {name!r} is not made of aligned 64-bit words")
+        first = offset // 8
         shape = sub.shape
         if p is None or not shape:
-            idx.extend(range(offset, offset + sub.itemsize))
-            continue
-        item = sub.base.itemsize
-        if len(shape) == 1:
-            cells = [(i,) for i in range(p)]
+            idx.extend(range(first, first + sub.itemsize // 8))
+        elif len(shape) == 1:
+            idx.extend(first + i for i in range(p))
         else:
-            cells = [(i, j) for i in range(p) for j in range(p)]
-        for cell in cells:
-            start = offset + int(np.ravel_multi_index(cell, shape)) * item
-            idx.extend(range(start, start + item))
+            idx.extend(first + int(np.ravel_multi_index((i, j), shape)) for i in range(p) for j in range(p))
     return np.array(sorted(idx), np.int64)
 
 
-def _words(idx: np.ndarray) -> np.ndarray:
-    """Byte indices (whole aligned 8-byte fields) as word indices."""
-    words = idx[::8] // 8
-    if not np.array_equal(idx, (words[:, None] * 8 + np.arange(8)).ravel()):
-        raise TypeError("the fields must be whole aligned 64-bit words")
-    return words
-
-
-def signature_bytes(p: int) -> np.ndarray:
-    """The state bytes that must agree for two controllers to share a trajectory (entries
+def signature_words(p: int) -> np.ndarray:
+    """The state words that must agree for two controllers to share a trajectory (entries
     beyond p are never written by the kernel and are left out)."""
-    return _byte_index(STATE_DTYPE, SHARED_FIELDS, p)
+    return _word_index(STATE_DTYPE, SHARED_FIELDS, p)
+
 
 ACTION_FIELDS = tuple(
     n for n in PARAM_DTYPE.names if n not in DECISION_FIELDS + SCORE_FIELDS + EVENT_ONLY_FIELDS
 )
-ACTION_WORDS = _words(_byte_index(PARAM_DTYPE, ACTION_FIELDS))
-SEED_CLASS_WORDS = _words(_byte_index(
+ACTION_WORDS = _word_index(PARAM_DTYPE, ACTION_FIELDS)
+SEED_CLASS_WORDS = _word_index(
     PARAM_DTYPE, tuple(f for f in DECISION_FIELDS + SCORE_FIELDS if f not in SEED_GATE_FIELDS)
-))
-ALARM_FREE_WORDS = _words(_byte_index(
+)
+ALARM_FREE_WORDS = _word_index(
     PARAM_DTYPE,
     tuple(f for f in DECISION_FIELDS + SCORE_FIELDS if f not in SEED_GATE_FIELDS + SEED_ALARM_FIELDS),
-))
-SCORE_WORDS = _words(_byte_index(PARAM_DTYPE, SCORE_FIELDS))
+)
+SCORE_WORDS = _word_index(PARAM_DTYPE, SCORE_FIELDS)
 
 
 def equal_row_ids(words: np.ndarray) -> np.ndarray:
@@ -643,6 +634,20 @@ def equal_row_ids(words: np.ndarray) -> np.ndarray:
     canon = np.empty(len(words), np.int64)
     canonical_rows(words, hashes, np.argsort(hashes, kind="stable"), canon)
     return canon
+
+
+def config_buffers(n: int, sample_dtype: np.dtype, capacity: int) -> tuple[np.ndarray, ...]:
+    """Per-configuration arrays of both drivers (see the module doc): scratch, events, ectl,
+    dec_step, dec_kind, dec_reason, dec_count."""
+    return (
+        np.zeros(n, sample_dtype),
+        np.zeros((n, EVENT_RING), EVENT_DTYPE),
+        np.zeros((n, 2), np.int64),
+        np.full((n, capacity), -1, np.int64),
+        np.zeros((n, capacity), np.int32),
+        np.zeros((n, capacity), np.uint32),
+        np.zeros(n, np.int64),
+    )
 
 
 def base_params(prms: np.ndarray) -> np.ndarray:
@@ -666,13 +671,8 @@ class SharedSweep:
         self.prms = prms
         self.states = states
         self.states_words = states.view(np.uint64).reshape(n, STATE_DTYPE.itemsize // 8)
-        self.scratch = np.zeros(n, sample_dtype)
-        self.events = np.zeros((n, EVENT_RING), EVENT_DTYPE)
-        self.ectl = np.zeros((n, 2), np.int64)
-        self.dec_step = np.full((n, capacity), -1, np.int64)
-        self.dec_kind = np.zeros((n, capacity), np.int32)
-        self.dec_reason = np.zeros((n, capacity), np.uint32)
-        self.dec_count = np.zeros(n, np.int64)
+        (self.scratch, self.events, self.ectl,
+         self.dec_step, self.dec_kind, self.dec_reason, self.dec_count) = config_buffers(n, sample_dtype, capacity)
         self.detached_at = np.full(n, -1, np.int64)
         self.prm_words = prms.view(np.uint64).reshape(n, PARAM_DTYPE.itemsize // 8)
         # work units and the class representatives (at most one unit per configuration)
@@ -695,7 +695,7 @@ class SharedSweep:
         self.key_lo = np.zeros(n, np.int64)
         self.action_id = equal_row_ids(prm_words[:, ACTION_WORDS])
         self.score_id = equal_row_ids(prm_words[:, SCORE_WORDS])
-        self.signature_words = _words(signature_bytes(int(prms["p"].max())))
+        self.signature_words = signature_words(int(prms["p"].max()))
         # groups: a group has at least two members, so n // 2 of them can exist at once
         g = max(1, n // 2)
         self.base_words = base_params(prms).view(np.uint64).reshape(n, PARAM_DTYPE.itemsize // 8)
@@ -735,10 +735,7 @@ class SharedSweep:
             self._keys(self.gst_words[live], self.g_action[live]),
             self._keys(self.states_words[detached], self.action_id[detached]),
         ]))
-        hashes = np.empty(len(words), np.uint64)
-        row_hashes(words, hashes)
-        canon = np.empty(len(words), np.int64)
-        canonical_rows(words, hashes, np.argsort(hashes, kind="stable"), canon)
+        canon = equal_row_ids(words)
         # rows are the live groups, then the detached: a row's canonical row is a group if any
         # group has its key, the first such group
         g_canon, d_canon = canon[:n_live], canon[n_live:]

@@ -3,8 +3,6 @@ equal the per-configuration reference, grid files, scoring, Pareto front, baseli
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -192,9 +190,18 @@ def test_field_partitions_cover_the_layouts():
     classified = set(K.ACTION_FIELDS) | set(K.DECISION_FIELDS) | set(K.SCORE_FIELDS) | set(K.EVENT_ONLY_FIELDS)
     assert classified == set(PARAM_DTYPE.names)
     assert set(K.SEED_GATE_FIELDS) <= set(K.DECISION_FIELDS)
-    assert len(K._words(K.signature_bytes(8))) * 8 == len(K.signature_bytes(8))  # whole words
     assert set(K.SEED_COUNTERS) <= set(K.PRIVATE_FIELDS)
     assert set(K.SEED_ALARM_FIELDS) <= set(K.DECISION_FIELDS) - set(K.SEED_GATE_FIELDS)
+
+
+@pytest.mark.parametrize("dtype", [
+    np.dtype([("a", "<i4"), ("b", "<i4")]),  # not 64-bit words
+    np.dtype({"names": ["a"], "formats": ["<f8"], "offsets": [4], "itemsize": 16}),  # not aligned
+])
+def test_word_index_refuses_fields_that_are_not_words(dtype):
+    """Rows compare word by word, so a field that is not made of aligned 64-bit words is refused."""
+    with pytest.raises(TypeError, match="'a' is not made of aligned 64-bit words"):
+        K._word_index(dtype, ["a"])
 
 
 def test_decision_overflow_counted(seed_log, seed_config):
