@@ -2,7 +2,9 @@
 
 Every command is a function taking parsed arguments and returning an exit code; errors the
 project raises on purpose become one line on stderr and exit code 2, never a traceback.
-Subcommands of other packages register themselves through ``register(subparsers)``.
+Subcommands of other packages (``replay``) plug in through the ``mrac_telemetry.commands``
+entry point group (``pyproject.toml``): each entry is a ``register(subparsers)`` function.
+This package never imports them by name, so it works without them.
 """
 
 from __future__ import annotations
@@ -11,45 +13,13 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Callable, Sequence
-
-import numpy as np
+from typing import Sequence
 
 from . import __version__
-from .config import BUILTIN_CONFIGS, Config, load_config, parse_override
-from .errors import MracTelemetryError
+from .cli_support import EXIT_OK, Registrar, add_config_options, config_from_args, run_command
 from .loop import RunResult, simulate
 from .records import EVENT_KIND_NAMES, RESET_KINDS
 from .scenarios import SCENARIOS, make_scenario
-
-EXIT_OK = 0
-EXIT_FAIL = 1
-EXIT_USAGE = 2
-
-
-def add_config_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--config",
-        default=None,
-        help=f"built-in config ({', '.join(BUILTIN_CONFIGS)}) or a TOML file (default: seed)",
-    )
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override one config value, e.g. supervisor.score_on=0.7 (repeatable)",
-    )
-
-
-def config_from_args(args: argparse.Namespace, default: Config | None = None) -> Config:
-    """The config named by --config (or ``default``) with every --set applied and validated."""
-    cfg = load_config(args.config) if (args.config is not None or default is None) else default
-    if args.overrides:
-        cfg = cfg.with_overrides(dict(parse_override(text) for text in args.overrides))
-    return cfg
-
 
 # ----------------------------------------------------------------------------- run
 
@@ -142,9 +112,6 @@ def cmd_config(args: argparse.Namespace) -> int:
 
 # ----------------------------------------------------------------------------- parser
 
-Registrar = Callable[[argparse._SubParsersAction], None]
-
-
 def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mrac-telemetry",
@@ -177,26 +144,27 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     return parser
 
 
-def _registrars() -> list[Registrar]:
-    from .telemetry.cli import register as telemetry_commands
-    from replay.cli import register as replay_commands
+COMMAND_ENTRY_POINTS = "mrac_telemetry.commands"
 
-    return [telemetry_commands, replay_commands]
+
+def _registrars() -> list[Registrar]:
+    """The telemetry subcommands, then every installed package's, in entry point name order."""
+    from importlib.metadata import entry_points
+
+    from .telemetry.cli import register as telemetry_commands
+
+    registrars = [telemetry_commands]
+    for ep in sorted(entry_points(group=COMMAND_ENTRY_POINTS), key=lambda ep: ep.name):
+        try:
+            registrars.append(ep.load())
+        except ImportError as exc:  # an installed layer that cannot import must not take the base commands down
+            print(f"mrac-telemetry: warning: the {ep.name!r} subcommands are unavailable: {exc}", file=sys.stderr)
+    return registrars
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser(_registrars())
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except MracTelemetryError as exc:
-        print(f"mrac-telemetry: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except BrokenPipeError:
-        return EXIT_OK
-    except KeyboardInterrupt:
-        print("mrac-telemetry: interrupted", file=sys.stderr)
-        return 130
+    return run_command(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ import math
 import sys
 from pathlib import Path
 
-from mrac_telemetry.cli import EXIT_FAIL, EXIT_OK, add_config_options, config_from_args
+from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, config_from_args
 from mrac_telemetry.config import load_config
 from mrac_telemetry.errors import ConfigError
 

@@ -67,6 +67,7 @@ from mrac_telemetry.records import (
     sample_dtype,
 )
 from mrac_telemetry.scenarios import Label, Scenario
+from mrac_telemetry.sinks.read import OWN_LOG_SUFFIXES, read_log
 from mrac_telemetry.sinks.seed_csv import SEED_CSV_COLUMNS
 from mrac_telemetry.telemetry.recorded import Damage, RecordedRun
 
@@ -612,12 +613,6 @@ def load(path: str | Path, config: Config | None = None, labels: Sequence[Label]
         raise LogFormatError("no such file", path=str(path))
     if suffix in CSV_SUFFIXES:
         return read_seed_csv(path, config=config, labels=labels)
-    if suffix == ".mcap":
-        from mrac_telemetry.sinks.mcap import read_mcap
-
-        return RunLog.from_recorded(read_mcap(path), "mcap")
-    if suffix == ".rrd":
-        from mrac_telemetry.sinks.rerun import read_rrd
-
-        return RunLog.from_recorded(read_rrd(path), "rrd")
+    if suffix in OWN_LOG_SUFFIXES:
+        return RunLog.from_recorded(read_log(path), suffix.lstrip("."))
     raise LogFormatError(f"unknown log type {suffix or '(no suffix)'!r} (expected .mcap, .rrd or .csv)", path=str(path))

@@ -7,13 +7,11 @@ import sys
 import tempfile
 from pathlib import Path
 
+from ..cli_support import EXIT_FAIL, EXIT_OK
 from ..errors import LogFormatError
+from ..sinks.read import read_log
 from .events import describe
-from .recorded import read_log
 from .recorder import MCAP_NAME, RRD_NAME
-
-EXIT_OK = 0
-EXIT_FAIL = 1
 
 
 def convert(mcap_path: Path, rrd_path: Path, *, err=None) -> Path:

@@ -1,7 +1,9 @@
 """What every reader of the project's own logs returns: the recorded run, as columns.
 
-MCAP and .rrd readers (``mrac_telemetry.sinks``) both produce a :class:`RecordedRun`; the
-replay package wraps it (and the seed CSV reader's output) into its ``RunLog``.
+The reader contract only (types, no reading): the MCAP and .rrd readers in
+``mrac_telemetry.sinks`` both produce a :class:`RecordedRun` (pick one with
+:func:`mrac_telemetry.sinks.read.read_log`); the replay package wraps it (and the seed CSV
+reader's output) into its ``RunLog``.
 """
 
 from __future__ import annotations
@@ -53,30 +55,3 @@ class RecordedRun:
     def simulated(self) -> bool:
         """True when the log holds the exogenous inputs and true state (closed-loop resimulation is exact)."""
         return bool(self.metadata.get("simulated", False))
-
-
-def read_log(path) -> RecordedRun:
-    """Read a run written by mrac-telemetry: a folder (its run.mcap, else run.rrd), an .mcap or an .rrd."""
-    from pathlib import Path
-
-    from ..errors import LogFormatError
-
-    path = Path(path)
-    if path.is_dir():
-        for name in ("run.mcap", "run.rrd"):
-            if (path / name).is_file():
-                path = path / name
-                break
-        else:
-            raise LogFormatError("the folder holds neither run.mcap nor run.rrd", path=str(path))
-    if not path.exists():
-        raise LogFormatError("no such file or folder", path=str(path))
-    if path.suffix == ".mcap":
-        from ..sinks.mcap import read_mcap
-
-        return read_mcap(path)
-    if path.suffix == ".rrd":
-        from ..sinks.rerun import read_rrd
-
-        return read_rrd(path)
-    raise LogFormatError("expected a .mcap or .rrd file, or a folder holding run.mcap / run.rrd", path=str(path))

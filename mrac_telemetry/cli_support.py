@@ -1,0 +1,61 @@
+"""What every ``mrac-telemetry`` subcommand shares: exit codes, config options, error handling.
+
+A leaf of the command line: the base command (:mod:`mrac_telemetry.cli`) and the packages
+that plug subcommands into it (``replay``, through the ``mrac_telemetry.commands`` entry
+point group) both import it, and it imports neither.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Callable
+
+from .config import BUILTIN_CONFIGS, Config, load_config, parse_override
+from .errors import MracTelemetryError
+
+EXIT_OK = 0
+EXIT_FAIL = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+#: Adds subcommands to the top-level parser's subparsers.
+Registrar = Callable[[argparse._SubParsersAction], None]
+
+
+def add_config_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--config",
+        default=None,
+        help=f"built-in config ({', '.join(BUILTIN_CONFIGS)}) or a TOML file (default: seed)",
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one config value, e.g. supervisor.score_on=0.7 (repeatable)",
+    )
+
+
+def config_from_args(args: argparse.Namespace, default: Config | None = None) -> Config:
+    """The config named by --config (or ``default``) with every --set applied and validated."""
+    cfg = load_config(args.config) if (args.config is not None or default is None) else default
+    if args.overrides:
+        cfg = cfg.with_overrides(dict(parse_override(text) for text in args.overrides))
+    return cfg
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Run the parsed command: the project's errors become one line on stderr and exit 2."""
+    try:
+        return args.func(args)
+    except MracTelemetryError as exc:
+        print(f"mrac-telemetry: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except BrokenPipeError:
+        return EXIT_OK
+    except KeyboardInterrupt:
+        print("mrac-telemetry: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED

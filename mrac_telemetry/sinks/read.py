@@ -1,0 +1,41 @@
+"""The one entry point for reading the project's own logs back: :func:`read_log`.
+
+It picks the reader by suffix (``.mcap``, ``.rrd``) or, for a run folder, by the file the
+folder holds; every reader returns the contract of :mod:`mrac_telemetry.telemetry.recorded`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import LogFormatError
+from ..telemetry.recorded import RecordedRun
+
+#: File names of a run folder, in the order :func:`read_log` prefers them.
+RUN_FOLDER_LOGS = ("run.mcap", "run.rrd")
+#: Suffixes of the logs this package writes and reads back (lower case).
+OWN_LOG_SUFFIXES = (".mcap", ".rrd")
+
+
+def read_log(path) -> RecordedRun:
+    """Read a run written by mrac-telemetry: a folder (its run.mcap, else run.rrd), an .mcap or an .rrd."""
+    path = Path(path)
+    if path.is_dir():
+        for name in RUN_FOLDER_LOGS:
+            if (path / name).is_file():
+                path = path / name
+                break
+        else:
+            raise LogFormatError("the folder holds neither run.mcap nor run.rrd", path=str(path))
+    if not path.exists():
+        raise LogFormatError("no such file or folder", path=str(path))
+    suffix = path.suffix.lower()
+    if suffix == ".mcap":
+        from .mcap import read_mcap
+
+        return read_mcap(path)
+    if suffix == ".rrd":
+        from .rerun import read_rrd  # imports the Rerun SDK only when needed
+
+        return read_rrd(path)
+    raise LogFormatError("expected a .mcap or .rrd file, or a folder holding run.mcap / run.rrd", path=str(path))
