@@ -26,7 +26,7 @@ import attrs
 from .errors import ConfigError, ConfigTypeError, UnknownConfigKeyError
 
 REGRESSOR_DIMENSION = {"state_reference": 2, "state_reference_bias": 3}
-MAX_PARAMETERS = 8
+
 
 # ----------------------------------------------------------------------------- rules
 

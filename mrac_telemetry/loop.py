@@ -21,6 +21,7 @@ from .kernel.layout import build_params, build_plant, initial_state
 from .kernel.loops import external_step, simulate_block
 from .errors import ScenarioError
 from .records import EVENT_DTYPE, RESET_KINDS, sample_dtype
+from .rings import EVENT_CONTROL_WORDS, EVENT_HEAD, RING_CONTROL_WORDS, RING_DROPPED, RING_HEAD, RING_TAIL, drain
 from .scenarios import Scenario
 
 
@@ -87,9 +88,9 @@ class ControlLoop:
         self.sample_dtype = sample_dtype(self.p)
         tel = cfg.telemetry
         self.ring = np.zeros(tel.ring_capacity, self.sample_dtype)
-        self.ring_control = np.zeros(5, np.int64)
+        self.ring_control = np.zeros(RING_CONTROL_WORDS, np.int64)
         self.events = np.zeros(tel.event_capacity, EVENT_DTYPE)
-        self.event_control = np.zeros(2, np.int64)
+        self.event_control = np.zeros(EVENT_CONTROL_WORDS, np.int64)
         self.scratch = np.zeros(1, self.sample_dtype)
         self.state = initial_state(cfg, self.params)
 
@@ -99,16 +100,12 @@ class ControlLoop:
         self.event_control[:] = 0
 
     def _drain_events(self, consumer: SampleConsumer) -> None:
-        head, tail = int(self.event_control[0]), int(self.event_control[1])
-        if head == tail:
-            return
-        cap = len(self.events)
-        idx = np.arange(tail, head) % cap
-        consumer.add_events(self.events[idx].copy())
-        self.event_control[1] = head
+        events = drain(self.events, self.event_control)
+        if len(events):
+            consumer.add_events(events)
 
     def _publish(self, consumer: SampleConsumer, published: int) -> int:
-        head = int(self.ring_control[0])
+        head = int(self.ring_control[RING_HEAD])
         if head > published:
             consumer.publish(self.ring, published, head)
         return head
@@ -123,10 +120,10 @@ class ControlLoop:
         block = self.cfg.telemetry.block_size
         n = scenario.steps
         k = 0
-        published = int(self.ring_control[0])
+        published = int(self.ring_control[RING_HEAD])
         start = time.perf_counter()
         while k < n:
-            self.ring_control[1] = consumer.consumed()
+            self.ring_control[RING_TAIL] = consumer.consumed()
             k = simulate_block(
                 self.params, self.state, pp, ps, scenario.exo, k, min(n, k + block),
                 self.ring, self.ring_control, self.events, self.event_control, self.scratch,
@@ -136,9 +133,9 @@ class ControlLoop:
         wall = time.perf_counter() - start
         return RunStats(
             steps=n,
-            samples_written=int(self.ring_control[0]),
-            samples_dropped=int(self.ring_control[4]),
-            events=int(self.event_control[0]),
+            samples_written=int(self.ring_control[RING_HEAD]),
+            samples_dropped=int(self.ring_control[RING_DROPPED]),
+            events=int(self.event_control[EVENT_HEAD]),
             wall_seconds=wall,
         )
 

@@ -48,16 +48,29 @@ EVENT_KIND_NAMES = {
     EV_DWELL_BLOCKED: "dwell_blocked",
 }
 RESET_KINDS = frozenset({EV_SOFT_RESET, EV_HARD_RESET, EV_COVARIANCE_RESET, EV_FREEZE})
+# events that act on the estimate or the mode (the parameter actions and the fallback)
+INTERVENTION_KINDS = frozenset(RESET_KINDS | {EV_FALLBACK})
+# events that are the supervisor's decisions; gaps, overruns and sensor flags are not
+DECISION_KINDS = frozenset(INTERVENTION_KINDS | {EV_RECOVER, EV_MODE_CHANGE})
+# the same set as one bit per kind, for compiled code (numba reads an int global as a constant)
+DECISION_KIND_BITS = sum(1 << kind for kind in DECISION_KINDS)
 
 # --- reset strategies (config supervisor.reset_strategy)
+STRATEGY_FREEZE = 0
+STRATEGY_SOFT = 1
+STRATEGY_HARD = 2
+STRATEGY_COVARIANCE = 3
+STRATEGY_COVARIANCE_SOFT = 4
+STRATEGY_COVARIANCE_HARD = 5
+STRATEGY_FALLBACK = 6
 STRATEGY_CODES = {
-    "freeze": 0,
-    "soft": 1,
-    "hard": 2,
-    "covariance": 3,
-    "covariance_soft": 4,
-    "covariance_hard": 5,
-    "fallback": 6,
+    "freeze": STRATEGY_FREEZE,
+    "soft": STRATEGY_SOFT,
+    "hard": STRATEGY_HARD,
+    "covariance": STRATEGY_COVARIANCE,
+    "covariance_soft": STRATEGY_COVARIANCE_SOFT,
+    "covariance_hard": STRATEGY_COVARIANCE_HARD,
+    "fallback": STRATEGY_FALLBACK,
 }
 STRATEGY_NAMES = {v: k for k, v in STRATEGY_CODES.items()}
 
@@ -101,6 +114,7 @@ REASON_NAMES = {
 }
 INVALID_MASK = R_SENSOR_INVALID | R_DELAY | R_IMPLAUSIBLE
 
+# the composite score's terms, in the order of EVENT_DTYPE's "terms" and the samples' c_* fields
 TERM_NAMES = ("error", "boundary", "rate", "saturation", "excitation")
 
 

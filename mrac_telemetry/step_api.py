@@ -25,6 +25,7 @@ from .kernel.layout import PARAM_DTYPE, STATE_DTYPE
 from .kernel.loops import external_step
 from .loop import ControlLoop
 from .records import EVENT_DTYPE
+from .rings import RING_DROPPED, drain
 
 
 @lru_cache(maxsize=None)
@@ -95,17 +96,9 @@ class StepController:
     @property
     def dropped(self) -> int:
         """Samples the ring had no room for (written into the event stream as gaps)."""
-        return int(self._loop.ring_control[4])
+        return int(self._loop.ring_control[RING_DROPPED])
 
     def drain(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the samples and events recorded since the last drain."""
         loop = self._loop
-        rctl, ectl = loop.ring_control, loop.event_control
-        head, tail = int(rctl[0]), int(rctl[1])
-        idx = np.arange(tail, head) & (len(loop.ring) - 1)
-        samples = loop.ring[idx].copy()
-        rctl[1] = head
-        ehead, etail = int(ectl[0]), int(ectl[1])
-        events = loop.events[np.arange(etail, ehead) & (len(loop.events) - 1)].copy()
-        ectl[1] = ehead
-        return samples, events
+        return drain(loop.ring, loop.ring_control), drain(loop.events, loop.event_control)

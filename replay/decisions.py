@@ -20,20 +20,10 @@ from typing import Any, Sequence
 import attrs
 import numpy as np
 
-from mrac_telemetry.records import (
-    EV_FALLBACK,
-    EV_MODE_CHANGE,
-    EV_RECOVER,
-    EVENT_KIND_NAMES,
-    RESET_KINDS,
-    reason_names,
-)
+from mrac_telemetry.records import DECISION_KINDS, EVENT_KIND_NAMES, INTERVENTION_KINDS, TERM_NAMES, reason_names
 from mrac_telemetry.scenarios import Label
 
-INTERVENTION_KINDS = frozenset(RESET_KINDS | {EV_FALLBACK})
-DECISION_KINDS = frozenset(INTERVENTION_KINDS | {EV_RECOVER, EV_MODE_CHANGE})
 MONITOR_NAMES = ("E", "R", "B", "lambda_min", "S")
-TERM_NAMES = ("error", "boundary", "rate", "saturation", "excitation")
 
 
 def _num(v) -> float | None:

@@ -11,6 +11,7 @@ from mrac_telemetry.kernel.forced import forced_replay_block
 from mrac_telemetry.kernel.layout import PARAM_DTYPE, build_params, initial_state
 from mrac_telemetry.kernel.loops import replay_block
 from mrac_telemetry.records import EVENT_DTYPE
+from mrac_telemetry.rings import EVENT_CONTROL_WORDS, drain
 
 # parameter fields that change only what the monitors report and what the supervisor
 # decides, never the estimate between decisions: a config that differs from the log's only
@@ -56,11 +57,9 @@ EVENT_RING = 1024  # drained after every block (the kernel returns early when it
 
 
 def _drain(events, ectl, keep: list) -> None:
-    head, tail = int(ectl[0]), int(ectl[1])
-    if head > tail:
-        idx = np.arange(tail, head) & (len(events) - 1)
-        keep.append(events[idx].copy())
-        ectl[1] = head
+    drained = drain(events, ectl)
+    if len(drained):
+        keep.append(drained)
 
 
 def _concat(parts: list) -> np.ndarray:
@@ -71,7 +70,7 @@ def _replay_buffers(log, cfg: Config):
     """Fresh controller state, an output sample array and an event ring for one replay."""
     n = log.contiguous
     prm = build_params(cfg)
-    return n, prm, initial_state(cfg, prm), np.zeros(n, log.samples.dtype), np.zeros(EVENT_RING, EVENT_DTYPE), np.zeros(2, np.int64)
+    return n, prm, initial_state(cfg, prm), np.zeros(n, log.samples.dtype), np.zeros(EVENT_RING, EVENT_DTYPE), np.zeros(EVENT_CONTROL_WORDS, np.int64)
 
 
 def open_replay(log, cfg: Config) -> Replayed:

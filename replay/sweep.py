@@ -58,11 +58,11 @@ from mrac_telemetry.config import Config, load_config
 from mrac_telemetry.errors import ConfigError, MracTelemetryError
 from mrac_telemetry.kernel.layout import build_params, initial_state
 from mrac_telemetry.kernel.sweep import SharedSweep, config_buffers, sweep_block
-from mrac_telemetry.records import EVENT_KIND_NAMES, RESET_KINDS, EV_FALLBACK
+from mrac_telemetry.records import EVENT_KIND_NAMES, INTERVENTION_KINDS, RESET_KINDS
 
 from .logs import RunLog
 
-INTERVENTION_CODES = np.array(sorted(RESET_KINDS | {EV_FALLBACK}), np.int32)
+INTERVENTION_CODES = np.array(sorted(INTERVENTION_KINDS), np.int32)
 DECISION_CAPACITY = 256
 BLOCK = 2048
 

@@ -52,6 +52,13 @@ from ..records import (
     R_SCORE,
     R_SCORE_CLEARED,
     R_SENSOR_INVALID,
+    STRATEGY_COVARIANCE as _COV,
+    STRATEGY_COVARIANCE_HARD as _COV_HARD,
+    STRATEGY_COVARIANCE_SOFT as _COV_SOFT,
+    STRATEGY_FALLBACK as _FALLBACK,
+    STRATEGY_FREEZE as _FREEZE,
+    STRATEGY_HARD as _HARD,
+    STRATEGY_SOFT as _SOFT,
 )
 from ._jit import inline_jit, jit
 from .law import adapt, fill_regressor, integrate, measured_law
@@ -65,10 +72,6 @@ from .monitors import (
     update_signal_monitors,
     update_state_monitors,
 )
-
-# strategy codes (records.STRATEGY_CODES)
-_FREEZE, _SOFT, _HARD, _COV, _COV_SOFT, _COV_HARD, _FALLBACK = 0, 1, 2, 3, 4, 5, 6
-
 
 @jit
 def control_output(q, gains, phi, p):

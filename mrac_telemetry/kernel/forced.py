@@ -16,6 +16,7 @@ decisions differ, so the recorded estimate no longer describes the replayed cont
 
 from __future__ import annotations
 
+from ..rings import EVENT_HEAD, EVENT_TAIL
 from ._jit import jit
 from .controller import controller_step
 from .loops import EVENT_HEADROOM
@@ -37,7 +38,7 @@ def forced_replay_block(
     p = q["p"]
     limit = events.shape[0] - EVENT_HEADROOM
     for i in range(k0, k1):
-        if ectl[0] - ectl[1] > limit:
+        if ectl[EVENT_HEAD] - ectl[EVENT_TAIL] > limit:
             return i
         if ctl[0] == 1:
             theta = s["theta"]

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 
 from ..records import EV_TELEMETRY_GAP, R_TELEMETRY
+from ..rings import EVENT_HEAD, EVENT_TAIL, RING_DROPPED, RING_GAP_COUNT, RING_GAP_START, RING_HEAD, RING_TAIL
 from ._jit import jit
 from .controller import begin_event, controller_step
 from .plant import advance, measure
@@ -24,8 +25,8 @@ EVENT_HEADROOM = 16
 @jit
 def _claim_slot(ring, rctl):
     """Ring index for the next sample, or -1 when the ring is full (the sample is dropped)."""
-    head = rctl[0]
-    if head - rctl[1] < ring.shape[0]:
+    head = rctl[RING_HEAD]
+    if head - rctl[RING_TAIL] < ring.shape[0]:
         return head & (ring.shape[0] - 1)  # capacities are powers of two
     return -1
 
@@ -33,24 +34,24 @@ def _claim_slot(ring, rctl):
 @jit
 def _commit(q, st, ring, rctl, events, ectl, kept, k):
     if kept:
-        if rctl[3] > 0:
+        if rctl[RING_GAP_COUNT] > 0:
             # the same claim-and-fill as every other event (every field written, so a
             # wrapped ring slot keeps nothing of its old event); the loop's signals at
             # the gap's close stand in, the score being unknown for the lost samples
             slot = begin_event(q, st, events, ectl, EV_TELEMETRY_GAP, R_TELEMETRY,
                                math.nan, math.nan, math.nan, math.nan, math.nan, q["p"])
             ev = events[slot]
-            ev["step"] = rctl[2]
-            ev["t"] = rctl[2] * q["dt"]
+            ev["step"] = rctl[RING_GAP_START]
+            ev["t"] = rctl[RING_GAP_START] * q["dt"]
             ev["strategy"] = -1
-            ev["count"] = rctl[3]
-            rctl[3] = 0
-        rctl[0] += 1
+            ev["count"] = rctl[RING_GAP_COUNT]
+            rctl[RING_GAP_COUNT] = 0
+        rctl[RING_HEAD] += 1
     else:
-        if rctl[3] == 0:
-            rctl[2] = k
-        rctl[3] += 1
-        rctl[4] += 1
+        if rctl[RING_GAP_COUNT] == 0:
+            rctl[RING_GAP_START] = k
+        rctl[RING_GAP_COUNT] += 1
+        rctl[RING_DROPPED] += 1
 
 
 @jit
@@ -62,7 +63,7 @@ def simulate_block(prm, st, pp, ps, exo, k0, k1, ring, rctl, events, ectl, scrat
     plant_s = ps[0]
     limit = events.shape[0] - EVENT_HEADROOM
     for k in range(k0, k1):
-        if ectl[0] - ectl[1] > limit:
+        if ectl[EVENT_HEAD] - ectl[EVENT_TAIL] > limit:
             return k
         ex = exo[k]
         slot = _claim_slot(ring, rctl)
@@ -98,7 +99,7 @@ def replay_block(prm, st, inputs, k0, k1, out, events, ectl):
     s = st[0]
     limit = events.shape[0] - EVENT_HEADROOM
     for i in range(k0, k1):
-        if ectl[0] - ectl[1] > limit:
+        if ectl[EVENT_HEAD] - ectl[EVENT_TAIL] > limit:
             return i
         src = inputs[i]
         controller_step(q, s, src["y"], src["r"], src["u_limit"], src["age"], src["overrun"], out[i], events, ectl)

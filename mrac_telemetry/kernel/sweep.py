@@ -49,18 +49,7 @@ import math
 import numba
 import numpy as np
 
-from ..records import (
-    EV_COVARIANCE_RESET,
-    EV_FALLBACK,
-    EV_FREEZE,
-    EV_HARD_RESET,
-    EV_MODE_CHANGE,
-    EV_OVERRUN,
-    EV_RECOVER,
-    EV_SENSOR_INVALID,
-    EV_SOFT_RESET,
-    EVENT_DTYPE,
-)
+from ..records import DECISION_KIND_BITS, EV_OVERRUN, EV_SENSOR_INVALID, EVENT_DTYPE
 from ._jit import inline_jit, jit, parallel_jit
 from .controller import _controller_step, controller_step, supervise_hybrid, supervise_seed
 from .layout import PARAM_DTYPE, STATE_DTYPE, SUP_HYBRID, SUP_SEED
@@ -166,15 +155,7 @@ TRACE_DTYPE = np.dtype(
 @jit
 def is_decision(kind):
     """Events that act on the loop (recorded); gaps, overruns and sensor flags are not."""
-    return (
-        kind == EV_SOFT_RESET
-        or kind == EV_HARD_RESET
-        or kind == EV_COVARIANCE_RESET
-        or kind == EV_FREEZE
-        or kind == EV_FALLBACK
-        or kind == EV_RECOVER
-        or kind == EV_MODE_CHANGE
-    )
+    return 0 <= kind < 64 and (DECISION_KIND_BITS >> kind) & 1 == 1
 
 
 @jit

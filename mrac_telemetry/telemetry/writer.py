@@ -23,6 +23,7 @@ import numpy as np
 from ..config import Config
 from ..errors import TelemetryError
 from ..records import EV_TELEMETRY_GAP, EVENT_DTYPE, R_TELEMETRY, sample_dtype
+from ..rings import RING_GAP_COUNT, RING_GAP_START
 from .events import TypedEvent, WindowCutter, typed_event, window_lengths
 from .sink import RunInfo, RunSummary, Sink
 
@@ -69,15 +70,15 @@ class TelemetryWriter:
 
         Returns (samples kept for the caller, every event record of the run).
         """
-        if ring_control[3] > 0:  # the run ended while samples were being dropped
+        if ring_control[RING_GAP_COUNT] > 0:  # the run ended while samples were being dropped
             gap = np.zeros(1, EVENT_DTYPE)
-            gap["step"] = ring_control[2]
-            gap["t"] = ring_control[2] * self.cfg.dt
+            gap["step"] = ring_control[RING_GAP_START]
+            gap["t"] = ring_control[RING_GAP_START] * self.cfg.dt
             gap["kind"] = EV_TELEMETRY_GAP
             gap["strategy"] = -1
             gap["reason"] = R_TELEMETRY
             gap["mode_before"] = gap["mode_after"] = mode
-            gap["count"] = ring_control[3]
+            gap["count"] = ring_control[RING_GAP_COUNT]
             self._queue.append((self._published, gap))
         self._closing = True
         self._wake.set()

@@ -127,3 +127,24 @@ def test_replay_subcommands_plug_in():
     proc = subprocess.run([sys.executable, "-m", "mrac_telemetry.cli", "--help"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert "replay" in proc.stdout and "sweep" in proc.stdout
+
+
+def test_sweep_decisions_are_the_recorded_decision_kinds():
+    """The sweep kernel's compiled decision filter keeps exactly records.DECISION_KINDS."""
+    from mrac_telemetry.kernel.sweep import is_decision
+    from mrac_telemetry.records import EVENT_KIND_NAMES, DECISION_KINDS
+
+    assert {kind for kind in EVENT_KIND_NAMES if is_decision(kind)} == DECISION_KINDS
+    assert not is_decision(0) and not is_decision(-1) and not is_decision(64)
+
+
+def test_one_drain_for_both_rings():
+    """drain copies the records between tail and head across the wrap and moves the tail."""
+    import numpy as np
+
+    from mrac_telemetry.rings import RING_HEAD, RING_TAIL, drain
+
+    ring, control = np.arange(8), np.zeros(5, np.int64)
+    control[RING_TAIL], control[RING_HEAD] = 6, 11
+    assert drain(ring, control).tolist() == [6, 7, 0, 1, 2]
+    assert control[RING_TAIL] == 11 and drain(ring, control).size == 0
