@@ -97,8 +97,9 @@ def _raw_read(path: Path, p: int) -> np.ndarray:
 
 
 def throughput(quick: bool) -> dict[str, float]:
-    from mrac_telemetry.sinks.mcap import McapSink, read_mcap
-    from mrac_telemetry.sinks.rerun import RerunSink
+    from mrac_telemetry.sinks.mcap_reader import read_mcap
+    from mrac_telemetry.sinks.mcap_sink import McapSink
+    from mrac_telemetry.sinks.rerun_sink import RerunSink
 
     cfg, _, samples, info = _data()
     block = cfg.telemetry.block_size
@@ -139,8 +140,8 @@ def hour_run(segments: int) -> dict[str, float]:
     from mrac_telemetry.config import builtin
     from mrac_telemetry.loop import ControlLoop
     from mrac_telemetry.scenarios import make_scenario
-    from mrac_telemetry.sinks.mcap import McapSink
-    from mrac_telemetry.sinks.rerun import RerunSink
+    from mrac_telemetry.sinks.mcap_sink import McapSink
+    from mrac_telemetry.sinks.rerun_sink import RerunSink
     from mrac_telemetry.telemetry.sink import RunInfo
     from mrac_telemetry.telemetry.writer import TelemetryWriter
 

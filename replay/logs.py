@@ -1,7 +1,7 @@
 """Readers: every log the project knows, loaded into one columnar :class:`RunLog`.
 
-* ``.mcap`` / ``.rrd`` -- the project's own logs, through ``mrac_telemetry.sinks.mcap.read_mcap``
-  and ``mrac_telemetry.sinks.rerun.read_rrd`` (a ``RecordedRun``: full sample records,
+* ``.mcap`` / ``.rrd`` -- the project's own logs, through ``mrac_telemetry.sinks.mcap_reader.read_mcap``
+  and ``mrac_telemetry.sinks.rerun_reader.read_rrd`` (a ``RecordedRun``: full sample records,
   kernel events, config, scenario, ground truth);
 * ``.csv`` -- the seed lesson's 15-column log as written by any of its five reference
   programs (same header, different float formatting: Python ``repr``, C++ ``ostream`` and

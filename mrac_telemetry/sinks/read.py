@@ -31,11 +31,11 @@ def read_log(path) -> RecordedRun:
         raise LogFormatError("no such file or folder", path=str(path))
     suffix = path.suffix.lower()
     if suffix == ".mcap":
-        from .mcap import read_mcap
+        from .mcap_reader import read_mcap
 
         return read_mcap(path)
     if suffix == ".rrd":
-        from .rerun import read_rrd  # imports the Rerun SDK only when needed
+        from .rerun_reader import read_rrd  # imports the Rerun SDK only when needed
 
         return read_rrd(path)
     raise LogFormatError("expected a .mcap or .rrd file, or a folder holding run.mcap / run.rrd", path=str(path))

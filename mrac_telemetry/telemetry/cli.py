@@ -16,8 +16,8 @@ from .recorder import MCAP_NAME, RRD_NAME
 
 def convert(mcap_path: Path, rrd_path: Path, *, err=None) -> Path:
     """Write the Rerun recording of an MCAP log (a damaged log converts what is intact)."""
-    from ..sinks.mcap import read_mcap
-    from ..sinks.rerun import write_rrd
+    from ..sinks.mcap_reader import read_mcap
+    from ..sinks.rerun_convert import write_rrd
 
     if Path(mcap_path).suffix != ".mcap":
         raise LogFormatError("convert reads an .mcap file", path=str(mcap_path))

@@ -35,11 +35,11 @@ def record_run(
     out_dir.mkdir(parents=True, exist_ok=True)
     all_sinks: list[Sink] = []
     if mcap:
-        from ..sinks.mcap import McapSink
+        from ..sinks.mcap_sink import McapSink
 
         all_sinks.append(McapSink(out_dir / MCAP_NAME))
     if rrd:
-        from ..sinks.rerun import RerunSink  # imports the Rerun SDK only when needed
+        from ..sinks.rerun_sink import RerunSink  # imports the Rerun SDK only when needed
 
         all_sinks.append(RerunSink(out_dir / RRD_NAME))
     all_sinks.extend(sinks)

@@ -7,8 +7,8 @@ import shutil
 import pytest
 
 from mrac_telemetry.cli import main
-from mrac_telemetry.sinks.mcap import read_mcap
-from mrac_telemetry.sinks.rerun import read_rrd
+from mrac_telemetry.sinks.mcap_reader import read_mcap
+from mrac_telemetry.sinks.rerun_reader import read_rrd
 from mrac_telemetry.telemetry.cli import recording_for
 
 from telemetry.telemetry_support import rrd_verify, same_bytes

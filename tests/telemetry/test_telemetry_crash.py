@@ -17,7 +17,8 @@ from mrac_telemetry.config import builtin
 from mrac_telemetry.loop import simulate
 from mrac_telemetry.records import EV_TELEMETRY_GAP
 from mrac_telemetry.scenarios import make_scenario
-from mrac_telemetry.sinks.mcap import SAMPLE_TOPIC, read_mcap
+from mrac_telemetry.sinks.mcap_reader import read_mcap
+from mrac_telemetry.sinks.mcap_sink import SAMPLE_TOPIC
 from mrac_telemetry.sinks.protobuf import message_class, SAMPLE_MESSAGE
 
 from telemetry.telemetry_support import same_bytes, truncated

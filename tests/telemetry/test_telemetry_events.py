@@ -39,7 +39,7 @@ from mrac_telemetry.records import (
     sample_dtype,
 )
 from mrac_telemetry.scenarios import make_scenario
-from mrac_telemetry.sinks.mcap import read_mcap
+from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.telemetry.events import WindowCutter, cut_windows, describe, typed_event
 from mrac_telemetry.telemetry.recorder import record_run
 

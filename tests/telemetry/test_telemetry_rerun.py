@@ -7,8 +7,9 @@ import pytest
 from rerun.chunk import RrdReader
 
 from mrac_telemetry.errors import LogFormatError
-from mrac_telemetry.sinks.mcap import read_mcap
-from mrac_telemetry.sinks.rerun import read_rrd, write_rrd
+from mrac_telemetry.sinks.mcap_reader import read_mcap
+from mrac_telemetry.sinks.rerun_convert import write_rrd
+from mrac_telemetry.sinks.rerun_reader import read_rrd
 from mrac_telemetry.telemetry.events import cut_windows
 
 from telemetry.telemetry_support import rrd_verify, same_bytes

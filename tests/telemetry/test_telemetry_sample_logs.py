@@ -8,8 +8,8 @@ import pytest
 
 from mrac_telemetry.loop import simulate
 from mrac_telemetry.scenarios import make_scenario
-from mrac_telemetry.sinks.mcap import read_mcap
-from mrac_telemetry.sinks.rerun import read_rrd
+from mrac_telemetry.sinks.mcap_reader import read_mcap
+from mrac_telemetry.sinks.rerun_reader import read_rrd
 
 from telemetry.telemetry_support import rrd_verify, same_bytes
 

@@ -1,0 +1,151 @@
+"""The MCAP archive of a run, written with bounded memory: :class:`McapSink` (read back by :mod:`.mcap_reader`).
+
+Channels (all protobuf):
+
+* ``/mrac/sample`` -- ``mrac.Sample``, one message per kept sample at log time
+  step * dt_ns (Foxglove's Plot panel plots its fields against message time);
+* ``/mrac/event`` -- ``mrac.Event``, the kernel event record plus names, contributions,
+  thresholds and the reason line;
+* ``/mrac/event_window`` -- ``mrac.EventWindow``, an event's pre/post sample windows,
+  written once the post window has filled (or the run ended: then marked partial);
+* ``/mrac/log`` -- ``foxglove.Log``, the reason line of every event (Foxglove's and
+  Rerun's log views show it as is).
+
+Metadata records ``mrac.run``, ``mrac.config`` (TOML and sha256), ``mrac.scenario`` and
+``mrac.ground_truth`` are written before the first chunk, ``mrac.summary`` at the end; the
+config file is also attached as ``config.toml``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from ..records import MODE_NAMES
+from ..telemetry.events import EventWindow, TypedEvent
+from ..telemetry.sink import RunInfo, RunSummary
+from . import protobuf as pb
+from .mcap_format import ChunkWriter
+
+SAMPLE_TOPIC = "/mrac/sample"
+EVENT_TOPIC = "/mrac/event"
+WINDOW_TOPIC = "/mrac/event_window"
+LOG_TOPIC = "/mrac/log"
+
+_LOG_LEVEL = {"INFO": pb.LOG_INFO, "WARN": pb.LOG_WARNING, "ERROR": pb.LOG_ERROR}
+
+
+def _json_values(data: dict[str, Any]) -> dict[str, str]:
+    return {key: json.dumps(value, sort_keys=True) for key, value in data.items()}
+
+
+class McapSink:
+    """Writes one run to an MCAP file with bounded memory (one chunk buffer per kind).
+
+    zstd level 1: on noisy float telemetry it is about twice as fast as level 3 for files
+    about 5% larger, and compression is what bounds the writer.
+    """
+
+    def __init__(self, path: str | Path, *, level: int = 1):
+        self.path = Path(path)
+        self.level = level
+        self._writer: ChunkWriter | None = None
+
+    def open(self, info: RunInfo) -> None:
+        cfg = info.config
+        tel = cfg.telemetry
+        self._info = info
+        self._dt_ns = np.uint64(info.dt_ns)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        w = self._writer = ChunkWriter(
+            self._file,
+            chunk_size=tel.mcap_chunk_size,
+            compression=tel.mcap_compression,
+            level=self.level,
+            library=f"mrac-telemetry {__version__}",
+        )
+        layout = pb.sample_layout(info.p)
+        meta = {"p": str(info.p), "sample_schema_version": str(info.metadata()["sample_schema_version"])}
+        sample_schema = w.add_schema(pb.SAMPLE_MESSAGE, "protobuf", pb.schema_data(pb.SAMPLE_MESSAGE))
+        event_schema = w.add_schema(pb.EVENT_MESSAGE, "protobuf", pb.schema_data(pb.EVENT_MESSAGE))
+        window_schema = w.add_schema(pb.WINDOW_MESSAGE, "protobuf", pb.schema_data(pb.WINDOW_MESSAGE))
+        log_schema = w.add_schema(pb.LOG_MESSAGE, "protobuf", pb.schema_data(pb.LOG_MESSAGE))
+        self._samples = w.add_channel(SAMPLE_TOPIC, "protobuf", sample_schema, meta, layout=layout)
+        self._events = w.add_channel(EVENT_TOPIC, "protobuf", event_schema, meta)
+        self._windows = w.add_channel(WINDOW_TOPIC, "protobuf", window_schema, meta)
+        self._log = w.add_channel(LOG_TOPIC, "protobuf", log_schema)
+        self._layout = layout
+        toml = cfg.to_toml()
+        w.add_metadata("mrac.run", _json_values(info.metadata()))
+        w.add_metadata("mrac.config", {"toml": toml, "sha256": cfg.hash})
+        w.add_metadata("mrac.scenario", {"json": json.dumps(info.scenario, sort_keys=True)})
+        w.add_metadata("mrac.ground_truth", {"labels": json.dumps(info.scenario.get("labels", []), sort_keys=True)})
+        w.add_attachment("config.toml", "application/toml", toml.encode("utf-8"))
+        self._file.flush()  # a file cut before its first chunk still says what run it is
+
+    def write_samples(self, samples: np.ndarray) -> None:
+        steps = samples["step"].astype(np.uint64)
+        self._writer.write_fixed(self._samples, samples, steps * self._dt_ns, (steps & 0xFFFFFFFF).astype(np.uint32))
+
+    def write_event(self, event: TypedEvent) -> None:
+        msg = pb.event_to_message(
+            event.record[0],
+            index=event.index,
+            t_ns=event.t_ns,
+            kind_name=event.kind_name,
+            strategy_name=event.strategy_name,
+            mode_before_name=_mode_name(event.record["mode_before"][0]),
+            mode_after_name=_mode_name(event.record["mode_after"][0]),
+            persistence_s=event.persistence_s,
+            dwell_s=event.dwell_s,
+            config_hash=event.config_hash,
+            description=event.description,
+            p=self._info.p,
+            reason_names=list(event.reason_names),
+            contributions=[{"name": k, "value": v, "flag": k in event.crossed} for k, v in event.contributions.items()],
+            thresholds=[_threshold(k, v) for k, v in event.thresholds.items()],
+        )
+        self._writer.add_message(self._events, event.t_ns, msg.SerializeToString(), event.index)
+        level = _LOG_LEVEL.get(event.severity, pb.LOG_INFO)
+        self._writer.add_message(self._log, event.t_ns, pb.log_message(event.t_ns, level, f"t={event.t_ns / 1e9:.2f} s {event.description}"), event.index)
+
+    def write_window(self, event: TypedEvent, window: EventWindow) -> None:
+        header = {
+            "event_index": event.index,
+            "step": event.step,
+            "kind": event.kind,
+            "partial": window.partial,
+            "pre_expected": window.pre_expected,
+            "post_expected": window.post_expected,
+        }
+        self._writer.add_message(self._windows, event.t_ns, pb.encode_window(header, window.pre, window.post, self._layout), event.index)
+
+    def close(self, summary: RunSummary) -> None:
+        if self._writer is None:
+            return
+        self._writer.add_metadata("mrac.summary", _json_values(summary.to_dict()))
+        self._writer.finish()
+        self._file.close()
+        self._writer = None
+
+    def abort(self) -> None:
+        """Stop without a summary (the file stays readable up to its last chunk)."""
+        if self._writer is not None:
+            self._writer.flush()
+            self._file.close()
+            self._writer = None
+
+
+def _mode_name(code) -> str:
+    return MODE_NAMES.get(int(code), str(int(code)))
+
+
+def _threshold(name: str, value) -> dict:
+    if isinstance(value, str):
+        return {"name": name, "text": value}
+    return {"name": name, "value": float(value)}

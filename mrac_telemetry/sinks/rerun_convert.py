@@ -1,0 +1,48 @@
+"""Turns a decoded run (e.g. an MCAP log read back) into a Rerun recording: :func:`write_rrd`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..telemetry.events import EventWindow
+from ..telemetry.recorded import RecordedRun
+from ..telemetry.sink import RunInfo, RunSummary
+from .rerun_sink import FLUSH_ROWS, RerunSink
+
+
+def write_rrd(run: RecordedRun, path: str | Path, *, block: int = FLUSH_ROWS) -> Path:
+    """Turn a recorded run (e.g. from :func:`~mrac_telemetry.sinks.mcap_reader.read_mcap`) into an .rrd."""
+    from ..telemetry.events import typed_event
+
+    meta = run.metadata
+    info = RunInfo(
+        config=run.config,
+        scenario=run.scenario,
+        steps=int(meta.get("steps", len(run.samples))),
+        simulated=bool(meta.get("simulated", False)),
+        source=str(meta.get("source", "recording")),
+        started_at=str(meta.get("started_at", "")),
+        versions=dict(meta.get("versions", {})),
+    )
+    sink = RerunSink(path)
+    sink.open(info)
+    for lo in range(0, len(run.samples), block):
+        sink.write_samples(run.samples[lo : lo + block])
+    pre, post = int(meta.get("pre_window_samples", 0)), int(meta.get("post_window_samples", 0))
+    for i, record in enumerate(run.events):
+        event = typed_event(i, record, run.config)
+        sink.write_event(event)
+        if i < len(run.windows):
+            w_pre, w_post, _ = run.windows[i]
+            sink.write_window(event, EventWindow(w_pre, w_post, pre, post))
+    s = meta.get("summary", {})
+    sink.close(
+        RunSummary(
+            samples_written=int(s.get("samples_written", len(run.samples))),
+            samples_dropped=int(s.get("samples_dropped", sum(c for _, c in run.gaps))),
+            events=len(run.events),
+            gaps=len(run.gaps),
+            wall_seconds=float(s.get("wall_seconds", 0.0)),
+        )
+    )
+    return Path(path)

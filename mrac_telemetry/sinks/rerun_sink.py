@@ -1,0 +1,241 @@
+"""Streams a run into a Rerun recording (.rrd): plots with a ready layout, and a lossless archive.
+
+Samples go out with ``send_columns``, one multi-series entity per panel of
+:mod:`.rerun_layout`, ``FLUSH_ROWS`` rows per call. The plot entities plus
+``mrac/samples`` (the fields no plot shows, as ``AnyValues`` columns) hold every field of
+every sample, bit for bit; ``mrac/events`` every field of every event record; the
+recording properties hold the config TOML and hash, the scenario and the run metadata.
+"""
+
+from __future__ import annotations
+
+import json
+import uuid
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import rerun as rr
+
+from ..config import Config
+from ..records import MODE_NAMES, RESET_KINDS, sample_dtype
+from ..telemetry.events import EventWindow, TypedEvent
+from ..telemetry.sink import RunInfo, RunSummary
+from .rerun_layout import (
+    APP_ID,
+    EVENTS,
+    GRAY,
+    GREEN,
+    MODE_COLORS,
+    PALETTE,
+    RED,
+    SAMPLES,
+    TRUTH_COLORS,
+    WINDOWS,
+    blueprint,
+    plot_entities,
+    plotted_fields,
+)
+
+FLUSH_ROWS = 16384  # per send_columns: fewer, larger chunks keep the SDK's per-chunk memory small in long runs
+
+
+def _colors(values) -> np.ndarray:
+    return np.array(values, dtype=np.uint32)  # a plain list of 3-4 ints reads as one color
+
+
+def _column(samples: np.ndarray, field: str) -> np.ndarray:
+    if field.endswith("]"):
+        name, i = field[:-1].split("[")
+        return samples[name][:, int(i)]
+    return samples[field]
+
+
+
+class RerunSink:
+    """Streams one run into an .rrd file (bounded buffer of ``flush_rows`` samples)."""
+
+    def __init__(self, path: str | Path, *, flush_rows: int = FLUSH_ROWS):
+        self.path = Path(path)
+        self.flush_rows = flush_rows
+        self.rec = None
+
+    # ---------------------------------------------------------------- setup
+
+    def open(self, info: RunInfo) -> None:
+        self.info = info
+        cfg = info.config
+        self._p = info.p
+        self._dt_ns = info.dt_ns
+        self._buffer = np.zeros(self.flush_rows, sample_dtype(self._p))
+        self._fill = 0
+        self._mode = None
+        self._plots = plot_entities(self._p, info.simulated)
+        self._skip = plotted_fields(self._plots)  # the archive holds only what no plot holds
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        rec = self.rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
+        rec.save(str(self.path), default_blueprint=blueprint(info))
+        scenario = info.scenario
+        rec.send_recording_name(f"{scenario.get('name', 'run')} / {cfg.name} {cfg.hash[:8]}")
+        toml = cfg.to_toml()
+        rec.send_property(
+            "mrac",
+            rr.AnyValues(
+                config_toml=toml,
+                config_sha256=cfg.hash,
+                scenario_json=json.dumps(scenario, sort_keys=True),
+                run_json=json.dumps(info.metadata(), sort_keys=True),
+            ),
+        )
+        numeric = {k: float(v) for k, v in cfg.thresholds().items() if not isinstance(v, str)}
+        rec.send_property("thresholds", rr.AnyValues(reset_strategy=cfg.supervisor.reset_strategy, **numeric))
+        rec.send_property("config", rr.TextDocument(f"```toml\n{toml}```\n\nsha256 `{cfg.hash}`", media_type="text/markdown"))
+        for entity, (_, names, colors) in self._plots.items():
+            rec.log(entity, rr.SeriesLines(names=names, colors=_colors(colors)), static=True)
+        self._constant_lines(cfg, info.steps)
+        self._lanes(info)
+        rec.log("plots/score/resets", rr.SeriesPoints(names="reset", colors=_colors([RED]), markers="cross", marker_sizes=8.0), static=True)
+        rec.log(
+            "plots/theta/resets",
+            rr.SeriesPoints(names=[f"θ̂[{i}] after reset" for i in range(self._p)], colors=_colors([RED] * self._p), markers=["cross"] * self._p, marker_sizes=[8.0] * self._p),
+            static=True,
+        )
+
+    def _index(self, steps: np.ndarray):
+        steps = np.asarray(steps, np.int64)
+        return [
+            rr.TimeColumn("step", sequence=steps),
+            rr.TimeColumn("t", duration=(steps * self._dt_ns).astype("timedelta64[ns]")),  # exact integer ns
+        ]
+
+    def _constant_lines(self, cfg: Config, steps: int) -> None:
+        """Thresholds and bounds as two-point lines spanning the run."""
+        ends = np.array([0, max(steps - 1, 1)])
+        a = cfg.adaptation
+        lines = {
+            "plots/score/thresholds": ([cfg.supervisor.score_on, cfg.supervisor.score_off], ["J_on", "J_off"], [RED, GREEN]),
+            "plots/theta/bounds": (
+                list(a.lower) + list(a.upper),
+                [f"lower[{i}]" for i in range(self._p)] + [f"upper[{i}]" for i in range(self._p)],
+                [GRAY] * (2 * self._p),
+            ),
+            "plots/theta/safe": (list(cfg.theta_safe), [f"θ_s[{i}]" for i in range(self._p)], list(PALETTE[: self._p])),
+            "plots/control/limits": ([cfg.plant.control_limit, -cfg.plant.control_limit], ["+control_limit", "-control_limit"], [GRAY, GRAY]),
+        }
+        for entity, (values, names, colors) in lines.items():
+            self.rec.log(entity, rr.SeriesLines(names=names, colors=_colors(colors), widths=[1.0] * len(values)), static=True)
+            self.rec.send_columns(entity, indexes=self._index(ends), columns=rr.Scalars.columns(scalars=np.array([values, values], np.float64)))
+
+    def _lanes(self, info: RunInfo) -> None:
+        values = [str(k) for k in MODE_NAMES]
+        self.rec.log(
+            "lanes/mode",
+            rr.StateConfiguration(values=values, labels=list(MODE_NAMES.values()), colors=_colors([MODE_COLORS[k] for k in MODE_NAMES])),
+            static=True,
+        )
+        labels = info.scenario.get("labels", [])
+        for i, label in enumerate(labels):
+            entity = f"lanes/truth/{i}_{label['kind']}"
+            self.rec.log(
+                entity,
+                rr.StateConfiguration(
+                    values=["on", "off"],
+                    labels=[f"{label['kind']} ({label['expect']})", "-"],
+                    colors=_colors([TRUTH_COLORS.get(label["expect"], GRAY), 0x00000000]),
+                ),
+                static=True,
+            )
+            steps = [round(label["start"] / info.config.dt), round(label["end"] / info.config.dt)]
+            self.rec.send_columns(entity, indexes=self._index(steps), columns=rr.StateChange.columns(state=["on", "off"]))
+
+    # ---------------------------------------------------------------- stream
+
+    def write_samples(self, samples: np.ndarray) -> None:
+        i = 0
+        while i < len(samples):
+            take = min(len(samples) - i, self.flush_rows - self._fill)
+            self._buffer[self._fill : self._fill + take] = samples[i : i + take]
+            self._fill += take
+            i += take
+            if self._fill == self.flush_rows:
+                self._flush()
+
+    def _flush(self) -> None:
+        if self._fill == 0:
+            return
+        rows = self._buffer[: self._fill]
+        index = self._index(rows["step"])
+        for entity, (fields, _, _) in self._plots.items():
+            values = np.column_stack([_column(rows, f) for f in fields]).astype(np.float64)
+            self.rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
+        mode = rows["mode"]
+        change = np.flatnonzero(np.diff(mode)) + 1
+        if self._mode is None or mode[0] != self._mode:
+            change = np.r_[0, change]
+        if len(change):
+            self.rec.send_columns("lanes/mode", indexes=self._index(rows["step"][change]), columns=rr.StateChange.columns(state=[str(int(m)) for m in mode[change]]))
+        self._mode = int(mode[-1])
+        self.rec.send_columns(SAMPLES, indexes=index, columns=_archive_columns(rows, skip=self._skip))
+        self._fill = 0
+        # send_columns only queues: wait for the file writer so that queued blocks stay bounded
+        self.rec.flush()
+
+    def write_event(self, event: TypedEvent) -> None:
+        ev = event.record
+        index = self._index(ev["step"])
+        self.rec.send_columns("events", indexes=index, columns=rr.TextLog.columns(text=[f"t={event.t_ns / 1e9:.2f} s {event.description}"], level=[event.severity]))
+        extra = {"index": np.array([event.index], np.int64), "description": [event.description]}
+        self.rec.send_columns(EVENTS, indexes=index, columns=_archive_columns(ev, extra))
+        if event.kind in RESET_KINDS:
+            self.rec.send_columns("plots/score/resets", indexes=index, columns=rr.Scalars.columns(scalars=ev["score"].astype(np.float64)))
+            self.rec.send_columns("plots/theta/resets", indexes=index, columns=rr.Scalars.columns(scalars=ev["theta_after"][:, : self._p]))
+
+    def write_window(self, event: TypedEvent, window: EventWindow) -> None:
+        self.rec.send_columns(
+            WINDOWS,
+            indexes=self._index(event.record["step"]),
+            columns=rr.AnyValues.columns(
+                event_index=np.array([event.index], np.int64),
+                pre_count=np.array([len(window.pre)], np.int64),
+                post_count=np.array([len(window.post)], np.int64),
+                pre_expected=np.array([window.pre_expected], np.int64),
+                post_expected=np.array([window.post_expected], np.int64),
+            ),
+        )
+
+    def close(self, summary: RunSummary) -> None:
+        if self.rec is None:
+            return
+        self._flush()
+        self.rec.send_property("summary", rr.AnyValues(summary_json=json.dumps(summary.to_dict(), sort_keys=True)))
+        self.rec.flush()
+        self.rec.disconnect()
+        self.rec = None
+
+    def abort(self) -> None:
+        if self.rec is not None:
+            self._flush()
+            self.rec.flush()
+            self.rec.disconnect()
+            self.rec = None
+
+
+def _archive_columns(records: np.ndarray, extra: dict[str, Any] | None = None, skip: set[str] = frozenset()):
+    """The fields of ``records`` (but ``skip``) as AnyValues columns: one list per row, p long for vectors.
+
+    The lists are built as Arrow arrays from the numpy columns (no per-row Python objects).
+    """
+    n = len(records)
+    arrays: dict[str, Any] = {}
+    for name in records.dtype.names:
+        if name.startswith("_") or name in skip:
+            continue
+        column = records[name]
+        width = column.shape[1] if column.ndim == 2 else 1
+        offsets = pa.array(np.arange(0, (n + 1) * width, width, dtype=np.int32))
+        values = np.array(column.reshape(-1), copy=True)  # aligned: Arrow rejects pointers into records
+        arrays[name] = pa.ListArray.from_arrays(offsets, pa.array(values))
+    for name, value in (extra or {}).items():
+        arrays[name] = pa.ListArray.from_arrays(pa.array(np.arange(n + 1, dtype=np.int32)), pa.array(value))
+    return rr.AnyValues.columns(**arrays)
