@@ -8,15 +8,17 @@ never re-implements a monitor.
     verify(log).reproduced                            # True: every decision bit-identical
     shadow(log, log.config.with_overrides({"supervisor.dwell_time": 20.0})).diff
 
-Modules: ``logs`` (readers, RunLog), ``engine`` (verify, shadow, resimulate), ``decisions``
-(decision diff), ``identify`` (plant fit for model-based resimulation), ``runner`` (kernel
-drivers), ``sweep`` (threshold search), ``cli``.
+Modules: ``run_log`` (the RunLog model), ``loader`` (load any log by suffix),
+``seed_csv_reader`` and ``seed_csv_reconstruction`` (the seed lesson's CSV), ``engine``
+(verify, shadow, resimulate), ``decisions`` (decision diff), ``identify`` (plant fit for
+model-based resimulation), ``runner`` (kernel drivers), ``sweep`` (threshold search),
+``cli`` (the replay and sweep subcommands, plugged into ``mrac-telemetry``).
 """
 
 _EXPORTS = {
-    "load": "logs",
-    "RunLog": "logs",
-    "read_seed_csv": "logs",
+    "load": "loader",
+    "RunLog": "run_log",
+    "read_seed_csv": "seed_csv_reader",
     "verify": "engine",
     "shadow": "engine",
     "resimulate": "engine",

@@ -16,7 +16,8 @@ from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, c
 from mrac_telemetry.config import load_config
 from mrac_telemetry.errors import ConfigError
 
-from .logs import CSV_SUFFIXES, RunLog, load
+from .loader import CSV_SUFFIXES, load
+from .run_log import RunLog
 
 SCENARIO_PREFIX = "scenario:"
 

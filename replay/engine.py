@@ -3,7 +3,7 @@
 * :func:`verify` -- the recorded config over the recorded signals. The project's own logs
   must reproduce every monitor signal and every decision bit for bit (first divergent step
   and signal otherwise); a seed CSV must reproduce its score to 1e-9 and its reset steps
-  (a forced replay: the file lacks the controller state, see :mod:`replay.logs`).
+  (a forced replay: the file lacks the controller state, see :mod:`replay.seed_csv_reconstruction`).
 * :func:`shadow` -- open loop: the recorded y and r drive the controller, the supervisor
   decides with a new config; the recorded trajectory is unchanged. With the recorded
   config it is :func:`verify`'s replay.
@@ -25,7 +25,7 @@ from mrac_telemetry.records import EV_TELEMETRY_GAP, RESET_KINDS
 
 from . import decisions as dec
 from .identify import PlantFit, fit_first_order, model_scenario
-from .logs import PADDING_FIELDS, SIMULATION_FIELDS, RunLog
+from .run_log import PADDING_FIELDS, SIMULATION_FIELDS, RunLog
 from .runner import Replayed, replay
 
 CSV_SCORE_TOLERANCE = 1e-9
@@ -247,29 +247,10 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
     resets = _reset_steps(replayed.events)
     rec_resets = _reset_steps(rec_events, n)
     if log.forced:
-        criterion = f"seed CSV: |monitor_score deviation| <= {CSV_SCORE_TOLERANCE:g} and identical reset steps, alarm and frozen flags"
-        divergence = _csv_divergence(log, replayed, n)
-        event_mismatch = None if resets == rec_resets else f"reset steps differ: recorded {rec_resets}, replayed {resets}"
-        ok = divergence is None and event_mismatch is None
-        notes.append("forced replay: the estimate and freeze counter entering each step are the file's (see replay.logs)")
+        criterion, divergence, event_mismatch = _verify_csv(log, replayed, n, resets, rec_resets, notes)
     else:
-        criterion = "own log: every monitor signal and decision bit-identical, every event bit-identical"
-        divergence = first_sample_divergence(log.samples, replayed.samples, CONTROLLER_FIELDS, n, cfg.dt)
-        in_range = rec_events[rec_events["step"] < n]
-        event_mismatch = first_event_divergence(in_range, replayed.events)
-        lost_tail = len(replayed.events) - len(in_range)
-        if event_mismatch is not None and log.damage is not None and lost_tail > 0 and divergence is None:
-            # Event records travel in chunks written after their samples, so a cut file can
-            # keep samples whose events are lost. The samples' per-step event counts (compared
-            # bit for bit above) still vouch for the replayed events beyond the last record.
-            if first_event_divergence(in_range, replayed.events[: len(in_range)]) is None:
-                last = int(in_range["step"][-1]) if len(in_range) else -1
-                notes.append(
-                    f"{lost_tail} replayed event(s) after step {last} have no record in the damaged log "
-                    "(lost with its tail); the intact samples' per-step event counts match them"
-                )
-                event_mismatch = None
-        ok = divergence is None and event_mismatch is None
+        criterion, divergence, event_mismatch = _verify_own_log(log, replayed, n, cfg, rec_events, notes)
+    ok = divergence is None and event_mismatch is None
     if not ok:
         status = "diverged"
     elif n < log.steps or unverifiable or log.damage is not None:
@@ -293,6 +274,36 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
         notes=notes,
         replayed=replayed,
     )
+
+
+def _verify_own_log(log: RunLog, replayed: Replayed, n: int, cfg: Config, rec_events: np.ndarray, notes: list[str]):
+    """An own log (MCAP, RRD, memory): (criterion, first sample divergence, event mismatch)."""
+    criterion = "own log: every monitor signal and decision bit-identical, every event bit-identical"
+    divergence = first_sample_divergence(log.samples, replayed.samples, CONTROLLER_FIELDS, n, cfg.dt)
+    in_range = rec_events[rec_events["step"] < n]
+    event_mismatch = first_event_divergence(in_range, replayed.events)
+    lost_tail = len(replayed.events) - len(in_range)
+    if event_mismatch is not None and log.damage is not None and lost_tail > 0 and divergence is None:
+        # Event records travel in chunks written after their samples, so a cut file can
+        # keep samples whose events are lost. The samples' per-step event counts (compared
+        # bit for bit above) still vouch for the replayed events beyond the last record.
+        if first_event_divergence(in_range, replayed.events[: len(in_range)]) is None:
+            last = int(in_range["step"][-1]) if len(in_range) else -1
+            notes.append(
+                f"{lost_tail} replayed event(s) after step {last} have no record in the damaged log "
+                "(lost with its tail); the intact samples' per-step event counts match them"
+            )
+            event_mismatch = None
+    return criterion, divergence, event_mismatch
+
+
+def _verify_csv(log: RunLog, replayed: Replayed, n: int, resets: list[int], rec_resets: list[int], notes: list[str]):
+    """A seed CSV (forced replay): (criterion, first divergence, reset-step mismatch)."""
+    criterion = f"seed CSV: |monitor_score deviation| <= {CSV_SCORE_TOLERANCE:g} and identical reset steps, alarm and frozen flags"
+    divergence = _csv_divergence(log, replayed, n)
+    event_mismatch = None if resets == rec_resets else f"reset steps differ: recorded {rec_resets}, replayed {resets}"
+    notes.append("forced replay: the estimate and freeze counter entering each step are the file's (see replay.seed_csv_reconstruction)")
+    return criterion, divergence, event_mismatch
 
 
 def _forced_verify_replay(log: RunLog, cfg: Config) -> Replayed:

@@ -60,7 +60,7 @@ from mrac_telemetry.kernel.layout import build_params, initial_state
 from mrac_telemetry.kernel.sweep import SharedSweep, config_buffers, sweep_block
 from mrac_telemetry.records import EVENT_KIND_NAMES, INTERVENTION_KINDS, RESET_KINDS
 
-from .logs import RunLog
+from .run_log import RunLog
 
 INTERVENTION_CODES = np.array(sorted(INTERVENTION_KINDS), np.int32)
 DECISION_CAPACITY = 256

@@ -13,14 +13,14 @@ from support import GOLDEN
 
 @pytest.fixture(scope="session")
 def seed_log(seed_run):
-    from replay.logs import RunLog
+    from replay.run_log import RunLog
 
     return RunLog.from_result(seed_run)
 
 
 @pytest.fixture(scope="session")
 def python_csv():
-    from replay.logs import load
+    from replay.loader import load
 
     return load(GOLDEN / "seed_python.csv")
 
@@ -33,7 +33,7 @@ def recommended():
 @pytest.fixture(scope="session")
 def fault_logs(recommended):
     """Every library scenario under the hybrid recommended config (resets, fallbacks, recoveries)."""
-    from replay.logs import RunLog
+    from replay.run_log import RunLog
     from mrac_telemetry.scenarios import SCENARIOS
 
     return {

@@ -268,7 +268,7 @@ def test_label_at_prefers_intervene():
 @pytest.mark.parametrize("name", ["seed/run.rrd", "bias/run.mcap", "saturation/run.rrd"])
 def test_sample_logs_recorded_config(name):
     """On the real sample logs, shadow with the recorded config equals verify, and resimulate is exact."""
-    from replay.logs import load
+    from replay.loader import load
 
     from support import ROOT
 

@@ -8,7 +8,7 @@ from mrac_telemetry.config import builtin
 from mrac_telemetry.scenarios import make_scenario
 from mrac_telemetry.telemetry.recorder import record_run
 from replay.engine import verify
-from replay.logs import load
+from replay.loader import load
 
 
 def test_truncated_log_verifies_as_incomplete(tmp_path: Path):

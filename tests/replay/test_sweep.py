@@ -150,7 +150,7 @@ def test_shared_equals_bruteforce_off_the_seed_path(recommended, family):
     decisions, and each configuration's resets are shadow replay's."""
     from mrac_telemetry.loop import simulate
     from mrac_telemetry.scenarios import make_scenario
-    from replay.logs import RunLog
+    from replay.run_log import RunLog
 
     extra = {
         "bias-regressor": {"adaptation.regressor": "state_reference_bias", "adaptation.gamma": [10.0, 8.0, 2.0],

@@ -9,7 +9,7 @@ import pytest
 
 from mrac_telemetry.records import EV_TELEMETRY_GAP, EVENT_DTYPE
 from replay.engine import verify
-from replay.logs import load
+from replay.loader import load
 
 from support import GOLDEN, ROOT
 
@@ -142,7 +142,7 @@ def test_csv_missing_reset_named(fresh_log, python_csv):
     """A CSV whose alarm edge (reset) was removed fails on the reset steps."""
     log = fresh_log(python_csv)
     log.samples["alarm"][5000:] = 0  # the second alarm episode (reset at 5840) erased
-    from replay.logs import _csv_reset_events
+    from replay.seed_csv_reconstruction import _csv_reset_events
 
     log = fresh_log(log, events=_csv_reset_events(log.samples, log.config))
     report = verify(log)

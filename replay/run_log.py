@@ -1,0 +1,240 @@
+"""The replay layer's model of a recorded run: :class:`RunLog`, columns whatever file it came from.
+
+Built from a reader's :class:`~mrac_telemetry.telemetry.recorded.RecordedRun` (``.mcap`` /
+``.rrd``, :meth:`RunLog.from_recorded`), from an in-memory
+:class:`mrac_telemetry.loop.RunResult` (:meth:`RunLog.from_result`), or from a seed CSV
+(:mod:`replay.seed_csv_reader`, reconstructed by :mod:`replay.seed_csv_reconstruction`).
+Pick the reader for a file with :func:`replay.loader.load`.
+"""
+
+import json
+from pathlib import Path
+from typing import Any, Iterable
+
+import attrs
+import numpy as np
+
+from mrac_telemetry.config import Config
+from mrac_telemetry.errors import LogFormatError
+from mrac_telemetry.records import (
+    EVENT_DTYPE,
+    EXO_DTYPE,
+    RESET_KINDS,
+)
+from mrac_telemetry.scenarios import Label, Scenario
+from mrac_telemetry.telemetry.recorded import Damage, RecordedRun
+
+SIMULATION_FIELDS = ("x", "a_p", "b_p", "bias", "noise", "disturbance", "x_actuator", "x_sensor", "dropout", "delay")
+EXO_FIELDS = ("r", "bias", "noise", "disturbance", "a_p", "b_p", "u_limit", "age", "dropout", "overrun", "delay")
+PADDING_FIELDS = ("_pad", "_pad2")
+
+
+@attrs.frozen(eq=False)
+class RunLog:
+    """A recorded run as columns, whatever file it came from.
+
+    samples: structured array of ``records.sample_dtype(p)`` in step order; events:
+    ``records.EVENT_DTYPE``; labels: the ground truth; ``recorded``: the sample fields
+    read from the file; ``reconstructed``: the others that carry meaning, and how each
+    was obtained. ``theta_entering``/``freeze_entering`` are set for logs that do not
+    carry the controller state (seed CSV): replay injects them (forced replay).
+    """
+
+    source: str
+    format: str
+    samples: np.ndarray
+    events: np.ndarray
+    config: Config
+    scenario: dict[str, Any] = attrs.field(factory=dict)
+    metadata: dict[str, Any] = attrs.field(factory=dict)
+    labels: tuple[Label, ...] = ()
+    simulated: bool = False
+    recorded: frozenset[str] = frozenset()
+    reconstructed: dict[str, str] = attrs.field(factory=dict)
+    theta_entering: np.ndarray | None = None
+    freeze_entering: np.ndarray | None = None
+    windows: list = attrs.field(factory=list)
+    gaps: list[tuple[int, int]] = attrs.field(factory=list)
+    damage: Damage | None = None
+
+    # ------------------------------------------------------------------ shape
+
+    @property
+    def p(self) -> int:
+        return self.samples.dtype["theta"].shape[0]
+
+    @property
+    def steps(self) -> int:
+        return len(self.samples)
+
+    @property
+    def dt(self) -> float:
+        return self.config.dt
+
+    @property
+    def forced(self) -> bool:
+        """True when replay must inject the recorded estimate (the log lacks the controller state)."""
+        return self.theta_entering is not None
+
+    @property
+    def contiguous(self) -> int:
+        """Number of leading samples whose step equals their index (replay stops at a gap)."""
+        steps = self.samples["step"]
+        bad = np.flatnonzero(steps != np.arange(len(steps)))
+        return int(bad[0]) if len(bad) else len(steps)
+
+    @property
+    def reset_events(self) -> np.ndarray:
+        return self.events[np.isin(self.events["kind"], list(RESET_KINDS))]
+
+    @property
+    def name(self) -> str:
+        return Path(self.source).name if self.format != "memory" else self.source
+
+    # ------------------------------------------------------------------ columns
+
+    @property
+    def columns(self) -> dict[str, np.ndarray]:
+        """Dict-of-columns view: one 1-D array per scalar field, vectors split as theta_0, theta_1, ..."""
+        out: dict[str, np.ndarray] = {}
+        for name in self.samples.dtype.names:
+            if name in PADDING_FIELDS:
+                continue
+            col = self.samples[name]
+            if col.ndim == 1:
+                out[name] = col
+            else:
+                for i in range(col.shape[1]):
+                    out[f"{name}_{i}"] = col[:, i]
+        return out
+
+    def to_pandas(self):
+        """The samples as a pandas DataFrame indexed by step (columns as in :attr:`columns`)."""
+        import pandas as pd
+
+        cols = self.columns
+        frame = pd.DataFrame({k: v for k, v in cols.items() if k != "step"}, index=pd.Index(cols["step"], name="step"))
+        frame.attrs.update(self.describe())
+        return frame
+
+    def to_arrow(self):
+        """The samples as a pyarrow Table; config, scenario and provenance in the schema metadata."""
+        import pyarrow as pa
+
+        table = pa.table(self.columns)
+        meta = {k: json.dumps(v) if not isinstance(v, str) else v for k, v in self.describe().items()}
+        meta["config_toml"] = self.config.to_toml()
+        return table.replace_schema_metadata({k.encode(): v.encode() for k, v in meta.items()})
+
+    def events_frame(self):
+        """The events as a pandas DataFrame (vectors truncated to p)."""
+        import pandas as pd
+
+        from mrac_telemetry.records import EVENT_KIND_NAMES, reason_names
+
+        rows = []
+        for ev in self.events:
+            row = {name: ev[name] for name in EVENT_DTYPE.names if EVENT_DTYPE[name].shape == ()}
+            row["kind_name"] = EVENT_KIND_NAMES.get(int(ev["kind"]), str(int(ev["kind"])))
+            row["reasons"] = ",".join(reason_names(int(ev["reason"])))
+            for vec in ("terms",):
+                for i, v in enumerate(ev[vec]):
+                    row[f"{vec}_{i}"] = v
+            for vec in ("theta_before", "theta_after"):
+                for i in range(self.p):
+                    row[f"{vec}_{i}"] = ev[vec][i]
+            rows.append(row)
+        return pd.DataFrame(rows)
+
+    def describe(self) -> dict[str, Any]:
+        """Provenance: source, format, config name and hash, scenario, ground truth, damage."""
+        return {
+            "source": self.source,
+            "format": self.format,
+            "config_name": self.config.name,
+            "config_hash": self.config.hash,
+            "scenario": self.scenario.get("name"),
+            "steps": self.steps,
+            "dt": self.dt,
+            "simulated": self.simulated,
+            "labels": [label.to_dict() for label in self.labels],
+            "reconstructed": dict(self.reconstructed),
+            "damage": None if self.damage is None else self.damage.statement,
+        }
+
+    # ------------------------------------------------------------------ simulated runs
+
+    def exogenous(self) -> np.ndarray:
+        """The recorded exogenous inputs of a simulated run, one EXO_DTYPE row per step."""
+        if not self.simulated:
+            raise LogFormatError("the log holds no exogenous inputs (not a simulated run)", path=self.source)
+        exo = np.zeros(self.contiguous, EXO_DTYPE)
+        for name in EXO_FIELDS:
+            exo[name] = self.samples[name][: len(exo)]
+        return exo
+
+    def scenario_for_replay(self) -> Scenario:
+        """The recorded run's scenario rebuilt from its samples (inputs, plant schedule, poles)."""
+        meta = self.scenario
+        return Scenario(
+            name=str(meta.get("name", "recorded")),
+            seed=int(meta.get("seed", 0)),
+            dt=self.dt,
+            exo=self.exogenous(),
+            labels=self.labels,
+            description=f"replayed from {self.source}",
+            actuator_tau=float(meta.get("actuator_tau", 0.0)),
+            sensor_tau=float(meta.get("sensor_tau", 0.0)),
+        )
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def from_recorded(cls, run: RecordedRun, fmt: str) -> "RunLog":
+        """Wrap a reader's RecordedRun (MCAP or RRD)."""
+        simulated = run.simulated
+        recorded = set(run.samples.dtype.names) - set(PADDING_FIELDS)
+        if not simulated:
+            recorded -= set(SIMULATION_FIELDS)
+        return cls(
+            source=run.source,
+            format=fmt,
+            samples=run.samples,
+            events=run.events,
+            config=run.config,
+            scenario=dict(run.scenario),
+            metadata=dict(run.metadata),
+            labels=labels_from_metadata(run.scenario.get("labels", ())),
+            simulated=simulated,
+            recorded=frozenset(recorded),
+            windows=list(run.windows),
+            gaps=list(run.gaps),
+            damage=run.damage,
+        )
+
+    @classmethod
+    def from_result(cls, result, name: str | None = None) -> "RunLog":
+        """An in-memory run (``mrac_telemetry.loop.simulate``) as a log."""
+        scenario = result.scenario
+        return cls(
+            source=name or f"memory:{scenario.name}",
+            format="memory",
+            samples=result.samples,
+            events=result.events,
+            config=result.config,
+            scenario=scenario.to_metadata(),
+            metadata={"simulated": True, "source": "memory"},
+            labels=tuple(scenario.labels),
+            simulated=True,
+            recorded=frozenset(set(result.samples.dtype.names) - set(PADDING_FIELDS)),
+        )
+
+
+def labels_from_metadata(items: Iterable[Any]) -> tuple[Label, ...]:
+    out = []
+    for item in items:
+        if isinstance(item, Label):
+            out.append(item)
+        else:
+            out.append(Label(float(item["start"]), float(item["end"]), str(item["kind"]), str(item["expect"])))
+    return tuple(out)
