@@ -18,7 +18,7 @@ from typing import Sequence
 from . import __version__
 from .cli_support import EXIT_OK, Registrar, add_config_options, config_from_args, run_command
 from .loop import RunResult, simulate
-from .records import EVENT_KIND_NAMES, RESET_KINDS
+from .record_layout import EVENT_KIND_NAMES, RESET_KINDS
 from .scenarios import SCENARIOS, make_scenario
 
 # ----------------------------------------------------------------------------- run

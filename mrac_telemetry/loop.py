@@ -20,7 +20,7 @@ from .config import Config
 from .kernel.layout import build_params, build_plant, initial_state
 from .kernel.loops import external_step, simulate_block
 from .errors import ScenarioError
-from .records import EVENT_DTYPE, RESET_KINDS, sample_dtype
+from .record_layout import EVENT_DTYPE, RESET_KINDS, sample_dtype
 from .rings import EVENT_CONTROL_WORDS, EVENT_HEAD, RING_CONTROL_WORDS, RING_DROPPED, RING_HEAD, RING_TAIL, drain
 from .scenarios import Scenario
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from .config import Config
 from .errors import ScenarioError
-from .records import EXO_DTYPE
+from .record_layout import EXO_DTYPE
 
 EXPECTATIONS = ("intervene", "tolerate", "adapt")
 

@@ -24,7 +24,7 @@ from .config import Config
 from .kernel.layout import PARAM_DTYPE, STATE_DTYPE
 from .kernel.loops import external_step
 from .loop import ControlLoop
-from .records import EVENT_DTYPE
+from .record_layout import EVENT_DTYPE
 from .rings import RING_DROPPED, drain
 
 

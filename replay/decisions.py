@@ -20,7 +20,7 @@ from typing import Any, Sequence
 import attrs
 import numpy as np
 
-from mrac_telemetry.records import DECISION_KINDS, EVENT_KIND_NAMES, INTERVENTION_KINDS, TERM_NAMES, reason_names
+from mrac_telemetry.record_layout import DECISION_KINDS, EVENT_KIND_NAMES, INTERVENTION_KINDS, TERM_NAMES, reason_names
 from mrac_telemetry.scenarios import Label
 
 MONITOR_NAMES = ("E", "R", "B", "lambda_min", "S")

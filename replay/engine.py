@@ -21,12 +21,12 @@ import numpy as np
 
 from mrac_telemetry.config import Config
 from mrac_telemetry.loop import simulate
-from mrac_telemetry.records import EV_TELEMETRY_GAP, RESET_KINDS
+from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, RESET_KINDS
 
 from . import decisions as dec
 from .identify import PlantFit, fit_first_order, model_scenario
 from .run_log import PADDING_FIELDS, SIMULATION_FIELDS, RunLog
-from .runner import Replayed, replay
+from .runner import ReplayOutput, replay
 
 CSV_SCORE_TOLERANCE = 1e-9
 OPEN_LOOP_NOTE = (
@@ -109,7 +109,7 @@ def first_sample_divergence(rec: np.ndarray, new: np.ndarray, fields, n: int, dt
 
 def first_event_divergence(rec: np.ndarray, new: np.ndarray) -> str | None:
     """None when the two event lists are bit-identical, else a sentence naming the first difference."""
-    from mrac_telemetry.records import EVENT_DTYPE, EVENT_KIND_NAMES
+    from mrac_telemetry.record_layout import EVENT_DTYPE, EVENT_KIND_NAMES
 
     for i in range(min(len(rec), len(new))):
         a, b = rec[i], new[i]
@@ -178,7 +178,7 @@ class VerifyReport:
     first_divergence: Divergence | None
     event_mismatch: str | None
     notes: list[str]
-    replayed: Replayed = attrs.field(repr=False)
+    replayed: ReplayOutput = attrs.field(repr=False)
 
     @property
     def reproduced(self) -> bool:
@@ -276,7 +276,7 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
     )
 
 
-def _verify_own_log(log: RunLog, replayed: Replayed, n: int, cfg: Config, rec_events: np.ndarray, notes: list[str]):
+def _verify_own_log(log: RunLog, replayed: ReplayOutput, n: int, cfg: Config, rec_events: np.ndarray, notes: list[str]):
     """An own log (MCAP, RRD, memory): (criterion, first sample divergence, event mismatch)."""
     criterion = "own log: every monitor signal and decision bit-identical, every event bit-identical"
     divergence = first_sample_divergence(log.samples, replayed.samples, CONTROLLER_FIELDS, n, cfg.dt)
@@ -297,7 +297,7 @@ def _verify_own_log(log: RunLog, replayed: Replayed, n: int, cfg: Config, rec_ev
     return criterion, divergence, event_mismatch
 
 
-def _verify_csv(log: RunLog, replayed: Replayed, n: int, resets: list[int], rec_resets: list[int], notes: list[str]):
+def _verify_csv(log: RunLog, replayed: ReplayOutput, n: int, resets: list[int], rec_resets: list[int], notes: list[str]):
     """A seed CSV (forced replay): (criterion, first divergence, reset-step mismatch)."""
     criterion = f"seed CSV: |monitor_score deviation| <= {CSV_SCORE_TOLERANCE:g} and identical reset steps, alarm and frozen flags"
     divergence = _csv_divergence(log, replayed, n)
@@ -306,7 +306,7 @@ def _verify_csv(log: RunLog, replayed: Replayed, n: int, resets: list[int], rec_
     return criterion, divergence, event_mismatch
 
 
-def _forced_verify_replay(log: RunLog, cfg: Config) -> Replayed:
+def _forced_verify_replay(log: RunLog, cfg: Config) -> ReplayOutput:
     from .runner import forced_replay, same_law
 
     if same_law(cfg, log.config):
@@ -314,7 +314,7 @@ def _forced_verify_replay(log: RunLog, cfg: Config) -> Replayed:
     return replay(log, cfg)
 
 
-def _csv_divergence(log: RunLog, replayed: Replayed, n: int) -> Divergence | None:
+def _csv_divergence(log: RunLog, replayed: ReplayOutput, n: int) -> Divergence | None:
     rec, new = log.samples, replayed.samples
     bad_j = ~(np.abs(rec["J"][:n] - new["J"][:n]) <= CSV_SCORE_TOLERANCE)
     candidates = []

@@ -28,7 +28,7 @@ import attrs
 import numpy as np
 
 from mrac_telemetry.errors import LogFormatError
-from mrac_telemetry.records import EXO_DTYPE
+from mrac_telemetry.record_layout import EXO_DTYPE
 from mrac_telemetry.scenarios import Scenario
 
 

@@ -33,5 +33,5 @@ def load(path: str | Path, config: Config | None = None, labels: Sequence[Label]
     if suffix in CSV_SUFFIXES:
         return read_seed_csv(path, config=config, labels=labels)
     if suffix in OWN_LOG_SUFFIXES:
-        return RunLog.from_recorded(read_log(path), suffix.lstrip("."))
+        return RunLog.from_decoded(read_log(path), suffix.lstrip("."))
     raise LogFormatError(f"unknown log type {suffix or '(no suffix)'!r} (expected .mcap, .rrd or .csv)", path=str(path))

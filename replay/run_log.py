@@ -1,7 +1,7 @@
 """The replay layer's model of a recorded run: :class:`RunLog`, columns whatever file it came from.
 
-Built from a reader's :class:`~mrac_telemetry.telemetry.recorded.RecordedRun` (``.mcap`` /
-``.rrd``, :meth:`RunLog.from_recorded`), from an in-memory
+Built from a reader's :class:`~mrac_telemetry.telemetry.decoded_log.DecodedLog` (``.mcap`` /
+``.rrd``, :meth:`RunLog.from_decoded`), from an in-memory
 :class:`mrac_telemetry.loop.RunResult` (:meth:`RunLog.from_result`), or from a seed CSV
 (:mod:`replay.seed_csv_reader`, reconstructed by :mod:`replay.seed_csv_reconstruction`).
 Pick the reader for a file with :func:`replay.loader.load`.
@@ -16,13 +16,13 @@ import numpy as np
 
 from mrac_telemetry.config import Config
 from mrac_telemetry.errors import LogFormatError
-from mrac_telemetry.records import (
+from mrac_telemetry.record_layout import (
     EVENT_DTYPE,
     EXO_DTYPE,
     RESET_KINDS,
 )
 from mrac_telemetry.scenarios import Label, Scenario
-from mrac_telemetry.telemetry.recorded import Damage, RecordedRun
+from mrac_telemetry.telemetry.decoded_log import Damage, DecodedLog
 
 SIMULATION_FIELDS = ("x", "a_p", "b_p", "bias", "noise", "disturbance", "x_actuator", "x_sensor", "dropout", "delay")
 EXO_FIELDS = ("r", "bias", "noise", "disturbance", "a_p", "b_p", "u_limit", "age", "dropout", "overrun", "delay")
@@ -33,8 +33,8 @@ PADDING_FIELDS = ("_pad", "_pad2")
 class RunLog:
     """A recorded run as columns, whatever file it came from.
 
-    samples: structured array of ``records.sample_dtype(p)`` in step order; events:
-    ``records.EVENT_DTYPE``; labels: the ground truth; ``recorded``: the sample fields
+    samples: structured array of ``record_layout.sample_dtype(p)`` in step order; events:
+    ``record_layout.EVENT_DTYPE``; labels: the ground truth; ``recorded``: the sample fields
     read from the file; ``reconstructed``: the others that carry meaning, and how each
     was obtained. ``theta_entering``/``freeze_entering`` are set for logs that do not
     carry the controller state (seed CSV): replay injects them (forced replay).
@@ -130,7 +130,7 @@ class RunLog:
         """The events as a pandas DataFrame (vectors truncated to p)."""
         import pandas as pd
 
-        from mrac_telemetry.records import EVENT_KIND_NAMES, reason_names
+        from mrac_telemetry.record_layout import EVENT_KIND_NAMES, reason_names
 
         rows = []
         for ev in self.events:
@@ -190,8 +190,8 @@ class RunLog:
     # ------------------------------------------------------------------ construction
 
     @classmethod
-    def from_recorded(cls, run: RecordedRun, fmt: str) -> "RunLog":
-        """Wrap a reader's RecordedRun (MCAP or RRD)."""
+    def from_decoded(cls, run: DecodedLog, fmt: str) -> "RunLog":
+        """Wrap what a reader decoded from an MCAP or RRD file."""
         simulated = run.simulated
         recorded = set(run.samples.dtype.names) - set(PADDING_FIELDS)
         if not simulated:

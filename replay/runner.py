@@ -10,7 +10,7 @@ from mrac_telemetry.config import Config
 from mrac_telemetry.kernel.forced import forced_replay_block
 from mrac_telemetry.kernel.layout import PARAM_DTYPE, build_params, initial_state
 from mrac_telemetry.kernel.loops import replay_block
-from mrac_telemetry.records import EVENT_DTYPE
+from mrac_telemetry.record_layout import EVENT_DTYPE
 from mrac_telemetry.rings import EVENT_CONTROL_WORDS, drain
 
 # parameter fields that change only what the monitors report and what the supervisor
@@ -32,7 +32,7 @@ MONITOR_FIELDS = frozenset(
 
 
 @attrs.frozen(eq=False)
-class Replayed:
+class ReplayOutput:
     """Samples and events of one kernel pass over a log."""
 
     samples: np.ndarray
@@ -73,7 +73,7 @@ def _replay_buffers(log, cfg: Config):
     return n, prm, initial_state(cfg, prm), np.zeros(n, log.samples.dtype), np.zeros(EVENT_RING, EVENT_DTYPE), np.zeros(EVENT_CONTROL_WORDS, np.int64)
 
 
-def open_replay(log, cfg: Config) -> Replayed:
+def open_replay(log, cfg: Config) -> ReplayOutput:
     """Free-running open-loop replay: the recorded y, r, u_limit, age, overrun drive the controller."""
     n, prm, st, out, events, ectl = _replay_buffers(log, cfg)
     kept: list = []
@@ -81,10 +81,10 @@ def open_replay(log, cfg: Config) -> Replayed:
     while k < n:
         k = replay_block(prm, st, log.samples, k, n, out, events, ectl)
         _drain(events, ectl, kept)
-    return Replayed(out, _concat(kept), n)
+    return ReplayOutput(out, _concat(kept), n)
 
 
-def forced_replay(log, cfg: Config, stop_on_divergence: bool = False) -> Replayed:
+def forced_replay(log, cfg: Config, stop_on_divergence: bool = False) -> ReplayOutput:
     """Replay with the recorded estimate and freeze counter injected before each step.
 
     With ``stop_on_divergence`` forcing ends after the first step whose alarm or frozen
@@ -107,10 +107,10 @@ def forced_replay(log, cfg: Config, stop_on_divergence: bool = False) -> Replaye
         )
         _drain(events, ectl, kept)
     until = None if ctl[0] == 1 else int(ctl[1]) + 1
-    return Replayed(out, _concat(kept), n, forced_until=until, forced=True)
+    return ReplayOutput(out, _concat(kept), n, forced_until=until, forced=True)
 
 
-def replay(log, cfg: Config) -> Replayed:
+def replay(log, cfg: Config) -> ReplayOutput:
     """The open-loop replay of ``log`` under ``cfg``: forced while the log lacks controller state.
 
     A log with its full controller state (MCAP, RRD, memory) replays free-running. A seed

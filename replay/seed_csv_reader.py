@@ -16,7 +16,7 @@ from mrac_telemetry.config import Config, builtin
 from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.scenarios import Label
 from mrac_telemetry.sinks.seed_csv import SEED_CSV_COLUMNS
-from mrac_telemetry.telemetry.recorded import Damage
+from mrac_telemetry.telemetry.decoded_log import Damage
 
 from .run_log import RunLog
 from .seed_csv_reconstruction import csv_run_log

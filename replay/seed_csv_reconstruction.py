@@ -41,7 +41,7 @@ import numpy as np
 
 from mrac_telemetry.config import Config
 from mrac_telemetry.errors import LogFormatError
-from mrac_telemetry.records import (
+from mrac_telemetry.record_layout import (
     EV_SOFT_RESET,
     EVENT_DTYPE,
     MODE_NORMAL,

@@ -58,7 +58,7 @@ from mrac_telemetry.config import Config, load_config
 from mrac_telemetry.errors import ConfigError, MracTelemetryError
 from mrac_telemetry.kernel.layout import build_params, initial_state
 from mrac_telemetry.kernel.sweep import SharedSweep, config_buffers, sweep_block
-from mrac_telemetry.records import EVENT_KIND_NAMES, INTERVENTION_KINDS, RESET_KINDS
+from mrac_telemetry.record_layout import EVENT_KIND_NAMES, INTERVENTION_KINDS, RESET_KINDS
 
 from .run_log import RunLog
 

@@ -8,7 +8,8 @@ construction. With ``NUMBA_DISABLE_JIT=1`` the same functions run as plain Pytho
 Numba's on-disk cache only checks the timestamp of the file that defines a function, not
 of the functions it calls in other files: a loop in ``loops.py`` would keep running an
 old ``controller.py``. The cache therefore lives in a folder named by a hash of every
-kernel source file (and ``records.py``, whose constants the kernel compiles in).
+kernel source file and of the files whose constants the kernel compiles in
+(``COMPILED_IN``: the record layouts and the ring control words).
 """
 
 from __future__ import annotations
@@ -21,10 +22,14 @@ from pathlib import Path
 import numba
 
 
+# modules outside kernel/ whose constants the kernel compiles in
+COMPILED_IN = ("record_layout.py", "rings.py")
+
+
 def _kernel_cache_dir() -> str:
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256()
-    for path in sorted(here.glob("*.py")) + [here.parent / "records.py"]:
+    for path in sorted(here.glob("*.py")) + [here.parent / name for name in COMPILED_IN]:
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
     name = f"kernel-{digest.hexdigest()[:16]}"

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 
-from ..records import (
+from ..record_layout import (
     EV_COVARIANCE_RESET,
     EV_DWELL_BLOCKED,
     EV_FALLBACK,

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from ..config import Config
-from ..records import MAX_P, STRATEGY_CODES
+from ..record_layout import MAX_P, STRATEGY_CODES
 
 SUP_SEED = 0
 SUP_HYBRID = 1

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from ..records import EV_TELEMETRY_GAP, R_TELEMETRY
+from ..record_layout import EV_TELEMETRY_GAP, R_TELEMETRY
 from ..rings import EVENT_HEAD, EVENT_TAIL, RING_DROPPED, RING_GAP_COUNT, RING_GAP_START, RING_HEAD, RING_TAIL
 from ._jit import jit
 from .controller import begin_event, controller_step

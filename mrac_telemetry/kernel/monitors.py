@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from ..records import R_TERM_BOUNDARY, R_TERM_ERROR, R_TERM_EXCITATION, R_TERM_RATE, R_TERM_SATURATION
+from ..record_layout import R_TERM_BOUNDARY, R_TERM_ERROR, R_TERM_EXCITATION, R_TERM_RATE, R_TERM_SATURATION
 from ._jit import jit
 
 JACOBI_SWEEPS = 12

@@ -49,7 +49,7 @@ import math
 import numba
 import numpy as np
 
-from ..records import DECISION_KIND_BITS, EV_OVERRUN, EV_SENSOR_INVALID, EVENT_DTYPE
+from ..record_layout import DECISION_KIND_BITS, EV_OVERRUN, EV_SENSOR_INVALID, EVENT_DTYPE
 from ._jit import inline_jit, jit, parallel_jit
 from .controller import _controller_step, controller_step, supervise_hybrid, supervise_seed
 from .layout import PARAM_DTYPE, STATE_DTYPE, SUP_HYBRID, SUP_SEED

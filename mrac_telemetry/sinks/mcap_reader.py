@@ -2,7 +2,7 @@
 
 :func:`read_mcap` walks the data section record by record, so a file without summary or
 footer (a crashed writer) reads like a complete one up to its last intact chunk, and the
-returned :class:`~mrac_telemetry.telemetry.recorded.RecordedRun` says what was lost. The
+returned :class:`~mrac_telemetry.telemetry.decoded_log.DecodedLog` says what was lost. The
 channels and metadata it reads are the ones :mod:`.mcap_sink` writes.
 """
 
@@ -22,8 +22,8 @@ from mcap.opcode import Opcode
 
 from ..config import Config
 from ..errors import ConfigError, LogFormatError
-from ..records import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
-from ..telemetry.recorded import Damage, RecordedRun
+from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
+from ..telemetry.decoded_log import Damage, DecodedLog
 from ..telemetry.sink import LOG_FORMAT
 from . import protobuf as pb
 from .mcap_format import (
@@ -307,7 +307,7 @@ class _Reader:
 
     # ---------------------------------------------------------------- the run
 
-    def run(self) -> RecordedRun:
+    def run(self) -> DecodedLog:
         meta = self._run_metadata()
         config = self._config()
         p = config.adaptation.dimension
@@ -337,7 +337,7 @@ class _Reader:
         meta["library"] = self.library
         meta["file"] = str(self.path)
         damage = self._damage(samples, gaps, meta, summary)
-        return RecordedRun(
+        return DecodedLog(
             source=str(self.path),
             samples=samples,
             events=events,
@@ -444,7 +444,7 @@ def _ranges(values: list[int]) -> str:
     return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in spans)
 
 
-def read_mcap(path: str | Path) -> RecordedRun:
+def read_mcap(path: str | Path) -> DecodedLog:
     """Read an mrac-telemetry MCAP log into numpy; a truncated or damaged file yields what is intact.
 
     Raises LogFormatError (naming file and offset) when the file is not such a log at all.

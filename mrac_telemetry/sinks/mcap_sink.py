@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from .. import __version__
-from ..records import MODE_NAMES
+from ..record_layout import MODE_NAMES
 from ..telemetry.events import EventWindow, TypedEvent
 from ..telemetry.sink import RunInfo, RunSummary
 from . import protobuf as pb

@@ -23,7 +23,7 @@ import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
 
 from ..kernel._jit import inline_jit, jit
-from ..records import EVENT_DTYPE, sample_dtype
+from ..record_layout import EVENT_DTYPE, sample_dtype
 
 FDP = descriptor_pb2.FieldDescriptorProto
 

@@ -1,7 +1,7 @@
 """The one entry point for reading the project's own logs back: :func:`read_log`.
 
 It picks the reader by suffix (``.mcap``, ``.rrd``) or, for a run folder, by the file the
-folder holds; every reader returns the contract of :mod:`mrac_telemetry.telemetry.recorded`.
+folder holds; every reader returns the contract of :mod:`mrac_telemetry.telemetry.decoded_log`.
 """
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import LogFormatError
-from ..telemetry.recorded import RecordedRun
+from ..telemetry.decoded_log import DecodedLog
 
 #: File names of a run folder, in the order :func:`read_log` prefers them.
 RUN_FOLDER_LOGS = ("run.mcap", "run.rrd")
@@ -17,7 +17,7 @@ RUN_FOLDER_LOGS = ("run.mcap", "run.rrd")
 OWN_LOG_SUFFIXES = (".mcap", ".rrd")
 
 
-def read_log(path) -> RecordedRun:
+def read_log(path) -> DecodedLog:
     """Read a run written by mrac-telemetry: a folder (its run.mcap, else run.rrd), an .mcap or an .rrd."""
     path = Path(path)
     if path.is_dir():

@@ -5,13 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..telemetry.events import EventWindow
-from ..telemetry.recorded import RecordedRun
+from ..telemetry.decoded_log import DecodedLog
 from ..telemetry.sink import RunInfo, RunSummary
 from .rerun_sink import FLUSH_ROWS, RerunSink
 
 
-def write_rrd(run: RecordedRun, path: str | Path, *, block: int = FLUSH_ROWS) -> Path:
-    """Turn a recorded run (e.g. from :func:`~mrac_telemetry.sinks.mcap_reader.read_mcap`) into an .rrd."""
+def write_rrd(run: DecodedLog, path: str | Path, *, block: int = FLUSH_ROWS) -> Path:
+    """Turn a decoded log (e.g. from :func:`~mrac_telemetry.sinks.mcap_reader.read_mcap`) into an .rrd."""
     from ..telemetry.events import typed_event
 
     meta = run.metadata

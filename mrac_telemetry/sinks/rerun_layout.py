@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import rerun.blueprint as rrb
 
-from ..records import TERM_NAMES
+from ..record_layout import TERM_NAMES
 from ..telemetry.sink import RunInfo
 
 APP_ID = "mrac_telemetry"
@@ -72,7 +72,7 @@ def blueprint(info: RunInfo) -> rrb.Blueprint:
                 series("plots/tracking", "State vs reference model"),
                 series("plots/control", "Commanded vs applied control"),
                 series("plots/theta", "θ̂ with bounds and θ_s"),
-                series("plots/score", "Score J, J_on / J_off, resets"),
+                series("plots/score", "Score J, score_on / score_off, resets"),
                 series("plots/terms", "Weighted score terms"),
                 series("plots/monitors", "Monitors"),
                 grid_columns=3,

@@ -17,9 +17,9 @@ import pyarrow as pa
 
 from ..config import Config
 from ..errors import ConfigError, LogFormatError
-from ..records import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
+from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
 from ..telemetry.events import EventWindow
-from ..telemetry.recorded import RecordedRun
+from ..telemetry.decoded_log import DecodedLog
 from ..telemetry.sink import LOG_FORMAT
 from .rerun_layout import EVENTS, SAMPLES, WINDOWS, plot_entities, plotted_fields
 
@@ -103,7 +103,7 @@ def _first(value):
     return value[0] if isinstance(value, list) else value
 
 
-def read_rrd(path: str | Path) -> RecordedRun:
+def read_rrd(path: str | Path) -> DecodedLog:
     """Read a recording written by :class:`RerunSink` back into records (bit-identical values)."""
     path = Path(path)
     if not path.is_file():
@@ -139,7 +139,7 @@ def read_rrd(path: str | Path) -> RecordedRun:
         events = np.zeros(0, EVENT_DTYPE)
     windows = _windows(samples, events, tables.get("/" + WINDOWS), meta, path)
     gaps = [(int(ev["step"]), int(ev["count"])) for ev in events if ev["kind"] == EV_TELEMETRY_GAP]
-    return RecordedRun(
+    return DecodedLog(
         source=str(path), samples=samples, events=events, config=config, scenario=scenario,
         metadata=meta, windows=windows, gaps=gaps, damage=None,
     )

@@ -19,7 +19,7 @@ import pyarrow as pa
 import rerun as rr
 
 from ..config import Config
-from ..records import MODE_NAMES, RESET_KINDS, sample_dtype
+from ..record_layout import MODE_NAMES, RESET_KINDS, sample_dtype
 from ..telemetry.events import EventWindow, TypedEvent
 from ..telemetry.sink import RunInfo, RunSummary
 from .rerun_layout import (
@@ -114,7 +114,7 @@ class RerunSink:
         ends = np.array([0, max(steps - 1, 1)])
         a = cfg.adaptation
         lines = {
-            "plots/score/thresholds": ([cfg.supervisor.score_on, cfg.supervisor.score_off], ["J_on", "J_off"], [RED, GREEN]),
+            "plots/score/thresholds": ([cfg.supervisor.score_on, cfg.supervisor.score_off], ["score_on (J_on)", "score_off (J_off)"], [RED, GREEN]),
             "plots/theta/bounds": (
                 list(a.lower) + list(a.upper),
                 [f"lower[{i}]" for i in range(self._p)] + [f"upper[{i}]" for i in range(self._p)],

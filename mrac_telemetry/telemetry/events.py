@@ -1,6 +1,6 @@
 """Typed events: a kernel event record with everything a reader needs to judge the decision.
 
-The kernel writes a compact :data:`~mrac_telemetry.records.EVENT_DTYPE` record; this module
+The kernel writes a compact :data:`~mrac_telemetry.record_layout.EVENT_DTYPE` record; this module
 adds the names, the weighted score-term contributions, the thresholds in force, theta and
 P before and after, persistence and dwell in seconds, the config hash, and one human
 reason line. :func:`describe` is the single place that line is made: the Rerun text log,
@@ -17,7 +17,7 @@ import numpy as np
 
 from ..config import Config
 from ..kernel.layout import COUNT_CAP
-from ..records import (
+from ..record_layout import (
     EV_COVARIANCE_RESET,
     EV_DWELL_BLOCKED,
     EV_FALLBACK,
@@ -128,7 +128,7 @@ def _mode_change(ev: np.void) -> str:
 def describe(event, cfg: Config) -> str:
     """One human line saying what the supervisor did and why, with the numbers that decided it.
 
-    e.g. ``soft reset: error term 0.49 of J = 0.72 > J_on = 0.65 for 0.70 s``.
+    e.g. ``soft reset: error term 0.49 of J = 0.72 > score_on (J_on) = 0.65 for 0.70 s``.
     """
     ev = _record(event)
     kind = int(ev["kind"])
@@ -146,19 +146,22 @@ def describe(event, cfg: Config) -> str:
     if reason & R_SCORE:
         held = _seconds(int(ev["persistence"]), dt)
         if J > s.score_on:
-            cause = f"{_terms_text(ev)} of J = {J:.2f} > J_on = {s.score_on:.2f} for {held}"
-        else:  # the leaky persistence counter still holds enough time above J_on
-            cause = f"{_terms_text(ev)} of J = {J:.2f} <= J_on = {s.score_on:.2f}, after {held} above J_on (T_p = {s.persistence_time:g} s)"
+            cause = f"{_terms_text(ev)} of J = {J:.2f} > score_on (J_on) = {s.score_on:.2f} for {held}"
+        else:  # the leaky persistence counter still holds enough time above score_on
+            cause = (
+                f"{_terms_text(ev)} of J = {J:.2f} <= score_on (J_on) = {s.score_on:.2f}, "
+                f"after {held} above score_on (T_p = {s.persistence_time:g} s)"
+            )
         if reason & R_NEAR_BOUND:
             cause += f" (near a bound: B = {float(ev['B']):.2f} > {cfg.monitor.near_bound_ratio:g})"
         if reason & R_DWELL or kind == EV_DWELL_BLOCKED:
             cause += f"; reset deferred: {_seconds(int(ev['dwell']), dt)} since the last reset < T_d = {s.dwell_time:g} s"
     elif reason & R_SCORE_CLEARED:
-        cause = f"J = {J:.2f} < J_off = {s.score_off:.2f}"
+        cause = f"J = {J:.2f} < score_off (J_off) = {s.score_off:.2f}"
     elif reason & R_HOLD_EXPIRED:
-        cause = f"hold of {s.freeze_time:g} s ended with J = {J:.2f} >= J_off = {s.score_off:.2f} or invalid signals"
+        cause = f"hold of {s.freeze_time:g} s ended with J = {J:.2f} >= score_off (J_off) = {s.score_off:.2f} or invalid signals"
     elif reason & R_RECOVERY_TEST:
-        cause = f"recovery test passed: J < J_off = {s.score_off:.2f} for {s.recovery_time:g} s"
+        cause = f"recovery test passed: J < score_off (J_off) = {s.score_off:.2f} for {s.recovery_time:g} s"
     elif reason & (R_SENSOR_INVALID | R_DELAY | R_IMPLAUSIBLE):
         cause = _invalid_text(ev, cfg)
         if kind == EV_FALLBACK:

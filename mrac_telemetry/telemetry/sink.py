@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import __version__
 from ..config import Config
-from ..records import SAMPLE_SCHEMA_VERSION
+from ..record_layout import SAMPLE_SCHEMA_VERSION
 from .events import EventWindow, TypedEvent, dt_ns, window_lengths
 
 LOG_FORMAT = "mrac-telemetry-log"

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..config import Config
 from ..errors import TelemetryError
-from ..records import EV_TELEMETRY_GAP, EVENT_DTYPE, R_TELEMETRY, sample_dtype
+from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, R_TELEMETRY, sample_dtype
 from ..rings import RING_GAP_COUNT, RING_GAP_START
 from .events import TypedEvent, WindowCutter, typed_event, window_lengths
 from .sink import RunInfo, RunSummary, Sink

@@ -10,7 +10,7 @@ import pytest
 from mrac_telemetry.config import builtin
 from mrac_telemetry.kernel.layout import sample_count
 from mrac_telemetry.loop import simulate
-from mrac_telemetry.records import (
+from mrac_telemetry.record_layout import (
     EV_COVARIANCE_RESET,
     EV_FALLBACK,
     EV_FREEZE,

@@ -278,7 +278,7 @@ def test_sample_logs_recorded_config(name):
     assert sh.diff.identical
     rs = resimulate(log, log.config)
     assert rs.trajectory_divergence is None
-    from mrac_telemetry.records import EV_TELEMETRY_GAP
+    from mrac_telemetry.record_layout import EV_TELEMETRY_GAP
 
     assert rs.events.tobytes() == log.events[log.events["kind"] != EV_TELEMETRY_GAP].tobytes()
 

@@ -13,7 +13,6 @@ from hypothesis import strategies as st
 from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.sinks.seed_csv import SEED_CSV_COLUMNS, write_seed_csv
 from replay.loader import load
-from replay.run_log import RunLog
 from replay.seed_csv_reader import parse_number, read_seed_csv
 
 from support import GOLDEN

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mrac_telemetry.records import EV_TELEMETRY_GAP, EVENT_DTYPE
+from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
 from replay.engine import verify
 from replay.loader import load
 
@@ -37,7 +37,7 @@ def test_fault_scenarios_exercise_decisions(fault_logs):
     kinds = set()
     for log in fault_logs.values():
         kinds |= set(log.events["kind"].tolist())
-    from mrac_telemetry.records import EV_FALLBACK, EV_MODE_CHANGE, EV_SOFT_RESET
+    from mrac_telemetry.record_layout import EV_FALLBACK, EV_MODE_CHANGE, EV_SOFT_RESET
 
     assert {EV_SOFT_RESET, EV_FALLBACK, EV_MODE_CHANGE} <= kinds
 

@@ -45,7 +45,7 @@ def test_events_lists_reason_lines(fault_recording, capsys):
     assert main(["events", str(fault_recording.folder)]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == len(fault_recording.reference.events)
-    assert lines[0] == "step     3245  t=    32.45 s  soft reset (NORMAL -> HOLD): error term 0.31 of J = 0.49 > J_on = 0.45 for 0.70 s"
+    assert lines[0] == "step     3245  t=    32.45 s  soft reset (NORMAL -> HOLD): error term 0.31 of J = 0.49 > score_on (J_on) = 0.45 for 0.70 s"
 
 
 def test_view_prefers_the_folders_rrd(seed_recording, tmp_path):

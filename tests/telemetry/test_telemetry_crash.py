@@ -15,7 +15,7 @@ from mcap.stream_reader import StreamReader
 
 from mrac_telemetry.config import builtin
 from mrac_telemetry.loop import simulate
-from mrac_telemetry.records import EV_TELEMETRY_GAP
+from mrac_telemetry.record_layout import EV_TELEMETRY_GAP
 from mrac_telemetry.scenarios import make_scenario
 from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.mcap_sink import SAMPLE_TOPIC

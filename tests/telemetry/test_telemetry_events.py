@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mrac_telemetry.config import builtin
-from mrac_telemetry.records import (
+from mrac_telemetry.record_layout import (
     EV_DWELL_BLOCKED,
     EV_FALLBACK,
     EV_HARD_RESET,
@@ -64,39 +64,39 @@ LINES = [
         "reset on two crossed terms",
         SEED,
         event(EV_SOFT_RESET, R_SCORE | R_TERM_ERROR | R_TERM_RATE, terms=(0.31, 0.05, 0.27, 0, 0.09), score=0.72),
-        "soft reset: error term 0.31 + rate term 0.27 of J = 0.72 > J_on = 0.65 for 0.70 s",
+        "soft reset: error term 0.31 + rate term 0.27 of J = 0.72 > score_on (J_on) = 0.65 for 0.70 s",
     ),
     (
         "no term crossed: the largest explain half of J",
         HYBRID,
         event(EV_SOFT_RESET, R_SCORE, terms=(0.2, 0.1, 0.15, 0, 0.05), score=0.5, modes=(0, 1)),
-        "soft reset (NORMAL -> HOLD): error term 0.20 + rate term 0.15 of J = 0.50 > J_on = 0.45 for 0.70 s",
+        "soft reset (NORMAL -> HOLD): error term 0.20 + rate term 0.15 of J = 0.50 > score_on (J_on) = 0.45 for 0.70 s",
     ),
     (
-        "deferred by dwell, J already below J_on",
+        "deferred by dwell, J already below score_on",
         HYBRID,
         event(EV_DWELL_BLOCKED, R_SCORE | R_DWELL | R_TERM_ERROR, terms=(0.21, 0.05, 0.05, 0, 0.05), score=0.36, persistence=128, dwell=451),
-        "dwell blocked: error term 0.21 of J = 0.36 <= J_on = 0.45, after 1.28 s above J_on (T_p = 0.7 s); "
+        "dwell blocked: error term 0.21 of J = 0.36 <= score_on (J_on) = 0.45, after 1.28 s above score_on (T_p = 0.7 s); "
         "reset deferred: 4.51 s since the last reset < T_d = 8 s",
     ),
     (
         "near a bound",
         HYBRID,
         event(EV_HARD_RESET, R_SCORE | R_NEAR_BOUND | R_TERM_BOUNDARY, terms=(0.1, 0.24, 0, 0, 0), score=1.1, B=0.95, modes=(0, 1)),
-        "hard reset (NORMAL -> HOLD): boundary term 0.24 + error term 0.10 of J = 1.10 > J_on = 0.45 for 0.70 s (near a bound: B = 0.95 > 0.9)",
+        "hard reset (NORMAL -> HOLD): boundary term 0.24 + error term 0.10 of J = 1.10 > score_on (J_on) = 0.45 for 0.70 s (near a bound: B = 0.95 > 0.9)",
     ),
-    ("score cleared", HYBRID, event(EV_MODE_CHANGE, R_SCORE_CLEARED, score=0.3, modes=(1, 0)), "mode change (HOLD -> NORMAL): J = 0.30 < J_off = 0.36"),
+    ("score cleared", HYBRID, event(EV_MODE_CHANGE, R_SCORE_CLEARED, score=0.3, modes=(1, 0)), "mode change (HOLD -> NORMAL): J = 0.30 < score_off (J_off) = 0.36"),
     (
         "hold expired",
         HYBRID,
         event(EV_FALLBACK, R_HOLD_EXPIRED, score=0.5, modes=(1, 2)),
-        "fallback (HOLD -> FALLBACK): hold of 2 s ended with J = 0.50 >= J_off = 0.36 or invalid signals",
+        "fallback (HOLD -> FALLBACK): hold of 2 s ended with J = 0.50 >= score_off (J_off) = 0.36 or invalid signals",
     ),
     (
         "recovery",
         HYBRID,
         event(EV_RECOVER, R_RECOVERY_TEST, score=0.2, modes=(2, 1)),
-        "recover (FALLBACK -> HOLD): recovery test passed: J < J_off = 0.36 for 1 s",
+        "recover (FALLBACK -> HOLD): recovery test passed: J < score_off (J_off) = 0.36 for 1 s",
     ),
     ("NaN measurement", HYBRID, event(EV_SENSOR_INVALID, R_SENSOR_INVALID, y=math.nan), "sensor invalid: y = nan is not finite"),
     ("measurement out of range", HYBRID, event(EV_SENSOR_INVALID, R_SENSOR_INVALID, y=2000.0), "sensor invalid: |y| = 2e+03 > sensor_limit = 1000"),
@@ -134,8 +134,8 @@ def test_reason_lines_of_the_seed_run(seed_recording):
     """The seed's two resets read as the lesson explains them."""
     lines = [describe(ev, SEED) for ev in seed_recording.reference.events]
     assert lines == [
-        "soft reset: error term 0.49 of J = 0.72 > J_on = 0.65 for 0.70 s",
-        "soft reset: error term 0.49 + excitation term 0.06 of J = 0.76 > J_on = 0.65 for 0.70 s",
+        "soft reset: error term 0.49 of J = 0.72 > score_on (J_on) = 0.65 for 0.70 s",
+        "soft reset: error term 0.49 + excitation term 0.06 of J = 0.76 > score_on (J_on) = 0.65 for 0.70 s",
     ]
 
 

@@ -13,7 +13,7 @@ from mcap.writer import Writer
 from mcap_protobuf.decoder import DecoderFactory
 
 from mrac_telemetry.errors import LogFormatError
-from mrac_telemetry.records import EVENT_DTYPE, sample_dtype
+from mrac_telemetry.record_layout import EVENT_DTYPE, sample_dtype
 from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.mcap_sink import EVENT_TOPIC, LOG_TOPIC, SAMPLE_TOPIC
 from mrac_telemetry.telemetry.events import cut_windows, describe

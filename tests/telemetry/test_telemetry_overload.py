@@ -10,7 +10,7 @@ import pytest
 
 from mrac_telemetry.config import builtin
 from mrac_telemetry.loop import ControlLoop, simulate
-from mrac_telemetry.records import EV_TELEMETRY_GAP, RESET_KINDS
+from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, RESET_KINDS
 from mrac_telemetry.scenarios import make_scenario
 from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.mcap_sink import McapSink

@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from mrac_telemetry.records import EVENT_DTYPE, sample_dtype
+from mrac_telemetry.record_layout import EVENT_DTYPE, sample_dtype
 from mrac_telemetry.sinks import protobuf as pb
 
 from telemetry.telemetry_support import same_bytes

@@ -10,7 +10,7 @@ VIEWS = {
     "State vs reference model",
     "Commanded vs applied control",
     "θ̂ with bounds and θ_s",
-    "Score J, J_on / J_off, resets",
+    "Score J, score_on / score_off, resets",
     "Weighted score terms",
     "Monitors",
     "Supervisor mode and ground truth",

@@ -1,9 +1,10 @@
-"""What every reader of the project's own logs returns: the recorded run, as columns.
+"""What every reader of the project's own logs returns: :class:`DecodedLog`, a run decoded from disk.
 
 The reader contract only (types, no reading): the MCAP and .rrd readers in
-``mrac_telemetry.sinks`` both produce a :class:`RecordedRun` (pick one with
+``mrac_telemetry.sinks`` both produce a :class:`DecodedLog` (pick one with
 :func:`mrac_telemetry.sinks.read.read_log`); the replay package wraps it (and the seed CSV
-reader's output) into its ``RunLog``.
+reader's output) into its ``RunLog``. A :class:`DecodedLog` is what a file held; a
+``RunResult`` (:mod:`mrac_telemetry.loop`) is a simulation's in-memory output.
 """
 
 from __future__ import annotations
@@ -28,11 +29,11 @@ class Damage:
 
 
 @attrs.frozen(eq=False)
-class RecordedRun:
+class DecodedLog:
     """A run read back from disk.
 
-    samples: structured array of ``records.sample_dtype(p)``, in step order;
-    events: structured array of ``records.EVENT_DTYPE`` (kernel event records);
+    samples: structured array of ``record_layout.sample_dtype(p)``, in step order;
+    events: structured array of ``record_layout.EVENT_DTYPE`` (kernel event records);
     windows: per event index, (pre_window_samples, post_window_samples, partial: bool);
     config: the run's Config rebuilt from the recorded TOML (its hash is checked);
     scenario: the scenario metadata dict (name, seed, dt, steps, labels, actuator_tau, sensor_tau);
