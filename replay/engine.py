@@ -297,12 +297,20 @@ def _verify_own_log(log: RunLog, replayed: ReplayOutput, n: int, cfg: Config, re
     return criterion, divergence, event_mismatch
 
 
-def _verify_csv(log: RunLog, replayed: ReplayOutput, n: int, resets: list[int], rec_resets: list[int], notes: list[str]):
+def _verify_csv(
+    log: RunLog, replayed: ReplayOutput, n: int, resets: list[int], rec_resets: list[int], notes: list[str]
+):
     """A seed CSV (forced replay): (criterion, first divergence, reset-step mismatch)."""
-    criterion = f"seed CSV: |monitor_score deviation| <= {CSV_SCORE_TOLERANCE:g} and identical reset steps, alarm and frozen flags"
+    criterion = (
+        f"seed CSV: |monitor_score deviation| <= {CSV_SCORE_TOLERANCE:g} "
+        "and identical reset steps, alarm and frozen flags"
+    )
     divergence = _csv_divergence(log, replayed, n)
     event_mismatch = None if resets == rec_resets else f"reset steps differ: recorded {rec_resets}, replayed {resets}"
-    notes.append("forced replay: the estimate and freeze counter entering each step are the file's (see replay.seed_csv_reconstruction)")
+    notes.append(
+        "forced replay: the estimate and freeze counter entering each step are the file's "
+        "(see replay.seed_csv_reconstruction)"
+    )
     return criterion, divergence, event_mismatch
 
 

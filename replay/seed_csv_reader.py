@@ -74,7 +74,8 @@ def _line_text(offset: int, raw: bytes, line_no: int, src: str) -> str:
     try:
         return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise LogFormatError(f"line {line_no}: not UTF-8 text ({exc.reason})", path=src, offset=offset + exc.start) from None
+        message = f"line {line_no}: not UTF-8 text ({exc.reason})"
+        raise LogFormatError(message, path=src, offset=offset + exc.start) from None
 
 
 def _check_header(line: tuple[int, bytes, bool], src: str) -> None:
@@ -112,7 +113,8 @@ def _parse_rows(body: list[tuple[int, bytes, bool]], src: str) -> tuple[list[lis
                 return rows, Damage(
                     statement=(
                         f"line {line_no} is cut short ({len(fields)} of {ncol} fields, no line end): "
-                        f"an interrupted write; that 1 sample (step {index}) is lost, the {index} rows before it are intact"
+                        f"an interrupted write; that 1 sample (step {index}) is lost, "
+                        f"the {index} rows before it are intact"
                     ),
                     bytes_lost=len(raw),
                     samples_lost=1,

@@ -11,8 +11,10 @@ from pathlib import Path
 from ..errors import LogFormatError
 from ..telemetry.decoded_log import DecodedLog
 
-#: File names of a run folder, in the order :func:`read_log` prefers them.
-RUN_FOLDER_LOGS = ("run.mcap", "run.rrd")
+#: The files of a run folder (``mrac-telemetry run --out``), in the order :func:`read_log` prefers them.
+MCAP_NAME = "run.mcap"
+RRD_NAME = "run.rrd"
+RUN_FOLDER_LOGS = (MCAP_NAME, RRD_NAME)
 #: Suffixes of the logs this package writes and reads back (lower case).
 OWN_LOG_SUFFIXES = (".mcap", ".rrd")
 
@@ -26,7 +28,7 @@ def read_log(path) -> DecodedLog:
                 path = path / name
                 break
         else:
-            raise LogFormatError("the folder holds neither run.mcap nor run.rrd", path=str(path))
+            raise LogFormatError(f"the folder holds neither {MCAP_NAME} nor {RRD_NAME}", path=str(path))
     if not path.exists():
         raise LogFormatError("no such file or folder", path=str(path))
     suffix = path.suffix.lower()
@@ -38,4 +40,6 @@ def read_log(path) -> DecodedLog:
         from .rerun_reader import read_rrd  # imports the Rerun SDK only when needed
 
         return read_rrd(path)
-    raise LogFormatError("expected a .mcap or .rrd file, or a folder holding run.mcap / run.rrd", path=str(path))
+    raise LogFormatError(
+        f"expected a .mcap or .rrd file, or a folder holding {MCAP_NAME} / {RRD_NAME}", path=str(path)
+    )

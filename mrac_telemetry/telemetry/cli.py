@@ -9,9 +9,8 @@ from pathlib import Path
 
 from ..cli_support import EXIT_FAIL, EXIT_OK
 from ..errors import LogFormatError
-from ..sinks.read import read_log
+from ..sinks.read import MCAP_NAME, RRD_NAME, read_log
 from .events import describe
-from .recorder import MCAP_NAME, RRD_NAME
 
 
 def convert(mcap_path: Path, rrd_path: Path, *, err=None) -> Path:

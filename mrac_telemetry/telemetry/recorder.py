@@ -8,11 +8,9 @@ from typing import Sequence
 from ..config import Config
 from ..loop import ControlLoop, RunResult
 from ..scenarios import Scenario
+from ..sinks.read import MCAP_NAME, RRD_NAME
 from .sink import RunInfo, Sink
 from .writer import TelemetryWriter
-
-MCAP_NAME = "run.mcap"
-RRD_NAME = "run.rrd"
 
 
 def record_run(

@@ -15,6 +15,7 @@ PACKAGES = ("mrac_telemetry", "replay")
 BASE, LAYER = PACKAGES
 
 BLOCK_REPLAY = "import runpy, sys; sys.modules['replay'] = None; sys.argv[0] = 'mrac-telemetry'; "
+RUN_MAIN = "sys.argv[1:] = {args}; runpy.run_module('mrac_telemetry.cli', run_name='__main__')"
 
 
 def _module_name(path: Path) -> str:
@@ -41,7 +42,7 @@ def _imports(name: str, path: Path, known: set[str]) -> set[str]:
                 source = ".".join(base + ([node.module] if node.module else []))
             else:
                 source = node.module
-            targets = [f"{source}.{alias.name}" if f"{source}.{alias.name}" in known else source for alias in node.names]
+            targets = [f"{source}.{a.name}" if f"{source}.{a.name}" in known else source for a in node.names]
         else:
             continue
         for target in targets:
@@ -115,7 +116,7 @@ def test_base_package_never_imports_replay():
 
 def test_run_works_with_replay_unimportable():
     """With `replay` blocked in sys.modules, `python -m mrac_telemetry.cli run --json` still runs the seed."""
-    code = BLOCK_REPLAY + "sys.argv[1:] = ['run', '--json']; runpy.run_module('mrac_telemetry.cli', run_name='__main__')"
+    code = BLOCK_REPLAY + RUN_MAIN.format(args="['run', '--json']")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["reset_times"] == pytest.approx([43.30, 58.40])
