@@ -10,7 +10,8 @@ from mrac_telemetry.config import Config
 from mrac_telemetry.kernel.forced import forced_replay_block
 from mrac_telemetry.kernel.layout import PARAM_DTYPE, build_params, initial_state
 from mrac_telemetry.kernel.loops import replay_block
-from mrac_telemetry.records import EVENT_DTYPE
+from mrac_telemetry.record_layout import EVENT_DTYPE
+from mrac_telemetry.rings import EVENT_CONTROL_WORDS, drain
 
 # parameter fields that change only what the monitors report and what the supervisor
 # decides, never the estimate between decisions: a config that differs from the log's only
@@ -31,7 +32,7 @@ MONITOR_FIELDS = frozenset(
 
 
 @attrs.frozen(eq=False)
-class Replayed:
+class ReplayOutput:
     """Samples and events of one kernel pass over a log."""
 
     samples: np.ndarray
@@ -56,11 +57,9 @@ EVENT_RING = 1024  # drained after every block (the kernel returns early when it
 
 
 def _drain(events, ectl, keep: list) -> None:
-    head, tail = int(ectl[0]), int(ectl[1])
-    if head > tail:
-        idx = np.arange(tail, head) & (len(events) - 1)
-        keep.append(events[idx].copy())
-        ectl[1] = head
+    drained = drain(events, ectl)
+    if len(drained):
+        keep.append(drained)
 
 
 def _concat(parts: list) -> np.ndarray:
@@ -71,10 +70,10 @@ def _replay_buffers(log, cfg: Config):
     """Fresh controller state, an output sample array and an event ring for one replay."""
     n = log.contiguous
     prm = build_params(cfg)
-    return n, prm, initial_state(cfg, prm), np.zeros(n, log.samples.dtype), np.zeros(EVENT_RING, EVENT_DTYPE), np.zeros(2, np.int64)
+    return n, prm, initial_state(cfg, prm), np.zeros(n, log.samples.dtype), np.zeros(EVENT_RING, EVENT_DTYPE), np.zeros(EVENT_CONTROL_WORDS, np.int64)
 
 
-def open_replay(log, cfg: Config) -> Replayed:
+def open_replay(log, cfg: Config) -> ReplayOutput:
     """Free-running open-loop replay: the recorded y, r, u_limit, age, overrun drive the controller."""
     n, prm, st, out, events, ectl = _replay_buffers(log, cfg)
     kept: list = []
@@ -82,10 +81,10 @@ def open_replay(log, cfg: Config) -> Replayed:
     while k < n:
         k = replay_block(prm, st, log.samples, k, n, out, events, ectl)
         _drain(events, ectl, kept)
-    return Replayed(out, _concat(kept), n)
+    return ReplayOutput(out, _concat(kept), n)
 
 
-def forced_replay(log, cfg: Config, stop_on_divergence: bool = False) -> Replayed:
+def forced_replay(log, cfg: Config, stop_on_divergence: bool = False) -> ReplayOutput:
     """Replay with the recorded estimate and freeze counter injected before each step.
 
     With ``stop_on_divergence`` forcing ends after the first step whose alarm or frozen
@@ -108,10 +107,10 @@ def forced_replay(log, cfg: Config, stop_on_divergence: bool = False) -> Replaye
         )
         _drain(events, ectl, kept)
     until = None if ctl[0] == 1 else int(ctl[1]) + 1
-    return Replayed(out, _concat(kept), n, forced_until=until, forced=True)
+    return ReplayOutput(out, _concat(kept), n, forced_until=until, forced=True)
 
 
-def replay(log, cfg: Config) -> Replayed:
+def replay(log, cfg: Config) -> ReplayOutput:
     """The open-loop replay of ``log`` under ``cfg``: forced while the log lacks controller state.
 
     A log with its full controller state (MCAP, RRD, memory) replays free-running. A seed

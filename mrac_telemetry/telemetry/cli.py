@@ -7,19 +7,16 @@ import sys
 import tempfile
 from pathlib import Path
 
+from ..cli_support import EXIT_FAIL, EXIT_OK
 from ..errors import LogFormatError
+from ..sinks.read import MCAP_NAME, RRD_NAME, read_log
 from .events import describe
-from .recorded import read_log
-from .recorder import MCAP_NAME, RRD_NAME
-
-EXIT_OK = 0
-EXIT_FAIL = 1
 
 
 def convert(mcap_path: Path, rrd_path: Path, *, err=None) -> Path:
     """Write the Rerun recording of an MCAP log (a damaged log converts what is intact)."""
-    from ..sinks.mcap import read_mcap
-    from ..sinks.rerun import write_rrd
+    from ..sinks.mcap_reader import read_mcap
+    from ..sinks.rerun_convert import write_rrd
 
     if Path(mcap_path).suffix != ".mcap":
         raise LogFormatError("convert reads an .mcap file", path=str(mcap_path))

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mrac_telemetry.records import EV_TELEMETRY_GAP, EVENT_DTYPE
+from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
 from replay.engine import verify
-from replay.logs import load
+from replay.loader import load
 
 from support import GOLDEN, ROOT
 
@@ -37,7 +37,7 @@ def test_fault_scenarios_exercise_decisions(fault_logs):
     kinds = set()
     for log in fault_logs.values():
         kinds |= set(log.events["kind"].tolist())
-    from mrac_telemetry.records import EV_FALLBACK, EV_MODE_CHANGE, EV_SOFT_RESET
+    from mrac_telemetry.record_layout import EV_FALLBACK, EV_MODE_CHANGE, EV_SOFT_RESET
 
     assert {EV_SOFT_RESET, EV_FALLBACK, EV_MODE_CHANGE} <= kinds
 
@@ -142,7 +142,7 @@ def test_csv_missing_reset_named(fresh_log, python_csv):
     """A CSV whose alarm edge (reset) was removed fails on the reset steps."""
     log = fresh_log(python_csv)
     log.samples["alarm"][5000:] = 0  # the second alarm episode (reset at 5840) erased
-    from replay.logs import _csv_reset_events
+    from replay.seed_csv_reconstruction import _csv_reset_events
 
     log = fresh_log(log, events=_csv_reset_events(log.samples, log.config))
     report = verify(log)

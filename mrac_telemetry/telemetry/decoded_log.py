@@ -1,7 +1,10 @@
-"""What every reader of the project's own logs returns: the recorded run, as columns.
+"""What every reader of the project's own logs returns: :class:`DecodedLog`, a run decoded from disk.
 
-MCAP and .rrd readers (``mrac_telemetry.sinks``) both produce a :class:`RecordedRun`; the
-replay package wraps it (and the seed CSV reader's output) into its ``RunLog``.
+The reader contract only (types, no reading): the MCAP and .rrd readers in
+``mrac_telemetry.sinks`` both produce a :class:`DecodedLog` (pick one with
+:func:`mrac_telemetry.sinks.read.read_log`); the replay package wraps it (and the seed CSV
+reader's output) into its ``RunLog``. A :class:`DecodedLog` is what a file held; a
+``RunResult`` (:mod:`mrac_telemetry.loop`) is a simulation's in-memory output.
 """
 
 from __future__ import annotations
@@ -26,11 +29,11 @@ class Damage:
 
 
 @attrs.frozen(eq=False)
-class RecordedRun:
+class DecodedLog:
     """A run read back from disk.
 
-    samples: structured array of ``records.sample_dtype(p)``, in step order;
-    events: structured array of ``records.EVENT_DTYPE`` (kernel event records);
+    samples: structured array of ``record_layout.sample_dtype(p)``, in step order;
+    events: structured array of ``record_layout.EVENT_DTYPE`` (kernel event records);
     windows: per event index, (pre_window_samples, post_window_samples, partial: bool);
     config: the run's Config rebuilt from the recorded TOML (its hash is checked);
     scenario: the scenario metadata dict (name, seed, dt, steps, labels, actuator_tau, sensor_tau);
@@ -53,30 +56,3 @@ class RecordedRun:
     def simulated(self) -> bool:
         """True when the log holds the exogenous inputs and true state (closed-loop resimulation is exact)."""
         return bool(self.metadata.get("simulated", False))
-
-
-def read_log(path) -> RecordedRun:
-    """Read a run written by mrac-telemetry: a folder (its run.mcap, else run.rrd), an .mcap or an .rrd."""
-    from pathlib import Path
-
-    from ..errors import LogFormatError
-
-    path = Path(path)
-    if path.is_dir():
-        for name in ("run.mcap", "run.rrd"):
-            if (path / name).is_file():
-                path = path / name
-                break
-        else:
-            raise LogFormatError("the folder holds neither run.mcap nor run.rrd", path=str(path))
-    if not path.exists():
-        raise LogFormatError("no such file or folder", path=str(path))
-    if path.suffix == ".mcap":
-        from ..sinks.mcap import read_mcap
-
-        return read_mcap(path)
-    if path.suffix == ".rrd":
-        from ..sinks.rerun import read_rrd
-
-        return read_rrd(path)
-    raise LogFormatError("expected a .mcap or .rrd file, or a folder holding run.mcap / run.rrd", path=str(path))
