@@ -25,6 +25,7 @@ loops call :func:`controller_step`.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 from ..records import (
     EV_COVARIANCE_RESET,
@@ -69,6 +70,16 @@ from .monitors import (
 # strategy codes (records.STRATEGY_CODES)
 _FREEZE, _SOFT, _HARD, _COV, _COV_SOFT, _COV_HARD, _FALLBACK = 0, 1, 2, 3, 4, 5, 6
 
+# What drives one step: the measured output y, the reference r, the actuator limit in force,
+# the measurement's age (s) and the overrun flag of the previous step.
+StepInput = namedtuple("StepInput", ["y", "r", "u_limit", "age", "overrun"])
+# The step's signals that an event records: score J, boundary ratio B, measured y, error e,
+# and the control u in force before the action (all float64).
+Signals = namedtuple("Signals", ["J", "B", "y", "e", "u"])
+# What the measurement half hands the state half: error e, the implementation-condition
+# reason bits, and whether e is inside the dead zone.
+Sensed = namedtuple("Sensed", ["e", "reason", "dead_zone"])
+
 
 @jit
 def control_output(q, gains, phi, p):
@@ -80,8 +91,9 @@ def control_output(q, gains, phi, p):
 
 
 @jit
-def begin_event(q, st, events, ectl, kind, reason, J, B, y, e, u_before, p):
-    """Claim the next event slot, fill what is known before the action, return the slot."""
+def begin_event(q, st, events, ectl, kind, reason, sig, p):
+    """Claim the next event slot, fill what is known before the action (sig: :data:`Signals`),
+    return the slot."""
     slot = ectl[0] & (events.shape[0] - 1)  # capacities are powers of two
     ectl[0] += 1
     ev = events[slot]
@@ -96,18 +108,18 @@ def begin_event(q, st, events, ectl, kind, reason, J, B, y, e, u_before, p):
     ev["persistence"] = min(st["exceed"], COUNT_CAP)
     ev["dwell"] = min(st["since_reset"], COUNT_CAP)
     ev["count"] = 0
-    ev["score"] = J
+    ev["score"] = sig.J
     for i in range(5):
         ev["terms"][i] = st["terms"][i]
     ev["E"] = st["E"]
     ev["R"] = st["R"]
-    ev["B"] = B
+    ev["B"] = sig.B
     ev["lambda_min"] = st["lambda_min"]
     ev["S"] = st["S"]
-    ev["y"] = y
-    ev["e"] = e
-    ev["u_before"] = u_before
-    ev["u_after"] = u_before
+    ev["y"] = sig.y
+    ev["e"] = sig.e
+    ev["u_before"] = sig.u
+    ev["u_after"] = sig.u
     theta = st["theta"]
     P = st["P"]
     for i in range(ev["theta_before"].shape[0]):
@@ -181,19 +193,20 @@ def hard_reset(q, theta, p):
 
 
 @jit
-def enter_fallback(q, st, events, ectl, reason, J, B, y, e, u_cmd, phi, p):
-    slot = begin_event(q, st, events, ectl, EV_FALLBACK, reason, J, B, y, e, u_cmd, p)
+def enter_fallback(q, st, events, ectl, reason, sig, p):
+    u_cmd = sig.u
+    slot = begin_event(q, st, events, ectl, EV_FALLBACK, reason, sig, p)
     st["mode"] = MODE_FALLBACK
     st["since_switch"] = 0
     st["freeze"] = 0
     st["recovery"] = 0
-    u_new = control_output(q, q["fallback_gains"], phi, p)
+    u_new = control_output(q, q["fallback_gains"], st["phi"], p)
     start_bumpless(q, st, u_cmd, u_new)
     end_event(q, st, events, slot, u_new, p)
 
 
 @jit
-def reset_action(q, st, events, ectl, reason, J, B, y, e, u_cmd, phi, p):
+def reset_action(q, st, events, ectl, reason, sig, p):
     """The configured parameter action when the persistent alarm fires (hybrid mode)."""
     strategy = q["strategy"]
     if strategy == _FREEZE:
@@ -206,7 +219,8 @@ def reset_action(q, st, events, ectl, reason, J, B, y, e, u_cmd, phi, p):
         kind = EV_FALLBACK
     else:
         kind = EV_COVARIANCE_RESET
-    slot = begin_event(q, st, events, ectl, kind, reason, J, B, y, e, u_cmd, p)
+    u_cmd = sig.u
+    slot = begin_event(q, st, events, ectl, kind, reason, sig, p)
     theta = st["theta"]
     if strategy == _SOFT or strategy == _COV_SOFT:
         soft_reset(q, theta, q["reset_fraction"], p)
@@ -227,14 +241,15 @@ def reset_action(q, st, events, ectl, reason, J, B, y, e, u_cmd, phi, p):
     st["blocked_reported"] = 0
     st["last_reset_time"] = st["k"] * q["dt"]
     st["n_resets"] += 1
-    u_new = current_gains_output(q, st, phi, p)
+    u_new = current_gains_output(q, st, st["phi"], p)
     start_bumpless(q, st, u_cmd, u_new)
     end_event(q, st, events, slot, u_new, p)
 
 
 @inline_jit  # into the step, and into the sweep's light step (a call costs ~3 ns of 7)
-def _supervise_seed(q, st, events, ectl, J, bits, B, y, e, u_cmd, p):
+def _supervise_seed(q, st, events, ectl, sig, bits, p):
     """The seed's supervisor: leaky persistence counter, hysteresis alarm, dwell, soft reset, freeze."""
+    J = sig.J
     if J > q["score_on"]:
         st["exceed"] += 1
     elif J < q["release_level"]:
@@ -244,21 +259,40 @@ def _supervise_seed(q, st, events, ectl, J, bits, B, y, e, u_cmd, p):
     dwell_satisfied = t - st["last_reset_time"] >= q["dwell_time"]
     if (not st["alarm"]) and persistent and dwell_satisfied:
         st["alarm"] = 1
-        slot = begin_event(q, st, events, ectl, EV_SOFT_RESET, R_SCORE | bits, J, B, y, e, u_cmd, p)
+        slot = begin_event(q, st, events, ectl, EV_SOFT_RESET, R_SCORE | bits, sig, p)
         soft_reset(q, st["theta"], q["reset_fraction"], p)
         st["freeze"] = q["n_freeze"]
         st["last_reset_time"] = t
         st["exceed"] = 0
         st["since_reset"] = 0
         st["n_resets"] += 1
-        end_event(q, st, events, slot, u_cmd, p)
+        end_event(q, st, events, slot, sig.u, p)
     if st["alarm"] and J < q["score_off"]:
         st["alarm"] = 0
 
 
+@inline_jit
+def _recover(q, st, events, ectl, sig, bits, p):
+    """FALLBACK -> HOLD after the recovery test: adaptation restarts from theta_s and P0."""
+    slot = begin_event(q, st, events, ectl, EV_RECOVER, R_RECOVERY_TEST | bits, sig, p)
+    # the estimate that failed its hold is not trusted again: adaptation restarts from
+    # the validated theta_s (and P0), so a recovered loop cannot fall back on the same theta
+    hard_reset(q, st["theta"], p)
+    reset_covariance(q, st, 1.0, p)
+    st["mode"] = MODE_HOLD
+    st["since_switch"] = 0
+    st["freeze"] = q["n_freeze"]
+    st["recovery"] = 0
+    st["exceed"] = 0
+    u_new = control_output(q, st["theta"], st["phi"], p)
+    start_bumpless(q, st, sig.u, u_new)
+    end_event(q, st, events, slot, u_new, p)
+
+
 @inline_jit  # into the step, and into the sweep's light step (a call costs ~3 ns of 7)
-def _supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, p):
+def _supervise_hybrid(q, st, events, ectl, sig, bits, valid, p):
     """Section 7 state machine: NORMAL -> RESET -> HOLD -> NORMAL | FALLBACK -> HOLD."""
+    J = sig.J
     if J > q["score_on"]:
         st["exceed"] = min(st["exceed"] + 1, COUNT_CAP)
     elif J < q["release_level"]:
@@ -267,29 +301,29 @@ def _supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, 
     dwell_satisfied = st["since_reset"] >= q["n_dwell"]
     below_off = J < q["score_off"]
     if (not valid) and st["invalid_run"] >= q["n_invalid"] and st["mode"] != MODE_FALLBACK:
-        enter_fallback(q, st, events, ectl, R_SENSOR_INVALID | bits, J, B, y, e, u_cmd, phi, p)
+        enter_fallback(q, st, events, ectl, R_SENSOR_INVALID | bits, sig, p)
     mode = st["mode"]
     if mode == MODE_NORMAL:
         if persistent:
             if dwell_satisfied:
-                reset_action(q, st, events, ectl, R_SCORE | bits, J, B, y, e, u_cmd, phi, p)
+                reset_action(q, st, events, ectl, R_SCORE | bits, sig, p)
             else:
                 st["alarm"] = 1
             if not dwell_satisfied and not st["blocked_reported"]:
                 # once per dwell period: a score hovering near J_off would otherwise re-arm it often
                 st["blocked_reported"] = 1
-                slot = begin_event(q, st, events, ectl, EV_DWELL_BLOCKED, R_SCORE | R_DWELL | bits, J, B, y, e, u_cmd, p)
-                end_event(q, st, events, slot, u_cmd, p)
+                slot = begin_event(q, st, events, ectl, EV_DWELL_BLOCKED, R_SCORE | R_DWELL | bits, sig, p)
+                end_event(q, st, events, slot, sig.u, p)
     elif mode == MODE_HOLD:
         if st["freeze"] == 0:
             if valid and below_off:
-                slot = begin_event(q, st, events, ectl, EV_MODE_CHANGE, R_SCORE_CLEARED | bits, J, B, y, e, u_cmd, p)
+                slot = begin_event(q, st, events, ectl, EV_MODE_CHANGE, R_SCORE_CLEARED | bits, sig, p)
                 st["mode"] = MODE_NORMAL
                 st["since_switch"] = 0
                 st["exceed"] = 0
-                end_event(q, st, events, slot, u_cmd, p)
+                end_event(q, st, events, slot, sig.u, p)
             else:
-                enter_fallback(q, st, events, ectl, R_HOLD_EXPIRED | bits, J, B, y, e, u_cmd, phi, p)
+                enter_fallback(q, st, events, ectl, R_HOLD_EXPIRED | bits, sig, p)
     else:
         if valid and below_off:
             st["recovery"] += 1
@@ -297,27 +331,17 @@ def _supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, 
             st["recovery"] = 0
         # the dwell time holds for every switch, so FALLBACK and HOLD cannot flap
         if st["recovery"] >= q["n_recovery"] and dwell_satisfied and st["since_switch"] >= q["n_dwell"]:
-            slot = begin_event(q, st, events, ectl, EV_RECOVER, R_RECOVERY_TEST | bits, J, B, y, e, u_cmd, p)
-            # the estimate that failed its hold is not trusted again: adaptation restarts from
-            # the validated theta_s (and P0), so a recovered loop cannot fall back on the same theta
-            hard_reset(q, st["theta"], p)
-            reset_covariance(q, st, 1.0, p)
-            st["mode"] = MODE_HOLD
-            st["since_switch"] = 0
-            st["freeze"] = q["n_freeze"]
-            st["recovery"] = 0
-            st["exceed"] = 0
-            u_new = control_output(q, st["theta"], phi, p)
-            start_bumpless(q, st, u_cmd, u_new)
-            end_event(q, st, events, slot, u_new, p)
+            _recover(q, st, events, ectl, sig, bits, p)
     if st["alarm"] and below_off:
         st["alarm"] = 0
 
 
 @inline_jit
-def _sense(q, st, y, r, age, overrun, p):
-    """The measurement half of a step (see the module doc); returns (e, reason, dead)."""
+def _sense(q, st, inp, p):
+    """The measurement half of a step (see the module doc); returns :data:`Sensed`."""
     dt = q["dt"]
+    y = inp.y
+    r = inp.r
     st["x_m"] = st["x_m"] + dt * (q["a_m"] * st["x_m"] + q["b_m"] * r)
     x_m = st["x_m"]
 
@@ -325,13 +349,13 @@ def _sense(q, st, y, r, age, overrun, p):
     reason = 0
     if not math.isfinite(y) or abs(y) > q["sensor_limit"]:
         reason |= R_SENSOR_INVALID
-    if age > q["max_delay"]:
+    if inp.age > q["max_delay"]:
         reason |= R_DELAY
     y_ctrl = st["y_last"] if reason & R_SENSOR_INVALID else y
     e = y_ctrl - x_m
     if abs(e) > q["plausibility_limit"]:
         reason |= R_IMPLAUSIBLE
-    if overrun:
+    if inp.overrun:
         reason |= R_OVERRUN
     valid = (reason & INVALID_MASK) == 0
     if valid:
@@ -340,30 +364,19 @@ def _sense(q, st, y, r, age, overrun, p):
     dead = measured_law(q, st, e, p)
     update_signal_monitors(q, st, e, st["phi"], valid, p)
     signal_terms(q, st["E"], st["lambda_min"], st["terms"])
-    return e, reason, dead
+    return Sensed(e, reason, dead)
 
 
 @inline_jit
-def _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl, p, full, supervised):
-    """The state half of a step, after :func:`_sense` gave (e, reason, dead_zone).
-
-    supervised=False leaves the supervisor out, for a controller whose supervisor never acts
-    (a threshold sweep's shared trajectory, whose parameters give score_on = inf: the seed
-    supervisor then only compares); state, record and events are otherwise the same."""
-    dt = q["dt"]
-    k = st["k"]
-    events_before = ectl[0]
-    x_m = st["x_m"]
-    valid = (reason & INVALID_MASK) == 0
-
-    # control with bumpless transfer, then the actuator limit
-    phi = st["phi"]
-    u = current_gains_output(q, st, phi, p)
+def _control(q, st, u_limit, p):
+    """The active gains' u = gains' phi with bumpless transfer and the rate limit, then the
+    actuator limit; returns (u_cmd, u_act)."""
+    u = current_gains_output(q, st, st["phi"], p)
     if st["blend_left"] > 0:
         u = u + st["blend_offset"] * (st["blend_left"] / q["n_blend"])
         st["blend_left"] -= 1
     if st["rate_active"]:
-        step = q["control_rate_limit"] * dt
+        step = q["control_rate_limit"] * q["dt"]
         lo = st["u_prev"] - step
         hi = st["u_prev"] + step
         if u < lo:
@@ -375,9 +388,13 @@ def _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, 
     u_cmd = u
     limit = min(q["control_limit"], u_limit)
     u_act = max(-limit, min(limit, u_cmd))
+    return u_cmd, u_act
 
-    # adaptive law and projection
-    theta = st["theta"]
+
+@inline_jit
+def _adapt_and_project(q, st, e, dead_zone, valid, p):
+    """The adaptive law (no drive while frozen, outside NORMAL or on an invalid sample), then
+    the integration and projection of theta; returns (dead, projected)."""
     theta_dot = st["theta_dot"]
     dead = 0
     if st["freeze"] > 0:
@@ -389,72 +406,95 @@ def _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, 
             theta_dot[i] = 0.0
     else:
         dead = adapt(q, st, e, dead_zone, theta_dot, p)
-    projected = integrate(q, theta, theta_dot, st["P"], st["work"], st["work2"], p)
+    projected = integrate(q, st["theta"], theta_dot, st["P"], st["work"], st["work2"], p)
+    return dead, projected
 
-    # monitors and score
+
+@inline_jit
+def _monitor_and_score(q, st, u_cmd, u_act, valid, p):
+    """The step counters, the state monitors and the composite score; returns (B, J, override)."""
     st["since_reset"] = min(st["since_reset"] + 1, COUNT_CAP)
     st["since_switch"] = min(st["since_switch"] + 1, COUNT_CAP)
     if valid:
         st["invalid_run"] = 0
     else:
         st["invalid_run"] += 1
-    update_state_monitors(q, st, theta_dot, u_cmd, u_act, p)
-    B = boundary_ratio(q, theta, p)
-    terms = st["terms"]
-    J, override = state_score(q, st["R"], B, st["S"], terms)
+    update_state_monitors(q, st, st["theta_dot"], u_cmd, u_act, p)
+    B = boundary_ratio(q, st["theta"], p)
+    J, override = state_score(q, st["R"], B, st["S"], st["terms"])
+    return B, J, override
 
-    # events for implementation conditions, then the supervisor
+
+@inline_jit
+def _overflowed(theta, J, p):
+    """A non-finite score or estimate (numerical overflow)."""
     overflow = not math.isfinite(J)
     for i in range(p):
         if not math.isfinite(theta[i]):
             overflow = True
-    if overflow:
-        # a persisting cause (e.g. an absurd but in-range input) is reported once, then sanitized
-        st["overflow_run"] += 1
-        slot = begin_event(q, st, events, ectl, EV_HARD_RESET, R_OVERFLOW, J, B, y, e, u_cmd, p) if st["overflow_run"] == 1 else -1
-        hard_reset(q, theta, p)
-        P = st["P"]
-        for i in range(p):
-            for j in range(p):
-                P[i, j] = q["rls_p0"] if i == j else 0.0
-        st["E"] = 0.0
-        st["R"] = 0.0
-        st["S"] = 0.0
-        st["n_resets"] += 1
-        st["since_reset"] = 0
-        if q["supervisor"] == SUP_HYBRID:
-            st["mode"] = MODE_FALLBACK
-            st["since_switch"] = 0
-            st["recovery"] = 0
-        else:
-            st["freeze"] = q["n_freeze"]
-        if slot >= 0:
-            end_event(q, st, events, slot, u_cmd, p)
-        B = boundary_ratio(q, theta, p)
-        J, override = score(q, st["E"], st["R"], B, st["S"], st["lambda_min"], terms)
+    return overflow
+
+
+@inline_jit
+def _overflow_reset(q, st, events, ectl, sig, p):
+    """Sanitize after an overflow: theta_s, P0, monitors cleared; returns the new (B, J, override)."""
+    # a persisting cause (e.g. an absurd but in-range input) is reported once, then sanitized
+    st["overflow_run"] += 1
+    slot = begin_event(q, st, events, ectl, EV_HARD_RESET, R_OVERFLOW, sig, p) if st["overflow_run"] == 1 else -1
+    theta = st["theta"]
+    hard_reset(q, theta, p)
+    P = st["P"]
+    for i in range(p):
+        for j in range(p):
+            P[i, j] = q["rls_p0"] if i == j else 0.0
+    st["E"] = 0.0
+    st["R"] = 0.0
+    st["S"] = 0.0
+    st["n_resets"] += 1
+    st["since_reset"] = 0
+    if q["supervisor"] == SUP_HYBRID:
+        st["mode"] = MODE_FALLBACK
+        st["since_switch"] = 0
+        st["recovery"] = 0
     else:
-        st["overflow_run"] = 0
+        st["freeze"] = q["n_freeze"]
+    if slot >= 0:
+        end_event(q, st, events, slot, sig.u, p)
+    B = boundary_ratio(q, theta, p)
+    J, override = score(q, st["E"], st["R"], B, st["S"], st["lambda_min"], st["terms"])
+    return B, J, override
+
+
+@inline_jit
+def _condition_events(q, st, events, ectl, sig, reason, overrun, p):
+    """The events of the implementation conditions: a sensor-invalid run starts, an overrun run starts."""
     if st["invalid_run"] == 1:
-        slot = begin_event(q, st, events, ectl, EV_SENSOR_INVALID, reason, J, B, y, e, u_cmd, p)
-        end_event(q, st, events, slot, u_cmd, p)
+        slot = begin_event(q, st, events, ectl, EV_SENSOR_INVALID, reason, sig, p)
+        end_event(q, st, events, slot, sig.u, p)
     if overrun:
         st["overrun_run"] += 1
         if st["overrun_run"] == 1:
-            slot = begin_event(q, st, events, ectl, EV_OVERRUN, R_OVERRUN, J, B, y, e, u_cmd, p)
-            end_event(q, st, events, slot, u_cmd, p)
+            slot = begin_event(q, st, events, ectl, EV_OVERRUN, R_OVERRUN, sig, p)
+            end_event(q, st, events, slot, sig.u, p)
     else:
         st["overrun_run"] = 0
-    if supervised and not overflow:
-        bits = crossing_bits(q, terms, B)
-        if override:
-            bits |= R_NEAR_BOUND
-        if q["supervisor"] == SUP_HYBRID:
-            _supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, p)
-        else:
-            _supervise_seed(q, st, events, ectl, J, bits, B, y, e, u_cmd, p)
-    st["u_prev"] = u_cmd
 
-    # the sample record
+
+@inline_jit
+def _supervise(q, st, events, ectl, sig, override, valid, p):
+    """The configured supervisor on this step's score, with the score terms that crossed."""
+    bits = crossing_bits(q, st["terms"], sig.B)
+    if override:
+        bits |= R_NEAR_BOUND
+    if q["supervisor"] == SUP_HYBRID:
+        _supervise_hybrid(q, st, events, ectl, sig, bits, valid, p)
+    else:
+        _supervise_seed(q, st, events, ectl, sig, bits, p)
+
+
+@inline_jit
+def _record_monitors(st, rec, B, J, valid):
+    """The part of the sample record a sweep shares: the monitor signals and the score."""
     rec["E"] = st["E"]
     rec["R"] = st["R"]
     rec["B"] = B
@@ -462,21 +502,28 @@ def _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, 
     rec["S"] = st["S"]
     rec["J"] = J
     rec["sensor_invalid"] = 0 if valid else 1
-    if not full:
-        st["k"] = k + 1
-        return u_act
+
+
+@inline_jit
+def _record_rest(q, st, rec, inp, x_m, sig, u_act, flags, n_events, p):
+    """The rest of the sample record; flags = (reason, override, dead, projected)."""
+    k = st["k"]
     rec["step"] = k
-    rec["t"] = k * dt
-    rec["r"] = r
+    rec["t"] = k * q["dt"]
+    rec["r"] = inp.r
     rec["x_m"] = x_m
-    rec["y"] = y
-    rec["u_cmd"] = u_cmd
+    rec["y"] = inp.y
+    rec["u_cmd"] = sig.u
     rec["u_act"] = u_act
-    rec["e"] = e
+    rec["e"] = sig.e
+    phi = st["phi"]
+    theta = st["theta"]
+    theta_dot = st["theta_dot"]
     for i in range(p):
         rec["phi"][i] = phi[i]
         rec["theta"][i] = theta[i]
         rec["theta_dot"][i] = theta_dot[i]
+    terms = st["terms"]
     rec["c_error"] = terms[0]
     rec["c_boundary"] = terms[1]
     rec["c_rate"] = terms[2]
@@ -489,34 +536,62 @@ def _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, 
     rec["mode"] = st["mode"]
     rec["persistence"] = st["exceed"]
     rec["dwell"] = st["since_reset"]
+    reason, override, dead, projected = flags
     rec["reason"] = reason | (R_NEAR_BOUND if override else 0)
-    rec["events"] = ectl[0] - events_before
+    rec["events"] = n_events
     rec["frozen"] = 1 if (st["freeze"] > 0 or st["mode"] != MODE_NORMAL) else 0
     rec["alarm"] = st["alarm"]
     rec["dead_zone"] = dead
     rec["projection"] = projected
-    rec["overrun"] = 1 if overrun else 0
+    rec["overrun"] = 1 if inp.overrun else 0
     rec["override"] = override
-    rec["u_limit"] = u_limit
-    rec["age"] = age
-    st["k"] = k + 1
+    rec["u_limit"] = inp.u_limit
+    rec["age"] = inp.age
+
+
+@inline_jit
+def _act(q, st, inp, sensed, rec, events, ectl, p, full, supervised):
+    """The state half of a step, after :func:`_sense` gave ``sensed``.
+
+    supervised=False leaves the supervisor out, for a controller whose supervisor never acts
+    (a threshold sweep's shared trajectory, whose parameters give score_on = inf: the seed
+    supervisor then only compares); state, record and events are otherwise the same."""
+    events_before = ectl[0]
+    x_m = st["x_m"]
+    e = sensed.e
+    reason = sensed.reason
+    valid = (reason & INVALID_MASK) == 0
+    u_cmd, u_act = _control(q, st, inp.u_limit, p)
+    dead, projected = _adapt_and_project(q, st, e, sensed.dead_zone, valid, p)
+    B, J, override = _monitor_and_score(q, st, u_cmd, u_act, valid, p)
+    overflow = _overflowed(st["theta"], J, p)
+    if overflow:
+        B, J, override = _overflow_reset(q, st, events, ectl, Signals(J, B, inp.y, e, u_cmd), p)
+    else:
+        st["overflow_run"] = 0
+    sig = Signals(J, B, inp.y, e, u_cmd)
+    _condition_events(q, st, events, ectl, sig, reason, inp.overrun, p)
+    if supervised and not overflow:
+        _supervise(q, st, events, ectl, sig, override, valid, p)
+    st["u_prev"] = u_cmd
+    _record_monitors(st, rec, B, J, valid)
+    if full:
+        _record_rest(q, st, rec, inp, x_m, sig, u_act, (reason, override, dead, projected), ectl[0] - events_before, p)
+    st["k"] += 1
     return u_act
 
 
 @inline_jit
-def _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, p, full, supervised):
+def _controller_step(q, st, inp, rec, events, ectl, p, full, supervised):
     """Advance the monitored controller by one sample; write its record; return u_act.
 
-    q, st: parameter and state records; y: measured output (may be NaN); r: reference;
-    u_limit: actuator limit in force (inf when only control_limit applies); age: seconds
-    since y was sampled; overrun: 1 when the previous step overran its budget.
+    q, st: parameter and state records; inp: the step's :data:`StepInput`.
     rec: the sample record to fill; events/ectl: the event ring and its [head, tail].
     p: the parameter dimension (a compile-time constant on the p = 2 path).
     full: write the whole sample record (else only the monitor signals a sweep shares).
     supervised: run the supervisor (see :func:`_act`).
     """
-    e, reason, dead_zone = _sense(q, st, y, r, age, overrun, p)
-    return _act(q, st, y, r, u_limit, age, overrun, e, reason, dead_zone, rec, events, ectl, p, full, supervised)
+    return _act(q, st, inp, _sense(q, st, inp, p), rec, events, ectl, p, full, supervised)
 
 
 # Public entry points. Loops over the parameter vector run with a compile-time trip count on
@@ -532,24 +607,25 @@ def controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl):
     since y was sampled; overrun: 1 when the previous step overran its budget.
     rec: the sample record to fill; events/ectl: the event ring and its [head, tail].
     """
+    inp = StepInput(y, r, u_limit, age, overrun)
     if q["p"] == 2:
-        return _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, 2, True, True)
-    return _controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl, q["p"], True, True)
+        return _controller_step(q, st, inp, rec, events, ectl, 2, True, True)
+    return _controller_step(q, st, inp, rec, events, ectl, q["p"], True, True)
 
 
 @jit
-def supervise_seed(q, st, events, ectl, J, bits, B, y, e, u_cmd):
-    """The seed's supervisor (see :func:`_supervise_seed`)."""
+def supervise_seed(q, st, events, ectl, sig, bits):
+    """The seed's supervisor (see :func:`_supervise_seed`); sig: :data:`Signals`."""
     if q["p"] == 2:
-        _supervise_seed(q, st, events, ectl, J, bits, B, y, e, u_cmd, 2)
+        _supervise_seed(q, st, events, ectl, sig, bits, 2)
     else:
-        _supervise_seed(q, st, events, ectl, J, bits, B, y, e, u_cmd, q["p"])
+        _supervise_seed(q, st, events, ectl, sig, bits, q["p"])
 
 
 @jit
-def supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid):
-    """The section-7 state machine (see :func:`_supervise_hybrid`)."""
+def supervise_hybrid(q, st, events, ectl, sig, bits, valid):
+    """The section-7 state machine (see :func:`_supervise_hybrid`); sig: :data:`Signals`."""
     if q["p"] == 2:
-        _supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, 2)
+        _supervise_hybrid(q, st, events, ectl, sig, bits, valid, 2)
     else:
-        _supervise_hybrid(q, st, events, ectl, J, bits, B, y, e, u_cmd, phi, valid, q["p"])
+        _supervise_hybrid(q, st, events, ectl, sig, bits, valid, q["p"])

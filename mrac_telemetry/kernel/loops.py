@@ -15,7 +15,7 @@ import math
 
 from ..records import EV_TELEMETRY_GAP, R_TELEMETRY
 from ._jit import jit
-from .controller import begin_event, controller_step
+from .controller import Signals, begin_event, controller_step
 from .plant import advance, measure
 
 EVENT_HEADROOM = 16
@@ -37,8 +37,8 @@ def _commit(q, st, ring, rctl, events, ectl, kept, k):
             # the same claim-and-fill as every other event (every field written, so a
             # wrapped ring slot keeps nothing of its old event); the loop's signals at
             # the gap's close stand in, the score being unknown for the lost samples
-            slot = begin_event(q, st, events, ectl, EV_TELEMETRY_GAP, R_TELEMETRY,
-                               math.nan, math.nan, math.nan, math.nan, math.nan, q["p"])
+            unknown = Signals(math.nan, math.nan, math.nan, math.nan, math.nan)
+            slot = begin_event(q, st, events, ectl, EV_TELEMETRY_GAP, R_TELEMETRY, unknown, q["p"])
             ev = events[slot]
             ev["step"] = rctl[2]
             ev["t"] = rctl[2] * q["dt"]

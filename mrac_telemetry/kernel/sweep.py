@@ -62,7 +62,7 @@ from ..records import (
     EVENT_DTYPE,
 )
 from ._jit import inline_jit, jit, parallel_jit
-from .controller import _controller_step, controller_step, supervise_hybrid, supervise_seed
+from .controller import Signals, StepInput, _controller_step, controller_step, supervise_hybrid, supervise_seed
 from .layout import PARAM_DTYPE, STATE_DTYPE, SUP_HYBRID, SUP_SEED
 from .monitors import score
 
@@ -82,7 +82,7 @@ _supervise_hybrid = inline_jit(supervise_hybrid.py_func)
 def _own_step(q, s, y, r, u_limit, age, overrun, rec, ev, ctl):
     """A configuration's own step (on p = 2, writing only the monitor signals into rec)."""
     if q["p"] == 2:
-        _controller_step(q, s, y, r, u_limit, age, overrun, rec, ev, ctl, 2, False, True)
+        _controller_step(q, s, StepInput(y, r, u_limit, age, overrun), rec, ev, ctl, 2, False, True)
     else:
         controller_step(q, s, y, r, u_limit, age, overrun, rec, ev, ctl)
 
@@ -92,7 +92,7 @@ def _base_step(q, s, y, r, u_limit, age, overrun, rec, ev, ctl):
     """A group base's step: on p = 2 without the supervisor, which never acts on a base (its
     parameters give score_on = inf), so the supervised step elsewhere is the same update."""
     if q["p"] == 2:
-        _controller_step(q, s, y, r, u_limit, age, overrun, rec, ev, ctl, 2, False, False)
+        _controller_step(q, s, StepInput(y, r, u_limit, age, overrun), rec, ev, ctl, 2, False, False)
     else:
         controller_step(q, s, y, r, u_limit, age, overrun, rec, ev, ctl)
 
@@ -300,9 +300,9 @@ def _light_step(q, s, t, hybrid, use_base_score, ev, ctl):
             return True
     head = ctl[0]
     if hybrid:
-        _supervise_hybrid(q, s, ev, ctl, J, 0, t["B"], 0.0, 0.0, 0.0, s["phi"], t["valid"] == 1)
+        _supervise_hybrid(q, s, ev, ctl, Signals(J, t["B"], 0.0, 0.0, 0.0), 0, t["valid"] == 1)
     else:
-        _supervise_seed(q, s, ev, ctl, J, 0, t["B"], 0.0, 0.0, 0.0)
+        _supervise_seed(q, s, ev, ctl, Signals(J, t["B"], 0.0, 0.0, 0.0), 0)
     if ctl[0] != head:
         ctl[0] = head  # the event belongs to the full step that replaces this one
         ctl[1] = head
