@@ -14,7 +14,7 @@ import time
 def profile(threads: int | None = None, repeats: int = 10) -> tuple[dict[str, float], dict[str, int]]:
     import numba
 
-    import mrac_telemetry.kernel.sweep as kernel_sweep
+    import replay.shared_sweep as kernel_sweep  # the driver's names for the compiled blocks
     from replay.sweep import parameter_records, run_kernel
 
     from .bench_sweep import seed_inputs, threshold_grid

@@ -7,7 +7,7 @@ import attrs
 import numpy as np
 
 from mrac_telemetry.config import Config
-from mrac_telemetry.kernel.forced import forced_replay_block
+from mrac_telemetry.kernel.forced import Forcing, forced_replay_block
 from mrac_telemetry.kernel.layout import PARAM_DTYPE, build_params, initial_state
 from mrac_telemetry.kernel.loops import replay_block
 from mrac_telemetry.records import EVENT_DTYPE
@@ -93,21 +93,21 @@ def forced_replay(log, cfg: Config, stop_on_divergence: bool = False) -> Replaye
     supervisor (the hybrid supervisor's frozen flag also covers its modes).
     """
     n, prm, st, out, events, ectl = _replay_buffers(log, cfg)
-    ctl = np.array([1, -1], np.int64)
+    forcing = Forcing(
+        theta=np.ascontiguousarray(log.theta_entering[:n]),
+        freeze=np.ascontiguousarray(log.freeze_entering[:n]),
+        force_freeze=cfg.supervisor.mode == "seed",
+        alarm=np.ascontiguousarray(log.samples["alarm"][:n]),
+        frozen=np.ascontiguousarray(log.samples["frozen"][:n]),
+        stop_on_divergence=stop_on_divergence,
+        ctl=np.array([1, -1], np.int64),
+    )
     kept: list = []
-    theta_in = np.ascontiguousarray(log.theta_entering[:n])
-    freeze_in = np.ascontiguousarray(log.freeze_entering[:n])
-    alarm = np.ascontiguousarray(log.samples["alarm"][:n])
-    frozen = np.ascontiguousarray(log.samples["frozen"][:n])
-    force_freeze = cfg.supervisor.mode == "seed"
     k = 0
     while k < n:
-        k = forced_replay_block(
-            prm, st, log.samples, theta_in, freeze_in, force_freeze, alarm, frozen,
-            stop_on_divergence, k, n, out, events, ectl, ctl,
-        )
+        k = forced_replay_block(prm, st, log.samples, forcing, k, n, out, events, ectl)
         _drain(events, ectl, kept)
-    until = None if ctl[0] == 1 else int(ctl[1]) + 1
+    until = None if forcing.ctl[0] == 1 else int(forcing.ctl[1]) + 1
     return Replayed(out, _concat(kept), n, forced_until=until, forced=True)
 
 

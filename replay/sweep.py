@@ -57,10 +57,11 @@ import numpy as np
 from mrac_telemetry.config import Config, load_config
 from mrac_telemetry.errors import ConfigError, MracTelemetryError
 from mrac_telemetry.kernel.layout import build_params, initial_state
-from mrac_telemetry.kernel.sweep import SharedSweep, config_buffers, sweep_block
+from mrac_telemetry.kernel.sweep import Inputs, sweep_block
 from mrac_telemetry.records import EVENT_KIND_NAMES, RESET_KINDS, EV_FALLBACK
 
 from .logs import RunLog
+from .shared_sweep import SharedSweep, config_rows
 
 INTERVENTION_CODES = np.array(sorted(RESET_KINDS | {EV_FALLBACK}), np.int32)
 DECISION_CAPACITY = 256
@@ -244,7 +245,7 @@ def parameter_records(configs: Sequence[Config]) -> tuple[np.ndarray, np.ndarray
 def _inputs(log: RunLog):
     n = log.contiguous
     s = log.samples
-    return tuple(np.ascontiguousarray(s[name][:n]) for name in ("y", "r", "u_limit", "age", "overrun"))
+    return Inputs(*(np.ascontiguousarray(s[name][:n]) for name in Inputs._fields))
 
 
 METHODS = ("shared", "bruteforce")
@@ -261,24 +262,25 @@ def sweep_log(log: RunLog, configs: Sequence[Config], progress=None, capacity: i
 def run_kernel(prms, states, inputs, sample_dtype, progress=None, capacity: int = DECISION_CAPACITY,
                method: str = "shared") -> SweepDecisions:
     """The compiled sweep: ``shared`` trajectories (default) or every configuration on its own
-    (``bruteforce``, the reference); both give the same decisions bit for bit."""
+    (``bruteforce``, the reference); both give the same decisions bit for bit. ``inputs``:
+    the recorded y, r, u_limit, age and overrun (:data:`~mrac_telemetry.kernel.sweep.Inputs`)."""
     if method not in METHODS:
         raise ConfigError(f"unknown sweep method {method!r} (expected one of {', '.join(METHODS)})")
-    n = len(inputs[0])
+    inputs = Inputs(*inputs)
+    n = len(inputs.y)
     if method == "shared":
         sw = SharedSweep(prms, states, sample_dtype, capacity)
         sw.run(inputs, progress)
-        return SweepDecisions(sw.dec_step, sw.dec_kind, sw.dec_reason, sw.dec_count, n, sw.stats)
-    y, r, u_limit, age, overrun = inputs
-    n_cfg = len(prms)
-    scratch, events, ectl, dec_step, dec_kind, dec_reason, dec_count = config_buffers(n_cfg, sample_dtype, capacity)
-    for k0 in range(0, n, BLOCK):
-        k1 = min(n, k0 + BLOCK)
-        sweep_block(prms, states, y, r, u_limit, age, overrun, k0, k1, scratch, events, ectl,
-                    dec_step, dec_kind, dec_reason, dec_count)
-        if progress is not None:
-            progress.update((k1 - k0) * n_cfg)
-    return SweepDecisions(dec_step, dec_kind, dec_reason, dec_count, n, {"full_steps": n * n_cfg})
+        dec, stats = sw.dec, sw.stats
+    else:
+        cfg, dec = config_rows(prms, states, sample_dtype, capacity)
+        for k0 in range(0, n, BLOCK):
+            k1 = min(n, k0 + BLOCK)
+            sweep_block(cfg, inputs, k0, k1, dec)
+            if progress is not None:
+                progress.update((k1 - k0) * len(prms))
+        stats = {"full_steps": n * len(prms)}
+    return SweepDecisions(dec.step, dec.kind, dec.reason, dec.count, n, stats)
 
 
 def _check_compatible(log: RunLog, configs: Sequence[Config]) -> None:

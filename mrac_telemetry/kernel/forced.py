@@ -8,33 +8,34 @@ entering each step (the previous row's theta) keeps every step anchored to the r
 so the recomputed monitors and score differ from the recorded ones only by the rounding
 of the file. The step itself is the unchanged kernel step.
 
-``ctl`` (int64): [0] 1 while forcing, 0 once stopped; [1] the step at which forcing
-stopped (-1 while forcing). With ``stop_on_divergence`` forcing stops after the first
-step whose alarm or frozen flag differs from the recording: from there the replayed
-decisions differ, so the recorded estimate no longer describes the replayed controller.
+What is injected and how forcing ends travel together in a :data:`Forcing`: theta[i] the
+estimate entering step i; freeze[i] the freeze counter entering step i (injected only when
+``force_freeze``); alarm[i], frozen[i] the recorded flags; ``ctl`` (int64): [0] 1 while
+forcing, 0 once stopped; [1] the step at which forcing stopped (-1 while forcing). With
+``stop_on_divergence`` forcing stops after the first step whose alarm or frozen flag
+differs from the recording: from there the replayed decisions differ, so the recorded
+estimate no longer describes the replayed controller.
 """
 
 from __future__ import annotations
+
+from collections import namedtuple
 
 from ._jit import jit
 from .controller import controller_step
 from .loops import EVENT_HEADROOM
 
+Forcing = namedtuple("Forcing", ["theta", "freeze", "force_freeze", "alarm", "frozen", "stop_on_divergence", "ctl"])
+
 
 @jit
-def forced_replay_block(
-    prm, st, inputs, theta_in, freeze_in, force_freeze, rec_alarm, rec_frozen,
-    stop_on_divergence, k0, k1, out, events, ectl, ctl,
-):
-    """Replay steps k0..k1-1 of ``inputs`` into ``out``; return the index reached.
-
-    theta_in[i]: the estimate entering step i; freeze_in[i]: the freeze counter entering
-    step i (injected only when ``force_freeze``); rec_alarm/rec_frozen: the recorded flags.
-    Returns < k1 when the event ring must drain first.
-    """
+def forced_replay_block(prm, st, inputs, forcing, k0, k1, out, events, ectl):
+    """Replay steps k0..k1-1 of ``inputs`` into ``out`` with ``forcing`` (a :data:`Forcing`);
+    return the index reached (< k1 when the event ring must drain first)."""
     q = prm[0]
     s = st[0]
     p = q["p"]
+    ctl = forcing.ctl
     limit = events.shape[0] - EVENT_HEADROOM
     for i in range(k0, k1):
         if ectl[0] - ectl[1] > limit:
@@ -42,14 +43,14 @@ def forced_replay_block(
         if ctl[0] == 1:
             theta = s["theta"]
             for j in range(p):
-                theta[j] = theta_in[i, j]
-            if force_freeze:
-                s["freeze"] = freeze_in[i]
+                theta[j] = forcing.theta[i, j]
+            if forcing.force_freeze:
+                s["freeze"] = forcing.freeze[i]
         src = inputs[i]
         rec = out[i]
         controller_step(q, s, src["y"], src["r"], src["u_limit"], src["age"], src["overrun"], rec, events, ectl)
-        if ctl[0] == 1 and stop_on_divergence:
-            if rec["alarm"] != rec_alarm[i] or rec["frozen"] != rec_frozen[i]:
+        if ctl[0] == 1 and forcing.stop_on_divergence:
+            if rec["alarm"] != forcing.alarm[i] or rec["frozen"] != forcing.frozen[i]:
                 ctl[0] = 0
                 ctl[1] = i
     return k1

@@ -13,6 +13,7 @@ from mrac_telemetry.errors import ConfigError
 from mrac_telemetry.kernel import sweep as K
 from mrac_telemetry.kernel.layout import PARAM_DTYPE, STATE_DTYPE
 from mrac_telemetry.scenarios import Label
+from replay import shared_sweep
 from replay.engine import shadow
 from replay.sweep import (
     SweepDecisions,
@@ -201,7 +202,7 @@ def test_field_partitions_cover_the_layouts():
 def test_word_index_refuses_fields_that_are_not_words(dtype):
     """Rows compare word by word, so a field that is not made of aligned 64-bit words is refused."""
     with pytest.raises(TypeError, match="'a' is not made of aligned 64-bit words"):
-        K._word_index(dtype, ["a"])
+        shared_sweep._word_index(dtype, ["a"])
 
 
 def test_decision_overflow_counted(seed_log, seed_config):
