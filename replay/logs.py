@@ -369,41 +369,17 @@ def _seed_labels(steps: int, cfg: Config) -> tuple[Label, ...]:
     return tuple(scenario.labels) if steps == scenario.steps else ()
 
 
-def read_seed_csv(
-    path: str | Path,
-    config: Config | None = None,
-    labels: Sequence[Label] | None = None,
-) -> RunLog:
-    """Load a seed 15-column CSV (any of the five programs' float formats) as a RunLog.
-
-    Raises LogFormatError naming the file, line and column for a wrong header, a field
-    that is not a number, a row with the wrong number of fields, or a time column that
-    is not k·dt. A last line cut short without its line terminator (an interrupted write)
-    is dropped and reported in ``damage``; every complete row is kept.
-    """
-    path = Path(path)
-    cfg = builtin("seed") if config is None else config
-    src = str(path)
+def _text_of(src: str, offset: int, raw: bytes, line_no: int) -> str:
+    """A CSV line as text, or a LogFormatError at the first byte that is not UTF-8."""
     try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise LogFormatError(f"cannot read: {exc.strerror or exc}", path=src) from None
-    if data.startswith(b"\xef\xbb\xbf"):
-        data = data[3:]
-    lines = _split_lines(data)
-    while lines and not lines[-1][1].strip():
-        lines.pop()  # trailing blank lines
-    if not lines:
-        raise LogFormatError("empty file (expected the seed's 15-column header)", path=src, offset=0)
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise LogFormatError(f"line {line_no}: not UTF-8 text ({exc.reason})", path=src, offset=offset + exc.start) from None
 
-    def text_of(offset: int, raw: bytes, line_no: int) -> str:
-        try:
-            return raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise LogFormatError(f"line {line_no}: not UTF-8 text ({exc.reason})", path=src, offset=offset + exc.start) from None
 
-    header_offset, header_raw, _ = lines[0]
-    header = _header_fields(text_of(header_offset, header_raw, 1))
+def _check_csv_header(text: str, src: str, header_offset: int) -> None:
+    """The seed's 15-column header, or a LogFormatError naming the first wrong field."""
+    header = _header_fields(text)
     expected = list(SEED_CSV_COLUMNS)
     if header != expected:
         for i, (got, want) in enumerate(zip(header, expected)):
@@ -419,13 +395,16 @@ def read_seed_csv(
             path=src, offset=header_offset,
         )
 
+
+def _csv_rows(src: str, body: list) -> tuple[list[list[float]], Damage | None]:
+    """The data rows as numbers, and the damage of a last row cut short (else None)."""
+    expected = list(SEED_CSV_COLUMNS)
     ncol = len(expected)
     rows: list[list[float]] = []
     damage = None
-    body = lines[1:]
     for index, (offset, raw, terminated) in enumerate(body):
         line_no = index + 2
-        text = text_of(offset, raw, line_no)
+        text = _text_of(src, offset, raw, line_no)
         fields = text.split(",")
         if len(fields) != ncol:
             last = index == len(body) - 1
@@ -453,11 +432,45 @@ def read_seed_csv(
                 ) from None
             col_offset += len(field.encode("utf-8")) + 1
         rows.append(values)
+    return rows, damage
+
+
+def read_seed_csv(
+    path: str | Path,
+    config: Config | None = None,
+    labels: Sequence[Label] | None = None,
+) -> RunLog:
+    """Load a seed 15-column CSV (any of the five programs' float formats) as a RunLog.
+
+    Raises LogFormatError naming the file, line and column for a wrong header, a field
+    that is not a number, a row with the wrong number of fields, or a time column that
+    is not k·dt. A last line cut short without its line terminator (an interrupted write)
+    is dropped and reported in ``damage``; every complete row is kept.
+    """
+    path = Path(path)
+    cfg = builtin("seed") if config is None else config
+    src = str(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise LogFormatError(f"cannot read: {exc.strerror or exc}", path=src) from None
+    if data.startswith(b"\xef\xbb\xbf"):
+        data = data[3:]
+    lines = _split_lines(data)
+    while lines and not lines[-1][1].strip():
+        lines.pop()  # trailing blank lines
+    if not lines:
+        raise LogFormatError("empty file (expected the seed's 15-column header)", path=src, offset=0)
+
+    header_offset, header_raw, _ = lines[0]
+    _check_csv_header(_text_of(src, header_offset, header_raw, 1), src, header_offset)
+    body = lines[1:]
+    rows, damage = _csv_rows(src, body)
     if not rows:
         raise LogFormatError("no data rows after the header", path=src, offset=len(data))
 
     table = np.array(rows, dtype=np.float64)
-    cols = {name: table[:, i] for i, name in enumerate(expected)}
+    cols = {name: table[:, i] for i, name in enumerate(SEED_CSV_COLUMNS)}
     _check_csv_columns(cols, cfg, src, body)
     return _csv_runlog(src, cols, cfg, labels, damage)
 
