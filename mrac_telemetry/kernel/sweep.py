@@ -149,8 +149,10 @@ SHARED_FIELDS = (
     "since_switch", "mode", "invalid_run", "overrun_run", "overflow_run", "y_last", "u_prev", "blend_left",
     "blend_offset", "rate_active",
 )
-# shared state the supervisors read before they decide (copied into a member each step)
-# k, since_reset, since_switch, invalid_run, mode, freeze, last_reset_time
+# shared state the supervisors read before they act: carried in the base's trace and copied
+# into a member every light step (the seed supervisor reads k and last_reset_time, the
+# hybrid the others)
+SUPERVISOR_SHARED_READS = ("k", "since_reset", "since_switch", "invalid_run", "mode", "freeze", "last_reset_time")
 
 TRACE_DTYPE = np.dtype(
     [

@@ -3,6 +3,9 @@ equal the per-configuration reference, grid files, scoring, Pareto front, baseli
 
 from __future__ import annotations
 
+import ast
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -193,6 +196,71 @@ def test_field_partitions_cover_the_layouts():
     assert set(K.SEED_GATE_FIELDS) <= set(K.DECISION_FIELDS)
     assert set(K.SEED_COUNTERS) <= set(K.PRIVATE_FIELDS)
     assert set(K.SEED_ALARM_FIELDS) <= set(K.DECISION_FIELDS) - set(K.SEED_GATE_FIELDS)
+
+
+# the calls with which a supervisor acts: what follows them in their block happens only in
+# the member's own full step (its light step is abandoned at the event), so it is not a read
+# of a light step
+_ACTING_CALLS = {"begin_event", "reset_action", "enter_fallback", "_recover"}
+
+
+def _function(module, name):
+    tree = ast.parse(Path(module.__file__).read_text("utf-8"))
+    return next(n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef) and n.name == name)
+
+
+def _acts(stmt) -> bool:
+    return any(isinstance(n, ast.Call) and getattr(n.func, "id", None) in _ACTING_CALLS for n in ast.walk(stmt))
+
+
+def _light_reads(node, record: str) -> set[str]:
+    """Fields of ``record`` used by a supervisor outside the blocks in which it acts."""
+    fields: set[str] = set()
+
+    def visit(stmts):
+        if any(_acts(s) and not isinstance(s, ast.If) for s in stmts):
+            return  # an acting block
+        for stmt in stmts:
+            if isinstance(stmt, ast.If):
+                fields.update(_subscripts(stmt.test, record))
+                visit(stmt.body)
+                visit(stmt.orelse)
+            else:
+                fields.update(_subscripts(stmt, record))
+
+    visit(node.body)
+    return fields
+
+
+def _subscripts(node, record: str) -> set[str]:
+    return {
+        n.slice.value for n in ast.walk(node)
+        if isinstance(n, ast.Subscript) and getattr(n.value, "id", None) == record and isinstance(n.slice, ast.Constant)
+    }
+
+
+@pytest.mark.parametrize("supervisor", ["_supervise_seed", "_supervise_hybrid"])
+def test_supervisors_read_only_private_or_traced_state(supervisor):
+    """Before it acts, a supervisor touches only private state, state carried in the base's
+    trace, and decision parameters: what a member's light step provides."""
+    from mrac_telemetry.kernel import controller
+
+    node = _function(controller, supervisor)
+    assert _light_reads(node, "st") <= set(K.PRIVATE_FIELDS) | set(K.SUPERVISOR_SHARED_READS)
+    assert _light_reads(node, "q") <= set(K.DECISION_FIELDS) | {"dt"}
+    assert _light_reads(node, "st") & set(K.SUPERVISOR_SHARED_READS)  # the walk saw the reads
+
+
+def test_light_step_copies_the_traced_state():
+    """The light step copies exactly SUPERVISOR_SHARED_READS from the trace, which carries
+    them, and they are shared state."""
+    node = _function(K, "_light_step")
+    copied = {
+        n.targets[0].slice.value for n in ast.walk(node)
+        if isinstance(n, ast.Assign) and isinstance(n.targets[0], ast.Subscript) and _subscripts(n.value, "t")
+    }
+    assert copied == set(K.SUPERVISOR_SHARED_READS)
+    assert set(K.SUPERVISOR_SHARED_READS) <= set(K.TRACE_DTYPE.names) & set(K.SHARED_FIELDS)
 
 
 @pytest.mark.parametrize("dtype", [
