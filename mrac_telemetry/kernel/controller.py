@@ -15,6 +15,15 @@ which depends on theta, P and the supervisor. Their operations are those of one 
 in the seed's order (no result of one half is read by the other before it is formed), so
 the split changes no bit.
 
+:func:`_act` is itself a sequence of inline-compiled pieces, each one concept:
+:func:`_control`, :func:`_adapt_and_project`, :func:`_monitor_and_score`, the overflow
+check and reset (:func:`_overflowed`, :func:`_overflow_reset`), the implementation-condition
+events (:func:`_condition_events`), the supervisor (:func:`_supervise`), and the record
+(:func:`_record_monitors`, :func:`_record_rest`). Inlined at numba's level, they compile to
+the single body they were cut from, with the same operations in the same order. What
+travels between them goes in named tuples: :data:`StepInput` (a sample's inputs),
+:data:`Sensed` (what :func:`_sense` hands on) and :data:`Signals` (what an event records).
+
 The halves and the step are inlined (at numba's level) into :func:`controller_step` and
 into the threshold sweep's loops: a call of a whole step with its dozen arguments costs a
 third of the step, and inlined, LLVM keeps the parameters in registers across the loop.
