@@ -280,7 +280,7 @@ def _supervise_seed(q, st, events, ectl, sig, bits, p):
         st["alarm"] = 0
 
 
-@inline_jit
+@jit  # an event path: called, not inlined (less to compile into every step)
 def _recover(q, st, events, ectl, sig, bits, p):
     """FALLBACK -> HOLD after the recovery test: adaptation restarts from theta_s and P0."""
     slot = begin_event(q, st, events, ectl, EV_RECOVER, R_RECOVERY_TEST | bits, sig, p)
@@ -444,7 +444,7 @@ def _overflowed(theta, J, p):
     return overflow
 
 
-@inline_jit
+@jit  # an event path: called, not inlined (less to compile into every step)
 def _overflow_reset(q, st, events, ectl, sig, p):
     """Sanitize after an overflow: theta_s, P0, monitors cleared; returns the new (B, J, override)."""
     # a persisting cause (e.g. an absurd but in-range input) is reported once, then sanitized
