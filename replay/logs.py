@@ -369,72 +369,6 @@ def _seed_labels(steps: int, cfg: Config) -> tuple[Label, ...]:
     return tuple(scenario.labels) if steps == scenario.steps else ()
 
 
-def _text_of(src: str, offset: int, raw: bytes, line_no: int) -> str:
-    """A CSV line as text, or a LogFormatError at the first byte that is not UTF-8."""
-    try:
-        return raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise LogFormatError(f"line {line_no}: not UTF-8 text ({exc.reason})", path=src, offset=offset + exc.start) from None
-
-
-def _check_csv_header(text: str, src: str, header_offset: int) -> None:
-    """The seed's 15-column header, or a LogFormatError naming the first wrong field."""
-    header = _header_fields(text)
-    expected = list(SEED_CSV_COLUMNS)
-    if header != expected:
-        for i, (got, want) in enumerate(zip(header, expected)):
-            if got != want:
-                raise LogFormatError(
-                    f"line 1, column {i + 1}: expected header field {want!r}, got {got!r} "
-                    f"(the seed's header is {','.join(expected)})",
-                    path=src, offset=header_offset,
-                )
-        raise LogFormatError(
-            f"line 1: expected the seed's {len(expected)} header fields, got {len(header)} "
-            f"(the seed's header is {','.join(expected)})",
-            path=src, offset=header_offset,
-        )
-
-
-def _csv_rows(src: str, body: list) -> tuple[list[list[float]], Damage | None]:
-    """The data rows as numbers, and the damage of a last row cut short (else None)."""
-    expected = list(SEED_CSV_COLUMNS)
-    ncol = len(expected)
-    rows: list[list[float]] = []
-    damage = None
-    for index, (offset, raw, terminated) in enumerate(body):
-        line_no = index + 2
-        text = _text_of(src, offset, raw, line_no)
-        fields = text.split(",")
-        if len(fields) != ncol:
-            last = index == len(body) - 1
-            if last and not terminated and len(fields) < ncol:
-                damage = Damage(
-                    statement=(
-                        f"line {line_no} is cut short ({len(fields)} of {ncol} fields, no line end): "
-                        f"an interrupted write; that 1 sample (step {index}) is lost, the {index} rows before it are intact"
-                    ),
-                    bytes_lost=len(raw),
-                    samples_lost=1,
-                    first_bad_offset=offset,
-                )
-                break
-            raise LogFormatError(f"line {line_no}: expected {ncol} fields, got {len(fields)}", path=src, offset=offset)
-        values = []
-        col_offset = offset
-        for c, field in enumerate(fields):
-            try:
-                values.append(parse_number(field))
-            except ValueError:
-                raise LogFormatError(
-                    f"line {line_no}, column {c + 1} ({expected[c]}): expected a number, got {field.strip()!r}",
-                    path=src, offset=col_offset,
-                ) from None
-            col_offset += len(field.encode("utf-8")) + 1
-        rows.append(values)
-    return rows, damage
-
-
 def read_seed_csv(
     path: str | Path,
     config: Config | None = None,
@@ -462,15 +396,68 @@ def read_seed_csv(
     if not lines:
         raise LogFormatError("empty file (expected the seed's 15-column header)", path=src, offset=0)
 
+    def text_of(offset: int, raw: bytes, line_no: int) -> str:
+        try:
+            return raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise LogFormatError(f"line {line_no}: not UTF-8 text ({exc.reason})", path=src, offset=offset + exc.start) from None
+
     header_offset, header_raw, _ = lines[0]
-    _check_csv_header(_text_of(src, header_offset, header_raw, 1), src, header_offset)
+    header = _header_fields(text_of(header_offset, header_raw, 1))
+    expected = list(SEED_CSV_COLUMNS)
+    if header != expected:
+        for i, (got, want) in enumerate(zip(header, expected)):
+            if got != want:
+                raise LogFormatError(
+                    f"line 1, column {i + 1}: expected header field {want!r}, got {got!r} "
+                    f"(the seed's header is {','.join(expected)})",
+                    path=src, offset=header_offset,
+                )
+        raise LogFormatError(
+            f"line 1: expected the seed's {len(expected)} header fields, got {len(header)} "
+            f"(the seed's header is {','.join(expected)})",
+            path=src, offset=header_offset,
+        )
+
+    ncol = len(expected)
+    rows: list[list[float]] = []
+    damage = None
     body = lines[1:]
-    rows, damage = _csv_rows(src, body)
+    for index, (offset, raw, terminated) in enumerate(body):
+        line_no = index + 2
+        text = text_of(offset, raw, line_no)
+        fields = text.split(",")
+        if len(fields) != ncol:
+            last = index == len(body) - 1
+            if last and not terminated and len(fields) < ncol:
+                damage = Damage(
+                    statement=(
+                        f"line {line_no} is cut short ({len(fields)} of {ncol} fields, no line end): "
+                        f"an interrupted write; that 1 sample (step {index}) is lost, the {index} rows before it are intact"
+                    ),
+                    bytes_lost=len(raw),
+                    samples_lost=1,
+                    first_bad_offset=offset,
+                )
+                break
+            raise LogFormatError(f"line {line_no}: expected {ncol} fields, got {len(fields)}", path=src, offset=offset)
+        values = []
+        col_offset = offset
+        for c, field in enumerate(fields):
+            try:
+                values.append(parse_number(field))
+            except ValueError:
+                raise LogFormatError(
+                    f"line {line_no}, column {c + 1} ({expected[c]}): expected a number, got {field.strip()!r}",
+                    path=src, offset=col_offset,
+                ) from None
+            col_offset += len(field.encode("utf-8")) + 1
+        rows.append(values)
     if not rows:
         raise LogFormatError("no data rows after the header", path=src, offset=len(data))
 
     table = np.array(rows, dtype=np.float64)
-    cols = {name: table[:, i] for i, name in enumerate(SEED_CSV_COLUMNS)}
+    cols = {name: table[:, i] for i, name in enumerate(expected)}
     _check_csv_columns(cols, cfg, src, body)
     return _csv_runlog(src, cols, cfg, labels, damage)
 
