@@ -16,7 +16,7 @@ import math
 from ..record_layout import EV_TELEMETRY_GAP, R_TELEMETRY
 from ..rings import EVENT_HEAD, EVENT_TAIL, RING_DROPPED, RING_GAP_COUNT, RING_GAP_START, RING_HEAD, RING_TAIL
 from ._jit import jit
-from .controller import begin_event, controller_step
+from .controller import Signals, begin_event, controller_step
 from .plant import advance, measure
 
 EVENT_HEADROOM = 16
@@ -38,8 +38,8 @@ def _commit(q, st, ring, rctl, events, ectl, kept, k):
             # the same claim-and-fill as every other event (every field written, so a
             # wrapped ring slot keeps nothing of its old event); the loop's signals at
             # the gap's close stand in, the score being unknown for the lost samples
-            slot = begin_event(q, st, events, ectl, EV_TELEMETRY_GAP, R_TELEMETRY,
-                               math.nan, math.nan, math.nan, math.nan, math.nan, q["p"])
+            unknown = Signals(math.nan, math.nan, math.nan, math.nan, math.nan)
+            slot = begin_event(q, st, events, ectl, EV_TELEMETRY_GAP, R_TELEMETRY, unknown, q["p"])
             ev = events[slot]
             ev["step"] = rctl[RING_GAP_START]
             ev["t"] = rctl[RING_GAP_START] * q["dt"]
