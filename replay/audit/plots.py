@@ -99,7 +99,7 @@ def as_array(values) -> np.ndarray:
     """Floats with NaN where the report has null."""
     if values is None:
         return np.zeros(0)
-    return np.array([np.nan if v is None else v for v in values], dtype=float)
+    return np.array(values, dtype=float)  # numpy reads None as NaN
 
 
 def reduce_envelope(t: np.ndarray, lo: np.ndarray, hi: np.ndarray, points: int):
@@ -168,7 +168,9 @@ def _runs(mask: np.ndarray):
 
 
 def _pts(xs, ys) -> str:
-    return " ".join(f"{x:.1f},{y:.1f}" for x, y in zip(xs.tolist(), ys.tolist()))
+    flat = np.empty(2 * len(xs))
+    flat[0::2], flat[1::2] = xs, ys
+    return ("%.1f,%.1f " * len(xs) % tuple(flat.tolist()))[:-1]
 
 
 def _text_width(s: str, size: float = FONT) -> float:
