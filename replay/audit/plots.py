@@ -401,13 +401,14 @@ def time_figure(
 
     # Markers over every panel; their labels in the top strip, dropped where they would collide.
     marker_items = []
+    opacity = 0.75 if len(markers) <= 40 else 0.35  # many decisions: lines that do not hide the signals
     for m in markers:
         if not (t0 <= m.t <= t1):
             continue
         xx = float(xframe.x(m.t))
         out.append(
             f'<line x1="{xx:.1f}" y1="{body_top}" x2="{xx:.1f}" y2="{body_bottom}" stroke="{m.color}" '
-            f'stroke-width="1" stroke-dasharray="2 2" stroke-opacity="0.75"/>'
+            f'stroke-width="1" stroke-dasharray="2 2" stroke-opacity="{opacity}"/>'
         )
         marker_items.append((xx - _text_width(m.label, FONT - 1) / 2, m.label))
     for x, s, row in _layout_labels(marker_items, 2, FONT - 1):
