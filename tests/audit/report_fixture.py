@@ -10,6 +10,7 @@ contract allows, and the checks list says so).
 from __future__ import annotations
 
 import copy
+import functools
 import math
 from pathlib import Path
 
@@ -37,15 +38,20 @@ def analysis_available() -> bool:
     return True
 
 
-def report(path: Path = SATURATION, config=None) -> dict:
-    """The analysis' report when it exists, else the contract-shaped stand-in."""
+def report(path: Path = SATURATION) -> dict:
+    """The analysis' report when it exists, else the contract-shaped stand-in (a fresh copy each call)."""
+    return copy.deepcopy(_report(str(path)))
+
+
+@functools.lru_cache(maxsize=4)
+def _report(path: str) -> dict:
     import replay
 
-    log = replay.load(str(path))
+    log = replay.load(path)
     if analysis_available():
         from replay.audit.analysis import audit
 
-        return audit(log, config=config)
+        return audit(log)
     return contract_report(log)
 
 
