@@ -282,7 +282,22 @@ def _meter(count, limit) -> dict:
     }
 
 
-def _margin_rows(margins: dict | None, tdec: int) -> list[dict]:
+def _search_note(search: Any, unit: str) -> str | None:
+    """How a margin was found, when the analysis says (bracket of the bisection, replays run)."""
+    if not isinstance(search, dict):
+        return None
+    parts = []
+    bracket = search.get("bracket")
+    if isinstance(bracket, (list, tuple)) and len(bracket) == 2 and all(_finite(b) for b in bracket):
+        parts.append(f"between {numbers.num(bracket[0])} and {numbers.num(bracket[1])}{(' ' + unit) if unit else ''}")
+    if _finite(search.get("evaluations")):
+        parts.append(f"{numbers.num(search['evaluations'])} shadow replays")
+    if search.get("status") and search.get("status") != "found":
+        parts.insert(0, str(search["status"]).replace("_", " "))
+    return "search: " + ", ".join(parts) if parts else None
+
+
+def _margin_rows(margins: dict | None, searches: dict | None = None) -> list[dict]:
     rows = []
     for key, label, unit in MARGIN_KEYS:
         v = (margins or {}).get(key)
@@ -291,7 +306,8 @@ def _margin_rows(margins: dict | None, tdec: int) -> list[dict]:
             meaning = f"{direction} {label} by {numbers.num(abs(v))}{(' ' + unit) if unit else ''} and this decision goes"
         else:
             meaning = "no finite change of this key removes it"
-        rows.append({"key": label, "value": numbers.signed(v), "unit": unit, "meaning": meaning})
+        search = _search_note((searches or {}).get(key), unit)
+        rows.append({"key": label, "value": numbers.signed(v), "unit": unit, "meaning": meaning, "search": search})
     return rows
 
 
@@ -357,7 +373,6 @@ def environment():
 def decision_views(report: dict, with_plots: bool = True) -> list[dict]:
     """Per decision: the report's dict plus the pieces the template draws (plots, meters, margin rows)."""
     decisions = report.get("decisions") or []
-    tdec = numbers.time_decimals(_get(report, "log", "dt"))
     points = window_points(min(len(decisions), MAX_WINDOW_PLOTS))
     views = []
     for i, d in enumerate(decisions):
@@ -396,7 +411,7 @@ def decision_views(report: dict, with_plots: bool = True) -> list[dict]:
                 "terms_svg": terms_svg(d),
                 "persistence": _meter(_get(d, "persistence", "count"), _get(d, "persistence", "N_p")),
                 "dwell": _meter(_get(d, "dwell", "timer"), _get(d, "dwell", "N_d")),
-                "margins": _margin_rows(d.get("margins"), tdec),
+                "margins": _margin_rows(d.get("margins"), d.get("margin_search")),
                 "window_svg": plot,
                 "plot_note": plot_note,
             }
@@ -439,6 +454,7 @@ def page_context(report: dict) -> dict:
             dict(v, terms_svg=Markup(v["terms_svg"]), window_svg=Markup(v["window_svg"])) for v in decision_views(report)
         ],
         "diffs": diffs,
+        "counts_interventions": any("intervention" in d for d in report.get("decisions") or []),
         "has_new_config": bool(new) or bool(_get(report, "config", "changed_keys")),
         "bucket": _get(report, "timeline", "bucket", default=1),
     }

@@ -45,7 +45,7 @@ def decision_row(i: int, d: dict, tdec: int) -> str:
         str(i),
         numbers.time_s(d.get("t"), tdec),
         numbers.num(d.get("step")),
-        _cell(d.get("kind")),
+        _cell(d.get("kind")) + (" (not counted)" if d.get("intervention") is False else ""),
         _cell(f"{d.get('mode_before') or numbers.MISSING} → {d.get('mode_after') or numbers.MISSING}"),
         f"**{_cell(d.get('verdict'))}**",
         _cell(d.get("label")),
@@ -92,8 +92,9 @@ def render_markdown(report: dict) -> str:
         ]
         lines.append(f"- Changed keys: {', '.join(parts)}")
     counts = report.get("counts") or {}
+    interventions = any("intervention" in d for d in report.get("decisions") or [])
     lines.append(
-        "- Decisions: "
+        ("- Interventions: " if interventions else "- Decisions: ")
         + ", ".join(f"{numbers.num(counts.get(v, 0))} {v}" for v in VERDICT_ORDER)
         + f" (total {numbers.num(counts.get('total', len(report.get('decisions') or [])))})"
     )

@@ -230,7 +230,13 @@ def _series_svg(frame: _Frame, s: Series, points: int) -> list[str]:
             xs = frame.x(t[i:j])
             ya, yb = frame.y(a[i:j]), frame.y(b[i:j])
             band = np.abs(ya - yb).max() > 1.0
-            if band and j - i > 1:
+            if band and s.dash and j - i > 1:  # a limit or threshold: its two envelope edges as dashed lines
+                for edge in (ya, yb):
+                    out.append(
+                        f'<polyline points="{_pts(xs, edge)}" fill="none" stroke="{s.color}" stroke-width="{s.width}"'
+                        f' stroke-linejoin="round"{dash}/>'
+                    )
+            elif band and j - i > 1:
                 poly = _pts(np.concatenate((xs, xs[::-1])), np.concatenate((yb, ya[::-1])))
                 out.append(
                     f'<polygon points="{poly}" fill="{s.color}" fill-opacity="0.35" stroke="{s.color}" '

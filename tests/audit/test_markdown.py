@@ -36,7 +36,7 @@ def test_names_every_decision_with_time_kind_and_verdict(saturation):
         assert cells[0] == str(i)
         assert cells[1] == time_s(d["t"], tdec)
         assert cells[2] == str(d["step"])
-        assert cells[3] == d["kind"]
+        assert cells[3] == d["kind"] + (" (not counted)" if d.get("intervention") is False else "")
         assert cells[5] == f"**{d['verdict']}**"
         assert len(cells) == 12
 
