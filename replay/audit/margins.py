@@ -1,0 +1,440 @@
+"""Decision margins: the smallest change of a threshold that removes a decision, found with the kernel.
+
+For a recorded decision at step s of kind K, a candidate value v of one key (``score_on``,
+``persistence_time``, ``dwell_time``) *removes* it when the open-loop replay under v has no
+event of kind K within W of s (W = the recorded dwell time T_d, at least 1 s: the match window
+of :func:`replay.decisions.diff` for the recorded config), counting only events nearer to s
+than to the neighbouring recorded decisions of kind K: a decision that only shifts is not
+removed, and a neighbour does not stand in for a removed one. For a missed
+fault (an ``intervene`` interval without an intervention) a value *catches* it when the replay
+has an intervention (reset, freeze, fallback) inside the interval.
+
+Each evaluation is one kernel replay (:mod:`replay.audit._jobs`, the kernel's own step over the
+recorded inputs), stopped as soon as its outcome is known (the decision's kind seen in the
+window, or the window's end). It starts
+
+* from step 0 (``basis = "global"``: exactly ``replay shadow`` with the changed key) when the
+  window ends before ``global_horizon`` samples, else
+* from the recorded run's controller state at a later step (``basis = "local"``: the change
+  takes effect from there on): after the last *sync decision* before the decision (a reset, a
+  return to NORMAL or a recovery; a fault: before its interval), where every supervisor counter
+  restarts, or, later still, after the last step at which the recorded persistence counter was 0
+  (for a raised score_on, whose counter can only be smaller, and for a changed persistence or
+  dwell time, which leave the counter as it is). Either way a local result equals the full
+  shadow whenever the changed value leaves every earlier event as recorded: the controller
+  state and the supervisor's counters then agree where the replay starts.
+
+Search, per key and direction: the change doubles from an initial step until the outcome flips
+(or the key's range ends: no finite change then, ``null``), bisection brackets it to
+``precision`` (relative), and 90 % of the reported change is evaluated: when it also flips the
+outcome (non-monotone), the search continues below it. Upward and downward changes are both
+searched (the downward one only up to the upward one's size, by bisection from its end), and
+the smaller one is reported with its sign. Missed faults are searched downward only.
+
+Speed: every evaluation of one round (one per open search) runs in one parallel batch; the
+decision windows bound each replay, so an hour at 1 kHz costs a few seconds, not a shadow per
+bisection step.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Generator, Iterable, Sequence
+
+import attrs
+import numpy as np
+
+from mrac_telemetry.config import Config
+from mrac_telemetry.kernel.layout import COUNT_CAP, build_params, initial_state, sample_count
+from mrac_telemetry.records import (
+    EV_FALLBACK,
+    EV_MODE_CHANGE,
+    EV_RECOVER,
+    EVENT_KIND_NAMES,
+    R_OVERFLOW,
+    R_SCORE,
+    RESET_KINDS,
+)
+
+from ..logs import RunLog
+from ._jobs import ANY_INTERVENTION, run_batch
+
+MARGIN_KEYS = ("score_on", "persistence_time", "dwell_time")
+GLOBAL_HORIZON = 1 << 14  # samples: windows ending before this are searched from step 0
+PRECISION = 0.01  # relative width of the final bracket
+MAX_EXPANSIONS = 24
+MAX_ROUNDS_BELOW = 4  # non-monotone restarts below 90 %
+KIND_CODES = {name: code for code, name in EVENT_KIND_NAMES.items()}
+NEVER = -99  # a target kind no event has: the run just advances the state
+
+
+# ----------------------------------------------------------------------------- parameters
+
+
+def threshold_params(base: np.ndarray, cfg: Config, keys: Sequence[str], values: Sequence[float]) -> np.ndarray:
+    """One parameter row per (key, value): ``base`` (the log config's kernel parameters) with
+    that threshold key set to that value.
+
+    The same fields and derivations as ``layout.build_params`` (pinned by a test against
+    ``build_params(cfg.with_overrides(...))``), without rebuilding a whole config per evaluation.
+    """
+    prm = np.repeat(base, len(values))
+    keys = np.asarray(keys)
+    values = np.asarray(values, np.float64)
+    unknown = set(keys.tolist()) - set(MARGIN_KEYS)
+    if unknown:
+        raise KeyError(sorted(unknown)[0])
+    m = keys == "score_on"
+    prm["score_on"][m] = values[m]
+    prm["release_level"][m] = cfg.supervisor.persistence_release * values[m]
+    for key, count in (("persistence_time", "n_persist"), ("dwell_time", "n_dwell")):
+        m = keys == key
+        prm[key][m] = values[m]
+        prm[count][m] = [sample_count(float(v), cfg.dt) for v in values[m]]
+    return prm
+
+
+def key_range(cfg: Config, key: str, horizon: float) -> tuple[float, float]:
+    """The values the search may try: what the config rules allow, up to a finite cap.
+
+    ``horizon``: seconds from which on a larger persistence or dwell time changes nothing in the
+    replay (the replay's length plus the time since the last reset at its start): the persistence
+    counter cannot reach it and the dwell timer cannot pass it, so the outcome there is final."""
+    s = cfg.supervisor
+    if key == "score_on":
+        # above score_off (a config rule); upward far beyond any score the run produced
+        return math.nextafter(s.score_off, math.inf), max(10.0 * s.score_on, 4.0)
+    return 0.0, max(horizon, getattr(s, key)) + cfg.dt
+
+
+def initial_step(cfg: Config, key: str) -> float:
+    """The first change tried (then doubled): about the size of a typical margin, so that few
+    doublings precede the bisection (the result does not depend on it, only the cost)."""
+    v0 = getattr(cfg.supervisor, key)
+    if key == "score_on":
+        return 0.05 * v0
+    return max(cfg.dt, 0.25 * v0)
+
+
+# ----------------------------------------------------------------------------- targets
+
+
+@attrs.frozen
+class Target:
+    """What one search looks for: a decision that must vanish, or a fault that must be caught."""
+
+    ident: str  # "decision:<index>" or "fault:<index>"
+    kind: int  # event kind code, or ANY_INTERVENTION
+    step: int  # the decision's step (faults: the interval's first step)
+    lo: int  # the steps where an event of the kind keeps the decision / catches the fault
+    hi: int
+    fault: bool
+
+
+@attrs.frozen
+class Margin:
+    """The result of one key's search for one target."""
+
+    change: float | None  # signed change of the key (None: no finite change in range)
+    status: str  # found | none | not_reproduced | not_replayable
+    direction: str | None  # up | down
+    bracket: tuple[float, float] | None  # (last change that did not, first that did)
+    up: float | None
+    down: float | None
+    basis: str  # global | local
+    replayed_from_step: int
+    evaluations: int
+    searched: tuple[float, float]  # the range of values allowed
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "change": self.change,
+            "status": self.status,
+            "direction": self.direction,
+            "bracket": None if self.bracket is None else list(self.bracket),
+            "up": self.up,
+            "down": self.down,
+            "basis": self.basis,
+            "replayed_from_step": self.replayed_from_step,
+            "evaluations": self.evaluations,
+            "searched_values": list(self.searched),
+        }
+
+
+# ----------------------------------------------------------------------------- the searcher
+
+
+def _bisect(lo: float, hi: float, precision: float, known_fail: list[float]):
+    """Generator: bracket the flip between lo (no flip) and hi (flip), then the 90 % check.
+
+    Each change to try is yielded; the driver sends back whether it flips. Returns (a, b, ok)."""
+    a, b = lo, hi
+    for _ in range(MAX_ROUNDS_BELOW + 1):
+        while abs(b - a) > precision * abs(b) and abs(b - a) > 1e-15:
+            mid = 0.5 * (a + b)
+            if (yield mid):
+                b = mid
+            else:
+                a = mid
+                known_fail.append(mid)
+        check = 0.9 * b
+        if not (yield check):
+            known_fail.append(check)
+            return a, b, True
+        # non-monotone: 90 % flips too; continue below it
+        b = check
+        below = [d for d in known_fail if abs(d) < abs(check)]
+        a = max(below, key=abs) if below else 0.0
+    return a, b, False
+
+
+def _direction_search(sign: float, v0: float, bound: float, step0: float, precision: float,
+                      cap: float | None) -> Generator[float, bool, tuple | None]:
+    """One direction: doubling expansion, bisection, 90 % check. Yields changes (signed)."""
+    room = abs(bound - v0)
+    if cap is not None:
+        room = min(room, cap)
+    if room <= 0:
+        return None
+    known_fail: list[float] = [0.0]
+    if cap is not None:
+        # bounded by the other direction's result: bisect only if the end flips
+        end = sign * room
+        if not (yield end):
+            return None
+        a, b, ok = yield from _bisect(0.0, end, precision, known_fail)
+        return (a, b) if ok else None
+    d = step0
+    prev = 0.0
+    for _ in range(MAX_EXPANSIONS):
+        d = min(d, room)
+        if (yield sign * d):
+            a, b, ok = yield from _bisect(sign * prev, sign * d, precision, known_fail)
+            return (a, b) if ok else None
+        known_fail.append(sign * d)
+        if d >= room:
+            return None
+        prev = d
+        d *= 2.0
+    return None
+
+
+def _target_search(v0: float, lo: float, hi: float, step0: float, precision: float, fault: bool):
+    """Both directions for a decision (the smaller flip wins), downward only for a fault."""
+    results: dict[str, tuple | None] = {}
+    if not fault:
+        results["up"] = yield from _direction_search(1.0, v0, hi, step0, precision, None)
+        cap = abs(results["up"][1]) if results["up"] else None
+        results["down"] = yield from _direction_search(-1.0, v0, lo, step0, precision, cap)
+    else:
+        results["up"] = None
+        results["down"] = yield from _direction_search(-1.0, v0, lo, step0, precision, None)
+    return results
+
+
+class MarginSearch:
+    """Margins of many targets of one log, evaluated in parallel rounds with the kernel."""
+
+    def __init__(self, log: RunLog, global_horizon: int = GLOBAL_HORIZON, precision: float = PRECISION):
+        self.log = log
+        self.cfg = log.config
+        self.n = log.contiguous
+        self.dt = log.dt
+        self.precision = precision
+        self.global_horizon = global_horizon
+        s = log.samples
+        self.inputs = tuple(np.ascontiguousarray(s[name][: self.n]) for name in ("y", "r", "u_limit", "age", "overrun"))
+        self.base = build_params(self.cfg)
+        self.state0 = initial_state(self.cfg, self.base)
+        ev = log.events
+        sync = np.isin(ev["kind"], list(RESET_KINDS | {EV_MODE_CHANGE, EV_RECOVER}))
+        sync |= (ev["kind"] == EV_FALLBACK) & ((ev["reason"] & R_SCORE) != 0)  # the fallback strategy's reset
+        sync &= (ev["reason"] & R_OVERFLOW) == 0
+        sync &= ev["step"] < self.n
+        self.sync_steps = np.unique(ev["step"][sync]).astype(np.int64)
+        # the last step <= k whose recorded persistence counter is 0 (own logs: the kernel's own
+        # counter; a CSV's is reconstructed, so its replays start at sync decisions only)
+        self.last_zero = None
+        if not log.forced and self.n:
+            zero = np.asarray(s["persistence"][: self.n]) == 0
+            self.last_zero = np.maximum.accumulate(np.where(zero, np.arange(self.n), -1))
+        self.snap_rows: dict[int, int] = {}
+        self.pool = self.state0.copy()
+        self.evaluations = 0
+
+    # ------------------------------------------------------------------ where a replay starts
+
+    def starts(self, target: Target) -> tuple[int, int]:
+        """(sync start, quiet start): the step after which a replay for this target starts (-1: from
+        step 0 with the initial state). Sync: the last sync decision before the decision (a fault:
+        before its interval). Quiet: the last step before it, not before the sync start, at which
+        the recorded persistence counter is 0."""
+        if target.hi < self.global_horizon:
+            return -1, -1
+        anchor = target.lo if target.fault else target.step
+        i = int(np.searchsorted(self.sync_steps, anchor, side="left")) - 1
+        sync = int(self.sync_steps[i]) if i >= 0 else -1
+        if self.last_zero is None or anchor < 1:
+            return sync, sync
+        return sync, max(sync, int(self.last_zero[min(anchor, self.n) - 1]))
+
+    def start_for(self, target: Target, key: str, value: float) -> int:
+        """A replay starts where the candidate's supervisor counters provably equal the recorded
+        ones when its earlier events do: at a sync decision every counter is reset; at a quiet step
+        the persistence counter is 0 for the recording, and so for a candidate whose counter can
+        only be smaller (a higher score_on) or is the same (another persistence or dwell time)."""
+        sync, quiet = self.starts(target)
+        if key == "score_on" and value < getattr(self.cfg.supervisor, key):
+            return sync
+        return quiet if quiet not in self.bad_quiet else sync
+
+    def take_snapshots(self, steps: Iterable[int]) -> None:
+        """The recorded config's controller state after each of ``steps`` (one sequential replay)."""
+        steps = sorted({int(k) for k in steps if k >= 0})
+        states = np.zeros(len(steps), self.state0.dtype)
+        st = self.state0.copy()
+        k = 0
+        one = np.ones(1, np.int64)
+        rows = states.view(np.uint8).reshape(len(states), states.dtype.itemsize)
+        for i, step in enumerate(steps):
+            run_batch(self.base, st, self.inputs, one * k, one * (step + 1), np.full(1, NEVER, np.int32),
+                      one * 0, one * 0, self.log.samples.dtype)
+            rows[i] = st.view(np.uint8)
+            k = step + 1
+        self.pool = np.concatenate([self.state0, states])
+        self.snap_rows = {step: i + 1 for i, step in enumerate(steps)}
+        sync = set(self.sync_steps.tolist())
+        # a quiet step whose replayed counter is not 0 (a log the replay does not reproduce): not a start
+        self.bad_quiet = {step for step in steps if step not in sync and int(states[self.snap_rows[step] - 1]["exceed"])}
+
+    def horizon(self, target: Target, start: int) -> float:
+        """Seconds beyond which a persistence or dwell time changes nothing in this target's replay."""
+        since = 0 if start < 0 else int(self.pool[self.snap_rows[start]]["since_reset"])
+        since = since if since < COUNT_CAP else 0  # never reset: no dwell blocks the first reset
+        return (min(self.n, target.hi + 1) - (start + 1) + since) * self.dt
+
+    # ------------------------------------------------------------------ evaluation
+
+    def evaluate(self, jobs: list[tuple[Target, str, float]]) -> np.ndarray:
+        """Outcome flipped per (target, key, value): decision removed / fault caught."""
+        if not jobs:
+            return np.zeros(0, bool)
+        prms = threshold_params(self.base, self.cfg, [j[1] for j in jobs], [j[2] for j in jobs])
+        start = np.array([self.start_for(*j) for j in jobs], np.int64)
+        states = self.pool[[0 if k < 0 else self.snap_rows[int(k)] for k in start]]
+        k0 = start + 1
+        lo = np.array([j[0].lo for j in jobs], np.int64)
+        hi = np.array([j[0].hi for j in jobs], np.int64)
+        k1 = np.minimum(self.n, hi + 1)
+        kinds = np.array([j[0].kind for j in jobs], np.int32)
+        found = run_batch(prms, states, self.inputs, k0, k1, kinds, lo, hi, self.log.samples.dtype)
+        self.evaluations += len(jobs)
+        targets = [j[0] for j in jobs]
+        return np.array([(f >= 0) if t.fault else (f < 0) for t, f in zip(targets, found)], bool)
+
+    # ------------------------------------------------------------------ driving
+
+    def run(self, targets: Iterable[Target], keys: Iterable[str] = MARGIN_KEYS) -> dict[str, dict[str, Margin]]:
+        """Margins of every target for every key: {target.ident: {key: Margin}}."""
+        targets = list(targets)
+        keys = list(keys)
+        out: dict[str, dict[str, Margin]] = {t.ident: {} for t in targets}
+        replayable = [t for t in targets if t.step < self.n]
+        self.bad_quiet: set[int] = set()
+        self.take_snapshots(k for t in replayable for k in self.starts(t))
+        for t in targets:
+            if t.step >= self.n:
+                for key in keys:
+                    out[t.ident][key] = self._unsearched(t, key, "not_replayable", 0)
+        # first: does the replay with the recorded value reproduce each target?
+        base_flip = self.evaluate([(t, "score_on", self.cfg.supervisor.score_on) for t in replayable])
+        searches = []
+        for t, flipped in zip(replayable, base_flip):
+            for key in keys:
+                if flipped:  # decision absent from the replay / fault already caught: nothing to search
+                    out[t.ident][key] = self._unsearched(t, key, "not_reproduced", 1)
+                    continue
+                v0 = float(getattr(self.cfg.supervisor, key))
+                lo, hi = key_range(self.cfg, key, self.horizon(t, self.start_for(t, key, math.inf)))
+                gen = _target_search(v0, lo, hi, initial_step(self.cfg, key), self.precision, t.fault)
+                searches.append({"target": t, "key": key, "v0": v0, "gen": gen, "probe": next(gen), "n": 1,
+                                 "range": (lo, hi)})
+        active = searches
+        while active:
+            flips = self.evaluate([(s["target"], s["key"], s["v0"] + s["probe"]) for s in active])
+            still = []
+            for s, flip in zip(active, flips):
+                s["n"] += 1
+                try:
+                    s["probe"] = s["gen"].send(bool(flip))
+                    still.append(s)
+                except StopIteration as stop:
+                    out[s["target"].ident][s["key"]] = self._result(s, stop.value)
+            active = still
+        return out
+
+    def _basis(self, t: Target, key: str, value: float) -> tuple[str, int]:
+        start = self.start_for(t, key, value)
+        return ("global", 0) if start < 0 else ("local", start + 1)
+
+    def _unsearched(self, t: Target, key: str, status: str, evaluations: int) -> Margin:
+        basis, k0 = self._basis(t, key, math.inf)
+        return Margin(None, status, None, None, None, None, basis, k0, evaluations,
+                      key_range(self.cfg, key, self.horizon(t, k0 - 1)))
+
+    def _result(self, s: dict, results: dict) -> Margin:
+        key = s["key"]
+        up, down = results.get("up"), results.get("down")
+        choice = None
+        if up and down:
+            choice = ("down", down) if abs(down[1]) < abs(up[1]) else ("up", up)
+        elif up:
+            choice = ("up", up)
+        elif down:
+            choice = ("down", down)
+        if choice is None:
+            basis, k0 = self._basis(s["target"], key, math.inf)
+            return Margin(None, "none", None, None, None, None, basis, k0, s["n"], s["range"])
+        direction, (a, b) = choice
+        basis, k0 = self._basis(s["target"], key, s["v0"] + b)
+        return Margin(
+            float(b), "found", direction, (float(a), float(b)),
+            None if not up else float(up[1]), None if not down else float(down[1]),
+            basis, k0, s["n"], s["range"],
+        )
+
+
+def match_window(cfg: Config) -> int:
+    """W in steps: the recorded dwell time T_d (at least 1 s), below which two decisions of one
+    kind are one episode (the window of :func:`replay.decisions.diff` for the recorded config)."""
+    return int(math.floor((max(1.0, cfg.supervisor.dwell_time) + 1e-9) / cfg.dt))
+
+
+def decision_window(steps_of_kind: np.ndarray, step: int, w: int) -> tuple[int, int]:
+    """[lo, hi]: within W of ``step`` and nearer to it than to the neighbouring recorded
+    decisions of its kind (``steps_of_kind``, sorted), so that a neighbour never stands in for it."""
+    lo, hi = step - w, step + w
+    i = int(np.searchsorted(steps_of_kind, step))
+    if i > 0:
+        lo = max(lo, (int(steps_of_kind[i - 1]) + step) // 2 + 1)
+    j = int(np.searchsorted(steps_of_kind, step, side="right"))
+    if j < len(steps_of_kind):
+        hi = min(hi, (step + int(steps_of_kind[j])) // 2)
+    return lo, hi
+
+
+def decision_targets(events: np.ndarray, indices: Iterable[int], cfg: Config) -> list[Target]:
+    """One target per recorded decision (event index): its kind must vanish from its window."""
+    w = match_window(cfg)
+    out = []
+    for i in indices:
+        kind, step = int(events[i]["kind"]), int(events[i]["step"])
+        same = np.sort(events["step"][events["kind"] == kind]).astype(np.int64)
+        lo, hi = decision_window(same, step, w)
+        out.append(Target(f"decision:{i}", kind, step, lo, hi, False))
+    return out
+
+
+def fault_target(index: int, first_step: int, last_step: int) -> Target:
+    """A missed fault: an intervention must appear in [first_step, last_step]."""
+    return Target(f"fault:{index}", ANY_INTERVENTION, int(first_step), int(first_step), int(last_step), True)
