@@ -363,6 +363,7 @@ def environment():
         vec=lambda v, sig=4: numbers.vector(None if isinstance(v, jinja2.Undefined) else v, sig),
         short=lambda v, n=12: numbers.short_hash(None if isinstance(v, jinja2.Undefined) else v, n),
         words=lambda v: (str(v).replace("_", " ") if v not in (None, "") and not isinstance(v, jinja2.Undefined) else numbers.MISSING),
+        plain=lambda v: str(int(v)) if numbers.is_number(v) else numbers.MISSING,
         term=lambda v: TERM_LABELS.get(v, str(v).replace("_", " ")) if isinstance(v, str) else numbers.MISSING,
         yesno=lambda v: "yes" if v is True else "no" if v is False else numbers.MISSING,
     )

@@ -44,7 +44,7 @@ def decision_row(i: int, d: dict, tdec: int) -> str:
     cells = [
         str(i),
         numbers.time_s(d.get("t"), tdec),
-        numbers.num(d.get("step")),
+        str(d["step"]) if numbers.is_number(d.get("step")) else numbers.MISSING,
         _cell(d.get("kind")) + (" (not counted)" if d.get("intervention") is False else ""),
         _cell(f"{d.get('mode_before') or numbers.MISSING} → {d.get('mode_after') or numbers.MISSING}"),
         f"**{_cell(d.get('verdict'))}**",
@@ -132,6 +132,6 @@ def render_markdown(report: dict) -> str:
         first = diff.get("first_divergent_step")
         lines.append(
             f"- {method}: {len(diff.get('added') or [])} added, {len(diff.get('removed') or [])} removed, "
-            f"{len(diff.get('shifted') or [])} shifted; first divergent step {numbers.num(first) if first is not None else 'none'}"
+            f"{len(diff.get('shifted') or [])} shifted; first divergent step {first if numbers.is_number(first) else 'none'}"
         )
     return "\n".join(lines).rstrip() + "\n"

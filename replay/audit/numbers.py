@@ -16,6 +16,11 @@ MISSING = "—"
 
 def is_number(v: Any) -> bool:
     """A finite real that is not a bool."""
+    kind = type(v)
+    if kind is float:
+        return math.isfinite(v)
+    if kind is int:
+        return True
     return isinstance(v, Real) and not isinstance(v, bool) and math.isfinite(float(v))
 
 

@@ -226,7 +226,7 @@ class Chromium:
                 found = self.call(
                     "Runtime.evaluate",
                     {"expression": f"(() => {{ const e = document.querySelector({json.dumps(clip_below)});"
-                     " return e ? e.getBoundingClientRect().bottom + window.scrollY : null; }})()",
+                     " return e ? e.getBoundingClientRect().bottom + window.scrollY : null; })()",
                      "returnByValue": True},
                     session=session,
                 )

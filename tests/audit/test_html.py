@@ -410,3 +410,11 @@ def test_compare_html_shows_both_runs_and_every_decision(saturation):
         assert rep["config"]["hash"][:16] in page
         for d in rep["decisions"]:
             assert time_s(d["t"]) in page
+
+
+def test_large_step_numbers_are_written_plain(saturation):
+    """Steps of a long run read as plain integers (searchable), not grouped with commas."""
+    rep = copy.deepcopy(saturation)
+    rep["decisions"][0]["step"] = 1_234_567
+    page = render(rep)
+    assert "step 1234567" in page and "1,234,567" not in page
