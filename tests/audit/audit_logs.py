@@ -1,0 +1,29 @@
+"""The sample logs and their audit reports, loaded once per test session (C1's audit tests)."""
+
+from __future__ import annotations
+
+import copy
+import functools
+
+from support import ROOT
+
+SAMPLE_LOGS = ("seed", "bias", "saturation")
+
+
+@functools.lru_cache(maxsize=None)
+def sample_log(name: str):
+    from replay.logs import load
+
+    return load(ROOT / "sample_logs" / name / "run.mcap")
+
+
+@functools.lru_cache(maxsize=None)
+def _report(name: str) -> dict:
+    from replay.audit.analysis import audit
+
+    return audit(sample_log(name))
+
+
+def sample_report(name: str) -> dict:
+    """A fresh copy of the audit report of sample_logs/<name>/run.mcap."""
+    return copy.deepcopy(_report(name))
