@@ -27,13 +27,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("out", nargs="?", default=str(ROOT / "docs" / "audit.png"))
     parser.add_argument("--full", action="store_true", help="capture the whole page, not only down to the first decision")
-    parser.add_argument("--log", default=str(ROOT / "sample_logs" / "saturation" / "run.mcap"))
+    parser.add_argument("--log", default="sample_logs/saturation/run.mcap", help="relative to the repository root")
     args = parser.parse_args(argv)
 
     import replay
     from replay.audit.analysis import audit
     from replay.audit.html import render_html
 
+    out = Path(args.out).resolve()
+    os.chdir(ROOT)  # the report names the log by the path given: keep it relative
     page = render_html(audit(replay.load(args.log)))
     with tempfile.TemporaryDirectory(prefix="audit-shot-") as tmp:
         path = Path(tmp) / "report.html"
@@ -44,8 +46,8 @@ def main(argv: list[str] | None = None) -> int:
     if problems:
         print(f"the page was not clean: {problems}", file=sys.stderr)
         return 1
-    Path(args.out).write_bytes(visit.png)
-    print(f"{args.out}: {visit.size[0]}x{visit.size[1]} px, {len(visit.png) / 1e3:.0f} kB")
+    out.write_bytes(visit.png)
+    print(f"{out}: {visit.size[0]}x{visit.size[1]} px, {len(visit.png) / 1e3:.0f} kB")
     return 0
 
 
