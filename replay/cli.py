@@ -174,7 +174,8 @@ def _add_log_options(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub) -> None:
-    """Add ``replay`` (verify, shadow, resimulate) and ``sweep`` to the CLI."""
+    """Add ``replay`` (verify, shadow, resimulate), ``sweep`` and ``audit`` to the CLI."""
+    __import__("replay.audit.command", fromlist=["register_audit"]).register_audit(sub)
     replay = sub.add_parser("replay", help="re-run the monitors and supervisor over a recorded log")
     rsub = replay.add_subparsers(dest="replay_command", metavar="ACTION", required=True)
 
