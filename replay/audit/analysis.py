@@ -211,7 +211,7 @@ class _Audit:
             statement = damage.statement
         return {
             "path": log.source,
-            "name": log.name,
+            "name": display_name(log),
             "format": log.format,
             "source": "simulated" if log.simulated else ("csv" if log.format == "csv" else "rig"),
             "samples": int(log.steps),
@@ -638,6 +638,16 @@ class _Audit:
         self.check("under new config", self.new is not None,
                    "shadow and resimulate diffs against the recording" if self.new is not None
                    else "no new config given (--config/--set)")
+
+
+def display_name(log: RunLog) -> str:
+    """A run folder's name for its run.mcap / run.rrd, else the log's file name."""
+    from pathlib import Path
+
+    path = Path(log.source)
+    if log.format in ("mcap", "rrd") and path.stem == "run" and path.parent.name:
+        return path.parent.name
+    return log.name
 
 
 _INTERVENTION_NAMES = frozenset(EVENT_KIND_NAMES[k] for k in INTERVENTION_KINDS)
