@@ -63,6 +63,18 @@ def _finite(v) -> bool:
     return numbers.is_number(v)
 
 
+def method_diff(report: dict, method: str) -> dict | None:
+    """The decision diff of ``method`` ("shadow" or "resimulate") under a new config, if the report has one.
+
+    The diff is the method's object itself, or nested under ``diff`` in it (both read).
+    """
+    entry = _get(report, "under_new_config", method)
+    if not isinstance(entry, dict):
+        return None
+    inner = entry.get("diff")
+    return inner if isinstance(inner, dict) else entry
+
+
 # ---------------------------------------------------------------- plots
 
 
@@ -427,13 +439,14 @@ def page_context(report: dict) -> dict:
     new = report.get("under_new_config") or {}
     diffs = []
     for method in ("shadow", "resimulate"):
-        diff = _get(new, method, "diff")
+        diff = method_diff(report, method)
         if diff is None:
             continue
         diffs.append(
             {
                 "method": method,
                 "how": diff.get("method"),
+                "counts": diff.get("counts") if isinstance(diff.get("counts"), dict) else None,
                 "added": _diff_rows(diff.get("added")),
                 "removed": _diff_rows(diff.get("removed")),
                 "shifted": _diff_rows(diff.get("shifted")),

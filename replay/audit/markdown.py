@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 from replay.audit import numbers
+from replay.audit.html import method_diff
 
 MARGIN_KEYS = ("score_on", "persistence_time", "dwell_time")
 VERDICT_ORDER = ("justified", "tolerable", "false", "premature", "unlabelled")
@@ -124,9 +125,8 @@ def render_markdown(report: dict) -> str:
     near = report.get("near_misses") or []
     if near:
         lines += ["", f"Near-misses: {len(near)} (J above 95 % of score_on without a decision)."]
-    new = report.get("under_new_config") or {}
-    for k, method in enumerate(m for m in ("shadow", "resimulate") if _get(new, m, "diff") is not None):
-        diff = new[method]["diff"]
+    for k, method in enumerate(m for m in ("shadow", "resimulate") if method_diff(report, m) is not None):
+        diff = method_diff(report, method)
         if k == 0:
             lines += ["", "**Under the new config:**"]
         first = diff.get("first_divergent_step")

@@ -326,27 +326,39 @@ def under_new_config(rep: dict) -> dict:
 
     rep["under_new_config"] = {
         "shadow": {
-            "diff": {
-                "added": [],
-                "removed": [brief(first)],
-                "shifted": [{"recorded": brief(x), "new": brief(x, 0.37), "dt": 0.37} for x in d[1:2]],
-                "first_divergent_step": first["step"],
-                "method": "shadow (open loop on the recorded inputs)",
-                "notes": ["after the first divergence an open-loop replay is only indicative"],
-            }
+            "added": [],
+            "removed": [brief(first)],
+            "shifted": [{"recorded": brief(x), "new": brief(x, 0.37), "dt": 0.37} for x in d[1:2]],
+            "first_divergent_step": first["step"],
+            "method": "shadow (open loop on the recorded inputs)",
+            "notes": ["after the first divergence an open-loop replay is only indicative"],
         },
         "resimulate": {
-            "diff": {
-                "added": [brief(first, 2.5)],
-                "removed": [brief(first)],
-                "shifted": [],
-                "first_divergent_step": first["step"] - 3,
-                "method": "resimulate (closed loop, true plant)",
-                "notes": [],
-            }
+            "added": [brief(first, 2.5)],
+            "removed": [brief(first)],
+            "shifted": [],
+            "first_divergent_step": first["step"] - 3,
+            "method": "resimulate (closed loop, true plant)",
+            "notes": [],
         },
     }
     return rep
+
+
+def real_under_new_config(path: Path, overrides: dict) -> dict | None:
+    """The analysis' report of ``path`` under its config with ``overrides`` (None without the analysis)."""
+    if not analysis_available():
+        return None
+    return copy.deepcopy(_real_under(str(path), tuple(sorted(overrides.items()))))
+
+
+@functools.lru_cache(maxsize=2)
+def _real_under(path: str, overrides: tuple) -> dict:
+    import replay
+    from replay.audit.analysis import audit
+
+    log = replay.load(path)
+    return audit(log, log.config.with_overrides(dict(overrides)))
 
 
 def no_decisions(rep: dict) -> dict:

@@ -173,12 +173,33 @@ def test_new_config_diff_is_shown_for_shadow_and_resimulate(saturation):
     section = page[page.index('id="new-config"') :]
     assert "supervisor.score_on" in page
     for method in ("shadow", "resimulate"):
-        diff = rep["under_new_config"][method]["diff"]
+        diff = rep["under_new_config"][method]
         assert f"<h4>{method}" in section
         assert f"<strong>{diff['first_divergent_step']}</strong>" in section
     assert section.count("<td>removed</td>") == 2
     assert section.count("<td>shifted</td>") == 1
     assert section.count("<td>added</td>") == 1
+
+
+def test_analysis_diff_under_a_new_config_is_rendered_row_for_row():
+    """The analysis' own report under score_on 0.7 on the seed run: one row per added/removed/shifted decision."""
+    from replay.audit.html import method_diff
+
+    rep = fx.real_under_new_config(fx.SEED, {"supervisor.score_on": 0.7})
+    if rep is None:
+        pytest.fail("replay.audit.analysis is not importable")
+    page = render(rep)
+    section = page[page.index('id="new-config"') :]
+    boxes = section.split('<div class="box">')[1:]
+    assert len(boxes) == 2
+    for method, box in zip(("shadow", "resimulate"), boxes):
+        diff = method_diff(rep, method)
+        assert box.startswith(f"\n    <h4>{method}")
+        for change in ("added", "removed", "shifted"):
+            assert box.count(f"<td>{change}</td>") == len(diff.get(change) or [])
+        step = diff["first_divergent_step"]
+        assert (f"<strong>{step}</strong>" if step is not None else "none (identical)") in box
+    assert "supervisor.score_on" in page
 
 
 def test_recorded_config_has_no_diff_section(page):

@@ -90,7 +90,7 @@ def test_new_config_diff_summarised(saturation):
     text = md(rep)
     assert "`supervisor.score_on` 0.45 → 0.6" in text
     for method in ("shadow", "resimulate"):
-        step = rep["under_new_config"][method]["diff"]["first_divergent_step"]
+        step = rep["under_new_config"][method]["first_divergent_step"]
         assert re.search(rf"^- {method}: .* first divergent step {step}$", text, re.MULTILINE)
 
 
