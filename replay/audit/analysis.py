@@ -640,6 +640,24 @@ class _Audit:
                    else "no new config given (--config/--set)")
 
 
+VOLATILE = ("generated_at", "tool_version", "log.path")
+
+
+def redacted(report: dict[str, Any]) -> dict[str, Any]:
+    """A copy of ``report`` with its volatile fields (wall-clock time, version, paths) replaced by
+    "<redacted>": what golden files hold and compare."""
+    import copy
+
+    out = copy.deepcopy(report)
+    for dotted in VOLATILE:
+        *parents, leaf = dotted.split(".")
+        node = out
+        for key in parents:
+            node = node[key]
+        node[leaf] = "<redacted>"
+    return out
+
+
 def display_name(log: RunLog) -> str:
     """A run folder's name for its run.mcap / run.rrd, else the log's file name."""
     from pathlib import Path

@@ -1,0 +1,39 @@
+"""Regenerate tests/golden/audit/{seed,bias,saturation}.json: the audit reports of sample_logs/.
+
+    python scripts/make_golden_audit.py
+
+Volatile fields (generated_at, tool_version, log.path) are redacted the same way the golden test
+redacts the fresh reports before comparing them (tests/audit/test_golden_reports.py).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("CI", "1")
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from replay.audit.analysis import audit, redacted  # noqa: E402
+from replay.logs import load  # noqa: E402
+
+SAMPLES = ("seed", "bias", "saturation")
+OUT = ROOT / "tests" / "golden" / "audit"
+
+
+def main() -> int:
+    OUT.mkdir(parents=True, exist_ok=True)
+    for name in SAMPLES:
+        report = redacted(audit(load(ROOT / "sample_logs" / name / "run.mcap")))
+        path = OUT / f"{name}.json"
+        path.write_text(json.dumps(report, separators=(",", ":"), allow_nan=False, ensure_ascii=False) + "\n", "utf-8")
+        print(f"{path.relative_to(ROOT)}: {len(report['decisions'])} decisions, {path.stat().st_size / 1e3:.0f} kB")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
