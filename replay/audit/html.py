@@ -36,6 +36,13 @@ VERDICTS = {
     "unlabelled": "the log carries no ground-truth labels, so no verdict against them",
 }
 VERDICT_ORDER = ("justified", "tolerable", "false", "premature", "unlabelled")
+VERDICT_COLORS = {  # as the badges in style.css
+    "justified": "#1b7f4b",
+    "tolerable": "#9a6a00",
+    "false": "#b3261e",
+    "premature": "#8e3fb3",
+    "unlabelled": "#5b5b63",
+}
 
 TERM_LABELS = {
     "c_error": "error",
@@ -172,7 +179,9 @@ def timeline_svg(report: dict) -> str:
     mode = series.get("mode")
     band = plots.ModeBand(t, mode.get("max"), MODE_NAMES) if mode else None
     markers = [
-        plots.Marker(float(d["t"]), f"#{i + 1}") for i, d in enumerate(report.get("decisions") or []) if _finite(d.get("t"))
+        plots.Marker(float(d["t"]), f"#{i + 1}", VERDICT_COLORS.get(d.get("verdict"), plots.BLACK))
+        for i, d in enumerate(report.get("decisions") or [])
+        if _finite(d.get("t"))
     ]
     t_end = t[-1]
     duration = _get(report, "log", "duration_s")

@@ -142,14 +142,17 @@ def nice_ticks(lo: float, hi: float, target: int = 5) -> list[float]:
 
 
 def tick_label(v: float, ticks: Sequence[float]) -> str:
+    """The tick value with the fewest decimals that tell every tick of the axis apart exactly."""
     step = abs(ticks[1] - ticks[0]) if len(ticks) > 1 else abs(v) or 1.0
     span = max(abs(ticks[0]), abs(ticks[-1])) if ticks else abs(v)
     if span >= 1e5 or (span and span < 1e-3):
         return f"{v:.2g}"
-    decimals = max(0, -math.floor(math.log10(step) + 1e-9)) if step < 1 else 0
-    if step < 1 and round(step * 10**decimals, 6) % 1:
-        decimals += 1
-    return f"{v:.{decimals}f}"
+    decimals = next(
+        (d for d in range(7) if all(abs(round(x, d) - x) <= step * 1e-6 for x in ticks)),
+        6,
+    )
+    text = f"{v:.{decimals}f}"
+    return "0" if text.lstrip("-").strip("0.") == "" else text
 
 
 def _text(x, y, s, size=FONT, anchor="start", color="#333", extra=""):
@@ -417,8 +420,9 @@ def time_figure(
             f'stroke-width="1" stroke-dasharray="2 2" stroke-opacity="{opacity}"/>'
         )
         marker_items.append((xx - _text_width(m.label, FONT - 1) / 2, m.label))
+    colors = {label: m.color for m, (_, label) in zip([m for m in markers if t0 <= m.t <= t1], marker_items)}
     for x, s, row in _layout_labels(marker_items, 2, FONT - 1):
-        out.append(_text(x, body_top - 3 - 10 * row, s, FONT - 1, color=BLACK, extra=' font-weight="600"'))
+        out.append(_text(x, body_top - 3 - 10 * row, s, FONT - 1, color=colors.get(s, BLACK), extra=' font-weight="600"'))
 
     xt = nice_ticks(t0, t1, 10)
     axis_y = body_bottom

@@ -294,17 +294,21 @@ def test_envelope_reduction_is_exact():
 
 @pytest.mark.parametrize(
     "lo, hi",
-    [(0.03, 3.17), (-0.1, 2.4), (-3.2, 1.2), (0.0, 100.0), (30.0, 34.0), (0.4, 0.45), (-1e-4, 1e-4), (1e5, 3e5)],
+    [(0.03, 3.17), (-0.1, 2.4), (-3.2, 1.2), (0.0, 100.0), (30.0, 34.0), (0.4, 0.45), (-1e-4, 1e-4), (1e5, 3e5),
+     (-3.0, 8.5)],
 )
 def test_ticks_are_round_and_inside_the_range(lo, hi):
-    """At least three ticks, evenly spaced, inside the axis range."""
-    from replay.audit.plots import nice_ticks
+    """At least three ticks, evenly spaced, inside the axis range, labelled distinctly and (nearly) exactly."""
+    from replay.audit.plots import nice_ticks, tick_label
 
     ticks = nice_ticks(lo, hi, 4)
     assert len(ticks) >= 3
     assert lo - 1e-12 <= ticks[0] and ticks[-1] <= hi + 1e-12
     steps = np.diff(ticks)
     assert np.allclose(steps, steps[0])
+    labels = [tick_label(v, ticks) for v in ticks]
+    assert len(set(labels)) == len(labels)
+    assert np.allclose([float(x) for x in labels], ticks, rtol=0.05, atol=1e-12)
 
 
 @pytest.mark.parametrize(
