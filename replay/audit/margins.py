@@ -16,13 +16,15 @@ window, or the window's end). It starts
 * from step 0 (``basis = "global"``: exactly ``replay shadow`` with the changed key) when the
   window ends before ``global_horizon`` samples, else
 * from the recorded run's controller state at a later step (``basis = "local"``: the change
-  takes effect from there on): after the last *sync decision* before the decision (a reset, a
-  return to NORMAL or a recovery; a fault: before its interval), where every supervisor counter
-  restarts, or, later still, after the last step at which the recorded persistence counter was 0
-  (for a raised score_on, whose counter can only be smaller, and for a changed persistence or
-  dwell time, which leave the counter as it is). Either way a local result equals the full
-  shadow whenever the changed value leaves every earlier event as recorded: the controller
-  state and the supervisor's counters then agree where the replay starts.
+  takes effect from there on): after the last *sync decision* before the window (a reset, a
+  return to NORMAL or a recovery; the window: W around a decision, a fault's interval), where
+  every supervisor counter restarts, or, later still, after the last step before the window at
+  which the recorded persistence counter was 0 (for a raised value: a higher score_on can only
+  count less, a longer persistence or dwell time leaves the counter alone, and a raised
+  threshold adds no earlier decision; a lowered one replays from the sync decision). Either way
+  a local result equals the full shadow whenever the changed value leaves every earlier event
+  as recorded: the controller state and the supervisor's counters then agree where the replay
+  starts.
 
 Search, per key and direction: the change doubles from an initial step until the outcome flips
 (or the key's range ends: no finite change then, ``null``), bisection brackets it to
@@ -266,12 +268,13 @@ class MarginSearch:
 
     def starts(self, target: Target) -> tuple[int, int]:
         """(sync start, quiet start): the step after which a replay for this target starts (-1: from
-        step 0 with the initial state). Sync: the last sync decision before the decision (a fault:
-        before its interval). Quiet: the last step before it, not before the sync start, at which
-        the recorded persistence counter is 0."""
+        step 0 with the initial state). Sync: the last sync decision before the target's window (a
+        decision's W-neighbourhood, a fault's interval), so that a decision's cause (the reset
+        before a return to NORMAL) is replayed too. Quiet: the last step before the window, not
+        before the sync start, at which the recorded persistence counter is 0."""
         if target.hi < self.global_horizon:
             return -1, -1
-        anchor = target.lo if target.fault else target.step
+        anchor = target.lo
         i = int(np.searchsorted(self.sync_steps, anchor, side="left")) - 1
         sync = int(self.sync_steps[i]) if i >= 0 else -1
         if self.last_zero is None or anchor < 1:
@@ -279,14 +282,15 @@ class MarginSearch:
         return sync, max(sync, int(self.last_zero[min(anchor, self.n) - 1]))
 
     def start_for(self, target: Target, key: str, value: float) -> int:
-        """A replay starts where the candidate's supervisor counters provably equal the recorded
-        ones when its earlier events do: at a sync decision every counter is reset; at a quiet step
-        the persistence counter is 0 for the recording, and so for a candidate whose counter can
-        only be smaller (a higher score_on) or is the same (another persistence or dwell time)."""
+        """A raised value replays from the quiet start: the candidate's persistence counter there
+        is the recording's 0 (a higher score_on can only count less, a longer persistence or dwell
+        time leaves the counter alone), and a raised threshold adds no decision before it. A
+        lowered value may decide earlier, so it replays from the sync start, where every
+        supervisor counter restarts."""
         sync, quiet = self.starts(target)
-        if key == "score_on" and value < getattr(self.cfg.supervisor, key):
+        if value < getattr(self.cfg.supervisor, key) or quiet in self.bad_quiet:
             return sync
-        return quiet if quiet not in self.bad_quiet else sync
+        return quiet
 
     def take_snapshots(self, steps: Iterable[int]) -> None:
         """The recorded config's controller state after each of ``steps`` (one sequential replay)."""

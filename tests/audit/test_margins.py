@@ -146,3 +146,23 @@ def test_bisection_continues_below_a_non_monotone_ninety_percent():
     except StopIteration as stop:
         a, b = stop.value
     assert b < 0.5 and flips(b) and not flips(0.9 * b) and abs(b - a) <= 0.01 * b
+
+
+@pytest.mark.parametrize("name", SAMPLE_LOGS)
+def test_quiet_start_equals_sync_start(name, monkeypatch):
+    """Replays of raised values from the last zero of the persistence counter give the same margins
+    as replays from the last sync decision (every decision of the sample logs, searched locally)."""
+    log = sample_log(name)
+    quiet = audit(log, global_horizon=0)
+    original = mg.MarginSearch.__init__
+
+    def sync_only(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        self.last_zero = None
+
+    monkeypatch.setattr(mg.MarginSearch, "__init__", sync_only)
+    sync = audit(log, global_horizon=0)
+    pairs = [(a["margin_search"][k], b["margin_search"][k]) for a, b in zip(quiet["decisions"], sync["decisions"])
+             for k in mg.MARGIN_KEYS]
+    assert any(a["replayed_from_step"] > b["replayed_from_step"] for a, b in pairs)  # the quiet start is later
+    assert [a["change"] for a, _ in pairs] == [b["change"] for _, b in pairs]
