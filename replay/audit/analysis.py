@@ -534,20 +534,26 @@ class _Audit:
     # ------------------------------------------------------------------ run-level
 
     def performance(self) -> dict[str, Any]:
-        t = self.steps * self.dt
-        e = np.abs(self.s["e"])
-        u2 = self.s["u_act"] ** 2
-        inside_any = np.zeros(len(t), bool)
+        """IAE of e and control effort per label interval and outside every label (prefix sums:
+        one pass over the samples however many labels)."""
+        dt = self.dt
+        e = np.nan_to_num(np.abs(np.asarray(self.s["e"], np.float64)), nan=0.0, posinf=0.0)
+        u = np.asarray(self.s["u_act"], np.float64)
+        u2 = np.nan_to_num(u * u, nan=0.0, posinf=0.0)
+        ce = np.concatenate(([0.0], np.cumsum(e)))
+        cu = np.concatenate(([0.0], np.cumsum(u2)))
+        inside_any = np.zeros(len(e), bool)
         intervals = []
         for label in self.log.labels:
-            m = (t >= label.start) & (t < label.end)
-            inside_any |= m
+            a = int(np.searchsorted(self.steps, math.ceil(label.start / dt - 1e-9)))
+            b = int(np.searchsorted(self.steps, math.ceil(label.end / dt - 1e-9)))
+            inside_any[a:b] = True
             intervals.append({"name": label.kind, "t_start": label.start, "t_end": label.end,
-                              "iae_e": num(np.nansum(e[m]) * self.dt), "control_effort": num(np.nansum(u2[m]) * self.dt)})
+                              "iae_e": num((ce[b] - ce[a]) * dt), "control_effort": num((cu[b] - cu[a]) * dt)})
         out = ~inside_any
         return {
             "intervals": intervals,
-            "outside": {"iae_e": num(np.nansum(e[out]) * self.dt), "control_effort": num(np.nansum(u2[out]) * self.dt)},
+            "outside": {"iae_e": num(float(e[out].sum()) * dt), "control_effort": num(float(u2[out].sum()) * dt)},
             "definitions": {"iae_e": "sum of |e| dt over the recorded samples",
                             "control_effort": "sum of u_act^2 dt over the recorded samples"},
         }
@@ -555,7 +561,7 @@ class _Audit:
     def timeline(self) -> dict[str, Any]:
         n = self.log.steps
         bucket = max(1, -(-n // TIMELINE_POINTS))
-        m = -(-n // bucket) if n else 0
+        starts = np.arange(0, n, bucket)
         s = self.s
         series_src = {
             "x": s["x"], "x_m": s["x_m"], "y": s["y"], "e": s["e"], "u_cmd": s["u_cmd"], "u_act": s["u_act"],
@@ -565,11 +571,13 @@ class _Audit:
         }
         series = {}
         for name, col in series_src.items():
-            a = np.full(m * bucket, np.nan)
-            a[:n] = col
-            a = a.reshape(m, bucket)
-            series[name] = {"min": plot_values(np.fmin.reduce(a, axis=1)), "max": plot_values(np.fmax.reduce(a, axis=1))}
-        return {"t": plot_values(self.steps[::bucket] * self.dt), "bucket": bucket, "series": series}
+            col = np.ascontiguousarray(col, np.float64)
+            if n:
+                lo, hi = np.fmin.reduceat(col, starts), np.fmax.reduceat(col, starts)  # NaN-ignoring
+            else:
+                lo = hi = np.zeros(0)
+            series[name] = {"min": plot_values(lo), "max": plot_values(hi)}
+        return {"t": plot_values(self.steps[starts] * self.dt), "bucket": bucket, "series": series}
 
     def under_new_config(self) -> dict[str, Any]:
         from ..engine import resimulate, shadow

@@ -66,6 +66,8 @@ GLOBAL_HORIZON = 1 << 14  # samples: windows ending before this are searched fro
 PRECISION = 0.01  # relative width of the final bracket
 MAX_EXPANSIONS = 24
 MAX_ROUNDS_BELOW = 4  # non-monotone restarts below 90 %
+GUESS_FACTOR = 1.25  # the first bracket around a guessed change
+GUESS_CONTRACTIONS = 6
 KIND_CODES = {name: code for code, name in EVENT_KIND_NAMES.items()}
 NEVER = -99  # a target kind no event has: the run just advances the state
 
@@ -191,8 +193,11 @@ def _bisect(lo: float, hi: float, precision: float, known_fail: list[float]):
 
 
 def _direction_search(sign: float, v0: float, bound: float, step0: float, precision: float,
-                      cap: float | None) -> Generator[float, bool, tuple | None]:
-    """One direction: doubling expansion, bisection, 90 % check. Yields changes (signed)."""
+                      cap: float | None, guess: float | None = None) -> Generator[float, bool, tuple | None]:
+    """One direction: expansion, bisection, 90 % check. Yields changes (signed).
+
+    Without a guess the change doubles from step0; with one (the size the recorded signals
+    suggest) the search first brackets the guess within a factor 1.25, then doubles."""
     room = abs(bound - v0)
     if cap is not None:
         room = min(room, cap)
@@ -206,9 +211,25 @@ def _direction_search(sign: float, v0: float, bound: float, step0: float, precis
             return None
         a, b, ok = yield from _bisect(0.0, end, precision, known_fail)
         return (a, b) if ok else None
-    d = step0
     prev = 0.0
-    for _ in range(MAX_EXPANSIONS):
+    if guess is not None and 0 < guess < room:
+        if (yield sign * guess):  # contract until it no longer flips
+            hi = guess
+            for _ in range(GUESS_CONTRACTIONS):
+                d = hi / GUESS_FACTOR
+                if not (yield sign * d):
+                    known_fail.append(sign * d)
+                    prev = d
+                    break
+                hi = d
+            a, b, ok = yield from _bisect(sign * prev, sign * hi, precision, known_fail)
+            return (a, b) if ok else None
+        known_fail.append(sign * guess)
+        prev = guess
+        d = guess * GUESS_FACTOR
+    else:
+        d = step0
+    for i in range(MAX_EXPANSIONS):
         d = min(d, room)
         if (yield sign * d):
             a, b, ok = yield from _bisect(sign * prev, sign * d, precision, known_fail)
@@ -217,20 +238,21 @@ def _direction_search(sign: float, v0: float, bound: float, step0: float, precis
         if d >= room:
             return None
         prev = d
-        d *= 2.0
+        d *= GUESS_FACTOR if (guess is not None and i < 1) else 2.0
     return None
 
 
-def _target_search(v0: float, lo: float, hi: float, step0: float, precision: float, fault: bool):
+def _target_search(v0: float, lo: float, hi: float, step0: float, precision: float, fault: bool,
+                   guess: float | None = None):
     """Both directions for a decision (the smaller flip wins), downward only for a fault."""
     results: dict[str, tuple | None] = {}
     if not fault:
-        results["up"] = yield from _direction_search(1.0, v0, hi, step0, precision, None)
+        results["up"] = yield from _direction_search(1.0, v0, hi, step0, precision, None, guess)
         cap = abs(results["up"][1]) if results["up"] else None
         results["down"] = yield from _direction_search(-1.0, v0, lo, step0, precision, cap)
     else:
         results["up"] = None
-        results["down"] = yield from _direction_search(-1.0, v0, lo, step0, precision, None)
+        results["down"] = yield from _direction_search(-1.0, v0, lo, step0, precision, None, guess)
     return results
 
 
@@ -360,7 +382,8 @@ class MarginSearch:
                     continue
                 v0 = float(getattr(self.cfg.supervisor, key))
                 lo, hi = key_range(self.cfg, key, self.horizon(t, self.start_for(t, key, math.inf)))
-                gen = _target_search(v0, lo, hi, initial_step(self.cfg, key), self.precision, t.fault)
+                gen = _target_search(v0, lo, hi, initial_step(self.cfg, key), self.precision, t.fault,
+                                     self.guess(t, key))
                 searches.append({"target": t, "key": key, "v0": v0, "gen": gen, "probe": next(gen), "n": 1,
                                  "range": (lo, hi)})
         active = searches
@@ -376,6 +399,21 @@ class MarginSearch:
                     out[s["target"].ident][s["key"]] = self._result(s, stop.value)
             active = still
         return out
+
+    def guess(self, t: Target, key: str) -> float | None:
+        """A first change to try (only the search's cost depends on it): for score_on, the level the
+        recorded score held for the persistence time in the target's window (its N_p-th largest
+        value there), minus J_on; a fault's is searched downward, so its size is J_on minus it."""
+        if key != "score_on":
+            return None
+        J = np.asarray(self.log.samples["J"][max(0, t.lo) : min(self.n, t.hi + 1)], np.float64)
+        J = J[np.isfinite(J)]
+        n_p = max(1, sample_count(self.cfg.supervisor.persistence_time, self.dt))
+        if len(J) < n_p:
+            return None
+        level = float(np.partition(J, len(J) - n_p)[len(J) - n_p])
+        size = abs(level - self.cfg.supervisor.score_on)
+        return size if size > 0 else None
 
     def _basis(self, t: Target, key: str, value: float) -> tuple[str, int]:
         start = self.start_for(t, key, value)
