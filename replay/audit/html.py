@@ -420,8 +420,11 @@ def decision_views(report: dict, with_plots: bool = True) -> list[dict]:
         if with_plots:
             if i < MAX_WINDOW_PLOTS:
                 plot = window_svg(report, d, points)
+                stride = _get(d, "window", "stride")
                 if not plot:
                     plot_note = "no signal window recorded for this decision"
+                elif _finite(stride) and stride > 1:
+                    plot_note = f"window drawn from every {numbers.num(stride)}th sample (the report's stride)"
             else:
                 plot_note = f"window plot left out (more than {MAX_WINDOW_PLOTS} decisions); the window is in report.json"
         views.append(

@@ -443,3 +443,13 @@ def test_large_step_numbers_are_written_plain(saturation):
     rep["decisions"][0]["step"] = 1_234_567
     page = render(rep)
     assert "step 1234567" in page and "1,234,567" not in page
+
+
+def test_strided_window_says_so(saturation):
+    """A window the analysis thinned to every n-th sample is labelled as such under its plot."""
+    rep = copy.deepcopy(saturation)
+    rep["decisions"][0]["window"]["stride"] = 10
+    for d in rep["decisions"][1:]:
+        d["window"]["stride"] = 1
+    page = render(rep)
+    assert page.count("window drawn from every 10th sample") == 1
