@@ -58,10 +58,15 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", required=True, help="folder for run.mcap (and run.rrd with --rrd)")
     ap.add_argument("--rrd", action="store_true")
+    ap.add_argument("--ring", type=int, default=None,
+                    help="telemetry.ring_capacity (a power of two; large enough for the whole run means no "
+                         "samples dropped however slow the writer)")
     args = ap.parse_args(argv)
     from mrac_telemetry.telemetry.recorder import record_run
 
     cfg = builtin("recommended").with_overrides({"dt": args.dt})
+    if args.ring:
+        cfg = cfg.with_overrides({"telemetry.ring_capacity": args.ring})
     result = record_run(cfg, long_bias_scenario(cfg, args.hours, args.seed), Path(args.out), rrd=args.rrd, mcap=True)
     print(f"{args.out}: {result.stats.steps} steps, {len(result.events)} events")
     return 0

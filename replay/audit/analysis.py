@@ -625,15 +625,22 @@ class _Audit:
                 for m in (d["margin_search"] or {}).values():
                     statuses[m["status"]] = statuses.get(m["status"], 0) + 1
                     bases[m["basis"]] = bases.get(m["basis"], 0) + 1
+            csv_note = ("; a seed CSV is replayed free-running here (replay shadow forces the file's estimate "
+                        "while decisions agree), checked by the recorded config's replay reproducing each decision"
+                        if log.forced else "")
             self.check(
                 "margins", True,
                 f"{search.evaluations} kernel replays over the recorded inputs ({log.contiguous} replayable samples); "
-                f"results by status {dict(sorted(statuses.items()))}, by basis {dict(sorted(bases.items()))}",
+                f"results by status {dict(sorted(statuses.items()))}, by basis {dict(sorted(bases.items()))}"
+                + csv_note,
             )
             unreproduced = [d for d in decisions if d["margin_search"] and
                             any(m["status"] == "not_reproduced" for m in d["margin_search"].values())]
+            beyond = sum(1 for d in decisions if d["margin_search"] and
+                         any(m["status"] == "not_replayable" for m in d["margin_search"].values()))
             self.check("replay reproduces the recorded decisions", not unreproduced,
-                       "every recorded decision recurs in its window in the replay with the recorded config"
+                       ("every replayable recorded decision recurs in its window in the replay with the recorded config"
+                        + (f"; {beyond} decision(s) lie beyond the replayable samples (margins null)" if beyond else ""))
                        if not unreproduced else
                        f"{len(unreproduced)} decision(s) not reproduced by the replay: their margins are null")
         self.check("decisions", True, f"{len(decisions)} decision(s), "

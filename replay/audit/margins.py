@@ -335,6 +335,8 @@ class MarginSearch:
 
     def horizon(self, target: Target, start: int) -> float:
         """Seconds beyond which a persistence or dwell time changes nothing in this target's replay."""
+        if start >= 0 and start not in self.snap_rows:  # not replayed (beyond the replayable samples)
+            return self.n * self.dt
         since = 0 if start < 0 else int(self.pool[self.snap_rows[start]]["since_reset"])
         since = since if since < COUNT_CAP else 0  # never reset: no dwell blocks the first reset
         return (min(self.n, target.hi + 1) - (start + 1) + since) * self.dt

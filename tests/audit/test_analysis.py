@@ -253,3 +253,22 @@ def test_new_config_diff_shadow_and_resimulate():
         diff = report["under_new_config"][view]
         assert [d["step"] for d in diff["removed"]] == [5840] and [d["step"] for d in diff["unchanged"]] == [4330]
         assert diff["first_divergent_step"] == 5840 and diff["counts"]["justified"] == 1
+
+
+def test_decisions_after_a_lost_stretch_are_not_replayable():
+    """Samples lost mid-run: decisions after the loss keep their recorded facts, their margins are
+    null with status not_replayable, and the lost stretch is a gap."""
+    import numpy as np
+
+    full = sample_log("bias")
+    keep = np.r_[0:4000, 4100:full.steps]
+    log = attrs.evolve(full, samples=full.samples[keep])
+    report = audit(log)
+    validate(report)
+    assert report["gaps"] == [{"t_start": 40.0, "t_end": 41.0, "step_start": 4000, "step_end": 4099,
+                               "samples_lost": 100, "reason": "missing samples"}]
+    before = [d for d in report["decisions"] if d["step"] < 4000]
+    after = [d for d in report["decisions"] if d["step"] >= 4100]
+    assert before and after
+    assert all(m["status"] == "found" or m["status"] == "none" for d in before for m in d["margin_search"].values())
+    assert all(m["status"] == "not_replayable" and m["change"] is None for d in after for m in d["margin_search"].values())
