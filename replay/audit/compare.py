@@ -28,30 +28,61 @@ def match_window(a: dict, b: dict) -> float:
     return min(dwell) if dwell else DEFAULT_WINDOW_S
 
 
-def align(a_decisions: list[dict], b_decisions: list[dict], window: float) -> list[dict]:
-    """Rows {"a": i|None, "b": j|None, "dt": tb - ta|None}, in time order."""
-    pairs = []
-    for i, da in enumerate(a_decisions):
-        for j, db in enumerate(b_decisions):
-            ta, tb = da.get("t"), db.get("t")
-            if da.get("kind") == db.get("kind") and numbers.is_number(ta) and numbers.is_number(tb):
-                if abs(tb - ta) <= window:
-                    pairs.append((abs(tb - ta), i, j))
-    used_a, used_b, rows = set(), set(), []
-    for _, i, j in sorted(pairs):
-        if i in used_a or j in used_b:
-            continue
-        used_a.add(i)
-        used_b.add(j)
-        rows.append({"a": i, "b": j, "dt": b_decisions[j]["t"] - a_decisions[i]["t"]})
-    rows += [{"a": i, "b": None, "dt": None} for i in range(len(a_decisions)) if i not in used_a]
-    rows += [{"a": None, "b": j, "dt": None} for j in range(len(b_decisions)) if j not in used_b]
+def _pairable(da: dict, db: dict, window: float) -> bool:
+    ta, tb = da.get("t"), db.get("t")
+    return (
+        da.get("kind") == db.get("kind")
+        and numbers.is_number(ta)
+        and numbers.is_number(tb)
+        and abs(tb - ta) <= window + 1e-9
+    )
 
-    def when(row):
-        t = a_decisions[row["a"]]["t"] if row["a"] is not None else b_decisions[row["b"]]["t"]
+
+def align(a_decisions: list[dict], b_decisions: list[dict], window: float) -> list[dict]:
+    """Rows {"a": i|None, "b": j|None, "dt": tb - ta|None}: an order-preserving pairing, in time order.
+
+    Among the pairings that keep both runs' decisions in their order, the one with the most pairs
+    (same kind, within ``window`` seconds), then the smallest total |Δt|; unpaired decisions
+    between two pairs are interleaved by time, so both columns read in time order.
+    """
+    n, m = len(a_decisions), len(b_decisions)
+    # best[i][j]: (pairs, -total |dt|) over a[:i], b[:j]
+    best = [[(0, 0.0)] * (m + 1) for _ in range(n + 1)]
+    for i in range(1, n + 1):
+        row, up = best[i], best[i - 1]
+        for j in range(1, m + 1):
+            cand = max(up[j], row[j - 1])
+            if _pairable(a_decisions[i - 1], b_decisions[j - 1], window):
+                pairs, cost = up[j - 1]
+                gap = abs(b_decisions[j - 1]["t"] - a_decisions[i - 1]["t"])
+                cand = max(cand, (pairs + 1, cost - gap))
+            row[j] = cand
+    pairs = []
+    i, j = n, m
+    while i > 0 and j > 0:
+        if best[i][j] == best[i - 1][j]:
+            i -= 1
+        elif best[i][j] == best[i][j - 1]:
+            j -= 1
+        else:
+            pairs.append((i - 1, j - 1))
+            i, j = i - 1, j - 1
+    pairs.reverse()
+
+    def when(d: dict) -> float:
+        t = d.get("t")
         return t if numbers.is_number(t) else math.inf
 
-    return sorted(rows, key=when)
+    rows = []
+    ia = ib = 0
+    for pa, pb in pairs + [(n, m)]:
+        lone = [(when(a_decisions[k]), 0, k) for k in range(ia, pa)] + [(when(b_decisions[k]), 1, k) for k in range(ib, pb)]
+        for _, side, k in sorted(lone):
+            rows.append({"a": k, "b": None, "dt": None} if side == 0 else {"a": None, "b": k, "dt": None})
+        if pa < n and pb < m:
+            rows.append({"a": pa, "b": pb, "dt": b_decisions[pb]["t"] - a_decisions[pa]["t"]})
+        ia, ib = pa + 1, pb + 1
+    return rows
 
 
 def _side(report: dict, label: str) -> dict:

@@ -422,6 +422,21 @@ def test_compare_aligns_decisions_by_time_and_kind():
     assert rows[0]["dt"] == pytest.approx(0.4)
 
 
+def test_compare_alignment_keeps_both_columns_in_time_order():
+    """A pair whose B side is earlier than a lone A decision does not break either column's order."""
+    from replay.audit.compare import align
+
+    a = [{"t": 43.3, "kind": "soft_reset"}, {"t": 58.4, "kind": "soft_reset"}]
+    b = [{"t": t, "kind": k} for t, k in ((32.45, "soft_reset"), (34.45, "mode_change"), (50.88, "soft_reset"),
+                                           (52.88, "mode_change"), (53.93, "dwell_blocked"))]
+    rows = align(a, b, window=8.0)
+    a_col = [a[r["a"]]["t"] for r in rows if r["a"] is not None]
+    b_col = [b[r["b"]]["t"] for r in rows if r["b"] is not None]
+    assert a_col == sorted(a_col) and len(a_col) == 2
+    assert b_col == sorted(b_col) and len(b_col) == 5
+    assert sum(r["a"] is not None and r["b"] is not None for r in rows) == 1
+
+
 def test_compare_html_shows_both_runs_and_every_decision(saturation):
     """Both runs' summaries, both timelines and every decision of each side appear."""
     from replay.audit.compare import render_compare_html
