@@ -1,10 +1,10 @@
 """Two audit reports side by side (two runs, or one log under two configs).
 
 ``render_compare_html(a, b) -> str`` and ``render_compare_markdown(a, b) -> str`` are pure
-functions of the two report dicts. Decisions are aligned by time: a decision of A pairs with
-the nearest decision of the same kind in B within the match window (the smaller of the two
-dwell times: two decisions of one episode cannot lie closer), closest pairs first; the
-others stand alone on their side.
+functions of the two report dicts. Decisions are aligned by time (:func:`align`): in order on both
+sides, a decision of A pairs with one of the same kind in B within the match window (the
+smaller of the two dwell times: two decisions of one episode cannot lie closer), the most
+pairs first, then the smallest total |Δt|; the others stand alone on their side.
 """
 
 from __future__ import annotations
@@ -146,7 +146,7 @@ def render_compare_markdown(a: dict, b: dict) -> str:
     window = match_window(a, b)
     lines += [
         "",
-        f"Decisions aligned by time (same kind within {numbers.num(window)} s):",
+        f"Decisions aligned by time (in order on both sides, same kind within {numbers.num(window)} s):",
         "",
         "| A t | A kind | A verdict | A Δscore_on | Δt (B − A) | B t | B kind | B verdict | B Δscore_on |",
         "|---:|---|---|---:|---:|---:|---|---|---:|",
