@@ -26,7 +26,9 @@ from audit.browser import Chromium  # noqa: E402
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("out", nargs="?", default=str(ROOT / "docs" / "audit.png"))
-    parser.add_argument("--full", action="store_true", help="capture the whole page, not only down to the first decision")
+    parser.add_argument(
+        "--full", action="store_true", help="capture the whole page, not only down to the first decision"
+    )
     parser.add_argument("--log", default="sample_logs/saturation/run.mcap", help="relative to the repository root")
     args = parser.parse_args(argv)
 

@@ -22,7 +22,10 @@ def match_window(a: dict, b: dict) -> float:
     """The smaller dwell time of the two configs, else 1 s."""
     dwell = [
         float(x)
-        for x in (html._get(a, "config", "thresholds", "dwell_time"), html._get(b, "config", "thresholds", "dwell_time"))
+        for x in (
+            html._get(a, "config", "thresholds", "dwell_time"),
+            html._get(b, "config", "thresholds", "dwell_time"),
+        )
         if numbers.is_number(x) and x > 0
     ]
     return min(dwell) if dwell else DEFAULT_WINDOW_S
@@ -76,7 +79,9 @@ def align(a_decisions: list[dict], b_decisions: list[dict], window: float) -> li
     rows = []
     ia = ib = 0
     for pa, pb in pairs + [(n, m)]:
-        lone = [(when(a_decisions[k]), 0, k) for k in range(ia, pa)] + [(when(b_decisions[k]), 1, k) for k in range(ib, pb)]
+        lone = [(when(a_decisions[k]), 0, k) for k in range(ia, pa)] + [
+            (when(b_decisions[k]), 1, k) for k in range(ib, pb)
+        ]
         for _, side, k in sorted(lone):
             rows.append({"a": k, "b": None, "dt": None} if side == 0 else {"a": None, "b": k, "dt": None})
         if pa < n and pb < m:
@@ -104,13 +109,27 @@ def render_compare_html(a: dict, b: dict) -> str:
     da, db = a.get("decisions") or [], b.get("decisions") or []
     window = match_window(a, b)
     rows = align(da, db, window)
-    return html.environment().get_template("compare.html.j2").render(
-        A=_side(a, "A"),
-        B=_side(b, "B"),
-        rows=[{"a": da[r["a"]] if r["a"] is not None else None, "b": db[r["b"]] if r["b"] is not None else None,
-               "ia": r["a"], "ib": r["b"], "dt": r["dt"]} for r in rows],
-        window=window,
-        tdec=max(numbers.time_decimals(html._get(a, "log", "dt")), numbers.time_decimals(html._get(b, "log", "dt"))),
+    return (
+        html.environment()
+        .get_template("compare.html.j2")
+        .render(
+            A=_side(a, "A"),
+            B=_side(b, "B"),
+            rows=[
+                {
+                    "a": da[r["a"]] if r["a"] is not None else None,
+                    "b": db[r["b"]] if r["b"] is not None else None,
+                    "ia": r["a"],
+                    "ib": r["b"],
+                    "dt": r["dt"],
+                }
+                for r in rows
+            ],
+            window=window,
+            tdec=max(
+                numbers.time_decimals(html._get(a, "log", "dt")), numbers.time_decimals(html._get(b, "log", "dt"))
+            ),
+        )
     )
 
 
@@ -159,4 +178,3 @@ def render_compare_markdown(a: dict, b: dict) -> str:
     if not da and not db:
         lines.append("| — | no decisions in either run | | | | | | | |")
     return "\n".join(lines).rstrip() + "\n"
-

@@ -161,7 +161,10 @@ def timeline_svg(report: dict) -> str:
     names = _parameter_names(report, p)
     thresholds = _get(report, "config", "thresholds", default={})
     panels = [
-        panel("state x and reference model x_m (dimensionless)", [env("x_m", "x_m (model)", plots.GREY, "4 2"), env("x", "x (plant)", plots.BLUE)]),
+        panel(
+            "state x and reference model x_m (dimensionless)",
+            [env("x_m", "x_m (model)", plots.GREY, "4 2"), env("x", "x (plant)", plots.BLUE)],
+        ),
         panel(
             "control: commanded u_cmd, applied u_act, limit in force ±u_limit (dimensionless)",
             [
@@ -173,9 +176,18 @@ def timeline_svg(report: dict) -> str:
     ]
     for i in range(p):
         panels.append(
-            panel(f"estimate {names[i]} with its bounds and θ_s (dimensionless)", [env(f"theta_{i}", names[i], plots.PALETTE[i % 7])], _theta_hlines(report, i), 96)
+            panel(
+                f"estimate {names[i]} with its bounds and θ_s (dimensionless)",
+                [env(f"theta_{i}", names[i], plots.PALETTE[i % 7])],
+                _theta_hlines(report, i),
+                96,
+            )
         )
-    panels.append(panel("score J with score_on and score_off (dimensionless)", [env("J", "J", plots.PURPLE)], _j_hlines(thresholds)))
+    panels.append(
+        panel(
+            "score J with score_on and score_off (dimensionless)", [env("J", "J", plots.PURPLE)], _j_hlines(thresholds)
+        )
+    )
     mode = series.get("mode")
     band = plots.ModeBand(t, mode.get("max"), MODE_NAMES) if mode else None
     markers = [
@@ -212,7 +224,9 @@ def window_svg(report: dict, decision: dict, points: int) -> str:
     theta = w.get("theta") or []
     names = _parameter_names(report, len(theta))
     panels = [
-        plots.Panel("tracking error e (dimensionless)", [s for s in [line("e", "e = y − x_m", plots.BLUE)] if s], [], 84),
+        plots.Panel(
+            "tracking error e (dimensionless)", [s for s in [line("e", "e = y − x_m", plots.BLUE)] if s], [], 84
+        ),
         plots.Panel(
             "control: u_cmd, u_act, ±u_limit (dimensionless)",
             [
@@ -324,7 +338,9 @@ def _margin_rows(margins: dict | None, searches: dict | None = None) -> list[dic
         v = (margins or {}).get(key)
         if _finite(v):
             direction = "raise" if v > 0 else "lower"
-            meaning = f"{direction} {label} by {numbers.num(abs(v))}{(' ' + unit) if unit else ''} and this decision goes"
+            meaning = (
+                f"{direction} {label} by {numbers.num(abs(v))}{(' ' + unit) if unit else ''} and this decision goes"
+            )
         else:
             meaning = "no finite change of this key removes it"
         search = _search_note((searches or {}).get(key), unit)
@@ -343,9 +359,9 @@ def _diff_rows(items) -> list[dict]:
                     "t": rec.get("t"),
                     "step": rec.get("step"),
                     "t_new": new.get("t"),
-                    "dt": item.get("dt") if _finite(item.get("dt")) else (
-                        new["t"] - rec["t"] if _finite(new.get("t")) and _finite(rec.get("t")) else None
-                    ),
+                    "dt": item.get("dt")
+                    if _finite(item.get("dt"))
+                    else (new["t"] - rec["t"] if _finite(new.get("t")) and _finite(rec.get("t")) else None),
                 }
             )
         elif isinstance(item, dict):
@@ -383,7 +399,9 @@ def environment():
         pct=lambda v: numbers.percent(None if isinstance(v, jinja2.Undefined) else v),
         vec=lambda v, sig=4: numbers.vector(None if isinstance(v, jinja2.Undefined) else v, sig),
         short=lambda v, n=12: numbers.short_hash(None if isinstance(v, jinja2.Undefined) else v, n),
-        words=lambda v: (str(v).replace("_", " ") if v not in (None, "") and not isinstance(v, jinja2.Undefined) else numbers.MISSING),
+        words=lambda v: (
+            str(v).replace("_", " ") if v not in (None, "") and not isinstance(v, jinja2.Undefined) else numbers.MISSING
+        ),
         plain=lambda v: str(int(v)) if numbers.is_number(v) else numbers.MISSING,
         term=lambda v: TERM_LABELS.get(v, str(v).replace("_", " ")) if isinstance(v, str) else numbers.MISSING,
         yesno=lambda v: "yes" if v is True else "no" if v is False else numbers.MISSING,
@@ -426,7 +444,9 @@ def decision_views(report: dict, with_plots: bool = True) -> list[dict]:
                 elif _finite(stride) and stride > 1:
                     plot_note = f"window drawn from every {numbers.num(stride)}th sample (the report's stride)"
             else:
-                plot_note = f"window plot left out (more than {MAX_WINDOW_PLOTS} decisions); the window is in report.json"
+                plot_note = (
+                    f"window plot left out (more than {MAX_WINDOW_PLOTS} decisions); the window is in report.json"
+                )
         views.append(
             {
                 "i": i + 1,
@@ -477,7 +497,8 @@ def page_context(report: dict) -> dict:
         "tdec": tdec,
         "timeline_svg": Markup(timeline_svg(report)),
         "decisions": [
-            dict(v, terms_svg=Markup(v["terms_svg"]), window_svg=Markup(v["window_svg"])) for v in decision_views(report)
+            dict(v, terms_svg=Markup(v["terms_svg"]), window_svg=Markup(v["window_svg"]))
+            for v in decision_views(report)
         ],
         "diffs": diffs,
         "counts_interventions": any("intervention" in d for d in report.get("decisions") or []),

@@ -61,7 +61,8 @@ def decision_row(i: int, d: dict, tdec: int) -> str:
 
 def decision_table(decisions: list[dict], tdec: int) -> list[str]:
     head = [
-        "| # | t | step | kind | mode | verdict | label | delay | Δscore_on | Δpersistence_time | Δdwell_time | trust |",
+        "| # | t | step | kind | mode | verdict | label | delay "
+        "| Δscore_on | Δpersistence_time | Δdwell_time | trust |",
         "|---:|---:|---:|---|---|---|---|---:|---:|---:|---:|---|",
     ]
     return head + [decision_row(i + 1, d, tdec) for i, d in enumerate(decisions)]
@@ -89,7 +90,8 @@ def render_markdown(report: dict) -> str:
     changed = cfg.get("changed_keys") or {}
     if changed:
         parts = [
-            f"`{k}` {numbers.num(_get(v, 'recorded'))} → {numbers.num(_get(v, 'new'))}" for k, v in sorted(changed.items())
+            f"`{k}` {numbers.num(_get(v, 'recorded'))} → {numbers.num(_get(v, 'new'))}"
+            for k, v in sorted(changed.items())
         ]
         lines.append(f"- Changed keys: {', '.join(parts)}")
     counts = report.get("counts") or {}
@@ -106,7 +108,10 @@ def render_markdown(report: dict) -> str:
     decisions = report.get("decisions") or []
     if decisions:
         lines += decision_table(decisions, tdec)
-        lines += ["", "Margins: the signed change of each key that removes the decision (— where no finite change does)."]
+        lines += [
+            "",
+            "Margins: the signed change of each key that removes the decision (— where no finite change does).",
+        ]
     else:
         lines.append("No decisions: the supervisor never reset, froze, fell back or recovered in this log.")
     lines.append("")
@@ -116,9 +121,11 @@ def render_markdown(report: dict) -> str:
         for m in missed:
             mm = m.get("margins") or {}
             lines.append(
-                f"- {_cell(m.get('label'))} {numbers.time_s(m.get('t_start'), tdec)}–{numbers.time_s(m.get('t_end'), tdec)}, "
+                f"- {_cell(m.get('label'))} "
+                f"{numbers.time_s(m.get('t_start'), tdec)}–{numbers.time_s(m.get('t_end'), tdec)}, "
                 f"max J {numbers.num(m.get('max_J'))}; caught with Δscore_on {_margin(mm.get('score_on'), '')}, "
-                f"Δpersistence_time {_margin(mm.get('persistence_time'), 's')}, Δdwell_time {_margin(mm.get('dwell_time'), 's')}"
+                f"Δpersistence_time {_margin(mm.get('persistence_time'), 's')}, "
+                f"Δdwell_time {_margin(mm.get('dwell_time'), 's')}"
             )
     else:
         lines.append("Missed faults: none.")
@@ -132,6 +139,7 @@ def render_markdown(report: dict) -> str:
         first = diff.get("first_divergent_step")
         lines.append(
             f"- {method}: {len(diff.get('added') or [])} added, {len(diff.get('removed') or [])} removed, "
-            f"{len(diff.get('shifted') or [])} shifted; first divergent step {first if numbers.is_number(first) else 'none'}"
+            f"{len(diff.get('shifted') or [])} shifted; "
+            f"first divergent step {first if numbers.is_number(first) else 'none'}"
         )
     return "\n".join(lines).rstrip() + "\n"

@@ -262,10 +262,16 @@ def _legend(x: float, y: float, entries: list[tuple[str, str, str | None, str]])
     for i, (name, color, dash, shape) in enumerate(entries):
         yy = y + 6 + i * 14
         if shape == "box":
-            out.append(f'<rect x="{x:.1f}" y="{yy - 5:.1f}" width="16" height="9" fill="{color}" stroke="#999" stroke-width="0.5"/>')
+            out.append(
+                f'<rect x="{x:.1f}" y="{yy - 5:.1f}" width="16" height="9" fill="{color}" '
+                f'stroke="#999" stroke-width="0.5"/>'
+            )
         else:
             d = f' stroke-dasharray="{dash}"' if dash else ""
-            out.append(f'<line x1="{x:.1f}" y1="{yy:.1f}" x2="{x + 16:.1f}" y2="{yy:.1f}" stroke="{color}" stroke-width="2"{d}/>')
+            out.append(
+                f'<line x1="{x:.1f}" y1="{yy:.1f}" x2="{x + 16:.1f}" y2="{yy:.1f}" '
+                f'stroke="{color}" stroke-width="2"{d}/>'
+            )
         out.append(_text(x + 21, yy + 4, name, FONT - 0.5))
     return out
 
@@ -358,11 +364,17 @@ def time_figure(
         top += LABEL_H
         y0, y1 = _y_range(panel, t0, t1)
         fr = _Frame(t0, t1, y0, y1, LEFT, top, plot_w, panel.height)
-        out.append(f'<rect x="{LEFT}" y="{top}" width="{plot_w}" height="{panel.height}" fill="none" stroke="#bbb" stroke-width="0.8"/>')
+        out.append(
+            f'<rect x="{LEFT}" y="{top}" width="{plot_w}" height="{panel.height}" fill="none" '
+            f'stroke="#bbb" stroke-width="0.8"/>'
+        )
         yt = nice_ticks(y0, y1, max(3, panel.height // 24))
         for v in yt:
             yy = float(fr.y(v))
-            out.append(f'<line x1="{LEFT}" y1="{yy:.1f}" x2="{LEFT + plot_w}" y2="{yy:.1f}" stroke="#e6e6e6" stroke-width="0.7"/>')
+            out.append(
+                f'<line x1="{LEFT}" y1="{yy:.1f}" x2="{LEFT + plot_w}" y2="{yy:.1f}" '
+                f'stroke="#e6e6e6" stroke-width="0.7"/>'
+            )
             out.append(_text(LEFT - 5, yy + 3.5, tick_label(v, yt), FONT - 1, "end", "#555"))
         legend = []
         for h in panel.hlines:
@@ -370,7 +382,10 @@ def time_figure(
                 continue
             yy = float(fr.y(h.y))
             d = f' stroke-dasharray="{h.dash}"' if h.dash else ""
-            out.append(f'<line x1="{LEFT}" y1="{yy:.1f}" x2="{LEFT + plot_w}" y2="{yy:.1f}" stroke="{h.color}" stroke-width="1.1"{d}/>')
+            out.append(
+                f'<line x1="{LEFT}" y1="{yy:.1f}" x2="{LEFT + plot_w}" y2="{yy:.1f}" '
+                f'stroke="{h.color}" stroke-width="1.1"{d}/>'
+            )
             legend.append((h.name, h.color, h.dash, "line"))
         for s in panel.series:
             out += _series_svg(fr, s, points)
@@ -382,7 +397,10 @@ def time_figure(
         t = as_array(mode_band.t)
         codes = as_array(mode_band.codes)
         band_h = 16
-        out.append(f'<rect x="{LEFT}" y="{top}" width="{plot_w}" height="{band_h}" fill="#f4f4f4" stroke="#bbb" stroke-width="0.8"/>')
+        out.append(
+            f'<rect x="{LEFT}" y="{top}" width="{plot_w}" height="{band_h}" fill="#f4f4f4" '
+            f'stroke="#bbb" stroke-width="0.8"/>'
+        )
         if len(t) and len(t) == len(codes):
             tt, _, cc = reduce_envelope(t, codes, codes, points)  # the worst mode of each pixel
             edges = np.append(tt, t1)
@@ -422,7 +440,9 @@ def time_figure(
         marker_items.append((xx - _text_width(m.label, FONT - 1) / 2, m.label))
     colors = {label: m.color for m, (_, label) in zip([m for m in markers if t0 <= m.t <= t1], marker_items)}
     for x, s, row in _layout_labels(marker_items, 2, FONT - 1):
-        out.append(_text(x, body_top - 3 - 10 * row, s, FONT - 1, color=colors.get(s, BLACK), extra=' font-weight="600"'))
+        out.append(
+            _text(x, body_top - 3 - 10 * row, s, FONT - 1, color=colors.get(s, BLACK), extra=' font-weight="600"')
+        )
 
     xt = nice_ticks(t0, t1, 10)
     axis_y = body_bottom
@@ -435,8 +455,9 @@ def time_figure(
     return "".join(out)
 
 
-def bar_chart(items: Sequence[tuple[str, float | None]], *, highlight: str | None = None, unit: str = "",
-              width: int = 340) -> str:
+def bar_chart(
+    items: Sequence[tuple[str, float | None]], *, highlight: str | None = None, unit: str = "", width: int = 340
+) -> str:
     """Horizontal bars (name, value); the highlighted one drawn in colour, the rest grey."""
     row, label_w, value_w = 17, 92, 62
     bar_w = width - label_w - value_w

@@ -195,8 +195,17 @@ class Chromium:
                 raise
 
     # ------------------------------------------------------------ a page visit
-    def visit(self, path: Path | str, *, screenshot: bool = False, width: int = 1280, height: int = 900,
-              media: str | None = None, clip_below: str | None = None, pdf: bool = False) -> Visit:
+    def visit(
+        self,
+        path: Path | str,
+        *,
+        screenshot: bool = False,
+        width: int = 1280,
+        height: int = 900,
+        media: str | None = None,
+        clip_below: str | None = None,
+        pdf: bool = False,
+    ) -> Visit:
         """Load the page; optionally a full-page PNG (cut below the element ``clip_below``, a CSS selector)
         and a printed PDF (``Page.printToPDF``, print media)."""
         url = Path(path).resolve().as_uri()
@@ -225,9 +234,11 @@ class Chromium:
             if clip_below:
                 found = self.call(
                     "Runtime.evaluate",
-                    {"expression": f"(() => {{ const e = document.querySelector({json.dumps(clip_below)});"
-                     " return e ? e.getBoundingClientRect().bottom + window.scrollY : null; })()",
-                     "returnByValue": True},
+                    {
+                        "expression": f"(() => {{ const e = document.querySelector({json.dumps(clip_below)});"
+                        " return e ? e.getBoundingClientRect().bottom + window.scrollY : null; })()",
+                        "returnByValue": True,
+                    },
                     session=session,
                 )
                 bottom = found.get("result", {}).get("value")
@@ -237,15 +248,22 @@ class Chromium:
             visit.size = (w, h)
             shot = self.call(
                 "Page.captureScreenshot",
-                {"format": "png", "captureBeyondViewport": True,
-                 "clip": {"x": 0, "y": 0, "width": w, "height": h, "scale": 1}},
+                {
+                    "format": "png",
+                    "captureBeyondViewport": True,
+                    "clip": {"x": 0, "y": 0, "width": w, "height": h, "scale": 1},
+                },
                 session=session,
                 timeout=self.timeout,
             )
             visit.png = base64.b64decode(shot["data"])
         if pdf:
-            printed = self.call("Page.printToPDF", {"printBackground": True, "preferCSSPageSize": True},
-                                session=session, timeout=self.timeout)
+            printed = self.call(
+                "Page.printToPDF",
+                {"printBackground": True, "preferCSSPageSize": True},
+                session=session,
+                timeout=self.timeout,
+            )
             visit.pdf = base64.b64decode(printed["data"])
         self._drain(0.2)
         for ev in self._events:
@@ -260,7 +278,9 @@ class Chromium:
                 visit.exceptions.append(details.get("exception", {}).get("description") or details.get("text", ""))
             elif method == "Log.entryAdded":
                 entry = params.get("entry", {})
-                visit.log_entries.append({"level": entry.get("level"), "text": entry.get("text"), "url": entry.get("url")})
+                visit.log_entries.append(
+                    {"level": entry.get("level"), "text": entry.get("text"), "url": entry.get("url")}
+                )
             elif method == "Network.requestWillBeSent":
                 req = params.get("request", {}).get("url", "")
                 if req != url and not req.startswith("data:"):

@@ -115,8 +115,10 @@ def contract_report(log) -> dict:
         v_b = float(np.sum((th_b - theta_star) ** 2 / gamma))
         v_a = float(np.sum((th_a - theta_star) ** 2 / gamma))
         label = next((lab for lab in labels if lab["t_start"] <= t < lab["t_end"]), None)
-        verdict = "false" if label is None else {"intervene": "justified", "tolerate": "tolerable"}.get(
-            label["expectation"], "premature"
+        verdict = (
+            "false"
+            if label is None
+            else {"intervene": "justified", "tolerate": "tolerable"}.get(label["expectation"], "premature")
         )
         lo, hi = max(0, k - pre), min(len(s), k + post)
         w = s[lo:hi]
@@ -181,7 +183,10 @@ def contract_report(log) -> dict:
                 },
             }
         )
-    counts = {v: sum(d["verdict"] == v for d in decisions) for v in ("justified", "tolerable", "false", "premature", "unlabelled")}
+    counts = {
+        v: sum(d["verdict"] == v for d in decisions)
+        for v in ("justified", "tolerable", "false", "premature", "unlabelled")
+    }
     counts["total"] = len(decisions)
     columns = {
         "x": s["x"],
@@ -228,7 +233,12 @@ def contract_report(log) -> dict:
             "duration_s": float(len(s) * dt),
             "scenario": meta.get("scenario"),
             "seed": meta.get("seed"),
-            "damage": {"intact": True, "statement": "intact: every declared sample present", "lost_samples": 0, "notes": []},
+            "damage": {
+                "intact": True,
+                "statement": "intact: every declared sample present",
+                "lost_samples": 0,
+                "notes": [],
+            },
         },
         "config": {
             "name": cfg.name,
@@ -309,7 +319,14 @@ def damaged(rep: dict) -> dict:
         }
     ]
     rep["near_misses"] = [
-        {"t_start": 72.0, "t_end": 73.5, "step_start": 7200, "step_end": 7350, "max_J": 0.44, "fraction_of_score_on": 0.978}
+        {
+            "t_start": 72.0,
+            "t_end": 73.5,
+            "step_start": 7200,
+            "step_end": 7350,
+            "max_J": 0.44,
+            "fraction_of_score_on": 0.978,
+        }
     ]
     return rep
 

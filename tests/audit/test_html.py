@@ -294,8 +294,17 @@ def test_envelope_reduction_is_exact():
 
 @pytest.mark.parametrize(
     "lo, hi",
-    [(0.03, 3.17), (-0.1, 2.4), (-3.2, 1.2), (0.0, 100.0), (30.0, 34.0), (0.4, 0.45), (-1e-4, 1e-4), (1e5, 3e5),
-     (-3.0, 8.5)],
+    [
+        (0.03, 3.17),
+        (-0.1, 2.4),
+        (-3.2, 1.2),
+        (0.0, 100.0),
+        (30.0, 34.0),
+        (0.4, 0.45),
+        (-1e-4, 1e-4),
+        (1e5, 3e5),
+        (-3.0, 8.5),
+    ],
 )
 def test_ticks_are_round_and_inside_the_range(lo, hi):
     """At least three ticks, evenly spaced, inside the axis range, labelled distinctly and (nearly) exactly."""
@@ -427,8 +436,16 @@ def test_compare_alignment_keeps_both_columns_in_time_order():
     from replay.audit.compare import align
 
     a = [{"t": 43.3, "kind": "soft_reset"}, {"t": 58.4, "kind": "soft_reset"}]
-    b = [{"t": t, "kind": k} for t, k in ((32.45, "soft_reset"), (34.45, "mode_change"), (50.88, "soft_reset"),
-                                           (52.88, "mode_change"), (53.93, "dwell_blocked"))]
+    b = [
+        {"t": t, "kind": k}
+        for t, k in (
+            (32.45, "soft_reset"),
+            (34.45, "mode_change"),
+            (50.88, "soft_reset"),
+            (52.88, "mode_change"),
+            (53.93, "dwell_blocked"),
+        )
+    ]
     rows = align(a, b, window=8.0)
     a_col = [a[r["a"]]["t"] for r in rows if r["a"] is not None]
     b_col = [b[r["b"]]["t"] for r in rows if r["b"] is not None]
@@ -468,3 +485,32 @@ def test_strided_window_says_so(saturation):
         d["window"]["stride"] = 1
     page = render(rep)
     assert page.count("window drawn from every 10th sample") == 1
+
+
+@pytest.fixture(scope="module")
+def truncated_report(tmp_path_factory):
+    """The analysis' report of the bias run's MCAP cut in half (a damaged log)."""
+    if not fx.analysis_available():
+        pytest.fail("replay.audit.analysis is not importable")
+    import replay
+    from replay.audit.analysis import audit
+
+    data = (fx.ROOT / "sample_logs" / "bias" / "run.mcap").read_bytes()
+    path = tmp_path_factory.mktemp("damaged") / "run.mcap"
+    path.write_bytes(data[: len(data) // 2])
+    return audit(replay.load(str(path)))
+
+
+def test_analysis_damaged_report_states_damage_first_and_marks_the_lost_tail(truncated_report, browser, tmp_path):
+    """A truncated log's real report: damage above the summary, the lost tail drawn as a gap, clean in Chromium."""
+    assert truncated_report["log"]["damage"]["intact"] is False
+    page = render(truncated_report)
+    statement = truncated_report["log"]["damage"]["statement"]
+    assert page.index("Damaged log.") < page.index('id="summary"')
+    assert page.index(statement) < page.index('id="summary"')
+    timeline = page[page.index('id="timeline"') : page.index('id="decisions"')]
+    assert ">gap</text>" in timeline
+    path = tmp_path / "damaged.html"
+    path.write_text(page, encoding="utf-8")
+    visit = browser.visit(path)
+    assert visit.console_errors == [] and visit.exceptions == [] and visit.requests == []
