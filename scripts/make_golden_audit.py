@@ -18,8 +18,8 @@ os.environ.setdefault("CI", "1")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from replay.audit.analysis import audit, redacted  # noqa: E402
-from replay.logs import load  # noqa: E402
+from replay.audit.analysis import audit, redacted
+from replay.logs import load
 
 SAMPLES = ("seed", "bias", "saturation")
 OUT = ROOT / "tests" / "golden" / "audit"

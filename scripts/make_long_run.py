@@ -18,10 +18,10 @@ from pathlib import Path
 
 os.environ.setdefault("CI", "1")
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from mrac_telemetry.config import builtin  # noqa: E402
-from mrac_telemetry.scenarios import Label, Scenario, make_scenario  # noqa: E402
+from mrac_telemetry.config import builtin
+from mrac_telemetry.scenarios import Label, Scenario, make_scenario
 
 
 def long_bias_scenario(cfg, hours: float = 1.0, seed: int = 0) -> Scenario:

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -161,7 +162,7 @@ class _Audit:
         report = {
             "schema_version": SCHEMA_VERSION,
             "tool_version": __version__,
-            "generated_at": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "generated_at": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "log": self.log_section(),
             "config": self.config_section(),
             "parameter_names": self.parameter_names(),
@@ -295,8 +296,9 @@ class _Audit:
         """The identified plant for logs without the true plant (CSV, rig)."""
         if self.log.simulated:
             return None
-        from ..identify import fit_first_order
         from mrac_telemetry.errors import LogFormatError
+
+        from ..identify import fit_first_order
 
         try:
             return fit_first_order(self.s[: self.contiguous], self.dt, self.log.source)

@@ -41,7 +41,8 @@ bisection step.
 from __future__ import annotations
 
 import math
-from typing import Any, Generator, Iterable, Sequence
+from collections.abc import Generator, Iterable, Sequence
+from typing import Any
 
 import attrs
 import numpy as np

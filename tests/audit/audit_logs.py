@@ -10,14 +10,14 @@ from support import ROOT
 SAMPLE_LOGS = ("seed", "bias", "saturation")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def sample_log(name: str):
     from replay.logs import load
 
     return load(ROOT / "sample_logs" / name / "run.mcap")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _report(name: str) -> dict:
     from replay.audit.analysis import audit
 

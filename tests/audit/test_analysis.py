@@ -11,12 +11,12 @@ import math
 import attrs
 import numpy as np
 import pytest
-
 from audit.audit_logs import SAMPLE_LOGS, sample_log, sample_report
+from support import GOLDEN, ROOT
+
 from mrac_telemetry.config import builtin
 from mrac_telemetry.scenarios import Label
 from replay.audit.analysis import audit, verdict_of
-from support import GOLDEN, ROOT
 
 
 @functools.lru_cache(maxsize=1)

@@ -8,9 +8,9 @@ import subprocess
 import sys
 
 import pytest
+from support import GOLDEN, ROOT
 
 from mrac_telemetry.cli import main
-from support import GOLDEN, ROOT
 
 SEED = ROOT / "sample_logs" / "seed"
 
@@ -49,7 +49,7 @@ def test_new_config_adds_diffs(capsys, tmp_path):
 
 def test_compare_recording_with_resimulation(capsys, tmp_path):
     """--compare LOG LOG with --set: the recording beside its resimulation under the new config."""
-    code, out, _ = run(capsys, "--compare", SEED, SEED, "--set", "supervisor.dwell_time=20", "--out", tmp_path,
+    code, _, _ = run(capsys, "--compare", SEED, SEED, "--set", "supervisor.dwell_time=20", "--out", tmp_path,
                        "--no-margins")
     assert code == 0
     folder = tmp_path / "compare"
@@ -88,7 +88,7 @@ def test_unwritable_out_fails_before_reading(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "mrac_telemetry.cli", "audit", str(tmp_path / "absent.mcap"),
          "--out", str(tmp_path / "file" / "out")],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True, text=True, timeout=120, check=False,
     )
     assert proc.returncode == 2 and "--out" in proc.stderr and "absent.mcap" not in proc.stderr
     assert "Traceback" not in proc.stderr

@@ -6,9 +6,9 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from audit.audit_logs import SAMPLE_LOGS, sample_report
 from support import GOLDEN
+
 from replay.audit.analysis import redacted
 
 

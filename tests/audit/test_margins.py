@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 import pytest
-
 from audit.audit_logs import SAMPLE_LOGS, sample_log, sample_report
+
 from mrac_telemetry.kernel.layout import build_params
 from mrac_telemetry.records import EVENT_KIND_NAMES
 from replay.audit import margins as mg
@@ -61,7 +61,7 @@ def test_margin_removes_decision_and_ninety_percent_does_not(name, index, key):
 def test_margin_bracket_within_one_percent(name):
     """Each found margin is bracketed to 1 % of its size (bisection), its far end being the change."""
     for d in sample_report(name)["decisions"]:
-        for key, m in d["margin_search"].items():
+        for m in d["margin_search"].values():
             if m["status"] == "found":
                 a, b = m["bracket"]
                 assert b == m["change"] and abs(b - a) <= 0.01 * abs(b) + 1e-12
@@ -137,7 +137,7 @@ def test_threshold_params_equal_build_params(config, key):
 def test_bisection_continues_below_a_non_monotone_ninety_percent():
     """When 90 % of the bracketed change also flips, the search continues below it."""
     # the bisection converges on 0.5; 90 % of that lands in a narrow flip region below it
-    flips = lambda d: 0.4512 <= d <= 0.4516 or d >= 0.5  # noqa: E731
+    flips = lambda d: 0.4512 <= d <= 0.4516 or d >= 0.5
     gen = mg._direction_search(1.0, 0.0, 10.0, 0.3, 0.01, None)
     d = next(gen)
     try:
