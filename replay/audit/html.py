@@ -20,7 +20,7 @@ from typing import Any
 from replay.audit import numbers, plots
 
 TEMPLATES = Path(__file__).parent / "templates"
-WINDOW_POINTS = 360  # per series of one decision's window plot, at most
+WINDOW_POINTS = 420  # per series of one decision's window plot, at most (the analysis sends <= 401 samples)
 WINDOW_POINT_BUDGET = 9_000  # per series, summed over all window plots
 MAX_WINDOW_PLOTS = 60
 MIN_WINDOW_POINTS = 100
