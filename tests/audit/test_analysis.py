@@ -64,7 +64,7 @@ def test_seed_resets_dominant_term_and_thresholds():
         assert d["terms"]["c_error"] == max(v for v in d["terms"].values() if v is not None)
         assert d["thresholds"] == {"score_on": 0.65, "score_off": 0.36, "N_p": 70, "N_d": 800}
         assert d["score"] > 0.65 or d["persistence"]["count"] >= 70
-        assert "J_on = 0.65" in d["reason"] and d["reason_code"][0] == "score"
+        assert "score_on (J_on) = 0.65" in d["reason"] and d["reason_code"][0] == "score"
 
 
 def test_seed_resets_theta_before_and_after_from_events():
