@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Sequence
 
 from . import __version__
+from .errors import ConfigError
 from .cli_support import EXIT_OK, Registrar, add_config_options, config_from_args, run_command
 from .loop import RunResult, simulate
 from .record_layout import EVENT_KIND_NAMES, RESET_KINDS
@@ -73,6 +74,9 @@ def print_run(result: RunResult, out=None) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    for flag, given in (("--no-rrd", args.no_rrd), ("--no-mcap", args.no_mcap)):
+        if given and args.out is None:
+            raise ConfigError(f"{flag} only applies with --out DIR (without --out nothing is recorded)")
     cfg = config_from_args(args)
     scenario = make_scenario(args.scenario, cfg, args.seed)
     if args.out is not None:

@@ -23,11 +23,12 @@ EXIT_INTERRUPTED = 130
 Registrar = Callable[[argparse._SubParsersAction], None]
 
 
-def add_config_options(parser: argparse.ArgumentParser) -> None:
+def add_config_options(parser: argparse.ArgumentParser, default: str = "seed") -> None:
+    """--config and --set; ``default`` says in the help what applies without --config."""
     parser.add_argument(
         "--config",
         default=None,
-        help=f"built-in config ({', '.join(BUILTIN_CONFIGS)}) or a TOML file (default: seed)",
+        help=f"built-in config ({', '.join(BUILTIN_CONFIGS)}) or a TOML file (default: {default})",
     )
     parser.add_argument(
         "--set",
@@ -35,7 +36,8 @@ def add_config_options(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override one config value, e.g. supervisor.score_on=0.7 (repeatable)",
+        help="override one config value, e.g. supervisor.score_on=0.7 (repeatable; "
+        "keys: mrac-telemetry config --explain)",
     )
 
 

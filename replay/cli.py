@@ -124,22 +124,28 @@ def cmd_resimulate(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import load_grid, run_sweep
+    from .sweep import candidates_from_spec, check_table_path, choose_base, read_grid, run_sweep, write_table
 
-    base = config_from_args(args) if (args.config is not None or args.overrides) else None
-    base, candidates = load_grid(args.grid, base)
-    logs = [open_log(spec, _log_config(args), base) for spec in args.logs]
+    out = check_table_path(args.out, "--out")  # refused before any work
+    per_log = None if args.per_log is None else check_table_path(args.per_log, "--per-log")
+    spec = read_grid(args.grid)
+    log_cfg = _log_config(args)
+    recorded = {i: open_log(s, log_cfg) for i, s in enumerate(args.logs) if not s.startswith(SCENARIO_PREFIX)}
+    explicit = load_config(args.config) if args.config is not None else None
+    base, base_source = choose_base(explicit, spec.get("base"), list(recorded.values()))
+    base = config_from_args(args, default=base) if args.overrides else base
+    logs = [recorded[i] if i in recorded else open_log(s, log_cfg, base) for i, s in enumerate(args.logs)]
+    candidates = candidates_from_spec(spec, base, str(args.grid))
     result = run_sweep(logs, candidates, progress=not args.quiet)
-    out = result.write_parquet(args.out)
-    per_log = None
-    if args.per_log:
-        per_log = Path(args.per_log)
-        result.per_log.to_parquet(per_log, index=False)
+    result.write(out)
+    if per_log is not None:
+        write_table(result.per_log, per_log)
     frame = result.frame
     configs = frame[frame["kind"] == "config"]
     summary = {
         "command": "sweep",
         "logs": [log.source for log in logs],
+        "base": {"name": base.name, "hash": base.hash, "source": base_source, "overrides": list(args.overrides)},
         "configurations": int(len(configs)),
         "invalid": [{"index": c.index, "overrides": c.overrides, "error": c.error} for c in result.invalid],
         "out": str(out),
@@ -152,6 +158,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.json:
         print_json(summary)
         return EXIT_OK
+    print(f"base config: {base.name} ({base.hash[:12]}), {base_source}" + (" with --set" if args.overrides else ""))
     print(f"swept {len(configs)} configurations over {len(logs)} log(s); results in {out}")
     for c in result.invalid:
         print(f"skipped configuration {c.index} {c.overrides}: {c.error}")
@@ -167,8 +174,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _add_log_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("log", metavar="LOG", help="a .mcap, .rrd or seed .csv log, or scenario:NAME[:SEED]")
-    add_config_options(p)
+    p.add_argument("log", metavar="LOG", help="a run folder, a .mcap, .rrd or seed .csv log, or scenario:NAME[:SEED]")
+    add_config_options(p, default="the log's recorded config")
     p.add_argument("--log-config", default=None, metavar="F",
                    help="the config a CSV log was recorded with (default: seed)")
     p.add_argument("--json", action="store_true", help="print one JSON summary")
@@ -194,11 +201,11 @@ def register(sub) -> None:
     r.set_defaults(func=cmd_resimulate)
 
     w = sub.add_parser("sweep", help="grid or random search of thresholds over logs")
-    w.add_argument("logs", nargs="+", metavar="LOG", help="logs (.mcap, .rrd, .csv) or scenario:NAME[:SEED]")
+    w.add_argument("logs", nargs="+", metavar="LOG", help="logs (run folders, .mcap, .rrd, .csv) or scenario:NAME[:SEED]")
     w.add_argument("--grid", required=True, metavar="GRID.toml", help="the search space (see replay.sweep)")
     w.add_argument("--out", required=True, metavar="RESULTS.parquet", help="where to write one row per configuration")
     w.add_argument("--per-log", default=None, metavar="FILE.parquet", help="also write one row per configuration and log")
-    add_config_options(w)
+    add_config_options(w, default="the grid file's base, else the logs' recorded config, else seed")
     w.add_argument("--log-config", default=None, metavar="F", help="the config CSV logs were recorded with")
     w.add_argument("--json", action="store_true", help="print one JSON summary")
     w.add_argument("--quiet", action="store_true", help="no progress bar")

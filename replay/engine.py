@@ -29,6 +29,10 @@ from .run_log import PADDING_FIELDS, SIMULATION_FIELDS, RunLog
 from .runner import ReplayOutput, replay
 
 CSV_SCORE_TOLERANCE = 1e-9
+#: A model-based resimulation recomputes the plant from the fit and its one-step residuals, which
+#: reproduces the recorded y only to rounding (a few ulp); a difference above this is a divergence.
+MODEL_TRAJECTORY_TOLERANCE = 1e-9
+MODEL_TRAJECTORY_FIELDS = ("y", "u_act", "theta", "J")
 OPEN_LOOP_NOTE = (
     "open-loop replay: the recorded measurements drive the controller; after the first "
     "divergent decision the recorded plant no longer answers the replayed controller, so "
@@ -78,20 +82,24 @@ def _as_python(v):
     return v
 
 
-def _field_mismatch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(n,) or (n, p) mask of elements whose bytes differ (NaN payloads included)."""
+def _field_mismatch(a: np.ndarray, b: np.ndarray, tolerance: float | None = None) -> np.ndarray:
+    """(n,) or (n, p) mask of elements whose bytes differ (NaN payloads included), or, with a
+    ``tolerance``, of floats further apart than it (NaN matches NaN)."""
     if a.dtype.kind == "f":
+        if tolerance is not None:
+            return ~((np.abs(a - b) <= tolerance) | (np.isnan(a) & np.isnan(b)))
         return a.view(np.int64) != b.view(np.int64)
     return a != b
 
 
-def first_sample_divergence(rec: np.ndarray, new: np.ndarray, fields, n: int, dt: float) -> Divergence | None:
-    """Bit-level comparison of ``fields`` over the first n samples."""
+def first_sample_divergence(rec: np.ndarray, new: np.ndarray, fields, n: int, dt: float,
+                            tolerance: float | None = None) -> Divergence | None:
+    """Comparison of ``fields`` over the first n samples: bit-level, or within ``tolerance`` for floats."""
     best = None
     for name in fields:
         a = np.ascontiguousarray(rec[name][:n])
         b = np.ascontiguousarray(new[name][:n])
-        mism = _field_mismatch(a, b)
+        mism = _field_mismatch(a, b, tolerance)
         rows = mism if mism.ndim == 1 else mism.any(axis=1)
         idx = np.flatnonzero(rows)
         if len(idx) and (best is None or idx[0] < best[0]):
@@ -385,12 +393,15 @@ class CounterfactualReport:
     events: np.ndarray = attrs.field(repr=False)
     fit: PlantFit | None = None
     reproduction: dict[str, Any] | None = None
+    trajectory_criterion: str = "bit-identical"
+    recorded_config_name: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "command": self.command,
             "source": self.source,
             "method": self.method,
+            "recorded_config_name": self.recorded_config_name,
             "recorded_config_hash": self.recorded_config_hash,
             "config_name": self.config_name,
             "config_hash": self.config_hash,
@@ -401,6 +412,7 @@ class CounterfactualReport:
             "recorded_decisions": [d.to_dict() for d in self.recorded_decisions],
             "new_decisions": [d.to_dict() for d in self.new_decisions],
             "diff": self.diff.to_dict(),
+            "trajectory_criterion": self.trajectory_criterion,
             "trajectory_divergence": None if self.trajectory_divergence is None else self.trajectory_divergence.to_dict(),
             "fit": None if self.fit is None else self.fit.to_dict(),
             "reproduction": self.reproduction,
@@ -408,7 +420,11 @@ class CounterfactualReport:
         }
 
     def text(self) -> str:
-        lines = [f"{self.command} {self.source}: {self.method}"]
+        lines = [
+            f"{self.command} {self.source}: {self.method}",
+            f"config {self.config_name} ({self.config_hash[:12]}); recorded config "
+            f"{self.recorded_config_name} ({self.recorded_config_hash[:12]})",
+        ]
         if self.changes:
             lines.append("config changes: " + ", ".join(f"{k} {v['recorded']!r} -> {v['new']!r}" for k, v in self.changes.items()))
         else:
@@ -422,6 +438,7 @@ class CounterfactualReport:
                 f"max |y - y_recorded| {self.reproduction['max_abs_y_deviation']:.3g}"
             )
         lines.append(f"reset steps: new {self.reset_steps}, recorded {self.recorded_reset_steps}")
+        lines.append(f"trajectory criterion: {self.trajectory_criterion}")
         lines.append("decision diff (interventions):")
         lines.extend(self.diff.lines())
         if self.diff.first_divergence is None:
@@ -465,9 +482,14 @@ def shadow(log: RunLog, config: Config) -> CounterfactualReport:
     divergence = (
         None if log.forced else first_sample_divergence(log.samples, replayed.samples, CONTROLLER_FIELDS, n, log.dt)
     )
+    criterion = (
+        "not compared (a forced CSV replay reuses the recorded estimate)" if log.forced
+        else "every controller signal bit-identical"
+    )
     return _report(
         "shadow", "open-loop shadow replay (recorded measurements, new supervisor decisions)",
         log, config, rec_events, replayed.samples, replayed.events, n, d, divergence, notes,
+        trajectory_criterion=criterion,
     )
 
 
@@ -477,6 +499,7 @@ def _report(command, method, log, config, rec_events, samples, events, n, d, div
         command=command,
         source=log.source,
         method=method,
+        recorded_config_name=log.config.name,
         recorded_config_hash=log.config.hash,
         config_name=config.name,
         config_hash=config.hash,
@@ -539,11 +562,20 @@ def resimulate(log: RunLog, config: Config, residuals: bool = True) -> Counterfa
         }
     n = len(result.samples)
     d = dec.diff(log.samples, rec_events, result.samples, result.events, n, log.dt, log.labels, _match_window(log.config, config))
-    fields = SIMULATED_FIELDS if log.simulated else ("y", "u_act", "theta", "J")
-    divergence = first_sample_divergence(log.samples, result.samples, fields, n, log.dt)
+    if log.simulated:
+        tolerance, fields = None, SIMULATED_FIELDS
+        criterion = "exact: every controller and plant signal bit-identical"
+    else:
+        tolerance, fields = MODEL_TRAJECTORY_TOLERANCE, MODEL_TRAJECTORY_FIELDS
+        criterion = (
+            f"model-based: {', '.join(fields)} within |replayed - recorded| <= {tolerance:g} "
+            "(the model reproduces the recorded plant only to rounding)"
+        )
+    divergence = first_sample_divergence(log.samples, result.samples, fields, n, log.dt, tolerance)
     if divergence is None:
-        notes.append("the resimulated trajectory is bit-identical to the recording")
+        same = "bit-identical to" if tolerance is None else f"within {tolerance:g} of"
+        notes.append(f"the resimulated trajectory is {same} the recording")
     return _report(
         "resimulate", method, log, config, rec_events, result.samples, result.events, n, d, divergence, notes,
-        fit=fit, reproduction=reproduction,
+        fit=fit, reproduction=reproduction, trajectory_criterion=criterion,
     )

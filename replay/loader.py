@@ -13,7 +13,7 @@ from typing import Sequence
 from mrac_telemetry.config import Config
 from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.scenarios import Label
-from mrac_telemetry.sinks.read import OWN_LOG_SUFFIXES, read_log
+from mrac_telemetry.sinks.read import OWN_LOG_SUFFIXES, read_log, resolve_log_path
 
 from .run_log import RunLog
 from .seed_csv_reader import read_seed_csv
@@ -22,14 +22,12 @@ CSV_SUFFIXES = (".csv",)
 
 
 def load(path: str | Path, config: Config | None = None, labels: Sequence[Label] | None = None) -> RunLog:
-    """Load any supported log by its suffix (.mcap, .rrd, .csv).
+    """Load any supported log by its suffix (.mcap, .rrd, .csv), or a run folder (its run.mcap, else run.rrd).
 
     ``config`` applies to CSV logs only (their config is not in the file; default: seed).
     """
-    path = Path(path)
+    path = resolve_log_path(path)
     suffix = path.suffix.lower()
-    if not path.is_file():
-        raise LogFormatError("no such file", path=str(path))
     if suffix in CSV_SUFFIXES:
         return read_seed_csv(path, config=config, labels=labels)
     if suffix in OWN_LOG_SUFFIXES:

@@ -197,18 +197,43 @@ def candidates_from_spec(spec: dict, base: Config, source: str = "grid") -> list
     return out
 
 
-def load_grid(path: str | Path, base: Config | None = None) -> tuple[Config, list[Candidate]]:
-    """Parse a grid TOML file: (base config, candidates)."""
+def read_grid(path: str | Path) -> dict:
+    """The parsed grid TOML file (checked when its candidates are built)."""
     path = Path(path)
     try:
-        spec = tomllib.loads(path.read_text("utf-8"))
+        return tomllib.loads(path.read_text("utf-8"))
     except OSError as exc:
         raise SweepSpecError(f"{path}: cannot read grid: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepSpecError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_grid(path: str | Path, base: Config | None = None) -> tuple[Config, list[Candidate]]:
+    """Parse a grid TOML file: (base config, candidates); base: ``base``, else the file's, else seed."""
+    spec = read_grid(path)
     if base is None:
         base = load_config(spec.get("base")) if "base" in spec else load_config(None)
     return base, candidates_from_spec(spec, base, str(path))
+
+
+def choose_base(explicit: Config | None, grid_base: str | None, logs: Sequence[RunLog]) -> tuple[Config, str]:
+    """The config every candidate changes, and where it came from.
+
+    In order: the one given (``--config``), the grid file's ``base``, the config the logs
+    were recorded with (they must agree), the built-in seed config (scenarios only).
+    """
+    if explicit is not None:
+        return explicit, "given by --config"
+    if grid_base is not None:
+        return load_config(grid_base), f"the grid file's base = {grid_base!r}"
+    recorded = {log.config.hash: log for log in logs}
+    if len(recorded) > 1:
+        listed = "; ".join(f"{log.name}: {log.config.name} ({h[:12]})" for h, log in recorded.items())
+        raise ConfigError(f"the logs were recorded with different configs ({listed}): name the base with --config")
+    if recorded:
+        log = next(iter(recorded.values()))
+        return log.config, f"the recorded config of {log.name}"
+    return load_config(None), "the built-in seed config (no log given)"
 
 
 # ============================================================================ kernel driver
@@ -404,6 +429,36 @@ class SweepResult:
                 frame[col] = frame[col].astype(object).where(frame[col].notna(), None)
         frame.to_parquet(path, index=False)
         return path
+
+    def write(self, path: str | Path) -> Path:
+        """The configuration rows as CSV (``.csv``) or Parquet (``.parquet``)."""
+        return write_table(self.frame, path, parquet=self.write_parquet)
+
+
+TABLE_SUFFIXES = (".csv", ".parquet")
+
+
+def check_table_path(path: str | Path, option: str = "output") -> Path:
+    """``path`` if its suffix names a table format this module writes, else a ConfigError."""
+    path = Path(path)
+    if path.suffix.lower() not in TABLE_SUFFIXES:
+        raise ConfigError(
+            f"{option} {path}: the file name must end in .csv (CSV) or .parquet (Parquet) "
+            f"(got {path.suffix or 'no suffix'!r})"
+        )
+    return path
+
+
+def write_table(frame, path: str | Path, parquet=None) -> Path:
+    """A frame as CSV or Parquet by the suffix of ``path`` (``parquet``: the Parquet writer to use)."""
+    path = check_table_path(path)
+    if path.suffix.lower() == ".csv":
+        frame.to_csv(path, index=False)
+    elif parquet is not None:
+        parquet(path)
+    else:
+        frame.to_parquet(path, index=False)
+    return path
 
 
 def run_sweep(logs: Sequence[RunLog], candidates: Sequence[Candidate], progress: bool = False,

@@ -19,18 +19,26 @@ RUN_FOLDER_LOGS = (MCAP_NAME, RRD_NAME)
 OWN_LOG_SUFFIXES = (".mcap", ".rrd")
 
 
-def read_log(path) -> DecodedLog:
-    """Read a run written by mrac-telemetry: a folder (its run.mcap, else run.rrd), an .mcap or an .rrd."""
+def resolve_log_path(path, prefer: tuple[str, ...] = RUN_FOLDER_LOGS) -> Path:
+    """The log file a command should open for PATH: PATH itself, or the run folder's first of ``prefer``.
+
+    Every command that takes a log takes a file or a run folder (``mrac-telemetry run --out``)
+    through this one function; it checks existence, not the file type.
+    """
     path = Path(path)
     if path.is_dir():
-        for name in RUN_FOLDER_LOGS:
+        for name in prefer:
             if (path / name).is_file():
-                path = path / name
-                break
-        else:
-            raise LogFormatError(f"the folder holds neither {MCAP_NAME} nor {RRD_NAME}", path=str(path))
-    if not path.exists():
+                return path / name
+        raise LogFormatError(f"the folder holds neither {' nor '.join(prefer)}", path=str(path))
+    if not path.is_file():
         raise LogFormatError("no such file or folder", path=str(path))
+    return path
+
+
+def read_log(path) -> DecodedLog:
+    """Read a run written by mrac-telemetry: a folder (its run.mcap, else run.rrd), an .mcap or an .rrd."""
+    path = resolve_log_path(path)
     suffix = path.suffix.lower()
     if suffix == ".mcap":
         from .mcap_reader import read_mcap

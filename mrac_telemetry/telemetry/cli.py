@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import sys
 import tempfile
 from pathlib import Path
 
 from ..cli_support import EXIT_FAIL, EXIT_OK
 from ..errors import LogFormatError
-from ..sinks.read import MCAP_NAME, RRD_NAME, read_log
+from ..record_layout import EV_TELEMETRY_GAP
+from ..sinks.read import MCAP_NAME, RRD_NAME, read_log, resolve_log_path
 from .events import describe
 
 
@@ -18,10 +21,11 @@ def convert(mcap_path: Path, rrd_path: Path, *, err=None) -> Path:
     from ..sinks.mcap_reader import read_mcap
     from ..sinks.rerun_convert import write_rrd
 
-    if Path(mcap_path).suffix != ".mcap":
-        raise LogFormatError("convert reads an .mcap file", path=str(mcap_path))
     if Path(rrd_path).suffix != ".rrd":
         raise LogFormatError("convert writes an .rrd file", path=str(rrd_path))
+    mcap_path = resolve_log_path(mcap_path, prefer=(MCAP_NAME,))
+    if mcap_path.suffix != ".mcap":
+        raise LogFormatError("convert reads an .mcap file", path=str(mcap_path))
     run = read_mcap(mcap_path)
     if run.damage is not None:
         print(f"mrac-telemetry: warning: {mcap_path}: {run.damage.statement}", file=err or sys.stderr)
@@ -30,16 +34,7 @@ def convert(mcap_path: Path, rrd_path: Path, *, err=None) -> Path:
 
 def recording_for(run: Path, workdir: Path) -> Path:
     """The .rrd to show for RUN: itself, the folder's run.rrd, or an MCAP converted into ``workdir``."""
-    run = Path(run)
-    if run.is_dir():
-        if (run / RRD_NAME).is_file():
-            return run / RRD_NAME
-        if (run / MCAP_NAME).is_file():
-            run = run / MCAP_NAME
-        else:
-            raise LogFormatError(f"the folder holds neither {RRD_NAME} nor {MCAP_NAME}", path=str(run))
-    if not run.is_file():
-        raise LogFormatError("no such file or folder", path=str(run))
+    run = resolve_log_path(run, prefer=(RRD_NAME, MCAP_NAME))  # the viewer's own file first
     if run.suffix == ".rrd":
         return run
     if run.suffix == ".mcap":
@@ -67,11 +62,53 @@ def cmd_convert(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def event_rows(run) -> list[dict]:
+    """One plain dict per event of a decoded run (``events --json``)."""
+    from .events import typed_event
+
+    windows = run.windows or [(None, None, False)] * len(run.events)
+    rows = []
+    for i, (ev, (_, _, partial)) in enumerate(zip(run.events, windows)):
+        typed = typed_event(i, ev, run.config)
+        rows.append({
+            "step": typed.step,
+            "t": float(ev["t"]),
+            "kind": typed.kind_name,
+            "strategy": typed.strategy_name,
+            "reasons": list(typed.reason_names),
+            "score": float(ev["score"]),
+            "contributions": typed.contributions,
+            "crossed": list(typed.crossed),
+            "theta_before": typed.theta_before.tolist(),
+            "theta_after": typed.theta_after.tolist(),
+            "persistence_s": typed.persistence_s,
+            "dwell_s": None if math.isinf(typed.dwell_s) else typed.dwell_s,
+            "description": typed.description,
+            "window_partial": bool(partial),
+        })
+    return rows
+
+
 def cmd_events(args: argparse.Namespace) -> int:
     run = read_log(Path(args.run))
+    decisions = int((run.events["kind"] != EV_TELEMETRY_GAP).sum())
+    if args.json:
+        print(json.dumps({
+            "source": run.source,
+            "config_name": run.config.name,
+            "config_hash": run.config.hash,
+            "decisions": decisions,
+            "events": event_rows(run),
+            "damage": None if run.damage is None else run.damage.statement,
+        }, indent=2))
+        return EXIT_OK
     for ev, (pre, post, partial) in zip(run.events, run.windows or [(None, None, False)] * len(run.events)):
         note = " [window partial]" if partial else ""
         print(f"step {int(ev['step']):>8}  t={float(ev['t']):9.2f} s  {describe(ev, run.config)}{note}")
+    if not decisions:
+        steps = len(run.samples)
+        print(f"no decisions: the supervisor neither reset, froze nor changed mode in {steps} recorded steps "
+              f"({steps * run.config.dt:.2f} s) under config {run.config.name} ({run.config.hash[:12]})")
     if run.damage is not None:
         print(f"damaged: {run.damage.statement}")
     return EXIT_OK
@@ -91,4 +128,5 @@ def register(sub) -> None:
 
     events = sub.add_parser("events", help="list a recorded run's events with their reasons")
     events.add_argument("run", help="a run folder, an .mcap or an .rrd")
+    events.add_argument("--json", action="store_true", help="print the events as one JSON object")
     events.set_defaults(func=cmd_events)

@@ -1,0 +1,61 @@
+"""The base and telemetry commands as a newcomer meets them: refused option mixes, empty event lists (issue 14)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from mrac_telemetry.cli import main
+
+from support import ROOT
+
+BIAS_FOLDER = ROOT / "sample_logs" / "bias"
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.fixture(scope="module")
+def quiet_run(tmp_path_factory):
+    """A recorded seed run whose supervisor never acts (score_on out of reach): no decisions."""
+    folder = tmp_path_factory.mktemp("quiet")
+    argv = ["run", "--out", folder, "--no-rrd", "--set", "supervisor.score_on=50", "--json"]
+    assert main([str(a) for a in argv]) == 0
+    return folder
+
+
+@pytest.mark.parametrize("flag", ["--no-rrd", "--no-mcap"])
+def test_run_refuses_no_sink_flag_without_out(capsys, flag):
+    """--no-rrd / --no-mcap without --out is refused (exit 2), not silently ignored."""
+    code, out, err = run(capsys, "run", flag)
+    assert code == 2
+    assert err.startswith("mrac-telemetry: error: ") and flag in err and "--out" in err
+    assert out == ""
+
+
+def test_events_says_no_decisions(capsys, quiet_run):
+    """events on a run whose supervisor never decided says so."""
+    code, out, _ = run(capsys, "events", quiet_run)
+    assert code == 0
+    assert "no decisions" in out
+
+
+def test_events_json_lists_every_event(capsys):
+    """events --json: one object per event with step, t, kind, reasons and the reason line."""
+    code, out, _ = run(capsys, "events", BIAS_FOLDER, "--json")
+    data = json.loads(out)
+    assert code == 0
+    assert [e["step"] for e in data["events"]] == [3245, 3445, 5088, 5288, 5393]
+    assert data["events"][0]["kind"] == "soft_reset" and data["events"][0]["reasons"] == ["score"]
+    assert data["events"][0]["description"].startswith("soft reset (NORMAL -> HOLD)")
+
+
+def test_events_json_of_a_quiet_run_is_an_empty_list(capsys, quiet_run):
+    """events --json on a run with no decisions gives an empty list, not nothing."""
+    code, out, _ = run(capsys, "events", quiet_run, "--json")
+    assert code == 0
+    assert json.loads(out)["events"] == []
