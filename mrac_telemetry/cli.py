@@ -105,8 +105,38 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def print_key_docs(docs, cfg=None, out=None) -> None:
+    """``config --explain``: one block per key; with ``cfg``, its value where it differs from the default."""
+    from .config import _fmt
+
+    out = sys.stdout if out is None else out
+    for d in docs:
+        default = "unset" if d.default is None else _fmt(d.default)
+        print(f"{d.key} = {default}  [{d.unit}]", file=out)
+        print(f"    {d.meaning}", file=out)
+        print(f"    rule: {d.rule}", file=out)
+        if cfg is not None:
+            section, _, name = d.key.rpartition(".")
+            value = getattr(getattr(cfg, section) if section else cfg, name)
+            if value != d.default:
+                print(f"    in {cfg.name}: {'unset' if value is None else _fmt(value)}", file=out)
+
+
 def cmd_config(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
+    if args.explain is not None:
+        from .config import key_docs
+
+        docs = key_docs(None if args.explain == EXPLAIN_ALL else args.explain)
+        shown = cfg if (args.config is not None or args.overrides) else None
+        if args.json:
+            print(json.dumps([d.to_dict() for d in docs], indent=2))
+        else:
+            if args.explain == EXPLAIN_ALL:
+                print(f"{len(docs)} keys; shown as KEY = DEFAULT [UNIT] (the default applies when a config "
+                      "file leaves the key out); change one with --set KEY=VALUE\n")
+            print_key_docs(docs, shown)
+        return EXIT_OK
     if args.hash:
         print(cfg.hash)
     else:
@@ -115,6 +145,8 @@ def cmd_config(args: argparse.Namespace) -> int:
 
 
 # ----------------------------------------------------------------------------- parser
+
+EXPLAIN_ALL = "*"
 
 def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -141,6 +173,9 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     conf = sub.add_parser("config", help="print a config as TOML (after --set), or its hash")
     add_config_options(conf)
     conf.add_argument("--hash", action="store_true", help="print only the sha256 of the config")
+    conf.add_argument("--explain", nargs="?", const=EXPLAIN_ALL, default=None, metavar="KEY",
+                      help="list every key (or KEY, or one section) with its meaning, unit, default and rule")
+    conf.add_argument("--json", action="store_true", help="with --explain: one JSON list")
     conf.set_defaults(func=cmd_config)
 
     for register in extra:

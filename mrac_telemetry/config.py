@@ -52,6 +52,25 @@ def _check_float(path: str, value: Any) -> None:
         raise ConfigError(f"{path} must be finite (got {_fmt(value)})")
 
 
+def doc(meaning: str, unit: str, also: str | None = None) -> dict[str, str]:
+    """Field metadata read by :func:`explain`: what the key means, its unit ("-" for a word or
+    a flag, "dimensionless" for a pure number) and any rule that involves other keys."""
+    out = {"meaning": meaning, "unit": unit}
+    if also is not None:
+        out["also"] = also
+    return out
+
+
+def _ruled(validate, text: str):
+    """Attach the rule's wording to a validator, so :func:`explain` can state it."""
+    validate.rule = text
+    return validate
+
+
+def _rules_text(rules) -> str:
+    return " and ".join(text for text, _ in rules)
+
+
 def real(*rules: tuple[str, Callable[[float], bool]]):
     """Validator: a finite float that satisfies each named rule."""
 
@@ -62,7 +81,7 @@ def real(*rules: tuple[str, Callable[[float], bool]]):
             if not ok(value):
                 raise ConfigError(f"{path} must be {text} (got {_fmt(value)})")
 
-    return validate
+    return _ruled(validate, "a finite number" + (f" {_rules_text(rules)}" if rules else ""))
 
 
 def vector(*rules: tuple[str, Callable[[float], bool]], optional: bool = False):
@@ -80,7 +99,8 @@ def vector(*rules: tuple[str, Callable[[float], bool]], optional: bool = False):
                 if not ok(item):
                     raise ConfigError(f"{path}[{i}] must be {text} (got {_fmt(item)})")
 
-    return validate
+    each = f", each {_rules_text(rules)}" if rules else ""
+    return _ruled(validate, ("unset, or " if optional else "") + f"a list of finite numbers{each}")
 
 
 def integer(*rules: tuple[str, Callable[[int], bool]]):
@@ -92,7 +112,7 @@ def integer(*rules: tuple[str, Callable[[int], bool]]):
             if not ok(value):
                 raise ConfigError(f"{path} must be {text} (got {_fmt(value)})")
 
-    return validate
+    return _ruled(validate, "an integer" + (f" {_rules_text(rules)}" if rules else ""))
 
 
 def choice(*options: str):
@@ -104,7 +124,7 @@ def choice(*options: str):
             listed = ", ".join(repr(o) for o in options)
             raise ConfigError(f"{path} must be one of {listed} (got {_fmt(value)})")
 
-    return validate
+    return _ruled(validate, "one of " + ", ".join(repr(o) for o in options))
 
 
 POSITIVE = ("> 0", lambda v: v > 0)
@@ -129,10 +149,22 @@ class PlantConfig:
     """Nominal first-order plant x' = a_p x + b_p u + d and its actuator limit."""
 
     _section: ClassVar[str] = "plant"
-    a_p: float = attrs.field(default=-0.8, validator=real())
-    b_p: float = attrs.field(default=1.1, validator=real(NONZERO))
-    x0: float = attrs.field(default=0.0, validator=real())
-    control_limit: float = attrs.field(default=4.0, validator=real(POSITIVE))
+    a_p: float = attrs.field(
+        default=-0.8, validator=real(), metadata=doc("nominal plant pole a_p in x' = a_p x + b_p u + d", "1/s"),
+    )
+    b_p: float = attrs.field(
+        default=1.1, validator=real(NONZERO),
+        metadata=doc(
+            "nominal plant input gain b_p",
+            "1/s per unit of u",
+            also="sign of adaptation.b_sign",
+        ),
+    )
+    x0: float = attrs.field(default=0.0, validator=real(), metadata=doc("initial plant state x(0)", "unit of x"))
+    control_limit: float = attrs.field(
+        default=4.0, validator=real(POSITIVE),
+        metadata=doc("static actuator limit: |u_act| <= control_limit", "unit of u"),
+    )
 
 
 @attrs.frozen(kw_only=True)
@@ -140,9 +172,16 @@ class ReferenceModelConfig:
     """Reference model x_m' = a_m x_m + b_m r (a_m < 0)."""
 
     _section: ClassVar[str] = "reference_model"
-    a_m: float = attrs.field(default=-1.5, validator=real(NEGATIVE_HURWITZ))
-    b_m: float = attrs.field(default=1.5, validator=real(NONZERO))
-    x_m0: float = attrs.field(default=0.0, validator=real())
+    a_m: float = attrs.field(
+        default=-1.5, validator=real(NEGATIVE_HURWITZ),
+        metadata=doc("reference model pole a_m in x_m' = a_m x_m + b_m r", "1/s"),
+    )
+    b_m: float = attrs.field(
+        default=1.5, validator=real(NONZERO), metadata=doc("reference model input gain b_m", "1/s"),
+    )
+    x_m0: float = attrs.field(
+        default=0.0, validator=real(), metadata=doc("initial reference model state x_m(0)", "unit of x"),
+    )
 
 
 @attrs.frozen(kw_only=True)
@@ -150,22 +189,97 @@ class AdaptationConfig:
     """Adaptive law: normalized gradient (or RLS) with leakage, dead zone and projection."""
 
     _section: ClassVar[str] = "adaptation"
-    law: str = attrs.field(default="gradient", validator=choice("gradient", "rls"))
-    regressor: str = attrs.field(default="state_reference", validator=choice(*REGRESSOR_DIMENSION))
-    b_sign: int = attrs.field(default=1, validator=integer(("+1 or -1", lambda v: v in (1, -1))))
-    gamma: tuple[float, ...] = attrs.field(default=(10.0, 8.0), validator=vector(POSITIVE))
-    leakage: float = attrs.field(default=0.002, validator=real(NONNEGATIVE))
-    dead_zone: float = attrs.field(default=0.005, validator=real(NONNEGATIVE))
-    normalization: float = attrs.field(default=1.0, validator=real(POSITIVE))
-    lower: tuple[float, ...] = attrs.field(default=(-3.0, 0.2), validator=vector())
-    upper: tuple[float, ...] = attrs.field(default=(1.0, 3.0), validator=vector())
-    projection: str = attrs.field(default="box", validator=choice("box", "smooth"))
-    projection_tolerance: float = attrs.field(default=0.1, validator=real(OPEN_UNIT))
-    theta_safe: tuple[float, ...] | None = attrs.field(default=None, validator=vector(optional=True))
-    leakage_center: tuple[float, ...] | None = attrs.field(default=None, validator=vector(optional=True))
-    rls_p0: float = attrs.field(default=1.0, validator=real(POSITIVE))
-    rls_forgetting: float = attrs.field(default=0.0, validator=real(NONNEGATIVE))
-    rls_p_max: float = attrs.field(default=100.0, validator=real(POSITIVE))
+    law: str = attrs.field(
+        default="gradient", validator=choice("gradient", "rls"),
+        metadata=doc(
+            "adaptive law: normalized gradient, or recursive least squares",
+            "-",
+            also="'gradient' when supervisor.mode is 'seed'",
+        ),
+    )
+    regressor: str = attrs.field(
+        default="state_reference", validator=choice(*REGRESSOR_DIMENSION),
+        metadata=doc("regressor phi: [y, r] (theta = kx_hat, kr_hat) or [y, r, 1] (+ a bias gain)", "-"),
+    )
+    b_sign: int = attrs.field(
+        default=1, validator=integer(("+1 or -1", lambda v: v in (1, -1))),
+        metadata=doc("known sign of the plant gain b_p", "-"),
+    )
+    gamma: tuple[float, ...] = attrs.field(
+        default=(10.0, 8.0), validator=vector(POSITIVE),
+        metadata=doc(
+            "adaptation gains Gamma, one per parameter (gradient law)",
+            "1/s",
+            also="p entries (p = 2 for state_reference, 3 for state_reference_bias)",
+        ),
+    )
+    leakage: float = attrs.field(
+        default=0.002, validator=real(NONNEGATIVE),
+        metadata=doc("sigma-leakage pulling theta toward the leakage center", "1/s"),
+    )
+    dead_zone: float = attrs.field(
+        default=0.005, validator=real(NONNEGATIVE),
+        metadata=doc("dead zone: no adaptation while |e| is below it", "unit of x"),
+    )
+    normalization: float = attrs.field(
+        default=1.0, validator=real(POSITIVE),
+        metadata=doc("normalization constant m^2 in 1 + m^2 |phi|^2 of the gradient law", "dimensionless"),
+    )
+    lower: tuple[float, ...] = attrs.field(
+        default=(-3.0, 0.2), validator=vector(),
+        metadata=doc(
+            "projection box lower bounds of theta, one per parameter",
+            "unit of theta",
+            also="p entries; each < adaptation.upper",
+        ),
+    )
+    upper: tuple[float, ...] = attrs.field(
+        default=(1.0, 3.0), validator=vector(),
+        metadata=doc(
+            "projection box upper bounds of theta, one per parameter",
+            "unit of theta",
+            also="p entries; each > adaptation.lower",
+        ),
+    )
+    projection: str = attrs.field(
+        default="box", validator=choice("box", "smooth"),
+        metadata=doc("projection: hard box clip, or smooth boundary layer", "-"),
+    )
+    projection_tolerance: float = attrs.field(
+        default=0.1, validator=real(OPEN_UNIT),
+        metadata=doc("smooth projection: relative width of the boundary layer", "dimensionless"),
+    )
+    theta_safe: tuple[float, ...] | None = attrs.field(
+        default=None, validator=vector(optional=True),
+        metadata=doc(
+            "validated safe estimate theta_s (unset: the nominal plant's ideal gains)",
+            "unit of theta",
+            also="p entries, inside [lower, upper]",
+        ),
+    )
+    leakage_center: tuple[float, ...] | None = attrs.field(
+        default=None, validator=vector(optional=True),
+        metadata=doc(
+            "point leakage pulls toward (unset: theta_s)",
+            "unit of theta",
+            also="p entries, inside [lower, upper]",
+        ),
+    )
+    rls_p0: float = attrs.field(
+        default=1.0, validator=real(POSITIVE),
+        metadata=doc(
+            "RLS: initial covariance P0 = rls_p0 * I",
+            "dimensionless",
+            also="<= adaptation.rls_p_max",
+        ),
+    )
+    rls_forgetting: float = attrs.field(
+        default=0.0, validator=real(NONNEGATIVE), metadata=doc("RLS: covariance growth (forgetting) rate", "1/s"),
+    )
+    rls_p_max: float = attrs.field(
+        default=100.0, validator=real(POSITIVE),
+        metadata=doc("RLS: covariance trace bound (P is rescaled above it)", "dimensionless"),
+    )
 
     @property
     def dimension(self) -> int:
@@ -205,25 +319,83 @@ class MonitorConfig:
     """Drift monitors (section 5), composite score weights and implementation checks."""
 
     _section: ClassVar[str] = "monitor"
-    error_time_constant: float = attrs.field(default=1.0, validator=real(POSITIVE))
-    rate_time_constant: float = attrs.field(default=1.0, validator=real(POSITIVE))
-    saturation_time_constant: float = attrs.field(default=1.0, validator=real(POSITIVE))
-    gramian_time_constant: float = attrs.field(default=3.0, validator=real(POSITIVE))
-    error_scale: float = attrs.field(default=0.20, validator=real(POSITIVE))
-    rate_scale: float = attrs.field(default=1.50, validator=real(POSITIVE))
-    excitation_floor: float = attrs.field(default=0.04, validator=real(POSITIVE))
-    weight_error: float = attrs.field(default=0.40, validator=real(NONNEGATIVE))
-    weight_boundary: float = attrs.field(default=0.25, validator=real(NONNEGATIVE))
-    weight_rate: float = attrs.field(default=0.20, validator=real(NONNEGATIVE))
-    weight_saturation: float = attrs.field(default=0.05, validator=real(NONNEGATIVE))
-    weight_excitation: float = attrs.field(default=0.10, validator=real(NONNEGATIVE))
-    near_bound_ratio: float = attrs.field(default=0.90, validator=real(POSITIVE))
-    near_bound_score: float = attrs.field(default=1.10, validator=real(NONNEGATIVE))
-    saturation_tolerance: float = attrs.field(default=1e-12, validator=real(NONNEGATIVE))
-    sensor_limit: float = attrs.field(default=1000.0, validator=real(POSITIVE))
-    max_delay: float = attrs.field(default=0.05, validator=real(NONNEGATIVE))
-    plausibility_limit: float = attrs.field(default=100.0, validator=real(POSITIVE))
-    overrun_budget: float = attrs.field(default=1.0, validator=real(POSITIVE))
+    error_time_constant: float = attrs.field(
+        default=1.0, validator=real(POSITIVE),
+        metadata=doc("memory of the tracking residual E (mean square of e)", "s"),
+    )
+    rate_time_constant: float = attrs.field(
+        default=1.0, validator=real(POSITIVE),
+        metadata=doc("memory of the update rate R (mean square of theta_dot)", "s"),
+    )
+    saturation_time_constant: float = attrs.field(
+        default=1.0, validator=real(POSITIVE), metadata=doc("memory of the saturation fraction S", "s"),
+    )
+    gramian_time_constant: float = attrs.field(
+        default=3.0, validator=real(POSITIVE),
+        metadata=doc("memory of the information matrix G (lambda_min = its smallest eigenvalue)", "s"),
+    )
+    error_scale: float = attrs.field(
+        default=0.20, validator=real(POSITIVE),
+        metadata=doc("RMS tracking error at which the error term equals its weight", "unit of x"),
+    )
+    rate_scale: float = attrs.field(
+        default=1.50, validator=real(POSITIVE),
+        metadata=doc("RMS update rate at which the rate term equals its weight", "unit of theta/s"),
+    )
+    excitation_floor: float = attrs.field(
+        default=0.04, validator=real(POSITIVE),
+        metadata=doc("lambda_min(G) below which the excitation term grows", "unit of phi^2"),
+    )
+    weight_error: float = attrs.field(
+        default=0.40, validator=real(NONNEGATIVE),
+        metadata=doc(
+            "weight of the error term c_error in J",
+            "dimensionless",
+            also="the five weights must not all be 0",
+        ),
+    )
+    weight_boundary: float = attrs.field(
+        default=0.25, validator=real(NONNEGATIVE),
+        metadata=doc("weight of the boundary term c_boundary in J", "dimensionless"),
+    )
+    weight_rate: float = attrs.field(
+        default=0.20, validator=real(NONNEGATIVE), metadata=doc("weight of the rate term c_rate in J", "dimensionless"),
+    )
+    weight_saturation: float = attrs.field(
+        default=0.05, validator=real(NONNEGATIVE),
+        metadata=doc("weight of the saturation term c_saturation in J", "dimensionless"),
+    )
+    weight_excitation: float = attrs.field(
+        default=0.10, validator=real(NONNEGATIVE),
+        metadata=doc("weight of the excitation term c_excitation in J", "dimensionless"),
+    )
+    near_bound_ratio: float = attrs.field(
+        default=0.90, validator=real(POSITIVE),
+        metadata=doc("boundary proximity B above which J is raised to near_bound_score", "dimensionless"),
+    )
+    near_bound_score: float = attrs.field(
+        default=1.10, validator=real(NONNEGATIVE),
+        metadata=doc("the score J is raised to when B > near_bound_ratio", "dimensionless"),
+    )
+    saturation_tolerance: float = attrs.field(
+        default=1e-12, validator=real(NONNEGATIVE),
+        metadata=doc("|u_cmd - u_act| above which a sample counts as saturated", "unit of u"),
+    )
+    sensor_limit: float = attrs.field(
+        default=1000.0, validator=real(POSITIVE), metadata=doc("|y| above which a measurement is invalid", "unit of x"),
+    )
+    max_delay: float = attrs.field(
+        default=0.05, validator=real(NONNEGATIVE),
+        metadata=doc("measurement age above which a sample is flagged delayed", "s"),
+    )
+    plausibility_limit: float = attrs.field(
+        default=100.0, validator=real(POSITIVE),
+        metadata=doc("|e| above which the tracking error is implausible", "unit of x"),
+    )
+    overrun_budget: float = attrs.field(
+        default=1.0, validator=real(POSITIVE),
+        metadata=doc("step API: a cycle longer than overrun_budget * dt is a timing overrun", "dimensionless"),
+    )
 
     def __attrs_post_init__(self) -> None:
         weights = (
@@ -242,26 +414,85 @@ class SupervisorConfig:
     """Hybrid supervisor: hysteresis, persistence, dwell, reset strategy, fallback, bumpless."""
 
     _section: ClassVar[str] = "supervisor"
-    mode: str = attrs.field(default="seed", validator=choice("seed", "hybrid"))
-    score_on: float = attrs.field(default=0.65, validator=real(POSITIVE))
-    score_off: float = attrs.field(default=0.36, validator=real(POSITIVE))
-    persistence_time: float = attrs.field(default=0.70, validator=real(NONNEGATIVE))
-    persistence_release: float = attrs.field(default=0.75, validator=real(HALF_OPEN_UNIT))
-    persistence_decrement: int = attrs.field(default=2, validator=integer(NONNEGATIVE))
-    dwell_time: float = attrs.field(default=8.0, validator=real(NONNEGATIVE))
-    freeze_time: float = attrs.field(default=2.0, validator=real(NONNEGATIVE))
+    mode: str = attrs.field(
+        default="seed", validator=choice("seed", "hybrid"),
+        metadata=doc("supervisor: the seed's (soft reset + freeze) or the hybrid state machine", "-"),
+    )
+    score_on: float = attrs.field(
+        default=0.65, validator=real(POSITIVE),
+        metadata=doc(
+            "alarm threshold J_on: J above it counts toward persistence",
+            "dimensionless",
+            also="> supervisor.score_off",
+        ),
+    )
+    score_off: float = attrs.field(
+        default=0.36, validator=real(POSITIVE),
+        metadata=doc(
+            "release threshold J_off: J below it clears the alarm (hysteresis)",
+            "dimensionless",
+            also="< supervisor.score_on",
+        ),
+    )
+    persistence_time: float = attrs.field(
+        default=0.70, validator=real(NONNEGATIVE),
+        metadata=doc("how long J must stay above score_on before an intervention", "s"),
+    )
+    persistence_release: float = attrs.field(
+        default=0.75, validator=real(HALF_OPEN_UNIT),
+        metadata=doc("the persistence counter decays while J < persistence_release * score_on", "dimensionless"),
+    )
+    persistence_decrement: int = attrs.field(
+        default=2, validator=integer(NONNEGATIVE),
+        metadata=doc("counts the persistence counter loses per step below the release level", "samples"),
+    )
+    dwell_time: float = attrs.field(
+        default=8.0, validator=real(NONNEGATIVE), metadata=doc("minimum time between two resets T_d", "s"),
+    )
+    freeze_time: float = attrs.field(
+        default=2.0, validator=real(NONNEGATIVE),
+        metadata=doc("adaptation frozen (HOLD) for this long after a reset", "s"),
+    )
     reset_strategy: str = attrs.field(
         default="soft",
         validator=choice("freeze", "soft", "hard", "covariance", "covariance_soft", "covariance_hard", "fallback"),
+        metadata=doc(
+            "what an intervention does to theta (and P)",
+            "-",
+            also="'soft' when supervisor.mode is 'seed'; covariance* need adaptation.law = 'rls'",
+        ),
     )
-    reset_fraction: float = attrs.field(default=0.55, validator=real(OPEN_UNIT))
-    covariance_reset_fraction: float = attrs.field(default=1.0, validator=real(CLOSED_UNIT))
-    fallback_gains: tuple[float, ...] | None = attrs.field(default=None, validator=vector(optional=True))
-    recovery_time: float = attrs.field(default=1.0, validator=real(POSITIVE))
-    max_invalid_time: float = attrs.field(default=0.1, validator=real(POSITIVE))
-    bumpless: str = attrs.field(default="blend", validator=choice("none", "blend", "rate_limit"))
-    blend_time: float = attrs.field(default=0.5, validator=real(POSITIVE))
-    control_rate_limit: float = attrs.field(default=50.0, validator=real(POSITIVE))
+    reset_fraction: float = attrs.field(
+        default=0.55, validator=real(OPEN_UNIT),
+        metadata=doc("soft reset: theta <- theta + reset_fraction * (theta_s - theta)", "dimensionless"),
+    )
+    covariance_reset_fraction: float = attrs.field(
+        default=1.0, validator=real(CLOSED_UNIT),
+        metadata=doc("covariance reset: P <- (1 - alpha) P + alpha P0 with this alpha", "dimensionless"),
+    )
+    fallback_gains: tuple[float, ...] | None = attrs.field(
+        default=None, validator=vector(optional=True),
+        metadata=doc("fixed validated gains of FALLBACK (unset: theta_s)", "unit of theta", also="p entries"),
+    )
+    recovery_time: float = attrs.field(
+        default=1.0, validator=real(POSITIVE),
+        metadata=doc("how long the recovery test must pass before FALLBACK returns to HOLD", "s"),
+    )
+    max_invalid_time: float = attrs.field(
+        default=0.1, validator=real(POSITIVE),
+        metadata=doc("invalid sensor data for this long sends the hybrid supervisor to FALLBACK", "s"),
+    )
+    bumpless: str = attrs.field(
+        default="blend", validator=choice("none", "blend", "rate_limit"),
+        metadata=doc("bumpless transfer on a gain switch: none, blend, or control-rate limit", "-"),
+    )
+    blend_time: float = attrs.field(
+        default=0.5, validator=real(POSITIVE), metadata=doc("blend: duration of the control blend after a switch", "s"),
+    )
+    control_rate_limit: float = attrs.field(
+        default=50.0, validator=real(POSITIVE),
+        metadata=doc("rate_limit: maximum |du/dt| after a switch", "unit of u/s"),
+    )
 
     def __attrs_post_init__(self) -> None:
         if not self.score_off < self.score_on:
@@ -281,13 +512,35 @@ class TelemetryConfig:
     """Bounded telemetry: ring sizes, event windows, sink settings."""
 
     _section: ClassVar[str] = "telemetry"
-    ring_capacity: int = attrs.field(default=65536, validator=integer(("a power of two >= 1024", lambda v: v >= 1024 and v & (v - 1) == 0)))
-    event_capacity: int = attrs.field(default=1024, validator=integer(("a power of two >= 16", lambda v: v >= 16 and v & (v - 1) == 0)))
-    block_size: int = attrs.field(default=2048, validator=integer(("a power of two >= 64", lambda v: v >= 64 and v & (v - 1) == 0)))
-    pre_window: float = attrs.field(default=2.0, validator=real(NONNEGATIVE))
-    post_window: float = attrs.field(default=2.0, validator=real(NONNEGATIVE))
-    mcap_chunk_size: int = attrs.field(default=1 << 20, validator=integer(("a size >= 4096 bytes", lambda v: v >= 4096)))
-    mcap_compression: str = attrs.field(default="zstd", validator=choice("zstd", "none"))
+    ring_capacity: int = attrs.field(
+        default=65536, validator=integer(("a power of two >= 1024", lambda v: v >= 1024 and v & (v - 1) == 0)),
+        metadata=doc("sample ring size (bounded memory; overflow is counted as a gap)", "samples"),
+    )
+    event_capacity: int = attrs.field(
+        default=1024, validator=integer(("a power of two >= 16", lambda v: v >= 16 and v & (v - 1) == 0)),
+        metadata=doc("event ring size", "events"),
+    )
+    block_size: int = attrs.field(
+        default=2048, validator=integer(("a power of two >= 64", lambda v: v >= 64 and v & (v - 1) == 0)),
+        metadata=doc(
+            "samples the kernel runs per compiled call before sinks are fed",
+            "samples",
+            also="<= telemetry.ring_capacity / 2",
+        ),
+    )
+    pre_window: float = attrs.field(
+        default=2.0, validator=real(NONNEGATIVE), metadata=doc("signal window kept before each event", "s"),
+    )
+    post_window: float = attrs.field(
+        default=2.0, validator=real(NONNEGATIVE), metadata=doc("signal window kept after each event", "s"),
+    )
+    mcap_chunk_size: int = attrs.field(
+        default=1 << 20, validator=integer(("a size >= 4096 bytes", lambda v: v >= 4096)),
+        metadata=doc("MCAP chunk size", "bytes"),
+    )
+    mcap_compression: str = attrs.field(
+        default="zstd", validator=choice("zstd", "none"), metadata=doc("MCAP chunk compression", "-"),
+    )
 
     def __attrs_post_init__(self) -> None:
         if self.block_size * 2 > self.ring_capacity:
@@ -312,8 +565,14 @@ class Config:
     """A complete, validated run configuration."""
 
     _section: ClassVar[str] = ""
-    name: str = attrs.field(default="seed", validator=attrs.validators.instance_of(str))
-    dt: float = attrs.field(default=0.01, validator=real(POSITIVE))
+    name: str = attrs.field(
+        default="seed", validator=attrs.validators.instance_of(str),
+        metadata=doc("the config's name, recorded with every run", "-"),
+    )
+    dt: float = attrs.field(
+        default=0.01, validator=real(POSITIVE),
+        metadata=doc("sample time T_s of the loop (plant, controller, monitors)", "s"),
+    )
     plant: PlantConfig = attrs.field(factory=PlantConfig)
     reference_model: ReferenceModelConfig = attrs.field(factory=ReferenceModelConfig)
     adaptation: AdaptationConfig = attrs.field(factory=AdaptationConfig)
@@ -442,6 +701,50 @@ class Config:
             else:
                 raise UnknownConfigKeyError(f"unknown key {dotted!r} (expected 'section.key' or 'dt'/'name')")
         return _build(data, "override")
+
+
+# ----------------------------------------------------------------------------- explanation
+
+
+@attrs.frozen
+class KeyDoc:
+    """One config key explained: ``mrac-telemetry config --explain``."""
+
+    key: str  # dotted, as --set takes it
+    meaning: str
+    unit: str
+    default: Any  # None: unset (derived from other keys)
+    rule: str
+
+    def to_dict(self) -> dict[str, Any]:
+        default = list(self.default) if isinstance(self.default, tuple) else self.default
+        return {"key": self.key, "meaning": self.meaning, "unit": self.unit, "default": default, "rule": self.rule}
+
+
+def _key_doc(key: str, field: attrs.Attribute) -> KeyDoc:
+    meta = field.metadata
+    rule = getattr(field.validator, "rule", "a string")
+    if "also" in meta:
+        rule += f"; {meta['also']}"
+    default = field.default
+    return KeyDoc(key, meta["meaning"], meta["unit"], default, rule)
+
+
+def key_docs(prefix: str | None = None) -> list[KeyDoc]:
+    """Every config key with its meaning, unit, default and rule, from the field metadata;
+    ``prefix``: one dotted key or one section (``supervisor``)."""
+    out = []
+    for f in attrs.fields(Config):
+        if f.name in SECTIONS:
+            out.extend(_key_doc(f"{f.name}.{g.name}", g) for g in attrs.fields(SECTIONS[f.name]))
+        else:
+            out.append(_key_doc(f.name, f))
+    if prefix is None:
+        return out
+    chosen = [d for d in out if d.key == prefix or d.key.startswith(prefix + ".")]
+    if not chosen:
+        raise UnknownConfigKeyError(f"unknown key {prefix!r}{_suggest(prefix, [d.key for d in out] + list(SECTIONS))}")
+    return chosen
 
 
 def _toml_value(value: Any) -> str:
