@@ -17,7 +17,7 @@ from typing import Sequence
 
 from . import __version__
 from .errors import ConfigError
-from .cli_support import EXIT_OK, Registrar, add_config_options, config_from_args, run_command
+from .cli_support import EXIT_OK, Registrar, add_config_options, config_from_args, described, run_command
 from .loop import RunResult, simulate
 from .record_layout import EVENT_KIND_NAMES, RESET_KINDS
 from .scenarios import SCENARIOS, make_scenario
@@ -54,9 +54,10 @@ def print_run(result: RunResult, out=None) -> None:
 
     cfg = result.config
     p = cfg.adaptation.dimension
+    steps = result.stats.steps
     print(
-        f"scenario {result.scenario.name} (seed {result.scenario.seed}), config {cfg.name} "
-        f"({cfg.hash[:12]}), {result.stats.steps} steps of {cfg.dt} s",
+        f"scenario {result.scenario.name!r} (random stream {result.scenario.seed}), config {cfg.name!r} "
+        f"({cfg.hash[:12]}): {steps} steps of {cfg.dt} s = {steps * cfg.dt:.2f} s",
         file=out,
     )
     for ev in result.events:
@@ -68,7 +69,9 @@ def print_run(result: RunResult, out=None) -> None:
         else:
             print(f"Event at t={ev['t']:6.2f} s: {describe(ev, cfg)}", file=out)
     print(f"Number of reset events: {len(result.reset_events)}", file=out)
-    print("Final estimate: " + ", ".join(f"theta[{i}]={v:.5f}" for i, v in enumerate(result.final_theta)), file=out)
+    names = cfg.adaptation.parameter_names
+    print("Final estimate: " + ", ".join(
+        f"{names[i]} (theta[{i}]) = {v:.5f}" for i, v in enumerate(result.final_theta)), file=out)
     if result.stats.samples_dropped:
         print(f"Telemetry: {result.stats.samples_dropped} samples dropped (recorded as gap events)", file=out)
 
@@ -156,7 +159,12 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"mrac-telemetry {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    run = sub.add_parser("run", help="simulate a scenario through the monitored loop")
+    run = sub.add_parser("run", help="simulate a scenario through the monitored loop", **described(
+        "Simulate a scenario (exogenous inputs and ground-truth fault intervals) through the monitored MRAC "
+        "and print every decision, the reset count and the final estimate; optionally record the run.",
+        "mrac-telemetry run                       # the seed lesson's run: resets at 43.30 s and 58.40 s",
+        "mrac-telemetry run --scenario bias --config recommended --out runs/bias",
+    ))
     run.add_argument("--scenario", default="seed", help="scenario name (see 'scenarios'; default: seed)")
     run.add_argument("--seed", type=int, default=None, help="random seed of the scenario's streams")
     add_config_options(run)
@@ -167,10 +175,18 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     run.add_argument("--no-mcap", action="store_true", help="with --out: skip the .mcap")
     run.set_defaults(func=cmd_run)
 
-    scen = sub.add_parser("scenarios", help="list the built-in scenarios")
+    scen = sub.add_parser("scenarios", help="list the built-in scenarios", **described(
+        "List the built-in scenarios with their default random seed and what happens in them.",
+        "mrac-telemetry scenarios",
+        "mrac-telemetry run --scenario saturation --seed 3",
+    ))
     scen.set_defaults(func=cmd_scenarios)
 
-    conf = sub.add_parser("config", help="print a config as TOML (after --set), or its hash")
+    conf = sub.add_parser("config", help="print a config as TOML (after --set), its hash, or explain its keys", **described(
+        "Print a config as TOML after every --set, or its sha256 (recorded with every run), or explain the keys.",
+        "mrac-telemetry config --config recommended --set supervisor.score_on=0.5 > mine.toml",
+        "mrac-telemetry config --explain supervisor      # every supervisor key: meaning, unit, default, rule",
+    ))
     add_config_options(conf)
     conf.add_argument("--hash", action="store_true", help="print only the sha256 of the config")
     conf.add_argument("--explain", nargs="?", const=EXPLAIN_ALL, default=None, metavar="KEY",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 from typing import Callable
 
 from .config import BUILTIN_CONFIGS, Config, load_config, parse_override
@@ -19,8 +20,22 @@ EXIT_FAIL = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
+HELP_WIDTH = 88
+
 #: Adds subcommands to the top-level parser's subparsers.
 Registrar = Callable[[argparse._SubParsersAction], None]
+
+
+def described(description: str, *examples: str, more: str = "") -> dict:
+    """add_parser keywords: a description, an ``examples:`` epilog (and ``more`` text), layout kept as written."""
+    epilog = "examples:\n" + "\n".join(f"  {line}" for line in examples)
+    if more:
+        epilog += "\n\n" + more
+    return {
+        "description": textwrap.fill(description, width=HELP_WIDTH),
+        "epilog": epilog,
+        "formatter_class": argparse.RawDescriptionHelpFormatter,
+    }
 
 
 def add_config_options(parser: argparse.ArgumentParser, default: str = "seed") -> None:

@@ -26,6 +26,9 @@ import attrs
 from .errors import ConfigError, ConfigTypeError, UnknownConfigKeyError
 
 REGRESSOR_DIMENSION = {"state_reference": 2, "state_reference_bias": 3}
+#: What theta[i] estimates, in the seed's names (its CSV columns kx_hat, kr_hat); kb_hat is
+#: the bias gain of the state_reference_bias regressor.
+PARAMETER_NAMES = ("kx_hat", "kr_hat", "kb_hat")
 
 
 # ----------------------------------------------------------------------------- rules
@@ -284,6 +287,11 @@ class AdaptationConfig:
     @property
     def dimension(self) -> int:
         return REGRESSOR_DIMENSION[self.regressor]
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """theta's entries by name: kx_hat, kr_hat (and kb_hat)."""
+        return PARAMETER_NAMES[: self.dimension]
 
     def __attrs_post_init__(self) -> None:
         p = self.dimension

@@ -23,7 +23,13 @@ from .config import Config
 from .errors import ScenarioError
 from .record_layout import EXO_DTYPE
 
-EXPECTATIONS = ("intervene", "tolerate", "adapt")
+#: What a ground-truth label asks of the supervisor, in words (reports print this legend).
+EXPECTATION_MEANINGS = {
+    "intervene": "a fault: acting is right, not acting misses it",
+    "tolerate": "acting is justified but not required",
+    "adapt": "a genuine plant change: adapt, a reset there is false",
+}
+EXPECTATIONS = tuple(EXPECTATION_MEANINGS)
 
 
 @attrs.frozen

@@ -22,6 +22,7 @@ import numpy as np
 from mrac_telemetry.config import Config
 from mrac_telemetry.loop import simulate
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, RESET_KINDS
+from mrac_telemetry.scenarios import EXPECTATION_MEANINGS
 
 from . import decisions as dec
 from .identify import PlantFit, fit_first_order, model_scenario
@@ -160,6 +161,13 @@ def _recorded_decision_events(log: RunLog) -> np.ndarray:
     return log.events[log.events["kind"] != EV_TELEMETRY_GAP]
 
 
+def steps_and_seconds(steps: list[int], dt: float) -> str:
+    """[4330, 5840] at dt 0.01 -> '[4330, 5840] (t = 43.30, 58.40 s)'."""
+    if not steps:
+        return "[]"
+    return f"{steps} (t = {', '.join(f'{k * dt:.2f}' for k in steps)} s)"
+
+
 def _reset_steps(events: np.ndarray, n: int | None = None) -> list[int]:
     mask = np.isin(events["kind"], list(RESET_KINDS))
     if n is not None:
@@ -187,6 +195,7 @@ class VerifyReport:
     event_mismatch: str | None
     notes: list[str]
     replayed: ReplayOutput = attrs.field(repr=False)
+    dt: float = 0.01
 
     @property
     def reproduced(self) -> bool:
@@ -217,7 +226,8 @@ class VerifyReport:
             f"verify {self.source} ({self.format}) with config {self.config_name} ({self.config_hash[:12]})",
             f"criterion: {self.criterion}",
             f"steps checked: {self.steps_checked} of {self.steps_recorded}",
-            f"reset steps: replayed {self.reset_steps}, recorded {self.recorded_reset_steps}",
+            f"reset steps: replayed {steps_and_seconds(self.reset_steps, self.dt)}, "
+            f"recorded {steps_and_seconds(self.recorded_reset_steps, self.dt)}",
             f"max |score deviation|: {self.max_score_deviation:.3g}",
         ]
         if self.first_divergence is not None:
@@ -281,6 +291,7 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
         event_mismatch=event_mismatch,
         notes=notes,
         replayed=replayed,
+        dt=log.dt,
     )
 
 
@@ -395,6 +406,7 @@ class CounterfactualReport:
     reproduction: dict[str, Any] | None = None
     trajectory_criterion: str = "bit-identical"
     recorded_config_name: str = ""
+    dt: float = 0.01
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -437,9 +449,13 @@ class CounterfactualReport:
                 f"{self.reproduction['reset_steps']} (recorded {self.reproduction['recorded_reset_steps']}), "
                 f"max |y - y_recorded| {self.reproduction['max_abs_y_deviation']:.3g}"
             )
-        lines.append(f"reset steps: new {self.reset_steps}, recorded {self.recorded_reset_steps}")
+        lines.append(f"reset steps: new {steps_and_seconds(self.reset_steps, self.dt)}, "
+                     f"recorded {steps_and_seconds(self.recorded_reset_steps, self.dt)}")
         lines.append(f"trajectory criterion: {self.trajectory_criterion}")
         lines.append("decision diff (interventions):")
+        if any(d.label for d in (*self.recorded_decisions, *self.new_decisions)):
+            lines.append("  ([label] is the scenario's ground truth at the decision: "
+                         + "; ".join(f"{k} = {v}" for k, v in EXPECTATION_MEANINGS.items()) + ")")
         lines.extend(self.diff.lines())
         if self.diff.first_divergence is None:
             lines.append("decision streams identical throughout")
@@ -501,6 +517,7 @@ def _report(command, method, log, config, rec_events, samples, events, n, d, div
         method=method,
         recorded_config_name=log.config.name,
         recorded_config_hash=log.config.hash,
+        dt=log.dt,
         config_name=config.name,
         config_hash=config.hash,
         changes=config_changes(log.config, config),

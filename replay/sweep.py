@@ -1,23 +1,7 @@
 """Threshold sweep: many supervisor/monitor configurations over one or many logs.
 
-The search space comes from a TOML file (``--grid``)::
-
-    base = "seed"                     # optional: built-in name or TOML path (else --config)
-
-    [grid]                            # full factorial over every listed key ...
-    "supervisor.score_on" = [0.55, 0.6, 0.65, 0.7]
-    "supervisor.persistence_time" = { start = 0.2, stop = 1.6, num = 8 }
-
-    [random]                          # ... or random search (one of the two tables)
-    samples = 500
-    seed = 1
-    [random.parameters]
-    "supervisor.score_on" = { low = 0.5, high = 0.9 }
-    "monitor.weight_error" = { low = 0.1, high = 1.0, log = true }
-    "supervisor.reset_strategy" = ["soft", "hard"]     # a list: uniform choice
-
-Keys are any dotted config keys; every configuration is validated like any config and a
-combination the config rules reject (score_off >= score_on, ...) is reported, not run.
+The search space comes from a TOML file (``--grid``), in the format of :data:`replay.grid_format.GRID_FORMAT`
+(shown by ``mrac-telemetry sweep --help`` and in ``docs/sweep-grid.md``).
 
 Every configuration replays every log open-loop (the recorded measurements drive it:
 :mod:`mrac_telemetry.kernel.sweep`, compiled, parallel over configurations). Scores per

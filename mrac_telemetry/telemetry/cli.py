@@ -9,7 +9,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from ..cli_support import EXIT_FAIL, EXIT_OK
+from ..cli_support import EXIT_FAIL, EXIT_OK, described
 from ..errors import LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP
 from ..sinks.read import MCAP_NAME, RRD_NAME, read_log, resolve_log_path
@@ -116,17 +116,31 @@ def cmd_events(args: argparse.Namespace) -> int:
 
 def register(sub) -> None:
     """Add the telemetry subcommands to the CLI."""
-    view = sub.add_parser("view", help="open a recorded run in the Rerun viewer")
+    view = sub.add_parser("view", help="open a recorded run in the Rerun viewer", **described(
+        "Open a recorded run in the Rerun viewer with its layout (an MCAP is converted first), or render it "
+        "headless into a PNG.",
+        "mrac-telemetry view sample_logs/saturation",
+        "mrac-telemetry view runs/bias/run.mcap --screenshot bias.png",
+    ))
     view.add_argument("run", help="a run folder (run.rrd or run.mcap), an .rrd, or an .mcap (converted first)")
     view.add_argument("--screenshot", default=None, metavar="PNG", help="render headless into PNG instead, and check every view for errors")
     view.set_defaults(func=cmd_view)
 
-    conv = sub.add_parser("convert", help="turn an MCAP log into the Rerun recording")
+    conv = sub.add_parser("convert", help="turn an MCAP log into the Rerun recording", **described(
+        "Write the Rerun recording (.rrd, layout embedded) of an MCAP log; a damaged log converts what is intact.",
+        "mrac-telemetry convert runs/bias/run.mcap bias.rrd",
+        "mrac-telemetry convert runs/bias bias.rrd        # a run folder: its run.mcap",
+    ))
     conv.add_argument("mcap", help="input .mcap")
     conv.add_argument("rrd", help="output .rrd")
     conv.set_defaults(func=cmd_convert)
 
-    events = sub.add_parser("events", help="list a recorded run's events with their reasons")
+    events = sub.add_parser("events", help="list a recorded run's events with their reasons", **described(
+        "List every event of a recorded run (resets, freezes, mode changes, fallbacks, gaps) with its step, "
+        "time and reason line.",
+        "mrac-telemetry events sample_logs/bias",
+        "mrac-telemetry events runs/bias/run.mcap --json",
+    ))
     events.add_argument("run", help="a run folder, an .mcap or an .rrd")
     events.add_argument("--json", action="store_true", help="print the events as one JSON object")
     events.set_defaults(func=cmd_events)

@@ -59,3 +59,19 @@ def test_events_json_of_a_quiet_run_is_an_empty_list(capsys, quiet_run):
     code, out, _ = run(capsys, "events", quiet_run, "--json")
     assert code == 0
     assert json.loads(out)["events"] == []
+
+
+def test_run_first_line_tells_scenario_stream_and_config_apart(capsys):
+    """run's first line names the scenario, its random stream and the config, each by its own word."""
+    code, out, _ = run(capsys, "run")
+    first = out.splitlines()[0]
+    assert code == 0
+    assert first.startswith("scenario 'seed' (random stream ") and ", config 'seed' (" in first
+    assert first.count("seed") == 2
+
+
+def test_run_final_estimate_uses_the_seeds_parameter_names(capsys):
+    """The final estimate names theta[0] and theta[1] as the seed's kx_hat and kr_hat."""
+    code, out, _ = run(capsys, "run")
+    assert code == 0
+    assert out.splitlines()[-1].startswith("Final estimate: kx_hat (theta[0]) = -1.09549, kr_hat (theta[1]) = ")
