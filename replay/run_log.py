@@ -18,8 +18,13 @@ from mrac_telemetry.config import Config
 from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.record_layout import (
     EVENT_DTYPE,
+    EVENT_KIND_NAMES,
     EXO_DTYPE,
+    MODE_NAMES,
     RESET_KINDS,
+    STRATEGY_NAMES,
+    TERM_NAMES,
+    reason_names,
 )
 from mrac_telemetry.scenarios import Label, Scenario
 from mrac_telemetry.telemetry.decoded_log import Damage, DecodedLog
@@ -108,43 +113,69 @@ class RunLog:
                     out[f"{name}_{i}"] = col[:, i]
         return out
 
+    def named_codes(self) -> dict[str, tuple[np.ndarray, list[str]]]:
+        """The integer-coded columns as (codes into names, names): ``mode_name`` (NORMAL, HOLD,
+        FALLBACK) and ``reason_names`` (the sample's reason bits joined by '+', '' for none)."""
+        modes = [MODE_NAMES[k] for k in sorted(MODE_NAMES)]
+        mode_codes = np.searchsorted(sorted(MODE_NAMES), self.samples["mode"]).astype(np.int32)
+        bits, reason_codes = np.unique(self.samples["reason"], return_inverse=True)
+        reasons = ["+".join(reason_names(int(b))) for b in bits]
+        return {"mode_name": (mode_codes, modes), "reason_names": (reason_codes.astype(np.int32), reasons)}
+
     def to_pandas(self):
-        """The samples as a pandas DataFrame indexed by step (columns as in :attr:`columns`)."""
+        """The samples as a pandas DataFrame indexed by step (columns as in :attr:`columns`, plus the
+        categorical ``mode_name`` and ``reason_names`` beside their integer codes)."""
         import pandas as pd
 
         cols = self.columns
         frame = pd.DataFrame({k: v for k, v in cols.items() if k != "step"}, index=pd.Index(cols["step"], name="step"))
+        for name, (codes, names) in self.named_codes().items():
+            frame[name] = pd.Categorical.from_codes(codes, categories=names)
         frame.attrs.update(self.describe())
         return frame
 
     def to_arrow(self):
-        """The samples as a pyarrow Table; config, scenario and provenance in the schema metadata."""
+        """The samples as a pyarrow Table (``mode_name``, ``reason_names`` dictionary-encoded); config,
+        scenario and provenance in the schema metadata."""
         import pyarrow as pa
 
         table = pa.table(self.columns)
+        for name, (codes, names) in self.named_codes().items():
+            table = table.append_column(name, pa.DictionaryArray.from_arrays(pa.array(codes), pa.array(names)))
         meta = {k: json.dumps(v) if not isinstance(v, str) else v for k, v in self.describe().items()}
         meta["config_toml"] = self.config.to_toml()
         return table.replace_schema_metadata({k.encode(): v.encode() for k, v in meta.items()})
 
     def events_frame(self):
-        """The events as a pandas DataFrame (vectors truncated to p)."""
+        """The events as a pandas DataFrame: the record's scalars, the weighted score terms as
+        ``c_error`` ... ``c_excitation`` (the samples' names), theta before/after truncated to p, and
+        categorical ``kind_name``, ``strategy_name``, ``mode_before_name``, ``mode_after_name``."""
         import pandas as pd
-
-        from mrac_telemetry.record_layout import EVENT_KIND_NAMES, reason_names
 
         rows = []
         for ev in self.events:
             row = {name: ev[name] for name in EVENT_DTYPE.names if EVENT_DTYPE[name].shape == ()}
-            row["kind_name"] = EVENT_KIND_NAMES.get(int(ev["kind"]), str(int(ev["kind"])))
             row["reasons"] = ",".join(reason_names(int(ev["reason"])))
-            for vec in ("terms",):
-                for i, v in enumerate(ev[vec]):
-                    row[f"{vec}_{i}"] = v
+            for term, v in zip(TERM_NAMES, ev["terms"]):
+                row[f"c_{term}"] = v
             for vec in ("theta_before", "theta_after"):
                 for i in range(self.p):
                     row[f"{vec}_{i}"] = ev[vec][i]
             rows.append(row)
-        return pd.DataFrame(rows)
+        columns = [n for n in EVENT_DTYPE.names if EVENT_DTYPE[n].shape == ()] + ["reasons"]
+        columns += [f"c_{term}" for term in TERM_NAMES]
+        columns += [f"{vec}_{i}" for vec in ("theta_before", "theta_after") for i in range(self.p)]
+        frame = pd.DataFrame(rows, columns=columns)
+        for column, code_column, names in (
+            ("kind_name", "kind", EVENT_KIND_NAMES),
+            ("strategy_name", "strategy", STRATEGY_NAMES),
+            ("mode_before_name", "mode_before", MODE_NAMES),
+            ("mode_after_name", "mode_after", MODE_NAMES),
+        ):
+            codes = frame[code_column].astype(int) if len(frame) else []
+            frame[column] = pd.Categorical([names.get(c, str(c)) for c in codes],
+                                           categories=[names[k] for k in sorted(names)])
+        return frame
 
     def describe(self) -> dict[str, Any]:
         """Provenance: source, format, config name and hash, scenario, ground truth, damage."""

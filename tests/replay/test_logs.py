@@ -354,3 +354,35 @@ def test_mathematica_inputform_round_trips(x):
 def test_matlab_g12_within_12_digits(x):
     """A MATLAB %.12g field parses to within half a unit of its 12th significant digit."""
     assert abs(parse_number(FMT.matlab_g12(x)) - x) <= 5e-12 * abs(x)
+
+
+def test_to_pandas_names_the_modes(fault_logs):
+    """to_pandas adds a categorical mode_name beside the integer mode."""
+    frame = fault_logs["bias"].to_pandas()
+    assert frame["mode_name"].dtype == "category"
+    assert list(frame["mode_name"].cat.categories) == ["NORMAL", "HOLD", "FALLBACK"]
+    assert (frame.loc[frame["mode"] == 1, "mode_name"] == "HOLD").all()
+
+
+def test_to_arrow_dictionary_encodes_the_modes(seed_log):
+    """to_arrow carries mode_name as a dictionary column."""
+    import pyarrow as pa
+
+    table = seed_log.to_arrow()
+    assert pa.types.is_dictionary(table.schema.field("mode_name").type)
+    assert set(table.column("mode_name").to_pylist()) == {"NORMAL"}
+
+
+def test_events_frame_names_the_score_terms(seed_log):
+    """events_frame gives the weighted score terms under the samples' names c_error ... c_excitation."""
+    frame = seed_log.events_frame()
+    terms = ["c_error", "c_boundary", "c_rate", "c_saturation", "c_excitation"]
+    assert frame[terms].to_numpy().tolist() == seed_log.events["terms"].tolist()
+    assert frame["kind_name"].dtype == "category" and frame["strategy_name"].tolist() == ["soft", "soft"]
+
+
+def test_events_frame_of_a_quiet_run_has_its_columns(seed_log, fresh_log):
+    """A log without events gives an empty frame with the same columns."""
+    assert list(fresh_log(seed_log, events=seed_log.events[:0]).events_frame().columns) == list(
+        seed_log.events_frame().columns
+    )
