@@ -218,8 +218,16 @@ def _registrars() -> list[Registrar]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from . import compile_notice
+
     parser = build_parser(_registrars())
-    return run_command(parser.parse_args(argv))
+    args = parser.parse_args(argv)
+    compile_notice.enable()  # a first run compiles the kernel for tens of seconds: say so on stderr
+    code = run_command(args)
+    closing = compile_notice.summary()
+    if closing is not None:
+        print(closing, file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

@@ -73,6 +73,9 @@ class StepController:
             loop.events, loop.event_control, loop.scratch,
         )
         method = klass.class_type.jit_methods["step"]
+        from . import compile_notice
+
+        compile_notice.enable()  # the first StepController of an install compiles for ~15 s
         self._kernel.step(0.0, 0.0, 0.0)  # compile, then start over from the initial state
         self._entry = method.overloads[method.signatures[0]].entry_point
         self.reset()

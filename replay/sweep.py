@@ -393,6 +393,26 @@ def pareto_mask(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return mask
 
 
+class _BarAfterFirstBlock:
+    """A progress bar that appears once the first block is done: the first block may include
+    the kernel's compilation (tens of seconds, announced on stderr), which would otherwise
+    hold the bar at 0 % with an ETA of many minutes."""
+
+    def __init__(self, make):
+        self._make = make
+        self._bar = None
+
+    def update(self, n: int) -> None:
+        if self._bar is None:
+            self._bar = self._make(n)
+        else:
+            self._bar.update(n)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
 @attrs.frozen(eq=False)
 class SweepResult:
     frame: Any  # pandas DataFrame: one row per configuration (+ baselines)
@@ -459,7 +479,8 @@ def run_sweep(logs: Sequence[RunLog], candidates: Sequence[Candidate], progress:
         raise ConfigError("no logs to sweep")
     configs = [c.config for c in valid]
     total = sum(log.contiguous for log in logs) * len(configs)
-    bar = tqdm(total=total, unit="cfg·step", unit_scale=True, disable=not progress, desc="sweep")
+    bar = _BarAfterFirstBlock(lambda initial: tqdm(total=total, initial=initial, unit="cfg·step", unit_scale=True,
+                                                    disable=not progress, desc="sweep"))
     per_log_rows = []
     agg = None
     decisions: dict[str, SweepDecisions] = {}
