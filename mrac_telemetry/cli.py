@@ -43,6 +43,7 @@ def run_summary(result: RunResult) -> dict:
             for ev in result.events
         ],
         "final_theta": [float(v) for v in result.final_theta],
+        "parameter_names": list(result.config.adaptation.parameter_names),
         "samples_dropped": result.stats.samples_dropped,
     }
 

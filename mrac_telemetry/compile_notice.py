@@ -18,10 +18,22 @@ import sys
 import threading
 import time
 
-#: Cold compile time of each entry point on a 2-core machine (measured with bench/bench_startup.py
-#: and the numba event API; see the module doc): the estimate the notice gives.
-ESTIMATE_S = {"simulate_block": 25, "replay_block": 25, "forced_replay_block": 25, "external_step": 15}
+#: Cold compile time of the kernel's entry points on a 2-core machine (measured with
+#: bench/bench_startup.py and the numba event API; see the module doc): the estimate the notice
+#: gives. Each of them compiles the whole controller step into itself. Other cached functions
+#: (the MCAP decoder, about 1 s) compile silently; their time still counts in compile_seconds().
+LOOP_ESTIMATE_S = 25
 SWEEP_ESTIMATE_S = 45  # the sweep's parallel entry points together
+ESTIMATE_S = {
+    "simulate_block": LOOP_ESTIMATE_S,
+    "replay_block": LOOP_ESTIMATE_S,
+    "forced_replay_block": LOOP_ESTIMATE_S,
+    "external_step": 15,
+    **{name: SWEEP_ESTIMATE_S for name in (
+        "sweep_block", "advance_groups", "advance_group", "advance_members", "advance_unit", "form_units",
+        "prepare_block", "finish_block", "row_hashes", "canonical_rows", "drain_decisions",
+    )},
+}
 
 _lock = threading.Lock()
 _state = {"installed": False, "announced": False, "summarized": False, "depth": 0, "started": 0.0, "seconds": 0.0,
@@ -45,10 +57,10 @@ def _listener_class():
             with _lock:
                 if _state["depth"] == 0:
                     _state["started"] = time.perf_counter()
-                    if not _state["announced"]:
+                    name = ev.data["dispatcher"].py_func.__name__
+                    if not _state["announced"] and name in ESTIMATE_S:
                         _state["announced"] = True
-                        name = ev.data["dispatcher"].py_func.__name__
-                        about = ESTIMATE_S.get(name, SWEEP_ESTIMATE_S)
+                        about = ESTIMATE_S[name]
                         stream = _state["stream"] or sys.stderr
                         print(f"mrac-telemetry: compiling the kernel (first run only, about {about} s)...",
                               file=stream, flush=True)

@@ -16,17 +16,17 @@ SCRIPT = textwrap.dedent("""
     compile_notice.enable()
 
     @numba.njit(cache={cache})
-    def simulate_block(x):
+    def {name}(x):
         return x + 1
 
-    simulate_block(1)
+    {name}(1)
     print(compile_notice.summary() or "no summary", file=sys.stderr)
 """)
 
 
-def run_script(tmp_path, cache: bool) -> str:
+def run_script(tmp_path, cache: bool, name: str = "simulate_block") -> str:
     path = tmp_path / "probe.py"
-    path.write_text(SCRIPT.format(cache=cache))
+    path.write_text(SCRIPT.format(cache=cache, name=name))
     env_cache = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     import os
 
@@ -58,6 +58,11 @@ def test_cache_hit_is_silent(first_and_second):
 def test_uncached_wrapper_is_not_a_first_run_compile(tmp_path):
     """A function compiled in every process (no disk cache) is not announced as a first run."""
     assert run_script(tmp_path, cache=False).strip() == "no summary"
+
+
+def test_small_helper_compile_is_not_announced(tmp_path):
+    """A cached function that is not a kernel entry point (the MCAP decoder, ~1 s) compiles silently."""
+    assert run_script(tmp_path, cache=True, name="_decode").strip() == "no summary"
 
 
 def test_sweep_bar_appears_after_the_first_block():
