@@ -153,14 +153,15 @@ def test_sweep_refuses_unknown_output_suffix_before_work(capsys, tmp_path, dwell
 
 def test_verify_gives_reset_steps_in_seconds_too(capsys):
     """verify's reset steps come with their times in seconds."""
-    code, out, _ = run(capsys, "replay", "verify", ROOT / "sample_logs" / "seed")
+    code, out, _ = run(capsys, "replay", "verify", ROOT / "sample_logs" / "seed" / "run.mcap")
     assert code == 0
     assert "reset steps: replayed [4330, 5840] (t = 43.30, 58.40 s)" in out
 
 
 def test_shadow_explains_the_ground_truth_words(capsys):
     """Where [intervene] first appears, the report says what intervene, tolerate and adapt mean."""
-    code, out, _ = run(capsys, "replay", "shadow", ROOT / "sample_logs" / "seed", "--set", "supervisor.dwell_time=20")
+    code, out, _ = run(capsys, "replay", "shadow", ROOT / "sample_logs" / "seed" / "run.mcap",
+                       "--set", "supervisor.dwell_time=20")
     lines = out.splitlines()
     legend = next(i for i, line in enumerate(lines) if "ground truth" in line)
     assert code == 0
