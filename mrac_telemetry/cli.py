@@ -16,7 +16,8 @@ from pathlib import Path
 from typing import Sequence
 
 from . import __version__
-from .cli_support import EXIT_OK, Registrar, add_config_options, config_from_args, run_command
+from .errors import ConfigError
+from .cli_support import EXIT_OK, Registrar, add_config_options, config_from_args, described, run_command
 from .loop import RunResult, simulate
 from .record_layout import EVENT_KIND_NAMES, RESET_KINDS
 from .scenarios import SCENARIOS, make_scenario
@@ -42,6 +43,7 @@ def run_summary(result: RunResult) -> dict:
             for ev in result.events
         ],
         "final_theta": [float(v) for v in result.final_theta],
+        "parameter_names": list(result.config.adaptation.parameter_names),
         "samples_dropped": result.stats.samples_dropped,
     }
 
@@ -53,9 +55,10 @@ def print_run(result: RunResult, out=None) -> None:
 
     cfg = result.config
     p = cfg.adaptation.dimension
+    steps = result.stats.steps
     print(
-        f"scenario {result.scenario.name} (seed {result.scenario.seed}), config {cfg.name} "
-        f"({cfg.hash[:12]}), {result.stats.steps} steps of {cfg.dt} s",
+        f"scenario {result.scenario.name!r} (random stream {result.scenario.seed}), config {cfg.name!r} "
+        f"({cfg.hash[:12]}): {steps} steps of {cfg.dt} s = {steps * cfg.dt:.2f} s",
         file=out,
     )
     for ev in result.events:
@@ -67,12 +70,17 @@ def print_run(result: RunResult, out=None) -> None:
         else:
             print(f"Event at t={ev['t']:6.2f} s: {describe(ev, cfg)}", file=out)
     print(f"Number of reset events: {len(result.reset_events)}", file=out)
-    print("Final estimate: " + ", ".join(f"theta[{i}]={v:.5f}" for i, v in enumerate(result.final_theta)), file=out)
+    names = cfg.adaptation.parameter_names
+    print("Final estimate: " + ", ".join(
+        f"{names[i]} (theta[{i}]) = {v:.5f}" for i, v in enumerate(result.final_theta)), file=out)
     if result.stats.samples_dropped:
         print(f"Telemetry: {result.stats.samples_dropped} samples dropped (recorded as gap events)", file=out)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    for flag, given in (("--no-rrd", args.no_rrd), ("--no-mcap", args.no_mcap)):
+        if given and args.out is None:
+            raise ConfigError(f"{flag} only applies with --out DIR (without --out nothing is recorded)")
     cfg = config_from_args(args)
     scenario = make_scenario(args.scenario, cfg, args.seed)
     if args.out is not None:
@@ -101,8 +109,38 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def print_key_docs(docs, cfg=None, out=None) -> None:
+    """``config --explain``: one block per key; with ``cfg``, its value where it differs from the default."""
+    from .config import _fmt
+
+    out = sys.stdout if out is None else out
+    for d in docs:
+        default = "unset" if d.default is None else _fmt(d.default)
+        print(f"{d.key} = {default}  [{d.unit}]", file=out)
+        print(f"    {d.meaning}", file=out)
+        print(f"    rule: {d.rule}", file=out)
+        if cfg is not None:
+            section, _, name = d.key.rpartition(".")
+            value = getattr(getattr(cfg, section) if section else cfg, name)
+            if value != d.default:
+                print(f"    in {cfg.name}: {'unset' if value is None else _fmt(value)}", file=out)
+
+
 def cmd_config(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
+    if args.explain is not None:
+        from .config import key_docs
+
+        docs = key_docs(None if args.explain == EXPLAIN_ALL else args.explain)
+        shown = cfg if (args.config is not None or args.overrides) else None
+        if args.json:
+            print(json.dumps([d.to_dict() for d in docs], indent=2))
+        else:
+            if args.explain == EXPLAIN_ALL:
+                print(f"{len(docs)} keys; shown as KEY = DEFAULT [UNIT] (the default applies when a config "
+                      "file leaves the key out); change one with --set KEY=VALUE\n")
+            print_key_docs(docs, shown)
+        return EXIT_OK
     if args.hash:
         print(cfg.hash)
     else:
@@ -112,6 +150,8 @@ def cmd_config(args: argparse.Namespace) -> int:
 
 # ----------------------------------------------------------------------------- parser
 
+EXPLAIN_ALL = "*"
+
 def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mrac-telemetry",
@@ -120,7 +160,12 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"mrac-telemetry {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    run = sub.add_parser("run", help="simulate a scenario through the monitored loop")
+    run = sub.add_parser("run", help="simulate a scenario through the monitored loop", **described(
+        "Simulate a scenario (exogenous inputs and ground-truth fault intervals) through the monitored MRAC "
+        "and print every decision, the reset count and the final estimate; optionally record the run.",
+        "mrac-telemetry run                       # the seed lesson's run: resets at 43.30 s and 58.40 s",
+        "mrac-telemetry run --scenario bias --config recommended --out runs/bias",
+    ))
     run.add_argument("--scenario", default="seed", help="scenario name (see 'scenarios'; default: seed)")
     run.add_argument("--seed", type=int, default=None, help="random seed of the scenario's streams")
     add_config_options(run)
@@ -131,12 +176,23 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     run.add_argument("--no-mcap", action="store_true", help="with --out: skip the .mcap")
     run.set_defaults(func=cmd_run)
 
-    scen = sub.add_parser("scenarios", help="list the built-in scenarios")
+    scen = sub.add_parser("scenarios", help="list the built-in scenarios", **described(
+        "List the built-in scenarios with their default random seed and what happens in them.",
+        "mrac-telemetry scenarios",
+        "mrac-telemetry run --scenario saturation --seed 3",
+    ))
     scen.set_defaults(func=cmd_scenarios)
 
-    conf = sub.add_parser("config", help="print a config as TOML (after --set), or its hash")
+    conf = sub.add_parser("config", help="print a config as TOML (after --set), its hash, or explain its keys", **described(
+        "Print a config as TOML after every --set, or its sha256 (recorded with every run), or explain the keys.",
+        "mrac-telemetry config --config recommended --set supervisor.score_on=0.5 > mine.toml",
+        "mrac-telemetry config --explain supervisor      # every supervisor key: meaning, unit, default, rule",
+    ))
     add_config_options(conf)
     conf.add_argument("--hash", action="store_true", help="print only the sha256 of the config")
+    conf.add_argument("--explain", nargs="?", const=EXPLAIN_ALL, default=None, metavar="KEY",
+                      help="list every key (or KEY, or one section) with its meaning, unit, default and rule")
+    conf.add_argument("--json", action="store_true", help="with --explain: one JSON list")
     conf.set_defaults(func=cmd_config)
 
     for register in extra:
@@ -163,8 +219,16 @@ def _registrars() -> list[Registrar]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from . import compile_notice
+
     parser = build_parser(_registrars())
-    return run_command(parser.parse_args(argv))
+    args = parser.parse_args(argv)
+    compile_notice.enable()  # a first run compiles the kernel for tens of seconds: say so on stderr
+    code = run_command(args)
+    closing = compile_notice.summary()
+    if closing is not None:
+        print(closing, file=sys.stderr)
+    return code
 
 
 if __name__ == "__main__":

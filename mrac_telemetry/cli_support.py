@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import textwrap
 from typing import Callable
 
 from .config import BUILTIN_CONFIGS, Config, load_config, parse_override
@@ -19,15 +20,30 @@ EXIT_FAIL = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 
+HELP_WIDTH = 88
+
 #: Adds subcommands to the top-level parser's subparsers.
 Registrar = Callable[[argparse._SubParsersAction], None]
 
 
-def add_config_options(parser: argparse.ArgumentParser) -> None:
+def described(description: str, *examples: str, more: str = "") -> dict:
+    """add_parser keywords: a description, an ``examples:`` epilog (and ``more`` text), layout kept as written."""
+    epilog = "examples:\n" + "\n".join(f"  {line}" for line in examples)
+    if more:
+        epilog += "\n\n" + more
+    return {
+        "description": textwrap.fill(description, width=HELP_WIDTH),
+        "epilog": epilog,
+        "formatter_class": argparse.RawDescriptionHelpFormatter,
+    }
+
+
+def add_config_options(parser: argparse.ArgumentParser, default: str = "seed") -> None:
+    """--config and --set; ``default`` says in the help what applies without --config."""
     parser.add_argument(
         "--config",
         default=None,
-        help=f"built-in config ({', '.join(BUILTIN_CONFIGS)}) or a TOML file (default: seed)",
+        help=f"built-in config ({', '.join(BUILTIN_CONFIGS)}) or a TOML file (default: {default})",
     )
     parser.add_argument(
         "--set",
@@ -35,7 +51,8 @@ def add_config_options(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override one config value, e.g. supervisor.score_on=0.7 (repeatable)",
+        help="override one config value, e.g. supervisor.score_on=0.7 (repeatable; "
+        "keys: mrac-telemetry config --explain)",
     )
 
 

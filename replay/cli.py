@@ -12,12 +12,13 @@ import math
 import sys
 from pathlib import Path
 
-from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, config_from_args
+from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, config_from_args, described
 from mrac_telemetry.config import load_config
 from mrac_telemetry.errors import ConfigError
 
 from .loader import CSV_SUFFIXES, load
 from .run_log import RunLog
+from .grid_format import GRID_FORMAT
 
 SCENARIO_PREFIX = "scenario:"
 
@@ -124,22 +125,28 @@ def cmd_resimulate(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import load_grid, run_sweep
+    from .sweep import candidates_from_spec, check_table_path, choose_base, read_grid, run_sweep, write_table
 
-    base = config_from_args(args) if (args.config is not None or args.overrides) else None
-    base, candidates = load_grid(args.grid, base)
-    logs = [open_log(spec, _log_config(args), base) for spec in args.logs]
+    out = check_table_path(args.out, "--out")  # refused before any work
+    per_log = None if args.per_log is None else check_table_path(args.per_log, "--per-log")
+    spec = read_grid(args.grid)
+    log_cfg = _log_config(args)
+    recorded = {i: open_log(s, log_cfg) for i, s in enumerate(args.logs) if not s.startswith(SCENARIO_PREFIX)}
+    explicit = load_config(args.config) if args.config is not None else None
+    base, base_source = choose_base(explicit, spec.get("base"), list(recorded.values()))
+    base = config_from_args(args, default=base) if args.overrides else base
+    logs = [recorded[i] if i in recorded else open_log(s, log_cfg, base) for i, s in enumerate(args.logs)]
+    candidates = candidates_from_spec(spec, base, str(args.grid))
     result = run_sweep(logs, candidates, progress=not args.quiet)
-    out = result.write_parquet(args.out)
-    per_log = None
-    if args.per_log:
-        per_log = Path(args.per_log)
-        result.per_log.to_parquet(per_log, index=False)
+    result.write(out)
+    if per_log is not None:
+        write_table(result.per_log, per_log)
     frame = result.frame
     configs = frame[frame["kind"] == "config"]
     summary = {
         "command": "sweep",
         "logs": [log.source for log in logs],
+        "base": {"name": base.name, "hash": base.hash, "source": base_source, "overrides": list(args.overrides)},
         "configurations": int(len(configs)),
         "invalid": [{"index": c.index, "overrides": c.overrides, "error": c.error} for c in result.invalid],
         "out": str(out),
@@ -152,10 +159,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if args.json:
         print_json(summary)
         return EXIT_OK
+    print(f"base config: {base.name} ({base.hash[:12]}), {base_source}" + (" with --set" if args.overrides else ""))
     print(f"swept {len(configs)} configurations over {len(logs)} log(s); results in {out}")
     for c in result.invalid:
         print(f"skipped configuration {c.index} {c.overrides}: {c.error}")
     cols = [c for c in configs.columns if c not in ("kind", "pareto", "config_hash", "decisions_not_stored")]
+    print("scores against the logs' ground truth: justified = inside an intervene (a fault) or tolerate "
+          "interval; false_resets = outside them (an adapt interval is a genuine plant change); "
+          "missed_faults = intervene intervals with no intervention")
     print("Pareto front (false resets vs censored detection delay):")
     print(result.pareto[cols].to_string(index=False))
     print("baselines:")
@@ -167,8 +178,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _add_log_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("log", metavar="LOG", help="a .mcap, .rrd or seed .csv log, or scenario:NAME[:SEED]")
-    add_config_options(p)
+    p.add_argument("log", metavar="LOG", help="a run folder, a .mcap, .rrd or seed .csv log, or scenario:NAME[:SEED]")
+    add_config_options(p, default="the log's recorded config")
     p.add_argument("--log-config", default=None, metavar="F",
                    help="the config a CSV log was recorded with (default: seed)")
     p.add_argument("--json", action="store_true", help="print one JSON summary")
@@ -176,30 +187,65 @@ def _add_log_options(p: argparse.ArgumentParser) -> None:
 
 def register(sub) -> None:
     """Add ``replay`` (verify, shadow, resimulate), ``sweep`` and ``audit`` to the CLI."""
-    __import__("replay.audit.command", fromlist=["register_audit"]).register_audit(sub)
-    replay = sub.add_parser("replay", help="re-run the monitors and supervisor over a recorded log")
+    from .audit.command import register_audit
+
+    register_audit(sub)
+    replay = sub.add_parser("replay", help="re-run the monitors and supervisor over a recorded log", **described(
+        "Re-run the same compiled monitors and supervisor over a recorded log: reproduce it (verify), or ask "
+        "what another config would have decided, open loop (shadow) or closed loop (resimulate). Without "
+        "--config the log's recorded config applies.",
+        "mrac-telemetry replay verify sample_logs/seed",
+        "mrac-telemetry replay shadow sample_logs/bias --set supervisor.dwell_time=20",
+    ))
     rsub = replay.add_subparsers(dest="replay_command", metavar="ACTION", required=True)
 
-    v = rsub.add_parser("verify", help="reproduce every recorded decision with the recorded config (exit 1 if not)")
+    v = rsub.add_parser(
+        "verify", help="reproduce every recorded decision with the recorded config (exit 1 if not)", **described(
+            "Replay the log with its recorded config: exit 0 when every recorded decision (and, for the "
+            "project's own logs, every monitor signal bit for bit) is reproduced, exit 1 naming the first "
+            "divergence. A seed CSV is checked to a stated tolerance (see the report's criterion).",
+            "mrac-telemetry replay verify sample_logs/seed",
+            "mrac-telemetry replay verify tests/golden/seed_cpp.csv --json",
+        ))
     _add_log_options(v)
     v.set_defaults(func=cmd_verify)
 
-    s = rsub.add_parser("shadow", help="open-loop replay with new thresholds: the decision diff")
+    s = rsub.add_parser("shadow", help="open-loop replay with new thresholds: the decision diff", **described(
+        "Drive the controller with the recorded measurements and let it decide under another config: the "
+        "decisions added, removed and moved against the recording. After the first different decision the "
+        "result is only indicative (the recorded plant did not answer the new controller).",
+        "mrac-telemetry replay shadow sample_logs/bias --set supervisor.dwell_time=20",
+        "mrac-telemetry replay shadow run.mcap --config mine.toml --json",
+    ))
     _add_log_options(s)
     s.set_defaults(func=cmd_shadow)
 
-    r = rsub.add_parser("resimulate", help="closed-loop counterfactual under a new config")
+    r = rsub.add_parser("resimulate", help="closed-loop counterfactual under a new config", **described(
+        "Closed-loop counterfactual: the plant answers the new controller. A simulated log re-drives its "
+        "recorded exogenous inputs (exact); a CSV or rig log runs on an identified first-order plant "
+        "(model-based, judged within a stated tolerance).",
+        "mrac-telemetry replay resimulate sample_logs/seed --set supervisor.score_off=0.2",
+        "mrac-telemetry replay resimulate tests/golden/seed_python.csv --no-residuals",
+    ))
     _add_log_options(r)
     r.add_argument("--no-residuals", action="store_true",
                    help="model-based runs: drop the fit residuals (noise-free model)")
     r.set_defaults(func=cmd_resimulate)
 
-    w = sub.add_parser("sweep", help="grid or random search of thresholds over logs")
-    w.add_argument("logs", nargs="+", metavar="LOG", help="logs (.mcap, .rrd, .csv) or scenario:NAME[:SEED]")
-    w.add_argument("--grid", required=True, metavar="GRID.toml", help="the search space (see replay.sweep)")
-    w.add_argument("--out", required=True, metavar="RESULTS.parquet", help="where to write one row per configuration")
-    w.add_argument("--per-log", default=None, metavar="FILE.parquet", help="also write one row per configuration and log")
-    add_config_options(w)
+    w = sub.add_parser("sweep", help="grid or random search of thresholds over logs", **described(
+        "Replay many configurations (a grid or random search around a base config) over logs and simulated "
+        "scenarios, open loop; score each against the ground truth; print the Pareto front and two baselines.",
+        "mrac-telemetry sweep sample_logs/bias --grid grid.toml --out results.csv",
+        "mrac-telemetry sweep sample_logs/bias scenario:plant-change:1 --grid grid.toml --out r.parquet --json",
+        more=GRID_FORMAT,
+    ))
+    w.add_argument("logs", nargs="+", metavar="LOG", help="logs (run folders, .mcap, .rrd, .csv) or scenario:NAME[:SEED]")
+    w.add_argument("--grid", required=True, metavar="GRID.toml", help="the search space (format below)")
+    w.add_argument("--out", required=True, metavar="RESULTS",
+                   help="one row per configuration: RESULTS.csv (CSV) or RESULTS.parquet (Parquet)")
+    w.add_argument("--per-log", default=None, metavar="FILE",
+                   help="also one row per configuration and log (.csv or .parquet)")
+    add_config_options(w, default="the grid file's base, else the logs' recorded config, else seed")
     w.add_argument("--log-config", default=None, metavar="F", help="the config CSV logs were recorded with")
     w.add_argument("--json", action="store_true", help="print one JSON summary")
     w.add_argument("--quiet", action="store_true", help="no progress bar")

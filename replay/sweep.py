@@ -1,23 +1,7 @@
 """Threshold sweep: many supervisor/monitor configurations over one or many logs.
 
-The search space comes from a TOML file (``--grid``)::
-
-    base = "seed"                     # optional: built-in name or TOML path (else --config)
-
-    [grid]                            # full factorial over every listed key ...
-    "supervisor.score_on" = [0.55, 0.6, 0.65, 0.7]
-    "supervisor.persistence_time" = { start = 0.2, stop = 1.6, num = 8 }
-
-    [random]                          # ... or random search (one of the two tables)
-    samples = 500
-    seed = 1
-    [random.parameters]
-    "supervisor.score_on" = { low = 0.5, high = 0.9 }
-    "monitor.weight_error" = { low = 0.1, high = 1.0, log = true }
-    "supervisor.reset_strategy" = ["soft", "hard"]     # a list: uniform choice
-
-Keys are any dotted config keys; every configuration is validated like any config and a
-combination the config rules reject (score_off >= score_on, ...) is reported, not run.
+The search space comes from a TOML file (``--grid``), in the format of :data:`replay.grid_format.GRID_FORMAT`
+(shown by ``mrac-telemetry sweep --help`` and in ``docs/sweep-grid.md``).
 
 Every configuration replays every log open-loop (the recorded measurements drive it:
 :mod:`mrac_telemetry.kernel.sweep`, compiled, parallel over configurations). Scores per
@@ -198,18 +182,43 @@ def candidates_from_spec(spec: dict, base: Config, source: str = "grid") -> list
     return out
 
 
-def load_grid(path: str | Path, base: Config | None = None) -> tuple[Config, list[Candidate]]:
-    """Parse a grid TOML file: (base config, candidates)."""
+def read_grid(path: str | Path) -> dict:
+    """The parsed grid TOML file (checked when its candidates are built)."""
     path = Path(path)
     try:
-        spec = tomllib.loads(path.read_text("utf-8"))
+        return tomllib.loads(path.read_text("utf-8"))
     except OSError as exc:
         raise SweepSpecError(f"{path}: cannot read grid: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SweepSpecError(f"{path}: not valid TOML: {exc}") from None
+
+
+def load_grid(path: str | Path, base: Config | None = None) -> tuple[Config, list[Candidate]]:
+    """Parse a grid TOML file: (base config, candidates); base: ``base``, else the file's, else seed."""
+    spec = read_grid(path)
     if base is None:
         base = load_config(spec.get("base")) if "base" in spec else load_config(None)
     return base, candidates_from_spec(spec, base, str(path))
+
+
+def choose_base(explicit: Config | None, grid_base: str | None, logs: Sequence[RunLog]) -> tuple[Config, str]:
+    """The config every candidate changes, and where it came from.
+
+    In order: the one given (``--config``), the grid file's ``base``, the config the logs
+    were recorded with (they must agree), the built-in seed config (scenarios only).
+    """
+    if explicit is not None:
+        return explicit, "given by --config"
+    if grid_base is not None:
+        return load_config(grid_base), f"the grid file's base = {grid_base!r}"
+    recorded = {log.config.hash: log for log in logs}
+    if len(recorded) > 1:
+        listed = "; ".join(f"{log.name}: {log.config.name} ({h[:12]})" for h, log in recorded.items())
+        raise ConfigError(f"the logs were recorded with different configs ({listed}): name the base with --config")
+    if recorded:
+        log = next(iter(recorded.values()))
+        return log.config, f"the recorded config of {log.name}"
+    return load_config(None), "the built-in seed config (no log given)"
 
 
 # ============================================================================ kernel driver
@@ -386,6 +395,26 @@ def pareto_mask(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return mask
 
 
+class _BarAfterFirstBlock:
+    """A progress bar that appears once the first block is done: the first block may include
+    the kernel's compilation (tens of seconds, announced on stderr), which would otherwise
+    hold the bar at 0 % with an ETA of many minutes."""
+
+    def __init__(self, make):
+        self._make = make
+        self._bar = None
+
+    def update(self, n: int) -> None:
+        if self._bar is None:
+            self._bar = self._make(n)
+        else:
+            self._bar.update(n)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
 @attrs.frozen(eq=False)
 class SweepResult:
     frame: Any  # pandas DataFrame: one row per configuration (+ baselines)
@@ -407,6 +436,36 @@ class SweepResult:
         frame.to_parquet(path, index=False)
         return path
 
+    def write(self, path: str | Path) -> Path:
+        """The configuration rows as CSV (``.csv``) or Parquet (``.parquet``)."""
+        return write_table(self.frame, path, parquet=self.write_parquet)
+
+
+TABLE_SUFFIXES = (".csv", ".parquet")
+
+
+def check_table_path(path: str | Path, option: str = "output") -> Path:
+    """``path`` if its suffix names a table format this module writes, else a ConfigError."""
+    path = Path(path)
+    if path.suffix.lower() not in TABLE_SUFFIXES:
+        raise ConfigError(
+            f"{option} {path}: the file name must end in .csv (CSV) or .parquet (Parquet) "
+            f"(got {path.suffix or 'no suffix'!r})"
+        )
+    return path
+
+
+def write_table(frame, path: str | Path, parquet=None) -> Path:
+    """A frame as CSV or Parquet by the suffix of ``path`` (``parquet``: the Parquet writer to use)."""
+    path = check_table_path(path)
+    if path.suffix.lower() == ".csv":
+        frame.to_csv(path, index=False)
+    elif parquet is not None:
+        parquet(path)
+    else:
+        frame.to_parquet(path, index=False)
+    return path
+
 
 def run_sweep(logs: Sequence[RunLog], candidates: Sequence[Candidate], progress: bool = False,
               method: str = "shared") -> SweepResult:
@@ -422,7 +481,8 @@ def run_sweep(logs: Sequence[RunLog], candidates: Sequence[Candidate], progress:
         raise ConfigError("no logs to sweep")
     configs = [c.config for c in valid]
     total = sum(log.contiguous for log in logs) * len(configs)
-    bar = tqdm(total=total, unit="cfg·step", unit_scale=True, disable=not progress, desc="sweep")
+    bar = _BarAfterFirstBlock(lambda initial: tqdm(total=total, initial=initial, unit="cfg·step", unit_scale=True,
+                                                    disable=not progress, desc="sweep"))
     per_log_rows = []
     agg = None
     decisions: dict[str, SweepDecisions] = {}
