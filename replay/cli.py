@@ -14,13 +14,9 @@ from pathlib import Path
 
 from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, config_from_args, described
 from mrac_telemetry.config import load_config
-from mrac_telemetry.errors import ConfigError
 
-from .loader import CSV_SUFFIXES, load
-from .run_log import RunLog
 from .grid_format import GRID_FORMAT
-
-SCENARIO_PREFIX = "scenario:"
+from .loader import CSV_SUFFIXES, SCENARIO_PREFIX, open_log
 
 
 def _json_default(value):
@@ -51,25 +47,6 @@ def print_json(data, out=None) -> None:
 
 def _is_csv(path: str) -> bool:
     return Path(path).suffix.lower() in CSV_SUFFIXES
-
-
-def open_log(spec: str, log_config=None, base=None) -> RunLog:
-    """A log file, or ``scenario:NAME[:SEED]`` simulated under ``base`` (default: seed)."""
-    if spec.startswith(SCENARIO_PREFIX):
-        from mrac_telemetry.loop import simulate
-        from mrac_telemetry.scenarios import make_scenario
-
-        parts = spec[len(SCENARIO_PREFIX):].split(":")
-        name = parts[0]
-        seed = None
-        if len(parts) > 1:
-            try:
-                seed = int(parts[1])
-            except ValueError:
-                raise ConfigError(f"{spec!r}: the scenario seed must be an integer (got {parts[1]!r})") from None
-        cfg = base if base is not None else load_config(None)
-        return RunLog.from_result(simulate(cfg, make_scenario(name, cfg, seed)), name=spec)
-    return load(spec, config=log_config)
 
 
 def _log_config(args):

@@ -10,8 +10,8 @@
 from pathlib import Path
 from typing import Sequence
 
-from mrac_telemetry.config import Config
-from mrac_telemetry.errors import LogFormatError
+from mrac_telemetry.config import Config, load_config
+from mrac_telemetry.errors import ConfigError, LogFormatError
 from mrac_telemetry.scenarios import Label
 from mrac_telemetry.sinks.read import OWN_LOG_SUFFIXES, read_log, resolve_log_path
 
@@ -19,6 +19,7 @@ from .run_log import RunLog
 from .seed_csv_reader import read_seed_csv
 
 CSV_SUFFIXES = (".csv",)
+SCENARIO_PREFIX = "scenario:"  # a log spec that names a library scenario to simulate instead of a file
 
 
 def load(path: str | Path, config: Config | None = None, labels: Sequence[Label] | None = None) -> RunLog:
@@ -33,3 +34,22 @@ def load(path: str | Path, config: Config | None = None, labels: Sequence[Label]
     if suffix in OWN_LOG_SUFFIXES:
         return RunLog.from_decoded(read_log(path), suffix.lstrip("."))
     raise LogFormatError(f"unknown log type {suffix or '(no suffix)'!r} (expected .mcap, .rrd or .csv)", path=str(path))
+
+
+def open_log(spec: str, log_config=None, base=None) -> RunLog:
+    """A log file, or ``scenario:NAME[:SEED]`` simulated under ``base`` (default: seed)."""
+    if spec.startswith(SCENARIO_PREFIX):
+        from mrac_telemetry.loop import simulate
+        from mrac_telemetry.scenarios import make_scenario
+
+        parts = spec[len(SCENARIO_PREFIX):].split(":")
+        name = parts[0]
+        seed = None
+        if len(parts) > 1:
+            try:
+                seed = int(parts[1])
+            except ValueError:
+                raise ConfigError(f"{spec!r}: the scenario seed must be an integer (got {parts[1]!r})") from None
+        cfg = base if base is not None else load_config(None)
+        return RunLog.from_result(simulate(cfg, make_scenario(name, cfg, seed)), name=spec)
+    return load(spec, config=log_config)

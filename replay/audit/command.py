@@ -20,9 +20,11 @@ import os
 import tempfile
 from pathlib import Path
 
-from mrac_telemetry.cli import EXIT_OK, add_config_options, config_from_args
+from mrac_telemetry.cli_support import EXIT_OK, add_config_options, config_from_args
 from mrac_telemetry.config import load_config
 from mrac_telemetry.errors import LogFormatError, MracTelemetryError
+
+from ..loader import open_log
 
 REPORT_FILES = ("report.json", "report.html", "report.md")
 
@@ -79,8 +81,6 @@ def _unique(names: list[str]) -> list[str]:
 
 
 def _open(spec: str, args):
-    from ..cli import open_log
-
     log_cfg = load_config(args.log_config) if args.log_config else None
     return open_log(resolve_log_path(spec), log_cfg)
 
