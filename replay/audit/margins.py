@@ -134,6 +134,9 @@ class Target:
     lo: int  # the steps where an event of the kind keeps the decision / catches the fault
     hi: int
     fault: bool
+    # the decision fires on its own persistence evidence (a score-driven reset or fallback),
+    # so a raised value's replay may start at the counter's last zero before the decision itself
+    own_evidence: bool = False
 
 
 @attrs.frozen
@@ -294,15 +297,18 @@ class MarginSearch:
         step 0 with the initial state). Sync: the last sync decision before the target's window (a
         decision's W-neighbourhood, a fault's interval), so that a decision's cause (the reset
         before a return to NORMAL) is replayed too. Quiet: the last step before the window, not
-        before the sync start, at which the recorded persistence counter is 0."""
+        before the sync start, at which the recorded persistence counter is 0 (for a decision that
+        fires on its own persistence evidence: the last such step before the decision, where that
+        evidence starts; a raised threshold cannot fire earlier than the recording did)."""
         if target.hi < self.global_horizon:
             return -1, -1
         anchor = target.lo
         i = int(np.searchsorted(self.sync_steps, anchor, side="left")) - 1
         sync = int(self.sync_steps[i]) if i >= 0 else -1
-        if self.last_zero is None or anchor < 1:
+        quiet_anchor = target.step if target.own_evidence else anchor
+        if self.last_zero is None or quiet_anchor < 1:
             return sync, sync
-        return sync, max(sync, int(self.last_zero[min(anchor, self.n) - 1]))
+        return sync, max(sync, int(self.last_zero[min(quiet_anchor, self.n) - 1]))
 
     def start_for(self, target: Target, key: str, value: float) -> int:
         """A raised value replays from the quiet start: the candidate's persistence counter there
@@ -384,7 +390,8 @@ class MarginSearch:
                     out[t.ident][key] = self._unsearched(t, key, "not_reproduced", 1)
                     continue
                 v0 = float(getattr(self.cfg.supervisor, key))
-                lo, hi = key_range(self.cfg, key, self.horizon(t, self.start_for(t, key, math.inf)))
+                # the horizon of the earliest start: the searched range does not depend on where replays start
+                lo, hi = key_range(self.cfg, key, self.horizon(t, self.starts(t)[0]))
                 gen = _target_search(v0, lo, hi, initial_step(self.cfg, key), self.precision, t.fault,
                                      self.guess(t, key))
                 searches.append({"target": t, "key": key, "v0": v0, "gen": gen, "probe": next(gen), "n": 1,
@@ -476,7 +483,9 @@ def decision_targets(events: np.ndarray, indices: Iterable[int], cfg: Config) ->
         kind, step = int(events[i]["kind"]), int(events[i]["step"])
         same = np.sort(events["step"][events["kind"] == kind]).astype(np.int64)
         lo, hi = decision_window(same, step, w)
-        out.append(Target(f"decision:{i}", kind, step, lo, hi, False))
+        scored = bool(events[i]["reason"] & R_SCORE) and not events[i]["reason"] & R_OVERFLOW
+        own = scored and (kind in RESET_KINDS or kind == EV_FALLBACK)
+        out.append(Target(f"decision:{i}", kind, step, lo, hi, False, own))
     return out
 
 
