@@ -6,7 +6,8 @@
 LOG is anything the replay commands read (.mcap, .rrd, a seed .csv, ``scenario:NAME[:SEED]``)
 or a run folder (its run.mcap, else its run.rrd). Each log's files go to DIR/<log name>/ (the
 folder's name for a run folder or a run.mcap/run.rrd inside one, else the file's stem). With
---config/--set every report also judges the log under that config (shadow and resimulate).
+--config/--set every report also judges the log under that config (shadow and resimulate); a
+``scenario:`` log is simulated under it instead.
 --compare renders two audits side by side into DIR/compare/: two logs, or, when A and B are the
 same log and a new config is given, the recording against its closed-loop resimulation under
 that config. --out is checked to be writable before any log is read.
@@ -78,15 +79,22 @@ def _unique(names: list[str]) -> list[str]:
     return out
 
 
-def _open(spec: str, args):
-    from ..cli import open_log
+def _given_config(args) -> bool:
+    return args.config is not None or bool(args.overrides)
 
+
+def _open(spec: str, args):
+    """The log; a ``scenario:`` spec is simulated under --config/--set (then not a new config)."""
+    from ..cli import SCENARIO_PREFIX, open_log
+
+    if spec.startswith(SCENARIO_PREFIX):
+        return open_log(spec, base=config_from_args(args) if _given_config(args) else None)
     log_cfg = load_config(args.log_config) if args.log_config else None
     return open_log(resolve_log_path(spec), log_cfg)
 
 
 def _new_config(args, log):
-    if args.config is None and not args.overrides:
+    if not _given_config(args) or log.source.startswith("scenario:"):
         return None
     return config_from_args(args, default=log.config)
 

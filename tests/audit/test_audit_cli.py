@@ -92,3 +92,11 @@ def test_unwritable_out_fails_before_reading(tmp_path):
     )
     assert proc.returncode == 2 and "--out" in proc.stderr and "absent.mcap" not in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_scenario_spec_is_simulated_under_the_given_config(capsys, tmp_path):
+    """scenario:NAME runs under --config (its recorded config), with no new-config section."""
+    code, _, _ = run(capsys, "scenario:bias", "--config", "recommended", "--out", tmp_path, "--no-margins")
+    report = json.loads((tmp_path / "scenario-bias" / "report.json").read_text("utf-8"))
+    assert code == 0 and report["config"]["name"] == "recommended" and "under_new_config" not in report
+    assert report["log"]["format"] == "memory" and report["decisions"]
