@@ -29,7 +29,8 @@ window, or the window's end). It starts
 Search, per key and direction: the change doubles from an initial step until the outcome flips
 (or the key's range ends: no finite change then, ``null``), bisection brackets it to
 ``precision`` (relative), and 90 % of the reported change is evaluated: when it also flips the
-outcome (non-monotone), the search continues below it. Upward and downward changes are both
+outcome (non-monotone), the search continues below it (a few times; a direction that still does
+not settle is ``unresolved``, its margin ``null``). Upward and downward changes are both
 searched (the downward one only up to the upward one's size, by bisection from its end), and
 the smaller one is reported with its sign. Missed faults are searched downward only.
 
@@ -67,6 +68,7 @@ GLOBAL_HORIZON = 1 << 14  # samples: windows ending before this are searched fro
 PRECISION = 0.01  # relative width of the final bracket
 MAX_EXPANSIONS = 24
 MAX_ROUNDS_BELOW = 4  # non-monotone restarts below 90 %
+UNRESOLVED = ()  # a direction whose flips never settled below 90 % (MAX_ROUNDS_BELOW restarts)
 GUESS_FACTOR = 1.25  # the first bracket around a guessed change
 GUESS_CONTRACTIONS = 6
 KIND_CODES = {name: code for code, name in EVENT_KIND_NAMES.items()}
@@ -214,7 +216,7 @@ def _direction_search(sign: float, v0: float, bound: float, step0: float, precis
         if not (yield end):
             return None
         a, b, ok = yield from _bisect(0.0, end, precision, known_fail)
-        return (a, b) if ok else None
+        return (a, b) if ok else UNRESOLVED
     prev = 0.0
     if guess is not None and 0 < guess < room:
         if (yield sign * guess):  # contract until it no longer flips
@@ -227,7 +229,7 @@ def _direction_search(sign: float, v0: float, bound: float, step0: float, precis
                     break
                 hi = d
             a, b, ok = yield from _bisect(sign * prev, sign * hi, precision, known_fail)
-            return (a, b) if ok else None
+            return (a, b) if ok else UNRESOLVED
         known_fail.append(sign * guess)
         prev = guess
         d = guess * GUESS_FACTOR
@@ -237,7 +239,7 @@ def _direction_search(sign: float, v0: float, bound: float, step0: float, precis
         d = min(d, room)
         if (yield sign * d):
             a, b, ok = yield from _bisect(sign * prev, sign * d, precision, known_fail)
-            return (a, b) if ok else None
+            return (a, b) if ok else UNRESOLVED
         known_fail.append(sign * d)
         if d >= room:
             return None
@@ -446,7 +448,8 @@ class MarginSearch:
             choice = ("down", down)
         if choice is None:
             basis, k0 = self._basis(s["target"], key, math.inf)
-            return Margin(None, "none", None, None, None, None, basis, k0, s["n"], s["range"])
+            status = "unresolved" if UNRESOLVED in (up, down) else "none"
+            return Margin(None, status, None, None, None, None, basis, k0, s["n"], s["range"])
         direction, (a, b) = choice
         basis, k0 = self._basis(s["target"], key, s["v0"] + b)
         return Margin(

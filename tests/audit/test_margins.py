@@ -166,3 +166,17 @@ def test_quiet_start_equals_sync_start(name, monkeypatch):
              for k in mg.MARGIN_KEYS]
     assert any(a["replayed_from_step"] > b["replayed_from_step"] for a, b in pairs)  # the quiet start is later
     assert [a["change"] for a, _ in pairs] == [b["change"] for _, b in pairs]
+
+
+def test_direction_that_never_settles_is_unresolved():
+    """When 90 % of every bracketed change flips too, the direction ends unresolved (a null margin)."""
+    gen = mg._direction_search(1.0, 0.0, 10.0, 0.3, 0.01, None)
+    d = next(gen)
+    probes = 0
+    try:
+        while True:
+            probes += 1
+            d = gen.send(d > 0)  # every positive change flips: no bracket ever settles
+    except StopIteration as stop:
+        assert stop.value == mg.UNRESOLVED
+    assert probes < 1000
