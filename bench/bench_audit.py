@@ -38,6 +38,7 @@ FIGURES = [
     ("audit_html_bytes_1h_1khz", None, "bytes", "lower"),
     ("audit_md_bytes_1h_1khz", None, "bytes", "lower"),
     ("audit_decisions_1h_1khz", None, "decisions", "higher"),
+    ("audit_loadavg_1min", None, "load", "lower"),
 ]
 
 HOUR_S = 3600.0
@@ -128,4 +129,5 @@ def measure(quick: bool = False) -> dict[str, float]:
     repeats = 1 if quick else 3
     out = measure_hour(0.01, segments, repeats, "100hz")
     out.update(measure_hour(0.001, segments, repeats, "1khz"))
+    out["audit_loadavg_1min"] = os.getloadavg()[0]  # the machine is shared: how busy it was at the end
     return out
