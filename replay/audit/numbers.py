@@ -90,14 +90,3 @@ def vector(values: Any, sig: int = 4) -> str:
 def short_hash(h: Any, n: int = 12) -> str:
     """The first ``n`` hex digits of a config hash."""
     return h[:n] if isinstance(h, str) and h else MISSING
-
-
-def count_bytes(n: Any) -> str:
-    """A byte count in kB/MB."""
-    if not is_number(n):
-        return MISSING
-    n = float(n)
-    for unit, scale in (("MB", 1e6), ("kB", 1e3)):
-        if n >= scale:
-            return f"{n / scale:.1f} {unit}"
-    return f"{int(n)} B"
