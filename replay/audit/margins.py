@@ -29,7 +29,8 @@ window, or the window's end). It starts
 Search, per key and direction: the change doubles from an initial step until the outcome flips
 (or the key's range ends: no finite change then, ``null``), bisection brackets it to
 ``precision`` (relative), and 90 % of the reported change is evaluated: when it also flips the
-outcome (non-monotone), the search continues below it. Upward and downward changes are both
+outcome (non-monotone), the search continues below it (a few times; a direction that still does
+not settle is ``unresolved``, its margin ``null``). Upward and downward changes are both
 searched (the downward one only up to the upward one's size, by bisection from its end), and
 the smaller one is reported with its sign. Missed faults are searched downward only.
 
@@ -67,6 +68,7 @@ GLOBAL_HORIZON = 1 << 14  # samples: windows ending before this are searched fro
 PRECISION = 0.01  # relative width of the final bracket
 MAX_EXPANSIONS = 24
 MAX_ROUNDS_BELOW = 4  # non-monotone restarts below 90 %
+UNRESOLVED = ()  # a direction whose flips never settled below 90 % (MAX_ROUNDS_BELOW restarts)
 GUESS_FACTOR = 1.25  # the first bracket around a guessed change
 GUESS_CONTRACTIONS = 6
 KIND_CODES = {name: code for code, name in EVENT_KIND_NAMES.items()}
@@ -134,6 +136,9 @@ class Target:
     lo: int  # the steps where an event of the kind keeps the decision / catches the fault
     hi: int
     fault: bool
+    # the decision fires on its own persistence evidence (a score-driven reset or fallback),
+    # so a raised value's replay may start at the counter's last zero before the decision itself
+    own_evidence: bool = False
 
 
 @attrs.frozen
@@ -211,7 +216,7 @@ def _direction_search(sign: float, v0: float, bound: float, step0: float, precis
         if not (yield end):
             return None
         a, b, ok = yield from _bisect(0.0, end, precision, known_fail)
-        return (a, b) if ok else None
+        return (a, b) if ok else UNRESOLVED
     prev = 0.0
     if guess is not None and 0 < guess < room:
         if (yield sign * guess):  # contract until it no longer flips
@@ -224,7 +229,7 @@ def _direction_search(sign: float, v0: float, bound: float, step0: float, precis
                     break
                 hi = d
             a, b, ok = yield from _bisect(sign * prev, sign * hi, precision, known_fail)
-            return (a, b) if ok else None
+            return (a, b) if ok else UNRESOLVED
         known_fail.append(sign * guess)
         prev = guess
         d = guess * GUESS_FACTOR
@@ -234,7 +239,7 @@ def _direction_search(sign: float, v0: float, bound: float, step0: float, precis
         d = min(d, room)
         if (yield sign * d):
             a, b, ok = yield from _bisect(sign * prev, sign * d, precision, known_fail)
-            return (a, b) if ok else None
+            return (a, b) if ok else UNRESOLVED
         known_fail.append(sign * d)
         if d >= room:
             return None
@@ -294,15 +299,18 @@ class MarginSearch:
         step 0 with the initial state). Sync: the last sync decision before the target's window (a
         decision's W-neighbourhood, a fault's interval), so that a decision's cause (the reset
         before a return to NORMAL) is replayed too. Quiet: the last step before the window, not
-        before the sync start, at which the recorded persistence counter is 0."""
+        before the sync start, at which the recorded persistence counter is 0 (for a decision that
+        fires on its own persistence evidence: the last such step before the decision, where that
+        evidence starts; a raised threshold cannot fire earlier than the recording did)."""
         if target.hi < self.global_horizon:
             return -1, -1
         anchor = target.lo
         i = int(np.searchsorted(self.sync_steps, anchor, side="left")) - 1
         sync = int(self.sync_steps[i]) if i >= 0 else -1
-        if self.last_zero is None or anchor < 1:
+        quiet_anchor = target.step if target.own_evidence else anchor
+        if self.last_zero is None or quiet_anchor < 1:
             return sync, sync
-        return sync, max(sync, int(self.last_zero[min(anchor, self.n) - 1]))
+        return sync, max(sync, int(self.last_zero[min(quiet_anchor, self.n) - 1]))
 
     def start_for(self, target: Target, key: str, value: float) -> int:
         """A raised value replays from the quiet start: the candidate's persistence counter there
@@ -384,7 +392,8 @@ class MarginSearch:
                     out[t.ident][key] = self._unsearched(t, key, "not_reproduced", 1)
                     continue
                 v0 = float(getattr(self.cfg.supervisor, key))
-                lo, hi = key_range(self.cfg, key, self.horizon(t, self.start_for(t, key, math.inf)))
+                # the horizon of the earliest start: the searched range does not depend on where replays start
+                lo, hi = key_range(self.cfg, key, self.horizon(t, self.starts(t)[0]))
                 gen = _target_search(v0, lo, hi, initial_step(self.cfg, key), self.precision, t.fault,
                                      self.guess(t, key))
                 searches.append({"target": t, "key": key, "v0": v0, "gen": gen, "probe": next(gen), "n": 1,
@@ -439,7 +448,8 @@ class MarginSearch:
             choice = ("down", down)
         if choice is None:
             basis, k0 = self._basis(s["target"], key, math.inf)
-            return Margin(None, "none", None, None, None, None, basis, k0, s["n"], s["range"])
+            status = "unresolved" if UNRESOLVED in (up, down) else "none"
+            return Margin(None, status, None, None, None, None, basis, k0, s["n"], s["range"])
         direction, (a, b) = choice
         basis, k0 = self._basis(s["target"], key, s["v0"] + b)
         return Margin(
@@ -476,7 +486,9 @@ def decision_targets(events: np.ndarray, indices: Iterable[int], cfg: Config) ->
         kind, step = int(events[i]["kind"]), int(events[i]["step"])
         same = np.sort(events["step"][events["kind"] == kind]).astype(np.int64)
         lo, hi = decision_window(same, step, w)
-        out.append(Target(f"decision:{i}", kind, step, lo, hi, False))
+        scored = bool(events[i]["reason"] & R_SCORE) and not events[i]["reason"] & R_OVERFLOW
+        own = scored and (kind in RESET_KINDS or kind == EV_FALLBACK)
+        out.append(Target(f"decision:{i}", kind, step, lo, hi, False, own))
     return out
 
 
