@@ -289,30 +289,7 @@ def _layout_labels(items: list[tuple[float, str]], rows: int, size: float) -> li
     return placed
 
 
-def time_figure(
-    panels: Sequence[Panel],
-    *,
-    t0: float,
-    t1: float,
-    intervals: Sequence[Interval] = (),
-    markers: Sequence[Marker] = (),
-    mode_band: ModeBand | None = None,
-    width: int = 960,
-    title: str | None = None,
-) -> str:
-    """Stacked panels over a shared time axis, with intervals shaded and markers drawn through all panels."""
-    if not (math.isfinite(t0) and math.isfinite(t1)) or t1 <= t0:
-        t1 = t0 + 1.0 if math.isfinite(t0) else 1.0
-        t0 = t1 - 1.0
-    plot_w = width - LEFT - RIGHT
-    points = int(plot_w)
-    mode_h = 16 + 14 * 2 if mode_band is not None else 0
-    heights = [p.height for p in panels]
-    total_h = (
-        TOP_STRIP + sum(heights) + (PANEL_GAP + LABEL_H) * len(panels) + (mode_h + PANEL_GAP if mode_h else 0) + BOTTOM
-    )
-    body_top = TOP_STRIP
-    body_bottom = total_h - BOTTOM
+def _figure_open(width: int, total_h: int, title: str | None) -> list[str]:
     out = [
         f'<svg xmlns="http://www.w3.org/2000/svg" viewBox="0 0 {width} {total_h}" width="100%" '
         f'font-family="system-ui, -apple-system, Segoe UI, Roboto, sans-serif" role="img"'
@@ -321,20 +298,12 @@ def time_figure(
     ]
     if title:
         out.append(f"<title>{escape(title)}</title>")
-    xframe = _Frame(t0, t1, 0, 1, LEFT, 0, plot_w, 1)
+    return out
 
-    def xclip(t):
-        return float(np.clip(xframe.x(t), LEFT, LEFT + plot_w))
 
-    # Panel areas, known before drawing: intervals are shaded inside them, under everything else.
-    areas = []
-    y = body_top
-    for panel in panels:
-        y += LABEL_H
-        areas.append((y, panel.height))
-        y += panel.height + PANEL_GAP
-    if mode_band is not None:
-        areas.append((y, 16))
+def _shaded_intervals(intervals: Sequence[Interval], areas, xclip, t0: float, t1: float) -> list[str]:
+    """Intervals shaded inside every panel area, under everything else, with their labels in the top strip."""
+    out = []
     label_items = []
     for iv in intervals:
         if iv.t_end < t0 or iv.t_start > t1:
@@ -355,79 +324,84 @@ def time_figure(
                 )
         label_items.append((xa + 2, iv.label))
     for x, s, row in _layout_labels(label_items, 2, FONT - 1):
-        color = "#555"
-        out.append(_text(x, 10 + row * 11, s, FONT - 1, color=color))
+        out.append(_text(x, 10 + row * 11, s, FONT - 1, color="#555"))
+    return out
 
-    top = body_top
-    for k, panel in enumerate(panels):
-        out.append(_text(LEFT, top + LABEL_H - 4, panel.ylabel, FONT, "start", "#333", ' font-weight="600"'))
-        top += LABEL_H
-        y0, y1 = _y_range(panel, t0, t1)
-        fr = _Frame(t0, t1, y0, y1, LEFT, top, plot_w, panel.height)
+
+def _panel_svg(panel: Panel, t0: float, t1: float, top: float, plot_w: float, points: int) -> list[str]:
+    """One panel below its label: frame, y ticks, horizontal lines, series and legend."""
+    out = [_text(LEFT, top - 4, panel.ylabel, FONT, "start", "#333", ' font-weight="600"')]
+    y0, y1 = _y_range(panel, t0, t1)
+    fr = _Frame(t0, t1, y0, y1, LEFT, top, plot_w, panel.height)
+    out.append(
+        f'<rect x="{LEFT}" y="{top}" width="{plot_w}" height="{panel.height}" fill="none" '
+        f'stroke="#bbb" stroke-width="0.8"/>'
+    )
+    yt = nice_ticks(y0, y1, max(3, panel.height // 24))
+    for v in yt:
+        yy = float(fr.y(v))
         out.append(
-            f'<rect x="{LEFT}" y="{top}" width="{plot_w}" height="{panel.height}" fill="none" '
-            f'stroke="#bbb" stroke-width="0.8"/>'
+            f'<line x1="{LEFT}" y1="{yy:.1f}" x2="{LEFT + plot_w}" y2="{yy:.1f}" '
+            f'stroke="#e6e6e6" stroke-width="0.7"/>'
         )
-        yt = nice_ticks(y0, y1, max(3, panel.height // 24))
-        for v in yt:
-            yy = float(fr.y(v))
-            out.append(
-                f'<line x1="{LEFT}" y1="{yy:.1f}" x2="{LEFT + plot_w}" y2="{yy:.1f}" '
-                f'stroke="#e6e6e6" stroke-width="0.7"/>'
-            )
-            out.append(_text(LEFT - 5, yy + 3.5, tick_label(v, yt), FONT - 1, "end", "#555"))
-        legend = []
-        for h in panel.hlines:
-            if h.y is None or not math.isfinite(h.y):
+        out.append(_text(LEFT - 5, yy + 3.5, tick_label(v, yt), FONT - 1, "end", "#555"))
+    legend = []
+    for h in panel.hlines:
+        if h.y is None or not math.isfinite(h.y):
+            continue
+        yy = float(fr.y(h.y))
+        d = f' stroke-dasharray="{h.dash}"' if h.dash else ""
+        out.append(
+            f'<line x1="{LEFT}" y1="{yy:.1f}" x2="{LEFT + plot_w}" y2="{yy:.1f}" '
+            f'stroke="{h.color}" stroke-width="1.1"{d}/>'
+        )
+        legend.append((h.name, h.color, h.dash, "line"))
+    for s in panel.series:
+        out += _series_svg(fr, s, points)
+        legend.append((s.name, s.color, s.dash, "line"))
+    out += _legend(LEFT + plot_w + 10, top + 2, legend)
+    return out
+
+
+def _mode_band_svg(mode_band: ModeBand, top: float, plot_w: float, points: int, xclip, t1: float) -> list[str]:
+    """The supervisor-mode band: the worst mode of each pixel, named where it has room, with its legend."""
+    t = as_array(mode_band.t)
+    codes = as_array(mode_band.codes)
+    band_h = 16
+    out = [
+        f'<rect x="{LEFT}" y="{top}" width="{plot_w}" height="{band_h}" fill="#f4f4f4" '
+        f'stroke="#bbb" stroke-width="0.8"/>'
+    ]
+    if len(t) and len(t) == len(codes):
+        tt, _, cc = reduce_envelope(t, codes, codes, points)
+        edges = np.append(tt, t1)
+        change = np.flatnonzero(np.diff(np.nan_to_num(cc, nan=-1)) != 0) + 1
+        starts = np.concatenate(([0], change))
+        stops = np.concatenate((change, [len(cc)]))
+        for a, b in zip(starts, stops, strict=True):
+            if not np.isfinite(cc[a]):
                 continue
-            yy = float(fr.y(h.y))
-            d = f' stroke-dasharray="{h.dash}"' if h.dash else ""
+            name = mode_band.names.get(int(cc[a]), str(int(cc[a])))
+            xa, xb = xclip(edges[a]), xclip(edges[b])
             out.append(
-                f'<line x1="{LEFT}" y1="{yy:.1f}" x2="{LEFT + plot_w}" y2="{yy:.1f}" '
-                f'stroke="{h.color}" stroke-width="1.1"{d}/>'
+                f'<rect x="{xa:.1f}" y="{top}" width="{max(xb - xa, 0.8):.1f}" height="{band_h}" '
+                f'fill="{MODE_FILL.get(name, "#ccc")}"/>'
             )
-            legend.append((h.name, h.color, h.dash, "line"))
-        for s in panel.series:
-            out += _series_svg(fr, s, points)
-            legend.append((s.name, s.color, s.dash, "line"))
-        out += _legend(LEFT + plot_w + 10, top + 2, legend)
-        top += panel.height + PANEL_GAP
+            if xb - xa > _text_width(name, FONT - 2) + 6:
+                out.append(_text(xa + 3, top + 11.5, name, FONT - 2, color="#333"))
+    out.append(_text(LEFT - 5, top + band_h / 2 + 4, "mode", FONT - 1, "end", "#333"))
+    legend_x = LEFT + plot_w + 10
+    for i, name in enumerate(mode_band.names.values()):
+        col, row = i % 2, i // 2
+        out += _legend(legend_x + col * 74, top - 1 + row * 14, [(name, MODE_FILL.get(name, "#ccc"), None, "box")])
+    return out
 
-    if mode_band is not None:
-        t = as_array(mode_band.t)
-        codes = as_array(mode_band.codes)
-        band_h = 16
-        out.append(
-            f'<rect x="{LEFT}" y="{top}" width="{plot_w}" height="{band_h}" fill="#f4f4f4" '
-            f'stroke="#bbb" stroke-width="0.8"/>'
-        )
-        if len(t) and len(t) == len(codes):
-            tt, _, cc = reduce_envelope(t, codes, codes, points)  # the worst mode of each pixel
-            edges = np.append(tt, t1)
-            change = np.flatnonzero(np.diff(np.nan_to_num(cc, nan=-1)) != 0) + 1
-            starts = np.concatenate(([0], change))
-            stops = np.concatenate((change, [len(cc)]))
-            for a, b in zip(starts, stops):
-                if not np.isfinite(cc[a]):
-                    continue
-                name = mode_band.names.get(int(cc[a]), str(int(cc[a])))
-                xa, xb = xclip(edges[a]), xclip(edges[b])
-                out.append(
-                    f'<rect x="{xa:.1f}" y="{top}" width="{max(xb - xa, 0.8):.1f}" height="{band_h}" '
-                    f'fill="{MODE_FILL.get(name, "#ccc")}"/>'
-                )
-                if xb - xa > _text_width(name, FONT - 2) + 6:
-                    out.append(_text(xa + 3, top + 11.5, name, FONT - 2, color="#333"))
-        out.append(_text(LEFT - 5, top + band_h / 2 + 4, "mode", FONT - 1, "end", "#333"))
-        entries = [(n, MODE_FILL.get(n, "#ccc"), None, "box") for n in mode_band.names.values()]
-        legend_x = LEFT + plot_w + 10
-        for i, (name, color, _, _) in enumerate(entries):
-            col, row = i % 2, i // 2
-            out += _legend(legend_x + col * 74, top - 1 + row * 14, [(name, color, None, "box")])
-        top += mode_h + PANEL_GAP
 
-    # Markers over every panel; their labels in the top strip, dropped where they would collide.
+def _markers_svg(markers: Sequence[Marker], xframe, t0: float, t1: float, body_top: float, body_bottom: float):
+    """Markers over every panel; their labels in the top strip, dropped where they would collide."""
+    out = []
     marker_items = []
+    colors = {}
     opacity = 0.75 if len(markers) <= 40 else 0.35  # many decisions: lines that do not hide the signals
     for m in markers:
         if not (t0 <= m.t <= t1):
@@ -438,19 +412,74 @@ def time_figure(
             f'stroke-width="1" stroke-dasharray="2 2" stroke-opacity="{opacity}"/>'
         )
         marker_items.append((xx - _text_width(m.label, FONT - 1) / 2, m.label))
-    colors = {label: m.color for m, (_, label) in zip([m for m in markers if t0 <= m.t <= t1], marker_items)}
+        colors[m.label] = m.color
     for x, s, row in _layout_labels(marker_items, 2, FONT - 1):
         out.append(
             _text(x, body_top - 3 - 10 * row, s, FONT - 1, color=colors.get(s, BLACK), extra=' font-weight="600"')
         )
+    return out
 
+
+def _time_axis(xframe, t0: float, t1: float, axis_y: float, plot_w: float) -> list[str]:
+    out = []
     xt = nice_ticks(t0, t1, 10)
-    axis_y = body_bottom
     for v in xt:
         xx = float(xframe.x(v))
         out.append(f'<line x1="{xx:.1f}" y1="{axis_y - 6:.1f}" x2="{xx:.1f}" y2="{axis_y - 2:.1f}" stroke="#777"/>')
         out.append(_text(xx, axis_y + 8, tick_label(v, xt), FONT - 1, "middle", "#555"))
     out.append(_text(LEFT + plot_w / 2, axis_y + 24, "time t (s)", FONT, "middle"))
+    return out
+
+
+def time_figure(
+    panels: Sequence[Panel],
+    *,
+    t0: float,
+    t1: float,
+    intervals: Sequence[Interval] = (),
+    markers: Sequence[Marker] = (),
+    mode_band: ModeBand | None = None,
+    width: int = 960,
+    title: str | None = None,
+) -> str:
+    """Stacked panels over a shared time axis, with intervals shaded and markers drawn through all panels."""
+    if not (math.isfinite(t0) and math.isfinite(t1)) or t1 <= t0:
+        t1 = t0 + 1.0 if math.isfinite(t0) else 1.0
+        t0 = t1 - 1.0
+    plot_w = width - LEFT - RIGHT
+    points = int(plot_w)
+    mode_h = 16 + 14 * 2 if mode_band is not None else 0
+    total_h = (
+        TOP_STRIP
+        + sum(p.height for p in panels)
+        + (PANEL_GAP + LABEL_H) * len(panels)
+        + (mode_h + PANEL_GAP if mode_h else 0)
+        + BOTTOM
+    )
+    body_top = TOP_STRIP
+    body_bottom = total_h - BOTTOM
+    out = _figure_open(width, total_h, title)
+    xframe = _Frame(t0, t1, 0, 1, LEFT, 0, plot_w, 1)
+
+    def xclip(t):
+        return float(np.clip(xframe.x(t), LEFT, LEFT + plot_w))
+
+    # Panel areas, known before drawing: intervals are shaded inside them, under everything else.
+    areas = []
+    y = body_top
+    for panel in panels:
+        y += LABEL_H
+        areas.append((y, panel.height))
+        y += panel.height + PANEL_GAP
+    if mode_band is not None:
+        areas.append((y, 16))
+    out += _shaded_intervals(intervals, areas, xclip, t0, t1)
+    for panel, (top, _) in zip(panels, areas, strict=False):
+        out += _panel_svg(panel, t0, t1, top, plot_w, points)
+    if mode_band is not None:
+        out += _mode_band_svg(mode_band, areas[-1][0], plot_w, points, xclip, t1)
+    out += _markers_svg(markers, xframe, t0, t1, body_top, body_bottom)
+    out += _time_axis(xframe, t0, t1, body_bottom, plot_w)
     out.append("</svg>")
     return "".join(out)
 
