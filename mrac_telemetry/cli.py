@@ -17,7 +17,9 @@ from typing import Sequence
 
 from . import __version__
 from .cli_support import EXIT_OK, Registrar, add_config_options, config_from_args, run_command
+from .errors import OutputPathError
 from .loop import RunResult, simulate
+from .output_paths import atomic_output, check_output_file, check_run_folder, run_outputs
 from .record_layout import EVENT_KIND_NAMES, RESET_KINDS
 from .scenarios import SCENARIOS, make_scenario
 
@@ -72,19 +74,33 @@ def print_run(result: RunResult, out=None) -> None:
         print(f"Telemetry: {result.stats.samples_dropped} samples dropped (recorded as gap events)", file=out)
 
 
+def _run_outputs(args: argparse.Namespace) -> Path | None:
+    """Check every output of ``run`` before the work starts; returns the run folder (created) or None."""
+    inputs = [args.config] if args.config is not None and Path(args.config).is_file() else []
+    if args.csv:
+        check_output_file(args.csv, inputs=inputs, label="--csv")
+    if args.out is None:
+        return None
+    if args.csv and run_outputs(Path(args.out), [args.csv]):
+        raise OutputPathError(f"--csv {args.csv} is one of the run's own files in --out {args.out}")
+    return check_run_folder(args.out, force=args.force, inputs=inputs)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
+    out = _run_outputs(args)
     scenario = make_scenario(args.scenario, cfg, args.seed)
-    if args.out is not None:
+    if out is not None:
         from .telemetry.recorder import record_run  # MCAP + RRD sinks
 
-        result = record_run(cfg, scenario, Path(args.out), rrd=not args.no_rrd, mcap=not args.no_mcap)
+        result = record_run(cfg, scenario, out, rrd=not args.no_rrd, mcap=not args.no_mcap)
     else:
         result = simulate(cfg, scenario)
     if args.csv:
         from .sinks.seed_csv import write_seed_csv
 
-        write_seed_csv(args.csv, result.samples)
+        with atomic_output(args.csv) as partial:
+            write_seed_csv(partial, result.samples)
     if args.json:
         print(json.dumps(run_summary(result), indent=2))
     else:
@@ -129,6 +145,8 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     run.add_argument("--out", default=None, help="write run.mcap and run.rrd into this folder")
     run.add_argument("--no-rrd", action="store_true", help="with --out: skip the .rrd")
     run.add_argument("--no-mcap", action="store_true", help="with --out: skip the .mcap")
+    run.add_argument("--force", action="store_true",
+                     help="with --out: replace the earlier run in the folder (both files; without --force it is refused)")
     run.set_defaults(func=cmd_run)
 
     scen = sub.add_parser("scenarios", help="list the built-in scenarios")

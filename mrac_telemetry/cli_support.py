@@ -12,7 +12,7 @@ import sys
 from typing import Callable
 
 from .config import BUILTIN_CONFIGS, Config, load_config, parse_override
-from .errors import MracTelemetryError
+from .errors import MracTelemetryError, RunInterrupted
 
 EXIT_OK = 0
 EXIT_FAIL = 1
@@ -51,6 +51,9 @@ def run_command(args: argparse.Namespace) -> int:
     """Run the parsed command: the project's errors become one line on stderr and exit 2."""
     try:
         return args.func(args)
+    except RunInterrupted as exc:  # the files are closed; say so on one line, exit 128 + signal
+        print(f"mrac-telemetry: {exc}", file=sys.stderr)
+        return exc.exit_code
     except MracTelemetryError as exc:
         print(f"mrac-telemetry: error: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -24,6 +24,7 @@ from typing import Any, Callable, ClassVar
 import attrs
 
 from .errors import ConfigError, ConfigTypeError, UnknownConfigKeyError
+from .resources import check_config
 
 REGRESSOR_DIMENSION = {"state_reference": 2, "state_reference_bias": 3}
 
@@ -288,6 +289,11 @@ class TelemetryConfig:
     post_window: float = attrs.field(default=2.0, validator=real(NONNEGATIVE))
     mcap_chunk_size: int = attrs.field(default=1 << 20, validator=integer(("a size >= 4096 bytes", lambda v: v >= 4096)))
     mcap_compression: str = attrs.field(default="zstd", validator=choice("zstd", "none"))
+    # What a simulated loop does when its sinks fall behind: wait for them between blocks
+    # (``block``: nothing is lost; a simulation has no deadline) or drop and count samples
+    # in gap records (``drop``). The externally driven step always drops: a rig has a
+    # deadline. Left out of the canonical form at its default, so older configs keep their hash.
+    overflow: str = attrs.field(default="block", validator=choice("block", "drop"), metadata={"omit_default": True})
 
     def __attrs_post_init__(self) -> None:
         if self.block_size * 2 > self.ring_capacity:
@@ -348,6 +354,7 @@ class Config:
                     f"[adaptation.lower[{i}], adaptation.upper[{i}]] = [{lo!r}, {hi!r}]; "
                     "set adaptation.theta_safe"
                 )
+        check_config(self)
 
     # ------------------------------------------------------------------ derived values
 
@@ -397,7 +404,7 @@ class Config:
             values = {}
             for f in attrs.fields(type(getattr(self, section))):
                 v = getattr(getattr(self, section), f.name)
-                if v is None:
+                if v is None or (f.metadata.get("omit_default") and v == f.default):
                     continue
                 values[f.name] = list(v) if isinstance(v, tuple) else v
             out[section] = values
@@ -476,7 +483,7 @@ def parse_override(text: str) -> tuple[str, Any]:
     raw = raw.strip()
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, ValueError):  # ValueError: an integer beyond Python's digit limit
         value = raw  # a bare word is taken as a string: reset_strategy=hard
     return key, value
 
@@ -503,7 +510,13 @@ def _coerce(path: str, value: Any, annotation: str) -> Any:
     if annotation.startswith("float"):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigTypeError(f"{path} must be a number (got {type(value).__name__} {_fmt(value)})")
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # an integer literal beyond the largest double
+            raise ConfigError(
+                f"{path} must be a number a double can hold, |x| <= {_fmt(1.7976931348623157e308)} "
+                f"(got an integer of {value.bit_length()} bits)"
+            ) from None
     if annotation.startswith("int"):
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigTypeError(f"{path} must be an integer (got {type(value).__name__} {_fmt(value)})")

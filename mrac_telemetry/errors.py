@@ -49,3 +49,16 @@ class LogFormatError(MracTelemetryError, ValueError):
 
 class TelemetryError(MracTelemetryError, RuntimeError):
     """A telemetry sink failed."""
+
+
+class OutputPathError(MracTelemetryError, ValueError):
+    """An output path may not be written: it is an input's alias, a link, a folder, or holds an earlier run."""
+
+
+class RunInterrupted(MracTelemetryError):
+    """A run stopped early on SIGINT or SIGTERM after closing its files; ``exit_code`` is 128 + the signal."""
+
+    def __init__(self, message: str, *, signal_number: int):
+        super().__init__(message)
+        self.signal_number = signal_number
+        self.exit_code = 128 + signal_number

@@ -4,14 +4,18 @@ by block through the compiled kernel.
 The compiled block runs without the GIL and never waits for a consumer. Between blocks the
 driver publishes the new samples to the consumer and drains the event ring. A consumer
 either copies at once (:class:`Collector`) or hands the work to its own thread (the
-telemetry writer); in both cases it reports how far it has consumed, and the kernel drops
-(and counts) samples it has no room for instead of waiting.
+telemetry writer); in both cases it reports how far it has consumed. What happens when the
+consumer falls behind is ``telemetry.overflow``: with ``block`` (the default; a simulation
+has no deadline) the driver waits between blocks until the next block fits in the ring, so
+nothing is lost; with ``drop`` the kernel drops (and counts) samples it has no room for
+instead of waiting. A consumer that fails can never make room: the driver then stops
+waiting and the run finishes dropping (the failure is the consumer's to report).
 """
 
 from __future__ import annotations
 
 import time
-from typing import Protocol
+from typing import Callable, Protocol
 
 import attrs
 import numpy as np
@@ -36,6 +40,15 @@ class SampleConsumer(Protocol):
 
     def add_events(self, events: np.ndarray) -> None:
         """New event records (a copy the consumer may keep)."""
+
+    # optional: ``wait_consumed(seq) -> bool`` blocks until consumed() >= seq, False if it never
+    # will (the consumer failed); without it a blocking loop polls consumed()
+
+
+def _wait_polling(consumer: SampleConsumer, seq: int) -> bool:
+    while consumer.consumed() < seq:
+        time.sleep(0.0005)
+    return True
 
 
 class Collector:
@@ -71,11 +84,13 @@ class Collector:
 
 @attrs.define
 class RunStats:
-    steps: int
+    steps: int  # steps run (fewer than planned when stopped)
     samples_written: int
     samples_dropped: int
     events: int
     wall_seconds: float
+    steps_planned: int | None = None  # None: as many as run
+    stopped_by: int | None = None  # the signal number that stopped the run early, else None
 
 
 class ControlLoop:
@@ -110,33 +125,51 @@ class ControlLoop:
             consumer.publish(self.ring, published, head)
         return head
 
-    def run(self, scenario: Scenario, consumer: SampleConsumer) -> RunStats:
-        """Simulate ``scenario`` in closed loop, handing samples and events to ``consumer``."""
+    def run(
+        self, scenario: Scenario, consumer: SampleConsumer, *, stop: Callable[[], int | None] | None = None
+    ) -> RunStats:
+        """Simulate ``scenario`` in closed loop, handing samples and events to ``consumer``.
+
+        ``stop`` is asked between blocks; a signal number from it ends the run at that block boundary.
+        """
         if scenario.dt != self.cfg.dt:
             raise ScenarioError(
                 f"scenario {scenario.name!r} was built for dt = {scenario.dt!r} but the config has dt = {self.cfg.dt!r}"
             )
         pp, ps = build_plant(self.cfg, scenario.actuator_tau, scenario.sensor_tau)
         block = self.cfg.telemetry.block_size
+        blocking = self.cfg.telemetry.overflow == "block"
+        wait = getattr(consumer, "wait_consumed", None) or (lambda seq: _wait_polling(consumer, seq))
+        capacity = len(self.ring)
         n = scenario.steps
         k = 0
+        stopped_by = None
         published = int(self.ring_control[RING_HEAD])
         start = time.perf_counter()
         while k < n:
+            if stop is not None and (stopped_by := stop()) is not None:
+                break
+            end = min(n, k + block)
+            if blocking:  # room for the whole next block, or the kernel would drop
+                room_at = int(self.ring_control[RING_HEAD]) + (end - k) - capacity
+                if consumer.consumed() < room_at and not wait(room_at):
+                    blocking = False
             self.ring_control[RING_TAIL] = consumer.consumed()
             k = simulate_block(
-                self.params, self.state, pp, ps, scenario.exo, k, min(n, k + block),
+                self.params, self.state, pp, ps, scenario.exo, k, end,
                 self.ring, self.ring_control, self.events, self.event_control, self.scratch,
             )
             published = self._publish(consumer, published)
             self._drain_events(consumer)
         wall = time.perf_counter() - start
         return RunStats(
-            steps=n,
+            steps=k,
             samples_written=int(self.ring_control[RING_HEAD]),
             samples_dropped=int(self.ring_control[RING_DROPPED]),
             events=int(self.event_control[EVENT_HEAD]),
             wall_seconds=wall,
+            steps_planned=n,
+            stopped_by=stopped_by,
         )
 
     # ------------------------------------------------------------- externally driven step

@@ -22,6 +22,7 @@ import numpy as np
 from .config import Config
 from .errors import ScenarioError
 from .record_layout import EXO_DTYPE
+from .resources import check_steps
 
 EXPECTATIONS = ("intervene", "tolerate", "adapt")
 
@@ -80,9 +81,11 @@ def empty_exo(steps: int, cfg: Config) -> np.ndarray:
     return exo
 
 
-def step_count(duration: float, dt: float) -> int:
-    """The seed's int(final_time / dt)."""
-    return int(duration / dt)
+def step_count(duration: float, cfg: Config) -> int:
+    """The seed's int(final_time / dt), refused (ConfigError on ``dt``) when the run would not fit in memory."""
+    steps = duration / cfg.dt
+    check_steps(cfg, duration, steps)
+    return int(steps)
 
 
 def seed_reference(t: float) -> float:
@@ -94,7 +97,7 @@ def seed_reference(t: float) -> float:
 def _seed(cfg: Config, seed: int) -> Scenario:
     """The seed lesson's run, to the last bit: its reference, noise stream, bias and plant change."""
     dt = cfg.dt
-    steps = step_count(120.0, dt)
+    steps = step_count(120.0, cfg)
     exo = empty_exo(steps, cfg)
     rng = random.Random(seed)  # the seed's random.seed(4); random.gauss per step
     r = exo["r"]
@@ -151,7 +154,7 @@ def register(name: str, default_seed: int, summary: str):
 
 def _base(cfg: Config, seed: int, duration: float = LIBRARY_DURATION):
     dt = cfg.dt
-    steps = step_count(duration, dt)
+    steps = step_count(duration, cfg)
     exo = empty_exo(steps, cfg)
     t = np.arange(steps) * dt
     rng = np.random.default_rng(seed)

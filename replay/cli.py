@@ -15,6 +15,7 @@ from pathlib import Path
 from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, config_from_args
 from mrac_telemetry.config import load_config
 from mrac_telemetry.errors import ConfigError
+from mrac_telemetry.output_paths import check_output_file
 
 from .loader import CSV_SUFFIXES, load
 from .run_log import RunLog
@@ -126,6 +127,11 @@ def cmd_resimulate(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import load_grid, run_sweep
 
+    inputs = [spec for spec in args.logs if not spec.startswith(SCENARIO_PREFIX)]
+    inputs += [p for p in (args.grid, args.config, args.log_config) if p is not None and Path(p).is_file()]
+    check_output_file(args.out, inputs=inputs, label="--out")
+    if args.per_log:
+        check_output_file(args.per_log, inputs=inputs + [args.out], label="--per-log")
     base = config_from_args(args) if (args.config is not None or args.overrides) else None
     base, candidates = load_grid(args.grid, base)
     logs = [open_log(spec, _log_config(args), base) for spec in args.logs]

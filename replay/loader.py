@@ -13,7 +13,7 @@ from typing import Sequence
 from mrac_telemetry.config import Config
 from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.scenarios import Label
-from mrac_telemetry.sinks.read import OWN_LOG_SUFFIXES, read_log
+from mrac_telemetry.sinks.read import OWN_LOG_SUFFIXES, log_suffix, read_log
 
 from .run_log import RunLog
 from .seed_csv_reader import read_seed_csv
@@ -27,7 +27,7 @@ def load(path: str | Path, config: Config | None = None, labels: Sequence[Label]
     ``config`` applies to CSV logs only (their config is not in the file; default: seed).
     """
     path = Path(path)
-    suffix = path.suffix.lower()
+    suffix = log_suffix(path)  # run.mcap.partial (a run that never closed) is an .mcap
     if not path.is_file():
         raise LogFormatError("no such file", path=str(path))
     if suffix in CSV_SUFFIXES:

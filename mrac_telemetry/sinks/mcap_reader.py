@@ -24,7 +24,7 @@ from ..config import Config
 from ..errors import ConfigError, LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
 from ..telemetry.decoded_log import Damage, DecodedLog
-from ..telemetry.sink import LOG_FORMAT
+from ..telemetry.sink import LOG_FORMAT, interruption_statement
 from . import protobuf as pb
 from .mcap_format import (
     MAGIC,
@@ -396,6 +396,8 @@ class _Reader:
             got += sum(self.stats.channel_message_counts.get(c, 0) for c in log_channel)
             if got != expected:
                 self.problems.append(f"the summary counts {expected} messages, {got} were read")
+        if isinstance(summary.get("interrupted"), dict):  # closed cleanly, but short of its planned steps
+            self.problems.append(interruption_statement(summary["interrupted"]))
         if not self.problems:
             return None
         written = summary.get("samples_written")

@@ -27,7 +27,7 @@ import numpy as np
 from .. import __version__
 from ..record_layout import MODE_NAMES
 from ..telemetry.events import EventWindow, TypedEvent
-from ..telemetry.sink import RunInfo, RunSummary
+from ..telemetry.sink import RunInfo, RunSummary, interruption_statement
 from . import protobuf as pb
 from .mcap_format import ChunkWriter
 
@@ -128,6 +128,10 @@ class McapSink:
     def close(self, summary: RunSummary) -> None:
         if self._writer is None:
             return
+        if summary.interrupted is not None:  # the closing line Foxglove's log panel shows
+            t_ns = int(summary.interrupted["at_step"]) * int(self._dt_ns)
+            text = interruption_statement(summary.interrupted)
+            self._writer.add_message(self._log, t_ns, pb.log_message(t_ns, pb.LOG_WARNING, text, name="mrac.run"))
         self._writer.add_metadata("mrac.summary", _json_values(summary.to_dict()))
         self._writer.finish()
         self._file.close()

@@ -17,21 +17,42 @@ RRD_NAME = "run.rrd"
 RUN_FOLDER_LOGS = (MCAP_NAME, RRD_NAME)
 #: Suffixes of the logs this package writes and reads back (lower case).
 OWN_LOG_SUFFIXES = (".mcap", ".rrd")
+#: A file being written (or left by a run that was killed) carries this after its own suffix.
+PARTIAL_SUFFIX = ".partial"
+
+
+def partial_path(path) -> Path:
+    """``run.mcap`` -> ``run.mcap.partial``: where a log is written until it is closed."""
+    path = Path(path)
+    return path.with_name(path.name + PARTIAL_SUFFIX)
+
+
+def log_suffix(path) -> str:
+    """The log type's suffix (lower case) of ``path``; ``run.mcap.partial`` is an ``.mcap``."""
+    path = Path(path)
+    if path.name.lower().endswith(PARTIAL_SUFFIX) and len(path.name) > len(PARTIAL_SUFFIX):
+        path = path.with_name(path.name[: -len(PARTIAL_SUFFIX)])
+    return path.suffix.lower()
 
 
 def read_log(path) -> DecodedLog:
-    """Read a run written by mrac-telemetry: a folder (its run.mcap, else run.rrd), an .mcap or an .rrd."""
+    """Read a run written by mrac-telemetry: a folder (its run.mcap, else run.rrd), an .mcap or an .rrd.
+
+    A folder holding only the ``.partial`` files of a run that never closed (killed) reads those.
+    """
     path = Path(path)
     if path.is_dir():
-        for name in RUN_FOLDER_LOGS:
-            if (path / name).is_file():
-                path = path / name
+        candidates = [path / name for name in RUN_FOLDER_LOGS]
+        candidates += [partial_path(p) for p in candidates]
+        for candidate in candidates:
+            if candidate.is_file():
+                path = candidate
                 break
         else:
             raise LogFormatError(f"the folder holds neither {MCAP_NAME} nor {RRD_NAME}", path=str(path))
     if not path.exists():
         raise LogFormatError("no such file or folder", path=str(path))
-    suffix = path.suffix.lower()
+    suffix = log_suffix(path)
     if suffix == ".mcap":
         from .mcap_reader import read_mcap
 

@@ -42,7 +42,8 @@ def write_rrd(run: DecodedLog, path: str | Path, *, block: int = FLUSH_ROWS) -> 
             samples_dropped=int(s.get("samples_dropped", sum(c for _, c in run.gaps))),
             events=len(run.events),
             gaps=len(run.gaps),
-            wall_seconds=float(s.get("wall_seconds", 0.0)),
+            wall_seconds=None if s.get("wall_seconds") is None else float(s["wall_seconds"]),
+            interrupted=s.get("interrupted"),
         )
     )
     return Path(path)

@@ -19,19 +19,35 @@ from ..config import Config
 from ..errors import ConfigError, LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
 from ..telemetry.events import EventWindow
-from ..telemetry.decoded_log import DecodedLog
-from ..telemetry.sink import LOG_FORMAT
+from ..telemetry.decoded_log import Damage, DecodedLog
+from ..telemetry.sink import LOG_FORMAT, interruption_statement
 from .rerun_layout import EVENTS, SAMPLES, WINDOWS, plot_entities, plotted_fields
 
 
-def _tables(path: Path):
+def _chunks(path: Path):
+    """(chunks, has_footer): through the footer's manifest, else (a writer that never closed) a scan."""
+    import warnings
+
     from rerun.chunk import RrdReader
 
-    try:
-        reader = RrdReader(str(path))
-        chunks = reader.store().stream().to_chunks()
-    except Exception as exc:  # the Rust reader names the problem; keep its words
-        raise LogFormatError(f"not a readable .rrd file: {exc}", path=str(path)) from None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "no footer/manifest": stated as damage below instead
+        try:
+            reader = RrdReader(str(path))
+        except Exception as exc:  # the Rust reader names the problem; keep its words
+            raise LogFormatError(f"not a readable .rrd file: {exc}", path=str(path)) from None
+        try:
+            return reader.store().stream().to_chunks(), True
+        except Exception as exc:
+            first = exc
+        try:  # the prefix a killed writer left: every complete message before the cut
+            return reader.stream().to_chunks(), False
+        except Exception:
+            raise LogFormatError(f"not a readable .rrd file: {first}", path=str(path)) from None
+
+
+def _tables(path: Path):
+    chunks, has_footer = _chunks(path)
     static: dict[str, dict[str, Any]] = {}
     temporal: dict[str, list] = {}
     for chunk in chunks:
@@ -47,7 +63,7 @@ def _tables(path: Path):
             names = [f"index:{f.name}" if (f.metadata or {}).get(b"rerun:kind") == b"index" else f.name for f in batch.schema]
             temporal.setdefault(chunk.entity_path, []).append(batch.rename_columns(names))
     tables = {entity: pa.Table.from_batches(batches) for entity, batches in temporal.items()}
-    return static, tables
+    return static, tables, has_footer
 
 
 def _sorted(table):
@@ -72,11 +88,32 @@ def _records(table, dtype: np.dtype, path: Path, entity: str, skip: set[str] = f
     return out
 
 
-def _samples(tables, dtype: np.dtype, simulated: bool, path: Path) -> np.ndarray:
-    """Sample records from the archive entity plus the plot entities that hold the other fields."""
+def _common_prefix(tables, entities: list[str]) -> None:
+    """Cut every entity to the steps all of them hold (a killed writer stops between two entities' blocks)."""
+    present = [tables.get("/" + e) for e in entities]
+    if any(t is None for t in present):
+        for e in entities:
+            tables.pop("/" + e, None)
+        return
+    common = None
+    for table in present:
+        steps = table.column("index:step").to_numpy()
+        common = steps if common is None else np.intersect1d(common, steps)
+    for e, table in zip(entities, present):
+        keep = np.isin(table.column("index:step").to_numpy(), common)
+        tables["/" + e] = table.filter(pa.array(keep))
+
+
+def _samples(tables, dtype: np.dtype, simulated: bool, path: Path, *, prefix: bool = False) -> np.ndarray:
+    """Sample records from the archive entity plus the plot entities that hold the other fields.
+
+    ``prefix``: the file has no footer; keep the samples every entity holds (see :func:`_common_prefix`).
+    """
+    plots = plot_entities(dtype["theta"].shape[0], simulated)
+    if prefix:
+        _common_prefix(tables, [SAMPLES, *plots])
     if "/" + SAMPLES not in tables:
         return np.zeros(0, dtype)
-    plots = plot_entities(dtype["theta"].shape[0], simulated)
     samples = _records(_sorted(tables["/" + SAMPLES]), dtype, path, SAMPLES, skip=plotted_fields(plots))
     for entity, (fields, _, _) in plots.items():
         table = tables.get("/" + entity)
@@ -108,7 +145,7 @@ def read_rrd(path: str | Path) -> DecodedLog:
     path = Path(path)
     if not path.is_file():
         raise LogFormatError("no such file", path=str(path))
-    static, tables = _tables(path)
+    static, tables, has_footer = _tables(path)
     props = static.get("/__properties/mrac")
     if props is None:
         raise LogFormatError("no mrac recording property: not a recording written by mrac-telemetry", path=str(path))
@@ -130,22 +167,50 @@ def read_rrd(path: str | Path) -> DecodedLog:
     meta["summary"] = json.loads(_first(summary["summary_json"])) if summary else {}
     meta["file"] = str(path)
     dtype = sample_dtype(config.adaptation.dimension)
-    samples = _samples(tables, dtype, bool(meta.get("simulated", False)), path)
+    samples = _samples(tables, dtype, bool(meta.get("simulated", False)), path, prefix=not has_footer)
     if "/" + EVENTS in tables:
         table = tables["/" + EVENTS]
         order = np.argsort(table.column("index").combine_chunks().values.to_numpy(), kind="stable")
         events = _records(table.take(order), EVENT_DTYPE, path, EVENTS)
     else:
         events = np.zeros(0, EVENT_DTYPE)
-    windows = _windows(samples, events, tables.get("/" + WINDOWS), meta, path)
+    windows = _windows(samples, events, tables.get("/" + WINDOWS), meta, path, prefix=not has_footer)
     gaps = [(int(ev["step"]), int(ev["count"])) for ev in events if ev["kind"] == EV_TELEMETRY_GAP]
     return DecodedLog(
         source=str(path), samples=samples, events=events, config=config, scenario=scenario,
-        metadata=meta, windows=windows, gaps=gaps, damage=None,
+        metadata=meta, windows=windows, gaps=gaps, damage=_unfinished(has_footer, meta, samples, events),
     )
 
 
-def _windows(samples: np.ndarray, events: np.ndarray, table, meta, path: Path) -> list[tuple[np.ndarray, np.ndarray, bool]]:
+def _unfinished(has_footer: bool, meta, samples: np.ndarray, events: np.ndarray) -> Damage | None:
+    """The loss of a recording whose writer never closed it (no footer, no summary) or that was interrupted."""
+    summary = meta.get("summary") or {}
+    problems = []
+    if not has_footer:
+        problems.append("the file has no footer: the writer did not finish (killed, or its disk filled)")
+    if not summary:
+        problems.append("the run summary was never written")
+    if isinstance(summary.get("interrupted"), dict):
+        problems.append(interruption_statement(summary["interrupted"]))
+    if not problems:
+        return None
+    held = f"{len(samples)} samples" + (f" (steps {int(samples['step'][0])}-{int(samples['step'][-1])})" if len(samples) else "")
+    written, planned = summary.get("samples_written"), meta.get("steps")
+    if written is not None:
+        lost = max(0, int(written) - len(samples))
+        tail = f"{lost} of the {written} samples written are not in the file"
+    elif planned is not None:
+        lost = max(0, int(planned) - len(samples))
+        tail = f"{lost} of the {planned} planned steps are not in the file"
+    else:
+        lost, tail = None, "how many samples are missing is unknown"
+    statement = "; ".join(problems) + f"; the recording holds {held} and {len(events)} events; {tail}"
+    return Damage(statement=statement, samples_lost=lost)
+
+
+def _windows(
+    samples: np.ndarray, events: np.ndarray, table, meta, path: Path, *, prefix: bool = False
+) -> list[tuple[np.ndarray, np.ndarray, bool]]:
     """Re-cut each event's windows from the samples, checked against the counts the writer recorded.
 
     The writer cut its windows from the same kept samples by the same step ranges, so the
@@ -164,6 +229,9 @@ def _windows(samples: np.ndarray, events: np.ndarray, table, meta, path: Path) -
         a, b, c = np.searchsorted(steps, [k - pre, k, k + post], "left")
         window = EventWindow(samples[a:b].copy(), samples[b:c].copy(), pre, post)
         if i in counts and counts[i] != (len(window.pre), len(window.post)):
+            if prefix:  # the samples of this window were cut off with the file's end
+                out.append((window.pre, window.post, True))
+                continue
             raise LogFormatError(
                 f"entity {WINDOWS}: event {i} had windows of {counts[i]} samples, the recording holds {(len(window.pre), len(window.post))}",
                 path=str(path),

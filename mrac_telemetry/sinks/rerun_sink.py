@@ -10,7 +10,6 @@ recording properties hold the config TOML and hash, the scenario and the run met
 from __future__ import annotations
 
 import json
-import uuid
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +20,7 @@ import rerun as rr
 from ..config import Config
 from ..record_layout import MODE_NAMES, RESET_KINDS, sample_dtype
 from ..telemetry.events import EventWindow, TypedEvent
-from ..telemetry.sink import RunInfo, RunSummary
+from ..telemetry.sink import RunInfo, RunSummary, interruption_statement, source_date_epoch
 from .rerun_layout import (
     APP_ID,
     EVENTS,
@@ -74,7 +73,11 @@ class RerunSink:
         self._plots = plot_entities(self._p, info.simulated)
         self._skip = plotted_fields(self._plots)  # the archive holds only what no plot holds
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        rec = self.rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
+        # the id follows from the run (reproducible with SOURCE_DATE_EPOCH); the SDK's own start-time
+        # property is the clock, so it is left out when the log must be reproducible
+        rec = self.rec = rr.RecordingStream(
+            APP_ID, recording_id=info.recording_id, send_properties=source_date_epoch() is None
+        )
         rec.save(str(self.path), default_blueprint=blueprint(info))
         scenario = info.scenario
         rec.send_recording_name(f"{scenario.get('name', 'run')} / {cfg.name} {cfg.hash[:8]}")
@@ -208,6 +211,10 @@ class RerunSink:
         if self.rec is None:
             return
         self._flush()
+        if summary.interrupted is not None:  # the closing line of the event log
+            index = self._index([int(summary.interrupted["at_step"])])
+            text = interruption_statement(summary.interrupted)
+            self.rec.send_columns("events", indexes=index, columns=rr.TextLog.columns(text=[text], level=["WARN"]))
         self.rec.send_property("summary", rr.AnyValues(summary_json=json.dumps(summary.to_dict(), sort_keys=True)))
         self.rec.flush()
         self.rec.disconnect()

@@ -9,7 +9,8 @@ from pathlib import Path
 
 from ..cli_support import EXIT_FAIL, EXIT_OK
 from ..errors import LogFormatError
-from ..sinks.read import MCAP_NAME, RRD_NAME, read_log
+from ..output_paths import atomic_output, check_output_file
+from ..sinks.read import MCAP_NAME, RRD_NAME, log_suffix, read_log
 from .events import describe
 
 
@@ -20,7 +21,7 @@ def convert(mcap_path: Path, rrd_path: Path, *, err=None) -> Path:
 
     if Path(mcap_path).suffix != ".mcap":
         raise LogFormatError("convert reads an .mcap file", path=str(mcap_path))
-    if Path(rrd_path).suffix != ".rrd":
+    if log_suffix(rrd_path) != ".rrd":
         raise LogFormatError("convert writes an .rrd file", path=str(rrd_path))
     run = read_mcap(mcap_path)
     if run.damage is not None:
@@ -50,6 +51,8 @@ def recording_for(run: Path, workdir: Path) -> Path:
 def cmd_view(args: argparse.Namespace) -> int:
     from .viewer import open_viewer, screenshot
 
+    if args.screenshot is not None:
+        check_output_file(args.screenshot, inputs=[args.run], label="--screenshot")
     with tempfile.TemporaryDirectory(prefix="mrac-telemetry-view-") as tmp:
         rrd = recording_for(Path(args.run), Path(tmp))
         if args.screenshot is None:
@@ -62,7 +65,10 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
-    out = convert(Path(args.mcap), Path(args.rrd))
+    check_output_file(args.rrd, inputs=[args.mcap], label="output")
+    with atomic_output(args.rrd) as partial:  # an existing .rrd stays whole until the new one is
+        convert(Path(args.mcap), partial)
+    out = Path(args.rrd)
     print(f"wrote {out}")
     return EXIT_OK
 

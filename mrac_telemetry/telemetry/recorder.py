@@ -6,10 +6,13 @@ from pathlib import Path
 from typing import Sequence
 
 from ..config import Config
+from ..errors import RunInterrupted
 from ..loop import ControlLoop, RunResult
+from ..output_paths import clear_partials, commit_run
 from ..scenarios import Scenario
-from ..sinks.read import MCAP_NAME, RRD_NAME
-from .sink import RunInfo, Sink
+from ..sinks.read import MCAP_NAME, RRD_NAME, partial_path
+from .sink import RunInfo, Sink, source_date_epoch
+from .stop import StopSignals, signal_name
 from .writer import TelemetryWriter
 
 
@@ -25,31 +28,58 @@ def record_run(
 ) -> RunResult:
     """Simulate ``scenario`` under ``cfg``, writing ``out_dir/run.mcap`` and ``out_dir/run.rrd``.
 
-    The loop never waits for the sinks (see :mod:`.writer`). With ``keep_samples`` the
-    result holds every kept sample; without it memory stays bounded and
-    ``result.samples`` holds only the most recent ones. ``sinks`` adds further sinks.
+    The files are written as ``run.mcap.partial`` / ``run.rrd.partial`` and renamed once
+    closed; an earlier run's files in ``out_dir`` are replaced then (both: without the
+    .rrd, an old run.rrd is removed). The caller checks the folder first
+    (:func:`mrac_telemetry.output_paths.check_run_folder`). With ``telemetry.overflow =
+    block`` (the default) the loop waits for the sinks and nothing is lost; with ``drop``
+    it never waits (see :mod:`.writer`). SIGINT or SIGTERM stop the loop at its next block:
+    the files are closed with a summary saying so, renamed, and :class:`RunInterrupted` is
+    raised. A sink that fails leaves its ``.partial`` file (readable, its loss stated) and
+    raises TelemetryError after the loop has finished. With ``keep_samples`` the result
+    holds every kept sample; without it memory stays bounded and ``result.samples`` holds
+    only the most recent ones. ``sinks`` adds further sinks.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    clear_partials(out_dir)
+    names: list[str] = []
     all_sinks: list[Sink] = []
     if mcap:
         from ..sinks.mcap_sink import McapSink
 
-        all_sinks.append(McapSink(out_dir / MCAP_NAME))
+        names.append(MCAP_NAME)
+        all_sinks.append(McapSink(partial_path(out_dir / MCAP_NAME)))
     if rrd:
         from ..sinks.rerun_sink import RerunSink  # imports the Rerun SDK only when needed
 
-        all_sinks.append(RerunSink(out_dir / RRD_NAME))
+        names.append(RRD_NAME)
+        all_sinks.append(RerunSink(partial_path(out_dir / RRD_NAME)))
     all_sinks.extend(sinks)
     loop = ControlLoop(cfg)
     writer = TelemetryWriter(cfg, all_sinks, keep=scenario.steps if keep_samples else 0)
-    writer.open(RunInfo(cfg, scenario.to_metadata(), scenario.steps, simulated=True))
-    try:
-        stats = loop.run(scenario, writer)
-    except BaseException:
-        writer.abort()
-        raise
-    samples, events = writer.finish(
-        stats.samples_written, stats.samples_dropped, loop.ring_control, int(loop.state["mode"][0]), stats.wall_seconds
-    )
+    info = RunInfo(cfg, scenario.to_metadata(), scenario.steps, simulated=True)
+    with StopSignals() as stop:
+        writer.open(info)
+        try:
+            stats = loop.run(scenario, writer, stop=stop)
+        except BaseException:
+            writer.abort()
+            raise
+        interrupted = None
+        if stats.stopped_by is not None:
+            interrupted = {"signal": signal_name(stats.stopped_by), "at_step": stats.steps, "steps_planned": scenario.steps}
+        samples, events = writer.finish(
+            stats.samples_written, stats.samples_dropped, loop.ring_control, int(loop.state["mode"][0]),
+            None if source_date_epoch() is not None else stats.wall_seconds,
+            interrupted=interrupted,
+        )
+    commit_run(out_dir, names)
+    if interrupted is not None:
+        written = " and ".join(names) or "no file"
+        raise RunInterrupted(
+            f"interrupted by {interrupted['signal']} at step {stats.steps} of {scenario.steps}: "
+            f"{written} in {out_dir} closed with the {stats.steps} steps run, the rest never simulated",
+            signal_number=stats.stopped_by,
+        )
     return RunResult(cfg, scenario, samples, events, stats)

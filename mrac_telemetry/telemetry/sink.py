@@ -7,7 +7,10 @@ calls, so a recording made live and one converted from an archive are the same r
 from __future__ import annotations
 
 import datetime as _dt
+import json
+import os
 import platform
+import uuid
 from typing import Any, Protocol
 
 import attrs
@@ -15,6 +18,7 @@ import numpy as np
 
 from .. import __version__
 from ..config import Config
+from ..errors import ConfigError
 from ..record_layout import SAMPLE_SCHEMA_VERSION
 from .events import EventWindow, TypedEvent, dt_ns, window_lengths
 
@@ -35,6 +39,31 @@ def versions() -> dict[str, str]:
     return out
 
 
+def source_date_epoch() -> int | None:
+    """``SOURCE_DATE_EPOCH`` (reproducible-builds.org): the time to record instead of the clock, or None."""
+    raw = os.environ.get("SOURCE_DATE_EPOCH")
+    if raw is None or raw == "":
+        return None
+    try:
+        value = int(raw)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise ConfigError(f"SOURCE_DATE_EPOCH must be a non-negative integer number of seconds (got {raw!r})")
+    return value
+
+
+def recorded_time() -> str:
+    """The run's start as stored in its logs: SOURCE_DATE_EPOCH when set (byte-reproducible logs), else now."""
+    epoch = source_date_epoch()
+    when = _dt.datetime.now(_dt.timezone.utc) if epoch is None else _dt.datetime.fromtimestamp(epoch, _dt.timezone.utc)
+    return when.isoformat(timespec="seconds")
+
+
+#: Namespace of the recording ids derived from a run's identity (uuid5).
+RECORDING_NAMESPACE = uuid.UUID("5b0f4d3e-9a7c-5e21-8f43-6d2a1c0b7e99")
+
+
 @attrs.frozen(eq=False)
 class RunInfo:
     """Everything known about a run before its first sample."""
@@ -44,8 +73,14 @@ class RunInfo:
     steps: int  # planned
     simulated: bool
     source: str = "simulation"
-    started_at: str = attrs.field(factory=lambda: _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
+    started_at: str = attrs.field(factory=recorded_time)
     versions: dict[str, str] = attrs.field(factory=versions)
+
+    @property
+    def recording_id(self) -> uuid.UUID:
+        """The Rerun recording id: config hash, scenario, seed and recorded start (reproducible with them)."""
+        identity = [self.config.hash, self.scenario.get("name"), self.scenario.get("seed"), self.started_at, self.source]
+        return uuid.uuid5(RECORDING_NAMESPACE, json.dumps(identity, sort_keys=True))
 
     @property
     def p(self) -> int:
@@ -81,16 +116,34 @@ class RunInfo:
 
 @attrs.frozen
 class RunSummary:
-    """What a sink learns when the run ends."""
+    """What a sink learns when the run ends.
+
+    ``wall_seconds`` is None when SOURCE_DATE_EPOCH is set (a clock reading would make the
+    log differ run to run); ``interrupted`` is None for a run that ran every planned step,
+    else ``{"signal": "SIGINT", "at_step": N, "steps_planned": M}``: the run stopped before step N.
+    """
 
     samples_written: int
     samples_dropped: int
     events: int
     gaps: int
-    wall_seconds: float
+    wall_seconds: float | None
+    interrupted: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return attrs.asdict(self)
+        out = attrs.asdict(self)
+        if out["interrupted"] is None:  # a complete run's summary keeps its earlier keys
+            del out["interrupted"]
+        return out
+
+
+def interruption_statement(interrupted: dict[str, Any]) -> str:
+    """One sentence for a run stopped early (``RunSummary.interrupted``), as logs and readers state it."""
+    at, planned = interrupted.get("at_step"), interrupted.get("steps_planned")
+    return (
+        f"the run was interrupted by {interrupted.get('signal', 'a signal')} at step {at} of {planned} planned: "
+        f"steps {at} to {planned - 1 if isinstance(planned, int) else '?'} were never simulated"
+    )
 
 
 class Sink(Protocol):

@@ -3,8 +3,9 @@
 It is the loop's :class:`~mrac_telemetry.loop.SampleConsumer`. The loop thread only
 stores the new ring head and appends event copies to a queue (no lock, nothing that can
 wait); the writer thread turns both into sink calls and reports how far it has consumed.
-When the sinks are slower than the loop, the kernel finds the ring full, drops samples,
-counts them and later writes a telemetry-gap event; a gap still open when the run ends
+When the sinks are slower than the loop, a loop with ``telemetry.overflow = block`` waits
+for room (:meth:`TelemetryWriter.wait_consumed`); with ``drop`` the kernel finds the ring
+full, drops samples, counts them and later writes a telemetry-gap event; a gap still open when the run ends
 is closed here, so every dropped sample is accounted for in the log. Events are never
 dropped: the kernel reserves room for them and this queue keeps every one.
 
@@ -45,6 +46,7 @@ class TelemetryWriter:
         self._consumed = 0  # written by the writer thread only
         self._queue: deque[tuple[int, np.ndarray]] = deque()  # (ring head when drained, events)
         self._wake = threading.Event()
+        self._progress = threading.Condition()  # notified whenever _consumed moves or the thread ends
         self._closing = False
         self._error: BaseException | None = None
         self._records: list[np.ndarray] = []
@@ -65,8 +67,13 @@ class TelemetryWriter:
             raise
         self._thread.start()
 
-    def finish(self, samples_written: int, samples_dropped: int, ring_control: np.ndarray, mode: int, wall_seconds: float) -> tuple[np.ndarray, np.ndarray]:
+    def finish(
+        self, samples_written: int, samples_dropped: int, ring_control: np.ndarray, mode: int,
+        wall_seconds: float | None, *, interrupted: dict | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """After the loop: close an open gap, drain, cut the last windows, close the sinks.
+
+        ``interrupted`` (see :class:`~.sink.RunSummary`) says the loop stopped early on a signal.
 
         Returns (samples kept for the caller, every event record of the run).
         """
@@ -90,7 +97,7 @@ class TelemetryWriter:
             self._emit_window(index, window)
         events = np.concatenate(self._records) if self._records else np.zeros(0, EVENT_DTYPE)
         gaps = int((events["kind"] == EV_TELEMETRY_GAP).sum())
-        summary = RunSummary(samples_written, samples_dropped, len(events), gaps, wall_seconds)
+        summary = RunSummary(samples_written, samples_dropped, len(events), gaps, wall_seconds, interrupted)
         for sink in self.sinks:
             sink.close(summary)
         kept = self._kept[: self._n_kept] if self._kept is not None else self._cutter.recent()
@@ -115,6 +122,15 @@ class TelemetryWriter:
     def consumed(self) -> int:
         return self._consumed
 
+    def wait_consumed(self, seq: int) -> bool:
+        """Block until the sinks have taken every sample before ``seq``; False if they never will (failed)."""
+        with self._progress:
+            while self._consumed < seq:
+                if self._error is not None or not self._thread.is_alive():
+                    return self._consumed >= seq
+                self._progress.wait(0.05)  # bounded: a signal handler in the loop thread gets its turn
+        return True
+
     @property
     def samples_published(self) -> int:
         """Sequence number up to which the loop has handed samples over."""
@@ -136,6 +152,9 @@ class TelemetryWriter:
                     return
         except BaseException as exc:  # reported by finish(); the loop keeps running and drops
             self._error = exc
+        finally:
+            with self._progress:
+                self._progress.notify_all()
 
     def _drain(self) -> None:
         while True:
@@ -166,6 +185,8 @@ class TelemetryWriter:
             for index, window in self._cutter.add_samples(block):
                 self._emit_window(index, window)
             self._consumed = seq + take
+            with self._progress:
+                self._progress.notify_all()
 
     def _handle_events(self, records: np.ndarray) -> None:
         for record in records:
