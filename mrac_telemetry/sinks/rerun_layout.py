@@ -10,6 +10,8 @@ intervals, and the events as a text log (their reason lines).
 
 from __future__ import annotations
 
+import uuid
+
 import rerun.blueprint as rrb
 
 from ..record_layout import TERM_NAMES
@@ -66,7 +68,7 @@ def blueprint(info: RunInfo) -> rrb.Blueprint:
             plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True),
         )
 
-    return rrb.Blueprint(
+    layout = rrb.Blueprint(
         rrb.Vertical(
             rrb.Grid(
                 series("plots/tracking", "State vs reference model"),
@@ -84,3 +86,16 @@ def blueprint(info: RunInfo) -> rrb.Blueprint:
         rrb.TimePanel(timeline="t", play_state="paused", state="collapsed"),
         collapse_panels=True,
     )
+    _stable_ids(layout.root_container, "root")
+    return layout
+
+
+_LAYOUT_IDS = uuid.UUID("0c7b9e4e-3f1a-5d6b-9a2e-41f0d8c5b7a3")
+
+
+def _stable_ids(node, path: str) -> None:
+    """Ids by position in the layout instead of the SDK's uuid4: the same layout is the same bytes."""
+    node.id = uuid.uuid5(_LAYOUT_IDS, path)
+    if isinstance(node, rrb.Container):  # a view's contents are entity queries, not children
+        for i, child in enumerate(node.contents):
+            _stable_ids(child, f"{path}/{i}")

@@ -186,10 +186,11 @@ def _unfinished(has_footer: bool, meta, samples: np.ndarray, events: np.ndarray)
     """The loss of a recording whose writer never closed it (no footer, no summary) or that was interrupted."""
     summary = meta.get("summary") or {}
     problems = []
-    if not has_footer:
-        problems.append("the file has no footer: the writer did not finish (killed, or its disk filled)")
-    if not summary:
-        problems.append("the run summary was never written")
+    if not summary:  # a reproducible recording has no footer by design, but always its summary
+        problems.append(
+            "the run summary was never written" + ("" if has_footer else " and the file has no footer")
+            + ": the writer did not finish (killed, or its disk filled)"
+        )
     if isinstance(summary.get("interrupted"), dict):
         problems.append(interruption_statement(summary["interrupted"]))
     if not problems:

@@ -75,10 +75,9 @@ class RerunSink:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # the id follows from the run (reproducible with SOURCE_DATE_EPOCH); the SDK's own start-time
         # property is the clock, so it is left out when the log must be reproducible
-        rec = self.rec = rr.RecordingStream(
-            APP_ID, recording_id=info.recording_id, send_properties=source_date_epoch() is None
-        )
-        rec.save(str(self.path), default_blueprint=blueprint(info))
+        self._epoch = source_date_epoch()
+        rec = self.rec = rr.RecordingStream(APP_ID, recording_id=info.recording_id, send_properties=self._epoch is None)
+        rec.save(str(self.path), default_blueprint=blueprint(info))  # reproducible: close() rewrites the file
         scenario = info.scenario
         rec.send_recording_name(f"{scenario.get('name', 'run')} / {cfg.name} {cfg.hash[:8]}")
         toml = cfg.to_toml()
@@ -219,6 +218,10 @@ class RerunSink:
         self.rec.flush()
         self.rec.disconnect()
         self.rec = None
+        if self._epoch is not None:
+            from .rrd_canonical import canonicalize
+
+            canonicalize(self.path, self._epoch, str(self.info.recording_id))
 
     def abort(self) -> None:
         if self.rec is not None:
