@@ -40,8 +40,31 @@ def _chunks(path: Path):
             return reader.store().stream().to_chunks(), True
         except Exception as exc:
             first = exc
-        try:  # the prefix a killed writer left: every complete message before the cut
+        try:  # no footer: a reproducible file (complete), or the prefix a killed writer left
             return reader.stream().to_chunks(), False
+        except Exception:
+            pass
+        return _complete_prefix(path, first), False
+
+
+def _complete_prefix(path: Path, first: Exception):
+    """The chunks of the file's complete messages, when a writer was stopped inside its last one."""
+    import tempfile
+
+    from rerun.chunk import RrdReader
+
+    from .rrd_stream import complete_length
+
+    with open(path, "rb") as f:
+        buf = f.read()
+    end = complete_length(buf)
+    if not 0 < end < len(buf):
+        raise LogFormatError(f"not a readable .rrd file: {first}", path=str(path))
+    with tempfile.TemporaryDirectory(prefix="mrac-rrd-prefix-") as tmp:
+        cut = Path(tmp) / "prefix.rrd"
+        cut.write_bytes(buf[:end])
+        try:
+            return RrdReader(str(cut)).stream().to_chunks()
         except Exception:
             raise LogFormatError(f"not a readable .rrd file: {first}", path=str(path)) from None
 

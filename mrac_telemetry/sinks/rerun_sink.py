@@ -38,6 +38,9 @@ from .rerun_layout import (
 )
 
 FLUSH_ROWS = 16384  # per send_columns: fewer, larger chunks keep the SDK's per-chunk memory small in long runs
+#: Seconds a flush may wait for the SDK's file writer: a writer that died (disk full) must not hang the run.
+FLUSH_TIMEOUT = 120.0
+ABORT_TIMEOUT = 5.0
 
 
 def _colors(values) -> np.ndarray:
@@ -164,8 +167,15 @@ class RerunSink:
                 self._flush()
 
     def _flush(self) -> None:
+        if self._send():
+            # send_columns only queues: wait for the file writer so that queued blocks stay bounded, and a
+            # killed run's file holds every block flushed so far (read back by scanning: rerun_reader)
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
+
+    def _send(self) -> bool:
+        """Queue the buffered rows (False: there were none)."""
         if self._fill == 0:
-            return
+            return False
         rows = self._buffer[: self._fill]
         index = self._index(rows["step"])
         for entity, (fields, _, _) in self._plots.items():
@@ -180,8 +190,7 @@ class RerunSink:
         self._mode = int(mode[-1])
         self.rec.send_columns(SAMPLES, indexes=index, columns=_archive_columns(rows, skip=self._skip))
         self._fill = 0
-        # send_columns only queues: wait for the file writer so that queued blocks stay bounded
-        self.rec.flush()
+        return True
 
     def write_event(self, event: TypedEvent) -> None:
         ev = event.record
@@ -215,20 +224,24 @@ class RerunSink:
             text = interruption_statement(summary.interrupted)
             self.rec.send_columns("events", indexes=index, columns=rr.TextLog.columns(text=[text], level=["WARN"]))
         self.rec.send_property("summary", rr.AnyValues(summary_json=json.dumps(summary.to_dict(), sort_keys=True)))
-        self.rec.flush()
+        self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
         self.rec.disconnect()
         self.rec = None
         if self._epoch is not None:
-            from .rrd_canonical import canonicalize
+            from .rrd_stream import canonicalize
 
             canonicalize(self.path, self._epoch, str(self.info.recording_id))
 
     def abort(self) -> None:
+        """Stop without a summary: what was sent is flushed if the SDK's writer still can, briefly."""
         if self.rec is not None:
-            self._flush()
-            self.rec.flush()
-            self.rec.disconnect()
-            self.rec = None
+            try:
+                self._send()
+                self.rec.flush(timeout_sec=ABORT_TIMEOUT)
+            except Exception:  # the file writer is gone (disk full): the file keeps what it had
+                pass
+            rec, self.rec = self.rec, None
+            rec.disconnect()
 
 
 def _archive_columns(records: np.ndarray, extra: dict[str, Any] | None = None, skip: set[str] = frozenset()):

@@ -10,7 +10,7 @@ from pathlib import Path
 from ..cli_support import EXIT_FAIL, EXIT_OK
 from ..errors import LogFormatError
 from ..output_paths import atomic_output, check_output_file
-from ..sinks.read import MCAP_NAME, RRD_NAME, log_suffix, read_log
+from ..sinks.read import MCAP_NAME, RRD_NAME, read_log
 from .events import describe
 
 
@@ -21,12 +21,14 @@ def convert(mcap_path: Path, rrd_path: Path, *, err=None) -> Path:
 
     if Path(mcap_path).suffix != ".mcap":
         raise LogFormatError("convert reads an .mcap file", path=str(mcap_path))
-    if log_suffix(rrd_path) != ".rrd":
+    if Path(rrd_path).suffix != ".rrd":
         raise LogFormatError("convert writes an .rrd file", path=str(rrd_path))
     run = read_mcap(mcap_path)
     if run.damage is not None:
         print(f"mrac-telemetry: warning: {mcap_path}: {run.damage.statement}", file=err or sys.stderr)
-    return write_rrd(run, rrd_path)
+    with atomic_output(rrd_path) as partial:  # an existing .rrd stays whole until the new one is
+        write_rrd(run, partial)
+    return Path(rrd_path)
 
 
 def recording_for(run: Path, workdir: Path) -> Path:
@@ -66,9 +68,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def cmd_convert(args: argparse.Namespace) -> int:
     check_output_file(args.rrd, inputs=[args.mcap], label="output")
-    with atomic_output(args.rrd) as partial:  # an existing .rrd stays whole until the new one is
-        convert(Path(args.mcap), partial)
-    out = Path(args.rrd)
+    out = convert(Path(args.mcap), Path(args.rrd))
     print(f"wrote {out}")
     return EXIT_OK
 

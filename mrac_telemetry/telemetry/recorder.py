@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Sequence
 
 from ..config import Config
-from ..errors import RunInterrupted
+from ..errors import RunInterrupted, TelemetryError
 from ..loop import ControlLoop, RunResult
 from ..output_paths import clear_partials, commit_run
 from ..scenarios import Scenario
@@ -69,11 +69,18 @@ def record_run(
         interrupted = None
         if stats.stopped_by is not None:
             interrupted = {"signal": signal_name(stats.stopped_by), "at_step": stats.steps, "steps_planned": scenario.steps}
-        samples, events = writer.finish(
-            stats.samples_written, stats.samples_dropped, loop.ring_control, int(loop.state["mode"][0]),
-            None if source_date_epoch() is not None else stats.wall_seconds,
-            interrupted=interrupted,
-        )
+        try:
+            samples, events = writer.finish(
+                stats.samples_written, stats.samples_dropped, loop.ring_control, int(loop.state["mode"][0]),
+                None if source_date_epoch() is not None else stats.wall_seconds,
+                interrupted=interrupted,
+            )
+        except TelemetryError as exc:  # e.g. the disk filled: the loop ran to its end, the files keep a prefix
+            left = ", ".join(partial_path(name).name for name in names) or "no file"
+            raise TelemetryError(
+                f"{exc}; the run went on to step {stats.steps} and its files were left unfinished in {out_dir}: "
+                f"{left} (readable up to where writing stopped, the loss stated)"
+            ) from exc
     commit_run(out_dir, names)
     if interrupted is not None:
         written = " and ".join(names) or "no file"

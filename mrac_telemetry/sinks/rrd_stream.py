@@ -1,4 +1,9 @@
-"""Byte-reproducible .rrd files: :func:`canonicalize` rewrites a closed recording with every id derived.
+"""The .rrd byte stream (RRF2 framing): :func:`complete_length` of a cut file, and :func:`canonicalize`.
+
+A killed writer leaves a file cut inside a message, which Rerun's reader refuses whole;
+:func:`complete_length` finds where the last complete message ends, so that the reader can
+read that prefix. Byte-reproducible files: :func:`canonicalize` rewrites a closed recording
+with every id derived.
 
 The Rerun SDK stamps a recording with values that differ run to run although the data do
 not: row ids and chunk ids are TUIDs (wall-clock nanoseconds plus a random counter), the
@@ -118,6 +123,21 @@ def _messages(buf: bytes) -> list[tuple[int, bytes]]:
         out.append((kind, buf[pos + 16 : pos + 16 + length]))
         pos += 16 + length
     return out
+
+
+def complete_length(buf) -> int:
+    """Bytes up to the end of the last complete message (or the footer) of an RRF2 stream; 0 if not one."""
+    if bytes(buf[:4]) != b"RRF2" or len(buf) < _HEADER:
+        return 0
+    pos = _HEADER
+    while pos + 16 <= len(buf):
+        kind, length = struct.unpack_from("<QQ", buf, pos)
+        if pos + 16 + length > len(buf):
+            break
+        pos += 16 + length
+        if kind == _KIND_END:
+            return len(buf)  # the footer follows: the file is whole
+    return pos
 
 
 class _Ids:
