@@ -47,8 +47,18 @@ def config_from_args(args: argparse.Namespace, default: Config | None = None) ->
     return cfg
 
 
+#: The exit code of the last command run (for exit-time hooks that must end the process with it).
+last_exit_code: int | None = None
+
+
 def run_command(args: argparse.Namespace) -> int:
     """Run the parsed command: the project's errors become one line on stderr and exit 2."""
+    global last_exit_code
+    last_exit_code = _run(args)
+    return last_exit_code
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return args.func(args)
     except RunInterrupted as exc:  # the files are closed; say so on one line, exit 128 + signal

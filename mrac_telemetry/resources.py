@@ -10,13 +10,10 @@ limited by the budget: the MCAP and .rrd files may grow as large as the disk all
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from .errors import ConfigError
 from .record_layout import EVENT_DTYPE, EXO_DTYPE, sample_dtype
 
-if TYPE_CHECKING:
-    from .config import Config
+# ``Config`` in the annotations is mrac_telemetry.config.Config, which calls check_config (not imported: a cycle)
 
 #: Bytes of resident buffers one run may hold (rings, windows, chunk buffers, inputs, kept samples).
 MEMORY_BUDGET = 4 << 30

@@ -55,6 +55,32 @@ def _column(samples: np.ndarray, field: str) -> np.ndarray:
 
 
 
+#: Recording streams whose file writer died: never disconnected (that would hang), never collected.
+_DEAD: list = []
+
+
+def _leave_without_rerun_teardown() -> None:
+    """After an aborted recording, end the process without the SDK's teardown (it can hang on a dead writer).
+
+    The exit code is the one the command returned (``cli_support.last_exit_code``), else 1.
+    """
+    import atexit
+    import os
+    import sys
+
+    def leave() -> None:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except Exception:
+                pass
+        cli = sys.modules.get("mrac_telemetry.cli_support")
+        os._exit(getattr(cli, "last_exit_code", None) or 1)
+
+    rr.unregister_shutdown()
+    atexit.register(leave)  # runs before the interpreter's teardown collects the streams
+
+
 class RerunSink:
     """Streams one run into an .rrd file (bounded buffer of ``flush_rows`` samples)."""
 
@@ -235,12 +261,18 @@ class RerunSink:
     def abort(self) -> None:
         """Stop without a summary: what was sent is flushed if the SDK's writer still can, briefly."""
         if self.rec is not None:
+            rec = self.rec
+            # the SDK's file writer may be gone (disk full): then disconnect(), rerun's exit-time
+            # shutdown and the stream's finalizer wait for it forever. The file keeps what it had.
+            _leave_without_rerun_teardown()
             try:
                 self._send()
-                self.rec.flush(timeout_sec=ABORT_TIMEOUT)
-            except Exception:  # the file writer is gone (disk full): the file keeps what it had
-                pass
-            rec, self.rec = self.rec, None
+                rec.flush(timeout_sec=ABORT_TIMEOUT)
+            except Exception:
+                _DEAD.append(rec)  # never disconnected, never collected
+                return
+            finally:
+                self.rec = None
             rec.disconnect()
 
 

@@ -45,7 +45,7 @@ print("finished", flush=True)
 def killed(tmp_path_factory):
     """An MCAP whose writer was killed with SIGKILL while writing chunks."""
     folder = tmp_path_factory.mktemp("crash")
-    path = folder / "run.mcap"
+    path = folder / "run.mcap.partial"  # a run writes NAME.partial until it has closed NAME
     child = subprocess.Popen([sys.executable, "-c", CHILD, str(folder)], stdout=subprocess.PIPE, text=True, env=dict(os.environ, CI="1"))
     assert child.stdout.readline().strip() == "recording"
     deadline = time.monotonic() + 120

@@ -1,4 +1,4 @@
-"""Overload: a stalled sink never stalls the loop; drops are counted and logged; events all survive."""
+"""Overload with telemetry.overflow = drop: a stalled sink never stalls the loop; drops counted and logged; events kept."""
 
 from __future__ import annotations
 
@@ -57,7 +57,9 @@ class StalledSink:
 
 @pytest.fixture(scope="module")
 def small_ring():
-    cfg = builtin("recommended").with_overrides({"telemetry.ring_capacity": RING, "telemetry.block_size": BLOCK})
+    cfg = builtin("recommended").with_overrides(
+        {"telemetry.ring_capacity": RING, "telemetry.block_size": BLOCK, "telemetry.overflow": "drop"}
+    )  # the policy of a loop with a deadline (a rig); simulated runs block by default
     scenario = make_scenario("bias", cfg)
     return cfg, scenario, simulate(cfg, scenario)
 
@@ -188,8 +190,8 @@ def test_failing_sink_is_reported_and_the_archive_stays_readable(small_ring, tmp
     from mrac_telemetry.telemetry.recorder import record_run
 
     cfg, scenario, reference = small_ring
-    with pytest.raises(TelemetryError, match=r"^telemetry writer failed: \[Errno 28\] No space left on device$"):
+    with pytest.raises(TelemetryError, match=r"^telemetry writer failed: \[Errno 28\] No space left on device; "):
         record_run(cfg, scenario, tmp_path, rrd=False, sinks=[BrokenSink()])
-    run = read_mcap(tmp_path / "run.mcap")
+    run = read_mcap(tmp_path / "run.mcap.partial")  # an unfinished file keeps its .partial name
     assert "the writer did not finish" in run.damage.statement
     assert same_bytes(run.samples, reference.samples[: len(run.samples)]) and len(run.samples) == 3 * BLOCK
