@@ -146,7 +146,7 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     run.add_argument("--no-rrd", action="store_true", help="with --out: skip the .rrd")
     run.add_argument("--no-mcap", action="store_true", help="with --out: skip the .mcap")
     run.add_argument("--force", action="store_true",
-                     help="with --out: replace the earlier run in the folder (both files; without --force it is refused)")
+                     help="with --out: replace the earlier run in the folder (both files; refused without it)")
     run.set_defaults(func=cmd_run)
 
     scen = sub.add_parser("scenarios", help="list the built-in scenarios")

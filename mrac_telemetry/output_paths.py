@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Iterable, Iterator
 
 from .errors import OutputPathError
 from .sinks.read import PARTIAL_SUFFIX, RUN_FOLDER_LOGS, partial_path

@@ -13,7 +13,7 @@ from __future__ import annotations
 from .errors import ConfigError
 from .record_layout import EVENT_DTYPE, EXO_DTYPE, sample_dtype
 
-# ``Config`` in the annotations is mrac_telemetry.config.Config, which calls check_config (not imported: a cycle)
+# ``cfg`` is a mrac_telemetry.config.Config; not imported, as Config's validation calls check_config (a cycle)
 
 #: Bytes of resident buffers one run may hold (rings, windows, chunk buffers, inputs, kept samples).
 MEMORY_BUDGET = 4 << 30
@@ -30,7 +30,7 @@ def _size(n: float) -> str:
 BUDGET_TEXT = f"the memory budget of {_size(MEMORY_BUDGET)} (mrac_telemetry.resources.MEMORY_BUDGET)"
 
 
-def config_buffers(cfg: Config) -> list[tuple[str, str, float]]:
+def config_buffers(cfg) -> list[tuple[str, str, float]]:
     """(field, what it sizes, bytes) of every buffer whose size the config alone fixes.
 
     Sizes are floats: a window of 1e15 s must give a number to compare, not an allocation.
@@ -51,12 +51,13 @@ def config_buffers(cfg: Config) -> list[tuple[str, str, float]]:
     ]
 
 
-def check_config(cfg: Config) -> None:
+def check_config(cfg) -> None:
     """Raise ConfigError naming the field when the config's own buffers exceed the budget."""
     buffers = config_buffers(cfg)
     for field, what, size in buffers:
         if not size <= MEMORY_BUDGET:
-            raise ConfigError(f"{field} must keep {what} within {BUDGET_TEXT} (got {_value(cfg, field)}: {_size(size)})")
+            got = f"{_value(cfg, field)}: {_size(size)}"
+            raise ConfigError(f"{field} must keep {what} within {BUDGET_TEXT} (got {got})")
     total = sum(size for _, _, size in buffers)
     if total > MEMORY_BUDGET:
         field, what, size = max(buffers, key=lambda item: item[2])
@@ -66,12 +67,12 @@ def check_config(cfg: Config) -> None:
         )
 
 
-def bytes_per_step(cfg: Config) -> int:
+def bytes_per_step(cfg) -> int:
     """Resident bytes per planned step: the scenario's inputs plus the kept copy of each sample."""
     return EXO_DTYPE.itemsize + sample_dtype(cfg.adaptation.dimension).itemsize
 
 
-def check_steps(cfg: Config, duration: float, steps: float) -> None:
+def check_steps(cfg, duration: float, steps: float) -> None:
     """Raise ConfigError naming ``dt`` when a scenario of ``duration`` seconds has no step or too many."""
     if steps < 1:
         raise ConfigError(
@@ -88,6 +89,6 @@ def check_steps(cfg: Config, duration: float, steps: float) -> None:
         )
 
 
-def _value(cfg: Config, dotted: str):
+def _value(cfg, dotted: str):
     section, name = dotted.split(".")
     return getattr(getattr(cfg, section), name)

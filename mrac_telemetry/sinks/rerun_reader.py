@@ -218,7 +218,9 @@ def _unfinished(has_footer: bool, meta, samples: np.ndarray, events: np.ndarray)
         problems.append(interruption_statement(summary["interrupted"]))
     if not problems:
         return None
-    held = f"{len(samples)} samples" + (f" (steps {int(samples['step'][0])}-{int(samples['step'][-1])})" if len(samples) else "")
+    held = f"{len(samples)} samples"
+    if len(samples):
+        held += f" (steps {int(samples['step'][0])}-{int(samples['step'][-1])})"
     written, planned = summary.get("samples_written"), meta.get("steps")
     if written is not None:
         lost = max(0, int(written) - len(samples))

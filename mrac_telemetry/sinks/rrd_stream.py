@@ -245,7 +245,7 @@ def canonical_bytes(buf: bytes, epoch: int, seed: str) -> bytes:
         out.extend(struct.pack("<QQ", kind, len(payload)))
         out.extend(payload)
 
-    for store, entry in stores.items():
+    for entry in stores.values():
         for fields in entry["info"]:
             patched = [(n, w, _tuid_message(ids.time_ns, ids.next()) if n == 1 else v) for n, w, v in fields]
             emit(_KIND_STORE_INFO, renamed(_encode(patched)))

@@ -68,7 +68,9 @@ def record_run(
             raise
         interrupted = None
         if stats.stopped_by is not None:
-            interrupted = {"signal": signal_name(stats.stopped_by), "at_step": stats.steps, "steps_planned": scenario.steps}
+            interrupted = {
+                "signal": signal_name(stats.stopped_by), "at_step": stats.steps, "steps_planned": scenario.steps,
+            }
         try:
             samples, events = writer.finish(
                 stats.samples_written, stats.samples_dropped, loop.ring_control, int(loop.state["mode"][0]),

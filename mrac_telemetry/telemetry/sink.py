@@ -79,7 +79,8 @@ class RunInfo:
     @property
     def recording_id(self) -> uuid.UUID:
         """The Rerun recording id: config hash, scenario, seed and recorded start (reproducible with them)."""
-        identity = [self.config.hash, self.scenario.get("name"), self.scenario.get("seed"), self.started_at, self.source]
+        scenario = self.scenario
+        identity = [self.config.hash, scenario.get("name"), scenario.get("seed"), self.started_at, self.source]
         return uuid.uuid5(RECORDING_NAMESPACE, json.dumps(identity, sort_keys=True))
 
     @property

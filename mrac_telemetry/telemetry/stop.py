@@ -31,7 +31,7 @@ class StopSignals:
             raise KeyboardInterrupt
         self.received = signum
 
-    def __enter__(self) -> "StopSignals":
+    def __enter__(self) -> StopSignals:
         if threading.current_thread() is threading.main_thread():  # handlers can be set there only
             for signum in SIGNALS:
                 self._previous[signum] = signal.signal(signum, self._handle)

@@ -1,4 +1,4 @@
-"""The writer side of issue 11 beyond test_command_safety: resource limits, overflow policy, SIGTERM, SIGKILL, disk full."""
+"""Issue 11, the writer side beyond test_command_safety: resource limits, overflow, SIGTERM, SIGKILL, disk full."""
 
 from __future__ import annotations
 
@@ -160,7 +160,9 @@ def test_sigterm_closes_both_files_and_exits_143(tmp_path, long_reference, sigki
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     partial = folder / "run.mcap.partial"
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and proc.poll() is None and not (partial.exists() and partial.stat().st_size > 2 << 20):
+    while time.monotonic() < deadline and proc.poll() is None:
+        if partial.exists() and partial.stat().st_size > 2 << 20:
+            break
         time.sleep(0.01)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)

@@ -1,4 +1,4 @@
-"""Overload with telemetry.overflow = drop: a stalled sink never stalls the loop; drops counted and logged; events kept."""
+"""Overload with telemetry.overflow = drop: a stalled sink never stalls the loop; drops counted, logged; events kept."""
 
 from __future__ import annotations
 
