@@ -19,7 +19,8 @@ from reliability.contract import foreign_samples
 
 from mrac_telemetry.config import builtin
 from mrac_telemetry.errors import ConfigError
-from mrac_telemetry.resources import MEMORY_BUDGET
+
+MEMORY_BUDGET = 4 << 30  # mrac_telemetry.resources.MEMORY_BUDGET, the documented budget (checked below)
 
 # ---------------------------------------------------------------------------- class 6: the resource check
 
@@ -37,6 +38,13 @@ def test_buffer_beyond_the_budget_is_a_config_error_naming_the_field(field, over
     """A config whose buffers exceed the memory budget fails validation, naming field, rule and value."""
     with pytest.raises(ConfigError, match=rf"^{field} must keep .* within the memory budget of 4\.0 GiB .*\(got "):
         builtin("seed").with_overrides(overrides)
+
+
+def test_budget_is_the_documented_four_gib():
+    """The budget the README documents is the one the check applies."""
+    from mrac_telemetry.resources import MEMORY_BUDGET as applied
+
+    assert applied == MEMORY_BUDGET
 
 
 def test_buffers_each_within_but_together_beyond_the_budget_name_the_largest():
