@@ -14,6 +14,7 @@ from pathlib import Path
 
 from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, config_from_args, described
 from mrac_telemetry.config import load_config
+from mrac_telemetry.output_paths import check_output_file
 
 from .grid_format import GRID_FORMAT
 from .loader import CSV_SUFFIXES, SCENARIO_PREFIX, open_log
@@ -104,8 +105,13 @@ def cmd_resimulate(args: argparse.Namespace) -> int:
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweep import candidates_from_spec, check_table_path, choose_base, read_grid, run_sweep, write_table
 
+    inputs = [spec for spec in args.logs if not spec.startswith(SCENARIO_PREFIX)]
+    inputs += [p for p in (args.grid, args.config, args.log_config) if p is not None and Path(p).is_file()]
     out = check_table_path(args.out, "--out")  # refused before any work
+    check_output_file(args.out, inputs=inputs, label="--out")
     per_log = None if args.per_log is None else check_table_path(args.per_log, "--per-log")
+    if args.per_log:
+        check_output_file(args.per_log, inputs=inputs + [args.out], label="--per-log")
     spec = read_grid(args.grid)
     log_cfg = _log_config(args)
     recorded = {i: open_log(s, log_cfg) for i, s in enumerate(args.logs) if not s.startswith(SCENARIO_PREFIX)}

@@ -13,7 +13,7 @@ from typing import Sequence
 from mrac_telemetry.config import Config, load_config
 from mrac_telemetry.errors import ConfigError, LogFormatError
 from mrac_telemetry.scenarios import Label
-from mrac_telemetry.sinks.read import OWN_LOG_SUFFIXES, read_log, resolve_log_path
+from mrac_telemetry.sinks.read import OWN_LOG_SUFFIXES, log_suffix, read_log, resolve_log_path
 
 from .run_log import RunLog
 from .seed_csv_reader import read_seed_csv
@@ -28,7 +28,7 @@ def load(path: str | Path, config: Config | None = None, labels: Sequence[Label]
     ``config`` applies to CSV logs only (their config is not in the file; default: seed).
     """
     path = resolve_log_path(path)
-    suffix = path.suffix.lower()
+    suffix = log_suffix(path)  # run.mcap.partial (a run that never closed) is an .mcap
     if suffix in CSV_SUFFIXES:
         return read_seed_csv(path, config=config, labels=labels)
     if suffix in OWN_LOG_SUFFIXES:

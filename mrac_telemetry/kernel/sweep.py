@@ -56,7 +56,7 @@ from collections import namedtuple
 import numba
 import numpy as np
 
-from ..record_layout import DECISION_KIND_BITS, EV_OVERRUN, EV_SENSOR_INVALID, EVENT_DTYPE
+from ..record_layout import DECISION_KIND_BITS, EV_OVERRUN, EV_SENSOR_INVALID
 from ._jit import inline_jit, jit, parallel_jit
 from .controller import (
     Signals,

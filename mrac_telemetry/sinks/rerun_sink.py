@@ -10,7 +10,6 @@ recording properties hold the config TOML and hash, the scenario and the run met
 from __future__ import annotations
 
 import json
-import uuid
 from pathlib import Path
 from typing import Any
 
@@ -21,7 +20,7 @@ import rerun as rr
 from ..config import Config
 from ..record_layout import MODE_NAMES, RESET_KINDS, sample_dtype
 from ..telemetry.events import EventWindow, TypedEvent
-from ..telemetry.sink import RunInfo, RunSummary
+from ..telemetry.sink import RunInfo, RunSummary, interruption_statement, source_date_epoch
 from .rerun_layout import (
     APP_ID,
     EVENTS,
@@ -39,6 +38,9 @@ from .rerun_layout import (
 )
 
 FLUSH_ROWS = 16384  # per send_columns: fewer, larger chunks keep the SDK's per-chunk memory small in long runs
+#: Seconds a flush may wait for the SDK's file writer: a writer that died (disk full) must not hang the run.
+FLUSH_TIMEOUT = 120.0
+ABORT_TIMEOUT = 5.0
 
 
 def _colors(values) -> np.ndarray:
@@ -51,6 +53,32 @@ def _column(samples: np.ndarray, field: str) -> np.ndarray:
         return samples[name][:, int(i)]
     return samples[field]
 
+
+
+#: Recording streams whose file writer died: never disconnected (that would hang), never collected.
+_DEAD: list = []
+
+
+def _leave_without_rerun_teardown() -> None:
+    """After an aborted recording, end the process without the SDK's teardown (it can hang on a dead writer).
+
+    The exit code is the one the command returned (``cli_support.last_exit_code``), else 1.
+    """
+    import atexit
+    import os
+    import sys
+
+    def leave() -> None:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except Exception:
+                pass
+        cli = sys.modules.get("mrac_telemetry.cli_support")
+        os._exit(getattr(cli, "last_exit_code", None) or 1)
+
+    rr.unregister_shutdown()
+    atexit.register(leave)  # runs before the interpreter's teardown collects the streams
 
 
 class RerunSink:
@@ -74,8 +102,11 @@ class RerunSink:
         self._plots = plot_entities(self._p, info.simulated)
         self._skip = plotted_fields(self._plots)  # the archive holds only what no plot holds
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        rec = self.rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
-        rec.save(str(self.path), default_blueprint=blueprint(info))
+        # the id follows from the run (reproducible with SOURCE_DATE_EPOCH); the SDK's own start-time
+        # property is the clock, so it is left out when the log must be reproducible
+        self._epoch = source_date_epoch()
+        rec = self.rec = rr.RecordingStream(APP_ID, recording_id=info.recording_id, send_properties=self._epoch is None)
+        rec.save(str(self.path), default_blueprint=blueprint(info))  # reproducible: close() rewrites the file
         scenario = info.scenario
         rec.send_recording_name(f"{scenario.get('name', 'run')} / {cfg.name} {cfg.hash[:8]}")
         toml = cfg.to_toml()
@@ -162,8 +193,15 @@ class RerunSink:
                 self._flush()
 
     def _flush(self) -> None:
+        if self._send():
+            # send_columns only queues: wait for the file writer so that queued blocks stay bounded, and a
+            # killed run's file holds every block flushed so far (read back by scanning: rerun_reader)
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
+
+    def _send(self) -> bool:
+        """Queue the buffered rows (False: there were none)."""
         if self._fill == 0:
-            return
+            return False
         rows = self._buffer[: self._fill]
         index = self._index(rows["step"])
         for entity, (fields, _, _) in self._plots.items():
@@ -178,8 +216,7 @@ class RerunSink:
         self._mode = int(mode[-1])
         self.rec.send_columns(SAMPLES, indexes=index, columns=_archive_columns(rows, skip=self._skip))
         self._fill = 0
-        # send_columns only queues: wait for the file writer so that queued blocks stay bounded
-        self.rec.flush()
+        return True
 
     def write_event(self, event: TypedEvent) -> None:
         ev = event.record
@@ -208,17 +245,35 @@ class RerunSink:
         if self.rec is None:
             return
         self._flush()
+        if summary.interrupted is not None:  # the closing line of the event log
+            index = self._index([int(summary.interrupted["at_step"])])
+            text = interruption_statement(summary.interrupted)
+            self.rec.send_columns("events", indexes=index, columns=rr.TextLog.columns(text=[text], level=["WARN"]))
         self.rec.send_property("summary", rr.AnyValues(summary_json=json.dumps(summary.to_dict(), sort_keys=True)))
-        self.rec.flush()
+        self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
         self.rec.disconnect()
         self.rec = None
+        if self._epoch is not None:
+            from .rrd_stream import canonicalize
+
+            canonicalize(self.path, self._epoch, str(self.info.recording_id))
 
     def abort(self) -> None:
+        """Stop without a summary: what was sent is flushed if the SDK's writer still can, briefly."""
         if self.rec is not None:
-            self._flush()
-            self.rec.flush()
-            self.rec.disconnect()
-            self.rec = None
+            rec = self.rec
+            # the SDK's file writer may be gone (disk full): then disconnect(), rerun's exit-time
+            # shutdown and the stream's finalizer wait for it forever. The file keeps what it had.
+            _leave_without_rerun_teardown()
+            try:
+                self._send()
+                rec.flush(timeout_sec=ABORT_TIMEOUT)
+            except Exception:
+                _DEAD.append(rec)  # never disconnected, never collected
+                return
+            finally:
+                self.rec = None
+            rec.disconnect()
 
 
 def _archive_columns(records: np.ndarray, extra: dict[str, Any] | None = None, skip: set[str] = frozenset()):

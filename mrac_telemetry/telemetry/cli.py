@@ -11,6 +11,7 @@ from pathlib import Path
 
 from ..cli_support import EXIT_FAIL, EXIT_OK, described
 from ..errors import LogFormatError
+from ..output_paths import atomic_output, check_output_file
 from ..record_layout import EV_TELEMETRY_GAP
 from ..sinks.read import MCAP_NAME, RRD_NAME, read_log, resolve_log_path
 from .events import describe
@@ -29,7 +30,9 @@ def convert(mcap_path: Path, rrd_path: Path, *, err=None) -> Path:
     run = read_mcap(mcap_path)
     if run.damage is not None:
         print(f"mrac-telemetry: warning: {mcap_path}: {run.damage.statement}", file=err or sys.stderr)
-    return write_rrd(run, rrd_path)
+    with atomic_output(rrd_path) as partial:  # an existing .rrd stays whole until the new one is
+        write_rrd(run, partial)
+    return Path(rrd_path)
 
 
 def recording_for(run: Path, workdir: Path) -> Path:
@@ -45,6 +48,8 @@ def recording_for(run: Path, workdir: Path) -> Path:
 def cmd_view(args: argparse.Namespace) -> int:
     from .viewer import open_viewer, screenshot
 
+    if args.screenshot is not None:
+        check_output_file(args.screenshot, inputs=[args.run], label="--screenshot")
     with tempfile.TemporaryDirectory(prefix="mrac-telemetry-view-") as tmp:
         rrd = recording_for(Path(args.run), Path(tmp))
         if args.screenshot is None:
@@ -57,6 +62,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
+    check_output_file(args.rrd, inputs=[args.mcap], label="output")
     out = convert(Path(args.mcap), Path(args.rrd))
     print(f"wrote {out}")
     return EXIT_OK
