@@ -59,9 +59,22 @@ def serialize(record) -> bytes:
     return builder.end()
 
 
+class RecordError(ValueError):
+    """A record whose body does not parse as its opcode's fields."""
+
+
 def parse(opcode: int, body: bytes | memoryview):
-    """One non-message record from its body (the bytes after opcode and length)."""
-    return _READERS[opcode].read(ReadDataStream(io.BytesIO(bytes(body))))
+    """One non-message record from its body (the bytes after opcode and length); RecordError when malformed.
+
+    The body is a slice of the file, so a length field inside it can claim at most the
+    bytes that are there: the official parser then runs out of data instead of allocating.
+    """
+    if opcode not in _READERS:
+        raise RecordError(f"unexpected {opcode_name(opcode)} record")
+    try:
+        return _READERS[opcode].read(ReadDataStream(io.BytesIO(bytes(body))))
+    except Exception as exc:  # the official parser raises whatever its stream raises on short data
+        raise RecordError(f"{type(exc).__name__}: {exc}") from exc
 
 
 def opcode_name(opcode: int) -> str:
@@ -360,12 +373,54 @@ class ChunkHead:
 
 
 def chunk_head(buf, offset: int) -> ChunkHead:
+    """The head of the Chunk record at ``offset``; ChunkError when its fields do not fit the record or the file.
+
+    Nothing a header claims is trusted beyond the file's size: the compressed data must lie
+    inside the record, and the uncompressed size must be what the data can hold (exactly
+    the data's length uncompressed; the zstd frame's own content size when it states one).
+    """
+    size = len(buf)
+    if offset < 0 or offset + _CHUNK_HEAD.size + 4 > size:
+        raise ChunkError(f"the chunk header at offset {offset} runs past the end of the file ({size} bytes)")
     op, length, t0, t1, usize, crc = _CHUNK_HEAD.unpack_from(buf, offset)
+    if op != Opcode.CHUNK:
+        raise ChunkError(f"offset {offset} holds a {opcode_name(op)} record, not a Chunk")
+    end = offset + 9 + length
+    if end > size:
+        raise ChunkError(f"the chunk at offset {offset} claims {length} bytes, past the end of the file ({size} bytes)")
     (clen,) = struct.unpack_from("<I", buf, offset + _CHUNK_HEAD.size)
     p = offset + _CHUNK_HEAD.size + 4
+    if p + clen + 8 > end:
+        raise ChunkError(f"the chunk at offset {offset}: compression name length {clen} runs past the record")
     compression = bytes(buf[p : p + clen]).decode("utf-8", "replace")
     (dlen,) = struct.unpack_from("<Q", buf, p + clen)
-    return ChunkHead(offset, 9 + length, t0, t1, usize, crc, compression, p + clen + 8, dlen)
+    data_offset = p + clen + 8
+    if data_offset + dlen != end:
+        raise ChunkError(
+            f"the chunk at offset {offset}: its data length {dlen} does not fill the record "
+            f"({end - data_offset} bytes remain)"
+        )
+    if compression == "" and usize != dlen:
+        raise ChunkError(f"the uncompressed chunk at offset {offset} holds {dlen} bytes, its header says {usize}")
+    if compression == "zstd":
+        try:
+            stated = zstandard.frame_content_size(bytes(buf[data_offset : data_offset + min(dlen, 18)]))
+        except zstandard.ZstdError:
+            stated = -1
+        if stated >= 0 and stated != usize:
+            raise ChunkError(f"the chunk at offset {offset}: its zstd frame holds {stated} bytes, its header says {usize}")
+        if stated < 0 and usize > 1024 * dlen + 4096:  # zstd cannot expand beyond this (and an unknown size is not ours)
+            raise ChunkError(f"the chunk at offset {offset}: {dlen} compressed bytes cannot hold the {usize} its header says")
+    return ChunkHead(offset, 9 + length, t0, t1, usize, crc, compression, data_offset, dlen)
+
+
+def self_checked(buf, head: ChunkHead) -> bool:
+    """True when the chunk's bytes prove themselves: a crc32 in its header or a zstd frame with its checksum."""
+    if head.crc:
+        return True
+    if head.compression == "zstd" and head.data_length > 4:
+        return bool(buf[head.data_offset + 4] & 0x04)  # frame header descriptor: Content_Checksum_flag
+    return False
 
 
 class ChunkError(ValueError):

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import json
 import mmap
+import struct
 import threading
+import zlib
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -24,6 +26,7 @@ from ..config import Config
 from ..errors import ConfigError, LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
 from ..telemetry.decoded_log import Damage, DecodedLog
+from ..telemetry.log_checks import declared_problems, metadata_problems, step_problems
 from ..telemetry.sink import LOG_FORMAT
 from . import protobuf as pb
 from .mcap_format import (
@@ -31,6 +34,7 @@ from .mcap_format import (
     MESSAGE_HEADER,
     ChunkError,
     ChunkHead,
+    RecordError,
     chunk_head,
     chunk_payload,
     iter_records,
@@ -38,9 +42,13 @@ from .mcap_format import (
     opcode_name,
     parse,
     read_footer,
+    self_checked,
     split_message,
 )
-from .mcap_sink import EVENT_TOPIC, LOG_TOPIC, SAMPLE_TOPIC, WINDOW_TOPIC
+
+_FOOTER = struct.Struct("<BQQQI")
+_CRC_BLOCK = 1 << 26
+from .mcap_sink import EVENT_TOPIC, SAMPLE_TOPIC, WINDOW_TOPIC
 
 
 class _Reader:
@@ -60,9 +68,17 @@ class _Reader:
         self.chunks_lost = 0
         self.first_bad: int | None = None
         self.complete = False  # the data section ended with DataEnd
+        self.data_end: int | None = None  # offset of the DataEnd record
+        self.data_crc_ok: bool | None = None  # None: not checked (no DataEnd, or crc 0)
         self.stats = None
+        self.summary_ok = False  # a summary section was found and its crc matched (or was 0)
+        self.chunk_index_offsets: list[int] | None = None
+        self.attachments: list[tuple[str, bytes, int]] = []  # name, data, offset (crc checked)
+        self.checks: dict[str, dict[str, Any]] = {}
+        self.footer_at: int | None = None
         self._out: np.ndarray | None = None  # samples, decoded in place
         self._n = 0
+        self._messages_read = 0
         self.events: dict[int, np.ndarray] = {}
         self.windows: dict[int, tuple[np.ndarray, np.ndarray, bool]] = {}
 
@@ -74,6 +90,10 @@ class _Reader:
         if self.first_bad is None or offset < self.first_bad:
             self.first_bad = offset
 
+    def _check(self, name: str, passed: bool | None, detail: str) -> None:
+        """Record one integrity check: ran (passed True/False) or did not run (passed None)."""
+        self.checks[name] = {"ran": passed is not None, "passed": passed, "detail": detail}
+
     # ---------------------------------------------------------------- data section
 
     def scan(self) -> None:
@@ -83,27 +103,130 @@ class _Reader:
         for op, offset, length in iter_records(self.buf, len(MAGIC)):
             end = offset + 9 + length
             if op == Opcode.CHUNK:
-                self.chunks.append(chunk_head(self.buf, offset))
+                try:
+                    self.chunks.append(chunk_head(self.buf, offset))
+                except ChunkError as exc:
+                    self.chunks_lost += 1
+                    self.bytes_lost += 9 + length
+                    self._lost(offset, f"{exc}: the chunk is not read")
             elif op in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.METADATA, Opcode.HEADER):
                 self._register(op, self.buf[offset + 9 : end], offset)
+            elif op == Opcode.ATTACHMENT:
+                self._attachment(self.buf[offset + 9 : end], offset)
             elif op == Opcode.DATA_END:
                 self.complete = True
+                self.data_end = offset
+                self._check_data_crc(offset, self.buf[offset + 9 : end])
                 break
             elif op == Opcode.FOOTER:
                 break
-        footer = read_footer(self.buf)
+        if self.complete:
+            footer = self._closing(end)
+        else:
+            footer = read_footer(self.buf)
+            self._check("data_section_crc", None, "no DataEnd record: the data section's crc cannot be checked")
         if footer is not None and footer.summary_start:
             self._read_summary(footer, end)
+        elif self.complete and footer is not None:
+            self._lost(end, "the footer says the file has no summary section (a writer always writes one)")
+            self._check("summary", False, "no summary section")
         if not self.complete:
             if footer is None:
                 self._truncated(end)
             else:
                 self._interrupted(end, footer)
 
+    def _check_data_crc(self, offset: int, body) -> None:
+        """DataEnd's crc32 of every byte before it (0: not computed, as the specification allows)."""
+        if len(body) < 4:
+            self._lost(offset, f"the DataEnd record at offset {offset} is too short to hold its crc")
+            self.data_crc_ok = False
+            self._check("data_section_crc", False, "DataEnd too short")
+            return
+        (stated,) = struct.unpack_from("<I", body, 0)
+        if stated == 0:
+            self._check("data_section_crc", None, "DataEnd states no crc (0)")
+            return
+        crc = 0
+        for lo in range(0, offset, _CRC_BLOCK):
+            crc = zlib.crc32(self.buf[lo : min(offset, lo + _CRC_BLOCK)], crc)
+        self.data_crc_ok = crc == stated
+        if not self.data_crc_ok:
+            self._lost(
+                0,
+                f"the data section's crc32 is 0x{crc:08x}, DataEnd (offset {offset}) says 0x{stated:08x}: "
+                "bytes before it differ from what was written",
+            )
+        self._check("data_section_crc", self.data_crc_ok, f"crc32 0x{crc:08x}, DataEnd says 0x{stated:08x}")
+
+    def _closing(self, summary_start: int):
+        """Summary, Footer and closing magic after DataEnd, walked record by record (nothing may follow)."""
+        footer_at = None
+        for op, offset, length in iter_records(self.buf, summary_start):
+            if op == Opcode.FOOTER:
+                footer_at = offset
+                break
+        if footer_at is None:
+            self._lost(summary_start, f"no Footer record after DataEnd (offset {summary_start}): the summary and footer are missing")
+            self._check("summary", False, "no footer")
+            return None
+        self.footer_at = footer_at
+        _, length, start, offsets_start, crc = _FOOTER.unpack_from(self.buf, footer_at) if footer_at + 29 <= self.size else (0, 0, 0, 0, 0)
+        end = footer_at + 9 + length
+        if length != 20:
+            self._lost(footer_at, f"the Footer at offset {footer_at} has length {length}, not 20")
+            return None
+        if bytes(self.buf[end : end + 8]) != MAGIC:
+            self._lost(end, f"the closing magic after the Footer (offset {end}) is missing or damaged")
+        elif end + 8 != self.size:
+            extra = self.size - end - 8
+            self.bytes_lost += 0
+            self._lost(end + 8, f"{extra} bytes of trailing garbage follow the closing magic (offset {end + 8})")
+        self._check("trailing_bytes", end + 8 == self.size, f"the file ends {self.size - end - 8} bytes after the closing magic")
+        if start and start != summary_start:
+            self._lost(footer_at, f"the Footer says the summary starts at {start}, it starts after DataEnd at {summary_start}")
+            self._check("summary", False, "summary_start does not follow DataEnd")
+            return None
+        if start and crc:
+            actual = zlib.crc32(self.buf[start : footer_at + 25])
+            if actual != crc:
+                self._lost(start, f"the summary section's crc32 is 0x{actual:08x}, the Footer says 0x{crc:08x}: the summary is not used")
+                self._check("summary", False, "summary crc mismatch")
+                return None
+        from .mcap_format import Footer
+
+        return Footer(start, offsets_start, crc)
+
+    def _attachment(self, body, offset: int) -> None:
+        """An Attachment record with its crc32 checked (fields per the MCAP specification)."""
+        try:
+            p = 16
+            (n,) = struct.unpack_from("<I", body, p)
+            name = bytes(body[p + 4 : p + 4 + n]).decode("utf-8")
+            p += 4 + n
+            (n,) = struct.unpack_from("<I", body, p)
+            p += 4 + n
+            (size,) = struct.unpack_from("<Q", body, p)
+            p += 8
+            if p + size + 4 != len(body):
+                raise ValueError(f"its data length {size} does not fill the record")
+            data = bytes(body[p : p + size])
+            (crc,) = struct.unpack_from("<I", body, p + size)
+        except (struct.error, UnicodeDecodeError, ValueError) as exc:
+            self._lost(offset, f"the Attachment record at offset {offset} is malformed ({exc})")
+            return
+        if crc and zlib.crc32(body[: p + size]) != crc:
+            self._lost(offset, f"the attachment {name!r} at offset {offset} fails its crc32: its bytes were altered")
+            return
+        self.attachments.append((name, data, offset))
+
     def _register(self, op: int, body, offset: int) -> None:
         try:
             record = parse(op, body)
-        except Exception as exc:  # a record whose body does not parse: the file is damaged here
+        except RecordError as exc:  # a record whose body does not parse: the file is damaged here
+            if op == Opcode.METADATA:  # the metadata named in the run's own checks: say which is gone
+                self._lost(offset, f"the Metadata record at offset {offset} is malformed ({exc}): it is not read")
+                return
             self.fail(f"malformed {opcode_name(op)} record: {exc}", offset)
         if op == Opcode.SCHEMA:
             self.schemas[record.id] = record
@@ -143,20 +266,39 @@ class _Reader:
 
     def _read_summary(self, footer, data_end: int) -> None:
         """Statistics; and when the data section broke off, the chunks and metadata after the break."""
-        for op, offset, length in iter_records(self.buf, footer.summary_start, self.size - 8 - 29):
-            body = self.buf[offset + 9 : offset + 9 + length]
-            if op == Opcode.STATISTICS:
-                self.stats = parse(op, body)
-            elif self.complete:
-                continue
-            elif op == Opcode.CHUNK_INDEX:
-                index = parse(op, body)
-                if index.chunk_start_offset > data_end:
-                    self.chunks.append(chunk_head(self.buf, index.chunk_start_offset))
-            elif op == Opcode.METADATA_INDEX:
-                index = parse(op, body)
-                if index.offset > data_end:
-                    self._register(Opcode.METADATA, self.buf[index.offset + 9 : index.offset + index.length], index.offset)
+        if footer.summary_start >= self.size:
+            self._lost(self.size, f"the Footer says the summary starts at {footer.summary_start}, past the end of the file")
+            return
+        offsets: list[int] = []
+        try:
+            limit = self.footer_at if self.footer_at is not None else self.size - 8 - 29
+            for op, offset, length in iter_records(self.buf, footer.summary_start, limit):
+                body = self.buf[offset + 9 : offset + 9 + length]
+                if op == Opcode.STATISTICS:
+                    self.stats = parse(op, body)
+                elif op == Opcode.CHUNK_INDEX:
+                    index = parse(op, body)
+                    offsets.append(index.chunk_start_offset)
+                    if not self.complete and data_end < index.chunk_start_offset:
+                        try:
+                            self.chunks.append(chunk_head(self.buf, index.chunk_start_offset))
+                        except ChunkError as exc:
+                            self.chunks_lost += 1
+                            self._lost(data_end, f"the summary's chunk index points at a bad chunk: {exc}")
+                elif op == Opcode.METADATA_INDEX and not self.complete:
+                    index = parse(op, body)
+                    if data_end < index.offset and index.offset + index.length <= self.size and index.length >= 9:
+                        self._register(Opcode.METADATA, self.buf[index.offset + 9 : index.offset + index.length], index.offset)
+                    elif data_end < index.offset:
+                        self._lost(data_end, f"the summary's metadata index for {index.name!r} points past the end of the file")
+        except RecordError as exc:
+            self.stats = None
+            self._lost(footer.summary_start, f"the summary section is malformed ({exc}): it is not used")
+            self._check("summary", False, "malformed")
+            return
+        self.chunk_index_offsets = offsets
+        self.summary_ok = True
+        self._check("summary", True, f"{len(offsets)} chunk index entries, statistics {'present' if self.stats else 'absent'}")
 
     # ---------------------------------------------------------------- chunks
 
@@ -179,6 +321,8 @@ class _Reader:
                 return exc, None
             return raw, _decode_fixed(raw, layout)
 
+        if self.data_crc_ok is False:
+            self._drop_unverified()
         with ThreadPoolExecutor(max_workers=2) as pool:
             pending: deque = deque()
             for head in self.chunks:
@@ -187,6 +331,20 @@ class _Reader:
                     self._take_chunk(*pending.popleft())
             while pending:
                 self._take_chunk(*pending.popleft())
+
+    def _drop_unverified(self) -> None:
+        """The data section's crc failed: a chunk without a checksum of its own cannot be vouched for."""
+        unverified = [head for head in self.chunks if not self_checked(self.buf, head)]
+        if not unverified:
+            return
+        self.chunks = [head for head in self.chunks if self_checked(self.buf, head)]
+        self.chunks_lost += len(unverified)
+        self.bytes_lost += sum(head.length for head in unverified)
+        self._lost(
+            unverified[0].offset,
+            f"{len(unverified)} chunk(s) carry no checksum of their own (crc 0, first at offset {unverified[0].offset}) "
+            "and the data section's crc fails: their messages are not returned",
+        )
 
     def _take_chunk(self, head: ChunkHead, future) -> None:
         raw, records = future.result()
@@ -225,6 +383,7 @@ class _Reader:
             self._out = grown
 
     def _append(self, records: np.ndarray) -> None:
+        self._messages_read += len(records)
         self._reserve(len(records))
         self._out[self._n : self._n + len(records)] = records
         self._n += len(records)
@@ -258,9 +417,13 @@ class _Reader:
             if channel is not None and cid == channel.id:
                 batch.append(payload)
             elif topic == EVENT_TOPIC:
+                self._messages_read += 1
                 self._event(payload, head)
             elif topic == WINDOW_TOPIC:
+                self._messages_read += 1
                 self._window(payload, head)
+            elif topic is not None:
+                self._messages_read += 1
         if end != len(raw):
             self._lost(head.offset, f"the chunk at offset {head.offset} ends inside a record: its last {len(raw) - end} bytes are lost")
         if batch:
@@ -314,8 +477,16 @@ class _Reader:
         samples = self._samples(p)
         if samples.dtype != sample_dtype(p):
             self.fail(f"samples have parameter dimension {samples.dtype['theta'].shape[0]}, the config has {p}")
+        gaps_seen = [
+            (int(r["step"]), int(r["count"])) for block in self.events.values() for r in block if r["kind"] == EV_TELEMETRY_GAP
+        ]
+        order = step_problems(samples["step"], gaps_seen)
+        self.problems += order
+        self._check("step_continuity", not order, "; ".join(order) or f"{len(samples)} samples, steps unique and in order")
         if len(samples) > 1 and not (np.diff(samples["step"]) > 0).all():
-            samples = samples[np.argsort(samples["step"], kind="stable")]
+            samples, conflicting = _one_per_step(samples)
+            if conflicting:
+                self.problems.append(f"{conflicting} steps were read twice with different bytes: neither copy is returned")
         indices = sorted(self.events)
         events = np.concatenate([self.events[i] for i in indices]) if indices else np.zeros(0, EVENT_DTYPE)
         missing = [i for i in range(indices[-1] + 1) if i not in self.events] if indices else []
@@ -332,22 +503,94 @@ class _Reader:
         if absent:
             self.problems.append(f"the windows of events {_ranges(absent)} were not written (they are returned empty and partial)")
         gaps = [(int(ev["step"]), int(ev["count"])) for ev in events if ev["kind"] == EV_TELEMETRY_GAP]
-        summary = {k: json.loads(v) for k, v in self.metadata.get("mrac.summary", {}).items()}
-        meta["summary"] = summary
+        summary = self._summary()
+        scenario = self._scenario()
+        meta["summary"] = summary or {}
         meta["library"] = self.library
         meta["file"] = str(self.path)
-        damage = self._damage(samples, gaps, meta, summary)
+        found = metadata_problems(meta, summary, config, scenario)
+        if summary is None:
+            found.append("the file holds no mrac.summary record: the writer did not close the run")
+        self._check("metadata", not found, "; ".join(found) or "run record, summary, config and scenario agree")
+        self.problems += found
+        self._check_attachment(config)
+        dropped = sum(count for _, count in gaps)
+        short = declared_problems(len(samples), dropped, meta, summary)
+        self._check("declared_counts", not short, "; ".join(short) or f"{len(samples)} samples as declared")
+        self.problems += short
+        self._check_statistics(samples)
+        meta["checks"] = dict(self.checks)
+        damage = self._damage(samples, gaps, meta, summary or {})
         return DecodedLog(
             source=str(self.path),
             samples=samples,
             events=events,
             config=config,
-            scenario=self._scenario(),
+            scenario=scenario,
             metadata=meta,
             windows=windows,
             gaps=gaps,
             damage=damage,
         )
+
+    def _summary(self) -> dict[str, Any] | None:
+        raw = self.metadata.get("mrac.summary")
+        if raw is None:
+            return None
+        out = {}
+        for key, value in raw.items():
+            try:
+                out[key] = json.loads(value)
+            except ValueError:
+                self.problems.append(f"metadata mrac.summary key {key!r} holds {value[:40]!r}, not JSON")
+        return out
+
+    def _check_attachment(self, config: Config) -> None:
+        """The config.toml attachment (crc checked when read) must be the recorded config."""
+        toml = [data for name, data, _ in self.attachments if name == "config.toml"]
+        if not toml:
+            sentence = "the config.toml attachment is missing or damaged"
+            self.problems.append(sentence)
+            self._check("attachment", False, sentence)
+        elif toml[0] != self.metadata.get("mrac.config", {}).get("toml", "").encode("utf-8"):
+            sentence = "the config.toml attachment differs from the recorded config (mrac.config)"
+            self.problems.append(sentence)
+            self._check("attachment", False, sentence)
+        else:
+            self._check("attachment", True, "config.toml attached, crc32 checked, same config as mrac.config")
+
+    def _check_statistics(self, samples: np.ndarray) -> None:
+        """The summary's chunk index and statistics against the data section actually read."""
+        if not (self.summary_ok and self.complete):
+            self._check("statistics", None, "no usable summary")
+            return
+        found = []
+        seen = [head.offset for head in self.chunks]
+        if self.chunk_index_offsets is not None and self.chunk_index_offsets != seen:
+            extra = sorted(set(seen) - set(self.chunk_index_offsets))
+            gone = sorted(set(self.chunk_index_offsets) - set(seen))
+            found.append(
+                f"the summary's chunk index ({len(self.chunk_index_offsets)} chunks) does not match the "
+                f"{len(seen)} chunks of the data section"
+                + (f" (not indexed: offsets {extra[:3]})" if extra else "")
+                + (f" (indexed but absent: offsets {gone[:3]})" if gone else "")
+            )
+        if self.stats is None:
+            found.append("the summary holds no Statistics record")
+        else:
+            if self.stats.chunk_count != len(self.chunks) + self.chunks_lost:
+                found.append(f"the statistics count {self.stats.chunk_count} chunks, the data section holds {len(self.chunks) + self.chunks_lost}")
+            channel = self._sample_channel()
+            if channel is not None:
+                stated = self.stats.channel_message_counts.get(channel.id, 0)
+                if stated != len(samples):
+                    found.append(f"the statistics count {stated} sample messages, {len(samples)} distinct samples were read")
+            expected = self.stats.message_count
+            got = self._messages_read
+            if got != expected:
+                found.append(f"the statistics count {expected} messages, {got} were read")
+        self.problems += found
+        self._check("statistics", not found, "; ".join(found) or "chunk index and message counts match the data section")
 
     def _samples(self, p: int) -> np.ndarray:
         if self._out is None:
@@ -389,13 +632,6 @@ class _Reader:
             self.fail(f"metadata mrac.scenario is not JSON: {exc}")
 
     def _damage(self, samples: np.ndarray, gaps, meta, summary) -> Damage | None:
-        if self.stats is not None and self.complete and not self.problems:
-            expected = self.stats.message_count
-            got = len(samples) + len(self.events) + len(self.windows)
-            log_channel = [c.id for c in self.channels.values() if c.topic == LOG_TOPIC]
-            got += sum(self.stats.channel_message_counts.get(c, 0) for c in log_channel)
-            if got != expected:
-                self.problems.append(f"the summary counts {expected} messages, {got} were read")
         if not self.problems:
             return None
         written = summary.get("samples_written")
@@ -421,6 +657,21 @@ class _Reader:
             samples_lost=samples_lost,
             first_bad_offset=self.first_bad,
         )
+
+
+def _one_per_step(samples: np.ndarray) -> np.ndarray:
+    """Samples in step order, each step once; a step read twice with different bytes is not returned at all."""
+    order = np.argsort(samples["step"], kind="stable")
+    ordered = samples[order]
+    steps = ordered["step"]
+    first = np.r_[True, steps[1:] != steps[:-1]]
+    rows = np.ascontiguousarray(ordered).view(np.uint8).reshape(len(ordered), -1)
+    same = np.r_[True, (rows[1:] == rows[:-1]).all(axis=1) | first[1:]]
+    conflicting = np.unique(steps[~same])
+    kept = ordered[first]
+    if len(conflicting):
+        kept = kept[~np.isin(kept["step"], conflicting)]
+    return kept, len(conflicting)
 
 
 def _decode_fixed(raw: bytes, layout) -> np.ndarray | None:
@@ -459,10 +710,15 @@ def read_mcap(path: str | Path) -> DecodedLog:
         if size == 0:
             raise LogFormatError("the file is empty", path=str(path))
         buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+        reader = _Reader(path, buf)
         try:
-            reader = _Reader(path, buf)
             reader.scan()
             reader.read_chunks()
             return reader.run()
+        except LogFormatError:
+            raise
+        except Exception as exc:  # a damage no check above anticipated: still the project's error, never a traceback
+            where = f" (first damage seen at offset {reader.first_bad})" if reader.first_bad is not None else ""
+            raise LogFormatError(f"the file is damaged in a way the reader cannot recover from{where}: {type(exc).__name__}: {exc}", path=str(path)) from exc
         finally:
             buf.close()

@@ -1,0 +1,148 @@
+"""Checks every reader of the project's own logs applies to what it decoded: :func:`metadata_problems`,
+:func:`step_problems`, :func:`declared_problems`.
+
+Each returns sentences (empty when the check passes); a reader puts them into its
+:class:`~mrac_telemetry.telemetry.decoded_log.Damage`. They run on decoded values, so the
+MCAP and .rrd readers check the same facts the same way:
+
+* the run record (``mrac.run``) carries every key the writer writes, with its type, and
+  agrees with the config and scenario it travels with (a flipped byte that renames
+  ``simulated`` must not silently turn an exact resimulation into a model-based one);
+* the samples' steps are unique, in order, and every step missing is counted in a gap record;
+* the samples held are as many as the log declares (run record steps, summary counts).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+#: Keys of the run record and the types their JSON values must have (bool is not an int here).
+RUN_KEYS: dict[str, tuple[type, ...]] = {
+    "format": (str,),
+    "format_version": (int,),
+    "sample_schema_version": (int,),
+    "p": (int,),
+    "dt": (float, int),
+    "dt_ns": (int,),
+    "steps": (int,),
+    "config_name": (str,),
+    "config_hash": (str,),
+    "scenario": (str, type(None)),
+    "seed": (int, type(None)),
+    "simulated": (bool,),
+    "source": (str,),
+    "pre_window_samples": (int,),
+    "post_window_samples": (int,),
+    "versions": (dict,),
+}
+#: Keys of the closing summary (``mrac.summary`` / the ``summary`` property).
+SUMMARY_KEYS: dict[str, tuple[type, ...]] = {
+    "samples_written": (int,),
+    "samples_dropped": (int,),
+    "events": (int,),
+    "gaps": (int,),
+}
+
+
+def _typed(value: Any, types: tuple[type, ...]) -> bool:
+    if isinstance(value, bool) and bool not in types:
+        return False
+    return isinstance(value, types)
+
+
+def _keys_problems(record: dict[str, Any], keys: dict[str, tuple[type, ...]], where: str) -> list[str]:
+    out = []
+    missing = [k for k in keys if k not in record]
+    if missing:
+        unknown = sorted(set(record) - set(keys))
+        out.append(
+            f"{where} lacks {', '.join(repr(k) for k in missing)}"
+            + (f" (it holds unknown keys {', '.join(repr(k) for k in unknown)}: damaged names?)" if unknown else "")
+        )
+    for key, types in keys.items():
+        if key in record and not _typed(record[key], types):
+            names = " or ".join(t.__name__ for t in types)
+            out.append(f"{where} key {key!r} is {record[key]!r}, expected {names}")
+        elif key in record and types == (int,) and record[key] < 0:
+            out.append(f"{where} key {key!r} is negative ({record[key]})")
+    return out
+
+
+def metadata_problems(run: dict[str, Any], summary: dict[str, Any] | None, config, scenario: dict[str, Any]) -> list[str]:
+    """What is wrong with the run record and summary, and where they contradict config or scenario."""
+    out = _keys_problems(run, RUN_KEYS, "the run record")
+    if summary is not None:
+        out += _keys_problems(summary, SUMMARY_KEYS, "the summary")
+    expect = {
+        "p": config.adaptation.dimension,
+        "config_hash": config.hash,
+        "config_name": config.name,
+        "dt": config.dt,
+    }
+    if scenario:
+        expect["scenario"] = scenario.get("name")
+        expect["seed"] = scenario.get("seed")
+        if "steps" in scenario:
+            expect["steps"] = scenario.get("steps")
+    for key, value in expect.items():
+        if key in run and _typed(run[key], RUN_KEYS[key]) and run[key] != value:
+            out.append(f"the run record says {key} = {run[key]!r}, the recorded config/scenario says {value!r}")
+    return out
+
+
+def step_problems(steps: np.ndarray, gaps: list[tuple[int, int]]) -> list[str]:
+    """Sentences on steps out of order, repeated, or missing without a gap record (steps as read, in file order)."""
+    out = []
+    steps = np.asarray(steps, np.int64)
+    if len(steps) == 0:
+        return out
+    back = np.flatnonzero(np.diff(steps) <= 0)
+    if len(back):
+        i = int(back[0])
+        out.append(
+            f"samples are out of file order: step {int(steps[i + 1])} follows step {int(steps[i])} "
+            f"({len(back)} place(s); chunks reordered or repeated)"
+        )
+    unique, counts = np.unique(steps, return_counts=True)
+    if (counts > 1).any():
+        twice = unique[counts > 1]
+        out.append(
+            f"{int((counts - 1).sum())} samples repeat steps already read (first repeated step {int(twice[0])}, "
+            f"last {int(twice[-1])}): a chunk written twice; each step is returned once"
+        )
+    covered = np.zeros(0, np.int64)
+    if gaps:
+        covered = np.concatenate([np.arange(first, first + count, dtype=np.int64) for first, count in gaps])
+    expected = np.arange(int(unique[-1]) + 1, dtype=np.int64)
+    missing = np.setdiff1d(np.setdiff1d(expected, unique, assume_unique=True), covered)
+    if len(missing):
+        out.append(
+            f"{len(missing)} steps between 0 and {int(unique[-1])} are missing with no telemetry gap record "
+            f"(first missing step {int(missing[0])}): samples removed from the file"
+        )
+    return out
+
+
+def declared_steps(run: dict[str, Any], summary: dict[str, Any] | None) -> int | None:
+    """Steps the log says it recorded: the summary's written + dropped, else the run record's plan."""
+    if summary and _typed(summary.get("samples_written"), (int,)):
+        dropped = summary.get("samples_dropped", 0)
+        return int(summary["samples_written"]) + (int(dropped) if _typed(dropped, (int,)) else 0)
+    if _typed(run.get("steps"), (int,)):
+        return int(run["steps"])
+    return None
+
+
+def declared_problems(held: int, dropped: int, run: dict[str, Any], summary: dict[str, Any] | None) -> list[str]:
+    """Sentences when the samples held (+ those counted in gap records) fall short of what the log declares."""
+    out = []
+    if summary and _typed(summary.get("samples_written"), (int,)) and held != summary["samples_written"]:
+        out.append(f"the summary says {summary['samples_written']} samples were written, the log holds {held}")
+    if summary and _typed(summary.get("samples_dropped"), (int,)) and dropped != summary["samples_dropped"]:
+        out.append(f"the summary counts {summary['samples_dropped']} dropped samples, the gap records {dropped}")
+    planned = run.get("steps")
+    if _typed(planned, (int,)) and held + dropped != planned:
+        out.append(f"the run record declares {planned} steps, the log holds {held} samples and {dropped} counted in gaps")
+    return out
