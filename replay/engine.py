@@ -28,7 +28,7 @@ from .identify import PlantFit, fit_first_order, model_scenario
 from .run_log import PADDING_FIELDS, SIMULATION_FIELDS, RunLog
 from .runner import ReplayOutput, replay
 
-CSV_SCORE_TOLERANCE = 1e-9
+CSV_SCORE_TOLERANCE = 1e-9  # the score's (monitor_score) tolerance; every column's: replay.seed_csv_check
 OPEN_LOOP_NOTE = (
     "open-loop replay: the recorded measurements drive the controller; after the first "
     "divergent decision the recorded plant no longer answers the replayed controller, so "
@@ -179,6 +179,7 @@ class VerifyReport:
     event_mismatch: str | None
     notes: list[str]
     replayed: ReplayOutput = attrs.field(repr=False)
+    checks: dict[str, dict[str, Any]] = attrs.field(factory=dict)
 
     @property
     def reproduced(self) -> bool:
@@ -202,6 +203,7 @@ class VerifyReport:
             "first_divergence": None if self.first_divergence is None else self.first_divergence.to_dict(),
             "event_mismatch": self.event_mismatch,
             "notes": self.notes,
+            "checks": self.checks,
         }
 
     def text(self) -> str:
@@ -217,6 +219,13 @@ class VerifyReport:
         if self.event_mismatch:
             lines.append(self.event_mismatch)
         lines.extend(f"note: {n}" for n in self.notes)
+        failed = [name for name, c in self.checks.items() if c["ran"] and not c["passed"]]
+        skipped = [name for name, c in self.checks.items() if not c["ran"]]
+        lines.append(
+            f"checks: {sum(c['ran'] for c in self.checks.values())} ran"
+            + (f", failed: {', '.join(failed)}" if failed else ", all passed")
+            + (f"; not run: {', '.join(skipped)}" if skipped else "")
+        )
         verdict = {
             "reproduced": "REPRODUCED: every recorded decision is reproduced",
             "diverged": "NOT REPRODUCED",
@@ -247,13 +256,27 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
     resets = _reset_steps(replayed.events)
     rec_resets = _reset_steps(rec_events, n)
     if log.forced:
-        criterion, divergence, event_mismatch = _verify_csv(log, replayed, n, resets, rec_resets, notes)
+        criterion, divergence, event_mismatch, extra = _verify_csv(log, replayed, n, resets, rec_resets, notes)
     else:
         criterion, divergence, event_mismatch = _verify_own_log(log, replayed, n, cfg, rec_events, notes)
+        extra = {}
     ok = divergence is None and event_mismatch is None
+    declared = log.declared_steps
+    checks = dict(log.metadata.get("checks", {}))
+    checks.update(_verify_checks(log, replayed, n, declared, divergence, event_mismatch, unverifiable))
+    checks.update(extra)
+    if declared is not None and declared > n:
+        notes.append(f"{declared - n} of the {declared} steps the log declares were not checked")
+    if n == 0:
+        notes.append("the log holds no sample to check: nothing was reproduced")
+    failed = [
+        name for name, c in checks.items() if c["ran"] and not c["passed"] and name not in ("replay", "events", "csv_columns")
+    ]
+    if failed and log.damage is None:
+        notes.append(f"checks failed: {', '.join(failed)}")
     if not ok:
         status = "diverged"
-    elif n < log.steps or unverifiable or log.damage is not None:
+    elif n < log.steps or unverifiable or log.damage is not None or n == 0 or failed or (declared or 0) > n:
         status = "incomplete"
     else:
         status = "reproduced"
@@ -265,7 +288,7 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
         criterion=criterion,
         status=status,
         steps_checked=n,
-        steps_recorded=log.steps,
+        steps_recorded=max(log.steps, declared or 0),
         reset_steps=resets,
         recorded_reset_steps=rec_resets,
         max_score_deviation=dev,
@@ -273,7 +296,49 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
         event_mismatch=event_mismatch,
         notes=notes,
         replayed=replayed,
+        checks=checks,
     )
+
+
+def _csv_column_check(results) -> dict[str, Any]:
+    """The seed-CSV column comparison as one named check (each column with its tolerance and deviation)."""
+    columns = [c.to_dict() for c in results]
+    bad = [c["column"] for c in columns if c["first_bad_step"] is not None]
+    skipped = [c["column"] for c in columns if not c["checked"]]
+    detail = "; ".join(
+        f"{c['column']}: max |dev| {c['max_deviation']:.3g} (tolerance {c['tolerance']})"
+        + (f", first outside at step {c['first_bad_step']}" if c["first_bad_step"] is not None else "")
+        if c["checked"] else f"{c['column']}: {c['detail']}"
+        for c in columns
+    )
+    return {"ran": True, "passed": not bad, "detail": detail, "columns": columns, "not_checked": skipped}
+
+
+def _check(ran: bool, passed: bool | None, detail: str) -> dict[str, Any]:
+    return {"ran": ran, "passed": passed if ran else None, "detail": detail}
+
+
+def _verify_checks(log: RunLog, replayed: ReplayOutput, n: int, declared, divergence, event_mismatch, unverifiable):
+    """What verify itself checked, by name: the replay, the events, and the counts the log declares."""
+    rec_events = _recorded_decision_events(log)
+    per_step = int(np.asarray(log.samples["events"][:n], np.int64).sum()) if n else 0
+    in_range = int((rec_events["step"] < n).sum())
+    out = {
+        "replay": _check(n > 0, divergence is None, "no sample replayed" if n == 0 else (
+            f"{n} samples replayed, every compared field identical" if divergence is None else divergence.text())),
+        "events": _check(n > 0, event_mismatch is None, event_mismatch or f"{in_range} recorded events matched"),
+        "declared_steps": _check(
+            declared is not None, declared is not None and declared == n,
+            "the log declares no step count" if declared is None else f"{n} steps checked of the {declared} declared",
+        ),
+        "beyond_replay": _check(True, unverifiable == 0, f"{unverifiable} recorded events beyond the replayed samples"),
+    }
+    if not log.forced:
+        out["per_step_event_counts"] = _check(
+            n > 0, per_step == in_range,
+            f"the samples count {per_step} events in steps 0-{n - 1}, {in_range} event records are there",
+        )
+    return out
 
 
 def _verify_own_log(log: RunLog, replayed: ReplayOutput, n: int, cfg: Config, rec_events: np.ndarray, notes: list[str]):
@@ -300,18 +365,30 @@ def _verify_own_log(log: RunLog, replayed: ReplayOutput, n: int, cfg: Config, re
 def _verify_csv(
     log: RunLog, replayed: ReplayOutput, n: int, resets: list[int], rec_resets: list[int], notes: list[str]
 ):
-    """A seed CSV (forced replay): (criterion, first divergence, reset-step mismatch)."""
-    criterion = (
-        f"seed CSV: |monitor_score deviation| <= {CSV_SCORE_TOLERANCE:g} "
-        "and identical reset steps, alarm and frozen flags"
-    )
-    divergence = _csv_divergence(log, replayed, n)
+    """A seed CSV (forced replay): (criterion, first divergence, reset-step mismatch); every column compared."""
+    from .seed_csv_check import check_columns, criterion
+
+    plant_exo = None
+    if log.metadata.get("seed_scenario"):
+        from mrac_telemetry.scenarios import make_scenario
+
+        plant_exo = make_scenario("seed", log.config).exo
+    columns = check_columns(log, replayed.samples, n, plant_exo)
+    bad = [c for c in columns if c.first_bad_step is not None]
+    order = [c.column for c in columns]
+    divergence = None
+    if bad:
+        c = min(bad, key=lambda c: (c.first_bad_step, order.index(c.column)))
+        divergence = Divergence(c.first_bad_step, c.first_bad_step * log.dt, c.column, c.recorded, c.replayed)
+    for c in columns:
+        if not c.checked:
+            notes.append(f"column {c.column}: {c.detail}")
     event_mismatch = None if resets == rec_resets else f"reset steps differ: recorded {rec_resets}, replayed {resets}"
     notes.append(
         "forced replay: the estimate and freeze counter entering each step are the file's "
         "(see replay.seed_csv_reconstruction)"
     )
-    return criterion, divergence, event_mismatch
+    return criterion(), divergence, event_mismatch, {"csv_columns": _csv_column_check(columns)}
 
 
 def _forced_verify_replay(log: RunLog, cfg: Config) -> ReplayOutput:
@@ -320,25 +397,6 @@ def _forced_verify_replay(log: RunLog, cfg: Config) -> ReplayOutput:
     if same_law(cfg, log.config):
         return forced_replay(log, cfg, stop_on_divergence=False)
     return replay(log, cfg)
-
-
-def _csv_divergence(log: RunLog, replayed: ReplayOutput, n: int) -> Divergence | None:
-    rec, new = log.samples, replayed.samples
-    bad_j = ~(np.abs(rec["J"][:n] - new["J"][:n]) <= CSV_SCORE_TOLERANCE)
-    candidates = []
-    for name, mask in (
-        ("monitor_score", bad_j),
-        ("alarm", rec["alarm"][:n] != new["alarm"][:n]),
-        ("frozen", rec["frozen"][:n] != new["frozen"][:n]),
-    ):
-        idx = np.flatnonzero(mask)
-        if len(idx):
-            candidates.append((int(idx[0]), name))
-    if not candidates:
-        return None
-    k, name = min(candidates)
-    field = {"monitor_score": "J"}.get(name, name)
-    return Divergence(k, k * log.dt, name, _as_python(rec[field][k]), _as_python(new[field][k]))
 
 
 # ----------------------------------------------------------------------------- shadow

@@ -77,6 +77,17 @@ class RunLog:
         return self.theta_entering is not None
 
     @property
+    def declared_steps(self) -> int | None:
+        """Steps the log says it recorded (run record, summary, or a known scenario's length); None when unknown."""
+        from mrac_telemetry.telemetry.log_checks import declared_steps
+
+        if "declared_steps" in self.metadata:
+            return self.metadata["declared_steps"]
+        if self.format == "memory":
+            return self.steps
+        return declared_steps(self.metadata, self.metadata.get("summary") or None)
+
+    @property
     def contiguous(self) -> int:
         """Number of leading samples whose step equals their index (replay stops at a gap)."""
         steps = self.samples["step"]

@@ -60,7 +60,10 @@ def _split_lines(data: bytes) -> list[tuple[int, bytes, bool]]:
 def _header_fields(line: str) -> list[str]:
     import csv
 
-    return [f.strip() for f in next(csv.reader([line]))]
+    try:
+        return [f.strip() for f in next(csv.reader([line]))]
+    except (csv.Error, StopIteration) as exc:
+        raise ValueError(str(exc) or "empty header") from None
 
 
 def _seed_labels(steps: int, cfg: Config) -> tuple[Label, ...]:
@@ -81,7 +84,10 @@ def _line_text(offset: int, raw: bytes, line_no: int, src: str) -> str:
 def _check_header(line: tuple[int, bytes, bool], src: str) -> None:
     """The first line must be the seed's header, field by field."""
     header_offset, header_raw, _ = line
-    header = _header_fields(_line_text(header_offset, header_raw, 1, src))
+    try:
+        header = _header_fields(_line_text(header_offset, header_raw, 1, src))
+    except ValueError as exc:
+        raise LogFormatError(f"line 1: the header does not parse as CSV ({exc})", path=src, offset=header_offset) from None
     expected = list(SEED_CSV_COLUMNS)
     if header == expected:
         return
@@ -157,6 +163,8 @@ def read_seed_csv(
         raise LogFormatError(f"cannot read: {exc.strerror or exc}", path=src) from None
     if data.startswith(b"\xef\xbb\xbf"):
         data = data[3:]
+    if b"\n" not in data and b"\r" in data:  # classic Mac line ends (CR only): the same rows
+        data = data.replace(b"\r", b"\n")
     lines = _split_lines(data)
     while lines and not lines[-1][1].strip():
         lines.pop()  # trailing blank lines

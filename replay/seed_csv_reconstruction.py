@@ -95,6 +95,23 @@ def _seed_labels(steps: int, cfg: Config) -> tuple[Label, ...]:
 
 
 
+def _seed_run_length(steps: int, cfg: Config) -> dict:
+    """With the seed's config the run's length is the seed scenario's: a shorter file is incomplete.
+
+    ``declared_steps`` is what verify checks against; ``seed_scenario`` says the file is that
+    run (so its plant schedule is known and the plant state column can be checked).
+    """
+    from mrac_telemetry.config import builtin
+    from mrac_telemetry.scenarios import make_scenario
+
+    if cfg.hash != builtin("seed").hash:
+        return {}
+    length = make_scenario("seed", cfg).steps
+    if steps > length:
+        return {}
+    return {"declared_steps": length, "seed_scenario": True}
+
+
 def _freeze_entering(frozen: np.ndarray) -> np.ndarray:
     """Counter entering step k = length of the run of frozen rows starting at row k-1."""
     n = len(frozen)
@@ -155,7 +172,7 @@ def csv_run_log(src, cols, cfg: Config, labels, damage) -> RunLog:
         events=events,
         config=cfg,
         scenario={"name": "seed-csv", "dt": cfg.dt, "steps": n, "actuator_tau": 0.0, "sensor_tau": 0.0},
-        metadata={"simulated": False, "source": src, "columns": list(SEED_CSV_COLUMNS)},
+        metadata={"simulated": False, "source": src, "columns": list(SEED_CSV_COLUMNS), **_seed_run_length(n, cfg)},
         labels=tuple(labels) if labels is not None else _seed_labels(n, cfg),
         simulated=False,
         recorded=CSV_RECORDED,

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from ..telemetry.events import EventWindow
 from ..telemetry.decoded_log import DecodedLog
 from ..telemetry.sink import RunInfo, RunSummary
@@ -11,7 +13,12 @@ from .rerun_sink import FLUSH_ROWS, RerunSink
 
 
 def write_rrd(run: DecodedLog, path: str | Path, *, block: int = FLUSH_ROWS) -> Path:
-    """Turn a decoded log (e.g. from :func:`~mrac_telemetry.sinks.mcap_reader.read_mcap`) into an .rrd."""
+    """Turn a decoded log (e.g. from :func:`~mrac_telemetry.sinks.mcap_reader.read_mcap`) into an .rrd.
+
+    A damaged source's damage travels with it: the recording holds a ``source_damage``
+    property (the source, its damage statement, the source's verdict), which its reader
+    reports as damage, so the converted file never verifies cleaner than its source.
+    """
     from ..telemetry.events import typed_event
 
     meta = run.metadata
@@ -26,15 +33,21 @@ def write_rrd(run: DecodedLog, path: str | Path, *, block: int = FLUSH_ROWS) -> 
     )
     sink = RerunSink(path)
     sink.open(info)
+    if run.damage is not None:
+        sink.send_source_damage(run.source, run.damage)
     for lo in range(0, len(run.samples), block):
         sink.write_samples(run.samples[lo : lo + block])
     pre, post = int(meta.get("pre_window_samples", 0)), int(meta.get("post_window_samples", 0))
+    steps = run.samples["step"]
     for i, record in enumerate(run.events):
         event = typed_event(i, record, run.config)
         sink.write_event(event)
         if i < len(run.windows):
-            w_pre, w_post, _ = run.windows[i]
-            sink.write_window(event, EventWindow(w_pre, w_post, pre, post))
+            # re-cut from the samples this recording holds (as its reader does), so that a
+            # damaged source's windows never claim samples the recording lacks
+            k = int(record["step"])
+            a, b, c = np.searchsorted(steps, [k - pre, k, k + post], "left")
+            sink.write_window(event, EventWindow(run.samples[a:b], run.samples[b:c], pre, post))
     s = meta.get("summary", {})
     sink.close(
         RunSummary(

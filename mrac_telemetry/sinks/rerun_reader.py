@@ -9,6 +9,9 @@ the samples by step, exactly as the writer cut them (``mrac/windows`` has their 
 from __future__ import annotations
 
 import json
+import struct
+import tempfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -19,19 +22,70 @@ from ..config import Config
 from ..errors import ConfigError, LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
 from ..telemetry.events import EventWindow
-from ..telemetry.decoded_log import DecodedLog
+from ..telemetry.decoded_log import Damage, DecodedLog
+from ..telemetry.log_checks import declared_problems, metadata_problems, step_problems
 from ..telemetry.sink import LOG_FORMAT
 from .rerun_layout import EVENTS, SAMPLES, WINDOWS, plot_entities, plotted_fields
 
 
-def _tables(path: Path):
+RRD_MAGIC = b"RRF2"
+_RRD_HEADER = 12  # FourCC, version, encoding options
+_MESSAGE = struct.Struct("<QQ")  # kind, payload length
+_MSG_END = 0
+_TRAILER = 32  # manifest offset, manifest length, crc, b"RRF2FOOT", version
+
+
+def _complete_messages(buf: bytes) -> tuple[int, bool]:
+    """(end of the last complete message before any End, whether an End message and trailer close the file).
+
+    The RRD stream is a 12-byte header then messages of (kind u64, length u64, payload);
+    a writer that finished adds an End message (the manifest) and a 32-byte trailer.
+    """
+    pos = _RRD_HEADER
+    while pos + _MESSAGE.size <= len(buf):
+        kind, length = _MESSAGE.unpack_from(buf, pos)
+        end = pos + _MESSAGE.size + length
+        if end > len(buf):
+            return pos, False
+        if kind == _MSG_END:
+            return pos, end + _TRAILER == len(buf) and buf[end + 20 : end + 28] == b"RRF2FOOT"
+        pos = end
+    return pos, False
+
+
+def _chunks(path: Path, problems: list[str]):
+    """Every chunk of the recording; a file cut short gives the chunks of its complete messages (loss stated)."""
     from rerun.chunk import RrdReader
 
     try:
-        reader = RrdReader(str(path))
-        chunks = reader.store().stream().to_chunks()
+        buf = path.read_bytes()
+    except OSError as exc:
+        raise LogFormatError(f"cannot read: {exc.strerror or exc}", path=str(path)) from None
+    if len(buf) < _RRD_HEADER or buf[:4] != RRD_MAGIC:
+        got = buf[:4]
+        raise LogFormatError(f"not an .rrd file: expected the FourCC {RRD_MAGIC!r}, got {got!r}", path=str(path), offset=0)
+    clean, closed = _complete_messages(buf)
+    try:
+        if closed:
+            return RrdReader(str(path)).store().stream().to_chunks(), buf
+        problems.append(
+            f"the file is cut short: it ends inside a message or without its closing manifest at offset {clean}; "
+            f"the {len(buf) - clean} bytes after the last complete message are not read"
+        )
+        with tempfile.TemporaryDirectory(prefix="mrac-rrd-prefix-") as tmp:
+            prefix = Path(tmp) / "prefix.rrd"
+            prefix.write_bytes(buf[:clean])
+            import warnings
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # "legacy format" warning: a prefix has no manifest
+                return RrdReader(str(prefix)).stream().to_chunks(), buf
     except Exception as exc:  # the Rust reader names the problem; keep its words
         raise LogFormatError(f"not a readable .rrd file: {exc}", path=str(path)) from None
+
+
+def _tables(path: Path, problems: list[str]):
+    chunks, buf = _chunks(path, problems)
     static: dict[str, dict[str, Any]] = {}
     temporal: dict[str, list] = {}
     for chunk in chunks:
@@ -46,8 +100,11 @@ def _tables(path: Path):
             # timelines and components may share a name ("step"): prefix the timelines
             names = [f"index:{f.name}" if (f.metadata or {}).get(b"rerun:kind") == b"index" else f.name for f in batch.schema]
             temporal.setdefault(chunk.entity_path, []).append(batch.rename_columns(names))
-    tables = {entity: pa.Table.from_batches(batches) for entity, batches in temporal.items()}
-    return static, tables
+    try:
+        tables = {entity: pa.Table.from_batches(batches) for entity, batches in temporal.items()}
+    except (pa.ArrowException, ValueError) as exc:
+        raise LogFormatError(f"the recording's chunks do not agree on their columns: {exc}", path=str(path)) from None
+    return static, tables, buf
 
 
 def _sorted(table):
@@ -72,19 +129,41 @@ def _records(table, dtype: np.dtype, path: Path, entity: str, skip: set[str] = f
     return out
 
 
-def _samples(tables, dtype: np.dtype, simulated: bool, path: Path) -> np.ndarray:
-    """Sample records from the archive entity plus the plot entities that hold the other fields."""
+def _samples(tables, dtype: np.dtype, simulated: bool, path: Path, problems: list[str]) -> np.ndarray:
+    """Sample records from the archive entity plus the plot entities that hold the other fields.
+
+    Every entity holds each step once; a file cut short can hold a block's plot rows without
+    its archive rows (or the reverse): only the steps every entity holds are returned, and
+    the rest is stated.
+    """
     if "/" + SAMPLES not in tables:
         return np.zeros(0, dtype)
     plots = plot_entities(dtype["theta"].shape[0], simulated)
-    samples = _records(_sorted(tables["/" + SAMPLES]), dtype, path, SAMPLES, skip=plotted_fields(plots))
-    for entity, (fields, _, _) in plots.items():
+    sorted_tables = {SAMPLES: _sorted(tables["/" + SAMPLES])}
+    for entity in plots:
         table = tables.get("/" + entity)
-        if table is None or table.num_rows != len(samples):
-            raise LogFormatError(f"entity {entity} holds {0 if table is None else table.num_rows} rows, {SAMPLES} holds {len(samples)}", path=str(path))
-        table = _sorted(table)
-        if not np.array_equal(table.column("index:step").to_numpy(), samples["step"]):
-            raise LogFormatError(f"entity {entity} has rows at other steps than {SAMPLES}", path=str(path))
+        sorted_tables[entity] = _sorted(table) if table is not None else None
+    common = None
+    for entity, table in sorted_tables.items():
+        steps = np.zeros(0, np.int64) if table is None else table.column("index:step").to_numpy()
+        if len(np.unique(steps)) != len(steps):
+            raise LogFormatError(f"entity {entity} holds some step twice", path=str(path))
+        common = steps if common is None else np.intersect1d(common, steps)
+    for entity, table in sorted_tables.items():
+        held = 0 if table is None else table.num_rows
+        if held != len(common):
+            problems.append(
+                f"entity {entity} holds {held} rows, only {len(common)} steps are held by every sample entity "
+                "(the others are not returned)"
+            )
+            if table is not None:
+                keep = np.isin(table.column("index:step").to_numpy(), common)
+                sorted_tables[entity] = table.filter(pa.array(keep))
+    samples = _records(sorted_tables[SAMPLES], dtype, path, SAMPLES, skip=plotted_fields(plots))
+    for entity, (fields, _, _) in plots.items():
+        table = sorted_tables[entity]
+        if len(samples) == 0:
+            break
         column = table.column("Scalars:scalars").combine_chunks()
         values = column.values.to_numpy(zero_copy_only=False)
         if len(values) != len(fields) * len(samples):
@@ -104,11 +183,18 @@ def _first(value):
 
 
 def read_rrd(path: str | Path) -> DecodedLog:
-    """Read a recording written by :class:`RerunSink` back into records (bit-identical values)."""
+    """Read a recording written by :class:`RerunSink` back into records (bit-identical values).
+
+    A damaged recording yields what is intact plus a :class:`Damage` statement: a file cut
+    short gives back the samples of its complete messages; a failed integrity crc, a run
+    record with keys missing, or fewer samples than declared are stated. What cannot be
+    decoded at all raises LogFormatError.
+    """
     path = Path(path)
     if not path.is_file():
         raise LogFormatError("no such file", path=str(path))
-    static, tables = _tables(path)
+    problems: list[str] = []
+    static, tables, buf = _tables(path, problems)
     props = static.get("/__properties/mrac")
     if props is None:
         raise LogFormatError("no mrac recording property: not a recording written by mrac-telemetry", path=str(path))
@@ -116,8 +202,10 @@ def read_rrd(path: str | Path) -> DecodedLog:
         meta = json.loads(_first(props["run_json"]))
         scenario = json.loads(_first(props["scenario_json"]))
         toml, recorded_hash = _first(props["config_toml"]), _first(props["config_sha256"])
-    except (KeyError, ValueError) as exc:
+    except (KeyError, ValueError, TypeError) as exc:
         raise LogFormatError(f"the mrac recording property is incomplete: {exc}", path=str(path)) from None
+    if not isinstance(meta, dict) or not isinstance(scenario, dict) or not isinstance(toml, str):
+        raise LogFormatError("the mrac recording property does not hold the run record, scenario and config", path=str(path))
     if meta.get("format") != LOG_FORMAT:
         raise LogFormatError(f"run metadata format is {meta.get('format')!r}, expected {LOG_FORMAT!r}", path=str(path))
     try:
@@ -126,26 +214,84 @@ def read_rrd(path: str | Path) -> DecodedLog:
         raise LogFormatError(f"property mrac: the recorded config is invalid: {exc}", path=str(path)) from None
     if config.hash != recorded_hash:
         raise LogFormatError(f"property mrac: the TOML hashes to {config.hash}, the recorded sha256 is {recorded_hash}", path=str(path))
-    summary = static.get("/__properties/summary")
-    meta["summary"] = json.loads(_first(summary["summary_json"])) if summary else {}
+    checks: dict[str, dict[str, Any]] = {}
+    _check_integrity(static.get("/__properties/integrity"), buf, problems, checks)
+    source_damage = static.get("/__properties/source_damage")
+    if source_damage is not None:
+        problems.append(
+            f"converted from a damaged log ({_first(source_damage.get('source', ['?']))}): "
+            f"{_first(source_damage.get('statement', ['(no statement)']))}"
+        )
+    checks["source"] = {"ran": True, "passed": source_damage is None,
+                        "detail": "converted from a damaged log" if source_damage is not None else "no damage carried from a source"}
+    summary_prop = static.get("/__properties/summary")
+    summary = None
+    if summary_prop:
+        try:
+            summary = json.loads(_first(summary_prop["summary_json"]))
+        except (KeyError, ValueError, TypeError):
+            problems.append("the summary property does not hold JSON")
+    else:
+        problems.append("the recording has no summary property: the writer did not close the run")
+    meta["summary"] = summary if isinstance(summary, dict) else {}
     meta["file"] = str(path)
+    found = metadata_problems(meta, summary if isinstance(summary, dict) else None, config, scenario)
+    checks["metadata"] = {"ran": True, "passed": not found, "detail": "; ".join(found) or "run record, summary, config agree"}
+    problems += found
     dtype = sample_dtype(config.adaptation.dimension)
-    samples = _samples(tables, dtype, bool(meta.get("simulated", False)), path)
+    samples = _samples(tables, dtype, bool(meta.get("simulated", False)), path, problems)
     if "/" + EVENTS in tables:
         table = tables["/" + EVENTS]
         order = np.argsort(table.column("index").combine_chunks().values.to_numpy(), kind="stable")
         events = _records(table.take(order), EVENT_DTYPE, path, EVENTS)
     else:
         events = np.zeros(0, EVENT_DTYPE)
-    windows = _windows(samples, events, tables.get("/" + WINDOWS), meta, path)
     gaps = [(int(ev["step"]), int(ev["count"])) for ev in events if ev["kind"] == EV_TELEMETRY_GAP]
+    order_problems = step_problems(samples["step"], gaps)
+    checks["step_continuity"] = {"ran": True, "passed": not order_problems, "detail": "; ".join(order_problems) or "steps unique and in order"}
+    problems += order_problems
+    short = declared_problems(len(samples), sum(c for _, c in gaps), meta, summary if isinstance(summary, dict) else None)
+    checks["declared_counts"] = {"ran": True, "passed": not short, "detail": "; ".join(short) or f"{len(samples)} samples as declared"}
+    problems += short
+    windows = _windows(samples, events, tables.get("/" + WINDOWS), meta, path, problems)
+    meta["checks"] = checks
+    damage = None
+    if problems:
+        written = meta["summary"].get("samples_written", meta.get("steps"))
+        lost = max(0, int(written) - len(samples)) if isinstance(written, int) else None
+        damage = Damage(
+            statement="; ".join(problems) + f"; the recording holds {len(samples)} samples and {len(events)} events",
+            bytes_lost=0,
+            samples_lost=lost,
+        )
     return DecodedLog(
         source=str(path), samples=samples, events=events, config=config, scenario=scenario,
-        metadata=meta, windows=windows, gaps=gaps, damage=None,
+        metadata=meta, windows=windows, gaps=gaps, damage=damage,
     )
 
 
-def _windows(samples: np.ndarray, events: np.ndarray, table, meta, path: Path) -> list[tuple[np.ndarray, np.ndarray, bool]]:
+def _check_integrity(prop, buf: bytes, problems: list[str], checks: dict) -> None:
+    """The writer's crc32 of the bytes before its last property (absent from recordings of older writers)."""
+    if prop is None:
+        checks["integrity_crc"] = {"ran": False, "passed": None, "detail": "the recording carries no integrity property"}
+        return
+    try:
+        length, crc = int(_first(prop["prefix_bytes"])), int(_first(prop["prefix_crc32"]))
+    except (KeyError, TypeError, ValueError):
+        problems.append("the integrity property is malformed")
+        checks["integrity_crc"] = {"ran": True, "passed": False, "detail": "malformed"}
+        return
+    actual = zlib.crc32(buf[:length]) if 0 < length <= len(buf) else None
+    ok = actual == crc
+    if not ok:
+        problems.append(
+            f"the recording's integrity crc32 of its first {length} bytes is "
+            + (f"0x{actual:08x}, the writer recorded 0x{crc:08x}: bytes were altered" if actual is not None else "past the end of the file")
+        )
+    checks["integrity_crc"] = {"ran": True, "passed": ok, "detail": f"crc32 of the first {length} bytes"}
+
+
+def _windows(samples: np.ndarray, events: np.ndarray, table, meta, path: Path, problems: list[str]) -> list[tuple[np.ndarray, np.ndarray, bool]]:
     """Re-cut each event's windows from the samples, checked against the counts the writer recorded.
 
     The writer cut its windows from the same kept samples by the same step ranges, so the
@@ -164,9 +310,8 @@ def _windows(samples: np.ndarray, events: np.ndarray, table, meta, path: Path) -
         a, b, c = np.searchsorted(steps, [k - pre, k, k + post], "left")
         window = EventWindow(samples[a:b].copy(), samples[b:c].copy(), pre, post)
         if i in counts and counts[i] != (len(window.pre), len(window.post)):
-            raise LogFormatError(
-                f"entity {WINDOWS}: event {i} had windows of {counts[i]} samples, the recording holds {(len(window.pre), len(window.post))}",
-                path=str(path),
+            problems.append(
+                f"entity {WINDOWS}: event {i} had windows of {counts[i]} samples, the recording holds {(len(window.pre), len(window.post))}"
             )
         out.append((window.pre, window.post, window.partial))
     return out

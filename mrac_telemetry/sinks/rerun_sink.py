@@ -101,6 +101,7 @@ class RerunSink:
             rr.SeriesPoints(names=[f"θ̂[{i}] after reset" for i in range(self._p)], colors=_colors([RED] * self._p), markers=["cross"] * self._p, marker_sizes=[8.0] * self._p),
             static=True,
         )
+        self.rec.flush()  # the run's properties on disk first: a file cut later still says what it holds
 
     def _index(self, steps: np.ndarray):
         steps = np.asarray(steps, np.int64)
@@ -181,6 +182,18 @@ class RerunSink:
         # send_columns only queues: wait for the file writer so that queued blocks stay bounded
         self.rec.flush()
 
+    def send_source_damage(self, source: str, damage) -> None:
+        """Record that this recording was made from a damaged log (``convert --allow-damaged``)."""
+        self.rec.send_property(
+            "source_damage",
+            rr.AnyValues(
+                source=str(source),
+                statement=damage.statement,
+                samples_lost=-1 if damage.samples_lost is None else int(damage.samples_lost),
+                source_verdict="damaged: the source log does not verify as a whole (INCOMPLETE at best)",
+            ),
+        )
+
     def write_event(self, event: TypedEvent) -> None:
         ev = event.record
         index = self._index(ev["step"])
@@ -210,8 +223,21 @@ class RerunSink:
         self._flush()
         self.rec.send_property("summary", rr.AnyValues(summary_json=json.dumps(summary.to_dict(), sort_keys=True)))
         self.rec.flush()
+        self._send_integrity()
+        self.rec.flush()
         self.rec.disconnect()
         self.rec = None
+
+    def _send_integrity(self) -> None:
+        """The crc32 and length of every byte written so far, as a last property (the .rrd format has no checksum).
+
+        The reader recomputes it over the same prefix, so a changed byte anywhere before
+        this property (samples, events, properties, row ids) is damage it can state.
+        """
+        import zlib
+
+        data = self.path.read_bytes()
+        self.rec.send_property("integrity", rr.AnyValues(prefix_bytes=len(data), prefix_crc32=zlib.crc32(data)))
 
     def abort(self) -> None:
         if self.rec is not None:

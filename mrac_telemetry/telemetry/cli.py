@@ -7,14 +7,18 @@ import sys
 import tempfile
 from pathlib import Path
 
-from ..cli_support import EXIT_FAIL, EXIT_OK
+from ..cli_support import EXIT_FAIL, EXIT_OK, EXIT_USAGE
 from ..errors import LogFormatError
 from ..sinks.read import MCAP_NAME, RRD_NAME, read_log
 from .events import describe
 
 
-def convert(mcap_path: Path, rrd_path: Path, *, err=None) -> Path:
-    """Write the Rerun recording of an MCAP log (a damaged log converts what is intact)."""
+def convert(mcap_path: Path, rrd_path: Path, *, err=None, allow_damaged: bool = True) -> Path:
+    """Write the Rerun recording of an MCAP log.
+
+    A damaged log is refused (LogFormatError) unless ``allow_damaged``; then what is intact
+    is converted and the recording carries the source's damage (it verifies INCOMPLETE).
+    """
     from ..sinks.mcap_reader import read_mcap
     from ..sinks.rerun_convert import write_rrd
 
@@ -24,7 +28,13 @@ def convert(mcap_path: Path, rrd_path: Path, *, err=None) -> Path:
         raise LogFormatError("convert writes an .rrd file", path=str(rrd_path))
     run = read_mcap(mcap_path)
     if run.damage is not None:
-        print(f"mrac-telemetry: warning: {mcap_path}: {run.damage.statement}", file=err or sys.stderr)
+        if not allow_damaged:
+            raise LogFormatError(
+                f"the log is damaged, refusing to convert (--allow-damaged converts what is intact and "
+                f"records the damage in the .rrd): {run.damage.statement}",
+                path=str(mcap_path),
+            )
+        print(f"mrac-telemetry: warning: {mcap_path}: {run.damage.statement} (recorded in {rrd_path})", file=err or sys.stderr)
     return write_rrd(run, rrd_path)
 
 
@@ -62,7 +72,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
-    out = convert(Path(args.mcap), Path(args.rrd))
+    out = convert(Path(args.mcap), Path(args.rrd), allow_damaged=args.allow_damaged)
     print(f"wrote {out}")
     return EXIT_OK
 
@@ -72,8 +82,9 @@ def cmd_events(args: argparse.Namespace) -> int:
     for ev, (pre, post, partial) in zip(run.events, run.windows or [(None, None, False)] * len(run.events)):
         note = " [window partial]" if partial else ""
         print(f"step {int(ev['step']):>8}  t={float(ev['t']):9.2f} s  {describe(ev, run.config)}{note}")
-    if run.damage is not None:
-        print(f"damaged: {run.damage.statement}")
+    if run.damage is not None:  # the intact events are listed; the listing is not the whole run
+        print(f"mrac-telemetry: {args.run}: damaged log: {run.damage.statement}", file=sys.stderr)
+        return EXIT_USAGE
     return EXIT_OK
 
 
@@ -87,6 +98,10 @@ def register(sub) -> None:
     conv = sub.add_parser("convert", help="turn an MCAP log into the Rerun recording")
     conv.add_argument("mcap", help="input .mcap")
     conv.add_argument("rrd", help="output .rrd")
+    conv.add_argument(
+        "--allow-damaged", action="store_true",
+        help="convert a damaged log's intact part; the .rrd records the damage (it verifies INCOMPLETE)",
+    )
     conv.set_defaults(func=cmd_convert)
 
     events = sub.add_parser("events", help="list a recorded run's events with their reasons")

@@ -16,13 +16,27 @@ def uncompressed_run(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
-def pristine(uncompressed_run):
+def current_rrd(tmp_path_factory) -> Path:
+    """The seed sample log's .rrd as the current writer writes it (converted from its MCAP).
+
+    The committed sample .rrd predates the writer's integrity property, so a flipped bit in
+    a part no reader decodes (a row id) cannot be told from the original: the contract is
+    about files the current writer writes.
+    """
+    from mrac_telemetry.sinks.mcap_reader import read_mcap
+    from mrac_telemetry.sinks.rerun_convert import write_rrd
+
+    return write_rrd(read_mcap(c.SAMPLE_LOGS / "seed" / "run.mcap"), tmp_path_factory.mktemp("rrd") / "run.rrd")
+
+
+@pytest.fixture(scope="session")
+def pristine(uncompressed_run, current_rrd):
     """source tag -> (path, bytes, RunLog) of every log the mutations start from."""
     load = c.loader()
     paths = {
         "seed": c.SAMPLE_LOGS / "seed" / "run.mcap",
         "unc": uncompressed_run / "run.mcap",
-        "seed-rrd": c.SAMPLE_LOGS / "seed" / "run.rrd",
+        "seed-rrd": current_rrd,
     }
     return Pristine({tag: (path, path.read_bytes(), load(path)) for tag, path in paths.items()})
 
@@ -55,6 +69,7 @@ def pristine_by_source(pristine):
     out = {}
     for path, _, log in pristine.values():
         out[Path(path)] = log
+    out[Path(pristine["seed-rrd"][0]).with_suffix(".mcap")] = pristine["seed"][2]  # the .rrd's samples are the seed run's
     out[c.GOLDEN / "seed_python.csv"] = c.loader()(c.GOLDEN / "seed_python.csv")
     return out
 
