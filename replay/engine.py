@@ -20,6 +20,7 @@ import attrs
 import numpy as np
 
 from mrac_telemetry.config import Config
+from mrac_telemetry.errors import MracTelemetryError
 from mrac_telemetry.loop import simulate
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, RESET_KINDS
 
@@ -259,7 +260,9 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
         criterion, divergence, event_mismatch, extra = _verify_csv(log, replayed, n, resets, rec_resets, notes)
     else:
         criterion, divergence, event_mismatch = _verify_own_log(log, replayed, n, cfg, rec_events, notes)
-        extra = {}
+        plant, extra = _verify_plant(log, cfg, n)
+        if divergence is None and plant is not None:
+            divergence = plant
     ok = divergence is None and event_mismatch is None
     declared = log.declared_steps
     checks = dict(log.metadata.get("checks", {}))
@@ -312,6 +315,27 @@ def _csv_column_check(results) -> dict[str, Any]:
         for c in columns
     )
     return {"ran": True, "passed": not bad, "detail": detail, "columns": columns, "not_checked": skipped}
+
+
+def _verify_plant(log: RunLog, cfg: Config, n: int) -> tuple[Divergence | None, dict[str, Any]]:
+    """A simulated log's plant fields (true state, poles, exogenous inputs as applied) re-simulated.
+
+    The controller replay re-derives the controller's fields from the recorded measurements;
+    the plant's own fields (x, x_actuator, x_sensor, a_p, b_p, bias, noise, ...) are checked
+    by re-running the recorded config's closed loop on the recorded inputs: bit for bit.
+    """
+    if not log.simulated or log.format == "memory":
+        return None, {"plant_resimulation": _check(False, None, "not a simulated log: the plant is not in it")}
+    if n == 0 or n < log.steps or log.gaps or cfg.hash != log.config.hash:
+        return None, {"plant_resimulation": _check(False, None, "needs every sample, no gap, and the log's own config")}
+    try:
+        result = simulate(cfg, log.scenario_for_replay())
+    except MracTelemetryError as exc:
+        return None, {"plant_resimulation": _check(True, False, f"the recorded inputs do not re-simulate: {exc}")}
+    fields = tuple(f for f in SIMULATION_FIELDS if f not in PADDING_FIELDS)
+    divergence = first_sample_divergence(log.samples, result.samples, fields, min(n, len(result.samples)), cfg.dt)
+    detail = "every plant field bit-identical" if divergence is None else divergence.text()
+    return divergence, {"plant_resimulation": _check(True, divergence is None, detail)}
 
 
 def _check(ran: bool, passed: bool | None, detail: str) -> dict[str, Any]:

@@ -112,6 +112,22 @@ def _seed_run_length(steps: int, cfg: Config) -> dict:
     return {"declared_steps": length, "seed_scenario": True}
 
 
+def _short_of_seed_run(steps: int, cfg: Config):
+    """A seed-config CSV shorter than the seed run: the rows after the last are missing (cut at a line end)."""
+    from mrac_telemetry.telemetry.decoded_log import Damage
+
+    length = _seed_run_length(steps, cfg).get("declared_steps")
+    if length is None or steps >= length:
+        return None
+    return Damage(
+        statement=(
+            f"the seed run has {length} steps, the file holds {steps} rows: the last {length - steps} are missing "
+            "(the file ends at a line boundary, so the cut is not visible in the text)"
+        ),
+        samples_lost=length - steps,
+    )
+
+
 def _freeze_entering(frozen: np.ndarray) -> np.ndarray:
     """Counter entering step k = length of the run of frozen rows starting at row k-1."""
     n = len(frozen)
@@ -179,7 +195,7 @@ def csv_run_log(src, cols, cfg: Config, labels, damage) -> RunLog:
         reconstructed=dict(CSV_RECONSTRUCTED),
         theta_entering=theta_in,
         freeze_entering=freeze_in,
-        damage=damage,
+        damage=damage if damage is not None else _short_of_seed_run(n, cfg),
     )
     # the law's and monitors' values the file does not hold, from the kernel itself
     replayed = forced_replay(log, cfg)

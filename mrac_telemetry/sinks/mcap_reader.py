@@ -26,7 +26,7 @@ from ..config import Config
 from ..errors import ConfigError, LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
 from ..telemetry.decoded_log import Damage, DecodedLog
-from ..telemetry.log_checks import declared_problems, metadata_problems, step_problems
+from ..telemetry.log_checks import checked_labels, declared_problems, metadata_problems, step_problems
 from ..telemetry.sink import LOG_FORMAT
 from . import protobuf as pb
 from .mcap_format import (
@@ -285,6 +285,12 @@ class _Reader:
                         except ChunkError as exc:
                             self.chunks_lost += 1
                             self._lost(data_end, f"the summary's chunk index points at a bad chunk: {exc}")
+                elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
+                    # the data section lost its own copy (broken before it, or the record damaged): the summary repeats it
+                    record = parse(op, body)
+                    known = self.schemas if op == Opcode.SCHEMA else self.channels
+                    if record.id not in known:
+                        known[record.id] = record
                 elif op == Opcode.METADATA_INDEX and not self.complete:
                     index = parse(op, body)
                     if data_end < index.offset and index.offset + index.length <= self.size and index.length >= 9:
@@ -509,6 +515,9 @@ class _Reader:
         meta["library"] = self.library
         meta["file"] = str(self.path)
         found = metadata_problems(meta, summary, config, scenario)
+        if scenario:
+            scenario["labels"], bad_labels = checked_labels(scenario)
+            found += bad_labels
         if summary is None:
             found.append("the file holds no mrac.summary record: the writer did not close the run")
         self._check("metadata", not found, "; ".join(found) or "run record, summary, config and scenario agree")
@@ -626,10 +635,18 @@ class _Reader:
 
     def _scenario(self) -> dict[str, Any]:
         raw = self.metadata.get("mrac.scenario", {}).get("json")
+        if raw is None:
+            self.problems.append("the file holds no mrac.scenario record with its json: scenario and ground truth unknown")
+            return {}
         try:
-            return json.loads(raw) if raw else {}
+            scenario = json.loads(raw)
         except ValueError as exc:
-            self.fail(f"metadata mrac.scenario is not JSON: {exc}")
+            self.problems.append(f"metadata mrac.scenario is not JSON ({exc}): scenario and ground truth unknown")
+            return {}
+        if not isinstance(scenario, dict):
+            self.problems.append(f"metadata mrac.scenario holds a {type(scenario).__name__}, not an object: not used")
+            return {}
+        return scenario
 
     def _damage(self, samples: np.ndarray, gaps, meta, summary) -> Damage | None:
         if not self.problems:

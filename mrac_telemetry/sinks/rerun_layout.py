@@ -19,6 +19,20 @@ APP_ID = "mrac_telemetry"
 SAMPLES = "mrac/samples"
 EVENTS = "mrac/events"
 WINDOWS = "mrac/windows"
+DIGESTS = "mrac/digests"  # per block of samples: first and last step, count, crc32 of the records
+
+
+def block_digest(rows) -> int:
+    """crc32 of sample records with their padding bytes zeroed (the reader rebuilds padding as zeros)."""
+    import zlib
+
+    import numpy as np
+
+    clean = np.array(rows, copy=True)
+    for name in clean.dtype.names:
+        if name.startswith("_"):
+            clean[name] = 0
+    return zlib.crc32(np.ascontiguousarray(clean).view(np.uint8))
 
 # 0xRRGGBBAA
 BLUE, ORANGE, GRAY, GREEN, RED, PURPLE, BROWN, PINK, OLIVE, CYAN = (

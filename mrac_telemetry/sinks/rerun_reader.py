@@ -23,9 +23,9 @@ from ..errors import ConfigError, LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
 from ..telemetry.events import EventWindow
 from ..telemetry.decoded_log import Damage, DecodedLog
-from ..telemetry.log_checks import declared_problems, metadata_problems, step_problems
+from ..telemetry.log_checks import checked_labels, declared_problems, metadata_problems, step_problems
 from ..telemetry.sink import LOG_FORMAT
-from .rerun_layout import EVENTS, SAMPLES, WINDOWS, plot_entities, plotted_fields
+from .rerun_layout import DIGESTS, EVENTS, SAMPLES, WINDOWS, block_digest, plot_entities, plotted_fields
 
 
 RRD_MAGIC = b"RRF2"
@@ -63,7 +63,7 @@ def _chunks(path: Path, problems: list[str]):
         raise LogFormatError(f"cannot read: {exc.strerror or exc}", path=str(path)) from None
     if len(buf) < _RRD_HEADER or buf[:4] != RRD_MAGIC:
         got = buf[:4]
-        raise LogFormatError(f"not an .rrd file: expected the FourCC {RRD_MAGIC!r}, got {got!r}", path=str(path), offset=0)
+        raise LogFormatError(f"not a readable .rrd file: its first bytes are {got!r}, not the FourCC {RRD_MAGIC!r}", path=str(path))
     clean, closed = _complete_messages(buf)
     try:
         if closed:
@@ -236,10 +236,14 @@ def read_rrd(path: str | Path) -> DecodedLog:
     meta["summary"] = summary if isinstance(summary, dict) else {}
     meta["file"] = str(path)
     found = metadata_problems(meta, summary if isinstance(summary, dict) else None, config, scenario)
+    if scenario:
+        scenario["labels"], bad_labels = checked_labels(scenario)
+        found += bad_labels
     checks["metadata"] = {"ran": True, "passed": not found, "detail": "; ".join(found) or "run record, summary, config agree"}
     problems += found
     dtype = sample_dtype(config.adaptation.dimension)
     samples = _samples(tables, dtype, bool(meta.get("simulated", False)), path, problems)
+    samples = _check_digests(samples, tables.get("/" + DIGESTS), problems, checks)
     if "/" + EVENTS in tables:
         table = tables["/" + EVENTS]
         order = np.argsort(table.column("index").combine_chunks().values.to_numpy(), kind="stable")
@@ -268,6 +272,38 @@ def read_rrd(path: str | Path) -> DecodedLog:
         source=str(path), samples=samples, events=events, config=config, scenario=scenario,
         metadata=meta, windows=windows, gaps=gaps, damage=damage,
     )
+
+
+def _check_digests(samples: np.ndarray, table, problems: list[str], checks: dict) -> np.ndarray:
+    """Samples whose block crc32 matches the writer's; a block that differs is not returned (recordings of
+    older writers carry no digests: the check does not run)."""
+    if table is None:
+        checks["sample_digests"] = {"ran": False, "passed": None, "detail": "the recording carries no sample digests"}
+        return samples
+    columns = [table.column(name).combine_chunks().values.to_numpy() for name in ("first_step", "last_step", "count", "crc32")]
+    steps = samples["step"]
+    keep = np.zeros(len(samples), bool)
+    bad = []
+    for first, last, count, crc in zip(*columns):
+        a, b = np.searchsorted(steps, [first, last], side="left")
+        b = b + 1 if b < len(steps) and steps[b] == last else b
+        if a == b:
+            continue  # the block is not in the file (cut): counted by the declared counts
+        if b - a != count or block_digest(samples[a:b]) != int(crc) & 0xFFFFFFFF:
+            bad.append((int(first), int(last), b - a))
+        else:
+            keep[a:b] = True
+    unverified = int((~keep).sum()) - sum(n for _, _, n in bad)
+    if bad:
+        problems.append(
+            f"{len(bad)} block(s) of samples fail their crc32 (first: steps {bad[0][0]}-{bad[0][1]}): "
+            f"their {sum(n for _, _, n in bad)} samples are not returned"
+        )
+    if unverified:
+        problems.append(f"{unverified} samples have no digest (their block's digest is not in the file): not returned")
+    checks["sample_digests"] = {"ran": True, "passed": not bad and not unverified,
+                                "detail": f"{len(columns[0])} blocks, {len(bad)} failed, {unverified} samples without digest"}
+    return samples[keep]
 
 
 def _check_integrity(prop, buf: bytes, problems: list[str], checks: dict) -> None:

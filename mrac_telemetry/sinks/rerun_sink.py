@@ -24,6 +24,7 @@ from ..telemetry.events import EventWindow, TypedEvent
 from ..telemetry.sink import RunInfo, RunSummary
 from .rerun_layout import (
     APP_ID,
+    DIGESTS,
     EVENTS,
     GRAY,
     GREEN,
@@ -33,6 +34,7 @@ from .rerun_layout import (
     SAMPLES,
     TRUTH_COLORS,
     WINDOWS,
+    block_digest,
     blueprint,
     plot_entities,
     plotted_fields,
@@ -178,6 +180,15 @@ class RerunSink:
             self.rec.send_columns("lanes/mode", indexes=self._index(rows["step"][change]), columns=rr.StateChange.columns(state=[str(int(m)) for m in mode[change]]))
         self._mode = int(mode[-1])
         self.rec.send_columns(SAMPLES, indexes=index, columns=_archive_columns(rows, skip=self._skip))
+        steps = rows["step"]
+        self.rec.send_columns(  # lets the reader find a block whose bytes changed (the .rrd has no checksum)
+            DIGESTS,
+            indexes=self._index(steps[-1:]),
+            columns=rr.AnyValues.columns(
+                first_step=np.array([steps[0]], np.int64), last_step=np.array([steps[-1]], np.int64),
+                count=np.array([len(rows)], np.int64), crc32=np.array([block_digest(rows)], np.int64),
+            ),
+        )
         self._fill = 0
         # send_columns only queues: wait for the file writer so that queued blocks stay bounded
         self.rec.flush()
@@ -236,8 +247,12 @@ class RerunSink:
         """
         import zlib
 
-        data = self.path.read_bytes()
-        self.rec.send_property("integrity", rr.AnyValues(prefix_bytes=len(data), prefix_crc32=zlib.crc32(data)))
+        crc = size = 0
+        with open(self.path, "rb") as f:  # in blocks: memory stays flat in the run's length
+            while block := f.read(1 << 20):
+                crc = zlib.crc32(block, crc)
+                size += len(block)
+        self.rec.send_property("integrity", rr.AnyValues(prefix_bytes=size, prefix_crc32=crc))
 
     def abort(self) -> None:
         if self.rec is not None:

@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from ..scenarios import EXPECTATIONS
+
 #: Keys of the run record and the types their JSON values must have (bool is not an int here).
 RUN_KEYS: dict[str, tuple[type, ...]] = {
     "format": (str,),
@@ -90,6 +92,26 @@ def metadata_problems(run: dict[str, Any], summary: dict[str, Any] | None, confi
         if key in run and _typed(run[key], RUN_KEYS[key]) and run[key] != value:
             out.append(f"the run record says {key} = {run[key]!r}, the recorded config/scenario says {value!r}")
     return out
+
+
+def checked_labels(scenario: dict[str, Any]) -> tuple[list[dict[str, Any]], list[str]]:
+    """The scenario's ground-truth labels that have every field with its type, and sentences on the others."""
+    labels = scenario.get("labels", [])
+    if not isinstance(labels, list):
+        return [], [f"the scenario's labels are {type(labels).__name__}, not a list: none is used"]
+    kept, out = [], []
+    for i, label in enumerate(labels):
+        ok = (
+            isinstance(label, dict)
+            and all(_typed(label.get(k), (int, float)) for k in ("start", "end"))
+            and all(isinstance(label.get(k), str) for k in ("kind", "expect"))
+            and label["expect"] in EXPECTATIONS
+        )
+        if ok:
+            kept.append(label)
+        else:
+            out.append(f"ground-truth label {i} lacks start/end/kind/expect with their types ({label!r:.80}): it is not used")
+    return kept, out
 
 
 def step_problems(steps: np.ndarray, gaps: list[tuple[int, int]]) -> list[str]:

@@ -64,7 +64,11 @@ def check_reader(path: Path, pristine, *, damaged: bool) -> str:
     if missing > 0 or log.damage is not None or damaged:
         assert report.status != "reproduced", (
             f"{path.name}: verify says REPRODUCED although "
-            + (f"{missing} of the {pristine.steps} written samples are missing" if missing > 0 else "the file is damaged")
+            + (
+                f"{missing} of the {pristine.steps} written samples are missing"
+                if missing > 0
+                else "the file is damaged"
+            )
             + f" (steps checked {report.steps_checked} of {report.steps_recorded}; damage: "
             + f"{None if log.damage is None else log.damage.statement[:120]})"
         )

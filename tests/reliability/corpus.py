@@ -5,8 +5,8 @@ Every MCAP mutation works on real record boundaries: the file is parsed record b
 Every case is a :class:`Case`: the bytes to write, the file suffix, the issue class it
 belongs to, and whether the reader must say something is wrong (``damaged``).
 
-The project's modules are being moved; every import of project code the corpus needs goes
-through :func:`loader` (the log reader) and :func:`writers` (sinks used to forge
+Every import of project code the corpus needs goes through :func:`loader` (the log reader)
+and :func:`writers` (sinks used to forge
 well-formed logs), so a move is mended in one place.
 """
 
@@ -54,20 +54,29 @@ def writers():
     return McapSink, write_rrd, RerunSink, RunInfo, RunSummary, typed_event, EventWindow
 
 
-def cli(*args: str, cwd: Path | None = None, env: dict | None = None, timeout: float = 120,
-        memory_limit: int | None = None) -> subprocess.CompletedProcess:
+def cli(
+    *args: str, cwd: Path | None = None, env: dict | None = None, timeout: float = 120, memory_limit: int | None = None
+) -> subprocess.CompletedProcess:
     """``python -m mrac_telemetry.cli ARGS`` in a fresh process (optionally under an address-space limit)."""
     preexec = None
     if memory_limit is not None:
+
         def preexec():  # a config that allocates what it claims must not take the machine down
             import resource
 
             resource.setrlimit(resource.RLIMIT_AS, (memory_limit, memory_limit))
+
     full_env = dict(os.environ, CI="1")
     full_env.update(env or {})
     return subprocess.run(
-        [sys.executable, "-m", "mrac_telemetry.cli", *args], check=False,
-        capture_output=True, text=True, cwd=cwd, env=full_env, timeout=timeout, preexec_fn=preexec,
+        [sys.executable, "-m", "mrac_telemetry.cli", *args],
+        check=False,
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=full_env,
+        timeout=timeout,
+        preexec_fn=preexec,
     )
 
 
@@ -154,8 +163,14 @@ def chunk_fields(buf: bytes, rec: Rec) -> dict[str, int]:
     b = rec.body
     (clen,) = struct.unpack_from("<I", buf, b + 28)
     return {
-        "start_time": b, "end_time": b + 8, "uncompressed_size": b + 16, "uncompressed_crc": b + 24,
-        "compression_len": b + 28, "compression": b + 32, "records_len": b + 32 + clen, "records": b + 40 + clen,
+        "start_time": b,
+        "end_time": b + 8,
+        "uncompressed_size": b + 16,
+        "uncompressed_crc": b + 24,
+        "compression_len": b + 28,
+        "compression": b + 32,
+        "records_len": b + 32 + clen,
+        "records": b + 40 + clen,
         "compression_name": buf[b + 32 : b + 32 + clen].decode(),
     }
 
@@ -268,26 +283,46 @@ def mcap_cases(path: Path, tag: str) -> Iterator[Case]:
         return Case(f"{tag}-{name}", klass, ".mcap", data, Path(path), note=note, **kw)
 
     # truncation
-    yield case("cut-mid-first-chunk", 1, buf[: first_chunk.offset + first_chunk.length // 2], "cut inside the first chunk")
+    yield case(
+        "cut-mid-first-chunk", 1, buf[: first_chunk.offset + first_chunk.length // 2], "cut inside the first chunk"
+    )
     last_start = groups[-1][0]
     yield case("cut-before-last-chunk", 1, buf[:last_start], "cut at the record boundary before the last sample chunk")
     yield case("cut-after-data-end", 4, buf[: de.end], "summary and footer gone, DataEnd intact")
     yield case("cut-before-footer-magic", 4, buf[:-8], "trailing magic gone")
     yield case("cut-inside-header", 3, buf[:20], "cut inside the Header record")
     # samples removed at record boundaries (offsets after the cut are stale)
-    yield case("remove-last-sample-chunk", 1, cut(buf, groups[-1][0], groups[-1][1]), "the last sample chunk and its indexes deleted")
+    yield case(
+        "remove-last-sample-chunk",
+        1,
+        cut(buf, groups[-1][0], groups[-1][1]),
+        "the last sample chunk and its indexes deleted",
+    )
     mid = groups[len(groups) // 2]
-    yield case("remove-middle-sample-chunk", 1, cut(buf, mid[0], mid[1]), "a middle sample chunk and its indexes deleted")
-    yield case("duplicate-first-chunk", 2, buf[: groups[0][1]] + buf[groups[0][0] : groups[0][1]] + buf[groups[0][1] :],
-               "the first sample chunk written twice")
+    yield case(
+        "remove-middle-sample-chunk", 1, cut(buf, mid[0], mid[1]), "a middle sample chunk and its indexes deleted"
+    )
+    yield case(
+        "duplicate-first-chunk",
+        2,
+        buf[: groups[0][1]] + buf[groups[0][0] : groups[0][1]] + buf[groups[0][1] :],
+        "the first sample chunk written twice",
+    )
     if len(groups) >= 2:
         yield case("swap-first-two-chunks", 4, swap(buf, groups[0][:2], groups[1][:2]), "two sample chunks exchanged")
     # summary / footer
     yield case("no-summary", 4, buf[: de.end] + _footer(0, 0) + MAGIC, "Footer says there is no summary section")
     yield case("summary-flip", 4, flip(buf, ss + 30), "one bit flipped inside the summary section")
     yield case("trailing-garbage", 4, buf + b"\x00garbage after the footer magic" * 4, "bytes after the closing magic")
-    yield case("footer-summary-past-eof", 3, put_u64(buf, foot["summary_start"], len(buf) + 10_000), "summary_start beyond EOF")
-    yield case("footer-offsets-past-eof", 3, put_u64(buf, foot["summary_offset_start"], len(buf) + 10_000), "summary_offset_start beyond EOF")
+    yield case(
+        "footer-summary-past-eof", 3, put_u64(buf, foot["summary_start"], len(buf) + 10_000), "summary_start beyond EOF"
+    )
+    yield case(
+        "footer-offsets-past-eof",
+        3,
+        put_u64(buf, foot["summary_offset_start"], len(buf) + 10_000),
+        "summary_offset_start beyond EOF",
+    )
     # chunk indexes point past EOF once the data section is broken (the reader then trusts the summary)
     broken = put_u64(buf, first_chunk.offset + 1, HUGE)
     yield case("chunk-length-huge", 3, broken, "first Chunk record length 2**62")
@@ -300,19 +335,36 @@ def mcap_cases(path: Path, tag: str) -> Iterator[Case]:
     past_meta = broken
     for r in mi:
         past_meta = put_u64(past_meta, r.body, len(buf) + 4096)
-    yield case("metadata-index-offsets-past-eof", 3, past_meta, "data section broken and every MetadataIndex offset beyond EOF")
+    yield case(
+        "metadata-index-offsets-past-eof", 3, past_meta, "data section broken and every MetadataIndex offset beyond EOF"
+    )
     # huge length fields inside records
     yield case("chunk-records-len-huge", 3, put_u64(buf, fields["records_len"], HUGE), "Chunk records length 2**62")
-    yield case("chunk-uncompressed-size-huge", 3, put_u64(buf, fields["uncompressed_size"], HUGE), "Chunk uncompressed_size 2**62")
+    yield case(
+        "chunk-uncompressed-size-huge",
+        3,
+        put_u64(buf, fields["uncompressed_size"], HUGE),
+        "Chunk uncompressed_size 2**62",
+    )
     schema = find(buf, OP_SCHEMA)[0]
     yield case("schema-length-huge", 3, put_u64(buf, schema.offset + 1, HUGE), "first Schema record length 2**62")
     meta = metadata_record(buf, "mrac.run")
     yield case("metadata-length-huge", 3, put_u64(buf, meta.offset + 1, HUGE), "mrac.run Metadata record length 2**62")
     (name_len,) = struct.unpack_from("<I", buf, meta.body)
-    yield case("metadata-map-len-huge", 3, put_u32(buf, meta.body + 4 + name_len, 2**32 - 1), "mrac.run map byte length 2**32-1")
+    yield case(
+        "metadata-map-len-huge",
+        3,
+        put_u32(buf, meta.body + 4 + name_len, 2**32 - 1),
+        "mrac.run map byte length 2**32-1",
+    )
     yield case("attachment-data-len-huge", 3, put_u64(buf, att["data_len"], HUGE), "attachment data length 2**62")
     msg_index = find(buf, OP_MESSAGE_INDEX)[0]
-    yield case("message-index-len-huge", 3, put_u32(buf, msg_index.body + 2, 2**32 - 1), "MessageIndex records byte length 2**32-1")
+    yield case(
+        "message-index-len-huge",
+        3,
+        put_u32(buf, msg_index.body + 2, 2**32 - 1),
+        "MessageIndex records byte length 2**32-1",
+    )
     # attachment and metadata
     yield case("attachment-flip", 4, flip(buf, att["data"] + 10), "one bit flipped in config.toml (attachment CRC)")
     yield case("attachment-removed", 4, cut(buf, att["record"], first_chunk.offset), "the config attachment deleted")
@@ -328,21 +380,76 @@ def mcap_cases(path: Path, tag: str) -> Iterator[Case]:
         rec = metadata_record(buf, f"mrac.{name}")
         old, new = (struct.pack("<I", len(k)) + k.encode() for k in (key, renamed))
         label = renamed
-        yield case(f"meta-{name}-key-{label}", 3 if name != "run" else 4, replace_in_record(buf, rec, old, new),
-                   f"a key of mrac.{name} renamed ({old!r} -> {new!r})")
-    yield case("config-toml-flip", 4, flip(buf, metadata_record(buf, "mrac.config").body + 40, 1), "one bit flipped in the recorded config TOML")
+        yield case(
+            f"meta-{name}-key-{label}",
+            3 if name != "run" else 4,
+            replace_in_record(buf, rec, old, new),
+            f"a key of mrac.{name} renamed ({old!r} -> {new!r})",
+        )
+    yield case(
+        "config-toml-flip",
+        4,
+        flip(buf, metadata_record(buf, "mrac.config").body + 40, 1),
+        "one bit flipped in the recorded config TOML",
+    )
     # a message bit flip the chunk cannot see: uncompressed chunks, crc field 0
     if fields["compression_name"] == "":
         chunk = find(buf, OP_CHUNK)[0]
         data = with_crc_zero(buf, chunk)
-        yield case("uncompressed-crc0-payload-flip", 3, flip(data, fields["records"] + 31 + 40, 3),
-                   "uncompressed chunk, crc 0, one bit flipped in a sample message's payload (data-section CRC still covers it)")
-        yield case("uncompressed-crc0-message-len", 3, put_u64(data, fields["records"] + 1, 2**40),
-                   "uncompressed chunk, crc 0, first message record length 2**40")
-        yield case("uncompressed-payload-flip", 4, flip(buf, fields["records"] + 31 + 40, 3),
-                   "uncompressed chunk (crc set), one bit flipped in a sample message")
+        yield case(
+            "uncompressed-crc0-payload-flip",
+            3,
+            flip(data, fields["records"] + 31 + 40, 3),
+            "uncompressed chunk, crc 0, one bit flipped in a sample message (the data-section CRC covers it)",
+        )
+        yield case(
+            "uncompressed-crc0-message-len",
+            3,
+            put_u64(data, fields["records"] + 1, 2**40),
+            "uncompressed chunk, crc 0, first message record length 2**40",
+        )
+        yield case(
+            "uncompressed-payload-flip",
+            4,
+            flip(buf, fields["records"] + 31 + 40, 3),
+            "uncompressed chunk (crc set), one bit flipped in a sample message",
+        )
     else:
-        yield case("zstd-payload-flip", 4, flip(buf, fields["records"] + 200, 2), "one bit flipped in compressed chunk data")
+        yield case(
+            "zstd-payload-flip", 4, flip(buf, fields["records"] + 200, 2), "one bit flipped in compressed chunk data"
+        )
+    # opcode flips and metadata values the fuzzer found crashing the reader (kept as named cases)
+    yield case(
+        "opcode-message-index-as-chunk",
+        3,
+        flip(buf, find(buf, OP_MESSAGE_INDEX)[0].offset, 0),
+        "the first MessageIndex's opcode 0x07 flipped to 0x06 (Chunk)",
+    )
+    yield case(
+        "opcode-channel-as-chunk",
+        3,
+        flip(buf, find(buf, OP_CHANNEL)[0].offset, 1),
+        "the first Channel's opcode 0x04 flipped to 0x06 (Chunk)",
+    )
+    yield case(
+        "opcode-attachment-index-as-statistics",
+        3,
+        flip(buf, find(buf, OP_ATTACHMENT_INDEX)[0].offset, 0),
+        "the summary's AttachmentIndex opcode 0x0a flipped to 0x0b (Statistics)",
+    )
+    summary_rec = metadata_record(buf, "mrac.summary")
+    value_at = buf.index(b"samples_written", summary_rec.body) + len("samples_written") + 4
+    yield case(
+        "summary-value-not-json",
+        3,
+        flip(buf, value_at, 6),
+        "the first digit of mrac.summary samples_written flipped to 'q'",
+    )
+    scenario_rec = metadata_record(buf, "mrac.scenario")
+    label_at = buf.index(b'"start"', scenario_rec.body, scenario_rec.end) + 1
+    yield case(
+        "scenario-label-key-renamed", 3, flip(buf, label_at, 0), "a ground-truth label's key 'start' renamed 'rtart'"
+    )
     yield case("foreign-not-mcap", 3, b"PK\x03\x04 not an mcap file" * 10, "a zip-like file named .mcap")
     yield case("empty", 3, b"", "an empty file")
     yield case("magic-only", 1, MAGIC, "just the MCAP magic")
@@ -363,8 +470,14 @@ def forged_logs(pristine_mcap: Path, folder: Path) -> Iterator[Case]:
     n = log.steps
     meta = log.metadata
     pre, post = int(meta.get("pre_window_samples", 0)), int(meta.get("post_window_samples", 0))
-    info = RunInfo(log.config, log.scenario, n, simulated=True, started_at=str(meta.get("started_at", "")),
-                   versions=dict(meta.get("versions", {})))
+    info = RunInfo(
+        log.config,
+        log.scenario,
+        n,
+        simulated=True,
+        started_at=str(meta.get("started_at", "")),
+        versions=dict(meta.get("versions", {})),
+    )
     half = n // 2
     for step in sorted(int(s) for s in log.events["step"]):  # no event window may straddle the cut
         if half - post <= step < half:
@@ -386,16 +499,30 @@ def forged_logs(pristine_mcap: Path, folder: Path) -> Iterator[Case]:
                 if i < len(windows):
                     w_pre, w_post, _ = windows[i]
                     sink.write_window(event, EventWindow(w_pre, w_post, pre, post))
-            sink.close(RunSummary(samples_written=declared, samples_dropped=0, events=len(events), gaps=0, wall_seconds=0.0))
-            yield Case(f"forged-{label}", 1, suffix, path.read_bytes(), Path(pristine_mcap),
-                       note=f"well-formed, {keep} of the {n} declared steps written, summary says {declared} written")
+            sink.close(
+                RunSummary(samples_written=declared, samples_dropped=0, events=len(events), gaps=0, wall_seconds=0.0)
+            )
+            yield Case(
+                f"forged-{label}",
+                1,
+                suffix,
+                path.read_bytes(),
+                Path(pristine_mcap),
+                note=f"well-formed, {keep} of the {n} declared steps written, summary says {declared} written",
+            )
     # an .rrd holding only the recording property (the sink opened, nothing else)
     path = Path(folder) / "forged-property-only.rrd"
     sink = RerunSink(path)
     sink.open(info)
     sink.abort()
-    yield Case("forged-property-only", 1, ".rrd", path.read_bytes(), Path(pristine_mcap),
-               note="an .rrd with only the recording property and static layout")
+    yield Case(
+        "forged-property-only",
+        1,
+        ".rrd",
+        path.read_bytes(),
+        Path(pristine_mcap),
+        note="an .rrd with only the recording property and static layout",
+    )
 
 
 # ---------------------------------------------------------------------------- RRD
@@ -405,10 +532,21 @@ def rrd_cases(path: Path, tag: str) -> Iterator[Case]:
     buf = Path(path).read_bytes()
     n = len(buf)
     for frac in (0.1, 0.5, 0.9, 0.999):
-        yield Case(f"{tag}-cut-{frac}", 8, ".rrd", buf[: int(n * frac)], Path(path), note=f"cut at {frac:.1%} of the file")
+        yield Case(
+            f"{tag}-cut-{frac}", 8, ".rrd", buf[: int(n * frac)], Path(path), note=f"cut at {frac:.1%} of the file"
+        )
     for frac in (0.02, 0.3, 0.7):
-        yield Case(f"{tag}-flip-{frac}", 4, ".rrd", flip(buf, int(n * frac), 5), Path(path), note=f"one bit flipped at {frac:.0%}")
-    yield Case(f"{tag}-trailing-garbage", 4, ".rrd", buf + b"\x00" * 17 + b"garbage", Path(path), note="bytes after the stream")
+        yield Case(
+            f"{tag}-flip-{frac}",
+            4,
+            ".rrd",
+            flip(buf, int(n * frac), 5),
+            Path(path),
+            note=f"one bit flipped at {frac:.0%}",
+        )
+    yield Case(
+        f"{tag}-trailing-garbage", 4, ".rrd", buf + b"\x00" * 17 + b"garbage", Path(path), note="bytes after the stream"
+    )
     yield Case(f"{tag}-foreign", 3, ".rrd", MAGIC + b"\x00" * 100, Path(path), note="an MCAP magic named .rrd")
 
 
@@ -421,12 +559,25 @@ def csv_cases(path: Path) -> Iterator[Case]:
     text = Path(path).read_bytes()
     lines = text.split(b"\n")
     header = lines[0].decode().split(",")
-    yield Case("csv-cr-only", 3, ".csv", text.replace(b"\r\n", b"\n").replace(b"\n", b"\r"), Path(path),
-               damaged=False, note="CR-only line endings (classic Mac): the same rows")
+    yield Case(
+        "csv-cr-only",
+        3,
+        ".csv",
+        text.replace(b"\r\n", b"\n").replace(b"\n", b"\r"),
+        Path(path),
+        damaged=False,
+        note="CR-only line endings (classic Mac): the same rows",
+    )
     body = [ln for ln in lines[1:] if ln]
     keep = len(body) - 1000
-    yield Case("csv-cut-at-line", 5, ".csv", b"\n".join([lines[0]] + body[:keep]) + b"\n", Path(path),
-               note=f"the last 1000 rows removed at a line boundary ({keep} of the seed's {len(body)} steps)")
+    yield Case(
+        "csv-cut-at-line",
+        5,
+        ".csv",
+        b"\n".join([lines[0]] + body[:keep]) + b"\n",
+        Path(path),
+        note=f"the last 1000 rows removed at a line boundary ({keep} of the seed's {len(body)} steps)",
+    )
     for column in CSV_TAMPERED_COLUMNS:
         c = header.index(column)
         row = 5000
@@ -434,8 +585,15 @@ def csv_cases(path: Path) -> Iterator[Case]:
         value = float(fields[c])
         fields[c] = repr(value * 1.01 + 1e-3).encode()
         tampered = body[:row] + [b",".join(fields)] + body[row + 1 :]
-        yield Case(f"csv-tampered-{column}", 5, ".csv", b"\n".join([lines[0]] + tampered) + b"\n", Path(path),
-                   note=f"{column} at step {row} changed from {value!r} to {fields[c].decode()}", extra={"step": row})
+        yield Case(
+            f"csv-tampered-{column}",
+            5,
+            ".csv",
+            b"\n".join([lines[0]] + tampered) + b"\n",
+            Path(path),
+            note=f"{column} at step {row} changed from {value!r} to {fields[c].decode()}",
+            extra={"step": row},
+        )
 
 
 # ---------------------------------------------------------------------------- configs
@@ -479,14 +637,16 @@ def crc32(data: bytes) -> int:
 
 
 def _main(argv: list[str]) -> int:
-    """``python tests/reliability/corpus.py case NAME OUT`` | ``flip SRC OFFSET BIT OUT`` | ``u64 SRC OFFSET VALUE OUT``."""
+    """``corpus.py case NAME OUT`` | ``flip SRC OFFSET BIT OUT`` | ``u64 SRC OFFSET VALUE OUT``."""
     import tempfile
 
     if argv[:1] == ["case"]:
         name, out = argv[1], Path(argv[2])
         with tempfile.TemporaryDirectory() as tmp:
             src = {"seed": SAMPLE_LOGS / "seed" / "run.mcap"}
-            cases = list(mcap_cases(src["seed"], "seed")) + list(rrd_cases(SAMPLE_LOGS / "seed" / "run.rrd", "seed-rrd"))
+            cases = list(mcap_cases(src["seed"], "seed")) + list(
+                rrd_cases(SAMPLE_LOGS / "seed" / "run.rrd", "seed-rrd")
+            )
             cases += list(csv_cases(GOLDEN / "seed_python.csv"))
             if name.startswith("forged-"):
                 cases += list(forged_logs(src["seed"], Path(tmp)))

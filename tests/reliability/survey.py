@@ -142,8 +142,13 @@ def mutate(family: str, buf: bytes, rnd) -> tuple[bytes, str]:
     if family == "bit-flip":
         rec = rnd.choice(recs)
         where = rnd.choice(["opcode", "length", "body"])
-        off = rec.offset if where == "opcode" else rec.offset + 1 + rnd.randrange(8) if where == "length" else (
-            rec.body + rnd.randrange(rec.length) if rec.length else rec.offset)
+        off = (
+            rec.offset
+            if where == "opcode"
+            else rec.offset + 1 + rnd.randrange(8)
+            if where == "length"
+            else (rec.body + rnd.randrange(rec.length) if rec.length else rec.offset)
+        )
         bit = rnd.randrange(8)
         return c.flip(buf, off, bit), f"flip bit {bit} at {off} ({where} of opcode 0x{rec.op:02x} at {rec.offset})"
     if family == "huge-length":
@@ -154,7 +159,9 @@ def mutate(family: str, buf: bytes, rnd) -> tuple[bytes, str]:
         at = rec.body + rnd.randrange(rec.length - 7)
         if rnd.random() < 0.5:
             return c.put_u64(buf, at, value), f"u64 at {at} (in opcode 0x{rec.op:02x} at {rec.offset}) := {value}"
-        return c.put_u32(buf, at, value & 0xFFFFFFFF), f"u32 at {at} (in opcode 0x{rec.op:02x} at {rec.offset}) := {value & 0xFFFFFFFF}"
+        return c.put_u32(
+            buf, at, value & 0xFFFFFFFF
+        ), f"u32 at {at} (in opcode 0x{rec.op:02x} at {rec.offset}) := {value & 0xFFFFFFFF}"
     if family == "chunks":
         groups = c.chunk_groups(buf)
         i = rnd.randrange(len(groups))
@@ -169,7 +176,9 @@ def mutate(family: str, buf: bytes, rnd) -> tuple[bytes, str]:
             a, b = sorted([groups[i][:2], groups[j][:2]])
             return c.swap(buf, a, b), f"swap chunks {i} and {j}"
         tail = c.data_end(buf).offset
-        return buf[:start] + buf[end:tail] + buf[start:end] + buf[tail:], f"move chunk {i} to the end of the data section"
+        return buf[:start] + buf[end:tail] + buf[start:end] + buf[
+            tail:
+        ], f"move chunk {i} to the end of the data section"
     if family == "inserted":
         junk = bytes(rnd.randrange(256) for _ in range(rnd.randrange(1, 64)))
         if rnd.random() < 0.5:
@@ -177,7 +186,9 @@ def mutate(family: str, buf: bytes, rnd) -> tuple[bytes, str]:
         at = rnd.choice(recs).offset
         return buf[:at] + junk + buf[at:], f"insert {len(junk)} bytes at {at}"
     if family == "metadata":
-        name = rnd.choice(["mrac.run", "mrac.config", "mrac.scenario", "mrac.ground_truth", "mrac.summary", "attachment"])
+        name = rnd.choice(
+            ["mrac.run", "mrac.config", "mrac.scenario", "mrac.ground_truth", "mrac.summary", "attachment"]
+        )
         rec = c.find(buf, c.OP_ATTACHMENT)[0] if name == "attachment" else c.metadata_record(buf, name)
         at = rec.body + rnd.randrange(rec.length)
         value = rnd.choice([v for v in range(256) if v != buf[at]])
@@ -192,8 +203,9 @@ def mutate(family: str, buf: bytes, rnd) -> tuple[bytes, str]:
 
 
 def classify(path: Path, pristine, damaged: bool) -> str:
-    from mrac_telemetry.errors import MracTelemetryError
     from reliability.contract import foreign_samples
+
+    from mrac_telemetry.errors import MracTelemetryError
     from replay.engine import verify
 
     try:
@@ -225,7 +237,16 @@ def fuzz(n: int, tmp: Path) -> list[dict]:
     bufs = {tag: p.read_bytes() for tag, p in sources.items()}
     rrd_buf = (c.SAMPLE_LOGS / "seed" / "run.rrd").read_bytes()
     rows = []
-    for family in ("truncation", "bit-flip", "huge-length", "chunks", "inserted", "metadata", "rrd-truncation", "rrd-bit-flip"):
+    for family in (
+        "truncation",
+        "bit-flip",
+        "huge-length",
+        "chunks",
+        "inserted",
+        "metadata",
+        "rrd-truncation",
+        "rrd-bit-flip",
+    ):
         rnd = random.Random(f"mrac-{family}")
         tally: Counter = Counter()
         examples: dict[str, str] = {}

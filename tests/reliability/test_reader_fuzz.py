@@ -42,7 +42,7 @@ def _source(pristine, data):
 @FUZZ
 @given(data=st.data())
 def test_mcap_truncation_is_stated_or_refused(pristine, data):
-    """A truncated MCAP (anywhere, or at a record boundary) yields written samples plus a damage statement, or LogFormatError."""
+    """A truncated MCAP (anywhere, at a record boundary): written samples and a damage statement, or LogFormatError."""
     buf, log = _source(pristine, data)
     recs = c.records(buf)
     if data.draw(st.booleans(), label="at a record boundary"):
@@ -130,7 +130,9 @@ def test_mcap_metadata_or_attachment_byte_change_is_stated(pristine, data):
     """Any byte of the run's metadata records or of the config attachment changed: stated or refused."""
     buf, log = _source(pristine, data)
     name = data.draw(
-        st.sampled_from(["mrac.run", "mrac.config", "mrac.scenario", "mrac.ground_truth", "mrac.summary", "attachment"]),
+        st.sampled_from(
+            ["mrac.run", "mrac.config", "mrac.scenario", "mrac.ground_truth", "mrac.summary", "attachment"]
+        ),
         label="record",
     )
     rec = c.find(buf, c.OP_ATTACHMENT)[0] if name == "attachment" else c.metadata_record(buf, name)
@@ -211,7 +213,7 @@ READER_CASES = [n for n in CASE_NAMES if not n.startswith("csv-")]
 
 @pytest.mark.parametrize("name", READER_CASES)
 def test_corpus_case_keeps_the_reader_contract(name, corpus, pristine_by_source, tmp_path):
-    """Each corpus case: written samples plus a damage statement, or LogFormatError; verify never REPRODUCED on damage."""
+    """Each corpus case: written samples and a damage statement, or LogFormatError; never REPRODUCED on damage."""
     case = corpus[name]
     pristine = pristine_by_source[case.pristine if case.suffix != ".rrd" else case.pristine.with_suffix(".mcap")]
     check_reader(case.write(tmp_path), pristine, damaged=case.damaged)
@@ -242,14 +244,23 @@ def test_csv_cr_only_line_endings_read_like_lf(corpus, tmp_path, pristine_by_sou
 
 # ============================================================================ through the CLI
 
-CLI_CASE_NAMES = [
-    "unc-cut-mid-first-chunk", "unc-cut-before-last-chunk", "unc-remove-last-sample-chunk", "unc-duplicate-first-chunk",
-    "unc-swap-first-two-chunks", "unc-no-summary", "unc-trailing-garbage", "unc-footer-summary-past-eof",
-    "unc-chunk-index-offsets-past-eof", "unc-chunk-uncompressed-size-huge", "unc-metadata-map-len-huge",
-    "unc-meta-scenario-key-jsox", "unc-meta-run-key-simulatex", "unc-uncompressed-crc0-payload-flip",
-    "unc-uncompressed-crc0-message-len", "unc-attachment-flip", "seed-zstd-payload-flip", "forged-none-mcap",
-    "seed-rrd-cut-0.5", "seed-rrd-flip-0.3", "forged-property-only-rrd", "forged-half-rrd",
-    "csv-cr-only", "csv-cut-at-line", "csv-tampered-x",
+CLI_CASE_NAMES = [  # one per distinct behaviour seen in the survey (small uncompressed run where it applies)
+    "unc-cut-before-last-chunk",
+    "unc-remove-last-sample-chunk",
+    "unc-duplicate-first-chunk",
+    "unc-no-summary",
+    "unc-chunk-index-offsets-past-eof",
+    "unc-chunk-uncompressed-size-huge",
+    "unc-opcode-message-index-as-chunk",
+    "unc-opcode-attachment-index-as-statistics",
+    "unc-summary-value-not-json",
+    "unc-scenario-label-key-renamed",
+    "unc-uncompressed-crc0-payload-flip",
+    "forged-none-mcap",
+    "seed-rrd-flip-0.3",
+    "forged-property-only-rrd",
+    "csv-cr-only",
+    "csv-cut-at-line",
 ]
 
 
@@ -265,7 +276,7 @@ def _commands(path: Path, out: Path) -> dict[str, tuple[str, ...]]:
 
 @pytest.mark.parametrize("name", CLI_CASE_NAMES)
 def test_cli_on_corpus_case_exits_cleanly(name, corpus, tmp_path):
-    """verify / events / convert on a corpus case exit 0, 1 or 2 and never print a traceback; verify exits 0 only if intact."""
+    """verify / events / convert on a corpus case exit 0, 1 or 2, no traceback; verify exits 0 only if intact."""
     case = corpus[name]
     path = case.write(tmp_path)
     commands = _commands(path, tmp_path / "converted.rrd")
@@ -278,7 +289,9 @@ def test_cli_on_corpus_case_exits_cleanly(name, corpus, tmp_path):
         elif proc.returncode not in (0, 1, 2):
             problems.append(f"{command}: exit {proc.returncode}: {proc.stderr[-300:]}")
     if case.damaged and procs["verify"].returncode == 0:
-        problems.append(f"verify: exit 0 (REPRODUCED) on a damaged log: {procs['verify'].stdout.strip().splitlines()[-2:]}")
+        problems.append(
+            f"verify: exit 0 (REPRODUCED) on a damaged log: {procs['verify'].stdout.strip().splitlines()[-2:]}"
+        )
     assert not problems, f"{case.note}\n" + "\n".join(problems)
 
 

@@ -63,7 +63,12 @@ def test_verify_json_says_which_checks_ran():
 
 # ---------------------------------------------------------------------------- class 2: convert launders damage
 
-LAUNDERING = ["unc-cut-before-last-chunk", "unc-duplicate-first-chunk", "unc-remove-middle-sample-chunk", "unc-swap-first-two-chunks"]
+LAUNDERING = [
+    "unc-cut-before-last-chunk",
+    "unc-duplicate-first-chunk",
+    "unc-remove-middle-sample-chunk",
+    "unc-swap-first-two-chunks",
+]
 
 
 @pytest.mark.parametrize("name", LAUNDERING)
@@ -86,10 +91,10 @@ def test_convert_carries_damage_or_refuses(name, corpus, tmp_path):
     )
 
 
-def test_convert_of_intact_log_stays_reproduced(tmp_path):
+def test_convert_of_intact_log_stays_reproduced(uncompressed_run, tmp_path):
     """convert of an intact MCAP still gives an .rrd that verifies REPRODUCED (the guard must not refuse good logs)."""
-    out = tmp_path / "seed.rrd"
-    proc = c.cli("convert", str(c.SAMPLE_LOGS / "seed" / "run.mcap"), str(out))
+    out = tmp_path / "intact.rrd"
+    proc = c.cli("convert", str(uncompressed_run / "run.mcap"), str(out))
     assert proc.returncode == 0, proc.stderr
     assert _verify_cli(out).returncode == 0
 
@@ -113,7 +118,7 @@ UNREPORTED = [
 
 @pytest.mark.parametrize("name", UNREPORTED)
 def test_detectable_damage_is_reported(name, corpus, tmp_path):
-    """Damage the format can detect (data-section CRC, summary CRC, attachment CRC, order, summary) is stated or refused."""
+    """Damage the format can detect (data/summary/attachment CRC, chunk order, summary) is stated or refused."""
     from mrac_telemetry.errors import MracTelemetryError
 
     case = corpus[name]

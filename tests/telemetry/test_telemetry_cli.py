@@ -30,14 +30,26 @@ def test_convert_writes_a_verified_recording(seed_recording, tmp_path, capsys):
     assert rrd_verify(out).returncode == 0
 
 
-def test_convert_of_a_damaged_log_warns_and_converts(seed_recording, tmp_path, capsys):
-    """A truncated MCAP converts what is intact and says on stderr what was lost."""
+def test_convert_of_a_damaged_log_is_refused_without_allow_damaged(seed_recording, tmp_path, capsys):
+    """A truncated MCAP is refused (exit 2, one line naming the damage, no output file) unless --allow-damaged."""
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(seed_recording.mcap.read_bytes()[:1_500_000])
-    assert main(["convert", str(cut), str(tmp_path / "cut.rrd")]) == 0
+    assert main(["convert", str(cut), str(tmp_path / "cut.rrd")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"mrac-telemetry: error: {cut}: the log is damaged, refusing to convert") and err.count("\n") == 1
+    assert not (tmp_path / "cut.rrd").exists()
+
+
+def test_convert_allow_damaged_carries_the_damage(seed_recording, tmp_path, capsys):
+    """With --allow-damaged a truncated MCAP converts what is intact, and the .rrd states the source's damage."""
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(seed_recording.mcap.read_bytes()[:1_500_000])
+    assert main(["convert", str(cut), str(tmp_path / "cut.rrd"), "--allow-damaged"]) == 0
     err = capsys.readouterr().err
     assert err.startswith(f"mrac-telemetry: warning: {cut}: the file ends inside a Chunk record")
-    assert len(read_rrd(tmp_path / "cut.rrd").samples) == len(read_mcap(cut).samples) > 0
+    converted = read_rrd(tmp_path / "cut.rrd")
+    assert len(converted.samples) == len(read_mcap(cut).samples) > 0
+    assert converted.damage is not None and "converted from a damaged log" in converted.damage.statement
 
 
 def test_events_lists_reason_lines(fault_recording, capsys):
