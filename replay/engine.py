@@ -273,7 +273,9 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
     if n == 0:
         notes.append("the log holds no sample to check: nothing was reproduced")
     failed = [
-        name for name, c in checks.items() if c["ran"] and not c["passed"] and name not in ("replay", "events", "csv_columns")
+        name
+        for name, c in checks.items()
+        if c["ran"] and not c["passed"] and name not in ("replay", "events", "csv_columns")
     ]
     if failed and log.damage is None:
         notes.append(f"checks failed: {', '.join(failed)}")

@@ -79,8 +79,16 @@ def _compare(name: str, rec: np.ndarray, new: np.ndarray, tol: ColumnTolerance) 
     worst = float(finite.max()) if len(finite) else 0.0
     if len(bad):
         k = int(bad[0])
-        return ColumnResult(name, True, worst, k, float(rec[k]), float(new[k]), tol,
-                            f"{len(bad)} rows outside the tolerance, first at step {k}")
+        return ColumnResult(
+            name,
+            True,
+            worst,
+            k,
+            float(rec[k]),
+            float(new[k]),
+            tol,
+            f"{len(bad)} rows outside the tolerance, first at step {k}",
+        )
     return ColumnResult(name, True, worst, None, None, None, tol, f"{len(rec)} rows within the tolerance")
 
 
@@ -91,15 +99,25 @@ def plant_x(x: np.ndarray, u: np.ndarray, exo: np.ndarray, dt: float, x0: float)
 
 
 def check_columns(log, replayed_samples: np.ndarray, n: int, plant_exo: np.ndarray | None) -> list[ColumnResult]:
-    """Every reproducible column of a seed CSV against the replay (``plant_exo``: the seed scenario's inputs, or None)."""
+    """Every reproducible column of a seed CSV against the replay (``plant_exo``: the seed scenario's inputs)."""
     rec = seed_columns(log.samples[:n])
     new = seed_columns(replayed_samples[:n])
     out = []
     for name, tol in COLUMN_TOLERANCES.items():
         if name == "x":
             if plant_exo is None:
-                out.append(ColumnResult(name, False, 0.0, None, None, None, tol,
-                                        "not checked: the plant's schedule is known only for the seed scenario"))
+                out.append(
+                    ColumnResult(
+                        name,
+                        False,
+                        0.0,
+                        None,
+                        None,
+                        None,
+                        tol,
+                        "not checked: the plant's schedule is known only for the seed scenario",
+                    )
+                )
                 continue
             predicted = plant_x(rec["x"], rec["control"], plant_exo[:n], log.dt, log.config.plant.x0)
             out.append(_compare(name, rec["x"], predicted, tol))
@@ -109,5 +127,7 @@ def check_columns(log, replayed_samples: np.ndarray, n: int, plant_exo: np.ndarr
 
 
 def criterion() -> str:
-    parts = [f"{name} {t.atol:g}+{t.rtol:g}rel" if t.rtol else f"{name} {t.atol:g}" for name, t in COLUMN_TOLERANCES.items()]
+    parts = [
+        f"{name} {t.atol:g}+{t.rtol:g}rel" if t.rtol else f"{name} {t.atol:g}" for name, t in COLUMN_TOLERANCES.items()
+    ]
     return "seed CSV: every reproducible column within its tolerance (" + ", ".join(parts) + "); identical reset steps"

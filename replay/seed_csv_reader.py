@@ -87,7 +87,8 @@ def _check_header(line: tuple[int, bytes, bool], src: str) -> None:
     try:
         header = _header_fields(_line_text(header_offset, header_raw, 1, src))
     except ValueError as exc:
-        raise LogFormatError(f"line 1: the header does not parse as CSV ({exc})", path=src, offset=header_offset) from None
+        message = f"line 1: the header does not parse as CSV ({exc})"
+        raise LogFormatError(message, path=src, offset=header_offset) from None
     expected = list(SEED_CSV_COLUMNS)
     if header == expected:
         return

@@ -62,7 +62,7 @@ CLASS_NAMES = {
 
 
 def intact_samples(log, pristine) -> tuple[int, int]:
-    """(samples returned byte-identical to the pristine sample of their step, samples returned that were not written)."""
+    """(samples returned byte-identical to the pristine sample of their step, samples returned not as written)."""
     if len(log.samples) == 0:
         return 0, 0
     if log.samples.dtype != pristine.samples.dtype:
@@ -172,12 +172,22 @@ def cli_tracebacks(suffix: str, data: bytes, tmp: Path) -> int:
         jobs.append(("convert", str(path), str(tmp / "cli-out.rrd"), "--allow-damaged"))
     count = 0
     for args in jobs:
-        proc = subprocess.run([sys.executable, "-m", "mrac_telemetry.cli", *args], capture_output=True, text=True,
-                              check=False, timeout=300)
+        proc = subprocess.run(
+            [sys.executable, "-m", "mrac_telemetry.cli", *args],
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=300,
+        )
         count += "Traceback" in proc.stderr or proc.returncode not in (0, 1, 2)
     if suffix == ".mcap" and (tmp / "cli-out.rrd").exists():
-        proc = subprocess.run([sys.executable, "-m", "mrac_telemetry.cli", "replay", "verify", str(tmp / "cli-out.rrd")],
-                              capture_output=True, text=True, check=False, timeout=300)
+        proc = subprocess.run(
+            [sys.executable, "-m", "mrac_telemetry.cli", "replay", "verify", str(tmp / "cli-out.rrd")],
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=300,
+        )
         count += "Traceback" in proc.stderr
         (tmp / "cli-out.rrd").unlink()
     return count
@@ -224,8 +234,16 @@ def main() -> int:
                 expected = 0
             else:
                 expected = None
-            row = run_case(case.name + case.suffix, case.suffix, case.data, log, case.damaged, expected, work,
-                           convert=case.suffix == ".mcap")
+            row = run_case(
+                case.name + case.suffix,
+                case.suffix,
+                case.data,
+                log,
+                case.damaged,
+                expected,
+                work,
+                convert=case.suffix == ".mcap",
+            )
             if case.suffix == ".csv" and case.name.startswith("csv-tampered"):
                 row["breach"] = None if row["verdict"] == "D" else f"tampered CSV verifies {row['verdict']}"
             if args.cli:
@@ -234,13 +252,30 @@ def main() -> int:
             if case.suffix == ".mcap" and case.damaged:
                 conv = row.get("convert", "")
                 outcome = "refused" if conv == "refused+refused" else conv.split("+")[-1]
-                rows.append((CLASS_NAMES[2], {
-                    "case": case.name, "expected": None, "observed": None,
-                    "verdict": {"refused": "X"}.get(outcome, outcome[:1] or "?"),
-                    "breach": None if outcome in ("I", "X", "D", "refused") else f"converted .rrd: {conv}",
-                    "traceback": int("TRACEBACK" in conv), "convert": conv,
-                }))
-        families = ["truncation", "bit-flip", "huge-length", "chunks", "inserted", "metadata", "rrd-truncation", "rrd-bit-flip"]
+                rows.append(
+                    (
+                        CLASS_NAMES[2],
+                        {
+                            "case": case.name,
+                            "expected": None,
+                            "observed": None,
+                            "verdict": {"refused": "X"}.get(outcome, outcome[:1] or "?"),
+                            "breach": None if outcome in ("I", "X", "D", "refused") else f"converted .rrd: {conv}",
+                            "traceback": int("TRACEBACK" in conv),
+                            "convert": conv,
+                        },
+                    )
+                )
+        families = [
+            "truncation",
+            "bit-flip",
+            "huge-length",
+            "chunks",
+            "inserted",
+            "metadata",
+            "rrd-truncation",
+            "rrd-bit-flip",
+        ]
         for family in families:
             rnd = random.Random(f"mrac-table-{family}")
             count = args.fuzz if not family.startswith("rrd") else max(4, args.fuzz // 5)
@@ -252,8 +287,16 @@ def main() -> int:
                 data, what = survey.mutate(family, buffers[source], rnd)
                 suffix = source.suffix
                 expected = expected_mcap_loss(buffers[source], data) if suffix == ".mcap" else None
-                row = run_case(f"{family} {i}: {what}", suffix, data, pristine[source], data != buffers[source],
-                               expected, work, convert=False)
+                row = run_case(
+                    f"{family} {i}: {what}",
+                    suffix,
+                    data,
+                    pristine[source],
+                    data != buffers[source],
+                    expected,
+                    work,
+                    convert=False,
+                )
                 if args.cli:
                     row["traceback"] += cli_tracebacks(suffix, data, work)
                 rows.append((f"random: {family}", row))
@@ -261,7 +304,10 @@ def main() -> int:
     table = defaultdict(list)
     for key, row in rows:
         table[key].append(row)
-    print("| fault or input class | cases | samples expected lost | samples observed lost | verdicts | breaches | tracebacks |")
+    print(
+        "| fault or input class | cases | samples expected lost | samples observed lost | verdicts "
+        "| breaches | tracebacks |"
+    )
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for key, items in table.items():
         exp = [r["expected"] for r in items if r.get("expected") is not None]

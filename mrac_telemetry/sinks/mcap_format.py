@@ -408,9 +408,15 @@ def chunk_head(buf, offset: int) -> ChunkHead:
         except zstandard.ZstdError:
             stated = -1
         if stated >= 0 and stated != usize:
-            raise ChunkError(f"the chunk at offset {offset}: its zstd frame holds {stated} bytes, its header says {usize}")
-        if stated < 0 and usize > 1024 * dlen + 4096:  # zstd cannot expand beyond this (and an unknown size is not ours)
-            raise ChunkError(f"the chunk at offset {offset}: {dlen} compressed bytes cannot hold the {usize} its header says")
+            raise ChunkError(
+                f"the chunk at offset {offset}: its zstd frame holds {stated} bytes, its "
+                f"header says {usize}"
+            )
+        if stated < 0 and usize > 1024 * dlen + 4096:  # beyond what zstd expands to (and our frames state their size)
+            raise ChunkError(
+                f"the chunk at offset {offset}: {dlen} compressed bytes cannot hold the "
+                f"{usize} its header says"
+            )
     return ChunkHead(offset, 9 + length, t0, t1, usize, crc, compression, data_offset, dlen)
 
 

@@ -151,9 +151,8 @@ class _Reader:
         for lo in range(0, offset, _CRC_BLOCK):
             crc = zlib.crc32(self.buf[lo : min(offset, lo + _CRC_BLOCK)], crc)
         self.data_crc_ok = crc == stated
-        if not self.data_crc_ok:
-            self._lost(
-                0,
+        if not self.data_crc_ok:  # it cannot say where: the first bad offset stays what a local check found
+            self.problems.append(
                 f"the data section's crc32 is 0x{crc:08x}, DataEnd (offset {offset}) says 0x{stated:08x}: "
                 "bytes before it differ from what was written",
             )
@@ -167,11 +166,18 @@ class _Reader:
                 footer_at = offset
                 break
         if footer_at is None:
-            self._lost(summary_start, f"no Footer record after DataEnd (offset {summary_start}): the summary and footer are missing")
+            self._lost(
+                summary_start,
+                f"no Footer record after DataEnd (offset {summary_start}): the summary and "
+                "footer are missing",
+            )
             self._check("summary", False, "no footer")
             return None
         self.footer_at = footer_at
-        _, length, start, offsets_start, crc = _FOOTER.unpack_from(self.buf, footer_at) if footer_at + 29 <= self.size else (0, 0, 0, 0, 0)
+        if footer_at + _FOOTER.size > self.size:
+            self._lost(footer_at, f"the Footer at offset {footer_at} runs past the end of the file")
+            return None
+        _, length, start, offsets_start, crc = _FOOTER.unpack_from(self.buf, footer_at)
         end = footer_at + 9 + length
         if length != 20:
             self._lost(footer_at, f"the Footer at offset {footer_at} has length {length}, not 20")
@@ -182,15 +188,24 @@ class _Reader:
             extra = self.size - end - 8
             self.bytes_lost += 0
             self._lost(end + 8, f"{extra} bytes of trailing garbage follow the closing magic (offset {end + 8})")
-        self._check("trailing_bytes", end + 8 == self.size, f"the file ends {self.size - end - 8} bytes after the closing magic")
+        detail = f"the file ends {self.size - end - 8} bytes after the closing magic"
+        self._check("trailing_bytes", end + 8 == self.size, detail)
         if start and start != summary_start:
-            self._lost(footer_at, f"the Footer says the summary starts at {start}, it starts after DataEnd at {summary_start}")
+            self._lost(
+                footer_at,
+                f"the Footer says the summary starts at {start}, it starts after DataEnd "
+                f"at {summary_start}",
+            )
             self._check("summary", False, "summary_start does not follow DataEnd")
             return None
         if start and crc:
             actual = zlib.crc32(self.buf[start : footer_at + 25])
             if actual != crc:
-                self._lost(start, f"the summary section's crc32 is 0x{actual:08x}, the Footer says 0x{crc:08x}: the summary is not used")
+                self._lost(
+                    start,
+                    f"the summary section's crc32 is 0x{actual:08x}, the Footer says 0x{crc:08x}: "
+                    "the summary is not used",
+                )
                 self._check("summary", False, "summary crc mismatch")
                 return None
         from .mcap_format import Footer
@@ -267,7 +282,11 @@ class _Reader:
     def _read_summary(self, footer, data_end: int) -> None:
         """Statistics; and when the data section broke off, the chunks and metadata after the break."""
         if footer.summary_start >= self.size:
-            self._lost(self.size, f"the Footer says the summary starts at {footer.summary_start}, past the end of the file")
+            self._lost(
+                self.size,
+                f"the Footer says the summary starts at {footer.summary_start}, past the "
+                "end of the file",
+            )
             return
         offsets: list[int] = []
         try:
@@ -286,7 +305,7 @@ class _Reader:
                             self.chunks_lost += 1
                             self._lost(data_end, f"the summary's chunk index points at a bad chunk: {exc}")
                 elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
-                    # the data section lost its own copy (broken before it, or the record damaged): the summary repeats it
+                    # the data section lost its own copy (broken before it, or damaged): the summary repeats it
                     record = parse(op, body)
                     known = self.schemas if op == Opcode.SCHEMA else self.channels
                     if record.id not in known:
@@ -294,9 +313,14 @@ class _Reader:
                 elif op == Opcode.METADATA_INDEX and not self.complete:
                     index = parse(op, body)
                     if data_end < index.offset and index.offset + index.length <= self.size and index.length >= 9:
-                        self._register(Opcode.METADATA, self.buf[index.offset + 9 : index.offset + index.length], index.offset)
+                        body = self.buf[index.offset + 9 : index.offset + index.length]
+                        self._register(Opcode.METADATA, body, index.offset)
                     elif data_end < index.offset:
-                        self._lost(data_end, f"the summary's metadata index for {index.name!r} points past the end of the file")
+                        self._lost(
+                            data_end,
+                            f"the summary's metadata index for {index.name!r} points past the end of "
+                            "the file",
+                        )
         except RecordError as exc:
             self.stats = None
             self._lost(footer.summary_start, f"the summary section is malformed ({exc}): it is not used")
@@ -304,7 +328,8 @@ class _Reader:
             return
         self.chunk_index_offsets = offsets
         self.summary_ok = True
-        self._check("summary", True, f"{len(offsets)} chunk index entries, statistics {'present' if self.stats else 'absent'}")
+        stats = "present" if self.stats else "absent"
+        self._check("summary", True, f"{len(offsets)} chunk index entries, statistics {stats}")
 
     # ---------------------------------------------------------------- chunks
 
@@ -348,7 +373,8 @@ class _Reader:
         self.bytes_lost += sum(head.length for head in unverified)
         self._lost(
             unverified[0].offset,
-            f"{len(unverified)} chunk(s) carry no checksum of their own (crc 0, first at offset {unverified[0].offset}) "
+            f"{len(unverified)} chunk(s) carry no checksum of their own "
+            f"(crc 0, first at offset {unverified[0].offset}) "
             "and the data section's crc fails: their messages are not returned",
         )
 
@@ -484,15 +510,22 @@ class _Reader:
         if samples.dtype != sample_dtype(p):
             self.fail(f"samples have parameter dimension {samples.dtype['theta'].shape[0]}, the config has {p}")
         gaps_seen = [
-            (int(r["step"]), int(r["count"])) for block in self.events.values() for r in block if r["kind"] == EV_TELEMETRY_GAP
+            (int(r["step"]), int(r["count"]))
+            for block in self.events.values()
+            for r in block
+            if r["kind"] == EV_TELEMETRY_GAP
         ]
         order = step_problems(samples["step"], gaps_seen)
         self.problems += order
-        self._check("step_continuity", not order, "; ".join(order) or f"{len(samples)} samples, steps unique and in order")
+        detail = "; ".join(order) or f"{len(samples)} samples, steps unique and in order"
+        self._check("step_continuity", not order, detail)
         if len(samples) > 1 and not (np.diff(samples["step"]) > 0).all():
             samples, conflicting = _one_per_step(samples)
             if conflicting:
-                self.problems.append(f"{conflicting} steps were read twice with different bytes: neither copy is returned")
+                self.problems.append(
+                    f"{conflicting} steps were read twice with different bytes: neither copy "
+                    "is returned"
+                )
         indices = sorted(self.events)
         events = np.concatenate([self.events[i] for i in indices]) if indices else np.zeros(0, EVENT_DTYPE)
         missing = [i for i in range(indices[-1] + 1) if i not in self.events] if indices else []
@@ -557,10 +590,8 @@ class _Reader:
     def _check_attachment(self, config: Config) -> None:
         """The config.toml attachment (crc checked when read) must be the recorded config."""
         toml = [data for name, data, _ in self.attachments if name == "config.toml"]
-        if not toml:
-            sentence = "the config.toml attachment is missing or damaged"
-            self.problems.append(sentence)
-            self._check("attachment", False, sentence)
+        if not toml:  # another writer may not attach it; a removed or damaged one fails the data crc
+            self._check("attachment", None, "no intact config.toml attachment")
         elif toml[0] != self.metadata.get("mrac.config", {}).get("toml", "").encode("utf-8"):
             sentence = "the config.toml attachment differs from the recorded config (mrac.config)"
             self.problems.append(sentence)
@@ -588,18 +619,25 @@ class _Reader:
             found.append("the summary holds no Statistics record")
         else:
             if self.stats.chunk_count != len(self.chunks) + self.chunks_lost:
-                found.append(f"the statistics count {self.stats.chunk_count} chunks, the data section holds {len(self.chunks) + self.chunks_lost}")
+                found.append(
+                    f"the statistics count {self.stats.chunk_count} chunks, the data section "
+                    f"holds {len(self.chunks) + self.chunks_lost}"
+                )
             channel = self._sample_channel()
             if channel is not None:
                 stated = self.stats.channel_message_counts.get(channel.id, 0)
                 if stated != len(samples):
-                    found.append(f"the statistics count {stated} sample messages, {len(samples)} distinct samples were read")
+                    found.append(
+                        f"the statistics count {stated} sample messages, {len(samples)} distinct "
+                        "samples were read"
+                    )
             expected = self.stats.message_count
             got = self._messages_read
             if got != expected:
                 found.append(f"the statistics count {expected} messages, {got} were read")
         self.problems += found
-        self._check("statistics", not found, "; ".join(found) or "chunk index and message counts match the data section")
+        detail = "; ".join(found) or "chunk index and message counts match the data section"
+        self._check("statistics", not found, detail)
 
     def _samples(self, p: int) -> np.ndarray:
         if self._out is None:
@@ -636,7 +674,10 @@ class _Reader:
     def _scenario(self) -> dict[str, Any]:
         raw = self.metadata.get("mrac.scenario", {}).get("json")
         if raw is None:
-            self.problems.append("the file holds no mrac.scenario record with its json: scenario and ground truth unknown")
+            self.problems.append(
+                "the file holds no mrac.scenario record with its json: scenario and ground "
+                "truth unknown"
+            )
             return {}
         try:
             scenario = json.loads(raw)
@@ -736,6 +777,9 @@ def read_mcap(path: str | Path) -> DecodedLog:
             raise
         except Exception as exc:  # a damage no check above anticipated: still the project's error, never a traceback
             where = f" (first damage seen at offset {reader.first_bad})" if reader.first_bad is not None else ""
-            raise LogFormatError(f"the file is damaged in a way the reader cannot recover from{where}: {type(exc).__name__}: {exc}", path=str(path)) from exc
+            raise LogFormatError(
+                f"the file is damaged in a way the reader cannot recover from{where}: {type(exc).__name__}: "
+                f"{exc}"
+            , path=str(path)) from exc
         finally:
             buf.close()

@@ -63,7 +63,10 @@ def _chunks(path: Path, problems: list[str]):
         raise LogFormatError(f"cannot read: {exc.strerror or exc}", path=str(path)) from None
     if len(buf) < _RRD_HEADER or buf[:4] != RRD_MAGIC:
         got = buf[:4]
-        raise LogFormatError(f"not a readable .rrd file: its first bytes are {got!r}, not the FourCC {RRD_MAGIC!r}", path=str(path))
+        raise LogFormatError(
+            f"not a readable .rrd file: its first bytes are {got!r}, not the FourCC "
+            f"{RRD_MAGIC!r}"
+        , path=str(path))
     clean, closed = _complete_messages(buf)
     try:
         if closed:
@@ -205,7 +208,10 @@ def read_rrd(path: str | Path) -> DecodedLog:
     except (KeyError, ValueError, TypeError) as exc:
         raise LogFormatError(f"the mrac recording property is incomplete: {exc}", path=str(path)) from None
     if not isinstance(meta, dict) or not isinstance(scenario, dict) or not isinstance(toml, str):
-        raise LogFormatError("the mrac recording property does not hold the run record, scenario and config", path=str(path))
+        raise LogFormatError(
+            "the mrac recording property does not hold the run record, scenario and "
+            "config"
+        , path=str(path))
     if meta.get("format") != LOG_FORMAT:
         raise LogFormatError(f"run metadata format is {meta.get('format')!r}, expected {LOG_FORMAT!r}", path=str(path))
     try:
@@ -223,7 +229,7 @@ def read_rrd(path: str | Path) -> DecodedLog:
             f"{_first(source_damage.get('statement', ['(no statement)']))}"
         )
     checks["source"] = {"ran": True, "passed": source_damage is None,
-                        "detail": "converted from a damaged log" if source_damage is not None else "no damage carried from a source"}
+                        "detail": "converted from a damaged log" if source_damage else "no damaged source"}
     summary_prop = static.get("/__properties/summary")
     summary = None
     if summary_prop:
@@ -239,7 +245,8 @@ def read_rrd(path: str | Path) -> DecodedLog:
     if scenario:
         scenario["labels"], bad_labels = checked_labels(scenario)
         found += bad_labels
-    checks["metadata"] = {"ran": True, "passed": not found, "detail": "; ".join(found) or "run record, summary, config agree"}
+    detail = "; ".join(found) or "run record, summary, config agree"
+    checks["metadata"] = {"ran": True, "passed": not found, "detail": detail}
     problems += found
     dtype = sample_dtype(config.adaptation.dimension)
     samples = _samples(tables, dtype, bool(meta.get("simulated", False)), path, problems)
@@ -252,10 +259,13 @@ def read_rrd(path: str | Path) -> DecodedLog:
         events = np.zeros(0, EVENT_DTYPE)
     gaps = [(int(ev["step"]), int(ev["count"])) for ev in events if ev["kind"] == EV_TELEMETRY_GAP]
     order_problems = step_problems(samples["step"], gaps)
-    checks["step_continuity"] = {"ran": True, "passed": not order_problems, "detail": "; ".join(order_problems) or "steps unique and in order"}
+    detail = "; ".join(order_problems) or "steps unique and in order"
+    checks["step_continuity"] = {"ran": True, "passed": not order_problems, "detail": detail}
     problems += order_problems
-    short = declared_problems(len(samples), sum(c for _, c in gaps), meta, summary if isinstance(summary, dict) else None)
-    checks["declared_counts"] = {"ran": True, "passed": not short, "detail": "; ".join(short) or f"{len(samples)} samples as declared"}
+    closing = summary if isinstance(summary, dict) else None
+    short = declared_problems(len(samples), sum(c for _, c in gaps), meta, closing)
+    detail = "; ".join(short) or f"{len(samples)} samples as declared"
+    checks["declared_counts"] = {"ran": True, "passed": not short, "detail": detail}
     problems += short
     windows = _windows(samples, events, tables.get("/" + WINDOWS), meta, path, problems)
     meta["checks"] = checks
@@ -280,7 +290,8 @@ def _check_digests(samples: np.ndarray, table, problems: list[str], checks: dict
     if table is None:
         checks["sample_digests"] = {"ran": False, "passed": None, "detail": "the recording carries no sample digests"}
         return samples
-    columns = [table.column(name).combine_chunks().values.to_numpy() for name in ("first_step", "last_step", "count", "crc32")]
+    names = ("first_step", "last_step", "count", "crc32")
+    columns = [table.column(name).combine_chunks().values.to_numpy() for name in names]
     steps = samples["step"]
     keep = np.zeros(len(samples), bool)
     bad = []
@@ -302,14 +313,15 @@ def _check_digests(samples: np.ndarray, table, problems: list[str], checks: dict
     if unverified:
         problems.append(f"{unverified} samples have no digest (their block's digest is not in the file): not returned")
     checks["sample_digests"] = {"ran": True, "passed": not bad and not unverified,
-                                "detail": f"{len(columns[0])} blocks, {len(bad)} failed, {unverified} samples without digest"}
+                                "detail": f"{len(columns[0])} blocks, {len(bad)} failed, {unverified} without digest"}
     return samples[keep]
 
 
 def _check_integrity(prop, buf: bytes, problems: list[str], checks: dict) -> None:
     """The writer's crc32 of the bytes before its last property (absent from recordings of older writers)."""
     if prop is None:
-        checks["integrity_crc"] = {"ran": False, "passed": None, "detail": "the recording carries no integrity property"}
+        detail = "the recording carries no integrity property"
+        checks["integrity_crc"] = {"ran": False, "passed": None, "detail": detail}
         return
     try:
         length, crc = int(_first(prop["prefix_bytes"])), int(_first(prop["prefix_crc32"]))
@@ -322,12 +334,18 @@ def _check_integrity(prop, buf: bytes, problems: list[str], checks: dict) -> Non
     if not ok:
         problems.append(
             f"the recording's integrity crc32 of its first {length} bytes is "
-            + (f"0x{actual:08x}, the writer recorded 0x{crc:08x}: bytes were altered" if actual is not None else "past the end of the file")
+            + (
+                f"0x{actual:08x}, the writer recorded 0x{crc:08x}: bytes were altered"
+                if actual is not None
+                else "past the end of the file"
+            )
         )
     checks["integrity_crc"] = {"ran": True, "passed": ok, "detail": f"crc32 of the first {length} bytes"}
 
 
-def _windows(samples: np.ndarray, events: np.ndarray, table, meta, path: Path, problems: list[str]) -> list[tuple[np.ndarray, np.ndarray, bool]]:
+def _windows(
+    samples: np.ndarray, events: np.ndarray, table, meta, path: Path, problems: list[str]
+) -> list[tuple[np.ndarray, np.ndarray, bool]]:
     """Re-cut each event's windows from the samples, checked against the counts the writer recorded.
 
     The writer cut its windows from the same kept samples by the same step ranges, so the
@@ -347,7 +365,8 @@ def _windows(samples: np.ndarray, events: np.ndarray, table, meta, path: Path, p
         window = EventWindow(samples[a:b].copy(), samples[b:c].copy(), pre, post)
         if i in counts and counts[i] != (len(window.pre), len(window.post)):
             problems.append(
-                f"entity {WINDOWS}: event {i} had windows of {counts[i]} samples, the recording holds {(len(window.pre), len(window.post))}"
+                f"entity {WINDOWS}: event {i} had windows of {counts[i]} samples, "
+                f"the recording holds {(len(window.pre), len(window.post))}"
             )
         out.append((window.pre, window.post, window.partial))
     return out

@@ -34,7 +34,8 @@ def convert(mcap_path: Path, rrd_path: Path, *, err=None, allow_damaged: bool = 
                 f"records the damage in the .rrd): {run.damage.statement}",
                 path=str(mcap_path),
             )
-        print(f"mrac-telemetry: warning: {mcap_path}: {run.damage.statement} (recorded in {rrd_path})", file=err or sys.stderr)
+        warning = f"mrac-telemetry: warning: {mcap_path}: {run.damage.statement} (recorded in {rrd_path})"
+        print(warning, file=err or sys.stderr)
     return write_rrd(run, rrd_path)
 
 

@@ -72,7 +72,9 @@ def _keys_problems(record: dict[str, Any], keys: dict[str, tuple[type, ...]], wh
     return out
 
 
-def metadata_problems(run: dict[str, Any], summary: dict[str, Any] | None, config, scenario: dict[str, Any]) -> list[str]:
+def metadata_problems(
+    run: dict[str, Any], summary: dict[str, Any] | None, config, scenario: dict[str, Any]
+) -> list[str]:
     """What is wrong with the run record and summary, and where they contradict config or scenario."""
     out = _keys_problems(run, RUN_KEYS, "the run record")
     if summary is not None:
@@ -110,7 +112,9 @@ def checked_labels(scenario: dict[str, Any]) -> tuple[list[dict[str, Any]], list
         if ok:
             kept.append(label)
         else:
-            out.append(f"ground-truth label {i} lacks start/end/kind/expect with their types ({label!r:.80}): it is not used")
+            out.append(
+                f"ground-truth label {i} lacks start/end/kind/expect with their types ({label!r:.80}): it is not used"
+            )
     return kept, out
 
 
@@ -166,5 +170,7 @@ def declared_problems(held: int, dropped: int, run: dict[str, Any], summary: dic
         out.append(f"the summary counts {summary['samples_dropped']} dropped samples, the gap records {dropped}")
     planned = run.get("steps")
     if _typed(planned, (int,)) and held + dropped != planned:
-        out.append(f"the run record declares {planned} steps, the log holds {held} samples and {dropped} counted in gaps")
+        out.append(
+            f"the run record declares {planned} steps, the log holds {held} samples and {dropped} counted in gaps"
+        )
     return out

@@ -69,7 +69,8 @@ def pristine_by_source(pristine):
     out = {}
     for path, _, log in pristine.values():
         out[Path(path)] = log
-    out[Path(pristine["seed-rrd"][0]).with_suffix(".mcap")] = pristine["seed"][2]  # the .rrd's samples are the seed run's
+    # the .rrd's samples are the seed run's
+    out[Path(pristine["seed-rrd"][0]).with_suffix(".mcap")] = pristine["seed"][2]
     out[c.GOLDEN / "seed_python.csv"] = c.loader()(c.GOLDEN / "seed_python.csv")
     return out
 

@@ -36,7 +36,8 @@ def test_convert_of_a_damaged_log_is_refused_without_allow_damaged(seed_recordin
     cut.write_bytes(seed_recording.mcap.read_bytes()[:1_500_000])
     assert main(["convert", str(cut), str(tmp_path / "cut.rrd")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"mrac-telemetry: error: {cut}: the log is damaged, refusing to convert") and err.count("\n") == 1
+    assert err.startswith(f"mrac-telemetry: error: {cut}: the log is damaged, refusing to convert")
+    assert err.count("\n") == 1
     assert not (tmp_path / "cut.rrd").exists()
 
 
