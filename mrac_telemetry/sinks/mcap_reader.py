@@ -82,8 +82,8 @@ class _Reader:
         self.events: dict[int, np.ndarray] = {}
         self.windows: dict[int, tuple[np.ndarray, np.ndarray, bool]] = {}
 
-    def fail(self, message: str, offset: int | None = None):
-        raise LogFormatError(message, path=str(self.path), offset=offset)
+    def fail(self, message: str, offset: int | None = None, cause: BaseException | None = None):
+        raise LogFormatError(message, path=str(self.path), offset=offset) from cause
 
     def _lost(self, offset: int, sentence: str) -> None:
         self.problems.append(sentence)
@@ -242,7 +242,7 @@ class _Reader:
             if op == Opcode.METADATA:  # the metadata named in the run's own checks: say which is gone
                 self._lost(offset, f"the Metadata record at offset {offset} is malformed ({exc}): it is not read")
                 return
-            self.fail(f"malformed {opcode_name(op)} record: {exc}", offset)
+            self.fail(f"malformed {opcode_name(op)} record: {exc}", offset, exc)
         if op == Opcode.SCHEMA:
             self.schemas[record.id] = record
         elif op == Opcode.CHANNEL:
@@ -312,10 +312,11 @@ class _Reader:
                         known[record.id] = record
                 elif op == Opcode.METADATA_INDEX and not self.complete:
                     index = parse(op, body)
-                    if data_end < index.offset and index.offset + index.length <= self.size and index.length >= 9:
+                    # at data_end: the record whose length field broke the walk; the index still knows its length
+                    if data_end <= index.offset and index.offset + index.length <= self.size and index.length >= 9:
                         body = self.buf[index.offset + 9 : index.offset + index.length]
                         self._register(Opcode.METADATA, body, index.offset)
-                    elif data_end < index.offset:
+                    elif data_end <= index.offset:
                         self._lost(
                             data_end,
                             f"the summary's metadata index for {index.name!r} points past the end of "
@@ -478,7 +479,7 @@ class _Reader:
             try:
                 msg = cls.FromString(bytes(payload))
             except Exception as exc:
-                self.fail(f"a {SAMPLE_TOPIC} message does not decode as {pb.SAMPLE_MESSAGE}: {exc}", head.offset)
+                self.fail(f"a {SAMPLE_TOPIC} message does not decode as {pb.SAMPLE_MESSAGE}: {exc}", head.offset, exc)
             for spec in specs:
                 value = getattr(msg, spec.name)
                 out[spec.name][i] = np.array(value, np.float64) if spec.repeated else value
@@ -489,7 +490,7 @@ class _Reader:
             msg = pb.message_class(pb.EVENT_MESSAGE).FromString(bytes(payload))
             record = pb.message_to_event(msg)
         except Exception as exc:
-            self.fail(f"an {EVENT_TOPIC} message does not decode as {pb.EVENT_MESSAGE}: {exc}", head.offset)
+            self.fail(f"an {EVENT_TOPIC} message does not decode as {pb.EVENT_MESSAGE}: {exc}", head.offset, exc)
         self.events[int(msg.index)] = record
 
     def _window(self, payload, head: ChunkHead) -> None:
@@ -497,14 +498,14 @@ class _Reader:
         try:
             fields, pre, post = pb.decode_window(bytes(payload), pb.sample_layout(self._p(channel)))
         except Exception as exc:
-            self.fail(f"an {WINDOW_TOPIC} message does not decode as {pb.WINDOW_MESSAGE}: {exc}", head.offset)
+            self.fail(f"an {WINDOW_TOPIC} message does not decode as {pb.WINDOW_MESSAGE}: {exc}", head.offset, exc)
         self.windows[int(fields["event_index"])] = (pre, post, bool(fields["partial"]))
 
     # ---------------------------------------------------------------- the run
 
     def run(self) -> DecodedLog:
         meta = self._run_metadata()
-        config = self._config()
+        config = self._config(meta)
         p = config.adaptation.dimension
         samples = self._samples(p)
         if samples.dtype != sample_dtype(p):
@@ -651,25 +652,57 @@ class _Reader:
         if raw is None:
             hint = " (the file holds no complete record after its header)" if not self.chunks else ""
             self.fail(f"no mrac.run metadata record: not a log written by mrac-telemetry{hint}")
-        try:
-            meta = {k: json.loads(v) for k, v in raw.items()}
-        except ValueError as exc:
-            self.fail(f"metadata mrac.run holds a value that is not JSON: {exc}")
-        if meta.get("format") != LOG_FORMAT:
+        meta = {}
+        for key, value in raw.items():
+            try:
+                meta[key] = json.loads(value)
+            except ValueError:  # a damaged value: stated, and the checks of the run record see it missing
+                self.problems.append(f"metadata mrac.run key {key!r} holds {value[:40]!r}, not JSON: it is not used")
+        if "format" not in meta and self.data_crc_ok is False and self._sample_channel() is not None:
+            # our channels, and a data crc that says bytes changed: a damaged run record, not a foreign file
+            self.problems.append("the run record has no 'format' key (damaged): the file is read as this project's log")
+        elif meta.get("format") != LOG_FORMAT:
             self.fail(f"metadata mrac.run format is {meta.get('format')!r}, expected {LOG_FORMAT!r}")
         return meta
 
-    def _config(self) -> Config:
-        raw = self.metadata.get("mrac.config")
-        if raw is None or "toml" not in raw:
-            self.fail("no mrac.config metadata record with the run's config TOML")
-        try:
-            config = Config.from_toml(raw["toml"], source=f"{self.path}: metadata mrac.config")
-        except ConfigError as exc:
-            raise LogFormatError(f"metadata mrac.config: the recorded config is invalid: {exc}", path=str(self.path)) from None
-        if config.hash != raw.get("sha256"):
-            self.fail(f"metadata mrac.config: the TOML hashes to {config.hash}, the recorded sha256 is {raw.get('sha256')}")
-        return config
+    def _config(self, meta: dict[str, Any]) -> Config:
+        """The run's config from mrac.config (TOML + sha256), else from the crc-checked config.toml attachment.
+
+        The attachment stands in only when its hash is the one the run record names, so a
+        damaged mrac.config costs a statement, not the log.
+        """
+        raw = self.metadata.get("mrac.config") or {}
+        problem = None
+        config = None
+        if "toml" not in raw:
+            problem = "no mrac.config metadata record with the run's config TOML"
+        else:
+            try:
+                config = Config.from_toml(raw["toml"], source=f"{self.path}: metadata mrac.config")
+            except ConfigError as exc:
+                problem = f"metadata mrac.config: the recorded config is invalid: {exc}"
+            else:
+                if config.hash != raw.get("sha256"):
+                    problem = (
+                        f"metadata mrac.config: the TOML hashes to {config.hash}, "
+                        f"the recorded sha256 is {raw.get('sha256')}"
+                    )
+        if problem is None:
+            return config
+        for name, data, offset in self.attachments:
+            if name != "config.toml":
+                continue
+            try:
+                attached = Config.from_toml(data.decode("utf-8"), source=f"{self.path}: attachment config.toml")
+            except (ConfigError, UnicodeDecodeError):
+                continue
+            if attached.hash == meta.get("config_hash"):
+                self.problems.append(
+                    f"{problem}; the config.toml attachment at offset {offset} (crc checked, the hash the run "
+                    "record names) is used instead"
+                )
+                return attached
+        self.fail(problem)
 
     def _scenario(self) -> dict[str, Any]:
         raw = self.metadata.get("mrac.scenario", {}).get("json")

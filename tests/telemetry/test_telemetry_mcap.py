@@ -227,8 +227,16 @@ BAD_FILES = [
         lambda rec: _with_metadata(rec, "mrac.config", "toml", rec.cfg.to_toml().replace("score_off = 0.36", "score_off = 0.9")),
         "{path}: metadata mrac.config: the recorded config is invalid: supervisor.score_off must be < supervisor.score_on (got 0.9 >= 0.65)",
     ),
-    ("not JSON", lambda rec: _with_metadata(rec, "mrac.run", "steps", "twelve"), "{path}: metadata mrac.run holds a value that is not JSON: Expecting value: line 1 column 1 (char 0)"),
 ]
+
+
+def test_run_record_value_not_json_is_stated(seed_recording, tmp_path):
+    """A run-record value that is not JSON is damage the reader states (the key is not used), not a crash."""
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(_with_metadata(seed_recording, "mrac.run", "steps", "twelve"))
+    run = read_mcap(path)
+    assert "metadata mrac.run key 'steps' holds 'twelve', not JSON: it is not used" in run.damage.statement
+    assert "the run record lacks 'steps'" in run.damage.statement
 
 
 @pytest.mark.parametrize("name, content, message", BAD_FILES, ids=[b[0] for b in BAD_FILES])
