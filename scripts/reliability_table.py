@@ -51,9 +51,10 @@ from reliability import survey  # noqa: E402
 
 from mrac_telemetry.errors import MracTelemetryError  # noqa: E402
 
+CONVERT_ROW = "2 convert of every damaged MCAP above (verdict of the .rrd; X: convert refused even with --allow-damaged)"
 CLASS_NAMES = {
     1: "1 samples missing (truncation, removal, short logs)",
-    2: "2 convert of a damaged log",
+    2: "2 duplicated chunk (reader)",
     3: "3 malformed input (huge lengths, offsets past EOF, crc-0 flips, renamed keys, CR-only CSV)",
     4: "4 detectable damage (CRCs, summary, order, trailing bytes, attachment, metadata, .rrd flips)",
     5: "5 seed CSV (tampered columns, cut at a line)",

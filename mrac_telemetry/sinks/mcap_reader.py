@@ -47,6 +47,21 @@ from .mcap_format import (
 )
 
 _FOOTER = struct.Struct("<BQQQI")
+_DATA_SECTION_OPS = frozenset(
+    (Opcode.HEADER, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.CHUNK, Opcode.MESSAGE_INDEX,
+     Opcode.ATTACHMENT, Opcode.METADATA, Opcode.DATA_END, Opcode.FOOTER)
+)
+_RESYNC_OPS = frozenset(
+    (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.CHUNK, Opcode.MESSAGE_INDEX, Opcode.ATTACHMENT, Opcode.METADATA, Opcode.DATA_END)
+)
+_RESYNC_WINDOW = 1 << 20  # bytes searched for the next record after bytes that are none
+
+
+def _fits(buf, offset: int, size: int) -> int | None:
+    """End of the record at ``offset`` when its length fits the file, else None."""
+    (length,) = struct.unpack_from("<Q", buf, offset + 1)
+    end = offset + 9 + length
+    return end if end <= size else None
 _CRC_BLOCK = 1 << 26
 from .mcap_sink import EVENT_TOPIC, SAMPLE_TOPIC, WINDOW_TOPIC
 
@@ -99,27 +114,7 @@ class _Reader:
     def scan(self) -> None:
         if self.size < len(MAGIC) or bytes(self.buf[: len(MAGIC)]) != MAGIC:
             self.fail("not an MCAP file (the first 8 bytes are not the MCAP magic)", 0)
-        end = len(MAGIC)
-        for op, offset, length in iter_records(self.buf, len(MAGIC)):
-            end = offset + 9 + length
-            if op == Opcode.CHUNK:
-                try:
-                    self.chunks.append(chunk_head(self.buf, offset))
-                except ChunkError as exc:
-                    self.chunks_lost += 1
-                    self.bytes_lost += 9 + length
-                    self._lost(offset, f"{exc}: the chunk is not read")
-            elif op in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.METADATA, Opcode.HEADER):
-                self._register(op, self.buf[offset + 9 : end], offset)
-            elif op == Opcode.ATTACHMENT:
-                self._attachment(self.buf[offset + 9 : end], offset)
-            elif op == Opcode.DATA_END:
-                self.complete = True
-                self.data_end = offset
-                self._check_data_crc(offset, self.buf[offset + 9 : end])
-                break
-            elif op == Opcode.FOOTER:
-                break
+        end = self._walk_data_section()
         if self.complete:
             footer = self._closing(end)
         else:
@@ -135,6 +130,91 @@ class _Reader:
                 self._truncated(end)
             else:
                 self._interrupted(end, footer)
+
+    def _walk_data_section(self) -> int:
+        """Every record of the data section; where bytes that are no record interrupt it, resynchronize."""
+        p = len(MAGIC)
+        while True:
+            end = p
+            foreign = False
+            for op, offset, length in iter_records(self.buf, p):
+                if op not in _DATA_SECTION_OPS:
+                    foreign = True  # not a record a data section holds: inserted or damaged bytes
+                    break
+                end = offset + 9 + length
+                if self._data_record(op, offset, length):
+                    return end
+            # a record whose length runs past the end is a cut, or a damaged length the summary bridges
+            resumed = self._resync(end) if foreign else None
+            if resumed is None:
+                return end
+            self.bytes_lost += resumed - end
+            self._lost(end, f"{resumed - end} bytes at offset {end} are not MCAP records: skipped to the record at {resumed}")
+            p = resumed
+
+    def _resync(self, start: int) -> int | None:
+        """The first offset after ``start`` where two records a data section holds follow each other, each whole."""
+        stop = min(self.size - 9, start + _RESYNC_WINDOW)
+        if stop <= start + 1:
+            return None
+        window = np.frombuffer(self.buf[start + 1 : stop], np.uint8)
+        for i in np.flatnonzero(np.isin(window, list(_RESYNC_OPS))):
+            q = start + 1 + int(i)
+            after = self._whole_record(q)
+            if after is None:
+                continue
+            if self.buf[q] == Opcode.DATA_END or (after < self.size - 9 and self._whole_record(after) is not None):
+                return q
+        return None
+
+    def _whole_record(self, q: int) -> int | None:
+        """End of the record at ``q`` when its fields check out by their own structure, else None."""
+        op = self.buf[q]
+        end = _fits(self.buf, q, self.size)
+        if end is None or op not in _RESYNC_OPS:
+            return None
+        length = end - q - 9
+        if op == Opcode.DATA_END:
+            return end if length == 4 else None
+        if op == Opcode.CHUNK:
+            try:
+                chunk_head(self.buf, q)
+            except ChunkError:
+                return None
+            return end
+        if op == Opcode.MESSAGE_INDEX:
+            if length < 6:
+                return None
+            (records,) = struct.unpack_from("<I", self.buf, q + 11)
+            return end if records == length - 6 and records % 16 == 0 else None
+        try:
+            parse(op, self.buf[q + 9 : end])
+        except RecordError:
+            return None
+        return end
+
+    def _data_record(self, op: int, offset: int, length: int) -> bool:
+        """Take one data-section record; True when it ends the data section."""
+        end = offset + 9 + length
+        if op == Opcode.CHUNK:
+            try:
+                self.chunks.append(chunk_head(self.buf, offset))
+            except ChunkError as exc:
+                self.chunks_lost += 1
+                self.bytes_lost += 9 + length
+                self._lost(offset, f"{exc}: the chunk is not read")
+        elif op in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.METADATA, Opcode.HEADER):
+            self._register(op, self.buf[offset + 9 : end], offset)
+        elif op == Opcode.ATTACHMENT:
+            self._attachment(self.buf[offset + 9 : end], offset)
+        elif op == Opcode.DATA_END:
+            self.complete = True
+            self.data_end = offset
+            self._check_data_crc(offset, self.buf[offset + 9 : end])
+            return True
+        elif op == Opcode.FOOTER:
+            return True
+        return False
 
     def _check_data_crc(self, offset: int, body) -> None:
         """DataEnd's crc32 of every byte before it (0: not computed, as the specification allows)."""
@@ -310,13 +390,15 @@ class _Reader:
                     known = self.schemas if op == Opcode.SCHEMA else self.channels
                     if record.id not in known:
                         known[record.id] = record
-                elif op == Opcode.METADATA_INDEX and not self.complete:
+                elif op == Opcode.METADATA_INDEX:
                     index = parse(op, body)
-                    # at data_end: the record whose length field broke the walk; the index still knows its length
-                    if data_end <= index.offset and index.offset + index.length <= self.size and index.length >= 9:
+                    if index.name in self.metadata:
+                        continue
+                    # a record the data-section walk lost (broken there, or skipped): the index still knows it
+                    if index.offset + index.length <= self.size and index.length >= 9 and index.offset >= len(MAGIC):
                         body = self.buf[index.offset + 9 : index.offset + index.length]
                         self._register(Opcode.METADATA, body, index.offset)
-                    elif data_end <= index.offset:
+                    else:
                         self._lost(
                             data_end,
                             f"the summary's metadata index for {index.name!r} points past the end of "
