@@ -51,7 +51,7 @@ from reliability import survey  # noqa: E402
 
 from mrac_telemetry.errors import MracTelemetryError  # noqa: E402
 
-CONVERT_ROW = "2 convert of every damaged MCAP above (verdict of the .rrd; X: convert refused even with --allow-damaged)"
+CONVERT_ROW = "2 convert of every damaged MCAP case above (verdict of the .rrd; X: refused even with --allow-damaged)"
 CLASS_NAMES = {
     1: "1 samples missing (truncation, removal, short logs)",
     2: "2 duplicated chunk (reader)",
@@ -255,7 +255,7 @@ def main() -> int:
                 outcome = "refused" if conv == "refused+refused" else conv.split("+")[-1]
                 rows.append(
                     (
-                        CLASS_NAMES[2],
+                        CONVERT_ROW,
                         {
                             "case": case.name,
                             "expected": None,
