@@ -9,6 +9,9 @@ the samples by step, exactly as the writer cut them (``mrac/windows`` has their 
 from __future__ import annotations
 
 import json
+import struct
+import tempfile
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -20,57 +23,82 @@ from ..errors import ConfigError, LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
 from ..telemetry.events import EventWindow
 from ..telemetry.decoded_log import Damage, DecodedLog
+from ..telemetry.log_checks import checked_labels, declared_problems, metadata_problems, step_problems
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
-from .rerun_layout import EVENTS, SAMPLES, WINDOWS, plot_entities, plotted_fields
+from .rerun_layout import DIGESTS, EVENTS, SAMPLES, WINDOWS, block_digest, plot_entities, plotted_fields
 
 
-def _chunks(path: Path):
-    """(chunks, has_footer): through the footer's manifest, else (a writer that never closed) a scan."""
-    import warnings
+RRD_MAGIC = b"RRF2"
+_RRD_HEADER = 12  # FourCC, version, encoding options
+_MESSAGE = struct.Struct("<QQ")  # kind, payload length
+_MSG_END = 0
+_TRAILER = 32  # manifest offset, manifest length, crc, b"RRF2FOOT", version
 
+
+def _complete_messages(buf: bytes) -> tuple[int, bool]:
+    """(end of the last complete message before any End, whether an End message and trailer close the file).
+
+    The RRD stream is a 12-byte header then messages of (kind u64, length u64, payload);
+    a writer that finished adds an End message (the manifest) and a 32-byte trailer.
+    """
+    pos = _RRD_HEADER
+    while pos + _MESSAGE.size <= len(buf):
+        kind, length = _MESSAGE.unpack_from(buf, pos)
+        end = pos + _MESSAGE.size + length
+        if end > len(buf):
+            return pos, False
+        if kind == _MSG_END:
+            return pos, end + _TRAILER == len(buf) and buf[end + 20 : end + 28] == b"RRF2FOOT"
+        pos = end
+    return pos, False
+
+
+def _chunks(path: Path, problems: list[str]):
+    """(chunks, bytes, footerless): every chunk of the recording; a file cut short gives the chunks of its
+    complete messages (loss stated).
+
+    ``footerless``: the file ends exactly after a complete message but has no End message and
+    trailer. That is the reproducible form (``SOURCE_DATE_EPOCH``: :func:`.rrd_stream.canonicalize`
+    drops the footer) or a writer stopped between two messages; the caller tells them apart by
+    the run summary, which a closed recording always holds.
+    """
     from rerun.chunk import RrdReader
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "no footer/manifest": stated as damage below instead
-        try:
-            reader = RrdReader(str(path))
-        except Exception as exc:  # the Rust reader names the problem; keep its words
-            raise LogFormatError(f"not a readable .rrd file: {exc}", path=str(path)) from None
-        try:
-            return reader.store().stream().to_chunks(), True
-        except Exception as exc:
-            first = exc
-        try:  # no footer: a reproducible file (complete), or the prefix a killed writer left
-            return reader.stream().to_chunks(), False
-        except Exception:
-            pass
-        return _complete_prefix(path, first), False
+    try:
+        buf = path.read_bytes()
+    except OSError as exc:
+        raise LogFormatError(f"cannot read: {exc.strerror or exc}", path=str(path)) from None
+    if len(buf) < _RRD_HEADER or buf[:4] != RRD_MAGIC:
+        got = buf[:4]
+        raise LogFormatError(
+            f"not a readable .rrd file: its first bytes are {got!r}, not the FourCC "
+            f"{RRD_MAGIC!r}"
+        , path=str(path))
+    clean, closed = _complete_messages(buf)
+    try:
+        if closed:
+            return RrdReader(str(path)).store().stream().to_chunks(), buf, False
+        footerless = clean == len(buf)
+        if not footerless:
+            problems.append(
+                f"the file is cut short: it ends inside a message or without its closing manifest at offset "
+                f"{clean}; the {len(buf) - clean} bytes after the last complete message are not read"
+            )
+        import warnings
+
+        with warnings.catch_warnings(), tempfile.TemporaryDirectory(prefix="mrac-rrd-prefix-") as tmp:
+            warnings.simplefilter("ignore")  # "legacy format" warning: a stream without manifest
+            prefix = path
+            if not footerless:  # the reader refuses a message cut in the middle: read the complete ones
+                prefix = Path(tmp) / "prefix.rrd"
+                prefix.write_bytes(buf[:clean])
+            return RrdReader(str(prefix)).stream().to_chunks(), buf, footerless
+    except Exception as exc:  # the Rust reader names the problem; keep its words
+        raise LogFormatError(f"not a readable .rrd file: {exc}", path=str(path)) from None
 
 
-def _complete_prefix(path: Path, first: Exception):
-    """The chunks of the file's complete messages, when a writer was stopped inside its last one."""
-    import tempfile
-
-    from rerun.chunk import RrdReader
-
-    from .rrd_stream import complete_length
-
-    with open(path, "rb") as f:
-        buf = f.read()
-    end = complete_length(buf)
-    if not 0 < end < len(buf):
-        raise LogFormatError(f"not a readable .rrd file: {first}", path=str(path))
-    with tempfile.TemporaryDirectory(prefix="mrac-rrd-prefix-") as tmp:
-        cut = Path(tmp) / "prefix.rrd"
-        cut.write_bytes(buf[:end])
-        try:
-            return RrdReader(str(cut)).stream().to_chunks()
-        except Exception:
-            raise LogFormatError(f"not a readable .rrd file: {first}", path=str(path)) from None
-
-
-def _tables(path: Path):
-    chunks, has_footer = _chunks(path)
+def _tables(path: Path, problems: list[str]):
+    chunks, buf, footerless = _chunks(path, problems)
     static: dict[str, dict[str, Any]] = {}
     temporal: dict[str, list] = {}
     for chunk in chunks:
@@ -85,8 +113,11 @@ def _tables(path: Path):
             # timelines and components may share a name ("step"): prefix the timelines
             names = [f"index:{f.name}" if (f.metadata or {}).get(b"rerun:kind") == b"index" else f.name for f in batch.schema]
             temporal.setdefault(chunk.entity_path, []).append(batch.rename_columns(names))
-    tables = {entity: pa.Table.from_batches(batches) for entity, batches in temporal.items()}
-    return static, tables, has_footer
+    try:
+        tables = {entity: pa.Table.from_batches(batches) for entity, batches in temporal.items()}
+    except (pa.ArrowException, ValueError) as exc:
+        raise LogFormatError(f"the recording's chunks do not agree on their columns: {exc}", path=str(path)) from None
+    return static, tables, buf, footerless
 
 
 def _sorted(table):
@@ -111,40 +142,41 @@ def _records(table, dtype: np.dtype, path: Path, entity: str, skip: set[str] = f
     return out
 
 
-def _common_prefix(tables, entities: list[str]) -> None:
-    """Cut every entity to the steps all of them hold (a killed writer stops between two entities' blocks)."""
-    present = [tables.get("/" + e) for e in entities]
-    if any(t is None for t in present):
-        for e in entities:
-            tables.pop("/" + e, None)
-        return
-    common = None
-    for table in present:
-        steps = table.column("index:step").to_numpy()
-        common = steps if common is None else np.intersect1d(common, steps)
-    for e, table in zip(entities, present):
-        keep = np.isin(table.column("index:step").to_numpy(), common)
-        tables["/" + e] = table.filter(pa.array(keep))
-
-
-def _samples(tables, dtype: np.dtype, simulated: bool, path: Path, *, prefix: bool = False) -> np.ndarray:
+def _samples(tables, dtype: np.dtype, simulated: bool, path: Path, problems: list[str]) -> np.ndarray:
     """Sample records from the archive entity plus the plot entities that hold the other fields.
 
-    ``prefix``: the file has no footer; keep the samples every entity holds (see :func:`_common_prefix`).
+    Every entity holds each step once; a file cut short can hold a block's plot rows without
+    its archive rows (or the reverse): only the steps every entity holds are returned, and
+    the rest is stated.
     """
-    plots = plot_entities(dtype["theta"].shape[0], simulated)
-    if prefix:
-        _common_prefix(tables, [SAMPLES, *plots])
     if "/" + SAMPLES not in tables:
         return np.zeros(0, dtype)
-    samples = _records(_sorted(tables["/" + SAMPLES]), dtype, path, SAMPLES, skip=plotted_fields(plots))
-    for entity, (fields, _, _) in plots.items():
+    plots = plot_entities(dtype["theta"].shape[0], simulated)
+    sorted_tables = {SAMPLES: _sorted(tables["/" + SAMPLES])}
+    for entity in plots:
         table = tables.get("/" + entity)
-        if table is None or table.num_rows != len(samples):
-            raise LogFormatError(f"entity {entity} holds {0 if table is None else table.num_rows} rows, {SAMPLES} holds {len(samples)}", path=str(path))
-        table = _sorted(table)
-        if not np.array_equal(table.column("index:step").to_numpy(), samples["step"]):
-            raise LogFormatError(f"entity {entity} has rows at other steps than {SAMPLES}", path=str(path))
+        sorted_tables[entity] = _sorted(table) if table is not None else None
+    common = None
+    for entity, table in sorted_tables.items():
+        steps = np.zeros(0, np.int64) if table is None else table.column("index:step").to_numpy()
+        if len(np.unique(steps)) != len(steps):
+            raise LogFormatError(f"entity {entity} holds some step twice", path=str(path))
+        common = steps if common is None else np.intersect1d(common, steps)
+    for entity, table in sorted_tables.items():
+        held = 0 if table is None else table.num_rows
+        if held != len(common):
+            problems.append(
+                f"entity {entity} holds {held} rows, only {len(common)} steps are held by every sample entity "
+                "(the others are not returned)"
+            )
+            if table is not None:
+                keep = np.isin(table.column("index:step").to_numpy(), common)
+                sorted_tables[entity] = table.filter(pa.array(keep))
+    samples = _records(sorted_tables[SAMPLES], dtype, path, SAMPLES, skip=plotted_fields(plots))
+    for entity, (fields, _, _) in plots.items():
+        table = sorted_tables[entity]
+        if len(samples) == 0:
+            break
         column = table.column("Scalars:scalars").combine_chunks()
         values = column.values.to_numpy(zero_copy_only=False)
         if len(values) != len(fields) * len(samples):
@@ -164,11 +196,49 @@ def _first(value):
 
 
 def read_rrd(path: str | Path) -> DecodedLog:
-    """Read a recording written by :class:`RerunSink` back into records (bit-identical values)."""
+    """Read a recording written by :class:`RerunSink` back into records (bit-identical values).
+
+    A damaged recording yields what is intact plus a :class:`Damage` statement: a file cut
+    short gives back the samples of its complete messages; a failed integrity crc, a run
+    record with keys missing, or fewer samples than declared are stated. A file without
+    footer that holds its run summary (the reproducible form) is complete. What cannot be
+    decoded at all raises LogFormatError.
+    """
     path = Path(path)
     if not path.is_file():
         raise LogFormatError("no such file", path=str(path))
-    static, tables, has_footer = _tables(path)
+    problems: list[str] = []
+    static, tables, buf, footerless = _tables(path, problems)
+    meta, scenario, config = _run_record(static, path)
+    checks: dict[str, dict[str, Any]] = {}
+    _check_integrity(static.get("/__properties/integrity"), buf, footerless, problems, checks)
+    _check_source(static.get("/__properties/source_damage"), problems, checks)
+    summary = _closing_summary(static.get("/__properties/summary"), footerless, problems)
+    meta["summary"] = summary if isinstance(summary, dict) else {}
+    meta["file"] = str(path)
+    found = metadata_problems(meta, summary, config, scenario)
+    if scenario:
+        scenario["labels"], bad_labels = checked_labels(scenario)
+        found += bad_labels
+    detail = "; ".join(found) or "run record, summary, config agree"
+    checks["metadata"] = {"ran": True, "passed": not found, "detail": detail}
+    problems += found
+    dtype = sample_dtype(config.adaptation.dimension)
+    samples = _samples(tables, dtype, bool(meta.get("simulated", False)), path, problems)
+    samples = _check_digests(samples, tables.get("/" + DIGESTS), problems, checks)
+    events = _events(tables, path)
+    gaps = [(int(ev["step"]), int(ev["count"])) for ev in events if ev["kind"] == EV_TELEMETRY_GAP]
+    _check_counts(samples, gaps, meta, summary, problems, checks)
+    windows = _windows(samples, events, tables.get("/" + WINDOWS), meta, path, problems)
+    meta["checks"] = checks
+    return DecodedLog(
+        source=str(path), samples=samples, events=events, config=config, scenario=scenario,
+        metadata=meta, windows=windows, gaps=gaps, damage=_damage(problems, meta, samples, events),
+    )
+
+
+def _run_record(static, path: Path) -> tuple[dict[str, Any], dict[str, Any], Config]:
+    """The run record, scenario and config of the ``mrac`` property (what cannot be decoded raises)."""
     props = static.get("/__properties/mrac")
     if props is None:
         raise LogFormatError("no mrac recording property: not a recording written by mrac-telemetry", path=str(path))
@@ -176,8 +246,13 @@ def read_rrd(path: str | Path) -> DecodedLog:
         meta = json.loads(_first(props["run_json"]))
         scenario = json.loads(_first(props["scenario_json"]))
         toml, recorded_hash = _first(props["config_toml"]), _first(props["config_sha256"])
-    except (KeyError, ValueError) as exc:
+    except (KeyError, ValueError, TypeError) as exc:
         raise LogFormatError(f"the mrac recording property is incomplete: {exc}", path=str(path)) from None
+    if not isinstance(meta, dict) or not isinstance(scenario, dict) or not isinstance(toml, str):
+        raise LogFormatError(
+            "the mrac recording property does not hold the run record, scenario and "
+            "config"
+        , path=str(path))
     if meta.get("format") != LOG_FORMAT:
         raise LogFormatError(f"run metadata format is {meta.get('format')!r}, expected {LOG_FORMAT!r}", path=str(path))
     try:
@@ -186,56 +261,146 @@ def read_rrd(path: str | Path) -> DecodedLog:
         raise LogFormatError(f"property mrac: the recorded config is invalid: {exc}", path=str(path)) from None
     if config.hash != recorded_hash:
         raise LogFormatError(f"property mrac: the TOML hashes to {config.hash}, the recorded sha256 is {recorded_hash}", path=str(path))
-    summary = static.get("/__properties/summary")
-    meta["summary"] = json.loads(_first(summary["summary_json"])) if summary else {}
-    meta["file"] = str(path)
-    dtype = sample_dtype(config.adaptation.dimension)
-    samples = _samples(tables, dtype, bool(meta.get("simulated", False)), path, prefix=not has_footer)
-    if "/" + EVENTS in tables:
-        table = tables["/" + EVENTS]
-        order = np.argsort(table.column("index").combine_chunks().values.to_numpy(), kind="stable")
-        events = _records(table.take(order), EVENT_DTYPE, path, EVENTS)
-    else:
-        events = np.zeros(0, EVENT_DTYPE)
-    windows = _windows(samples, events, tables.get("/" + WINDOWS), meta, path, prefix=not has_footer)
-    gaps = [(int(ev["step"]), int(ev["count"])) for ev in events if ev["kind"] == EV_TELEMETRY_GAP]
-    return DecodedLog(
-        source=str(path), samples=samples, events=events, config=config, scenario=scenario,
-        metadata=meta, windows=windows, gaps=gaps, damage=_unfinished(has_footer, meta, samples, events),
-    )
+    return meta, scenario, config
 
 
-def _unfinished(has_footer: bool, meta, samples: np.ndarray, events: np.ndarray) -> Damage | None:
-    """The loss of a recording whose writer never closed it (no footer, no summary) or that was interrupted."""
-    summary = meta.get("summary") or {}
-    problems = []
-    if not summary:  # a reproducible recording has no footer by design, but always its summary
+def _check_source(source_damage, problems: list[str], checks: dict) -> None:
+    """A recording converted from a damaged log (``convert --allow-damaged``) carries that damage."""
+    if source_damage is not None:
         problems.append(
-            "the run summary was never written" + ("" if has_footer else " and the file has no footer")
-            + ": the writer did not finish (killed, or its disk filled)"
+            f"converted from a damaged log ({_first(source_damage.get('source', ['?']))}): "
+            f"{_first(source_damage.get('statement', ['(no statement)']))}"
         )
-    if isinstance(summary.get("interrupted"), dict):
+    checks["source"] = {"ran": True, "passed": source_damage is None,
+                        "detail": "converted from a damaged log" if source_damage else "no damaged source"}
+
+
+def _closing_summary(summary_prop, footerless: bool, problems: list[str]) -> dict[str, Any] | None:
+    """The run summary (None if absent or not JSON, stated), and the interruption it records."""
+    summary = None
+    if summary_prop:
+        try:
+            summary = json.loads(_first(summary_prop["summary_json"]))
+        except (KeyError, ValueError, TypeError):
+            problems.append("the summary property does not hold JSON")
+    else:  # a reproducible recording has no footer by design, but always its summary
+        problems.append(
+            "the run summary was never written (the recording has no summary property"
+            + (", the file has no footer" if footerless else "")
+            + "): the writer did not close the run (killed, or its disk filled)"
+        )
+    if not isinstance(summary, dict):
+        return None
+    if isinstance(summary.get("interrupted"), dict):  # closed cleanly, but short of its planned steps
         problems.append(interruption_statement(summary["interrupted"]))
+    return summary
+
+
+def _events(tables, path: Path) -> np.ndarray:
+    if "/" + EVENTS not in tables:
+        return np.zeros(0, EVENT_DTYPE)
+    table = tables["/" + EVENTS]
+    order = np.argsort(table.column("index").combine_chunks().values.to_numpy(), kind="stable")
+    return _records(table.take(order), EVENT_DTYPE, path, EVENTS)
+
+
+def _check_counts(samples: np.ndarray, gaps, meta, summary, problems: list[str], checks: dict) -> None:
+    """Steps unique and in order, and as many as the run record and the summary declare."""
+    order_problems = step_problems(samples["step"], gaps)
+    detail = "; ".join(order_problems) or "steps unique and in order"
+    checks["step_continuity"] = {"ran": True, "passed": not order_problems, "detail": detail}
+    problems += order_problems
+    short = declared_problems(len(samples), sum(c for _, c in gaps), meta, summary)
+    detail = "; ".join(short) or f"{len(samples)} samples as declared"
+    checks["declared_counts"] = {"ran": True, "passed": not short, "detail": detail}
+    problems += short
+
+
+def _damage(problems: list[str], meta, samples: np.ndarray, events: np.ndarray) -> Damage | None:
     if not problems:
         return None
+    written = meta["summary"].get("samples_written", meta.get("steps"))
+    lost = max(0, int(written) - len(samples)) if isinstance(written, int) else None
     held = f"{len(samples)} samples"
     if len(samples):
         held += f" (steps {int(samples['step'][0])}-{int(samples['step'][-1])})"
-    written, planned = summary.get("samples_written"), meta.get("steps")
-    if written is not None:
-        lost = max(0, int(written) - len(samples))
-        tail = f"{lost} of the {written} samples written are not in the file"
-    elif planned is not None:
-        lost = max(0, int(planned) - len(samples))
-        tail = f"{lost} of the {planned} planned steps are not in the file"
-    else:
-        lost, tail = None, "how many samples are missing is unknown"
-    statement = "; ".join(problems) + f"; the recording holds {held} and {len(events)} events; {tail}"
-    return Damage(statement=statement, samples_lost=lost)
+    return Damage(
+        statement="; ".join(problems) + f"; the recording holds {held} and {len(events)} events",
+        bytes_lost=0,
+        samples_lost=lost,
+    )
+
+
+def _check_digests(samples: np.ndarray, table, problems: list[str], checks: dict) -> np.ndarray:
+    """Samples whose block crc32 matches the writer's; a block that differs is not returned (recordings of
+    older writers carry no digests: the check does not run)."""
+    if table is None:
+        checks["sample_digests"] = {"ran": False, "passed": None, "detail": "the recording carries no sample digests"}
+        return samples
+    names = ("first_step", "last_step", "count", "crc32")
+    columns = [table.column(name).combine_chunks().values.to_numpy() for name in names]
+    steps = samples["step"]
+    keep = np.zeros(len(samples), bool)
+    bad = []
+    for first, last, count, crc in zip(*columns):
+        a, b = np.searchsorted(steps, [first, last], side="left")
+        b = b + 1 if b < len(steps) and steps[b] == last else b
+        if a == b:
+            continue  # the block is not in the file (cut): counted by the declared counts
+        if b - a != count or block_digest(samples[a:b]) != int(crc) & 0xFFFFFFFF:
+            bad.append((int(first), int(last), b - a))
+        else:
+            keep[a:b] = True
+    unverified = int((~keep).sum()) - sum(n for _, _, n in bad)
+    if bad:
+        problems.append(
+            f"{len(bad)} block(s) of samples fail their crc32 (first: steps {bad[0][0]}-{bad[0][1]}): "
+            f"their {sum(n for _, _, n in bad)} samples are not returned"
+        )
+    if unverified:
+        problems.append(f"{unverified} samples have no digest (their block's digest is not in the file): not returned")
+    checks["sample_digests"] = {"ran": True, "passed": not bad and not unverified,
+                                "detail": f"{len(columns[0])} blocks, {len(bad)} failed, {unverified} without digest"}
+    return samples[keep]
+
+
+def _check_integrity(prop, buf: bytes, footerless: bool, problems: list[str], checks: dict) -> None:
+    """The writer's crc32 of the bytes before its last property (absent from recordings of older writers).
+
+    A file without footer comes from a writer that has the property (the reproducible form
+    ends with it) or from one that never finished: there, its absence is damage.
+    """
+    if prop is None and footerless:
+        detail = "the file has neither footer nor integrity property: the writer did not finish"
+        problems.append(detail)
+        checks["integrity_crc"] = {"ran": True, "passed": False, "detail": detail}
+        return
+    if prop is None:
+        detail = "the recording carries no integrity property"
+        checks["integrity_crc"] = {"ran": False, "passed": None, "detail": detail}
+        return
+    try:
+        length, crc = int(_first(prop["prefix_bytes"])), int(_first(prop["prefix_crc32"]))
+    except (KeyError, TypeError, ValueError):
+        problems.append("the integrity property is malformed")
+        checks["integrity_crc"] = {"ran": True, "passed": False, "detail": "malformed"}
+        return
+    actual = zlib.crc32(buf[:length]) if 0 < length <= len(buf) else None
+    ok = actual == crc
+    if not ok:
+        problems.append(
+            f"the recording's integrity crc32 of its first {length} bytes is "
+            + (
+                f"0x{actual:08x}, the writer recorded 0x{crc:08x}: bytes were altered"
+                if actual is not None
+                else "past the end of the file"
+            )
+        )
+    checks["integrity_crc"] = {"ran": True, "passed": ok, "detail": f"crc32 of the first {length} bytes"}
 
 
 def _windows(
-    samples: np.ndarray, events: np.ndarray, table, meta, path: Path, *, prefix: bool = False
+    samples: np.ndarray, events: np.ndarray, table, meta, path: Path, problems: list[str]
 ) -> list[tuple[np.ndarray, np.ndarray, bool]]:
     """Re-cut each event's windows from the samples, checked against the counts the writer recorded.
 
@@ -255,12 +420,9 @@ def _windows(
         a, b, c = np.searchsorted(steps, [k - pre, k, k + post], "left")
         window = EventWindow(samples[a:b].copy(), samples[b:c].copy(), pre, post)
         if i in counts and counts[i] != (len(window.pre), len(window.post)):
-            if prefix:  # the samples of this window were cut off with the file's end
-                out.append((window.pre, window.post, True))
-                continue
-            raise LogFormatError(
-                f"entity {WINDOWS}: event {i} had windows of {counts[i]} samples, the recording holds {(len(window.pre), len(window.post))}",
-                path=str(path),
+            problems.append(
+                f"entity {WINDOWS}: event {i} had windows of {counts[i]} samples, "
+                f"the recording holds {(len(window.pre), len(window.post))}"
             )
         out.append((window.pre, window.post, window.partial))
     return out

@@ -23,6 +23,7 @@ from ..telemetry.events import EventWindow, TypedEvent
 from ..telemetry.sink import RunInfo, RunSummary, interruption_statement, source_date_epoch
 from .rerun_layout import (
     APP_ID,
+    DIGESTS,
     EVENTS,
     GRAY,
     GREEN,
@@ -32,6 +33,7 @@ from .rerun_layout import (
     SAMPLES,
     TRUTH_COLORS,
     WINDOWS,
+    block_digest,
     blueprint,
     plot_entities,
     plotted_fields,
@@ -132,6 +134,7 @@ class RerunSink:
             rr.SeriesPoints(names=[f"θ̂[{i}] after reset" for i in range(self._p)], colors=_colors([RED] * self._p), markers=["cross"] * self._p, marker_sizes=[8.0] * self._p),
             static=True,
         )
+        self.rec.flush()  # the run's properties on disk first: a file cut later still says what it holds
 
     def _index(self, steps: np.ndarray):
         steps = np.asarray(steps, np.int64)
@@ -215,8 +218,29 @@ class RerunSink:
             self.rec.send_columns("lanes/mode", indexes=self._index(rows["step"][change]), columns=rr.StateChange.columns(state=[str(int(m)) for m in mode[change]]))
         self._mode = int(mode[-1])
         self.rec.send_columns(SAMPLES, indexes=index, columns=_archive_columns(rows, skip=self._skip))
+        steps = rows["step"]
+        self.rec.send_columns(  # lets the reader find a block whose bytes changed (the .rrd has no checksum)
+            DIGESTS,
+            indexes=self._index(steps[-1:]),
+            columns=rr.AnyValues.columns(
+                first_step=np.array([steps[0]], np.int64), last_step=np.array([steps[-1]], np.int64),
+                count=np.array([len(rows)], np.int64), crc32=np.array([block_digest(rows)], np.int64),
+            ),
+        )
         self._fill = 0
         return True
+
+    def send_source_damage(self, source: str, damage) -> None:
+        """Record that this recording was made from a damaged log (``convert --allow-damaged``)."""
+        self.rec.send_property(
+            "source_damage",
+            rr.AnyValues(
+                source=str(source),
+                statement=damage.statement,
+                samples_lost=-1 if damage.samples_lost is None else int(damage.samples_lost),
+                source_verdict="damaged: the source log does not verify as a whole (INCOMPLETE at best)",
+            ),
+        )
 
     def write_event(self, event: TypedEvent) -> None:
         ev = event.record
@@ -251,12 +275,30 @@ class RerunSink:
             self.rec.send_columns("events", indexes=index, columns=rr.TextLog.columns(text=[text], level=["WARN"]))
         self.rec.send_property("summary", rr.AnyValues(summary_json=json.dumps(summary.to_dict(), sort_keys=True)))
         self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
+        self._send_integrity()
+        self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
         self.rec.disconnect()
         self.rec = None
         if self._epoch is not None:
             from .rrd_stream import canonicalize
 
+            # rewrites the bytes the integrity crc covers: it records the crc of the rewritten ones
             canonicalize(self.path, self._epoch, str(self.info.recording_id))
+
+    def _send_integrity(self) -> None:
+        """The crc32 and length of every byte written so far, as a last property (the .rrd format has no checksum).
+
+        The reader recomputes it over the same prefix, so a changed byte anywhere before
+        this property (samples, events, properties, row ids) is damage it can state.
+        """
+        import zlib
+
+        crc = size = 0
+        with open(self.path, "rb") as f:  # in blocks: memory stays flat in the run's length
+            while block := f.read(1 << 20):
+                crc = zlib.crc32(block, crc)
+                size += len(block)
+        self.rec.send_property("integrity", rr.AnyValues(prefix_bytes=size, prefix_crc32=crc))
 
     def abort(self) -> None:
         """Stop without a summary: what was sent is flushed if the SDK's writer still can, briefly."""

@@ -1,9 +1,6 @@
-"""The .rrd byte stream (RRF2 framing): :func:`complete_length` of a cut file, and :func:`canonicalize`.
+"""Byte-reproducible .rrd files (RRF2 framing): :func:`canonicalize` rewrites a closed recording with every id derived.
 
-A killed writer leaves a file cut inside a message, which Rerun's reader refuses whole;
-:func:`complete_length` finds where the last complete message ends, so that the reader can
-read that prefix. Byte-reproducible files: :func:`canonicalize` rewrites a closed recording
-with every id derived.
+(A cut file's complete messages are found by the reader, :func:`.rerun_reader._complete_messages`.)
 
 The Rerun SDK stamps a recording with values that differ run to run although the data do
 not: row ids and chunk ids are TUIDs (wall-clock nanoseconds plus a random counter), the
@@ -21,7 +18,11 @@ has this module rewrite the closed file message by message:
 * chunk payloads are decompressed, their ids patched in place (same lengths) and
   recompressed with pyarrow's LZ4 (a valid LZ4 block: every reader decodes it);
 * the footer is dropped: the file is a plain stream (Rerun reads it by scanning; the
-  project's reader knows it is complete from its run summary).
+  project's reader knows it is complete from its run summary);
+* the ``integrity`` property (crc32 and length of every byte before it, see
+  :meth:`.rerun_sink.RerunSink._send_integrity`) is moved to the very end and its two
+  values are replaced by those of the rewritten bytes before it, so the reader's check
+  holds on the canonical file exactly as on the SDK's.
 
 The file format (RRF2: a 12-byte header, then messages of kind u64 + length u64 +
 protobuf) is Rerun's; this module touches only the fields named above and refuses
@@ -34,6 +35,7 @@ import hashlib
 import itertools
 import os
 import struct
+import zlib
 from pathlib import Path
 
 import pyarrow as pa
@@ -44,6 +46,7 @@ _HEADER = 12
 _KIND_END, _KIND_STORE_INFO, _KIND_ARROW, _KIND_BLUEPRINT_ACTIVATION = 0, 1, 2, 3
 _ROW_ID = "rerun.controls.RowId"
 _LZ4 = 2  # ArrowMsg.compression
+INTEGRITY_ENTITY = "__properties/integrity"
 
 
 def _varint(buf: bytes, i: int) -> tuple[int, int]:
@@ -125,21 +128,6 @@ def _messages(buf: bytes) -> list[tuple[int, bytes]]:
     return out
 
 
-def complete_length(buf) -> int:
-    """Bytes up to the end of the last complete message (or the footer) of an RRF2 stream; 0 if not one."""
-    if bytes(buf[:4]) != b"RRF2" or len(buf) < _HEADER:
-        return 0
-    pos = _HEADER
-    while pos + 16 <= len(buf):
-        kind, length = struct.unpack_from("<QQ", buf, pos)
-        if pos + 16 + length > len(buf):
-            break
-        pos += 16 + length
-        if kind == _KIND_END:
-            return len(buf)  # the footer follows: the file is whole
-    return pos
-
-
 class _Ids:
     """Deterministic TUIDs: (epoch ns, 1, 2, 3, ...)."""
 
@@ -171,8 +159,36 @@ def _chunk(payload_fields, ids: _Ids) -> tuple[tuple, list]:
     return key, [raw, old_id, values, payload_fields, table]
 
 
-def _rewrite_chunk(item, ids: _Ids) -> list:
+def _int_value(table, suffix: str) -> int:
+    """The one integer of the column whose name ends with ``suffix`` (a property holds one row)."""
+    names = [name for name in table.column_names if name.endswith(suffix)]
+    if len(names) != 1 or table.num_rows != 1:
+        raise ValueError(f"the integrity property has no single {suffix} value")
+    column = table.column(names[0]).combine_chunks()
+    while pa.types.is_list(column.type) or pa.types.is_large_list(column.type):
+        column = column.flatten()
+    if len(column) != 1 or not pa.types.is_int64(column.type):
+        raise ValueError(f"the integrity property's {suffix} is not one int64")
+    return int(column[0].as_py())
+
+
+def _integrity_patch(item, prefix: bytes) -> dict[bytes, bytes]:
+    """The replacements that make the integrity property state the crc32 and length of ``prefix``."""
+    table = item[4]
+    out = {}
+    for suffix, value in (("prefix_bytes", len(prefix)), ("prefix_crc32", zlib.crc32(prefix))):
+        out[struct.pack("<q", _int_value(table, suffix))] = struct.pack("<q", value)
+    if len(out) != 2:
+        raise ValueError("the integrity property's length and crc32 hold the same value")
+    return out
+
+
+def _rewrite_chunk(item, ids: _Ids, patch: dict[bytes, bytes] | None = None) -> list:
     raw, old_id, values, payload_fields, table = item
+    for old, new in (patch or {}).items():  # values replaced in place (same lengths): the integrity property's
+        if raw.count(old) != 1:
+            raise ValueError(f"a value of chunk {old_id!r} to replace is not unique in its payload")
+        raw = raw.replace(old, new)
     chunk_inc = ids.next()
     new_id = f"chunk_{ids.time_ns:016X}{chunk_inc:016x}".encode()
     raw = raw.replace(old_id, new_id)
@@ -207,6 +223,7 @@ def canonical_bytes(buf: bytes, epoch: int, seed: str) -> bytes:
     messages = _messages(buf)
     stores: dict[bytes, dict[str, list]] = {}
     blueprint_ids: list[bytes] = []  # in the order they appear (the SDK writes the blueprint store first)
+    integrity = []  # the integrity property's chunk: written last, over the rewritten bytes before it
     for kind, payload in messages:
         fields = _fields(payload)
         if kind == _KIND_STORE_INFO:
@@ -223,7 +240,11 @@ def canonical_bytes(buf: bytes, epoch: int, seed: str) -> bytes:
         if kind == _KIND_STORE_INFO:
             entry["info"].append(fields)
         elif kind == _KIND_ARROW:
-            entry["data"].append(_chunk(fields, ids))
+            key, item = _chunk(fields, ids)
+            if key[0].lstrip("/") == INTEGRITY_ENTITY:
+                integrity.append((store, item))
+            else:
+                entry["data"].append((key, item))
         else:
             entry["other"].append((kind, payload))
     rename = {}
@@ -256,6 +277,13 @@ def canonical_bytes(buf: bytes, epoch: int, seed: str) -> bytes:
             emit(_KIND_ARROW, _encode(fields))
         for kind, payload in entry["other"]:
             emit(kind, renamed(payload))
+    if len(integrity) > 1:
+        raise ValueError(f"{len(integrity)} integrity properties")
+    for store, item in integrity:
+        if store not in stores:
+            raise ValueError("the integrity property of a store without data")
+        fields = _rewrite_chunk(item, ids, _integrity_patch(item, bytes(out)))
+        emit(_KIND_ARROW, _encode([(n, w, renamed(v) if n == 1 else v) for n, w, v in fields]))
     return bytes(out)
 
 

@@ -9,7 +9,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from ..cli_support import EXIT_FAIL, EXIT_OK, described
+from ..cli_support import EXIT_FAIL, EXIT_OK, EXIT_USAGE, described
 from ..errors import LogFormatError
 from ..output_paths import atomic_output, check_output_file
 from ..record_layout import EV_TELEMETRY_GAP
@@ -17,8 +17,12 @@ from ..sinks.read import MCAP_NAME, RRD_NAME, read_log, resolve_log_path
 from .events import describe
 
 
-def convert(mcap_path: Path, rrd_path: Path, *, err=None) -> Path:
-    """Write the Rerun recording of an MCAP log (a damaged log converts what is intact)."""
+def convert(mcap_path: Path, rrd_path: Path, *, err=None, allow_damaged: bool = True) -> Path:
+    """Write the Rerun recording of an MCAP log.
+
+    A damaged log is refused (LogFormatError) unless ``allow_damaged``; then what is intact
+    is converted and the recording carries the source's damage (it verifies INCOMPLETE).
+    """
     from ..sinks.mcap_reader import read_mcap
     from ..sinks.rerun_convert import write_rrd
 
@@ -29,7 +33,14 @@ def convert(mcap_path: Path, rrd_path: Path, *, err=None) -> Path:
         raise LogFormatError("convert reads an .mcap file", path=str(mcap_path))
     run = read_mcap(mcap_path)
     if run.damage is not None:
-        print(f"mrac-telemetry: warning: {mcap_path}: {run.damage.statement}", file=err or sys.stderr)
+        if not allow_damaged:
+            raise LogFormatError(
+                f"the log is damaged, refusing to convert (--allow-damaged converts what is intact and "
+                f"records the damage in the .rrd): {run.damage.statement}",
+                path=str(mcap_path),
+            )
+        warning = f"mrac-telemetry: warning: {mcap_path}: {run.damage.statement} (recorded in {rrd_path})"
+        print(warning, file=err or sys.stderr)
     with atomic_output(rrd_path) as partial:  # an existing .rrd stays whole until the new one is
         write_rrd(run, partial)
     return Path(rrd_path)
@@ -63,7 +74,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def cmd_convert(args: argparse.Namespace) -> int:
     check_output_file(args.rrd, inputs=[args.mcap], label="output")
-    out = convert(Path(args.mcap), Path(args.rrd))
+    out = convert(Path(args.mcap), Path(args.rrd), allow_damaged=args.allow_damaged)
     print(f"wrote {out}")
     return EXIT_OK
 
@@ -107,7 +118,7 @@ def cmd_events(args: argparse.Namespace) -> int:
             "events": event_rows(run),
             "damage": None if run.damage is None else run.damage.statement,
         }, indent=2))
-        return EXIT_OK
+        return EXIT_OK if run.damage is None else EXIT_USAGE  # as the listing: a damaged log's is not whole
     for ev, (pre, post, partial) in zip(run.events, run.windows or [(None, None, False)] * len(run.events)):
         note = " [window partial]" if partial else ""
         print(f"step {int(ev['step']):>8}  t={float(ev['t']):9.2f} s  {describe(ev, run.config)}{note}")
@@ -115,8 +126,9 @@ def cmd_events(args: argparse.Namespace) -> int:
         steps = len(run.samples)
         print(f"no decisions: the supervisor neither reset, froze nor changed mode in {steps} recorded steps "
               f"({steps * run.config.dt:.2f} s) under config {run.config.name} ({run.config.hash[:12]})")
-    if run.damage is not None:
-        print(f"damaged: {run.damage.statement}")
+    if run.damage is not None:  # the intact events are listed; the listing is not the whole run
+        print(f"mrac-telemetry: {args.run}: damaged log: {run.damage.statement}", file=sys.stderr)
+        return EXIT_USAGE
     return EXIT_OK
 
 
@@ -139,6 +151,10 @@ def register(sub) -> None:
     ))
     conv.add_argument("mcap", help="input .mcap")
     conv.add_argument("rrd", help="output .rrd")
+    conv.add_argument(
+        "--allow-damaged", action="store_true",
+        help="convert a damaged log's intact part; the .rrd records the damage (it verifies INCOMPLETE)",
+    )
     conv.set_defaults(func=cmd_convert)
 
     events = sub.add_parser("events", help="list a recorded run's events with their reasons", **described(

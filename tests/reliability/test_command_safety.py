@@ -11,6 +11,7 @@ import hashlib
 import json
 import os
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -257,3 +258,55 @@ def test_source_date_epoch_gives_byte_identical_logs(tmp_path):
     for file in ("run.mcap", "run.rrd"):
         cmp = subprocess.run(["cmp", str(tmp_path / "a" / file), str(tmp_path / "b" / file)], capture_output=True, text=True, check=False)
         assert cmp.returncode == 0, f"{file} differs between two runs: {cmp.stdout.strip()}"
+
+
+@pytest.fixture(scope="module")
+def canonical_rrd(tmp_path_factory) -> Path:
+    """The .rrd of a run with SOURCE_DATE_EPOCH set (rewritten canonically, without footer)."""
+    out = tmp_path_factory.mktemp("canonical") / "run"
+    proc = c.cli("run", "--out", str(out), env={"SOURCE_DATE_EPOCH": "1700000000"})
+    assert proc.returncode == 0, proc.stderr[-400:]
+    return out / "run.rrd"
+
+
+def test_canonical_rrd_without_footer_reads_complete_with_integrity_checked(canonical_rrd):
+    """A canonical .rrd (no footer, its run summary held) reads undamaged, its integrity crc run and passed."""
+    from mrac_telemetry.sinks.rerun_reader import read_rrd
+
+    assert b"RRF2FOOT" not in canonical_rrd.read_bytes()[-64:], "the canonical form has no footer"
+    log = read_rrd(canonical_rrd)
+    assert log.damage is None, log.damage.statement
+    assert log.metadata["checks"]["integrity_crc"]["ran"] and log.metadata["checks"]["integrity_crc"]["passed"]
+
+
+def test_canonical_rrd_integrity_covers_every_byte_before_its_own_message(canonical_rrd):
+    """The recorded crc32 is of the canonical bytes up to the integrity message, which is the file's last."""
+    import zlib
+
+    from mrac_telemetry.sinks.rerun_reader import _complete_messages, _tables
+
+    buf = canonical_rrd.read_bytes()
+    static = _tables(canonical_rrd, [])[0]
+    prop = static["/__properties/integrity"]
+    length, crc = int(prop["prefix_bytes"][0]), int(prop["prefix_crc32"][0])
+    (_, last_length) = struct.unpack_from("<QQ", buf, length)
+    assert length + 16 + last_length == len(buf), "the integrity message is not the last of the file"
+    assert _complete_messages(buf) == (len(buf), False)
+    assert zlib.crc32(buf[:length]) == crc
+
+
+@pytest.mark.parametrize("where", ["middle", "before-last"])
+def test_canonical_rrd_cut_at_a_message_boundary_is_damaged(canonical_rrd, tmp_path, where):
+    """A canonical .rrd cut at a message boundary (even just before its integrity message) is damaged."""
+    from mrac_telemetry.sinks.rerun_reader import read_rrd
+
+    buf = canonical_rrd.read_bytes()
+    pos, ends = 12, []
+    while pos < len(buf):
+        ends.append(pos)
+        pos += 16 + struct.unpack_from("<QQ", buf, pos)[1]
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(buf[: ends[3 * len(ends) // 4 if where == "middle" else -1]])
+    log = read_rrd(cut)  # the recording store and its properties come first: the cut file still reads
+    assert log.damage is not None, "a canonical .rrd cut at a message boundary read as complete"
+    assert "neither footer nor integrity property" in log.damage.statement
