@@ -2,16 +2,24 @@
 
 Shared by the writer (:mod:`.rerun_sink`) and the reader (:mod:`.rerun_reader`). What the
 viewer shows (the embedded blueprint, every view spanning the whole run): state vs
-reference model, commanded vs applied control, theta-hat with its bounds and theta_s, the
-score J with score_on (J_on) / score_off (J_off) and reset markers, the weighted score
-terms, the monitors, a supervisor-mode state lane with the scenario's ground-truth
-intervals, and the events as a text log (their reason lines).
+reference model, commanded vs applied control with the static limit and the limit in force,
+theta-hat with its bounds and theta_s, the score J with score_on (J_on) / score_off (J_off)
+and reset markers, the weighted score terms, the monitors, a supervisor-mode state lane
+with the scenario's ground-truth intervals, and the events as a text log (their reason lines).
+
+Rerun's time-series views have no axis titles, so every plot names its axes in its view
+name (:data:`PANELS`): the y quantity with its unit, and ``t [s]``. The seed's plant is
+nondimensional (the lesson gives no units), so its signals are ``dimensionless``; rates
+are per second. (The viewer's font has no combining hat: names say θ, and kx_hat/kr_hat.)
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import rerun.blueprint as rrb
 
+from ..config import PARAMETER_NAMES
 from ..record_layout import TERM_NAMES
 from ..telemetry.sink import RunInfo
 
@@ -25,9 +33,59 @@ BLUE, ORANGE, GRAY, GREEN, RED, PURPLE, BROWN, PINK, OLIVE, CYAN = (
     0x1F77B4FF, 0xFF7F0EFF, 0x7F7F7FFF, 0x2CA02CFF, 0xD62728FF,
     0x9467BDFF, 0x8C564BFF, 0xE377C2FF, 0xBCBD22FF, 0x17BECFFF,
 )
+GOLD = 0xFFD54FFF
 PALETTE = (BLUE, GREEN, PURPLE, BROWN, PINK, OLIVE, CYAN, ORANGE)
+# one color per theta component; its theta_s and bounds are drawn in lighter shades of it
+THETA_COLORS = (BLUE, GREEN, PURPLE, BROWN, OLIVE, CYAN, ORANGE, GRAY)
+RESET_COLOR = GOLD  # reset markers: unlike every line of the score and theta panels
+LIMIT_IN_FORCE_COLOR = RED
 MODE_COLORS = {0: 0x4CAF50FF, 1: 0x2196F3FF, 2: 0xEF5350FF}
 TRUTH_COLORS = {"intervene": 0xEF5350FF, "tolerate": 0xFFB300FF, "adapt": 0x42A5F5FF}
+
+DIMENSIONLESS = "dimensionless"
+TIME_AXIS = "t [s]"
+
+
+class Panel(NamedTuple):
+    """One time-series view: its origin entity, what it shows, and its y axis with the unit."""
+
+    origin: str
+    title: str
+    y_axis: str
+
+    @property
+    def name(self) -> str:
+        return f"{self.title}: {self.y_axis} vs {TIME_AXIS}"
+
+
+PANELS = (
+    Panel("plots/tracking", "State vs reference model", f"y, x_m, r, x [{DIMENSIONLESS}]"),
+    Panel("plots/control", "Commanded vs applied control, limits", f"u [{DIMENSIONLESS}]"),
+    Panel("plots/theta", "Estimate θ with θ_s and bounds", f"θ [{DIMENSIONLESS}]"),
+    Panel("plots/score", "Score J, score_on / score_off, resets", f"J [{DIMENSIONLESS}]"),
+    Panel("plots/terms", "Weighted score terms", f"c_* [{DIMENSIONLESS}]"),
+    Panel("plots/monitors", "Monitors", f"E, B, λmin, S [{DIMENSIONLESS}]; R [1/s]"),
+)
+
+# the limit in force, min(u_limit, control_limit), drawn as +/- lines (u_limit drops in a saturation fault)
+LIMIT_IN_FORCE = "plots/control/u_limit"
+LIMIT_IN_FORCE_NAMES = ["+u_limit (in force)", "-u_limit (in force)"]
+
+
+def lighter(color: int, amount: float) -> int:
+    """``color`` (0xRRGGBBAA) mixed with white: ``amount`` 0 keeps it, 1 is white."""
+    rgb = [(color >> shift) & 0xFF for shift in (24, 16, 8)]
+    r, g, b = (round(c + (255 - c) * amount) for c in rgb)
+    return (r << 24) | (g << 16) | (b << 8) | (color & 0xFF)
+
+
+def parameter_names(p: int) -> list[str]:
+    """The seed's CSV names of the estimate's components (kx_hat, kr_hat, ...), theta[i] beyond them."""
+    return [PARAMETER_NAMES[i] if i < len(PARAMETER_NAMES) else f"theta[{i}]" for i in range(p)]
+
+
+def theta_colors(p: int) -> list[int]:
+    return [THETA_COLORS[i % len(THETA_COLORS)] for i in range(p)]
 
 
 def plot_entities(p: int, simulated: bool) -> dict[str, tuple[list[str], list[str], list[int]]]:
@@ -35,17 +93,24 @@ def plot_entities(p: int, simulated: bool) -> dict[str, tuple[list[str], list[st
     tracking = (["y", "x_m", "r"], ["y (measured)", "x_m (reference model)", "r (reference)"], [BLUE, ORANGE, GRAY])
     if simulated:
         tracking = tuple(a + [b] for a, b in zip(tracking, ["x", "x (true state)", GREEN]))
+    names = parameter_names(p)
     return {
         "plots/tracking": tracking,
         "plots/control": (["u_cmd", "u_act"], ["u_cmd (commanded)", "u_act (applied)"], [PURPLE, ORANGE]),
-        "plots/theta/estimate": ([f"theta[{i}]" for i in range(p)], [f"θ̂[{i}]" for i in range(p)], list(PALETTE[:p])),
+        "plots/theta/estimate": (
+            [f"theta[{i}]" for i in range(p)], [f"{names[i]} (θ[{i}])" for i in range(p)], theta_colors(p)
+        ),
         "plots/score/J": (["J"], ["J"], [BLUE]),
         "plots/terms": (
             [f"c_{name}" for name in TERM_NAMES],
             [f"{name} term" for name in TERM_NAMES],
             [RED, PURPLE, ORANGE, BROWN, GREEN],
         ),
-        "plots/monitors": (["E", "R", "B", "lambda_min", "S"], ["E (error)", "R (rate)", "B (boundary)", "λmin (excitation)", "S (saturation)"], [RED, ORANGE, PURPLE, GREEN, BROWN]),
+        "plots/monitors": (
+            ["E", "R", "B", "lambda_min", "S"],
+            ["E (error)", "R (rate, 1/s)", "B (boundary)", "λmin (excitation)", "S (saturation)"],
+            [RED, ORANGE, PURPLE, GREEN, BROWN],
+        ),
     }
 
 
@@ -60,26 +125,18 @@ def blueprint(info: RunInfo) -> rrb.Blueprint:
     whole = rrb.TimeAxis(view_range=rrb.TimeRange(start=inf, end=inf))  # x axis = whole run
     ranges = [rrb.VisibleTimeRange(tl, start=inf, end=inf) for tl in ("t", "step")]
 
-    def series(origin: str, name: str):
+    def series(panel: Panel):
         return rrb.TimeSeriesView(
-            origin=origin, name=name, time_ranges=ranges, axis_x=whole,
+            origin=panel.origin, name=panel.name, time_ranges=ranges, axis_x=whole,
             plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True),
         )
 
     return rrb.Blueprint(
         rrb.Vertical(
-            rrb.Grid(
-                series("plots/tracking", "State vs reference model"),
-                series("plots/control", "Commanded vs applied control"),
-                series("plots/theta", "θ̂ with bounds and θ_s"),
-                series("plots/score", "Score J, score_on / score_off, resets"),
-                series("plots/terms", "Weighted score terms"),
-                series("plots/monitors", "Monitors"),
-                grid_columns=3,
-            ),
+            rrb.Grid(*(series(panel) for panel in PANELS), grid_columns=3),
             rrb.StateTimelineView(origin="lanes", name="Supervisor mode and ground truth", time_ranges=ranges, time_view=whole),
             rrb.TextLogView(origin="events", name="Events"),
-            row_shares=[6, 3, 2],
+            row_shares=[8, 2, 2],  # the plots' legends (the theta panel's has 3p + p entries) fit uncut
         ),
         rrb.TimePanel(timeline="t", play_state="paused", state="collapsed"),
         collapse_panels=True,

@@ -27,15 +27,21 @@ from .rerun_layout import (
     EVENTS,
     GRAY,
     GREEN,
+    LIMIT_IN_FORCE,
+    LIMIT_IN_FORCE_COLOR,
+    LIMIT_IN_FORCE_NAMES,
     MODE_COLORS,
-    PALETTE,
     RED,
+    RESET_COLOR,
     SAMPLES,
     TRUTH_COLORS,
     WINDOWS,
     blueprint,
+    lighter,
+    parameter_names,
     plot_entities,
     plotted_fields,
+    theta_colors,
 )
 
 FLUSH_ROWS = 16384  # per send_columns: fewer, larger chunks keep the SDK's per-chunk memory small in long runs
@@ -93,12 +99,20 @@ class RerunSink:
         rec.send_property("config", rr.TextDocument(f"```toml\n{toml}```\n\nsha256 `{cfg.hash}`", media_type="text/markdown"))
         for entity, (_, names, colors) in self._plots.items():
             rec.log(entity, rr.SeriesLines(names=names, colors=_colors(colors)), static=True)
+        self._control_limit = cfg.plant.control_limit
+        rec.log(LIMIT_IN_FORCE, rr.SeriesLines(names=LIMIT_IN_FORCE_NAMES, colors=_colors([LIMIT_IN_FORCE_COLOR] * 2), widths=[1.5, 1.5]), static=True)
         self._constant_lines(cfg, info.steps)
         self._lanes(info)
-        rec.log("plots/score/resets", rr.SeriesPoints(names="reset", colors=_colors([RED]), markers="cross", marker_sizes=8.0), static=True)
+        rec.log("plots/score/resets", rr.SeriesPoints(names="reset", colors=_colors([RESET_COLOR]), markers="cross", marker_sizes=8.0), static=True)
+        names = parameter_names(self._p)
         rec.log(
             "plots/theta/resets",
-            rr.SeriesPoints(names=[f"θ̂[{i}] after reset" for i in range(self._p)], colors=_colors([RED] * self._p), markers=["cross"] * self._p, marker_sizes=[8.0] * self._p),
+            rr.SeriesPoints(
+                names=[f"{name} after reset" for name in names],
+                colors=_colors([RESET_COLOR] * self._p),
+                markers=["cross"] * self._p,
+                marker_sizes=[8.0] * self._p,
+            ),
             static=True,
         )
 
@@ -113,15 +127,16 @@ class RerunSink:
         """Thresholds and bounds as two-point lines spanning the run."""
         ends = np.array([0, max(steps - 1, 1)])
         a = cfg.adaptation
+        names, colors = parameter_names(self._p), theta_colors(self._p)
         lines = {
             "plots/score/thresholds": ([cfg.supervisor.score_on, cfg.supervisor.score_off], ["score_on (J_on)", "score_off (J_off)"], [RED, GREEN]),
             "plots/theta/bounds": (
                 list(a.lower) + list(a.upper),
-                [f"lower[{i}]" for i in range(self._p)] + [f"upper[{i}]" for i in range(self._p)],
-                [GRAY] * (2 * self._p),
+                [f"{n} lower" for n in names] + [f"{n} upper" for n in names],
+                [lighter(c, 0.6) for c in colors] * 2,
             ),
-            "plots/theta/safe": (list(cfg.theta_safe), [f"θ_s[{i}]" for i in range(self._p)], list(PALETTE[: self._p])),
-            "plots/control/limits": ([cfg.plant.control_limit, -cfg.plant.control_limit], ["+control_limit", "-control_limit"], [GRAY, GRAY]),
+            "plots/theta/safe": (list(cfg.theta_safe), [f"{n} θ_s" for n in names], [lighter(c, 0.4) for c in colors]),
+            "plots/control/limits": ([cfg.plant.control_limit, -cfg.plant.control_limit], ["+control_limit (static)", "-control_limit (static)"], [GRAY, GRAY]),
         }
         for entity, (values, names, colors) in lines.items():
             self.rec.log(entity, rr.SeriesLines(names=names, colors=_colors(colors), widths=[1.0] * len(values)), static=True)
@@ -141,7 +156,7 @@ class RerunSink:
                 entity,
                 rr.StateConfiguration(
                     values=["on", "off"],
-                    labels=[f"{label['kind']} ({label['expect']})", "-"],
+                    labels=[f"{label['kind']} ({label['expect']})", " "],  # blank: an empty label shows the value
                     colors=_colors([TRUTH_COLORS.get(label["expect"], GRAY), 0x00000000]),
                 ),
                 static=True,
@@ -169,6 +184,9 @@ class RerunSink:
         for entity, (fields, _, _) in self._plots.items():
             values = np.column_stack([_column(rows, f) for f in fields]).astype(np.float64)
             self.rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
+        limit = np.minimum(rows["u_limit"], self._control_limit)
+        limit = np.where(np.isfinite(limit), limit, np.nan)  # no limit at all: no line
+        self.rec.send_columns(LIMIT_IN_FORCE, indexes=index, columns=rr.Scalars.columns(scalars=np.column_stack([limit, -limit])))
         mode = rows["mode"]
         change = np.flatnonzero(np.diff(mode)) + 1
         if self._mode is None or mode[0] != self._mode:

@@ -48,8 +48,8 @@ def cmd_view(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory(prefix="mrac-telemetry-view-") as tmp:
         rrd = recording_for(Path(args.run), Path(tmp))
         if args.screenshot is None:
-            return open_viewer(rrd)
-        check = screenshot(rrd, Path(args.screenshot))
+            return open_viewer(rrd, verbose=args.verbose)
+        check = screenshot(rrd, Path(args.screenshot), verbose=args.verbose)
     print(f"saved {check.screenshot} ({len(check.views)} views)")
     for report in check.reports:
         print(f"view {report.view!r}: {report.severity}: {report.summary}")
@@ -123,7 +123,10 @@ def register(sub) -> None:
         "mrac-telemetry view runs/bias/run.mcap --screenshot bias.png",
     ))
     view.add_argument("run", help="a run folder (run.rrd or run.mcap), an .rrd, or an .mcap (converted first)")
-    view.add_argument("--screenshot", default=None, metavar="PNG", help="render headless into PNG instead, and check every view for errors")
+    view.add_argument("--screenshot", default=None, metavar="PNG",
+                      help="render headless into PNG instead (no display needed; needs Vulkan, e.g. Mesa's "
+                           "mesa-vulkan-drivers libvulkan1), and check every view for errors")
+    view.add_argument("-v", "--verbose", action="store_true", help="let the Rerun viewer's own log lines through")
     view.set_defaults(func=cmd_view)
 
     conv = sub.add_parser("convert", help="turn an MCAP log into the Rerun recording", **described(

@@ -4,18 +4,10 @@ from __future__ import annotations
 
 import struct
 
+from mrac_telemetry.sinks.rerun_layout import PANELS
 from mrac_telemetry.telemetry.viewer import screenshot
 
-VIEWS = {
-    "State vs reference model",
-    "Commanded vs applied control",
-    "θ̂ with bounds and θ_s",
-    "Score J, score_on / score_off, resets",
-    "Weighted score terms",
-    "Monitors",
-    "Supervisor mode and ground truth",
-    "Events",
-}
+VIEWS = {panel.name for panel in PANELS} | {"Supervisor mode and ground truth", "Events"}
 
 
 def test_headless_viewer_shows_every_view_without_errors(fault_recording, tmp_path):
