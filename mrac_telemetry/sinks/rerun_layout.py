@@ -92,7 +92,7 @@ def plot_entities(p: int, simulated: bool) -> dict[str, tuple[list[str], list[st
     """entity -> (sample fields or field[i], series names, colors)."""
     tracking = (["y", "x_m", "r"], ["y (measured)", "x_m (reference model)", "r (reference)"], [BLUE, ORANGE, GRAY])
     if simulated:
-        tracking = tuple(a + [b] for a, b in zip(tracking, ["x", "x (true state)", GREEN]))
+        tracking = tuple(a + [b] for a, b in zip(tracking, ["x", "x (true state)", GREEN], strict=True))
     names = parameter_names(p)
     return {
         "plots/tracking": tracking,
@@ -134,7 +134,9 @@ def blueprint(info: RunInfo) -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Grid(*(series(panel) for panel in PANELS), grid_columns=3),
-            rrb.StateTimelineView(origin="lanes", name="Supervisor mode and ground truth", time_ranges=ranges, time_view=whole),
+            rrb.StateTimelineView(
+                origin="lanes", name="Supervisor mode and ground truth", time_ranges=ranges, time_view=whole
+            ),
             rrb.TextLogView(origin="events", name="Events"),
             row_shares=[8, 2, 2],  # the plots' legends (the theta panel's has 3p + p entries) fit uncut
         ),

@@ -100,10 +100,18 @@ class RerunSink:
         for entity, (_, names, colors) in self._plots.items():
             rec.log(entity, rr.SeriesLines(names=names, colors=_colors(colors)), static=True)
         self._control_limit = cfg.plant.control_limit
-        rec.log(LIMIT_IN_FORCE, rr.SeriesLines(names=LIMIT_IN_FORCE_NAMES, colors=_colors([LIMIT_IN_FORCE_COLOR] * 2), widths=[1.5, 1.5]), static=True)
+        rec.log(
+            LIMIT_IN_FORCE,
+            rr.SeriesLines(names=LIMIT_IN_FORCE_NAMES, colors=_colors([LIMIT_IN_FORCE_COLOR] * 2), widths=[1.5, 1.5]),
+            static=True,
+        )
         self._constant_lines(cfg, info.steps)
         self._lanes(info)
-        rec.log("plots/score/resets", rr.SeriesPoints(names="reset", colors=_colors([RESET_COLOR]), markers="cross", marker_sizes=8.0), static=True)
+        rec.log(
+            "plots/score/resets",
+            rr.SeriesPoints(names="reset", colors=_colors([RESET_COLOR]), markers="cross", marker_sizes=8.0),
+            static=True,
+        )
         names = parameter_names(self._p)
         rec.log(
             "plots/theta/resets",
@@ -136,7 +144,11 @@ class RerunSink:
                 [lighter(c, 0.6) for c in colors] * 2,
             ),
             "plots/theta/safe": (list(cfg.theta_safe), [f"{n} θ_s" for n in names], [lighter(c, 0.4) for c in colors]),
-            "plots/control/limits": ([cfg.plant.control_limit, -cfg.plant.control_limit], ["+control_limit (static)", "-control_limit (static)"], [GRAY, GRAY]),
+            "plots/control/limits": (
+                [cfg.plant.control_limit, -cfg.plant.control_limit],
+                ["+control_limit (static)", "-control_limit (static)"],
+                [GRAY, GRAY],
+            ),
         }
         for entity, (values, names, colors) in lines.items():
             self.rec.log(entity, rr.SeriesLines(names=names, colors=_colors(colors), widths=[1.0] * len(values)), static=True)
@@ -186,7 +198,8 @@ class RerunSink:
             self.rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
         limit = np.minimum(rows["u_limit"], self._control_limit)
         limit = np.where(np.isfinite(limit), limit, np.nan)  # no limit at all: no line
-        self.rec.send_columns(LIMIT_IN_FORCE, indexes=index, columns=rr.Scalars.columns(scalars=np.column_stack([limit, -limit])))
+        limits = rr.Scalars.columns(scalars=np.column_stack([limit, -limit]))
+        self.rec.send_columns(LIMIT_IN_FORCE, indexes=index, columns=limits)
         mode = rows["mode"]
         change = np.flatnonzero(np.diff(mode)) + 1
         if self._mode is None or mode[0] != self._mode:

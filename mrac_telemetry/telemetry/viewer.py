@@ -9,6 +9,7 @@ about the ``CI`` variable) are silenced unless ``verbose``: only errors reach th
 
 from __future__ import annotations
 
+import ctypes.util
 import os
 import shutil
 import socket
@@ -17,8 +18,6 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-
-import ctypes.util
 
 import attrs
 import numpy as np

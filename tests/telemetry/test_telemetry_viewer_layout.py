@@ -11,6 +11,7 @@ import pyarrow as pa
 import pytest
 import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
+from support import ROOT
 
 from mrac_telemetry.cli import main
 from mrac_telemetry.config import builtin
@@ -19,8 +20,6 @@ from mrac_telemetry.sinks import rerun_layout
 from mrac_telemetry.sinks.rerun_reader import read_rrd
 from mrac_telemetry.telemetry import viewer
 from mrac_telemetry.telemetry.sink import RunInfo
-
-from support import ROOT
 
 SATURATION = ROOT / "sample_logs" / "saturation"
 UNIT = re.compile(r"\[(dimensionless|1/s)\]")
@@ -80,7 +79,8 @@ def test_control_panel_draws_the_limit_in_force():
     assert np.array_equal(steps, run.samples["step"])
     assert np.array_equal(values[:, 0], expected) and np.array_equal(values[:, 1], -expected)
     assert values[:, 0].min() < run.config.plant.control_limit  # the fault's lower limit is drawn
-    assert _static_lines(SATURATION / "run.rrd", "/" + rerun_layout.LIMIT_IN_FORCE)["names"] == rerun_layout.LIMIT_IN_FORCE_NAMES
+    names = _static_lines(SATURATION / "run.rrd", "/" + rerun_layout.LIMIT_IN_FORCE)["names"]
+    assert names == rerun_layout.LIMIT_IN_FORCE_NAMES
 
 
 def test_theta_components_have_distinct_colours_and_the_seed_names():
