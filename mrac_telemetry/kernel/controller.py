@@ -36,6 +36,8 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 
+import numpy as np
+
 from ..record_layout import (
     EV_COVARIANCE_RESET,
     EV_DWELL_BLOCKED,
@@ -82,6 +84,10 @@ from .monitors import (
     update_signal_monitors,
     update_state_monitors,
 )
+
+# A typed (not literal) integer for begin_event's kind, reason and p: numba compiles a called
+# function once per literal argument, and the bare EV_*/R_* codes compiled it 19 times.
+_code = np.int64
 
 # What drives one step: the measured output y, the reference r, the actuator limit in force,
 # the measurement's age (s) and the overrun flag of the previous step.
@@ -208,7 +214,7 @@ def hard_reset(q, theta, p):
 @jit
 def enter_fallback(q, st, events, ectl, reason, sig, p):
     u_cmd = sig.u
-    slot = begin_event(q, st, events, ectl, EV_FALLBACK, reason, sig, p)
+    slot = begin_event(q, st, events, ectl, _code(EV_FALLBACK), reason, sig, _code(p))
     st["mode"] = MODE_FALLBACK
     st["since_switch"] = 0
     st["freeze"] = 0
@@ -233,7 +239,7 @@ def reset_action(q, st, events, ectl, reason, sig, p):
     else:
         kind = EV_COVARIANCE_RESET
     u_cmd = sig.u
-    slot = begin_event(q, st, events, ectl, kind, reason, sig, p)
+    slot = begin_event(q, st, events, ectl, kind, reason, sig, _code(p))
     theta = st["theta"]
     if strategy == _SOFT or strategy == _COV_SOFT:
         soft_reset(q, theta, q["reset_fraction"], p)
@@ -272,7 +278,7 @@ def _supervise_seed(q, st, events, ectl, sig, bits, p):
     dwell_satisfied = t - st["last_reset_time"] >= q["dwell_time"]
     if (not st["alarm"]) and persistent and dwell_satisfied:
         st["alarm"] = 1
-        slot = begin_event(q, st, events, ectl, EV_SOFT_RESET, R_SCORE | bits, sig, p)
+        slot = begin_event(q, st, events, ectl, _code(EV_SOFT_RESET), R_SCORE | bits, sig, _code(p))
         soft_reset(q, st["theta"], q["reset_fraction"], p)
         st["freeze"] = q["n_freeze"]
         st["last_reset_time"] = t
@@ -287,7 +293,7 @@ def _supervise_seed(q, st, events, ectl, sig, bits, p):
 @jit  # an event path: called, not inlined (less to compile into every step)
 def _recover(q, st, events, ectl, sig, bits, p):
     """FALLBACK -> HOLD after the recovery test: adaptation restarts from theta_s and P0."""
-    slot = begin_event(q, st, events, ectl, EV_RECOVER, R_RECOVERY_TEST | bits, sig, p)
+    slot = begin_event(q, st, events, ectl, _code(EV_RECOVER), R_RECOVERY_TEST | bits, sig, _code(p))
     # the estimate that failed its hold is not trusted again: adaptation restarts from
     # the validated theta_s (and P0), so a recovered loop cannot fall back on the same theta
     hard_reset(q, st["theta"], p)
@@ -325,12 +331,16 @@ def _supervise_hybrid(q, st, events, ectl, sig, bits, valid, p):
             if not dwell_satisfied and not st["blocked_reported"]:
                 # once per dwell period: a score hovering near J_off would otherwise re-arm it often
                 st["blocked_reported"] = 1
-                slot = begin_event(q, st, events, ectl, EV_DWELL_BLOCKED, R_SCORE | R_DWELL | bits, sig, p)
+                slot = begin_event(
+                    q, st, events, ectl, _code(EV_DWELL_BLOCKED), R_SCORE | R_DWELL | bits, sig, _code(p)
+                )
                 end_event(q, st, events, slot, sig.u, p)
     elif mode == MODE_HOLD:
         if st["freeze"] == 0:
             if valid and below_off:
-                slot = begin_event(q, st, events, ectl, EV_MODE_CHANGE, R_SCORE_CLEARED | bits, sig, p)
+                slot = begin_event(
+                    q, st, events, ectl, _code(EV_MODE_CHANGE), R_SCORE_CLEARED | bits, sig, _code(p)
+                )
                 st["mode"] = MODE_NORMAL
                 st["since_switch"] = 0
                 st["exceed"] = 0
@@ -453,7 +463,9 @@ def _overflow_reset(q, st, events, ectl, sig, p):
     """Sanitize after an overflow: theta_s, P0, monitors cleared; returns the new (B, J, override)."""
     # a persisting cause (e.g. an absurd but in-range input) is reported once, then sanitized
     st["overflow_run"] += 1
-    slot = begin_event(q, st, events, ectl, EV_HARD_RESET, R_OVERFLOW, sig, p) if st["overflow_run"] == 1 else -1
+    slot = -1
+    if st["overflow_run"] == 1:
+        slot = begin_event(q, st, events, ectl, _code(EV_HARD_RESET), _code(R_OVERFLOW), sig, _code(p))
     theta = st["theta"]
     hard_reset(q, theta, p)
     P = st["P"]
@@ -482,12 +494,12 @@ def _overflow_reset(q, st, events, ectl, sig, p):
 def _condition_events(q, st, events, ectl, sig, reason, overrun, p):
     """The events of the implementation conditions: a sensor-invalid run starts, an overrun run starts."""
     if st["invalid_run"] == 1:
-        slot = begin_event(q, st, events, ectl, EV_SENSOR_INVALID, reason, sig, p)
+        slot = begin_event(q, st, events, ectl, _code(EV_SENSOR_INVALID), reason, sig, _code(p))
         end_event(q, st, events, slot, sig.u, p)
     if overrun:
         st["overrun_run"] += 1
         if st["overrun_run"] == 1:
-            slot = begin_event(q, st, events, ectl, EV_OVERRUN, R_OVERRUN, sig, p)
+            slot = begin_event(q, st, events, ectl, _code(EV_OVERRUN), _code(R_OVERRUN), sig, _code(p))
             end_event(q, st, events, slot, sig.u, p)
     else:
         st["overrun_run"] = 0
