@@ -1,6 +1,7 @@
 """Kernel cost per step: the seed scenario through the compiled kernel, the same kernel
-functions run as plain Python (NUMBA_DISABLE_JIT=1 in a subprocess) beside it, and the
-externally driven step API per call."""
+functions run as plain Python (NUMBA_DISABLE_JIT=1 in a subprocess) beside it, the seed's
+own C++ loop without its I/O compiled with -O2 (:mod:`bench.cpp_seed`; what each of the two
+includes is listed there), and the externally driven step API per call."""
 
 from __future__ import annotations
 
@@ -9,14 +10,20 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 FIGURES = [
     ("kernel_ns_per_step", "kernel_python_ns_per_step", "ns/step", "lower"),
+    ("cpp_seed_ns_per_step", None, "ns/step", "lower"),
+    ("kernel_over_cpp_seed", None, "ratio", "lower"),
     ("step_api_ns_per_step", None, "ns/call", "lower"),
 ]
+
+GOLDEN_CPP = Path(__file__).resolve().parent.parent / "tests" / "golden" / "seed_cpp.csv"
 
 
 def _seed_loop():
@@ -61,12 +68,44 @@ def _python_ns_per_step(steps: int) -> float:
     return float(json.loads(out.stdout.strip().splitlines()[-1]))
 
 
+def cpp_seed_ns_per_step(exe: Path, repeats: int) -> float:
+    """ns/step of the seed's C++ loop built by :func:`bench.cpp_seed.build`.
+
+    The program must end on the seed C++ program's final gains (its golden CSV), or it is
+    not the seed's loop and its time means nothing."""
+    from bench import cpp_seed
+
+    out = cpp_seed.time_program(exe, repeats=repeats)
+    if GOLDEN_CPP.exists():
+        last = GOLDEN_CPP.read_text().strip().splitlines()[-1].split(",")
+        kx, kr = float(last[6]), float(last[7])
+        if abs(out["kx"] - kx) > 1e-9 or abs(out["kr"] - kr) > 1e-9:
+            raise AssertionError(f"the C++ baseline ends on ({out['kx']}, {out['kr']}), the seed's C++ on ({kx}, {kr})")
+    return out["ns_per_step"]
+
+
 def measure(quick: bool = False) -> dict[str, float]:
-    return {
-        "kernel_ns_per_step": kernel_ns_per_step(repeats=5 if quick else 15),
-        "kernel_python_ns_per_step": _python_ns_per_step(600 if quick else 3000),
-        "step_api_ns_per_step": step_api_ns_per_call(calls=50_000 if quick else 200_000),
-    }
+    # the two timed side by side, alternating, best of each: the machine is shared
+    from bench import cpp_seed
+
+    kernel, cpp = [], []
+    with tempfile.TemporaryDirectory(prefix="mrac-cpp-seed-") as tmp:
+        exe = None
+        if cpp_seed.compiler() is None:
+            print("cpp_seed_ns_per_step skipped: no C++ compiler (c++, g++ or clang++) on PATH", file=sys.stderr)
+        else:
+            exe = cpp_seed.build(Path(tmp))
+        for _ in range(2 if quick else 4):
+            kernel.append(kernel_ns_per_step(repeats=5 if quick else 15))
+            if exe is not None:
+                cpp.append(cpp_seed_ns_per_step(exe, repeats=10 if quick else 40))
+    out = {"kernel_ns_per_step": min(kernel)}
+    if cpp:
+        out["cpp_seed_ns_per_step"] = min(cpp)
+        out["kernel_over_cpp_seed"] = out["kernel_ns_per_step"] / out["cpp_seed_ns_per_step"]
+    out["kernel_python_ns_per_step"] = _python_ns_per_step(600 if quick else 3000)
+    out["step_api_ns_per_step"] = step_api_ns_per_call(calls=50_000 if quick else 200_000)
+    return out
 
 
 def step_api_ns_per_call(calls: int = 200_000, repeats: int = 5) -> float:

@@ -15,11 +15,20 @@ import math
 
 from ..record_layout import EV_TELEMETRY_GAP, R_TELEMETRY
 from ..rings import EVENT_HEAD, EVENT_TAIL, RING_DROPPED, RING_GAP_COUNT, RING_GAP_START, RING_HEAD, RING_TAIL
-from ._jit import jit
-from .controller import Signals, begin_event, controller_step
+from ._jit import inline_jit, jit
+from .controller import Signals, StepInput, _controller_step, begin_event, controller_step
 from .plant import advance, measure
 
 EVENT_HEADROOM = 16
+
+
+@inline_jit
+def _live_step(q, st, inp, rec, events, ectl):
+    """The full step, inlined on the seed's p = 2 path (a call of the whole step costs a
+    third of it); other dimensions call the compiled :func:`controller_step`."""
+    if q["p"] == 2:
+        return _controller_step(q, st, inp, rec, events, ectl, 2, True, True)
+    return controller_step(q, st, inp.y, inp.r, inp.u_limit, inp.age, inp.overrun, rec, events, ectl)
 
 
 @jit
@@ -79,7 +88,7 @@ def simulate_block(prm, st, pp, ps, exo, k0, k1, ring, rctl, events, ectl, scrat
         rec["dropout"] = ex["dropout"]
         rec["delay"] = ex["delay"]
         y = measure(plant_p, plant_s, ex)
-        u = controller_step(q, s, y, ex["r"], ex["u_limit"], ex["age"], ex["overrun"], rec, events, ectl)
+        u = _live_step(q, s, StepInput(y, ex["r"], ex["u_limit"], ex["age"], ex["overrun"]), rec, events, ectl)
         advance(plant_p, plant_s, u, ex)
         rec["x"] = plant_s["x"]
         rec["x_actuator"] = plant_s["x_actuator"]
@@ -119,6 +128,6 @@ def external_step(prm, st, y, r, elapsed, ring, rctl, events, ectl, scratch):
     slot = _claim_slot(ring, rctl)
     kept = slot >= 0
     rec = ring[slot] if kept else scratch[0]
-    u = controller_step(q, s, y, r, math.inf, 0.0, overrun, rec, events, ectl)
+    u = _live_step(q, s, StepInput(y, r, math.inf, 0.0, overrun), rec, events, ectl)
     _commit(q, s, ring, rctl, events, ectl, kept, s["k"] - 1)
     return u
