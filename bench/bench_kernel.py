@@ -40,15 +40,17 @@ def _seed_loop():
 
 def kernel_ns_per_step(steps: int | None = None, repeats: int = 15) -> float:
     """Median ns/step of the closed-loop seed run through ``simulate_block``."""
+    from mrac_telemetry.kernel.buffers import aligned_zeros, place
     from mrac_telemetry.kernel.loops import simulate_block
 
     cfg, scenario, loop, build_plant = _seed_loop()
     n = scenario.steps if steps is None else min(steps, scenario.steps)
-    ring = np.zeros(16384, loop.sample_dtype)  # touched once below, reused: no page faults timed
+    # placed as ControlLoop places its own; touched once below, reused: no page faults timed
+    ring = aligned_zeros(16384, loop.sample_dtype)
     times = []
     for _ in range(repeats + 1):
         loop.reset()
-        pp, ps = build_plant(cfg)
+        pp, ps = place(*build_plant(cfg))
         t0 = time.perf_counter()
         simulate_block(
             loop.params, loop.state, pp, ps, scenario.exo, 0, n, ring,

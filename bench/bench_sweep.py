@@ -8,6 +8,11 @@
 * ``sweep_random_cfg_samples_per_s`` -- shared trajectories on 1,000 random configurations
   that also vary score weights, normalizers, monitor memories and the reset fraction (fewer
   configurations share a trajectory: the harder case);
+* ``sweep_cfg_samples_per_s_1thread`` -- the production sweep in a subprocess with
+  ``NUMBA_NUM_THREADS=1``;
+* ``sweep_cfg_samples_per_s_contended`` -- the production sweep (all threads) while the bench
+  keeps one core busy with a CPU-bound process of its own (a graceful sweep is then no
+  slower than on one thread);
 * ``sweep_numpy_cfg_samples_per_s`` -- a plain numpy implementation of the seed controller
   vectorized across configurations (a baseline that lives here only; it re-implements the
   seed's law, monitors and supervisor in numpy, which the product never does). Before it
@@ -19,14 +24,21 @@ Only the kernel work is timed (parameter records are built before the clock star
 from __future__ import annotations
 
 import itertools
+import json
 import math
+import os
 import statistics
+import subprocess
+import sys
 import time
+from contextlib import contextmanager
 
 import numpy as np
 
 FIGURES = [
     ("sweep_cfg_samples_per_s", "sweep_numpy_cfg_samples_per_s", "cfg·samples/s", "higher"),
+    ("sweep_cfg_samples_per_s_1thread", "sweep_numpy_cfg_samples_per_s", "cfg·samples/s", "higher"),
+    ("sweep_cfg_samples_per_s_contended", "sweep_cfg_samples_per_s_1thread", "cfg·samples/s", "higher"),
     ("sweep_bruteforce_cfg_samples_per_s", "sweep_numpy_cfg_samples_per_s", "cfg·samples/s", "higher"),
     ("sweep_random_cfg_samples_per_s", "sweep_numpy_cfg_samples_per_s", "cfg·samples/s", "higher"),
     ("sweep_numpy_cfg_samples_per_s", None, "cfg·samples/s", "higher"),
@@ -213,14 +225,46 @@ def numpy_rate(configs, inputs, repeats: int) -> float:
     return len(configs) * len(inputs[0]) / best
 
 
+def grid_rate(repeats: int) -> float:
+    """The production sweep's rate on the threshold grid (in this process)."""
+    cfg, dtype, inputs = seed_inputs()
+    return kernel_rate(threshold_grid(cfg), dtype, inputs, "shared", repeats)
+
+
+def one_thread_rate(repeats: int) -> float:
+    """:func:`grid_rate` in a subprocess with NUMBA_NUM_THREADS=1."""
+    code = f"import json, bench.bench_sweep as b; print(json.dumps(b.grid_rate({repeats})))"
+    env = dict(os.environ, NUMBA_NUM_THREADS="1")
+    out = subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True)
+    return float(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+@contextmanager
+def busy_core():
+    """One CPU-bound process of the bench's own for the duration (it spins until killed)."""
+    proc = subprocess.Popen([sys.executable, "-c", "while True:\n    pass"])
+    try:
+        time.sleep(0.3)  # let it start spinning
+        yield proc
+    finally:
+        proc.kill()
+        proc.wait()
+
+
 def measure(quick: bool = False) -> dict[str, float]:
     cfg, dtype, inputs = seed_inputs()
     grid = threshold_grid(cfg)
     rnd = random_configs(cfg)
     check_numpy_baseline(grid, dtype, inputs)
     repeats = 2 if quick else 5
+    quiet = kernel_rate(grid, dtype, inputs, "shared", repeats)
+    one = one_thread_rate(repeats)
+    with busy_core():
+        contended = kernel_rate(grid, dtype, inputs, "shared", repeats)
     return {
-        "sweep_cfg_samples_per_s": kernel_rate(grid, dtype, inputs, "shared", repeats),
+        "sweep_cfg_samples_per_s": quiet,
+        "sweep_cfg_samples_per_s_1thread": one,
+        "sweep_cfg_samples_per_s_contended": contended,
         "sweep_bruteforce_cfg_samples_per_s": kernel_rate(grid, dtype, inputs, "bruteforce", max(1, repeats // 2)),
         "sweep_random_cfg_samples_per_s": kernel_rate(rnd, dtype, inputs, "shared", repeats),
         "sweep_numpy_cfg_samples_per_s": numpy_rate(grid, inputs, 1 if quick else 2),

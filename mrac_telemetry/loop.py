@@ -17,6 +17,7 @@ import attrs
 import numpy as np
 
 from .config import Config
+from .kernel.buffers import aligned_zeros, place
 from .kernel.layout import build_params, build_plant, initial_state
 from .kernel.loops import external_step, simulate_block
 from .errors import ScenarioError
@@ -87,15 +88,16 @@ class ControlLoop:
         self.p = cfg.adaptation.dimension
         self.sample_dtype = sample_dtype(self.p)
         tel = cfg.telemetry
-        self.ring = np.zeros(tel.ring_capacity, self.sample_dtype)
-        self.ring_control = np.zeros(RING_CONTROL_WORDS, np.int64)
-        self.events = np.zeros(tel.event_capacity, EVENT_DTYPE)
-        self.event_control = np.zeros(EVENT_CONTROL_WORDS, np.int64)
-        self.scratch = np.zeros(1, self.sample_dtype)
-        self.state = initial_state(cfg, self.params)
+        # one fixed placement of the kernel's arrays in every process (kernel/buffers.py)
+        self.ring = aligned_zeros(tel.ring_capacity, self.sample_dtype)
+        self.events = aligned_zeros(tel.event_capacity, EVENT_DTYPE)
+        self.params, self.state, self.scratch, self.ring_control, self.event_control = place(
+            self.params, initial_state(cfg, self.params), np.zeros(1, self.sample_dtype),
+            np.zeros(RING_CONTROL_WORDS, np.int64), np.zeros(EVENT_CONTROL_WORDS, np.int64),
+        )
 
     def reset(self) -> None:
-        self.state = initial_state(self.cfg, self.params)
+        self.state[:] = initial_state(self.cfg, self.params)
         self.ring_control[:] = 0
         self.event_control[:] = 0
 
@@ -116,7 +118,7 @@ class ControlLoop:
             raise ScenarioError(
                 f"scenario {scenario.name!r} was built for dt = {scenario.dt!r} but the config has dt = {self.cfg.dt!r}"
             )
-        pp, ps = build_plant(self.cfg, scenario.actuator_tau, scenario.sensor_tau)
+        pp, ps = place(*build_plant(self.cfg, scenario.actuator_tau, scenario.sensor_tau))
         block = self.cfg.telemetry.block_size
         n = scenario.steps
         k = 0

@@ -8,6 +8,7 @@ import numpy as np
 
 from mrac_telemetry.config import Config
 from mrac_telemetry.kernel.forced import Forcing, forced_replay_block
+from mrac_telemetry.kernel.buffers import aligned_zeros, place
 from mrac_telemetry.kernel.layout import PARAM_DTYPE, build_params, initial_state
 from mrac_telemetry.kernel.loops import replay_block
 from mrac_telemetry.record_layout import EVENT_DTYPE
@@ -70,7 +71,10 @@ def _replay_buffers(log, cfg: Config):
     """Fresh controller state, an output sample array and an event ring for one replay."""
     n = log.contiguous
     prm = build_params(cfg)
-    return n, prm, initial_state(cfg, prm), np.zeros(n, log.samples.dtype), np.zeros(EVENT_RING, EVENT_DTYPE), np.zeros(EVENT_CONTROL_WORDS, np.int64)
+    # placed as the live loop places its arrays (mrac_telemetry/kernel/buffers.py)
+    prm, st, events, ectl = place(prm, initial_state(cfg, prm), np.zeros(EVENT_RING, EVENT_DTYPE),
+                                  np.zeros(EVENT_CONTROL_WORDS, np.int64))
+    return n, prm, st, aligned_zeros(n, log.samples.dtype), events, ectl
 
 
 def open_replay(log, cfg: Config) -> ReplayOutput:

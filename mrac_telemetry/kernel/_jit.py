@@ -10,6 +10,14 @@ of the functions it calls in other files: a loop in ``loops.py`` would keep runn
 old ``controller.py``. The cache therefore lives in a folder named by a hash of every
 kernel source file and of the files whose constants the kernel compiles in
 (``COMPILED_IN``: the record layouts and the ring control words).
+
+The parallel loops (the threshold sweep) run many short parallel regions. OpenMP's default
+lets a thread that reaches a region's end spin for a while before it sleeps: on a machine
+whose cores are shared with other work, the spinning thread takes the CPU from the very
+thread it waits for, and the sweep on two threads ran ~3x slower than on one. Passive
+waiting (threads sleep at once) costs a wake-up per region, microseconds against a region's
+milliseconds. It must be in the environment before numba loads its OpenMP pool (its first
+parallel call); a user's own OMP_WAIT_POLICY wins.
 """
 
 from __future__ import annotations
@@ -46,6 +54,7 @@ def _kernel_cache_dir() -> str:
 
 
 numba.config.CACHE_DIR = _kernel_cache_dir()
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 jit = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
 parallel_jit = numba.njit(cache=True, nogil=True, error_model="numpy", parallel=True)
