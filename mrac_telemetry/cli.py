@@ -19,6 +19,7 @@ from . import __version__
 from .cli_support import EXIT_OK, Registrar, add_config_options, config_from_args, run_command
 from .loop import RunResult, simulate
 from .record_layout import EVENT_KIND_NAMES, RESET_KINDS
+from .errors import ScenarioError
 from .scenarios import SCENARIOS, make_scenario
 
 # ----------------------------------------------------------------------------- run
@@ -72,15 +73,29 @@ def print_run(result: RunResult, out=None) -> None:
         print(f"Telemetry: {result.stats.samples_dropped} samples dropped (recorded as gap events)", file=out)
 
 
+# Above this many steps a run keeps no samples in memory: ``run --out`` streams them to the
+# sinks only, and ``run`` alone prints its summary from the events and the last sample
+# (2 M samples of ~330 B are ~650 MB: the default scenarios have at most 180,000 steps).
+KEEP_SAMPLES_BUDGET = 2_000_000
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
-    scenario = make_scenario(args.scenario, cfg, args.seed)
+    scenario = make_scenario(args.scenario, cfg, args.seed, args.duration, materialize=False)
+    keep = scenario.steps <= KEEP_SAMPLES_BUDGET
+    if args.csv and not keep:
+        raise ScenarioError(
+            f"--csv keeps every sample in memory: {scenario.steps} steps exceed the budget of "
+            f"{KEEP_SAMPLES_BUDGET}; record the run with --out and convert it, or shorten --duration"
+        )
     if args.out is not None:
         from .telemetry.recorder import record_run  # MCAP + RRD sinks
 
-        result = record_run(cfg, scenario, Path(args.out), rrd=not args.no_rrd, mcap=not args.no_mcap)
+        result = record_run(
+            cfg, scenario, Path(args.out), rrd=not args.no_rrd, mcap=not args.no_mcap, keep_samples=keep
+        )
     else:
-        result = simulate(cfg, scenario)
+        result = simulate(cfg, scenario, keep_samples=keep)
     if args.csv:
         from .sinks.seed_csv import write_seed_csv
 
@@ -123,6 +138,10 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="simulate a scenario through the monitored loop")
     run.add_argument("--scenario", default="seed", help="scenario name (see 'scenarios'; default: seed)")
     run.add_argument("--seed", type=int, default=None, help="random seed of the scenario's streams")
+    run.add_argument(
+        "--duration", default=None,
+        help="run length: seconds or a number with s, min or h (e.g. 10h; default: the scenario's own)",
+    )
     add_config_options(run)
     run.add_argument("--csv", default=None, help="write the seed's 15-column CSV here")
     run.add_argument("--json", action="store_true", help="print one JSON summary instead of text")

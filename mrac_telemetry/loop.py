@@ -20,6 +20,7 @@ from .config import Config
 from .kernel.layout import build_params, build_plant, initial_state
 from .kernel.loops import external_step, simulate_block
 from .errors import ScenarioError
+from .exo_window import ExoWindow
 from .record_layout import EVENT_DTYPE, RESET_KINDS, sample_dtype
 from .rings import EVENT_CONTROL_WORDS, EVENT_HEAD, RING_CONTROL_WORDS, RING_DROPPED, RING_HEAD, RING_TAIL, drain
 from .scenarios import Scenario
@@ -54,6 +55,33 @@ class Collector:
             a, b = lo % cap, (hi - 1) % cap + 1
             self.samples[self._n : self._n + (hi - lo)] = ring[a:b]
             self._n += hi - lo
+        self._consumed = end
+
+    def consumed(self) -> int:
+        return self._consumed
+
+    def add_events(self, events: np.ndarray) -> None:
+        self._events.append(events)
+
+    @property
+    def events(self) -> np.ndarray:
+        if not self._events:
+            return np.zeros(0, EVENT_DTYPE)
+        return np.concatenate(self._events)
+
+
+class SummaryCollector:
+    """Synchronous consumer for long runs: keeps every event and only the most recent sample."""
+
+    def __init__(self, dtype: np.dtype):
+        self.samples = np.zeros(0, dtype)
+        self._last = np.zeros(1, dtype)
+        self._events: list[np.ndarray] = []
+        self._consumed = 0
+
+    def publish(self, ring: np.ndarray, start: int, end: int) -> None:
+        self._last[0] = ring[(end - 1) % len(ring)]
+        self.samples = self._last
         self._consumed = end
 
     def consumed(self) -> int:
@@ -121,15 +149,20 @@ class ControlLoop:
         n = scenario.steps
         k = 0
         published = int(self.ring_control[RING_HEAD])
+        window = ExoWindow(scenario, block)  # the whole inputs, or a streamed scenario's current rows
         start = time.perf_counter()
-        while k < n:
-            self.ring_control[RING_TAIL] = consumer.consumed()
-            k = simulate_block(
-                self.params, self.state, pp, ps, scenario.exo, k, min(n, k + block),
-                self.ring, self.ring_control, self.events, self.event_control, self.scratch,
-            )
-            published = self._publish(consumer, published)
-            self._drain_events(consumer)
+        try:
+            while k < n:
+                self.ring_control[RING_TAIL] = consumer.consumed()
+                end = min(n, k + block)
+                k = simulate_block(
+                    self.params, self.state, pp, ps, window.cover(k, end), k, end,
+                    self.ring, self.ring_control, self.events, self.event_control, self.scratch,
+                )
+                published = self._publish(consumer, published)
+                self._drain_events(consumer)
+        finally:
+            window.close()
         wall = time.perf_counter() - start
         return RunStats(
             steps=n,
@@ -167,9 +200,12 @@ class RunResult:
         return self.samples["theta"][-1].copy()
 
 
-def simulate(cfg: Config, scenario: Scenario) -> RunResult:
-    """Run ``scenario`` under ``cfg`` and keep every sample and event in memory."""
+def simulate(cfg: Config, scenario: Scenario, *, keep_samples: bool = True) -> RunResult:
+    """Run ``scenario`` under ``cfg`` and keep every event and every sample in memory.
+
+    Without ``keep_samples`` memory stays bounded: ``result.samples`` holds the last sample only.
+    """
     loop = ControlLoop(cfg)
-    collector = Collector(scenario.steps, loop.sample_dtype)
+    collector = Collector(scenario.steps, loop.sample_dtype) if keep_samples else SummaryCollector(loop.sample_dtype)
     stats = loop.run(scenario, collector)
     return RunResult(cfg, scenario, collector.samples, collector.events, stats)
