@@ -15,7 +15,7 @@ import attrs
 import numpy as np
 
 from mrac_telemetry.config import Config
-from mrac_telemetry.errors import LogFormatError
+from mrac_telemetry.errors import ConfigError, LogFormatError
 from mrac_telemetry.record_layout import (
     EVENT_DTYPE,
     EXO_DTYPE,
@@ -107,6 +107,13 @@ class RunLog:
                 for i in range(col.shape[1]):
                     out[f"{name}_{i}"] = col[:, i]
         return out
+
+    def iter_blocks(self, n: int):
+        """The samples in consecutive blocks of ``n`` (views; the last may be shorter)."""
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ConfigError(f"block size must be a positive integer (got {n!r})")
+        for k in range(0, len(self.samples), n):
+            yield self.samples[k : k + n]
 
     def to_pandas(self):
         """The samples as a pandas DataFrame indexed by step (columns as in :attr:`columns`)."""

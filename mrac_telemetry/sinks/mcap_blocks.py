@@ -1,0 +1,127 @@
+"""An mrac-telemetry MCAP log as consecutive sample blocks, chunk by chunk: memory is one
+chunk (plus the events), however long the log. :func:`open_mcap_blocks`.
+
+The scan of the data section, the records' meaning and the config are the reader's
+(:mod:`.mcap_reader`): this module only replaces where decoded samples go (handed out per
+chunk instead of gathered) and skips the event windows (verify does not need them). The
+file's pages behind the pass are given back as it goes. A file with any damage is not for
+this pass (``damaged``): read it whole with :func:`.mcap_reader.read_mcap`, which says what
+was lost.
+"""
+
+from __future__ import annotations
+
+import mmap
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import zstandard
+
+from ..errors import LogFormatError
+from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
+from .mcap_format import ChunkError, chunk_payload
+from .mcap_reader import _decode_fixed, _Reader
+from .mcap_sink import LOG_TOPIC
+
+
+class _BlockReader(_Reader):
+    def __init__(self, path: Path, buf):
+        super().__init__(path, buf)
+        self._pending: list[np.ndarray] = []
+        self.samples_read = 0
+        self.windows_read = 0
+
+    def _append(self, records: np.ndarray) -> None:
+        self._pending.append(records)
+        self.samples_read += len(records)
+
+    def _window(self, payload, head) -> None:
+        self.windows_read += 1
+
+
+class McapBlocks:
+    """``blocks()`` yields sample arrays in file order; after it, ``events`` and ``gaps``."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        try:
+            self._file = open(self.path, "rb")
+        except OSError as exc:
+            raise LogFormatError(f"cannot open: {exc.strerror}", path=str(self.path)) from None
+        if self.path.stat().st_size == 0:
+            self._file.close()
+            raise LogFormatError("the file is empty", path=str(self.path))
+        self._buf = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
+        self._reader = _BlockReader(self.path, self._buf)
+        self._reader.scan()
+        self.metadata = self._reader._run_metadata()
+        self.config = self._reader._config()
+        self.scenario = self._reader._scenario()
+        self._done = False
+
+    def blocks(self) -> Iterator[np.ndarray]:
+        reader = self._reader
+        layout = reader._sample_message_layout()
+        dctx = zstandard.ZstdDecompressor()
+        released = 0
+        for head in reader.chunks:
+            try:
+                raw = chunk_payload(self._buf, head, dctx, check_crc=False)
+            except ChunkError as exc:
+                reader.chunks_lost += 1
+                reader._lost(head.offset, f"the chunk at offset {head.offset} is damaged ({exc})")
+                continue
+            records = _decode_fixed(raw, layout)
+            if records is not None:
+                reader._append(records)
+            else:
+                reader._walk(raw, head)
+            for records in reader._pending:
+                yield records
+            reader._pending.clear()
+            end = (head.offset + head.length) // mmap.PAGESIZE * mmap.PAGESIZE
+            if end - released >= 64 << 20:  # the pages already decoded are not needed again
+                self._buf.madvise(mmap.MADV_DONTNEED, released, end - released)
+                released = end
+        self._done = True
+
+    @property
+    def events(self) -> np.ndarray:
+        self._require_done()
+        indices = sorted(self._reader.events)
+        return np.concatenate([self._reader.events[i] for i in indices]) if indices else np.zeros(0, EVENT_DTYPE)
+
+    @property
+    def gaps(self) -> list[tuple[int, int]]:
+        return [(int(ev["step"]), int(ev["count"])) for ev in self.events if ev["kind"] == EV_TELEMETRY_GAP]
+
+    @property
+    def damaged(self) -> bool:
+        """True when anything was lost or does not add up (the whole-file reader must judge it)."""
+        self._require_done()
+        r = self._reader
+        if r.problems or not r.complete:
+            return True
+        indices = sorted(r.events)
+        if indices and indices != list(range(indices[-1] + 1)):
+            return True
+        if r.stats is not None:
+            got = r.samples_read + len(r.events) + r.windows_read
+            log_channel = [c.id for c in r.channels.values() if c.topic == LOG_TOPIC]
+            got += sum(r.stats.channel_message_counts.get(c, 0) for c in log_channel)
+            return got != r.stats.message_count
+        return False
+
+    def _require_done(self) -> None:
+        if not self._done:
+            raise LogFormatError("the samples have not all been read yet", path=str(self.path))
+
+    def close(self) -> None:
+        self._buf.close()
+        self._file.close()
+
+
+def open_mcap_blocks(path: str | Path) -> McapBlocks:
+    """The log at ``path`` ready for one pass of :meth:`McapBlocks.blocks`."""
+    return McapBlocks(path)
