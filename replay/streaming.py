@@ -71,13 +71,12 @@ class _BlockVerifier:
         m = len(rec)
         if self._out is None or len(self._out) < m or self._out.dtype != rec.dtype:
             self._out = np.zeros(max(m, DEFAULT_BLOCK), rec.dtype)
-        out = self._out[:m]
-        out[...] = 0
+        out = self._out[:m]  # every compared field is written by the kernel: no clearing needed
         i = 0
         while i < m:
             i = replay_block(self.prm, self.state, rec, i, m, out, self.events, self.ectl)
             _drain(self.events, self.ectl, self.kept)
-        if self.divergence is None:
+        if self.divergence is None and _differs(rec, out):
             d = first_sample_divergence(rec, out, CONTROLLER_FIELDS, m, self.cfg.dt)
             if d is not None:
                 k = d.step + self.n
@@ -90,6 +89,31 @@ class _BlockVerifier:
         if (np.isfinite(rec_j) != np.isfinite(new_j)).any():
             self.finite_mismatch = True
         self.n += m
+
+
+_MASKS: dict[np.dtype, np.ndarray] = {}
+
+
+def _controller_mask(dtype: np.dtype) -> np.ndarray:
+    """32-bit lanes of a record, all ones over the bytes of the compared fields."""
+    mask = _MASKS.get(dtype)
+    if mask is None:
+        raw = np.zeros(dtype.itemsize + (-dtype.itemsize) % 4, np.uint8)
+        for name in CONTROLLER_FIELDS:
+            field, offset = dtype.fields[name][:2]
+            raw[offset : offset + field.itemsize] = 0xFF
+        mask = _MASKS[dtype] = raw.view(np.uint32)
+    return mask
+
+
+def _differs(rec: np.ndarray, new: np.ndarray) -> bool:
+    """True when any compared field differs in any bit (a screen: the exact search follows)."""
+    mask = _controller_mask(rec.dtype)
+    if rec.dtype.itemsize % 4 or not (rec.flags.c_contiguous and new.flags.c_contiguous):
+        return True
+    a = rec.view(np.uint32).reshape(len(rec), -1)
+    b = new.view(np.uint32).reshape(len(new), -1)
+    return bool(((a ^ b) & mask).any())
 
 
 def verify_blocks(

@@ -12,6 +12,9 @@ was lost.
 from __future__ import annotations
 
 import mmap
+import threading
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Iterator
 
@@ -23,6 +26,10 @@ from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
 from .mcap_format import ChunkError, chunk_payload
 from .mcap_reader import _decode_fixed, _Reader
 from .mcap_sink import LOG_TOPIC
+
+
+AHEAD = 4  # chunks decoded ahead of the consumer (~1 MB each uncompressed)
+RELEASE_BYTES = 64 << 20
 
 
 class _BlockReader(_Reader):
@@ -59,32 +66,50 @@ class McapBlocks:
         self.config = self._reader._config()
         self.scenario = self._reader._scenario()
         self._done = False
+        self._released = 0
 
     def blocks(self) -> Iterator[np.ndarray]:
+        """Samples chunk by chunk; two workers decompress and decode a few chunks ahead (GIL released)."""
         reader = self._reader
         layout = reader._sample_message_layout()
-        dctx = zstandard.ZstdDecompressor()
-        released = 0
-        for head in reader.chunks:
+        local = threading.local()
+
+        def inflate(head):
+            if not hasattr(local, "dctx"):  # a decompressor is not shared between threads
+                local.dctx = zstandard.ZstdDecompressor()
             try:
-                raw = chunk_payload(self._buf, head, dctx, check_crc=False)
+                raw = chunk_payload(self._buf, head, local.dctx, check_crc=False)
             except ChunkError as exc:
-                reader.chunks_lost += 1
-                reader._lost(head.offset, f"the chunk at offset {head.offset} is damaged ({exc})")
-                continue
-            records = _decode_fixed(raw, layout)
-            if records is not None:
-                reader._append(records)
-            else:
-                reader._walk(raw, head)
-            for records in reader._pending:
-                yield records
-            reader._pending.clear()
-            end = (head.offset + head.length) // mmap.PAGESIZE * mmap.PAGESIZE
-            if end - released >= 64 << 20:  # the pages already decoded are not needed again
-                self._buf.madvise(mmap.MADV_DONTNEED, released, end - released)
-                released = end
+                return exc, None
+            return raw, _decode_fixed(raw, layout)
+
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            pending: deque = deque()
+            for head in reader.chunks:
+                pending.append((head, pool.submit(inflate, head)))
+                if len(pending) > AHEAD:
+                    yield from self._take(*pending.popleft())
+            while pending:
+                yield from self._take(*pending.popleft())
         self._done = True
+
+    def _take(self, head, future) -> Iterator[np.ndarray]:
+        reader = self._reader
+        raw, records = future.result()
+        if isinstance(raw, ChunkError):
+            reader.chunks_lost += 1
+            reader._lost(head.offset, f"the chunk at offset {head.offset} is damaged ({raw})")
+            return
+        if records is not None:
+            reader._append(records)
+        else:
+            reader._walk(raw, head)
+        yield from reader._pending
+        reader._pending.clear()
+        end = (head.offset + head.length) // mmap.PAGESIZE * mmap.PAGESIZE
+        if end - self._released >= RELEASE_BYTES:  # the pages already decoded are not needed again
+            self._buf.madvise(mmap.MADV_DONTNEED, self._released, end - self._released)
+            self._released = end
 
     @property
     def events(self) -> np.ndarray:
