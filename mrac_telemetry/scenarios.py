@@ -348,25 +348,22 @@ def _shift(label: Label, offset: float) -> Label:
     return Label(label.start + offset, label.end + offset, label.kind, label.expect)
 
 
-def _episode_time(offset: float):
-    """Times as an episode starting at ``offset`` s sees them (the first episode: unchanged)."""
-    if offset == 0.0:
-        return lambda t: t
-    return lambda t: t - offset
+def _same_time(t: np.ndarray) -> np.ndarray:
+    return t
 
 
-def _draw_bias(rng, labels, cfg, at):
+def _draw_bias(rng, labels, cfg, at, offset: float = 0.0):
     start, end = _window(rng, 25.0, 40.0, 20.0, 30.0)
     size = float(rng.uniform(0.35, 0.6)) * (1.0 if rng.random() < 0.5 else -1.0)
     labels.append(Label(start, end, "sensor_bias", "intervene"))
 
     def fault(exo, t):
-        exo["bias"][_mask(at(t), start, end)] += size
+        exo["bias"][_mask(at(t), start + offset, end + offset)] += size
 
     return fault, f"sensor bias {size:+.3f} in {start:.2f}-{end:.2f} s"
 
 
-def _draw_dropout(rng, labels, cfg, at):
+def _draw_dropout(rng, labels, cfg, at, offset: float = 0.0):
     windows = []
     for _ in range(int(rng.integers(2, 5))):
         start = float(np.round(rng.uniform(20.0, 80.0), 2))
@@ -377,31 +374,31 @@ def _draw_dropout(rng, labels, cfg, at):
     def fault(exo, t):
         te = at(t)
         for start, end in windows:
-            exo["dropout"][_mask(te, start, end)] = 1
+            exo["dropout"][_mask(te, start + offset, end + offset)] = 1
 
     return fault, "sensor dropouts (NaN) in " + ", ".join(f"{s:.2f}-{e:.2f}" for s, e in windows) + " s"
 
 
-def _draw_delay(rng, labels, cfg, at):
+def _draw_delay(rng, labels, cfg, at, offset: float = 0.0):
     start, end = _window(rng, 25.0, 40.0, 20.0, 30.0)
     steps = int(rng.integers(15, 40))
     labels.append(Label(start, end, "measurement_delay", "intervene"))
 
     def fault(exo, t):
-        m = _mask(at(t), start, end)
+        m = _mask(at(t), start + offset, end + offset)
         exo["delay"][m] = steps
         exo["age"][m] = steps * cfg.dt  # the sensor stamps its samples: the delay monitor can see it
 
     return fault, f"measurement delay {steps} samples in {start:.2f}-{end:.2f} s"
 
 
-def _draw_saturation(rng, labels, cfg, at):
+def _draw_saturation(rng, labels, cfg, at, offset: float = 0.0):
     start, end = _window(rng, 25.0, 40.0, 15.0, 25.0)
     limit = float(rng.uniform(0.5, 0.9))
     labels.append(Label(start, end, "actuator_saturation", "intervene"))
 
     def fault(exo, t):
-        m = _mask(at(t), start, end)
+        m = _mask(at(t), start + offset, end + offset)
         exo["u_limit"][m] = limit
         exo["r"][m] *= 2.0  # a demanding command the weakened actuator cannot follow
 
@@ -468,7 +465,9 @@ def _single_fault(name: str, draw):
 
     def factory(cfg: Config, seed: int, duration: float = LIBRARY_DURATION) -> Scenario:
         def episode(rng, labels, offset, until):
-            fault, text = draw(rng, labels, cfg, _episode_time(offset))
+            # a repeated episode's windows are its labels' absolute times (start + offset), so
+            # mask and label agree to the last row
+            fault, text = draw(rng, labels, cfg, _same_time, offset)
             return [fault], [text]
 
         return _library(name, cfg, seed, duration, LIBRARY_DURATION, episode)
@@ -507,7 +506,7 @@ def _plant_change(cfg: Config, seed: int, duration: float = LIBRARY_DURATION) ->
     def episode(rng, labels, offset, until):
         if offset:
             return [], []  # the changed plant stays changed
-        fault, text = _draw_plant_change(rng, labels, cfg, _episode_time(0.0), until)
+        fault, text = _draw_plant_change(rng, labels, cfg, _same_time, until)
         return [fault], [text]
 
     return _library("plant-change", cfg, seed, duration, LIBRARY_DURATION, episode)
@@ -536,18 +535,17 @@ def _unmodeled(cfg: Config, seed: int, duration: float = LIBRARY_DURATION) -> Sc
 @register("combined", 9, "bias, then saturation, dropouts and a late genuine plant change", COMBINED_DURATION)
 def _combined(cfg: Config, seed: int, duration: float = COMBINED_DURATION) -> Scenario:
     def episode(rng, labels, offset, until):
-        at = _episode_time(offset)
         key = [seed] if offset == 0.0 else [seed, EPISODE_STREAM, int(round(offset / max(COMBINED_DURATION, REPEAT_PERIOD)))]
         faults, parts = [], []
-        fault, text = _draw_bias(rng, labels, cfg, at)
+        fault, text = _draw_bias(rng, labels, cfg, _same_time, offset)
         faults.append(fault)
         parts.append(text)
         # saturation after the bias window, plant change last
-        fault, text = _draw_saturation(np.random.default_rng([*key, 1]), labels, cfg, lambda t: at(t) - 45.0)
+        fault, text = _draw_saturation(np.random.default_rng([*key, 1]), labels, cfg, lambda t: t - 45.0, offset)
         labels[-1] = _shift(labels[-1], 45.0)
         faults.append(fault)
         parts.append(text)
-        fault, text = _draw_dropout(np.random.default_rng([*key, 2]), labels, cfg, at)
+        fault, text = _draw_dropout(np.random.default_rng([*key, 2]), labels, cfg, _same_time, offset)
         faults.append(fault)
         parts.append(text)
         if offset == 0.0:  # one genuine change; the changed plant stays

@@ -53,21 +53,36 @@ def _is_csv(path: str) -> bool:
 
 
 def open_log(spec: str, log_config=None, base=None) -> RunLog:
-    """A log file, or ``scenario:NAME[:SEED]`` simulated under ``base`` (default: seed)."""
+    """A log file, or ``scenario:NAME[:SEED][:DURATION]`` simulated under ``base`` (default: seed).
+
+    DURATION takes a unit (``scenario:drift::2h``: default seed, two hours); the simulated
+    log is held in memory, so past ``KEEP_SAMPLES_BUDGET`` steps record it with ``run --out``.
+    """
     if spec.startswith(SCENARIO_PREFIX):
+        from mrac_telemetry.cli import KEEP_SAMPLES_BUDGET
+        from mrac_telemetry.errors import ScenarioError
         from mrac_telemetry.loop import simulate
         from mrac_telemetry.scenarios import make_scenario
 
         parts = spec[len(SCENARIO_PREFIX):].split(":")
+        if len(parts) > 3:
+            raise ConfigError(f"{spec!r}: expected scenario:NAME[:SEED][:DURATION]")
         name = parts[0]
         seed = None
-        if len(parts) > 1:
+        if len(parts) > 1 and parts[1] != "":
             try:
                 seed = int(parts[1])
             except ValueError:
                 raise ConfigError(f"{spec!r}: the scenario seed must be an integer (got {parts[1]!r})") from None
+        duration = parts[2] if len(parts) > 2 else None
         cfg = base if base is not None else load_config(None)
-        return RunLog.from_result(simulate(cfg, make_scenario(name, cfg, seed)), name=spec)
+        scenario = make_scenario(name, cfg, seed, duration, materialize=False)
+        if scenario.steps > KEEP_SAMPLES_BUDGET:
+            raise ScenarioError(
+                f"{spec!r}: {scenario.steps} steps exceed the in-memory budget of {KEEP_SAMPLES_BUDGET}; "
+                "record it with 'mrac-telemetry run --duration ... --out DIR' and pass DIR/run.mcap"
+            )
+        return RunLog.from_result(simulate(cfg, scenario), name=spec)
     return load(spec, config=log_config)
 
 
@@ -167,7 +182,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _add_log_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("log", metavar="LOG", help="a .mcap, .rrd or seed .csv log, or scenario:NAME[:SEED]")
+    p.add_argument("log", metavar="LOG", help="a .mcap, .rrd or seed .csv log, or scenario:NAME[:SEED][:DURATION]")
     add_config_options(p)
     p.add_argument("--log-config", default=None, metavar="F",
                    help="the config a CSV log was recorded with (default: seed)")
@@ -195,7 +210,7 @@ def register(sub) -> None:
     r.set_defaults(func=cmd_resimulate)
 
     w = sub.add_parser("sweep", help="grid or random search of thresholds over logs")
-    w.add_argument("logs", nargs="+", metavar="LOG", help="logs (.mcap, .rrd, .csv) or scenario:NAME[:SEED]")
+    w.add_argument("logs", nargs="+", metavar="LOG", help="logs (.mcap, .rrd, .csv) or scenario:NAME[:SEED][:DURATION]")
     w.add_argument("--grid", required=True, metavar="GRID.toml", help="the search space (see replay.sweep)")
     w.add_argument("--out", required=True, metavar="RESULTS.parquet", help="where to write one row per configuration")
     w.add_argument("--per-log", default=None, metavar="FILE.parquet", help="also write one row per configuration and log")

@@ -13,7 +13,10 @@ from mrac_telemetry.config import builtin
 from mrac_telemetry.errors import ScenarioError
 from mrac_telemetry.scenarios import EXPECTATIONS, SCENARIOS, make_scenario
 
-LIBRARY = ["nominal", "bias", "dropout", "delay", "saturation", "weak-excitation", "plant-change", "unmodeled-dynamics", "combined"]
+LIBRARY = [
+    "nominal", "bias", "dropout", "delay", "saturation", "weak-excitation", "plant-change", "unmodeled-dynamics",
+    "combined", "drift",
+]
 CFG = builtin("seed")
 
 
