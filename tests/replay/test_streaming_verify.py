@@ -1,0 +1,90 @@
+"""Block-wise verify: the whole-log verify's decision, block by block, on RunLogs and MCAP chunk by chunk."""
+
+from __future__ import annotations
+
+import shutil
+
+import attrs
+import numpy as np
+import pytest
+
+from mrac_telemetry.errors import ConfigError
+from replay.engine import verify
+from replay.loader import load
+from replay.streaming import verify_mcap_streaming, verify_streaming
+
+from support import ROOT
+
+SAMPLE_LOGS = ROOT / "sample_logs"
+SAMPLE_FILES = sorted(p for p in SAMPLE_LOGS.glob("**/*") if p.suffix in (".mcap", ".rrd"))
+MCAP_FILES = [p for p in SAMPLE_FILES if p.suffix == ".mcap"]
+
+
+@pytest.fixture(scope="module")
+def sample_logs():
+    return {p: load(p) for p in SAMPLE_FILES}
+
+
+@pytest.mark.parametrize("path", SAMPLE_FILES, ids=lambda p: f"{p.parent.name}/{p.name}")
+@pytest.mark.parametrize("block", [1000, 4096, 1 << 16])
+def test_streaming_equals_whole_on_sample_logs(sample_logs, path, block):
+    """verify_streaming's report is the whole-log verify's on every sample log, at every block size."""
+    log = sample_logs[path]
+    assert verify_streaming(log, block_size=block).to_dict() == verify(log).to_dict()
+
+
+@pytest.mark.parametrize("path", MCAP_FILES, ids=lambda p: p.parent.name)
+def test_mcap_chunk_by_chunk_equals_whole(path):
+    """Reading and verifying an MCAP log chunk by chunk decides as the whole-log verify does."""
+    whole = verify(load(path)).to_dict()
+    assert whole["status"] == "reproduced"
+    assert verify_mcap_streaming(path).to_dict() == whole
+
+
+@pytest.mark.parametrize("field", ["J", "theta", "mode"])
+def test_tampered_sample_diverges_at_the_same_step(sample_logs, field):
+    """A changed sample makes both verifies name the same first divergence."""
+    log = sample_logs[SAMPLE_LOGS / "bias" / "run.mcap"]
+    samples = log.samples.copy()
+    samples[field][6001] = samples[field][6001] + 1
+    tampered = attrs.evolve(log, samples=samples)
+    whole = verify(tampered).to_dict()
+    assert whole["status"] == "diverged" and whole["first_divergence"]["step"] == 6001
+    assert verify_streaming(tampered, block_size=4096).to_dict() == whole
+
+
+def test_gap_is_incomplete_like_whole(sample_logs):
+    """Samples missing mid-log stop both verifies at the same step with the same notes."""
+    log = sample_logs[SAMPLE_LOGS / "seed" / "run.mcap"]
+    cut = attrs.evolve(log, samples=np.concatenate([log.samples[:5000], log.samples[5100:]]))
+    whole = verify(cut).to_dict()
+    assert whole["status"] == "incomplete" and whole["steps_checked"] == 5000
+    assert verify_streaming(cut, block_size=3000).to_dict() == whole
+
+
+def test_damaged_mcap_falls_back_to_whole_reader(tmp_path):
+    """A cut MCAP file is judged by the whole-log verify (whose reader says what was lost)."""
+    src = SAMPLE_LOGS / "bias" / "run.mcap"
+    cut = tmp_path / "run.mcap"
+    shutil.copyfile(src, cut)
+    with open(cut, "r+b") as f:
+        f.truncate(src.stat().st_size * 2 // 3)
+    whole = verify(load(cut)).to_dict()
+    assert whole["status"] != "reproduced"
+    assert verify_mcap_streaming(cut).to_dict() == whole
+
+
+def test_iter_blocks_covers_samples(sample_logs):
+    """RunLog.iter_blocks yields consecutive blocks that concatenate to the samples."""
+    log = sample_logs[SAMPLE_LOGS / "seed" / "run.mcap"]
+    blocks = list(log.iter_blocks(5000))
+    assert [len(b) for b in blocks] == [5000, 5000, 2000]
+    assert np.concatenate(blocks).tobytes() == log.samples.tobytes()
+
+
+@pytest.mark.parametrize("n", [0, -3, 2.5, True])
+def test_iter_blocks_bad_size(sample_logs, n):
+    """A block size that is not a positive integer is refused by name."""
+    log = sample_logs[SAMPLE_LOGS / "seed" / "run.mcap"]
+    with pytest.raises(ConfigError, match="block size"):
+        next(log.iter_blocks(n))
