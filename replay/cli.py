@@ -93,9 +93,29 @@ def _log_config(args):
 # ----------------------------------------------------------------------------- replay
 
 
+def _verify_stream(args: argparse.Namespace):
+    """verify chunk by chunk: an .mcap file's samples are never all in memory."""
+    from mrac_telemetry.sinks.mcap_blocks import open_mcap_blocks
+
+    from .streaming import verify_mcap_streaming
+
+    if Path(args.log).suffix.lower() != ".mcap":
+        raise ConfigError(f"--stream reads .mcap logs chunk by chunk (got {args.log!r})")
+    config = None
+    if args.config is not None or args.overrides:
+        blocks = open_mcap_blocks(args.log)
+        blocks.close()
+        config = config_from_args(args, default=blocks.config)
+    return verify_mcap_streaming(args.log, config)
+
+
 def cmd_verify(args: argparse.Namespace) -> int:
     from .engine import verify
 
+    if getattr(args, "stream", False):
+        report = _verify_stream(args)
+        print_json(report.to_dict()) if args.json else print(report.text())
+        return EXIT_OK if report.reproduced else EXIT_FAIL
     log_cfg = _log_config(args)
     if _is_csv(args.log) and log_cfg is None and (args.config is not None or args.overrides):
         log_cfg = config_from_args(args)  # a CSV's config is the one given
@@ -197,6 +217,8 @@ def register(sub) -> None:
 
     v = rsub.add_parser("verify", help="reproduce every recorded decision with the recorded config (exit 1 if not)")
     _add_log_options(v)
+    v.add_argument("--stream", action="store_true",
+                   help="an .mcap log read and replayed chunk by chunk (memory flat in the log's length)")
     v.set_defaults(func=cmd_verify)
 
     s = rsub.add_parser("shadow", help="open-loop replay with new thresholds: the decision diff")

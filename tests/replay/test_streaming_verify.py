@@ -88,3 +88,26 @@ def test_iter_blocks_bad_size(sample_logs, n):
     log = sample_logs[SAMPLE_LOGS / "seed" / "run.mcap"]
     with pytest.raises(ConfigError, match="block size"):
         next(log.iter_blocks(n))
+
+
+def _cli(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "mrac_telemetry.cli", *args], capture_output=True, text=True)
+
+
+def test_cli_stream_matches_whole():
+    """replay verify --stream prints the whole-log verify's JSON, also under --set."""
+    log = str(SAMPLE_LOGS / "bias" / "run.mcap")
+    for extra in ([], ["--set", "supervisor.score_on=0.5"]):
+        streamed = _cli("replay", "verify", "--stream", log, "--json", *extra)
+        whole = _cli("replay", "verify", log, "--json", *extra)
+        assert streamed.returncode == whole.returncode
+        assert streamed.stdout == whole.stdout
+
+
+def test_cli_stream_refuses_other_formats():
+    """--stream on a non-MCAP log exits 2 naming the file."""
+    proc = _cli("replay", "verify", "--stream", str(SAMPLE_LOGS / "bias" / "run.rrd"))
+    assert proc.returncode == 2 and "run.rrd" in proc.stderr and "Traceback" not in proc.stderr
