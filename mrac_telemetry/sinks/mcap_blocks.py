@@ -23,13 +23,24 @@ import zstandard
 
 from ..errors import LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
-from .mcap_format import ChunkError, chunk_payload
+from mcap.opcode import Opcode
+
+from .mcap_format import MAGIC, ChunkError, chunk_head, chunk_payload, iter_records, read_footer
 from .mcap_reader import _decode_fixed, _Reader
 from .mcap_sink import LOG_TOPIC
 
 
 AHEAD = 4  # chunks decoded ahead of the consumer (~1 MB each uncompressed)
-RELEASE_BYTES = 64 << 20
+RELEASE_BYTES = 16 << 20
+
+
+def release_pages(buf: mmap.mmap, released: int, upto: int, at_least: int = RELEASE_BYTES) -> int:
+    """Give back the mapped pages of ``buf`` in [released, upto) once they span ``at_least`` bytes."""
+    end = upto // mmap.PAGESIZE * mmap.PAGESIZE
+    if end - released > at_least or (at_least == 0 and end > released):
+        buf.madvise(mmap.MADV_DONTNEED, released, end - released)
+        return end
+    return released
 
 
 class _BlockReader(_Reader):
@@ -38,6 +49,38 @@ class _BlockReader(_Reader):
         self._pending: list[np.ndarray] = []
         self.samples_read = 0
         self.windows_read = 0
+
+    def scan(self) -> None:
+        """The reader's scan of the data section, giving back the file's pages behind it.
+
+        Each record header read maps the pages around it (the kernel's fault-around): over a
+        long log that is about 90 kB per chunk resident, 1.5 GB for 10 h, unless released.
+        """
+        if self.size < len(MAGIC) or bytes(self.buf[: len(MAGIC)]) != MAGIC:
+            self.fail("not an MCAP file (the first 8 bytes are not the MCAP magic)", 0)
+        end = len(MAGIC)
+        released = 0
+        for op, offset, length in iter_records(self.buf, len(MAGIC)):
+            end = offset + 9 + length
+            if op == Opcode.CHUNK:
+                self.chunks.append(chunk_head(self.buf, offset))
+            elif op in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.METADATA, Opcode.HEADER):
+                self._register(op, self.buf[offset + 9 : end], offset)
+            elif op == Opcode.DATA_END:
+                self.complete = True
+                break
+            elif op == Opcode.FOOTER:
+                break
+            released = release_pages(self.buf, released, offset)
+        release_pages(self.buf, released, end, 0)
+        footer = read_footer(self.buf)
+        if footer is not None and footer.summary_start:
+            self._read_summary(footer, end)
+        if not self.complete:
+            if footer is None:
+                self._truncated(end)
+            else:
+                self._interrupted(end, footer)
 
     def _append(self, records: np.ndarray) -> None:
         self._pending.append(records)
@@ -106,10 +149,7 @@ class McapBlocks:
             reader._walk(raw, head)
         yield from reader._pending
         reader._pending.clear()
-        end = (head.offset + head.length) // mmap.PAGESIZE * mmap.PAGESIZE
-        if end - self._released >= RELEASE_BYTES:  # the pages already decoded are not needed again
-            self._buf.madvise(mmap.MADV_DONTNEED, self._released, end - self._released)
-            self._released = end
+        self._released = release_pages(self._buf, self._released, head.offset)  # decoded: not needed again
 
     @property
     def events(self) -> np.ndarray:
