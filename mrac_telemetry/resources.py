@@ -15,8 +15,15 @@ from .record_layout import EVENT_DTYPE, EXO_DTYPE, sample_dtype
 
 # ``cfg`` is a mrac_telemetry.config.Config; not imported, as Config's validation calls check_config (a cycle)
 
-#: Bytes of resident buffers one run may hold (rings, windows, chunk buffers, inputs, kept samples).
+#: Bytes of resident buffers one run may hold (rings, windows, chunk buffers).
 MEMORY_BUDGET = 4 << 30
+#: Bytes of sample records one run may write: a streamed run holds no per-step memory, so its
+#: length is bounded by what a log may hold on disk (64 GiB: a 10 h run at 1 kHz is ~12 GiB).
+LOG_BUDGET = 64 << 30
+#: Above this many steps a run keeps no samples in memory: ``run --out`` streams them to the
+#: sinks only, ``run`` alone prints its summary from the events and the last sample, and an
+#: in-memory replay of a simulated scenario is refused (2 M samples of ~330 B are ~650 MB).
+KEEP_SAMPLES_BUDGET = 2_000_000
 
 
 def _size(n: float) -> str:
@@ -68,7 +75,7 @@ def check_config(cfg) -> None:
 
 
 def bytes_per_step(cfg) -> int:
-    """Resident bytes per planned step: the scenario's inputs plus the kept copy of each sample."""
+    """Bytes per planned step a log holds: one sample record and the scenario's inputs."""
     return EXO_DTYPE.itemsize + sample_dtype(cfg.adaptation.dimension).itemsize
 
 
@@ -80,12 +87,12 @@ def check_steps(cfg, duration: float, steps: float) -> None:
             f"{duration!r} / {cfg.dt!r} = {duration / cfg.dt:.3g} steps)"
         )
     per_step = bytes_per_step(cfg)
-    buffers = sum(size for _, _, size in config_buffers(cfg))
-    limit = max(0, int((MEMORY_BUDGET - buffers) // per_step))
+    limit = int(LOG_BUDGET // per_step)
     if steps > limit:
         raise ConfigError(
-            f"dt must give a {duration!r} s scenario at most {limit} steps to fit {BUDGET_TEXT} "
-            f"at {per_step} bytes per step (got dt = {cfg.dt!r}: {steps:.4g} steps, {_size(steps * per_step)})"
+            f"dt must give a {duration!r} s scenario at most {limit} steps to fit the log budget of "
+            f"{_size(LOG_BUDGET)} (mrac_telemetry.resources.LOG_BUDGET) at {per_step} bytes per step "
+            f"(got dt = {cfg.dt!r}: {steps:.4g} steps, {_size(steps * per_step)})"
         )
 
 

@@ -14,6 +14,8 @@ from pathlib import Path
 
 from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, config_from_args, described
 from mrac_telemetry.config import load_config
+from mrac_telemetry.errors import ConfigError
+from mrac_telemetry.sinks.read import resolve_log_path
 from mrac_telemetry.output_paths import check_output_file
 
 from .grid_format import GRID_FORMAT
@@ -57,9 +59,30 @@ def _log_config(args):
 # ----------------------------------------------------------------------------- replay
 
 
+def _verify_stream(args: argparse.Namespace):
+    """verify chunk by chunk: an .mcap file's samples are never all in memory."""
+    from mrac_telemetry.sinks.mcap_blocks import open_mcap_blocks
+
+    from .streaming import verify_mcap_streaming
+
+    path = resolve_log_path(args.log)
+    if path.suffix.lower() != ".mcap":
+        raise ConfigError(f"--stream reads .mcap logs chunk by chunk (got {str(path)!r})")
+    config = None
+    if args.config is not None or args.overrides:
+        blocks = open_mcap_blocks(path)
+        blocks.close()
+        config = config_from_args(args, default=blocks.config)
+    return verify_mcap_streaming(path, config)
+
+
 def cmd_verify(args: argparse.Namespace) -> int:
     from .engine import verify
 
+    if getattr(args, "stream", False):
+        report = _verify_stream(args)
+        print_json(report.to_dict()) if args.json else print(report.text())
+        return EXIT_OK if report.reproduced else EXIT_FAIL
     log_cfg = _log_config(args)
     if _is_csv(args.log) and log_cfg is None and (args.config is not None or args.overrides):
         log_cfg = config_from_args(args)  # a CSV's config is the one given
@@ -161,7 +184,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _add_log_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("log", metavar="LOG", help="a run folder, a .mcap, .rrd or seed .csv log, or scenario:NAME[:SEED]")
+    p.add_argument("log", metavar="LOG", help="a run folder, a .mcap, .rrd or seed .csv log, or scenario:NAME[:SEED][:DURATION]")
     add_config_options(p, default="the log's recorded config")
     p.add_argument("--log-config", default=None, metavar="F",
                    help="the config a CSV log was recorded with (default: seed)")
@@ -191,6 +214,8 @@ def register(sub) -> None:
             "mrac-telemetry replay verify tests/golden/seed_cpp.csv --json",
         ))
     _add_log_options(v)
+    v.add_argument("--stream", action="store_true",
+                   help="an .mcap log read and replayed chunk by chunk (memory flat in the log's length)")
     v.set_defaults(func=cmd_verify)
 
     s = rsub.add_parser("shadow", help="open-loop replay with new thresholds: the decision diff", **described(
@@ -222,7 +247,7 @@ def register(sub) -> None:
         "mrac-telemetry sweep sample_logs/bias scenario:plant-change:1 --grid grid.toml --out r.parquet --json",
         more=GRID_FORMAT,
     ))
-    w.add_argument("logs", nargs="+", metavar="LOG", help="logs (run folders, .mcap, .rrd, .csv) or scenario:NAME[:SEED]")
+    w.add_argument("logs", nargs="+", metavar="LOG", help="logs (run folders, .mcap, .rrd, .csv) or scenario:NAME[:SEED][:DURATION]")
     w.add_argument("--grid", required=True, metavar="GRID.toml", help="the search space (format below)")
     w.add_argument("--out", required=True, metavar="RESULTS",
                    help="one row per configuration: RESULTS.csv (CSV) or RESULTS.parquet (Parquet)")

@@ -37,19 +37,34 @@ def load(path: str | Path, config: Config | None = None, labels: Sequence[Label]
 
 
 def open_log(spec: str, log_config=None, base=None) -> RunLog:
-    """A log file, or ``scenario:NAME[:SEED]`` simulated under ``base`` (default: seed)."""
+    """A log file, or ``scenario:NAME[:SEED][:DURATION]`` simulated under ``base`` (default: seed).
+
+    DURATION takes a unit (``scenario:drift::2h``: default seed, two hours); the simulated
+    log is held in memory, so past ``KEEP_SAMPLES_BUDGET`` steps record it with ``run --out``.
+    """
     if spec.startswith(SCENARIO_PREFIX):
+        from mrac_telemetry.errors import ScenarioError
         from mrac_telemetry.loop import simulate
+        from mrac_telemetry.resources import KEEP_SAMPLES_BUDGET
         from mrac_telemetry.scenarios import make_scenario
 
-        parts = spec[len(SCENARIO_PREFIX):].split(":")
+        parts = spec[len(SCENARIO_PREFIX) :].split(":")
+        if len(parts) > 3:
+            raise ConfigError(f"{spec!r}: expected scenario:NAME[:SEED][:DURATION]")
         name = parts[0]
         seed = None
-        if len(parts) > 1:
+        if len(parts) > 1 and parts[1] != "":
             try:
                 seed = int(parts[1])
             except ValueError:
                 raise ConfigError(f"{spec!r}: the scenario seed must be an integer (got {parts[1]!r})") from None
+        duration = parts[2] if len(parts) > 2 else None
         cfg = base if base is not None else load_config(None)
-        return RunLog.from_result(simulate(cfg, make_scenario(name, cfg, seed)), name=spec)
+        scenario = make_scenario(name, cfg, seed, duration, materialize=False)
+        if scenario.steps > KEEP_SAMPLES_BUDGET:
+            raise ScenarioError(
+                f"{spec!r}: {scenario.steps} steps exceed the in-memory budget of {KEEP_SAMPLES_BUDGET}; "
+                "record it with 'mrac-telemetry run --duration ... --out DIR' and pass DIR/run.mcap"
+            )
+        return RunLog.from_result(simulate(cfg, scenario), name=spec)
     return load(spec, config=log_config)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
@@ -31,7 +30,7 @@ from mrac_telemetry.record_layout import (
     R_SENSOR_INVALID,
     RESET_KINDS,
 )
-from mrac_telemetry.scenarios import Label, Scenario, empty_exo, make_scenario
+from mrac_telemetry.scenarios import Scenario, empty_exo, make_scenario
 from mrac_telemetry.step_api import StepController
 
 HYBRID = builtin("recommended")

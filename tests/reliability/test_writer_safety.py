@@ -54,7 +54,7 @@ def test_buffers_each_within_but_together_beyond_the_budget_name_the_largest():
 
 
 @pytest.mark.parametrize(
-    "dt, rule", [(1e6, "at least one step"), (1e-6, "at most")], ids=["no-step", "too-many-steps"]
+    "dt, rule", [(1e6, "at least one step"), (1e-9, "at most")], ids=["no-step", "too-many-steps"]
 )
 def test_dt_giving_an_absurd_step_count_is_refused_before_allocation(dt, rule):
     """make_scenario refuses a dt that gives a scenario no step, or more steps than fit, naming dt."""
