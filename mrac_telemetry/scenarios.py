@@ -624,7 +624,7 @@ def make_scenario(
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
         raise ScenarioError(f"scenario seed must be a non-negative integer (got {seed!r})")
     seconds = default if duration is None else parse_duration(duration)
-    if step_count(seconds, cfg) < 1:
+    if seconds / cfg.dt < 1:  # before step_count, whose own refusal names dt, not the duration
         raise ScenarioError(f"duration {seconds!r} s is shorter than one step of dt = {cfg.dt!r} s")
     scenario = factory(cfg, default_seed if seed is None else seed, seconds)
     if materialize:
