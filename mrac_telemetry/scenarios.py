@@ -304,6 +304,27 @@ def _combined(cfg: Config, seed: int) -> Scenario:
     return _scenario("combined", seed, cfg, exo, labels, "; ".join(parts))
 
 
+@register("combined-timing", 10, "unmodeled poles throughout, a measurement delay, then weak excitation")
+def _combined_timing(cfg: Config, seed: int) -> Scenario:
+    """Section 8 item 5's other joint case: the conditions ``combined`` leaves out, in one run."""
+    exo, t, rng = _base(cfg, seed, duration=130.0)
+    end = float(t[-1] + cfg.dt)
+    actuator_tau = float(np.round(rng.uniform(0.03, 0.12), 3))
+    sensor_tau = float(np.round(rng.uniform(0.01, 0.05), 3))
+    exo["disturbance"] += 0.05 * np.sin(25.0 * t)
+    labels = [Label(0.0, end, "unmodeled_dynamics", "tolerate")]
+    parts = [f"actuator pole tau={actuator_tau} s, sensor pole tau={sensor_tau} s"]
+    parts.append(_add_delay(exo, t, np.random.default_rng([seed, 1]), labels, cfg))
+    at = float(np.round(np.random.default_rng([seed, 2]).uniform(85.0, 95.0), 2))
+    m = t >= at
+    exo["r"][m] = 0.15 * np.sin(0.2 * t[m])
+    labels.append(Label(at, end, "weak_excitation", "tolerate"))
+    parts.append(f"weak reference from {at:.2f} s")
+    labels.sort(key=lambda label: label.start)
+    return _scenario("combined-timing", seed, cfg, exo, labels, "; ".join(parts),
+                     actuator_tau=actuator_tau, sensor_tau=sensor_tau)
+
+
 def make_scenario(name: str, cfg: Config, seed: int | None = None) -> Scenario:
     """Build scenario ``name`` for ``cfg`` (its dt and nominal plant) with random seed ``seed``."""
     if name not in SCENARIOS:

@@ -175,8 +175,9 @@ def _add_log_options(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub) -> None:
-    """Add ``replay`` (verify, shadow, resimulate), ``sweep`` and ``audit`` to the CLI."""
+    """Add ``replay`` (verify, shadow, resimulate), ``sweep``, ``audit``, ``campaign`` and ``fleet`` to the CLI."""
     __import__("replay.audit.command", fromlist=["register_audit"]).register_audit(sub)
+    __import__("replay.fleet.command", fromlist=["register_fleet"]).register_fleet(sub)
     replay = sub.add_parser("replay", help="re-run the monitors and supervisor over a recorded log")
     rsub = replay.add_subparsers(dest="replay_command", metavar="ACTION", required=True)
 

@@ -13,12 +13,13 @@ from mrac_telemetry.config import builtin
 from mrac_telemetry.errors import ScenarioError
 from mrac_telemetry.scenarios import EXPECTATIONS, SCENARIOS, make_scenario
 
-LIBRARY = ["nominal", "bias", "dropout", "delay", "saturation", "weak-excitation", "plant-change", "unmodeled-dynamics", "combined"]
+LIBRARY = ["nominal", "bias", "dropout", "delay", "saturation", "weak-excitation", "plant-change", "unmodeled-dynamics", "combined",
+           "combined-timing"]
 CFG = builtin("seed")
 
 
 def test_library_names():
-    """The library holds the seed scenario and the nine named fault scenarios."""
+    """The library holds the seed scenario and the ten named scenarios."""
     assert set(SCENARIOS) == {"seed", *LIBRARY}
 
 
