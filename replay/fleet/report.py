@@ -57,7 +57,7 @@ _HTML_ENV = jinja2.Environment(autoescape=True, undefined=jinja2.StrictUndefined
 def _links(runs, out: Path) -> dict[str, str]:
     links = {}
     for r in runs.itertuples():
-        if getattr(r, "reports", None):
+        if isinstance(getattr(r, "reports", None), str):
             html = Path(r.reports) / "report.html"
             try:
                 links[r.run_id] = str(html.resolve().relative_to(out.resolve()))

@@ -26,6 +26,7 @@ from mrac_telemetry.errors import MracTelemetryError
 from mrac_telemetry.record_layout import (
     EV_FALLBACK,
     EV_RECOVER,
+    EV_SENSOR_INVALID,
     EVENT_KIND_NAMES,
     INTERVENTION_KINDS,
     MODE_NAMES,
@@ -38,7 +39,7 @@ SCAN_FACTORS = tuple(round(0.5 + 0.05 * i, 2) for i in range(23))  # 0.50 ... 1.
 #: time after a fault interval (or an unlabelled fallback) within which a fallback must have recovered
 RECOVERY_SLACK_S = 10.0
 INTERVENTION_NAMES = frozenset(EVENT_KIND_NAMES[k] for k in INTERVENTION_KINDS)
-TASK_VERSION = 1  # bump when the rows change: part of the results index key
+TASK_VERSION = 2  # bump when the rows change: part of the results index key
 
 
 def _num(v) -> float | None:
@@ -105,7 +106,7 @@ def _audit_rows(spec: dict, log) -> dict[str, Any]:
         "scenario": report["log"]["scenario"] or "unknown", "seed": report["log"]["seed"],
     }
     decisions = [_decision_row(ident, log, report, d) for d in report["decisions"]]
-    labels = _label_rows(ident, report)
+    labels = _label_rows(ident, report, log)
     scan = _scan_rows(ident, log) if spec.get("scan") else []
     reports = None
     if spec.get("reports"):
@@ -258,9 +259,10 @@ def fault_outcome(start: float, end: float, decisions: list[tuple[float, str]], 
     return (inside[0] if inside else None), covered
 
 
-def _label_rows(ident, report) -> list[dict[str, Any]]:
+def _label_rows(ident, report, log) -> list[dict[str, Any]]:
     rows = []
     decisions = [(d["t"], d["kind"]) for d in report["decisions"]]
+    invalid_t = log.events["t"][log.events["kind"] == EV_SENSOR_INVALID]
     force = in_force(decisions)
     for x in report["labels"]:
         first, covered = fault_outcome(x["t_start"], x["t_end"], decisions, force)
@@ -272,6 +274,9 @@ def _label_rows(ident, report) -> list[dict[str, Any]]:
             "detected_by": "intervention" if first is not None else ("in force" if covered else None),
             "first_intervention_t": first,
             "detection_delay_s": _num(first - x["t_start"]) if first is not None else None,
+            "duration_s": _num(x["t_end"] - x["t_start"]),
+            "sensor_invalid_events": int(((invalid_t >= x["t_start"]) & (invalid_t < x["t_end"])).sum()),
+            "max_invalid_time": log.config.supervisor.max_invalid_time,
         })
     return rows
 
