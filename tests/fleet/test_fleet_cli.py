@@ -54,9 +54,10 @@ def test_checklist_not_run_where_a_log_is_damaged(serial_results):
     assert checklist["overall"] != "PASS"
 
 
-def _campaign_report(tmp_path, config, seeds, *extra):
+def _campaign_report(tmp_path, config, seeds, *extra, scenarios="all"):
     camp, res = tmp_path / "camp", tmp_path / "res"
-    assert run_cli("campaign", "--config", config, "--seeds", str(seeds), "--out", str(camp), "--quiet") == 0
+    assert run_cli("campaign", "--config", config, "--seeds", str(seeds), "--out", str(camp), "--quiet",
+                   "--scenarios", scenarios) == 0
     assert run_cli("fleet", "audit", str(camp), "--out", str(res), "--quiet", *extra) == 0
     return res, json.loads((res / "checklist.json").read_text())
 
@@ -119,3 +120,33 @@ def test_bad_input_exits_2(argv, message, tmp_path, cheap_campaign, capsys):
     code = run_cli(*[a.format(tmp=tmp_path, log=log) for a in argv])
     err = capsys.readouterr().err
     assert code == 2 and message in err and "Traceback" not in err
+
+
+def test_short_dropout_is_a_reported_miss(tmp_path):
+    """recommended misses a dropout shorter than max_invalid_time (dropout seed 4): FAIL, with that reason."""
+    res, checklist = _campaign_report(tmp_path, "recommended", 4, "--scheduler", "serial", "--no-reports",
+                                     scenarios="dropout")
+    item = {i["key"]: i for i in checklist["items"]}["faults-separate"]
+    assert item["verdict"] == "FAIL" and item["runs"] == ["dropout-s004"]
+    missed = [e for e in item["evidence"] if "missed: dropout-s004" in e]
+    assert len(missed) == 1 and "shorter than max_invalid_time 0.10 s" in missed[0]
+
+
+def _readme_block(lang: str) -> str:
+    text = (Path(__file__).parents[2] / "README.md").read_text()
+    start = text.index(f"```{lang}\n", text.index("## Campaigns and fleet audits")) + len(lang) + 4
+    return text[start:text.index("```", start)]
+
+
+def test_readme_queries_run(serial_results, monkeypatch):
+    """The README's pandas and DuckDB examples run on fleet results and agree on the detected faults."""
+    import duckdb
+
+    monkeypatch.chdir(serial_results.parent)
+    (serial_results.parent / "results").symlink_to(serial_results, target_is_directory=True)
+    exec(_readme_block("python"), {})
+    got = duckdb.sql(_readme_block("sql")).df().set_index("label")
+    labels = table(serial_results, "labels")
+    faults = labels[labels["expectation"] == "intervene"]
+    assert got["faults"].to_dict() == faults.groupby("label").size().to_dict()
+    assert got["detected"].to_dict() == faults.groupby("label")["detected"].sum().to_dict()
