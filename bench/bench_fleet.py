@@ -4,12 +4,15 @@ Data: a recommended campaign (bias, saturation, dropout, delay, nominal, combine
 recorded once. Each measurement audits every log with the fleet's task function (audit with
 margins, verify, the score_on scan, report.json/html/md), into a fresh results folder (no reuse):
 
-* ``fleet_serial_logs_per_s`` -- the serial in-process loop (``--scheduler serial``);
+* ``fleet_serial_logs_per_s`` -- the serial in-process loop (``--scheduler serial``), numba's
+  parallel kernels on all cores; ``fleet_serial_1t_logs_per_s`` -- the same with numba on one
+  thread (``numba.set_num_threads(1)``), which is what a single-threaded worker process amounts to
+  (on a loaded machine the multi-threaded kernels lose more to waiting than they gain);
 * ``fleet_logs_per_s_1w`` / ``fleet_logs_per_s_2w`` -- a LocalCluster of 1 / 2 single-threaded
   worker processes, started and warmed (imports, numba caches loaded: one task per worker) before
   the clock starts; the ratio 2w/1w is the scaling on this 2-core machine;
-* ``fleet_overhead_ms_per_log`` -- (1-worker wall time - serial wall time) / logs: what Dask costs
-  per task over calling the task function in-process (scheduling, pickling the rows back);
+* ``fleet_overhead_ms_per_log`` -- (1-worker wall time - one-thread serial wall time) / logs: what
+  Dask costs per task over calling the task function in-process (scheduling, pickling the rows back);
 * ``fleet_cluster_start_s`` -- LocalCluster start + warm-up of two workers (paid once per command).
 """
 
@@ -21,9 +24,10 @@ import time
 from pathlib import Path
 
 FIGURES = [
-    ("fleet_logs_per_s_1w", "fleet_serial_logs_per_s", "logs/s", "higher"),
+    ("fleet_logs_per_s_1w", "fleet_serial_1t_logs_per_s", "logs/s", "higher"),
     ("fleet_logs_per_s_2w", "fleet_logs_per_s_1w", "logs/s", "higher"),
     ("fleet_serial_logs_per_s", None, "logs/s", "higher"),
+    ("fleet_serial_1t_logs_per_s", "fleet_serial_logs_per_s", "logs/s", "higher"),
     ("fleet_overhead_ms_per_log", None, "ms", "lower"),
     ("fleet_cluster_start_s", None, "s", "lower"),
 ]
@@ -36,7 +40,7 @@ def _specs(logs: list[Path], results: Path) -> list[dict]:
     from replay.fleet.tasks import task_key
 
     specs = []
-    for path, rid in zip(logs, run_ids(logs)):
+    for path, rid in zip(logs, run_ids(logs), strict=True):
         digest = content_hash(path)
         specs.append({"path": str(path), "run_id": rid, "log_hash": digest, "config_toml": None, "config_hash": None,
                       "reports": str(results / "reports" / rid), "scan": True,
@@ -87,8 +91,16 @@ def measure(quick: bool = False) -> dict[str, float]:
         run_campaign(builtin("recommended"), SCENARIOS, seeds, root / "camp", progress=False)
         logs = sorted((root / "camp" / "runs").glob("*/run.mcap"))
         _warm(str(logs[0]))  # numba caches in this process, as the workers get theirs
-        serial = _timed(logs, root, "serial", "serial")
-        out = {"fleet_serial_logs_per_s": len(logs) / serial}
+        import numba
+
+        out = {"fleet_serial_logs_per_s": len(logs) / _timed(logs, root, "serial", "serial")}
+        threads = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            serial = _timed(logs, root, "serial-1t", "serial")
+        finally:
+            numba.set_num_threads(threads)
+        out["fleet_serial_1t_logs_per_s"] = len(logs) / serial
         for n in (1, 2):
             t0 = time.perf_counter()
             cluster = _cluster(n, logs[0])

@@ -94,7 +94,8 @@ def _nominal(runs, decisions):
     hours = ok["duration_s"].sum() / 3600.0
     ev = [f"{len(scope)} nominal run(s), {int(ok['n_total'].sum()) if len(ok) else 0} intervention(s)"]
     if len(ok):
-        ev.append(f"false-reset rate {ok['n_false'].sum() / hours:.2f} per hour over {hours * 60:.1f} min of nominal runs")
+        ev.append(f"false-reset rate {ok['n_false'].sum() / hours:.2f} per hour over {hours * 60:.1f} min "
+                  "of nominal runs")
         worst = ok.loc[ok["score_margin"].idxmin()] if ok["score_margin"].notna().any() else None
         if worst is not None:
             ev.append(f"worst score margin to score_on: {worst['score_margin']:.4f} (max J {worst['max_J_quiet']:.4f} "
@@ -285,7 +286,7 @@ def _margins(runs, decisions, scan):
     ev = [f"open-loop replays of every log at {len(values)} score_on values {values[0]:.4g}-{values[-1]:.4g} "
           f"(score_off = {runs['score_off'].iloc[0]:.4g} bounds it below; the recorded score_on is {on:.4g})"]
     table = ", ".join(f"{v:.4g}: {int(r.scan_false_resets)} false/{int(r.scan_missed_faults)} missed"
-                      for v, r in zip(values, agg.itertuples()))
+                      for v, r in zip(values, agg.itertuples(), strict=True))
     ev.append("campaign totals per score_on: " + table)
     bad = []
     if not passing.iloc[at]:

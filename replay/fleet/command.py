@@ -15,7 +15,6 @@ import tomllib
 from pathlib import Path
 
 from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, config_from_args
-from mrac_telemetry.config import load_config
 from mrac_telemetry.errors import ConfigError
 
 
@@ -60,7 +59,7 @@ def _specs_for_logs(logs: list[str]):
     from .logs import content_hash, expand, run_ids
 
     paths = expand(logs)
-    return [(str(p.resolve()), rid, content_hash(p)) for p, rid in zip(paths, run_ids(paths))]
+    return [(str(p.resolve()), rid, content_hash(p)) for p, rid in zip(paths, run_ids(paths), strict=True)]
 
 
 def cmd_fleet_audit(args: argparse.Namespace) -> int:
@@ -100,11 +99,10 @@ def cmd_fleet_audit(args: argparse.Namespace) -> int:
 def cmd_fleet_sweep(args: argparse.Namespace) -> int:
     import pandas as pd
 
+    from ..sweep import candidates_from_spec, load_grid
     from .dataset import write_table
     from .execute import run_tasks
     from .tasks import task_key
-
-    from ..sweep import candidates_from_spec, load_grid
 
     base = config_from_args(args) if (args.config is not None or args.overrides) else None
     base, candidates = load_grid(args.grid, base)
@@ -119,7 +117,7 @@ def cmd_fleet_sweep(args: argparse.Namespace) -> int:
     base_toml = base.to_toml()
     specs = []
     for path, rid, digest in _specs_for_logs(args.logs):
-        for b, block in enumerate(blocks):
+        for block in blocks:
             specs.append({"path": path, "run_id": rid, "log_hash": digest, "grid": spec_table, "base_toml": base_toml,
                           "indices": block, "config_hash": base.hash,
                           "key": task_key("sweep", digest, base.hash,
