@@ -144,8 +144,8 @@ def _faults(runs, labels, joint_runs, joint: bool):
             if r.sensor_invalid_events:
                 short = (f", shorter than max_invalid_time {r.max_invalid_time:.2f} s"
                          if r.duration_s < r.max_invalid_time else "")
-                why = (f" ({r.duration_s:.2f} s{short}: {r.sensor_invalid_events} sensor_invalid event(s) logged and "
-                       f"the adaptation skipped the invalid samples, but no reset, freeze or fallback)")
+                why = (f" ({r.duration_s:.2f} s{short}: {r.sensor_invalid_events} sensor_invalid event(s) logged by "
+                       f"the implementation-condition monitor, but no reset, freeze or fallback)")
             ev.append(f"  missed: {r.run_id} {kind} {r.t_start:.2f}-{r.t_end:.2f} s{why}")
     verdict, reason = _verdict(missed, unusable, len(covered),
                                "no run with several conditions" if joint else "no single-fault run")
