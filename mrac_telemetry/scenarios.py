@@ -297,6 +297,7 @@ def _first_step(t: np.ndarray, dt: float) -> int:
 # stream: the plan is drawn from a copy that skips the default duration's noise draws.
 
 LIBRARY_DURATION = 100.0
+COMBINED_TIMING_DURATION = 130.0
 COMBINED_DURATION = 160.0
 DRIFT_DURATION = 1800.0
 ScenarioFactory = Callable[..., Scenario]
@@ -602,6 +603,45 @@ def _drift(cfg: Config, seed: int, duration: float = DRIFT_DURATION) -> Scenario
         name="drift", seed=seed, dt=cfg.dt, exo=None, labels=_clip_labels(labels, until), description=text,
         source=_source(cfg, steps, fill, lambda: np.random.default_rng(seed)),
     )
+
+
+@register("combined-timing", 11, "unmodeled poles throughout, a measurement delay, then weak excitation",
+          COMBINED_TIMING_DURATION)
+def _combined_timing(cfg: Config, seed: int, duration: float = COMBINED_TIMING_DURATION) -> Scenario:
+    """Section 8 item 5's other joint case: the conditions ``combined`` leaves out, in one run."""
+    taus = _plan_rng(seed, step_count(COMBINED_TIMING_DURATION, cfg))
+    actuator_tau = float(np.round(taus.uniform(0.03, 0.12), 3))
+    sensor_tau = float(np.round(taus.uniform(0.01, 0.05), 3))
+
+    def episode(rng, labels, offset, until):
+        key = [seed] if offset == 0.0 else [seed, EPISODE_STREAM, int(round(offset / REPEAT_PERIOD))]
+        faults, parts = [], []
+        if offset == 0.0:  # the poles are there all the time
+
+            def poles(exo, t):
+                exo["disturbance"] += 0.05 * np.sin(25.0 * t)
+
+            faults.append(poles)
+            labels.append(Label(0.0, until, "unmodeled_dynamics", "tolerate"))
+            parts.append(f"actuator pole tau={actuator_tau} s, sensor pole tau={sensor_tau} s")
+        fault, text = _draw_delay(np.random.default_rng([*key, 1]), labels, cfg, _same_time, offset)
+        faults.append(fault)
+        parts.append(text)
+        if offset == 0.0:  # the weak reference lasts to the end of the run
+            at = float(np.round(np.random.default_rng([*key, 2]).uniform(85.0, 95.0), 2))
+
+            def weak(exo, t):
+                m = t >= at
+                exo["r"][m] = 0.15 * np.sin(0.2 * t[m])
+
+            faults.append(weak)
+            labels.append(Label(at, until, "weak_excitation", "tolerate"))
+            parts.append(f"weak reference from {at:.2f} s")
+        labels.sort(key=lambda label: label.start)
+        return faults, parts
+
+    return _library("combined-timing", cfg, seed, duration, COMBINED_TIMING_DURATION, episode,
+                    actuator_tau=actuator_tau, sensor_tau=sensor_tau)
 
 
 def default_duration(name: str) -> float:

@@ -192,10 +192,12 @@ def _add_log_options(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub) -> None:
-    """Add ``replay`` (verify, shadow, resimulate), ``sweep`` and ``audit`` to the CLI."""
+    """Add ``replay`` (verify, shadow, resimulate), ``sweep``, ``audit``, ``campaign`` and ``fleet`` to the CLI."""
     from .audit.command import register_audit
+    from .fleet.command import register_fleet
 
     register_audit(sub)
+    register_fleet(sub)
     replay = sub.add_parser("replay", help="re-run the monitors and supervisor over a recorded log", **described(
         "Re-run the same compiled monitors and supervisor over a recorded log: reproduce it (verify), or ask "
         "what another config would have decided, open loop (shadow) or closed loop (resimulate). Without "
