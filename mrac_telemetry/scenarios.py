@@ -664,7 +664,8 @@ def make_scenario(
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
         raise ScenarioError(f"scenario seed must be a non-negative integer (got {seed!r})")
     seconds = default if duration is None else parse_duration(duration)
-    if seconds / cfg.dt < 1:  # before step_count, whose own refusal names dt, not the duration
+    # A --duration shorter than a step is the duration's fault; the default duration's, dt's (step_count)
+    if duration is not None and seconds / cfg.dt < 1:
         raise ScenarioError(f"duration {seconds!r} s is shorter than one step of dt = {cfg.dt!r} s")
     scenario = factory(cfg, default_seed if seed is None else seed, seconds)
     if materialize:
