@@ -16,11 +16,13 @@ from pathlib import Path
 from typing import Sequence
 
 from . import __version__
+from .resources import KEEP_SAMPLES_BUDGET
 from .cli_support import EXIT_OK, Registrar, add_config_options, config_from_args, described, run_command
 from .errors import ConfigError, OutputPathError
 from .loop import RunResult, simulate
 from .output_paths import atomic_output, check_output_file, check_run_folder, run_outputs
 from .record_layout import EVENT_KIND_NAMES, RESET_KINDS
+from .errors import ScenarioError
 from .scenarios import SCENARIOS, make_scenario
 
 # ----------------------------------------------------------------------------- run
@@ -95,14 +97,20 @@ def cmd_run(args: argparse.Namespace) -> int:
         if given and args.out is None:
             raise ConfigError(f"{flag} only applies with --out DIR (without --out nothing is recorded)")
     cfg = config_from_args(args)
+    scenario = make_scenario(args.scenario, cfg, args.seed, args.duration, materialize=False)
+    keep = scenario.steps <= KEEP_SAMPLES_BUDGET
+    if args.csv and not keep:
+        raise ScenarioError(
+            f"--csv keeps every sample in memory: {scenario.steps} steps exceed the budget of "
+            f"{KEEP_SAMPLES_BUDGET}; record the run with --out and convert it, or shorten --duration"
+        )
     out = _run_outputs(args)
-    scenario = make_scenario(args.scenario, cfg, args.seed)
     if out is not None:
         from .telemetry.recorder import record_run  # MCAP + RRD sinks
 
-        result = record_run(cfg, scenario, out, rrd=not args.no_rrd, mcap=not args.no_mcap)
+        result = record_run(cfg, scenario, out, rrd=not args.no_rrd, mcap=not args.no_mcap, keep_samples=keep)
     else:
-        result = simulate(cfg, scenario)
+        result = simulate(cfg, scenario, keep_samples=keep)
     if args.csv:
         from .sinks.seed_csv import write_seed_csv
 
@@ -183,6 +191,10 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     ))
     run.add_argument("--scenario", default="seed", help="scenario name (see 'scenarios'; default: seed)")
     run.add_argument("--seed", type=int, default=None, help="random seed of the scenario's streams")
+    run.add_argument(
+        "--duration", default=None,
+        help="run length: seconds or a number with s, min or h (e.g. 10h; default: the scenario's own)",
+    )
     add_config_options(run)
     run.add_argument("--csv", default=None, help="write the seed's 15-column CSV here")
     run.add_argument("--json", action="store_true", help="print one JSON summary instead of text")

@@ -21,9 +21,11 @@ import attrs
 import numpy as np
 
 from .config import Config
+from .kernel.buffers import aligned_zeros, place
 from .kernel.layout import build_params, build_plant, initial_state
 from .kernel.loops import external_step, simulate_block
 from .errors import ScenarioError
+from .exo_window import ExoWindow
 from .record_layout import EVENT_DTYPE, RESET_KINDS, sample_dtype
 from .rings import EVENT_CONTROL_WORDS, EVENT_HEAD, RING_CONTROL_WORDS, RING_DROPPED, RING_HEAD, RING_TAIL, drain
 from .scenarios import Scenario
@@ -82,6 +84,33 @@ class Collector:
         return np.concatenate(self._events)
 
 
+class SummaryCollector:
+    """Synchronous consumer for long runs: keeps every event and only the most recent sample."""
+
+    def __init__(self, dtype: np.dtype):
+        self.samples = np.zeros(0, dtype)
+        self._last = np.zeros(1, dtype)
+        self._events: list[np.ndarray] = []
+        self._consumed = 0
+
+    def publish(self, ring: np.ndarray, start: int, end: int) -> None:
+        self._last[0] = ring[(end - 1) % len(ring)]
+        self.samples = self._last
+        self._consumed = end
+
+    def consumed(self) -> int:
+        return self._consumed
+
+    def add_events(self, events: np.ndarray) -> None:
+        self._events.append(events)
+
+    @property
+    def events(self) -> np.ndarray:
+        if not self._events:
+            return np.zeros(0, EVENT_DTYPE)
+        return np.concatenate(self._events)
+
+
 @attrs.define
 class RunStats:
     steps: int  # steps run (fewer than planned when stopped)
@@ -102,15 +131,16 @@ class ControlLoop:
         self.p = cfg.adaptation.dimension
         self.sample_dtype = sample_dtype(self.p)
         tel = cfg.telemetry
-        self.ring = np.zeros(tel.ring_capacity, self.sample_dtype)
-        self.ring_control = np.zeros(RING_CONTROL_WORDS, np.int64)
-        self.events = np.zeros(tel.event_capacity, EVENT_DTYPE)
-        self.event_control = np.zeros(EVENT_CONTROL_WORDS, np.int64)
-        self.scratch = np.zeros(1, self.sample_dtype)
-        self.state = initial_state(cfg, self.params)
+        # one fixed placement of the kernel's arrays in every process (kernel/buffers.py)
+        self.ring = aligned_zeros(tel.ring_capacity, self.sample_dtype)
+        self.events = aligned_zeros(tel.event_capacity, EVENT_DTYPE)
+        self.params, self.state, self.scratch, self.ring_control, self.event_control = place(
+            self.params, initial_state(cfg, self.params), np.zeros(1, self.sample_dtype),
+            np.zeros(RING_CONTROL_WORDS, np.int64), np.zeros(EVENT_CONTROL_WORDS, np.int64),
+        )
 
     def reset(self) -> None:
-        self.state = initial_state(self.cfg, self.params)
+        self.state[:] = initial_state(self.cfg, self.params)
         self.ring_control[:] = 0
         self.event_control[:] = 0
 
@@ -136,7 +166,7 @@ class ControlLoop:
             raise ScenarioError(
                 f"scenario {scenario.name!r} was built for dt = {scenario.dt!r} but the config has dt = {self.cfg.dt!r}"
             )
-        pp, ps = build_plant(self.cfg, scenario.actuator_tau, scenario.sensor_tau)
+        pp, ps = place(*build_plant(self.cfg, scenario.actuator_tau, scenario.sensor_tau))
         block = self.cfg.telemetry.block_size
         blocking = self.cfg.telemetry.overflow == "block"
         wait = getattr(consumer, "wait_consumed", None) or (lambda seq: _wait_polling(consumer, seq))
@@ -145,22 +175,26 @@ class ControlLoop:
         k = 0
         stopped_by = None
         published = int(self.ring_control[RING_HEAD])
+        window = ExoWindow(scenario, block)  # the whole inputs, or a streamed scenario's current rows
         start = time.perf_counter()
-        while k < n:
-            if stop is not None and (stopped_by := stop()) is not None:
-                break
-            end = min(n, k + block)
-            if blocking:  # room for the whole next block, or the kernel would drop
-                room_at = int(self.ring_control[RING_HEAD]) + (end - k) - capacity
-                if consumer.consumed() < room_at and not wait(room_at):
-                    blocking = False
-            self.ring_control[RING_TAIL] = consumer.consumed()
-            k = simulate_block(
-                self.params, self.state, pp, ps, scenario.exo, k, end,
-                self.ring, self.ring_control, self.events, self.event_control, self.scratch,
-            )
-            published = self._publish(consumer, published)
-            self._drain_events(consumer)
+        try:
+            while k < n:
+                if stop is not None and (stopped_by := stop()) is not None:
+                    break
+                end = min(n, k + block)
+                if blocking:  # room for the whole next block, or the kernel would drop
+                    room_at = int(self.ring_control[RING_HEAD]) + (end - k) - capacity
+                    if consumer.consumed() < room_at and not wait(room_at):
+                        blocking = False
+                self.ring_control[RING_TAIL] = consumer.consumed()
+                k = simulate_block(
+                    self.params, self.state, pp, ps, window.cover(k, end), k, end,
+                    self.ring, self.ring_control, self.events, self.event_control, self.scratch,
+                )
+                published = self._publish(consumer, published)
+                self._drain_events(consumer)
+        finally:
+            window.close()
         wall = time.perf_counter() - start
         return RunStats(
             steps=k,
@@ -200,9 +234,12 @@ class RunResult:
         return self.samples["theta"][-1].copy()
 
 
-def simulate(cfg: Config, scenario: Scenario) -> RunResult:
-    """Run ``scenario`` under ``cfg`` and keep every sample and event in memory."""
+def simulate(cfg: Config, scenario: Scenario, *, keep_samples: bool = True) -> RunResult:
+    """Run ``scenario`` under ``cfg`` and keep every event and every sample in memory.
+
+    Without ``keep_samples`` memory stays bounded: ``result.samples`` holds the last sample only.
+    """
     loop = ControlLoop(cfg)
-    collector = Collector(scenario.steps, loop.sample_dtype)
+    collector = Collector(scenario.steps, loop.sample_dtype) if keep_samples else SummaryCollector(loop.sample_dtype)
     stats = loop.run(scenario, collector)
     return RunResult(cfg, scenario, collector.samples, collector.events, stats)
