@@ -90,7 +90,8 @@ double run(int n, Loop& s) {
         s.g01 = slow * s.g01 + (1.0 - slow) * y * r;
         s.g11 = slow * s.g11 + (1.0 - slow) * r * r;
         const double gd = s.g00 - s.g11;
-        const double lam = std::max(0.0, 0.5 * (s.g00 + s.g11 - std::sqrt(std::max(0.0, gd * gd + 4.0 * s.g01 * s.g01))));
+        const double root = std::sqrt(std::max(0.0, gd * gd + 4.0 * s.g01 * s.g01));
+        const double lam = std::max(0.0, 0.5 * (s.g00 + s.g11 - root));
         const double z0 = (s.kx - c0) / h0, z1 = (s.kr - c1) / h1;
         const double ratio = std::sqrt((z0 * z0 + z1 * z1) / 2.0);
         double J = 0.40 * (std::sqrt(s.err2) / 0.20) + 0.25 * ratio + 0.20 * (std::sqrt(s.rate2) / 1.50)
