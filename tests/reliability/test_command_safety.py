@@ -221,12 +221,14 @@ def test_sigkill_leaves_readable_prefixes(at_bytes, tmp_path, long_reference):
 # ---------------------------------------------------------------------------- class 9: a simulated run drops samples
 
 
-@pytest.mark.parametrize("dt", ["0.001", "0.00005"], ids=["1kHz", "20kHz"])
-def test_simulated_run_with_overflow_block_records_every_sample(dt, tmp_path):
+# 20 kHz for 20 s is 400,000 samples, six times the sample ring: under `drop` most would be
+# lost (the full 120 s seed run at 20 kHz, 2.4 M samples, is in the closing note of issue 11).
+@pytest.mark.parametrize("dt, duration", [("0.001", "120s"), ("0.00005", "20s")], ids=["1kHz", "20kHz"])
+def test_simulated_run_with_overflow_block_records_every_sample(dt, duration, tmp_path):
     """A simulated run with telemetry.overflow=block loses nothing at 1 kHz and 20 kHz, and verifies REPRODUCED."""
     folder = tmp_path / "run"
-    proc = c.cli("run", "--set", f"dt={dt}", "--set", "telemetry.overflow=block", "--out", str(folder), "--no-rrd",
-                 "--json", timeout=600)
+    proc = c.cli("run", "--set", f"dt={dt}", "--set", "telemetry.overflow=block", "--duration", duration,
+                 "--out", str(folder), "--no-rrd", "--json", timeout=600)
     _no_traceback(proc)
     assert proc.returncode == 0, proc.stderr[-400:]
     summary = json.loads(proc.stdout)
