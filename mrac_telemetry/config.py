@@ -23,7 +23,7 @@ from typing import Any, Callable, ClassVar
 
 import attrs
 
-from .errors import ConfigError, ConfigTypeError, UnknownConfigKeyError
+from .errors import ConfigError, ConfigTypeError, SerializationError, UnknownConfigKeyError
 from .resources import check_config
 
 REGRESSOR_DIMENSION = {"state_reference": 2, "state_reference_bias": 3}
@@ -775,7 +775,7 @@ def _toml_value(value: Any) -> str:
         return json.dumps(value)
     if isinstance(value, list):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} to TOML")
+    raise SerializationError(f"cannot write {type(value).__name__} to TOML")
 
 
 def dict_to_toml(data: dict[str, Any]) -> str:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, config_from_args, described
 from mrac_telemetry.config import load_config
-from mrac_telemetry.errors import ConfigError
+from mrac_telemetry.errors import ConfigError, SerializationError
 from mrac_telemetry.sinks.read import resolve_log_path
 from mrac_telemetry.output_paths import check_output_file
 
@@ -27,7 +27,7 @@ def _json_default(value):
         return value.item()
     if isinstance(value, float) and not math.isfinite(value):
         return None
-    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+    raise SerializationError(f"not JSON serializable: {type(value).__name__}")
 
 
 def _clean(value):

@@ -13,7 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from mrac_telemetry.config import Config, builtin
-from mrac_telemetry.errors import LogFormatError
+from mrac_telemetry.errors import LogFormatError, SeedCsvFieldError
 from mrac_telemetry.scenarios import Label
 from mrac_telemetry.sinks.seed_csv import SEED_CSV_COLUMNS
 from mrac_telemetry.telemetry.decoded_log import Damage
@@ -34,11 +34,11 @@ def parse_number(text: str) -> float:
     if "*^" in s:
         s = s.replace("*^", "e", 1)
     if not s:
-        raise ValueError("empty field")
+        raise SeedCsvFieldError("empty field")
     if not _NUMBER_CHARS.issuperset(s):
         low = s.lstrip("+-").lower()
         if low not in ("nan", "inf", "infinity"):
-            raise ValueError(s)
+            raise SeedCsvFieldError(s)
     return float(s)
 
 
@@ -63,7 +63,7 @@ def _header_fields(line: str) -> list[str]:
     try:
         return [f.strip() for f in next(csv.reader([line]))]
     except (csv.Error, StopIteration) as exc:
-        raise ValueError(str(exc) or "empty header") from None
+        raise SeedCsvFieldError(str(exc) or "empty header") from exc
 
 
 def _seed_labels(steps: int, cfg: Config) -> tuple[Label, ...]:

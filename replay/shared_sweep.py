@@ -13,6 +13,7 @@ import math
 import numba
 import numpy as np
 
+from mrac_telemetry.errors import SchemaError
 from mrac_telemetry.kernel.layout import PARAM_DTYPE, STATE_DTYPE, SUP_SEED
 from mrac_telemetry.kernel.sweep import (
     ACTION_FIELDS,
@@ -52,7 +53,7 @@ def _word_index(dtype: np.dtype, names, p: int | None = None) -> np.ndarray:
     for name in names:
         sub, offset = dtype.fields[name][:2]
         if sub.base.itemsize != 8 or offset % 8:
-            raise TypeError(f"field {name!r} is not made of aligned 64-bit words")
+            raise SchemaError(f"field {name!r} is not made of aligned 64-bit words")
         first = offset // 8
         shape = sub.shape
         if p is None or not shape:

@@ -39,7 +39,7 @@ import attrs
 import numpy as np
 
 from mrac_telemetry.config import Config, load_config
-from mrac_telemetry.errors import ConfigError, MracTelemetryError
+from mrac_telemetry.errors import ConfigError, MracTelemetryError, SweepSpecError
 from mrac_telemetry.kernel.layout import build_params, initial_state
 from mrac_telemetry.kernel.sweep import Inputs, sweep_block
 from mrac_telemetry.record_layout import EVENT_KIND_NAMES, INTERVENTION_KINDS, RESET_KINDS
@@ -50,10 +50,6 @@ from .shared_sweep import SharedSweep, config_rows
 INTERVENTION_CODES = np.array(sorted(INTERVENTION_KINDS), np.int32)
 DECISION_CAPACITY = 256
 BLOCK = 2048
-
-
-class SweepSpecError(ConfigError):
-    """A sweep grid file is malformed."""
 
 
 # ============================================================================ search space

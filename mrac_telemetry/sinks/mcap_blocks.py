@@ -21,11 +21,11 @@ from typing import Iterator
 import numpy as np
 import zstandard
 
-from ..errors import LogFormatError
+from ..errors import ChunkError, LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
 from mcap.opcode import Opcode
 
-from .mcap_format import MAGIC, ChunkError, chunk_head, chunk_payload, iter_records, read_footer
+from .mcap_format import MAGIC, chunk_head, chunk_payload, iter_records, read_footer
 from .mcap_reader import _decode_fixed, _Reader
 from .mcap_sink import LOG_TOPIC
 

@@ -28,6 +28,7 @@ from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.opcode import Opcode
 from mcap import records as mr
 
+from ..errors import ChunkError, ConfigError, RecordError
 from .protobuf import WireLayout
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -57,10 +58,6 @@ def serialize(record) -> bytes:
     builder = RecordBuilder()
     record.write(builder)
     return builder.end()
-
-
-class RecordError(ValueError):
-    """A record whose body does not parse as its opcode's fields."""
 
 
 def parse(opcode: int, body: bytes | memoryview):
@@ -115,7 +112,7 @@ class Compressor:
 
     def __init__(self, compression: str, level: int = 3):
         if compression not in ("zstd", "none"):
-            raise ValueError(f"compression must be 'zstd' or 'none' (got {compression!r})")
+            raise ConfigError(f"compression must be 'zstd' or 'none' (got {compression!r})")
         self.name = "zstd" if compression == "zstd" else ""
         self._zstd = zstandard.ZstdCompressor(level=level, write_checksum=True) if self.name else None
 
@@ -427,10 +424,6 @@ def self_checked(buf, head: ChunkHead) -> bool:
     if head.compression == "zstd" and head.data_length > 4:
         return bool(buf[head.data_offset + 4] & 0x04)  # frame header descriptor: Content_Checksum_flag
     return False
-
-
-class ChunkError(ValueError):
-    """A chunk that cannot be decompressed or fails its checksum."""
 
 
 def chunk_payload(buf, head: ChunkHead, dctx: zstandard.ZstdDecompressor, *, check_crc: bool) -> bytes:

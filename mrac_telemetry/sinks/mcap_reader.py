@@ -23,7 +23,7 @@ import zstandard
 from mcap.opcode import Opcode
 
 from ..config import Config
-from ..errors import ConfigError, LogFormatError
+from ..errors import ChunkError, ConfigError, LogFormatError, MalformedDataError, RecordError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
 from ..telemetry.decoded_log import Damage, DecodedLog
 from ..telemetry.log_checks import checked_labels, declared_problems, metadata_problems, step_problems
@@ -32,9 +32,7 @@ from . import protobuf as pb
 from .mcap_format import (
     MAGIC,
     MESSAGE_HEADER,
-    ChunkError,
     ChunkHead,
-    RecordError,
     chunk_head,
     chunk_payload,
     iter_records,
@@ -304,7 +302,7 @@ class _Reader:
             (size,) = struct.unpack_from("<Q", body, p)
             p += 8
             if p + size + 4 != len(body):
-                raise ValueError(f"its data length {size} does not fill the record")
+                raise MalformedDataError(f"its data length {size} does not fill the record")
             data = bytes(body[p : p + size])
             (crc,) = struct.unpack_from("<I", body, p + size)
         except (struct.error, UnicodeDecodeError, ValueError) as exc:

@@ -22,6 +22,7 @@ import attrs
 import numpy as np
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, timestamp_pb2
 
+from ..errors import SchemaError, UnknownNameError, WireFormatError
 from ..kernel._jit import inline_jit, jit
 from ..record_layout import EVENT_DTYPE, sample_dtype
 
@@ -90,11 +91,11 @@ def field_specs(dtype: np.dtype) -> list[FieldSpec]:
         kind = _kind(base)
         if shape:
             if kind != "f8" or len(shape) != 1:
-                raise TypeError(f"field {name}: only float64 vectors are supported (got {base}{shape})")
+                raise SchemaError(f"field {name}: only float64 vectors are supported (got {base}{shape})")
             specs.append(FieldSpec(name, number, FDP.TYPE_DOUBLE, shape[0]))
         else:
             if kind not in _SCALAR:
-                raise TypeError(f"field {name}: no fixed-width protobuf type for {base}")
+                raise SchemaError(f"field {name}: no fixed-width protobuf type for {base}")
             specs.append(FieldSpec(name, number, _SCALAR[kind][0], 0))
     return specs
 
@@ -233,7 +234,7 @@ def schema_data(message: str) -> bytes:
         return _fds(_sample_file(), _event_file())
     if message == LOG_MESSAGE:
         return _fds(*_log_files())
-    raise KeyError(message)
+    raise UnknownNameError(message)
 
 
 @lru_cache(maxsize=None)
@@ -437,7 +438,7 @@ def message_to_event(msg) -> np.ndarray:
         value = getattr(msg, spec.name)
         if spec.repeated:
             if len(value) != spec.count:
-                raise ValueError(f"field {spec.name} has {len(value)} values, expected {spec.count}")
+                raise WireFormatError(f"field {spec.name} has {len(value)} values, expected {spec.count}")
             out[spec.name][0] = np.array(value, np.float64)
         else:
             out[spec.name][0] = value
@@ -469,7 +470,7 @@ def _read_varint(data: bytes, pos: int) -> tuple[int, int]:
     shift = 0
     while True:
         if pos >= len(data):
-            raise ValueError("varint runs past the end of the message")
+            raise WireFormatError("varint runs past the end of the message")
         byte = data[pos]
         pos += 1
         value |= (byte & 0x7F) << shift
@@ -497,15 +498,15 @@ def decode_window(data: bytes, layout: WireLayout) -> tuple[dict, np.ndarray, np
             length, pos = _read_varint(data, pos)
             if number in spans:
                 if length != layout.size:
-                    raise ValueError(f"window sample of {length} bytes, expected {layout.size}")
+                    raise WireFormatError(f"window sample of {length} bytes, expected {layout.size}")
                 spans[number].append(pos)
                 pos += length
                 continue
             pos += length
         else:
-            raise ValueError(f"unsupported wire type {wire_type}")
+            raise WireFormatError(f"unsupported wire type {wire_type}")
         if pos > len(data):
-            raise ValueError("field runs past the end of the message")
+            raise WireFormatError("field runs past the end of the message")
         rest += data[start:pos]
     header = message_class(WINDOW_MESSAGE).FromString(bytes(rest))
     buf = np.frombuffer(data, np.uint8)
@@ -515,7 +516,7 @@ def decode_window(data: bytes, layout: WireLayout) -> tuple[dict, np.ndarray, np
         rows = buf[starts[:, None] + np.arange(layout.size)] if len(starts) else np.zeros((0, layout.size), np.uint8)
         records, bad = layout.decode(rows)
         if bad >= 0:
-            raise ValueError(f"window sample {bad} is not in the fixed mrac.Sample layout")
+            raise WireFormatError(f"window sample {bad} is not in the fixed mrac.Sample layout")
         windows.append(records)
     fields = {f.name: getattr(header, f.name) for f in header.DESCRIPTOR.fields if f.name not in ("pre", "post")}
     return fields, windows[0], windows[1]

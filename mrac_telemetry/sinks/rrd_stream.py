@@ -40,7 +40,7 @@ from pathlib import Path
 
 import pyarrow as pa
 
-from ..errors import LogFormatError
+from ..errors import LogFormatError, WireFormatError
 
 _HEADER = 12
 _KIND_END, _KIND_STORE_INFO, _KIND_ARROW, _KIND_BLUEPRINT_ACTIVATION = 0, 1, 2, 3
@@ -87,7 +87,7 @@ def _fields(buf: bytes) -> list[tuple[int, int, object]]:
             length, i = _varint(buf, i)
             value, i = buf[i : i + length], i + length
         else:
-            raise ValueError(f"protobuf wire type {wire}")
+            raise WireFormatError(f"protobuf wire type {wire}")
         out.append((number, wire, value))
     return out
 
@@ -112,17 +112,17 @@ def _tuid_message(time_ns: int, inc: int) -> bytes:
 
 def _messages(buf: bytes) -> list[tuple[int, bytes]]:
     if buf[:4] != b"RRF2":
-        raise ValueError("not an RRF2 stream")
+        raise WireFormatError("not an RRF2 stream")
     out = []
     pos = _HEADER
     while pos < len(buf):
         if pos + 16 > len(buf):
-            raise ValueError(f"a message header is cut at offset {pos}")
+            raise WireFormatError(f"a message header is cut at offset {pos}")
         kind, length = struct.unpack_from("<QQ", buf, pos)
         if kind == _KIND_END:
             break  # a footer: dropped (its manifest is what varies)
         if pos + 16 + length > len(buf):
-            raise ValueError(f"the message at offset {pos} is cut")
+            raise WireFormatError(f"the message at offset {pos} is cut")
         out.append((kind, buf[pos + 16 : pos + 16 + length]))
         pos += 16 + length
     return out
@@ -143,13 +143,13 @@ def _chunk(payload_fields, ids: _Ids) -> tuple[tuple, list]:
     """The sort key of an ArrowMsg and its fields with chunk id and row ids made deterministic."""
     values = {number: value for number, _, value in payload_fields}
     if values.get(2) != _LZ4 or 5 not in values or 3 not in values:
-        raise ValueError(f"an ArrowMsg with compression {values.get(2)!r} (expected LZ4)")
+        raise WireFormatError(f"an ArrowMsg with compression {values.get(2)!r} (expected LZ4)")
     raw = pa.decompress(values[5], decompressed_size=values[3], codec="lz4_raw").to_pybytes()
     table = pa.ipc.open_stream(raw).read_all()
     meta = table.schema.metadata or {}
     old_id = meta.get(b"rerun:id", b"")
     if not (old_id.startswith(b"chunk_") and len(old_id) == 38) or raw.count(old_id) != 1:
-        raise ValueError(f"a chunk id {old_id!r} this module does not know how to replace")
+        raise WireFormatError(f"a chunk id {old_id!r} this module does not know how to replace")
     entity = meta.get(b"rerun:entity_path", b"").decode()
     times = []  # the first time on every timeline but the clock's (step, t; the blueprint's own counter)
     for i, field in enumerate(table.schema):  # timelines, not components of the same name ("step")
@@ -163,12 +163,12 @@ def _int_value(table, suffix: str) -> int:
     """The one integer of the column whose name ends with ``suffix`` (a property holds one row)."""
     names = [name for name in table.column_names if name.endswith(suffix)]
     if len(names) != 1 or table.num_rows != 1:
-        raise ValueError(f"the integrity property has no single {suffix} value")
+        raise WireFormatError(f"the integrity property has no single {suffix} value")
     column = table.column(names[0]).combine_chunks()
     while pa.types.is_list(column.type) or pa.types.is_large_list(column.type):
         column = column.flatten()
     if len(column) != 1 or not pa.types.is_int64(column.type):
-        raise ValueError(f"the integrity property's {suffix} is not one int64")
+        raise WireFormatError(f"the integrity property's {suffix} is not one int64")
     return int(column[0].as_py())
 
 
@@ -179,7 +179,7 @@ def _integrity_patch(item, prefix: bytes) -> dict[bytes, bytes]:
     for suffix, value in (("prefix_bytes", len(prefix)), ("prefix_crc32", zlib.crc32(prefix))):
         out[struct.pack("<q", _int_value(table, suffix))] = struct.pack("<q", value)
     if len(out) != 2:
-        raise ValueError("the integrity property's length and crc32 hold the same value")
+        raise WireFormatError("the integrity property's length and crc32 hold the same value")
     return out
 
 
@@ -187,7 +187,7 @@ def _rewrite_chunk(item, ids: _Ids, patch: dict[bytes, bytes] | None = None) -> 
     raw, old_id, values, payload_fields, table = item
     for old, new in (patch or {}).items():  # values replaced in place (same lengths): the integrity property's
         if raw.count(old) != 1:
-            raise ValueError(f"a value of chunk {old_id!r} to replace is not unique in its payload")
+            raise WireFormatError(f"a value of chunk {old_id!r} to replace is not unique in its payload")
         raw = raw.replace(old, new)
     chunk_inc = ids.next()
     new_id = f"chunk_{ids.time_ns:016X}{chunk_inc:016x}".encode()
@@ -195,14 +195,14 @@ def _rewrite_chunk(item, ids: _Ids, patch: dict[bytes, bytes] | None = None) -> 
     if _ROW_ID in table.column_names and table.num_rows:
         old_rows = b"".join(table.column(_ROW_ID).to_pylist())
         if raw.count(old_rows) != 1:
-            raise ValueError(f"the row ids of chunk {old_id!r} are not one contiguous buffer")
+            raise WireFormatError(f"the row ids of chunk {old_id!r} are not one contiguous buffer")
         new_rows = b"".join(struct.pack(">QQ", ids.time_ns, ids.next()) for _ in range(table.num_rows))
         raw = raw.replace(old_rows, new_rows)
     for i, field in enumerate(table.schema):  # the SDK's wall-clock timeline (the blueprint store has one)
         if field.name == "log_time" and (field.metadata or {}).get(b"rerun:kind") == b"index" and table.num_rows:
             old_times = table.column(i).cast(pa.int64()).to_numpy().astype("<i8").tobytes()
             if raw.count(old_times) != 1:
-                raise ValueError(f"the log_time column of chunk {old_id!r} is not one contiguous buffer")
+                raise WireFormatError(f"the log_time column of chunk {old_id!r} is not one contiguous buffer")
             raw = raw.replace(old_times, struct.pack("<q", ids.time_ns) * table.num_rows)
     compressed = pa.compress(raw, codec="lz4_raw", asbytes=True)
     out = []
@@ -232,7 +232,7 @@ def canonical_bytes(buf: bytes, epoch: int, seed: str) -> bytes:
         elif kind in (_KIND_ARROW, _KIND_BLUEPRINT_ACTIVATION):
             store = dict((n, v) for n, _, v in fields)[1]
         else:
-            raise ValueError(f"a message of kind {kind}")
+            raise WireFormatError(f"a message of kind {kind}")
         store_fields = dict((n, v) for n, _, v in _fields(store))
         if store_fields.get(1) == 2 and store_fields[2] not in blueprint_ids:  # StoreKind BLUEPRINT
             blueprint_ids.append(store_fields[2])
@@ -252,7 +252,7 @@ def canonical_bytes(buf: bytes, epoch: int, seed: str) -> bytes:
         digest = hashlib.sha256(f"{seed}/blueprint/{i}".encode()).hexdigest()[:32]
         new = f"rec_{digest}".encode()
         if len(new) != len(old):
-            raise ValueError(f"a blueprint store id {old!r} of unexpected length")
+            raise WireFormatError(f"a blueprint store id {old!r} of unexpected length")
         rename[old] = new
 
     def renamed(data: bytes) -> bytes:
@@ -278,10 +278,10 @@ def canonical_bytes(buf: bytes, epoch: int, seed: str) -> bytes:
         for kind, payload in entry["other"]:
             emit(kind, renamed(payload))
     if len(integrity) > 1:
-        raise ValueError(f"{len(integrity)} integrity properties")
+        raise WireFormatError(f"{len(integrity)} integrity properties")
     for store, item in integrity:
         if store not in stores:
-            raise ValueError("the integrity property of a store without data")
+            raise WireFormatError("the integrity property of a store without data")
         fields = _rewrite_chunk(item, ids, _integrity_patch(item, bytes(out)))
         emit(_KIND_ARROW, _encode([(n, w, renamed(v) if n == 1 else v) for n, w, v in fields]))
     return bytes(out)

@@ -16,6 +16,7 @@ import attrs
 import numpy as np
 
 from ..config import Config
+from ..errors import ArgumentError
 from ..kernel.layout import COUNT_CAP
 from ..record_layout import (
     EV_COVARIANCE_RESET,
@@ -75,7 +76,7 @@ SEVERITY = {
 def _record(event) -> np.void:
     if isinstance(event, np.ndarray):
         if event.shape != (1,) and event.shape != ():
-            raise ValueError(f"expected one event record (got shape {event.shape})")
+            raise ArgumentError(f"expected one event record (got shape {event.shape})")
         return event.reshape(-1)[0]
     return event
 

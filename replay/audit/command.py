@@ -23,15 +23,11 @@ from pathlib import Path
 
 from mrac_telemetry.cli_support import EXIT_OK, add_config_options, config_from_args
 from mrac_telemetry.config import load_config
-from mrac_telemetry.errors import LogFormatError, MracTelemetryError
+from mrac_telemetry.errors import AuditUsageError, LogFormatError, MracTelemetryError
 
 from ..loader import SCENARIO_PREFIX, open_log
 
 REPORT_FILES = ("report.json", "report.html", "report.md")
-
-
-class AuditUsageError(MracTelemetryError, ValueError):
-    """The audit command was given arguments it cannot work with (the message says which)."""
 
 
 # ----------------------------------------------------------------------------- inputs

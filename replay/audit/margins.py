@@ -49,6 +49,7 @@ import attrs
 import numpy as np
 
 from mrac_telemetry.config import Config
+from mrac_telemetry.errors import UnknownNameError
 from mrac_telemetry.kernel.layout import COUNT_CAP, build_params, initial_state, sample_count
 from mrac_telemetry.record_layout import (
     EV_FALLBACK,
@@ -90,7 +91,7 @@ def threshold_params(base: np.ndarray, cfg: Config, keys: Sequence[str], values:
     values = np.asarray(values, np.float64)
     unknown = set(keys.tolist()) - set(MARGIN_KEYS)
     if unknown:
-        raise KeyError(sorted(unknown)[0])
+        raise UnknownNameError(sorted(unknown)[0])
     m = keys == "score_on"
     prm["score_on"][m] = values[m]
     prm["release_level"][m] = cfg.supervisor.persistence_release * values[m]
