@@ -13,6 +13,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from .errors import ConfigError
+
 SAMPLE_SCHEMA_VERSION = 1
 MAX_P = 8
 
@@ -126,7 +128,7 @@ def reason_names(bits: int) -> list[str]:
 def sample_dtype(p: int = 2) -> np.dtype:
     """The per-step sample record for parameter dimension ``p`` (layout pinned by tests)."""
     if not 1 <= p <= MAX_P:
-        raise ValueError(f"parameter dimension must be in [1, {MAX_P}] (got {p})")
+        raise ConfigError(f"parameter dimension must be in [1, {MAX_P}] (got {p})")
     return np.dtype(
         [
             ("step", "<i8"),
@@ -163,6 +165,9 @@ def sample_dtype(p: int = 2) -> np.dtype:
             ("events", "<i4"),
             ("frozen", "u1"),
             ("alarm", "u1"),
+            # 1: the dead zone suppressed adaptation this step (leakage only). The name is the log
+            # format's and stays; the code calls this flag ``adaptation_suppressed`` and the
+            # threshold test that causes it ``in_dead_zone`` (threshold: parameter ``dead_zone``).
             ("dead_zone", "u1"),
             ("projection", "u1"),
             ("sensor_invalid", "u1"),

@@ -96,8 +96,8 @@ StepInput = namedtuple("StepInput", ["y", "r", "u_limit", "age", "overrun"])
 # and the control u in force before the action (all float64).
 Signals = namedtuple("Signals", ["J", "B", "y", "e", "u"])
 # What the measurement half hands the state half: error e, the implementation-condition
-# reason bits, and whether e is inside the dead zone.
-Sensed = namedtuple("Sensed", ["e", "reason", "dead_zone"])
+# reason bits, and whether |e| is within the dead-zone threshold (the parameter ``dead_zone``).
+Sensed = namedtuple("Sensed", ["e", "reason", "in_dead_zone"])
 
 
 @jit
@@ -384,10 +384,10 @@ def _sense(q, st, inp, p):
     if valid:
         st["y_last"] = y
     fill_regressor(q, y_ctrl, r, st["phi"])
-    dead = measured_law(q, st, e, p)
+    in_dead_zone = measured_law(q, st, e, p)
     update_signal_monitors(q, st, e, st["phi"], valid, p)
     signal_terms(q, st["E"], st["lambda_min"], st["terms"])
-    return Sensed(e, reason, dead)
+    return Sensed(e, reason, in_dead_zone)
 
 
 @inline_jit
@@ -415,11 +415,11 @@ def _control(q, st, u_limit, p):
 
 
 @inline_jit
-def _adapt_and_project(q, st, e, dead_zone, valid, p):
+def _adapt_and_project(q, st, e, in_dead_zone, valid, p):
     """The adaptive law (no drive while frozen, outside NORMAL or on an invalid sample), then
-    the integration and projection of theta; returns (dead, projected)."""
+    the integration and projection of theta; returns (adaptation_suppressed, projected)."""
     theta_dot = st["theta_dot"]
-    dead = 0
+    adaptation_suppressed = 0
     if st["freeze"] > 0:
         for i in range(p):
             theta_dot[i] = 0.0
@@ -428,9 +428,9 @@ def _adapt_and_project(q, st, e, dead_zone, valid, p):
         for i in range(p):
             theta_dot[i] = 0.0
     else:
-        dead = adapt(q, st, e, dead_zone, theta_dot, p)
+        adaptation_suppressed = adapt(q, st, e, in_dead_zone, theta_dot, p)
     projected = integrate(q, st["theta"], theta_dot, st["P"], st["work"], st["work2"], p)
-    return dead, projected
+    return adaptation_suppressed, projected
 
 
 @inline_jit
@@ -531,7 +531,8 @@ def _record_monitors(st, rec, B, J, valid):
 
 @inline_jit
 def _record_rest(q, st, rec, inp, x_m, sig, u_act, flags, n_events, p):
-    """The rest of the sample record; flags = (reason, override, dead, projected)."""
+    """The rest of the sample record; flags = (reason, override, adaptation_suppressed, projected)."""
+    # The record's field keeps the log format's name ``dead_zone`` (record_layout.py says what it means).
     k = st["k"]
     rec["step"] = k
     rec["t"] = k * q["dt"]
@@ -561,12 +562,12 @@ def _record_rest(q, st, rec, inp, x_m, sig, u_act, flags, n_events, p):
     rec["mode"] = st["mode"]
     rec["persistence"] = st["exceed"]
     rec["dwell"] = st["since_reset"]
-    reason, override, dead, projected = flags
+    reason, override, adaptation_suppressed, projected = flags
     rec["reason"] = reason | (R_NEAR_BOUND if override else 0)
     rec["events"] = n_events
     rec["frozen"] = 1 if (st["freeze"] > 0 or st["mode"] != MODE_NORMAL) else 0
     rec["alarm"] = st["alarm"]
-    rec["dead_zone"] = dead
+    rec["dead_zone"] = adaptation_suppressed
     rec["projection"] = projected
     rec["overrun"] = 1 if inp.overrun else 0
     rec["override"] = override
@@ -587,7 +588,7 @@ def _act(q, st, inp, sensed, rec, events, ectl, p, full, supervised):
     reason = sensed.reason
     valid = (reason & INVALID_MASK) == 0
     u_cmd, u_act = _control(q, st, inp.u_limit, p)
-    dead, projected = _adapt_and_project(q, st, e, sensed.dead_zone, valid, p)
+    adaptation_suppressed, projected = _adapt_and_project(q, st, e, sensed.in_dead_zone, valid, p)
     B, J, override = _monitor_and_score(q, st, u_cmd, u_act, valid, p)
     overflow = _overflowed(st["theta"], J, p)
     if overflow:
@@ -601,7 +602,7 @@ def _act(q, st, inp, sensed, rec, events, ectl, p, full, supervised):
     st["u_prev"] = u_cmd
     _record_monitors(st, rec, B, J, valid)
     if full:
-        _record_rest(q, st, rec, inp, x_m, sig, u_act, (reason, override, dead, projected), ectl[0] - events_before, p)
+        _record_rest(q, st, rec, inp, x_m, sig, u_act, (reason, override, adaptation_suppressed, projected), ectl[0] - events_before, p)
     st["k"] += 1
     return u_act
 

@@ -165,7 +165,7 @@ def integrate(q, theta, theta_dot, P, grad, direction, p):
 def measured_law(q, st, e, p):
     """The law's part that the measurement alone determines (not theta, not P).
 
-    Returns 1 inside the dead zone; otherwise stores m2 and, for the gradient law, the drive
+    Returns ``in_dead_zone``: 1 when |e| is within the dead-zone threshold ``q["dead_zone"]``; otherwise stores m2 and, for the gradient law, the drive
     into the state for :func:`adapt`.
     """
     if abs(e) <= q["dead_zone"]:
@@ -178,10 +178,10 @@ def measured_law(q, st, e, p):
 
 
 @jit
-def adapt(q, st, e, dead, theta_dot, p):
-    """One step of the configured law after :func:`measured_law`; returns ``dead`` (1: the
-    dead zone suppressed it, leakage only)."""
-    if dead:
+def adapt(q, st, e, in_dead_zone, theta_dot, p):
+    """One step of the configured law after :func:`measured_law`; returns ``adaptation_suppressed``
+    (1: the dead zone suppressed it, leakage only)."""
+    if in_dead_zone:
         leakage_rate(q, st["theta"], theta_dot, p)
         return 1
     if q["law"] == LAW_RLS:
