@@ -702,7 +702,7 @@ class Config:
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+            raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
         return _build(data, source)
 
     def replace(self, **sections: Any) -> "Config":
@@ -899,7 +899,7 @@ def load_config(spec: str | Path | None) -> Config:
     try:
         text = path.read_text("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read config: {exc}") from None
+        raise ConfigError(f"{path}: cannot read config: {exc}") from exc
     try:
         return Config.from_toml(text, source=str(path))
     except ConfigError as exc:

@@ -55,7 +55,7 @@ def _probe_writable(folder: Path, label: str) -> None:
     try:
         fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0), 0o600)
     except OSError as exc:
-        raise OutputPathError(f"{label}: cannot write into the folder {folder}: {exc.strerror}") from None
+        raise OutputPathError(f"{label}: cannot write into the folder {folder}: {exc.strerror}") from exc
     os.close(fd)
     os.unlink(probe)
 
@@ -108,7 +108,7 @@ def check_run_folder(
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise OutputPathError(f"{label} {folder}: cannot create the folder: {exc.strerror}") from None
+        raise OutputPathError(f"{label} {folder}: cannot create the folder: {exc.strerror}") from exc
     _probe_writable(folder, f"{label} {folder}")
     return folder
 

@@ -161,7 +161,7 @@ def read_seed_csv(
     try:
         data = path.read_bytes()
     except OSError as exc:
-        raise LogFormatError(f"cannot read: {exc.strerror or exc}", path=src) from None
+        raise LogFormatError(f"cannot read: {exc.strerror or exc}", path=src) from exc
     if data.startswith(b"\xef\xbb\xbf"):
         data = data[3:]
     if b"\n" not in data and b"\r" in data:  # classic Mac line ends (CR only): the same rows

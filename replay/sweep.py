@@ -184,9 +184,9 @@ def read_grid(path: str | Path) -> dict:
     try:
         return tomllib.loads(path.read_text("utf-8"))
     except OSError as exc:
-        raise SweepSpecError(f"{path}: cannot read grid: {exc.strerror or exc}") from None
+        raise SweepSpecError(f"{path}: cannot read grid: {exc.strerror or exc}") from exc
     except tomllib.TOMLDecodeError as exc:
-        raise SweepSpecError(f"{path}: not valid TOML: {exc}") from None
+        raise SweepSpecError(f"{path}: not valid TOML: {exc}") from exc
 
 
 def load_grid(path: str | Path, base: Config | None = None) -> tuple[Config, list[Candidate]]:

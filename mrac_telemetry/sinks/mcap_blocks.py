@@ -98,7 +98,7 @@ class McapBlocks:
         try:
             self._file = open(self.path, "rb")
         except OSError as exc:
-            raise LogFormatError(f"cannot open: {exc.strerror}", path=str(self.path)) from None
+            raise LogFormatError(f"cannot open: {exc.strerror}", path=str(self.path)) from exc
         if self.path.stat().st_size == 0:
             self._file.close()
             raise LogFormatError("the file is empty", path=str(self.path))

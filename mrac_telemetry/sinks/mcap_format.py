@@ -441,7 +441,7 @@ def chunk_payload(buf, head: ChunkHead, dctx: zstandard.ZstdDecompressor, *, che
         try:
             raw = dctx.decompress(data, max_output_size=head.uncompressed_size)
         except zstandard.ZstdError as exc:
-            raise ChunkError(f"zstd: {exc}") from None
+            raise ChunkError(f"zstd: {exc}") from exc
     elif head.compression == "":
         raw = bytes(data)
     else:

@@ -877,7 +877,7 @@ def read_mcap(path: str | Path) -> DecodedLog:
     try:
         f = open(path, "rb")
     except OSError as exc:
-        raise LogFormatError(f"cannot open: {exc.strerror}", path=str(path)) from None
+        raise LogFormatError(f"cannot open: {exc.strerror}", path=str(path)) from exc
     with f:
         size = path.stat().st_size
         if size == 0:

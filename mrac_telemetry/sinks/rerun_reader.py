@@ -67,7 +67,7 @@ def _chunks(path: Path, problems: list[str]):
     try:
         buf = path.read_bytes()
     except OSError as exc:
-        raise LogFormatError(f"cannot read: {exc.strerror or exc}", path=str(path)) from None
+        raise LogFormatError(f"cannot read: {exc.strerror or exc}", path=str(path)) from exc
     if len(buf) < _RRD_HEADER or buf[:4] != RRD_MAGIC:
         got = buf[:4]
         raise LogFormatError(

@@ -92,3 +92,37 @@ def test_moved_classes_are_the_tree_classes(module, name):
     import importlib
 
     assert getattr(importlib.import_module(module), name) is getattr(errors, name)
+
+
+def _bad_toml_config(tmp_path):
+    from mrac_telemetry.config import Config
+
+    Config.from_toml("[supervisor\n")
+
+
+def _undecodable_config(tmp_path):
+    from mrac_telemetry.config import load_config
+
+    path = tmp_path / "bad.toml"
+    path.write_bytes(b"\xff\xfe")
+    load_config(str(path))
+
+
+def _bad_toml_grid(tmp_path):
+    from replay.sweep import read_grid
+
+    path = tmp_path / "grid.toml"
+    path.write_text("[grid\n")
+    read_grid(path)
+
+
+@pytest.mark.parametrize(("trigger", "error", "cause"), [
+    (_bad_toml_config, errors.ConfigError, "TOMLDecodeError"),
+    (_undecodable_config, errors.ConfigError, "UnicodeDecodeError"),
+    (_bad_toml_grid, errors.SweepSpecError, "TOMLDecodeError"),
+], ids=lambda v: getattr(v, "__name__", None))
+def test_error_keeps_the_cause_a_library_user_can_inspect(tmp_path, trigger, error, cause):
+    """A wrapped parse or read failure is raised `from` the original exception."""
+    with pytest.raises(error) as info:
+        trigger(tmp_path)
+    assert type(info.value.__cause__).__name__ == cause
