@@ -9,6 +9,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "tests" / "golden"
 
+# snapshot: the seed run's soft-reset steps (t = 43.30 s and 58.40 s at dt = 0.01), as in every reference
+# CSV under tests/golden/; regenerate with `python -m mrac_telemetry.cli replay verify
+# tests/golden/seed_python.csv --json` (field reset_steps).
+SNAPSHOT_SEED_RESET_STEPS = [4330, 5840]
+# snapshot: the seed scenario's length in steps (duration / dt of the seed config); regenerate with
+# `python -c "from mrac_telemetry.config import builtin; c = builtin('seed'); print(round(c.duration / c.dt))"`.
+SNAPSHOT_SEED_STEPS = 12000
+
 
 def ulp_distance(a, b) -> np.ndarray:
     """Distance in units in the last place between float64 arrays."""

@@ -12,9 +12,11 @@ from hypothesis import strategies as st
 from mrac_telemetry.config import BUILTIN_CONFIGS, Config, builtin, dict_to_toml, load_config, parse_override
 from mrac_telemetry.errors import ConfigError, ConfigTypeError, UnknownConfigKeyError
 
+SEED_SCORE_ON = builtin("seed").supervisor.score_on
+
 # (toml snippet merged into the seed config, exact message)
 INVALID = [
-    ("[supervisor]\nscore_off = 0.70", "supervisor.score_off must be < supervisor.score_on (got 0.7 >= 0.65)"),
+    ("[supervisor]\nscore_off = 0.70", f"supervisor.score_off must be < supervisor.score_on (got 0.7 >= {SEED_SCORE_ON!r})"),
     ("[supervisor]\nscore_onn = 0.7", "unknown key 'supervisor.score_onn' (did you mean 'score_on'?)"),
     ("[superviser]\nscore_on = 0.7", "unknown key 'superviser' (did you mean 'supervisor'?)"),
     ("[supervisor]\nscore_on = 'high'", "supervisor.score_on must be a number (got str 'high')"),
@@ -104,6 +106,7 @@ def test_seed_builtin_is_the_seed_constants():
     cfg = builtin("seed")
     assert cfg == Config()
     s = cfg.supervisor
+    # The values below are the seed lesson's text, restated on purpose: this test is what pins the defaults.
     assert (s.score_on, s.score_off, s.persistence_time, s.dwell_time, s.freeze_time, s.reset_fraction) == (
         0.65, 0.36, 0.70, 8.0, 2.0, 0.55,
     )
@@ -183,7 +186,7 @@ def test_round_trip_property(score_on, ratio, dwell, gamma):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["run", "--set", "supervisor.score_off=0.70"], "supervisor.score_off must be < supervisor.score_on (got 0.7 >= 0.65)"),
+        (["run", "--set", "supervisor.score_off=0.70"], f"supervisor.score_off must be < supervisor.score_on (got 0.7 >= {SEED_SCORE_ON!r})"),
         (["run", "--scenario", "nosuch"], "unknown scenario 'nosuch'"),
         (["run", "--config", "/nonexistent/x.toml"], "is neither a built-in"),
     ],

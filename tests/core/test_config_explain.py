@@ -8,7 +8,7 @@ import attrs
 import pytest
 
 from mrac_telemetry.cli import main
-from mrac_telemetry.config import SECTIONS, Config, key_docs
+from mrac_telemetry.config import SECTIONS, Config, builtin, key_docs
 from mrac_telemetry.errors import UnknownConfigKeyError
 
 
@@ -35,14 +35,14 @@ def test_explain_one_key_prints_default_unit_and_rule(capsys):
     """config --explain KEY prints the key, default, unit, meaning and the cross-key rule."""
     assert main(["config", "--explain", "supervisor.score_off"]) == 0
     out = capsys.readouterr().out
-    assert out.splitlines()[0] == "supervisor.score_off = 0.36  [dimensionless]"
+    assert out.splitlines()[0] == f"supervisor.score_off = {Config().supervisor.score_off!r}  [dimensionless]"
     assert "rule: a finite number > 0; < supervisor.score_on" in out
 
 
 def test_explain_shows_the_chosen_configs_value(capsys):
     """With --config, a key whose value differs from the default shows that config's value."""
     assert main(["config", "--explain", "supervisor.score_on", "--config", "recommended"]) == 0
-    assert "in recommended: 0.45" in capsys.readouterr().out
+    assert f"in recommended: {builtin('recommended').supervisor.score_on!r}" in capsys.readouterr().out
 
 
 def test_explain_json_lists_every_key(capsys):

@@ -8,7 +8,7 @@ import pytest
 
 from mrac_telemetry.sinks.seed_csv import SEED_CSV_COLUMNS, seed_columns, write_seed_csv
 
-from support import GOLDEN, ulp_distance
+from support import GOLDEN, SNAPSHOT_SEED_RESET_STEPS, SNAPSHOT_SEED_STEPS, ulp_distance
 
 
 @pytest.fixture(scope="module")
@@ -25,14 +25,14 @@ def test_golden_has_seed_header(golden):
 def test_column_within_two_ulp(seed_run, golden, column):
     """Every CSV column matches the seed reference within 2 ulp."""
     mine = seed_columns(seed_run.samples)[column]
-    assert len(mine) == len(golden) == 12000
+    assert len(mine) == len(golden) == SNAPSHOT_SEED_STEPS
     assert ulp_distance(mine, golden[column].to_numpy()).max() <= 2
 
 
 def test_resets_at_seed_steps(seed_run):
     """The two soft resets happen at t = 43.30 s and 58.40 s, as in the seed."""
     resets = seed_run.reset_events
-    assert resets["step"].tolist() == [4330, 5840]
+    assert resets["step"].tolist() == SNAPSHOT_SEED_RESET_STEPS
     assert np.allclose(resets["t"], [43.30, 58.40])
 
 

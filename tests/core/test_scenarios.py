@@ -148,6 +148,6 @@ def test_scenario_dt_must_match_config():
     from mrac_telemetry.loop import simulate
 
     scenario = make_scenario("nominal", CFG, 0)
-    other = CFG.with_overrides({"dt": 0.005})
-    with pytest.raises(ScenarioError, match=r"built for dt = 0.01 but the config has dt = 0.005"):
+    other = CFG.with_overrides({"dt": CFG.dt / 2})
+    with pytest.raises(ScenarioError, match=rf"built for dt = {CFG.dt!r} but the config has dt = {CFG.dt / 2!r}"):
         simulate(other, scenario)

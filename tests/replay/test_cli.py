@@ -11,9 +11,12 @@ import pytest
 
 from mrac_telemetry.cli import main
 
-from support import GOLDEN, ROOT
+from mrac_telemetry.config import builtin
+
+from support import GOLDEN, ROOT, SNAPSHOT_SEED_RESET_STEPS
 
 SEED_MCAP = ROOT / "sample_logs" / "seed" / "run.mcap"
+SEED_SUPERVISOR = builtin("seed").supervisor
 
 
 def run(capsys, *argv):
@@ -27,7 +30,7 @@ def test_verify_golden_csv_json(capsys):
     code, out, _ = run(capsys, "replay", "verify", GOLDEN / "seed_python.csv", "--json")
     data = json.loads(out)
     assert code == 0
-    assert data["reset_steps"] == [4330, 5840]
+    assert data["reset_steps"] == SNAPSHOT_SEED_RESET_STEPS
     assert data["max_score_deviation"] <= 1e-9
     assert data["status"] == "reproduced"
 
@@ -90,7 +93,7 @@ def test_resimulate_csv_model_based(capsys):
 ERRORS = [
     (["replay", "verify", "absent.csv"], "absent.csv: no such file"),
     (["replay", "shadow", GOLDEN / "seed_python.csv", "--set", "supervisor.score_on=0.2"],
-     "supervisor.score_off must be < supervisor.score_on (got 0.36 >= 0.2)"),
+     f"supervisor.score_off must be < supervisor.score_on (got {SEED_SUPERVISOR.score_off!r} >= 0.2)"),
     (["replay", "shadow", GOLDEN / "seed_python.csv", "--set", "supervisor.score_onn=0.7"],
      "unknown key 'supervisor.score_onn' (did you mean 'score_on'?)"),
     (["replay", "verify", GOLDEN / "SYNTHESIZED.md"], "unknown log type '.md' (expected .mcap, .rrd or .csv)"),
@@ -125,7 +128,8 @@ def test_bad_csv_exit_2_subprocess(tmp_path):
 def test_sweep_writes_parquet(capsys, tmp_path):
     """sweep LOG... --grid --out: Parquet with one row per configuration plus the baselines."""
     grid = tmp_path / "grid.toml"
-    grid.write_text('[grid]\n"supervisor.score_on" = [0.6, 0.65, 0.7]\n"supervisor.dwell_time" = [8.0, 20.0]\n')
+    on, dwell = SEED_SUPERVISOR.score_on, SEED_SUPERVISOR.dwell_time
+    grid.write_text(f'[grid]\n"supervisor.score_on" = [0.6, {on!r}, 0.7]\n"supervisor.dwell_time" = [{dwell!r}, 20.0]\n')
     out = tmp_path / "results.parquet"
     code, stdout, _ = run(capsys, "sweep", SEED_MCAP, "scenario:seed", "--grid", grid, "--out", out, "--json", "--quiet")
     assert code == 0
@@ -134,7 +138,7 @@ def test_sweep_writes_parquet(capsys, tmp_path):
     assert set(frame.loc[frame["kind"] == "baseline", "config"]) == {"always-fire", "never-fire"}
     summary = json.loads(stdout)
     assert summary["configurations"] == 6 and summary["pareto"]
-    seed_row = frame[(frame["supervisor.score_on"] == 0.65) & (frame["supervisor.dwell_time"] == 8.0)].iloc[0]
+    seed_row = frame[(frame["supervisor.score_on"] == on) & (frame["supervisor.dwell_time"] == dwell)].iloc[0]
     assert seed_row["resets"] == 4  # two logs of the seed run, two resets each
 
 

@@ -10,6 +10,10 @@ from replay import decisions as dec
 from replay.engine import CONTROLLER_FIELDS, resimulate, shadow, verify
 from replay.identify import fit_first_order
 
+from support import SNAPSHOT_SEED_RESET_STEPS
+
+FIRST_RESET, SECOND_RESET = SNAPSHOT_SEED_RESET_STEPS
+
 SIM_FIELDS = [n for n in ("x", "x_actuator", "x_sensor", "a_p", "b_p", "bias", "noise", "disturbance", "dropout", "delay")]
 
 
@@ -29,7 +33,7 @@ def test_shadow_recorded_config_equals_verify(seed_log):
     assert sh.samples.tobytes() == ve.replayed.samples.tobytes()
     assert sh.events.tobytes() == ve.replayed.events.tobytes()
     assert sh.diff.identical and not sh.diff.added and not sh.diff.removed and not sh.diff.shifted
-    assert sh.reset_steps == ve.reset_steps == [4330, 5840]
+    assert sh.reset_steps == ve.reset_steps == SNAPSHOT_SEED_RESET_STEPS
 
 
 def test_shadow_recorded_config_equals_verify_csv(python_csv):
@@ -83,8 +87,8 @@ REMOVERS = [("supervisor.dwell_time", 20.0), ("supervisor.score_off", 0.2)]
 def test_second_reset_removed(seed_log, seed_config, key, value, counterfactual):
     """Shadow and the closed-loop counterfactual keep the reset at 43.30 s and remove the one at 58.40 s."""
     report = counterfactual(seed_log, seed_config.with_overrides({key: value}))
-    assert [d.step for d in report.diff.unchanged] == [4330]
-    assert [d.step for d in report.diff.removed] == [5840]
+    assert [d.step for d in report.diff.unchanged] == [FIRST_RESET]
+    assert [d.step for d in report.diff.removed] == [SECOND_RESET]
     assert not report.diff.added and not report.diff.shifted
 
 
@@ -95,7 +99,7 @@ def test_shadow_and_resimulate_identical_before_divergence(seed_log, seed_config
     sh = shadow(seed_log, cfg)
     rs = resimulate(seed_log, cfg)
     n = sh.diff.first_divergence
-    assert n == rs.diff.first_divergence and n is not None and n <= 5840
+    assert n == rs.diff.first_divergence and n is not None and n <= SECOND_RESET
     # the decision stream is identical before n; the alarm flag is part of it and the new J_off
     # may clear it at another step than the recording, so compare the controller's signals
     fields = [f for f in CONTROLLER_FIELDS if f not in ("persistence", "dwell", "alarm")]
@@ -107,8 +111,8 @@ def test_shadow_and_resimulate_identical_before_divergence(seed_log, seed_config
 def test_divergence_after_removed_reset_changes_trajectory(seed_log, long_dwell):
     """After the removed reset the closed-loop trajectory differs from the recording."""
     rs = resimulate(seed_log, long_dwell)
-    assert not bit_equal(rs.samples, seed_log.samples, ["theta"], 5841)
-    assert rs.trajectory_divergence.step == 5840
+    assert not bit_equal(rs.samples, seed_log.samples, ["theta"], SECOND_RESET + 1)
+    assert rs.trajectory_divergence.step == SECOND_RESET
 
 
 def test_raised_score_on_removes_a_reset(seed_log, seed_config):
@@ -117,9 +121,10 @@ def test_raised_score_on_removes_a_reset(seed_log, seed_config):
     cfg = seed_config.with_overrides({"supervisor.score_on": 0.69})
     sh = shadow(seed_log, cfg)
     rs = resimulate(seed_log, cfg)
-    assert [d.step for d in sh.diff.removed] == [4330] and [d.step for d in sh.diff.unchanged] == [5840]
-    assert [d.step for d in rs.diff.removed] == [4330]
-    assert [(s.recorded.step, s.new.step) for s in rs.diff.shifted] == [(5840, 5844)]
+    assert [d.step for d in sh.diff.removed] == [FIRST_RESET] and [d.step for d in sh.diff.unchanged] == [SECOND_RESET]
+    assert [d.step for d in rs.diff.removed] == [FIRST_RESET]
+    # snapshot: 5844 is where this resimulation moves the second reset (regenerate: print rs.diff.shifted)
+    assert [(s.recorded.step, s.new.step) for s in rs.diff.shifted] == [(SECOND_RESET, 5844)]
     assert rs.diff.shifted[0].dt == pytest.approx(0.04)
 
 
@@ -139,26 +144,26 @@ def test_no_score_on_on_a_fine_grid_removes_only_the_second_reset(seed_log, seed
     The recorded score peaks at 0.750 before the first reset and at 0.795 before the second."""
     from replay.sweep import sweep_log
 
-    ons = np.round(np.arange(0.65, 0.8001, 0.0005), 4)
+    ons = np.round(np.arange(seed_config.supervisor.score_on, 0.8001, 0.0005), 4)
     configs = [seed_config.with_overrides({"supervisor.score_on": float(on)}) for on in ons]
     swept = sweep_log(seed_log, configs)
     kept_first = 0
     for i, on in enumerate(ons):
         steps = swept.reset_steps(i)
-        first = any(abs(k - 4330) < 100 for k in steps)
-        second = any(abs(k - 5840) < 100 for k in steps)
+        first = any(abs(k - FIRST_RESET) < 100 for k in steps)
+        second = any(abs(k - SECOND_RESET) < 100 for k in steps)
         assert second or not first, (on, steps)
         kept_first += first
     assert 0 < kept_first < len(ons)  # the grid spans J_on that keep and that remove the first reset
     scores = seed_log.samples["J"]
-    assert scores[4000:4331].max() < scores[4331:5841].max()
+    assert scores[4000 : FIRST_RESET + 1].max() < scores[FIRST_RESET + 1 : SECOND_RESET + 1].max()
 
 
 def test_shadow_note_says_indicative(seed_log, long_dwell):
     """After a divergence the shadow report says the open-loop result is only indicative."""
     sh = shadow(seed_log, long_dwell)
     assert any("only indicative" in n for n in sh.notes)
-    assert "decision streams first diverge at step 5840" in sh.text()
+    assert f"decision streams first diverge at step {SECOND_RESET}" in sh.text()
 
 
 def test_shadow_reports_reason_and_monitors(seed_log, long_dwell):
@@ -173,7 +178,7 @@ def test_shadow_csv_matches_own_log(python_csv, seed_log, long_dwell):
     """The same counterfactual on the Python CSV and on the simulated log: the same diff."""
     a = shadow(python_csv, long_dwell).diff
     b = shadow(seed_log, long_dwell).diff
-    assert [d.step for d in a.removed] == [d.step for d in b.removed] == [5840]
+    assert [d.step for d in a.removed] == [d.step for d in b.removed] == [SECOND_RESET]
     assert a.first_divergence == b.first_divergence
 
 
@@ -198,13 +203,13 @@ def test_csv_resimulate_is_model_based(python_csv, long_dwell):
     rs = resimulate(python_csv, long_dwell)
     assert rs.method.startswith("MODEL-BASED")
     assert rs.fit is not None and rs.fit.b > 0 and rs.fit.a < 0
-    assert [d.step for d in rs.diff.removed] == [5840]
+    assert [d.step for d in rs.diff.removed] == [SECOND_RESET]
 
 
 def test_model_with_recorded_config_reproduces_resets(python_csv):
     """With residuals held fixed, the model and the log's config reproduce the recorded resets."""
     rs = resimulate(python_csv, python_csv.config)
-    assert rs.reproduction["reset_steps"] == rs.reproduction["recorded_reset_steps"] == [4330, 5840]
+    assert rs.reproduction["reset_steps"] == rs.reproduction["recorded_reset_steps"] == SNAPSHOT_SEED_RESET_STEPS
     assert rs.reproduction["max_abs_y_deviation"] < 1e-9
 
 
@@ -290,5 +295,5 @@ def test_rig_log_resimulated_on_model(seed_log, long_dwell):
     rig = attrs.evolve(seed_log, simulated=False, metadata={"simulated": False})
     rs = resimulate(rig, long_dwell)
     assert rs.method.startswith("MODEL-BASED") and rs.fit is not None
-    assert rs.reproduction["reset_steps"] == [4330, 5840]
-    assert [d.step for d in rs.diff.removed] == [5840]
+    assert rs.reproduction["reset_steps"] == SNAPSHOT_SEED_RESET_STEPS
+    assert [d.step for d in rs.diff.removed] == [SECOND_RESET]

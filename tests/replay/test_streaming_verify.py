@@ -13,7 +13,7 @@ from replay.engine import verify
 from replay.loader import load
 from replay.streaming import verify_mcap_streaming, verify_streaming
 
-from support import ROOT
+from support import ROOT, SNAPSHOT_SEED_STEPS
 
 SAMPLE_LOGS = ROOT / "sample_logs"
 SAMPLE_FILES = sorted(p for p in SAMPLE_LOGS.glob("**/*") if p.suffix in (".mcap", ".rrd"))
@@ -77,8 +77,9 @@ def test_damaged_mcap_falls_back_to_whole_reader(tmp_path):
 def test_iter_blocks_covers_samples(sample_logs):
     """RunLog.iter_blocks yields consecutive blocks that concatenate to the samples."""
     log = sample_logs[SAMPLE_LOGS / "seed" / "run.mcap"]
-    blocks = list(log.iter_blocks(5000))
-    assert [len(b) for b in blocks] == [5000, 5000, 2000]
+    block = 5000
+    blocks = list(log.iter_blocks(block))
+    assert [len(b) for b in blocks] == [block, block, SNAPSHOT_SEED_STEPS - 2 * block]
     assert np.concatenate(blocks).tobytes() == log.samples.tobytes()
 
 

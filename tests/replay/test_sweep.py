@@ -333,7 +333,8 @@ def test_grid_invalid_combination_reported(seed_config):
     cands = candidates_from_spec({"grid": {"supervisor.score_off": [0.3, 0.7]}}, seed_config)
     assert cands[0].error is None
     assert cands[1].config is None
-    assert cands[1].error == "supervisor.score_off must be < supervisor.score_on (got 0.7 >= 0.65)"
+    on = seed_config.supervisor.score_on
+    assert cands[1].error == f"supervisor.score_off must be < supervisor.score_on (got 0.7 >= {on!r})"
 
 
 def test_grid_unknown_key_reported(seed_config):
@@ -452,12 +453,13 @@ def test_pareto_property(points):
 
 def test_run_sweep_frame_and_parquet(seed_log, python_csv, seed_config, tmp_path):
     """Two logs, a grid: one row per configuration plus baselines; Parquet round trip."""
-    cands = candidates_from_spec({"grid": {"supervisor.score_on": [0.6, 0.65, 0.7], "supervisor.score_off": [0.36, 0.68]}}, seed_config)
+    on, off = seed_config.supervisor.score_on, seed_config.supervisor.score_off
+    cands = candidates_from_spec({"grid": {"supervisor.score_on": [0.6, on, 0.7], "supervisor.score_off": [off, 0.68]}}, seed_config)
     result = run_sweep([seed_log, python_csv], cands)
     frame = result.frame
     configs = frame[frame["kind"] == "config"]
-    assert len(configs) == 4 and len(result.invalid) == 2  # score_off 0.68 >= score_on 0.6, 0.65
-    row = configs[(configs["supervisor.score_on"] == 0.65) & (configs["supervisor.score_off"] == 0.36)].iloc[0]
+    assert len(configs) == 4 and len(result.invalid) == 2  # score_off 0.68 >= score_on 0.6 and the seed's
+    row = configs[(configs["supervisor.score_on"] == on) & (configs["supervisor.score_off"] == off)].iloc[0]
     assert (row["resets"], row["justified"], row["false_resets"], row["missed_faults"]) == (4, 4, 0, 0)
     assert row["detection_delay"] == pytest.approx(43.30 - 35.0)
     assert set(frame[frame["kind"] == "baseline"]["config"]) == {"always-fire", "never-fire"}
