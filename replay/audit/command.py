@@ -23,7 +23,7 @@ from pathlib import Path
 
 from mrac_telemetry.cli_support import EXIT_OK, add_config_options, config_from_args
 from mrac_telemetry.config import load_config
-from mrac_telemetry.errors import AuditUsageError, LogFormatError, MracTelemetryError
+from mrac_telemetry.errors import AuditUsageError, LogFormatError
 
 from ..loader import SCENARIO_PREFIX, open_log
 

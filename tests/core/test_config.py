@@ -16,7 +16,8 @@ SEED_SCORE_ON = builtin("seed").supervisor.score_on
 
 # (toml snippet merged into the seed config, exact message)
 INVALID = [
-    ("[supervisor]\nscore_off = 0.70", f"supervisor.score_off must be < supervisor.score_on (got 0.7 >= {SEED_SCORE_ON!r})"),
+    ("[supervisor]\nscore_off = 0.70",
+     f"supervisor.score_off must be < supervisor.score_on (got 0.7 >= {SEED_SCORE_ON!r})"),
     ("[supervisor]\nscore_onn = 0.7", "unknown key 'supervisor.score_onn' (did you mean 'score_on'?)"),
     ("[superviser]\nscore_on = 0.7", "unknown key 'superviser' (did you mean 'supervisor'?)"),
     ("[supervisor]\nscore_on = 'high'", "supervisor.score_on must be a number (got str 'high')"),
@@ -186,7 +187,8 @@ def test_round_trip_property(score_on, ratio, dwell, gamma):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["run", "--set", "supervisor.score_off=0.70"], f"supervisor.score_off must be < supervisor.score_on (got 0.7 >= {SEED_SCORE_ON!r})"),
+        (["run", "--set", "supervisor.score_off=0.70"],
+         f"supervisor.score_off must be < supervisor.score_on (got 0.7 >= {SEED_SCORE_ON!r})"),
         (["run", "--scenario", "nosuch"], "unknown scenario 'nosuch'"),
         (["run", "--config", "/nonexistent/x.toml"], "is neither a built-in"),
     ],

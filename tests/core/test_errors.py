@@ -65,7 +65,10 @@ def test_scanner_detects_a_builtin_raise(tmp_path, monkeypatch):
     assert _builtin_raises() == [("mrac_telemetry/bad.py", 2, "ValueError")]
 
 
-ERROR_CLASSES = [value for _, value in inspect.getmembers(errors, inspect.isclass) if value.__module__ == errors.__name__]
+ERROR_CLASSES = [
+    value for _, value in inspect.getmembers(errors, inspect.isclass) if value.__module__ == errors.__name__
+]
+UNREFINED = (errors.MracTelemetryError, errors.RunInterrupted)
 
 
 @pytest.mark.parametrize("cls", ERROR_CLASSES, ids=lambda c: c.__name__)
@@ -74,8 +77,7 @@ def test_every_class_of_the_tree_derives_from_the_root(cls):
     assert issubclass(cls, errors.MracTelemetryError)
 
 
-@pytest.mark.parametrize("cls", [c for c in ERROR_CLASSES if c not in (errors.MracTelemetryError, errors.RunInterrupted)],
-                         ids=lambda c: c.__name__)
+@pytest.mark.parametrize("cls", [c for c in ERROR_CLASSES if c not in UNREFINED], ids=lambda c: c.__name__)
 def test_every_leaf_also_refines_a_builtin(cls):
     """Apart from the root and RunInterrupted, each class subclasses a built-in so `except ValueError` still works."""
     assert any(issubclass(cls, b) for b in (ValueError, TypeError, KeyError, RuntimeError, IndexError))

@@ -129,7 +129,9 @@ def test_sweep_writes_parquet(capsys, tmp_path):
     """sweep LOG... --grid --out: Parquet with one row per configuration plus the baselines."""
     grid = tmp_path / "grid.toml"
     on, dwell = SEED_SUPERVISOR.score_on, SEED_SUPERVISOR.dwell_time
-    grid.write_text(f'[grid]\n"supervisor.score_on" = [0.6, {on!r}, 0.7]\n"supervisor.dwell_time" = [{dwell!r}, 20.0]\n')
+    grid.write_text(
+        f'[grid]\n"supervisor.score_on" = [0.6, {on!r}, 0.7]\n"supervisor.dwell_time" = [{dwell!r}, 20.0]\n'
+    )
     out = tmp_path / "results.parquet"
     code, stdout, _ = run(capsys, "sweep", SEED_MCAP, "scenario:seed", "--grid", grid, "--out", out, "--json", "--quiet")
     assert code == 0

@@ -454,7 +454,8 @@ def test_pareto_property(points):
 def test_run_sweep_frame_and_parquet(seed_log, python_csv, seed_config, tmp_path):
     """Two logs, a grid: one row per configuration plus baselines; Parquet round trip."""
     on, off = seed_config.supervisor.score_on, seed_config.supervisor.score_off
-    cands = candidates_from_spec({"grid": {"supervisor.score_on": [0.6, on, 0.7], "supervisor.score_off": [off, 0.68]}}, seed_config)
+    grid = {"supervisor.score_on": [0.6, on, 0.7], "supervisor.score_off": [off, 0.68]}
+    cands = candidates_from_spec({"grid": grid}, seed_config)
     result = run_sweep([seed_log, python_csv], cands)
     frame = result.frame
     configs = frame[frame["kind"] == "config"]
