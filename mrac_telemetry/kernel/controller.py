@@ -602,7 +602,8 @@ def _act(q, st, inp, sensed, rec, events, ectl, p, full, supervised):
     st["u_prev"] = u_cmd
     _record_monitors(st, rec, B, J, valid)
     if full:
-        _record_rest(q, st, rec, inp, x_m, sig, u_act, (reason, override, adaptation_suppressed, projected), ectl[0] - events_before, p)
+        flags = (reason, override, adaptation_suppressed, projected)
+        _record_rest(q, st, rec, inp, x_m, sig, u_act, flags, ectl[0] - events_before, p)
     st["k"] += 1
     return u_act
 

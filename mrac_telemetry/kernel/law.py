@@ -165,8 +165,8 @@ def integrate(q, theta, theta_dot, P, grad, direction, p):
 def measured_law(q, st, e, p):
     """The law's part that the measurement alone determines (not theta, not P).
 
-    Returns ``in_dead_zone``: 1 when |e| is within the dead-zone threshold ``q["dead_zone"]``; otherwise stores m2 and, for the gradient law, the drive
-    into the state for :func:`adapt`.
+    Returns ``in_dead_zone``: 1 when |e| is within the dead-zone threshold ``q["dead_zone"]``;
+    otherwise stores m2 and, for the gradient law, the drive into the state for :func:`adapt`.
     """
     if abs(e) <= q["dead_zone"]:
         return 1
