@@ -23,7 +23,7 @@ from typing import Any, Callable, ClassVar
 
 import attrs
 
-from .errors import ConfigError, ConfigTypeError, UnknownConfigKeyError
+from .errors import ConfigError, ConfigTypeError, SerializationError, UnknownConfigKeyError
 from .resources import check_config
 
 REGRESSOR_DIMENSION = {"state_reference": 2, "state_reference_bias": 3}
@@ -702,7 +702,7 @@ class Config:
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{source}: not valid TOML: {exc}") from None
+            raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
         return _build(data, source)
 
     def replace(self, **sections: Any) -> "Config":
@@ -775,7 +775,7 @@ def _toml_value(value: Any) -> str:
         return json.dumps(value)
     if isinstance(value, list):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} to TOML")
+    raise SerializationError(f"cannot write {type(value).__name__} to TOML")
 
 
 def dict_to_toml(data: dict[str, Any]) -> str:
@@ -899,7 +899,7 @@ def load_config(spec: str | Path | None) -> Config:
     try:
         text = path.read_text("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read config: {exc}") from None
+        raise ConfigError(f"{path}: cannot read config: {exc}") from exc
     try:
         return Config.from_toml(text, source=str(path))
     except ConfigError as exc:
