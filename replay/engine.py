@@ -254,6 +254,26 @@ class VerifyReport:
         return "\n".join(lines)
 
 
+@attrs.frozen
+class LogFacts:
+    """What verify needs to know of a log besides its samples: a whole RunLog or a block-wise reader."""
+
+    source: str
+    format: str
+    config: Config
+    steps: int  # samples held
+    declared: int | None  # steps the log declares
+    checks: dict[str, dict[str, Any]]  # the reader's integrity checks
+    damage: Any
+    dt: float
+    forced: bool = False
+
+    @classmethod
+    def of(cls, log: RunLog) -> "LogFacts":
+        return cls(log.source, log.format, log.config, log.steps, log.declared_steps,
+                   dict(log.metadata.get("checks", {})), log.damage, log.dt, log.forced)
+
+
 def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
     """Re-run the monitors and supervisor over the log with its recorded config (or ``config``)."""
     cfg = log.config if config is None else config
@@ -261,31 +281,68 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
     n = replayed.steps
     notes = _coverage(log, n)
     rec_events = _recorded_decision_events(log)
-    unverifiable = int((rec_events["step"] >= n).sum())
-    if unverifiable:
-        notes.append(f"{unverifiable} recorded events lie beyond the replayable samples")
-    if config is not None and config.hash != log.config.hash:
-        notes.append(f"config {config.name} ({config.hash[:12]}) is not the log's recorded config ({log.config.hash[:12]})")
-    rec_j = log.samples["J"][:n]
-    new_j = replayed.samples["J"][:n]
-    both = np.isfinite(rec_j) & np.isfinite(new_j)
-    dev = float(np.abs(rec_j[both] - new_j[both]).max()) if both.any() else 0.0
-    if (np.isfinite(rec_j) != np.isfinite(new_j)).any():
-        dev = float("inf")
-    resets = _reset_steps(replayed.events)
-    rec_resets = _reset_steps(rec_events, n)
+    scope_notes(notes, rec_events, n, log.config, config)
+    dev = score_deviation(log.samples["J"][:n], replayed.samples["J"][:n])
     if log.forced:
+        resets, rec_resets = _reset_steps(replayed.events), _reset_steps(rec_events, n)
         criterion, divergence, event_mismatch, extra = _verify_csv(log, replayed, n, resets, rec_resets, notes)
     else:
-        criterion, divergence, event_mismatch = _verify_own_log(log, replayed, n, cfg, rec_events, notes)
+        criterion = OWN_LOG_CRITERION
+        divergence = first_sample_divergence(log.samples, replayed.samples, CONTROLLER_FIELDS, n, cfg.dt)
+        event_mismatch = own_log_event_mismatch(rec_events, replayed.events, n, log.damage, divergence, notes)
         plant, extra = _verify_plant(log, cfg, n)
         if divergence is None and plant is not None:
             divergence = plant
-    ok = divergence is None and event_mismatch is None
-    declared = log.declared_steps
-    checks = dict(log.metadata.get("checks", {}))
-    checks.update(_verify_checks(log, replayed, n, declared, divergence, event_mismatch, unverifiable))
-    checks.update(extra)
+    per_step = int(np.asarray(log.samples["events"][:n], np.int64).sum()) if n else 0
+    outcome = Outcome(replayed, criterion, divergence, event_mismatch, dev, per_step, extra)
+    return verify_report(LogFacts.of(log), cfg, rec_events, outcome, notes)
+
+
+OWN_LOG_CRITERION = "own log: every monitor signal and decision bit-identical, every event bit-identical"
+
+
+@attrs.frozen
+class Outcome:
+    """What a replay found, whole or block by block."""
+
+    replayed: ReplayOutput
+    criterion: str
+    divergence: Divergence | None
+    event_mismatch: str | None
+    max_score_deviation: float
+    per_step_events: int  # the replayed samples' per-step event counts, summed
+    extra_checks: dict[str, dict[str, Any]]
+    #: checks a streaming pass could not make (each is in the checks, not run, with its reason)
+    not_run_in_stream: tuple[str, ...] = ()
+
+
+def scope_notes(notes: list[str], rec_events: np.ndarray, n: int, log_config: Config, config: Config | None) -> None:
+    """The notes on recorded events beyond the replay and on a config that is not the log's."""
+    unverifiable = int((rec_events["step"] >= n).sum())
+    if unverifiable:
+        notes.append(f"{unverifiable} recorded events lie beyond the replayable samples")
+    if config is not None and config.hash != log_config.hash:
+        notes.append(f"config {config.name} ({config.hash[:12]}) is not the log's recorded config ({log_config.hash[:12]})")
+
+
+def score_deviation(rec_j: np.ndarray, new_j: np.ndarray, so_far: float | None = None) -> float:
+    """max |recorded J - replayed J| over the samples both have finite (inf when finiteness differs)."""
+    if (np.isfinite(rec_j) != np.isfinite(new_j)).any():
+        return float("inf")
+    both = np.isfinite(rec_j) & np.isfinite(new_j)
+    dev = float(np.abs(rec_j[both] - new_j[both]).max()) if both.any() else 0.0
+    return dev if so_far is None else max(so_far, dev)
+
+
+def verify_report(facts: LogFacts, cfg: Config, rec_events: np.ndarray, outcome: Outcome, notes: list[str]) -> VerifyReport:
+    """The one place verify's checks, notes and status are decided (whole and streaming verify)."""
+    replayed = outcome.replayed
+    n = replayed.steps
+    unverifiable = int((rec_events["step"] >= n).sum())
+    declared = facts.declared
+    checks = dict(facts.checks)
+    checks.update(_verify_checks(facts.forced, rec_events, outcome, n, declared, unverifiable))
+    checks.update(outcome.extra_checks)
     if declared is not None and declared > n:
         notes.append(f"{declared - n} of the {declared} steps the log declares were not checked")
     if n == 0:
@@ -295,31 +352,35 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
         for name, c in checks.items()
         if c["ran"] and not c["passed"] and name not in ("replay", "events", "csv_columns")
     ]
-    if failed and log.damage is None:
+    if failed and facts.damage is None:
         notes.append(f"checks failed: {', '.join(failed)}")
-    if not ok:
+    skipped = list(outcome.not_run_in_stream)
+    if skipped:
+        notes.append(f"not checked in a streaming pass: {', '.join(skipped)} (the whole-log verify checks it)")
+    incomplete = n < facts.steps or unverifiable or facts.damage is not None or n == 0 or failed or skipped
+    if outcome.divergence is not None or outcome.event_mismatch is not None:
         status = "diverged"
-    elif n < log.steps or unverifiable or log.damage is not None or n == 0 or failed or (declared or 0) > n:
+    elif incomplete or (declared or 0) > n:
         status = "incomplete"
     else:
         status = "reproduced"
     return VerifyReport(
-        source=log.source,
-        format=log.format,
+        source=facts.source,
+        format=facts.format,
         config_name=cfg.name,
         config_hash=cfg.hash,
-        criterion=criterion,
+        criterion=outcome.criterion,
         status=status,
         steps_checked=n,
-        steps_recorded=max(log.steps, declared or 0),
-        reset_steps=resets,
-        recorded_reset_steps=rec_resets,
-        max_score_deviation=dev,
-        first_divergence=divergence,
-        event_mismatch=event_mismatch,
+        steps_recorded=max(facts.steps, declared or 0),
+        reset_steps=_reset_steps(replayed.events),
+        recorded_reset_steps=_reset_steps(rec_events, n),
+        max_score_deviation=outcome.max_score_deviation,
+        first_divergence=outcome.divergence,
+        event_mismatch=outcome.event_mismatch,
         notes=notes,
         replayed=replayed,
-        dt=log.dt,
+        dt=facts.dt,
         checks=checks,
     )
 
@@ -363,10 +424,9 @@ def _check(ran: bool, passed: bool | None, detail: str) -> dict[str, Any]:
     return {"ran": ran, "passed": passed if ran else None, "detail": detail}
 
 
-def _verify_checks(log: RunLog, replayed: ReplayOutput, n: int, declared, divergence, event_mismatch, unverifiable):
+def _verify_checks(forced: bool, rec_events: np.ndarray, outcome: Outcome, n: int, declared, unverifiable):
     """What verify itself checked, by name: the replay, the events, and the counts the log declares."""
-    rec_events = _recorded_decision_events(log)
-    per_step = int(np.asarray(log.samples["events"][:n], np.int64).sum()) if n else 0
+    divergence, event_mismatch = outcome.divergence, outcome.event_mismatch
     in_range = int((rec_events["step"] < n).sum())
     out = {
         "replay": _check(n > 0, divergence is None, "no sample replayed" if n == 0 else (
@@ -378,33 +438,32 @@ def _verify_checks(log: RunLog, replayed: ReplayOutput, n: int, declared, diverg
         ),
         "beyond_replay": _check(True, unverifiable == 0, f"{unverifiable} recorded events beyond the replayed samples"),
     }
-    if not log.forced:
+    if not forced:
         out["per_step_event_counts"] = _check(
-            n > 0, per_step == in_range,
-            f"the samples count {per_step} events in steps 0-{n - 1}, {in_range} event records are there",
+            n > 0, outcome.per_step_events == in_range,
+            f"the samples count {outcome.per_step_events} events in steps 0-{n - 1}, {in_range} event records are there",
         )
     return out
 
 
-def _verify_own_log(log: RunLog, replayed: ReplayOutput, n: int, cfg: Config, rec_events: np.ndarray, notes: list[str]):
-    """An own log (MCAP, RRD, memory): (criterion, first sample divergence, event mismatch)."""
-    criterion = "own log: every monitor signal and decision bit-identical, every event bit-identical"
-    divergence = first_sample_divergence(log.samples, replayed.samples, CONTROLLER_FIELDS, n, cfg.dt)
+def own_log_event_mismatch(rec_events: np.ndarray, replayed_events: np.ndarray, n: int, damage,
+                           divergence: Divergence | None, notes: list[str]) -> str | None:
+    """An own log (MCAP, RRD, memory): the first difference between recorded and replayed events, or None."""
     in_range = rec_events[rec_events["step"] < n]
-    event_mismatch = first_event_divergence(in_range, replayed.events)
-    lost_tail = len(replayed.events) - len(in_range)
-    if event_mismatch is not None and log.damage is not None and lost_tail > 0 and divergence is None:
+    event_mismatch = first_event_divergence(in_range, replayed_events)
+    lost_tail = len(replayed_events) - len(in_range)
+    if event_mismatch is not None and damage is not None and lost_tail > 0 and divergence is None:
         # Event records travel in chunks written after their samples, so a cut file can
         # keep samples whose events are lost. The samples' per-step event counts (compared
         # bit for bit above) still vouch for the replayed events beyond the last record.
-        if first_event_divergence(in_range, replayed.events[: len(in_range)]) is None:
+        if first_event_divergence(in_range, replayed_events[: len(in_range)]) is None:
             last = int(in_range["step"][-1]) if len(in_range) else -1
             notes.append(
                 f"{lost_tail} replayed event(s) after step {last} have no record in the damaged log "
                 "(lost with its tail); the intact samples' per-step event counts match them"
             )
             event_mismatch = None
-    return criterion, divergence, event_mismatch
+    return event_mismatch
 
 
 def _verify_csv(

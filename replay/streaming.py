@@ -11,7 +11,7 @@ verify. Blocks come from :meth:`RunLog.iter_blocks` or from a chunked reader
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -20,16 +20,21 @@ from mrac_telemetry.kernel.layout import build_params, initial_state
 from mrac_telemetry.kernel.loops import replay_block
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
 from mrac_telemetry.rings import EVENT_CONTROL_WORDS
-from mrac_telemetry.telemetry.decoded_log import Damage
 
 from .engine import (
     CONTROLLER_FIELDS,
+    OWN_LOG_CRITERION,
     Divergence,
+    LogFacts,
+    Outcome,
     VerifyReport,
-    first_event_divergence,
+    _check,
+    _verify_plant,
     first_sample_divergence,
-    _reset_steps,
+    own_log_event_mismatch,
+    scope_notes,
     verify,
+    verify_report,
 )
 from .run_log import RunLog
 from .runner import EVENT_RING, ReplayOutput, _concat, _drain
@@ -53,6 +58,7 @@ class _BlockVerifier:
         self.divergence: Divergence | None = None
         self.deviation: float | None = None
         self.finite_mismatch = False
+        self.per_step_events = 0  # the replayed samples' recorded per-step event counts, summed
         self._out: np.ndarray | None = None
 
     def feed(self, block: np.ndarray) -> None:
@@ -88,6 +94,7 @@ class _BlockVerifier:
             self.deviation = dev if self.deviation is None else max(self.deviation, dev)
         if (np.isfinite(rec_j) != np.isfinite(new_j)).any():
             self.finite_mismatch = True
+        self.per_step_events += int(np.asarray(rec["events"], np.int64).sum())
         self.n += m
 
 
@@ -120,70 +127,46 @@ def verify_blocks(
     blocks: Iterable[np.ndarray],
     events: np.ndarray | Callable[[], np.ndarray],
     log_config: Config,
+    facts: LogFacts | Callable[[], LogFacts],
     *,
     config: Config | None = None,
-    source: str = "",
-    format: str = "memory",
     gaps: Sequence[tuple[int, int]] | Callable[[], Sequence[tuple[int, int]]] = (),
-    damage: Damage | None = None,
+    plant: Callable[[int], tuple[Divergence | None, dict[str, Any]]] | None = None,
+    not_run: tuple[str, ...] = (),
 ) -> VerifyReport:
     """Verify an own log given as consecutive sample blocks and its recorded events.
 
-    ``events`` and ``gaps`` may be callables, asked once every block has been seen (a
-    chunked reader meets the event records on its way through the file).
+    ``events``, ``gaps`` and ``facts`` may be callables, asked once every block has been seen
+    (a chunked reader meets the event records, and runs its integrity checks, on its way
+    through the file). ``plant(n)`` makes the plant re-simulation check; without it the check
+    is reported as not run and ``not_run`` names it, so the status cannot be REPRODUCED.
+    Status, notes and checks are :func:`replay.engine.verify_report`'s.
     """
     cfg = log_config if config is None else config
     run = _BlockVerifier(cfg)
     for block in blocks:
         run.feed(block)
+    facts = facts() if callable(facts) else facts
     n = run.n
     events = events() if callable(events) else events
     gaps = gaps() if callable(gaps) else gaps
-    notes = _coverage_notes(n, run.recorded, run.next_step, gaps, damage)
+    notes = _coverage_notes(n, run.recorded, run.next_step, gaps, facts.damage)
     rec_events = events[events["kind"] != EV_TELEMETRY_GAP]
-    unverifiable = int((rec_events["step"] >= n).sum())
-    if unverifiable:
-        notes.append(f"{unverifiable} recorded events lie beyond the replayable samples")
-    if config is not None and config.hash != log_config.hash:
-        notes.append(f"config {config.name} ({config.hash[:12]}) is not the log's recorded config ({log_config.hash[:12]})")
+    scope_notes(notes, rec_events, n, facts.config, config)
     dev = float("inf") if run.finite_mismatch else (0.0 if run.deviation is None else run.deviation)
     replayed_events = _concat(run.kept)
-    in_range = rec_events[rec_events["step"] < n]
-    event_mismatch = first_event_divergence(in_range, replayed_events)
-    lost_tail = len(replayed_events) - len(in_range)
-    if event_mismatch is not None and damage is not None and lost_tail > 0 and run.divergence is None:
-        # as the whole-log verify: a cut file can keep samples whose event chunks were lost
-        if first_event_divergence(in_range, replayed_events[: len(in_range)]) is None:
-            last = int(in_range["step"][-1]) if len(in_range) else -1
-            notes.append(
-                f"{lost_tail} replayed event(s) after step {last} have no record in the damaged log "
-                "(lost with its tail); the intact samples' per-step event counts match them"
-            )
-            event_mismatch = None
-    ok = run.divergence is None and event_mismatch is None
-    if not ok:
-        status = "diverged"
-    elif n < run.recorded or unverifiable or damage is not None:
-        status = "incomplete"
+    event_mismatch = own_log_event_mismatch(rec_events, replayed_events, n, facts.damage, run.divergence, notes)
+    divergence = run.divergence
+    if plant is None:
+        extra = {"plant_resimulation": _check(False, None, PLANT_NOT_STREAMED)}
     else:
-        status = "reproduced"
-    return VerifyReport(
-        source=source,
-        format=format,
-        config_name=cfg.name,
-        config_hash=cfg.hash,
-        criterion="own log: every monitor signal and decision bit-identical, every event bit-identical",
-        status=status,
-        steps_checked=n,
-        steps_recorded=run.recorded,
-        reset_steps=_reset_steps(replayed_events),
-        recorded_reset_steps=_reset_steps(rec_events, n),
-        max_score_deviation=dev,
-        first_divergence=run.divergence,
-        event_mismatch=event_mismatch,
-        notes=notes,
-        replayed=ReplayOutput(np.zeros(0, EVENT_DTYPE), replayed_events, n),  # samples are not kept
-    )
+        plant_divergence, extra = plant(n)
+        if divergence is None and plant_divergence is not None:
+            divergence = plant_divergence
+    replayed = ReplayOutput(np.zeros(0, EVENT_DTYPE), replayed_events, n)  # samples are not kept
+    outcome = Outcome(replayed, OWN_LOG_CRITERION, divergence, event_mismatch, dev, run.per_step_events, extra,
+                      not_run)
+    return verify_report(facts, cfg, rec_events, outcome, notes)
 
 
 def _coverage_notes(n, recorded, next_step, gaps, damage) -> list[str]:
@@ -202,21 +185,33 @@ def _coverage_notes(n, recorded, next_step, gaps, damage) -> list[str]:
     return notes
 
 
+PLANT_NOT_STREAMED = (
+    "not run in the streaming pass: re-simulating the plant needs the whole log's recorded inputs "
+    "(the whole-log verify runs it)"
+)
+
+
 def verify_streaming(log: RunLog, config: Config | None = None, block_size: int = DEFAULT_BLOCK) -> VerifyReport:
-    """:func:`replay.engine.verify`'s decision on ``log``, computed block by block."""
+    """:func:`replay.engine.verify`'s report on ``log``, the controller replayed block by block.
+
+    The log is in memory already, so the plant re-simulation runs on it as the whole verify's does.
+    """
     if log.forced:
         return verify(log, config)
+    cfg = log.config if config is None else config
     return verify_blocks(
-        log.iter_blocks(block_size), log.events, log.config, config=config, source=log.source,
-        format=log.format, gaps=log.gaps, damage=log.damage,
+        log.iter_blocks(block_size), log.events, log.config, LogFacts.of(log), config=config, gaps=log.gaps,
+        plant=lambda n: _verify_plant(log, cfg, n),
     )
 
 
 def verify_mcap_streaming(path: str | Path, config: Config | None = None) -> VerifyReport:
-    """:func:`replay.engine.verify`'s decision on an MCAP log, read and replayed chunk by chunk.
+    """:func:`replay.engine.verify`'s report on an MCAP log, read and replayed chunk by chunk.
 
-    A damaged file (anything lost, or counts that do not add up) is judged by the whole-log
-    verify, whose reader says what was lost.
+    The reader's integrity checks run on what goes by. The plant re-simulation needs the whole
+    log and is not run: the report says so and its status is at best INCOMPLETE. A damaged
+    file (any integrity check failed, anything lost) is judged by the whole-log verify, whose
+    reader says what was lost.
     """
     from mrac_telemetry.sinks.mcap_blocks import open_mcap_blocks
 
@@ -225,10 +220,23 @@ def verify_mcap_streaming(path: str | Path, config: Config | None = None) -> Ver
     source = open_mcap_blocks(path)
     try:
         report = verify_blocks(
-            source.blocks(), lambda: source.events, source.config, config=config,
-            source=str(path), format="mcap", gaps=lambda: source.gaps,
+            source.blocks(), lambda: source.events, source.config, lambda: _mcap_facts(source, path),
+            config=config, gaps=lambda: source.gaps, not_run=_mcap_not_run(source),
         )
         damaged = source.damaged
     finally:
         source.close()
     return verify(load(path), config) if damaged else report
+
+
+def _mcap_not_run(source) -> tuple[str, ...]:
+    """The checks the whole verify makes on this log that the chunked pass does not."""
+    return ("plant_resimulation",) if source.metadata.get("simulated") is True else ()
+
+
+def _mcap_facts(source, path) -> LogFacts:
+    from mrac_telemetry.telemetry.log_checks import declared_steps
+
+    meta = source.metadata
+    return LogFacts(str(path), "mcap", source.config, source.samples_read,
+                    declared_steps(meta, meta.get("summary") or None), dict(source.checks), None, source.config.dt)

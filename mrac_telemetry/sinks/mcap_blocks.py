@@ -12,25 +12,17 @@ was lost.
 from __future__ import annotations
 
 import mmap
-import threading
-from collections import deque
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Iterator
 
 import numpy as np
-import zstandard
 
 from ..errors import LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
-from mcap.opcode import Opcode
-
-from .mcap_format import MAGIC, ChunkError, chunk_head, chunk_payload, iter_records, read_footer
-from .mcap_reader import _decode_fixed, _Reader
-from .mcap_sink import LOG_TOPIC
+from ..telemetry.log_checks import StepWatch
+from .mcap_reader import _Reader
 
 
-AHEAD = 4  # chunks decoded ahead of the consumer (~1 MB each uncompressed)
 RELEASE_BYTES = 16 << 20
 
 
@@ -43,55 +35,9 @@ def release_pages(buf: mmap.mmap, released: int, upto: int, at_least: int = RELE
     return released
 
 
-class _BlockReader(_Reader):
-    def __init__(self, path: Path, buf):
-        super().__init__(path, buf)
-        self._pending: list[np.ndarray] = []
-        self.samples_read = 0
-        self.windows_read = 0
-
-    def scan(self) -> None:
-        """The reader's scan of the data section, giving back the file's pages behind it.
-
-        Each record header read maps the pages around it (the kernel's fault-around): over a
-        long log that is about 90 kB per chunk resident, 1.5 GB for 10 h, unless released.
-        """
-        if self.size < len(MAGIC) or bytes(self.buf[: len(MAGIC)]) != MAGIC:
-            self.fail("not an MCAP file (the first 8 bytes are not the MCAP magic)", 0)
-        end = len(MAGIC)
-        released = 0
-        for op, offset, length in iter_records(self.buf, len(MAGIC)):
-            end = offset + 9 + length
-            if op == Opcode.CHUNK:
-                self.chunks.append(chunk_head(self.buf, offset))
-            elif op in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.METADATA, Opcode.HEADER):
-                self._register(op, self.buf[offset + 9 : end], offset)
-            elif op == Opcode.DATA_END:
-                self.complete = True
-                break
-            elif op == Opcode.FOOTER:
-                break
-            released = release_pages(self.buf, released, offset)
-        release_pages(self.buf, released, end, 0)
-        footer = read_footer(self.buf)
-        if footer is not None and footer.summary_start:
-            self._read_summary(footer, end)
-        if not self.complete:
-            if footer is None:
-                self._truncated(end)
-            else:
-                self._interrupted(end, footer)
-
-    def _append(self, records: np.ndarray) -> None:
-        self._pending.append(records)
-        self.samples_read += len(records)
-
-    def _window(self, payload, head) -> None:
-        self.windows_read += 1
-
-
 class McapBlocks:
-    """``blocks()`` yields sample arrays in file order; after it, ``events`` and ``gaps``."""
+    """``blocks()`` yields sample arrays in file order; after it, ``events``, ``gaps``, ``checks``
+    (the reader's integrity checks, run on what went by) and ``damaged``."""
 
     def __init__(self, path: str | Path):
         self.path = Path(path)
@@ -103,53 +49,33 @@ class McapBlocks:
             self._file.close()
             raise LogFormatError("the file is empty", path=str(self.path))
         self._buf = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
-        self._reader = _BlockReader(self.path, self._buf)
-        self._reader.scan()
-        self.metadata = self._reader._run_metadata()
-        self.config = self._reader._config()
-        self.scenario = self._reader._scenario()
-        self._done = False
         self._released = 0
+        self._reader = _Reader(self.path, self._buf)
+        # Each record header read maps the pages around it (the kernel's fault-around): over a
+        # long log that is about 90 kB per chunk resident, 1.5 GB for 10 h, unless released.
+        self._reader.scanned = self._release
+        self._reader.scan()
+        self._reader.scanned = None
+        self._released = release_pages(self._buf, self._released, self._reader.data_end or 0, 0)
+        self._released = 0
+        self.metadata = self._reader._run_metadata()
+        self.config = self._reader._config(self.metadata)
+        self._steps = StepWatch()
+        self.checks: dict | None = None
+
+    def _release(self, offset: int) -> None:
+        self._released = release_pages(self._buf, self._released, offset)
 
     def blocks(self) -> Iterator[np.ndarray]:
-        """Samples chunk by chunk; two workers decompress and decode a few chunks ahead (GIL released)."""
-        reader = self._reader
-        layout = reader._sample_message_layout()
-        local = threading.local()
+        """Samples chunk by chunk (the reader's :meth:`~.mcap_reader._Reader.iter_sample_blocks`)."""
+        for block in self._reader.iter_sample_blocks(lambda head: self._release(head.offset)):
+            self._steps.feed(block["step"])
+            yield block
+        self.checks = self._reader.streamed_checks(self.metadata, self.config, self._steps)
 
-        def inflate(head):
-            if not hasattr(local, "dctx"):  # a decompressor is not shared between threads
-                local.dctx = zstandard.ZstdDecompressor()
-            try:
-                raw = chunk_payload(self._buf, head, local.dctx, check_crc=False)
-            except ChunkError as exc:
-                return exc, None
-            return raw, _decode_fixed(raw, layout)
-
-        with ThreadPoolExecutor(max_workers=2) as pool:
-            pending: deque = deque()
-            for head in reader.chunks:
-                pending.append((head, pool.submit(inflate, head)))
-                if len(pending) > AHEAD:
-                    yield from self._take(*pending.popleft())
-            while pending:
-                yield from self._take(*pending.popleft())
-        self._done = True
-
-    def _take(self, head, future) -> Iterator[np.ndarray]:
-        reader = self._reader
-        raw, records = future.result()
-        if isinstance(raw, ChunkError):
-            reader.chunks_lost += 1
-            reader._lost(head.offset, f"the chunk at offset {head.offset} is damaged ({raw})")
-            return
-        if records is not None:
-            reader._append(records)
-        else:
-            reader._walk(raw, head)
-        yield from reader._pending
-        reader._pending.clear()
-        self._released = release_pages(self._buf, self._released, head.offset)  # decoded: not needed again
+    @property
+    def samples_read(self) -> int:
+        return self._reader.samples_streamed
 
     @property
     def events(self) -> np.ndarray:
@@ -163,23 +89,12 @@ class McapBlocks:
 
     @property
     def damaged(self) -> bool:
-        """True when anything was lost or does not add up (the whole-file reader must judge it)."""
+        """True when any integrity check or the scan found a problem (the whole-file reader must judge it)."""
         self._require_done()
-        r = self._reader
-        if r.problems or not r.complete:
-            return True
-        indices = sorted(r.events)
-        if indices and indices != list(range(indices[-1] + 1)):
-            return True
-        if r.stats is not None:
-            got = r.samples_read + len(r.events) + r.windows_read
-            log_channel = [c.id for c in r.channels.values() if c.topic == LOG_TOPIC]
-            got += sum(r.stats.channel_message_counts.get(c, 0) for c in log_channel)
-            return got != r.stats.message_count
-        return False
+        return bool(self._reader.problems) or not self._reader.complete
 
     def _require_done(self) -> None:
-        if not self._done:
+        if self.checks is None:
             raise LogFormatError("the samples have not all been read yet", path=str(self.path))
 
     def close(self) -> None:

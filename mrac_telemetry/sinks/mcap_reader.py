@@ -26,7 +26,7 @@ from ..config import Config
 from ..errors import ConfigError, LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
 from ..telemetry.decoded_log import Damage, DecodedLog
-from ..telemetry.log_checks import checked_labels, declared_problems, metadata_problems, step_problems
+from ..telemetry.log_checks import StepWatch, checked_labels, declared_problems, metadata_problems, step_problems
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
 from . import protobuf as pb
 from .mcap_format import (
@@ -96,6 +96,11 @@ class _Reader:
         self._messages_read = 0
         self.events: dict[int, np.ndarray] = {}
         self.windows: dict[int, tuple[np.ndarray, np.ndarray, bool]] = {}
+        self.streamed: list[np.ndarray] | None = None  # iter_sample_blocks: samples handed out, not gathered
+        self.samples_streamed = 0
+        self.keep_windows = True
+        self.windows_skipped = 0
+        self.scanned = None  # called with each data-section record's offset as the scan passes it
 
     def fail(self, message: str, offset: int | None = None, cause: BaseException | None = None):
         raise LogFormatError(message, path=str(self.path), offset=offset) from cause
@@ -142,6 +147,8 @@ class _Reader:
                     foreign = True  # not a record a data section holds: inserted or damaged bytes
                     break
                 end = offset + 9 + length
+                if self.scanned is not None:
+                    self.scanned(offset)
                 if self._data_record(op, offset, length):
                     return end
             # a record whose length runs past the end is a cut, or a damaged length the summary bridges
@@ -417,12 +424,33 @@ class _Reader:
     # ---------------------------------------------------------------- chunks
 
     def read_chunks(self) -> None:
-        """Decode every chunk in file order; two workers decompress and decode ahead.
+        """Decode every chunk in file order into one sample array (see :meth:`_inflated`)."""
+        self._reserve(self._estimate())
+        for head, future in self._inflated():
+            self._take_chunk(head, future)
+
+    def iter_sample_blocks(self, after_chunk=None):
+        """Public block iteration: the samples of each chunk in file order, handed out, not gathered.
+
+        Events are gathered as :meth:`read_chunks` gathers them, windows only counted.
+        ``after_chunk(head)`` is called once a chunk is consumed (to give its pages back).
+        After the pass, :meth:`streamed_checks` runs the integrity checks on what went by.
+        """
+        self.streamed, self.keep_windows = [], False
+        for head, future in self._inflated():
+            self._take_chunk(head, future)
+            yield from self.streamed
+            self.streamed.clear()
+            if after_chunk is not None:
+                after_chunk(head)
+
+    def _inflated(self):
+        """(chunk head, future of (raw, decoded samples or None)) in file order; two workers
+        decompress and decode ahead.
 
         zstd and the compiled decoder release the GIL, so the workers run in parallel; the
         main thread only copies decoded blocks into place and walks the event chunks.
         """
-        self._reserve(self._estimate())
         layout = self._sample_message_layout()
         local = threading.local()
 
@@ -442,9 +470,9 @@ class _Reader:
             for head in self.chunks:
                 pending.append((head, pool.submit(inflate, head)))
                 if len(pending) > 4:
-                    self._take_chunk(*pending.popleft())
+                    yield pending.popleft()
             while pending:
-                self._take_chunk(*pending.popleft())
+                yield pending.popleft()
 
     def _drop_unverified(self) -> None:
         """The data section's crc failed: a chunk without a checksum of its own cannot be vouched for."""
@@ -499,6 +527,10 @@ class _Reader:
 
     def _append(self, records: np.ndarray) -> None:
         self._messages_read += len(records)
+        if self.streamed is not None:
+            self.streamed.append(records)
+            self.samples_streamed += len(records)
+            return
         self._reserve(len(records))
         self._out[self._n : self._n + len(records)] = records
         self._n += len(records)
@@ -576,6 +608,9 @@ class _Reader:
         self.events[int(msg.index)] = record
 
     def _window(self, payload, head: ChunkHead) -> None:
+        if not self.keep_windows:  # a streaming pass: the windows are not needed, only counted
+            self.windows_skipped += 1
+            return
         channel = self._sample_channel()
         try:
             fields, pre, post = pb.decode_window(bytes(payload), pb.sample_layout(self._p(channel)))
@@ -598,10 +633,7 @@ class _Reader:
             for r in block
             if r["kind"] == EV_TELEMETRY_GAP
         ]
-        order = step_problems(samples["step"], gaps_seen)
-        self.problems += order
-        detail = "; ".join(order) or f"{len(samples)} samples, steps unique and in order"
-        self._check("step_continuity", not order, detail)
+        self._step_check(step_problems(samples["step"], gaps_seen), len(samples))
         if len(samples) > 1 and not (np.diff(samples["step"]) > 0).all():
             samples, conflicting = _one_per_step(samples)
             if conflicting:
@@ -625,6 +657,28 @@ class _Reader:
         if absent:
             self.problems.append(f"the windows of events {_ranges(absent)} were not written (they are returned empty and partial)")
         gaps = [(int(ev["step"]), int(ev["count"])) for ev in events if ev["kind"] == EV_TELEMETRY_GAP]
+        summary, scenario = self._closing_checks(meta, config, len(samples), gaps)
+        meta["checks"] = dict(self.checks)
+        damage = self._damage(samples, gaps, meta, summary or {})
+        return DecodedLog(
+            source=str(self.path),
+            samples=samples,
+            events=events,
+            config=config,
+            scenario=scenario,
+            metadata=meta,
+            windows=windows,
+            gaps=gaps,
+            damage=damage,
+        )
+
+    def _step_check(self, order: list[str], held: int) -> None:
+        self.problems += order
+        self._check("step_continuity", not order, "; ".join(order) or f"{held} samples, steps unique and in order")
+
+    def _closing_checks(self, meta, config: Config, held: int, gaps) -> tuple[dict[str, Any] | None, dict[str, Any]]:
+        """The checks on the run record, summary, attachment, declared counts and statistics:
+        (summary, scenario). They need only the count of samples ``held``, not the samples."""
         summary = self._summary()
         scenario = self._scenario()
         meta["summary"] = summary or {}
@@ -640,23 +694,30 @@ class _Reader:
         self.problems += found
         self._check_attachment(config)
         dropped = sum(count for _, count in gaps)
-        short = declared_problems(len(samples), dropped, meta, summary)
-        self._check("declared_counts", not short, "; ".join(short) or f"{len(samples)} samples as declared")
+        short = declared_problems(held, dropped, meta, summary)
+        self._check("declared_counts", not short, "; ".join(short) or f"{held} samples as declared")
         self.problems += short
-        self._check_statistics(samples)
-        meta["checks"] = dict(self.checks)
-        damage = self._damage(samples, gaps, meta, summary or {})
-        return DecodedLog(
-            source=str(self.path),
-            samples=samples,
-            events=events,
-            config=config,
-            scenario=scenario,
-            metadata=meta,
-            windows=windows,
-            gaps=gaps,
-            damage=damage,
-        )
+        self._check_statistics(held)
+        return summary, scenario
+
+    def streamed_checks(self, meta: dict[str, Any], config: Config, steps: StepWatch) -> dict[str, Any]:
+        """After :meth:`iter_sample_blocks`: every integrity check :meth:`run` makes, on what went by.
+
+        ``steps`` watched the steps block by block (the same sentences as :func:`step_problems`
+        for a file in order; a file out of order is damaged and read whole). Returns the checks;
+        ``problems`` holds every sentence, so a damaged file is known.
+        """
+        gaps = [(int(r["step"]), int(r["count"])) for b in self.events.values() for r in b if r["kind"] == EV_TELEMETRY_GAP]
+        self._step_check(steps.problems(gaps), self.samples_streamed)
+        indices = sorted(self.events)
+        if indices and indices != list(range(indices[-1] + 1)):
+            self.problems.append(f"events {_ranges([i for i in range(indices[-1] + 1) if i not in self.events])} are missing")
+        if self.windows_skipped != len(indices):
+            self.problems.append(f"{self.windows_skipped} event windows for {len(indices)} events")
+        summary, _ = self._closing_checks(meta, config, self.samples_streamed, gaps)
+        if isinstance((summary or {}).get("interrupted"), dict):
+            self.problems.append(interruption_statement(summary["interrupted"]))
+        return dict(self.checks)
 
     def _summary(self) -> dict[str, Any] | None:
         raw = self.metadata.get("mrac.summary")
@@ -682,7 +743,7 @@ class _Reader:
         else:
             self._check("attachment", True, "config.toml attached, crc32 checked, same config as mrac.config")
 
-    def _check_statistics(self, samples: np.ndarray) -> None:
+    def _check_statistics(self, held: int) -> None:
         """The summary's chunk index and statistics against the data section actually read."""
         if not (self.summary_ok and self.complete):
             self._check("statistics", None, "no usable summary")
@@ -709,9 +770,9 @@ class _Reader:
             channel = self._sample_channel()
             if channel is not None:
                 stated = self.stats.channel_message_counts.get(channel.id, 0)
-                if stated != len(samples):
+                if stated != held:
                     found.append(
-                        f"the statistics count {stated} sample messages, {len(samples)} distinct "
+                        f"the statistics count {stated} sample messages, {held} distinct "
                         "samples were read"
                     )
             expected = self.stats.message_count

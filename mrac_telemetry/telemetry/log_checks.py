@@ -174,3 +174,60 @@ def declared_problems(held: int, dropped: int, run: dict[str, Any], summary: dic
             f"the run record declares {planned} steps, the log holds {held} samples and {dropped} counted in gaps"
         )
     return out
+
+
+class StepWatch:
+    """:func:`step_problems` carried block by block: memory is the holes in the steps, not the steps.
+
+    For steps in order it says what :func:`step_problems` says. A step that does not follow
+    its predecessor is stated (first place, count of places) without the repeat count, which
+    needs every step: such a file is damaged and is to be read whole.
+    """
+
+    def __init__(self):
+        self.last: int | None = None
+        self.back: list[tuple[int, int]] = []  # (previous, next) of the first place out of order
+        self.places = 0
+        self.holes: list[tuple[int, int]] = []  # (first missing step, count)
+
+    def feed(self, steps: np.ndarray) -> None:
+        steps = np.asarray(steps, np.int64)
+        if not len(steps):
+            return
+        joined = steps if self.last is None else np.concatenate(([self.last], steps))
+        if self.last is None and steps[0] > 0:  # a hole before the first step of the log counts too
+            self.holes.append((0, int(steps[0])))
+        d = np.diff(joined)
+        back = np.flatnonzero(d <= 0)
+        if len(back) and not self.back:
+            i = int(back[0])
+            self.back.append((int(joined[i]), int(joined[i + 1])))
+        self.places += len(back)
+        for i in np.flatnonzero(d > 1):
+            self.holes.append((int(joined[i]) + 1, int(d[i]) - 1))
+        self.last = int(joined.max())
+
+    def problems(self, gaps: list[tuple[int, int]]) -> list[str]:
+        out = []
+        if self.back:
+            prev, nxt = self.back[0]
+            out.append(
+                f"samples are out of file order: step {nxt} follows step {prev} "
+                f"({self.places} place(s); chunks reordered or repeated)"
+            )
+        if self.last is None:
+            return out
+        missing = np.setdiff1d(_expand(self.holes), _expand(gaps))
+        if len(missing):
+            out.append(
+                f"{len(missing)} steps between 0 and {self.last} are missing with no telemetry gap record "
+                f"(first missing step {int(missing[0])}): samples removed from the file"
+            )
+        return out
+
+
+def _expand(ranges) -> np.ndarray:
+    """(first, count) ranges as the steps they hold."""
+    if not ranges:
+        return np.zeros(0, np.int64)
+    return np.concatenate([np.arange(first, first + count, dtype=np.int64) for first, count in ranges])
