@@ -37,6 +37,7 @@ from .engine import (
     verify_report,
 )
 from .run_log import RunLog
+from .streaming_plant import PlantCarry
 from .runner import EVENT_RING, ReplayOutput, _concat, _drain
 
 DEFAULT_BLOCK = 1 << 16
@@ -45,8 +46,9 @@ DEFAULT_BLOCK = 1 << 16
 class _BlockVerifier:
     """The running comparison: kernel state, first divergence, score deviation, replayed events."""
 
-    def __init__(self, cfg: Config):
+    def __init__(self, cfg: Config, plant: PlantCarry | None = None):
         self.cfg = cfg
+        self.plant = plant
         self.prm = build_params(cfg)
         self.state = initial_state(cfg, self.prm)
         self.events = np.zeros(EVENT_RING, EVENT_DTYPE)
@@ -72,6 +74,8 @@ class _BlockVerifier:
             self.next_step = int(steps[m])
         if m:
             self._replay(block[:m])
+            if self.plant is not None:
+                self.plant.feed(block[:m])
 
     def _replay(self, rec: np.ndarray) -> None:
         m = len(rec)
@@ -131,19 +135,20 @@ def verify_blocks(
     *,
     config: Config | None = None,
     gaps: Sequence[tuple[int, int]] | Callable[[], Sequence[tuple[int, int]]] = (),
-    plant: Callable[[int], tuple[Divergence | None, dict[str, Any]]] | None = None,
+    plant: Callable[[int], tuple[Divergence | None, dict[str, Any]]] | PlantCarry | None = None,
     not_run: tuple[str, ...] = (),
 ) -> VerifyReport:
     """Verify an own log given as consecutive sample blocks and its recorded events.
 
     ``events``, ``gaps`` and ``facts`` may be callables, asked once every block has been seen
     (a chunked reader meets the event records, and runs its integrity checks, on its way
-    through the file). ``plant(n)`` makes the plant re-simulation check; without it the check
-    is reported as not run and ``not_run`` names it, so the status cannot be REPRODUCED.
+    through the file). ``plant`` makes the plant re-simulation check: ``plant(n)`` on a log in
+    memory, or a :class:`PlantCarry` fed block by block; without it the check is reported as not
+    run and ``not_run`` names it, so the status cannot be REPRODUCED.
     Status, notes and checks are :func:`replay.engine.verify_report`'s.
     """
     cfg = log_config if config is None else config
-    run = _BlockVerifier(cfg)
+    run = _BlockVerifier(cfg, plant if isinstance(plant, PlantCarry) else None)
     for block in blocks:
         run.feed(block)
     facts = facts() if callable(facts) else facts
@@ -159,6 +164,10 @@ def verify_blocks(
     divergence = run.divergence
     if plant is None:
         extra = {"plant_resimulation": _check(False, None, PLANT_NOT_STREAMED)}
+    elif isinstance(plant, PlantCarry):
+        plant_divergence, extra = _carried_plant(plant, n, run.recorded, gaps)
+        if divergence is None and plant_divergence is not None:
+            divergence = plant_divergence
     else:
         plant_divergence, extra = plant(n)
         if divergence is None and plant_divergence is not None:
@@ -208,8 +217,8 @@ def verify_streaming(log: RunLog, config: Config | None = None, block_size: int 
 def verify_mcap_streaming(path: str | Path, config: Config | None = None) -> VerifyReport:
     """:func:`replay.engine.verify`'s report on an MCAP log, read and replayed chunk by chunk.
 
-    The reader's integrity checks run on what goes by. The plant re-simulation needs the whole
-    log and is not run: the report says so and its status is at best INCOMPLETE. A damaged
+    The reader's integrity checks run on what goes by; the plant re-simulation is carried block
+    by block (:class:`replay.streaming_plant.PlantCarry`). A damaged
     file (any integrity check failed, anything lost) is judged by the whole-log verify, whose
     reader says what was lost.
     """
@@ -218,20 +227,42 @@ def verify_mcap_streaming(path: str | Path, config: Config | None = None) -> Ver
     from .loader import load
 
     source = open_mcap_blocks(path)
+    plant = None
     try:
+        plant = _mcap_plant(source, config)
         report = verify_blocks(
             source.blocks(), lambda: source.events, source.config, lambda: _mcap_facts(source, path),
-            config=config, gaps=lambda: source.gaps, not_run=_mcap_not_run(source),
+            config=config, gaps=lambda: source.gaps, plant=plant,
         )
         damaged = source.damaged
     finally:
+        if isinstance(plant, PlantCarry):
+            plant.close()
         source.close()
     return verify(load(path), config) if damaged else report
 
 
-def _mcap_not_run(source) -> tuple[str, ...]:
-    """The checks the whole verify makes on this log that the chunked pass does not."""
-    return ("plant_resimulation",) if source.metadata.get("simulated") is True else ()
+def _carried_plant(plant: PlantCarry, n: int, recorded: int, gaps) -> tuple[Divergence | None, dict[str, Any]]:
+    """The whole verify's plant check from what was carried (its conditions, its wording)."""
+    if n == 0 or n < recorded or gaps:
+        return None, {"plant_resimulation": _check(False, None, "needs every sample, no gap, and the log's own config")}
+    return plant.check()
+
+
+def _mcap_plant(source, config: Config | None):
+    """How the chunked pass makes the plant check: carried block by block, or not run (the whole verify's reasons)."""
+    from mrac_telemetry.telemetry.log_checks import declared_steps
+
+    if source.metadata.get("simulated") is not True:
+        return lambda n: (None, {"plant_resimulation": _check(False, None, "not a simulated log: the plant is not in it")})
+    if config is not None and config.hash != source.config.hash:
+        return lambda n: (None, {"plant_resimulation": _check(
+            False, None, "needs every sample, no gap, and the log's own config")})
+    meta = source.metadata
+    steps = declared_steps(meta, meta.get("summary") or None) or 0
+    scenario = source.scenario
+    return PlantCarry(source.config, steps, float(scenario.get("actuator_tau", 0.0)),
+                      float(scenario.get("sensor_tau", 0.0)))
 
 
 def _mcap_facts(source, path) -> LogFacts:

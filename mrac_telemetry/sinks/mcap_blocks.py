@@ -11,6 +11,7 @@ was lost.
 
 from __future__ import annotations
 
+import json
 import mmap
 from pathlib import Path
 from typing import Iterator
@@ -72,6 +73,15 @@ class McapBlocks:
             self._steps.feed(block["step"])
             yield block
         self.checks = self._reader.streamed_checks(self.metadata, self.config, self._steps)
+
+    @property
+    def scenario(self) -> dict:
+        """The recorded scenario record, {} when absent or not an object (the integrity checks say why)."""
+        try:
+            scenario = json.loads(self._reader.metadata.get("mrac.scenario", {}).get("json", "{}"))
+        except ValueError:
+            return {}
+        return scenario if isinstance(scenario, dict) else {}
 
     @property
     def samples_read(self) -> int:

@@ -1,0 +1,94 @@
+"""The whole verify's plant re-simulation check, carried block by block.
+
+:func:`replay.engine.verify` re-runs the recorded config's closed loop on the recorded
+exogenous inputs and compares every plant field bit for bit. Here the same compiled loop
+(:func:`mrac_telemetry.kernel.loops.simulate_block`) runs as the recorded blocks arrive: each
+block's inputs are written into an anonymous mapping indexed by step (the kernel reads
+``exo[k]``), the pages behind are given back, and the block's plant fields are compared.
+Memory is one block, however long the log.
+"""
+
+from __future__ import annotations
+
+import mmap
+from typing import Any
+
+import numpy as np
+
+from mrac_telemetry.config import Config
+from mrac_telemetry.kernel.buffers import place
+from mrac_telemetry.kernel.layout import build_plant
+from mrac_telemetry.kernel.loops import simulate_block
+from mrac_telemetry.loop import ControlLoop
+from mrac_telemetry.record_layout import EXO_DTYPE
+from mrac_telemetry.rings import EVENT_TAIL, EVENT_HEAD, RING_HEAD, RING_TAIL, drain
+
+from .engine import Divergence, _check, first_sample_divergence
+from .run_log import EXO_FIELDS, PADDING_FIELDS, SIMULATION_FIELDS
+
+PLANT_FIELDS = tuple(f for f in SIMULATION_FIELDS if f not in PADDING_FIELDS)
+RELEASE_BYTES = 16 << 20
+
+
+class PlantCarry:
+    """The closed loop of ``cfg`` driven by the recorded inputs, compared block by block."""
+
+    def __init__(self, cfg: Config, steps: int, actuator_tau: float, sensor_tau: float):
+        self.cfg = cfg
+        self.loop = ControlLoop(cfg)
+        self.pp, self.ps = place(*build_plant(cfg, actuator_tau, sensor_tau))
+        self._map = mmap.mmap(-1, max(steps, 1) * EXO_DTYPE.itemsize)
+        self.exo = np.frombuffer(self._map, EXO_DTYPE)
+        self._released = 0
+        self.k = 0
+        self.divergence: Divergence | None = None
+        self.too_long = False
+
+    @property
+    def open(self) -> bool:
+        return not self.too_long and self.divergence is None
+
+    def feed(self, rec: np.ndarray) -> None:
+        """The next contiguous recorded samples (steps k, k+1, ...)."""
+        k0, m = self.k, len(rec)
+        if not self.open or k0 + m > len(self.exo):
+            self.too_long = self.too_long or self.divergence is None
+            return
+        rows = self.exo[k0 : k0 + m]
+        for name in EXO_FIELDS:
+            rows[name] = rec[name]
+        loop, block = self.loop, self.cfg.telemetry.block_size
+        i = 0
+        while i < m:
+            end = min(m, i + block)
+            loop.ring_control[RING_TAIL] = loop.ring_control[RING_HEAD]
+            loop.event_control[EVENT_TAIL] = loop.event_control[EVENT_HEAD]  # events are verify's, not this check's
+            reached = simulate_block(
+                loop.params, loop.state, self.pp, self.ps, self.exo, k0 + i, k0 + end,
+                loop.ring, loop.ring_control, loop.events, loop.event_control, loop.scratch,
+            ) - k0
+            out = drain(loop.ring, loop.ring_control)
+            if self.divergence is None and len(out) == reached - i:
+                d = first_sample_divergence(rec[i:reached], out, PLANT_FIELDS, reached - i, self.cfg.dt)
+                if d is not None:
+                    k = d.step + k0 + i
+                    self.divergence = Divergence(k, k * self.cfg.dt, d.signal, d.recorded, d.replayed)
+            elif self.divergence is None:
+                raise RuntimeError("the plant check's ring dropped samples")  # capacity < block: a config bug
+            i = reached
+        self.k += m
+        end = (self.k * EXO_DTYPE.itemsize) // mmap.PAGESIZE * mmap.PAGESIZE
+        if end - self._released >= RELEASE_BYTES:
+            self._map.madvise(mmap.MADV_DONTNEED, self._released, end - self._released)
+            self._released = end
+
+    def check(self) -> tuple[Divergence | None, dict[str, Any]]:
+        if self.too_long and self.divergence is None:
+            detail = f"not run: the log holds more samples than the {len(self.exo)} it declares"
+            return None, {"plant_resimulation": _check(False, None, detail)}
+        detail = "every plant field bit-identical" if self.divergence is None else self.divergence.text()
+        return self.divergence, {"plant_resimulation": _check(True, self.divergence is None, detail)}
+
+    def close(self) -> None:
+        del self.exo
+        self._map.close()
