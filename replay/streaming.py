@@ -144,7 +144,7 @@ def verify_blocks(
     (a chunked reader meets the event records, and runs its integrity checks, on its way
     through the file). ``plant`` makes the plant re-simulation check: ``plant(n)`` on a log in
     memory, or a :class:`PlantCarry` fed block by block; without it the check is reported as not
-    run and ``not_run`` names it, so the status cannot be REPRODUCED.
+    run and named among those ``not_run`` (the status cannot be REPRODUCED then).
     Status, notes and checks are :func:`replay.engine.verify_report`'s.
     """
     cfg = log_config if config is None else config
@@ -162,8 +162,9 @@ def verify_blocks(
     replayed_events = _concat(run.kept)
     event_mismatch = own_log_event_mismatch(rec_events, replayed_events, n, facts.damage, run.divergence, notes)
     divergence = run.divergence
-    if plant is None:
+    if plant is None:  # a check the whole verify makes that this pass did not: stated, and no REPRODUCED
         extra = {"plant_resimulation": _check(False, None, PLANT_NOT_STREAMED)}
+        not_run = (*not_run, "plant_resimulation")
     elif isinstance(plant, PlantCarry):
         plant_divergence, extra = _carried_plant(plant, n, run.recorded, gaps)
         if divergence is None and plant_divergence is not None:

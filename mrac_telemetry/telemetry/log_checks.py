@@ -179,9 +179,9 @@ def declared_problems(held: int, dropped: int, run: dict[str, Any], summary: dic
 class StepWatch:
     """:func:`step_problems` carried block by block: memory is the holes in the steps, not the steps.
 
-    For steps in order it says what :func:`step_problems` says. A step that does not follow
-    its predecessor is stated (first place, count of places) without the repeat count, which
-    needs every step: such a file is damaged and is to be read whole.
+    For steps in order it says what :func:`step_problems` says. Steps out of order are stated
+    as it states them (first place, count of places), and nothing more: the repeated and missing
+    steps of such a file need every step, so it is damaged and is to be read whole.
     """
 
     def __init__(self):
@@ -215,7 +215,7 @@ class StepWatch:
                 f"samples are out of file order: step {nxt} follows step {prev} "
                 f"({self.places} place(s); chunks reordered or repeated)"
             )
-        if self.last is None:
+        if self.last is None or self.back:
             return out
         missing = np.setdiff1d(_expand(self.holes), _expand(gaps))
         if len(missing):

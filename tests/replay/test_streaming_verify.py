@@ -111,3 +111,63 @@ def test_cli_stream_refuses_other_formats():
     """--stream on a non-MCAP log exits 2 naming the file."""
     proc = _cli("replay", "verify", "--stream", str(SAMPLE_LOGS / "bias" / "run.rrd"))
     assert proc.returncode == 2 and "run.rrd" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def _carried(log, block=4096, plant=True):
+    """verify_blocks on ``log`` with the plant check carried block by block (as the MCAP pass does)."""
+    from replay.engine import LogFacts
+    from replay.streaming import verify_blocks
+    from replay.streaming_plant import PlantCarry
+
+    carry = PlantCarry(log.config, log.declared_steps, 0.0, 0.0) if plant else None
+    try:
+        return verify_blocks(log.iter_blocks(block), log.events, log.config, LogFacts.of(log), gaps=log.gaps,
+                             plant=carry)
+    finally:
+        if carry is not None:
+            carry.close()
+
+
+@pytest.mark.parametrize("field", ["x", "bias", "x_sensor"])
+def test_carried_plant_check_finds_the_whole_verifys_divergence(sample_logs, field):
+    """A changed plant field fails the block-by-block plant check at the step the whole verify names."""
+    log = sample_logs[SAMPLE_LOGS / "bias" / "run.mcap"]
+    samples = log.samples.copy()
+    samples[field][7001] = samples[field][7001] + 1
+    tampered = attrs.evolve(log, samples=samples)
+    whole = verify(tampered).to_dict()
+    assert whole["checks"]["plant_resimulation"]["passed"] is False
+    assert _carried(tampered).to_dict() == whole
+
+
+def test_plant_check_not_run_is_said_and_not_reproduced(sample_logs):
+    """Without the plant check a streaming verify says it did not run and does not claim REPRODUCED."""
+    log = sample_logs[SAMPLE_LOGS / "bias" / "run.mcap"]
+    whole, stream = verify(log).to_dict(), _carried(log, plant=False).to_dict()
+    assert whole["status"] == "reproduced" and whole["checks"]["plant_resimulation"]["ran"] is True
+    assert stream["checks"]["plant_resimulation"]["ran"] is False
+    assert stream["status"] != "reproduced"
+
+
+@pytest.mark.parametrize(
+    ("steps", "gaps"),
+    [
+        ([0, 1, 2, 3, 4, 5, 6, 7], []),
+        ([0, 1, 2, 5, 6, 7, 8, 9], [(3, 2)]),
+        ([0, 1, 2, 5, 6, 7, 8, 9], []),
+        ([2, 3, 4, 5, 6, 7, 8, 9], []),
+        ([0, 1, 2, 3, 9, 10, 11, 12], [(4, 2)]),
+        ([0, 1, 2, 3, 2, 4, 5, 6], []),
+    ],
+)
+@pytest.mark.parametrize("block", [1, 3, 8])
+def test_step_watch_says_what_step_problems_says(steps, gaps, block):
+    """StepWatch fed in blocks gives step_problems' sentences; out of order, only the first (the rest needs every step)."""
+    from mrac_telemetry.telemetry.log_checks import StepWatch, step_problems
+
+    watch = StepWatch()
+    for i in range(0, len(steps), block):
+        watch.feed(np.array(steps[i : i + block]))
+    expected = step_problems(np.array(steps), gaps)
+    in_order = bool((np.diff(steps) > 0).all())
+    assert watch.problems(gaps) == (expected if in_order else expected[:1])
