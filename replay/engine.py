@@ -322,7 +322,9 @@ def scope_notes(notes: list[str], rec_events: np.ndarray, n: int, log_config: Co
     if unverifiable:
         notes.append(f"{unverifiable} recorded events lie beyond the replayable samples")
     if config is not None and config.hash != log_config.hash:
-        notes.append(f"config {config.name} ({config.hash[:12]}) is not the log's recorded config ({log_config.hash[:12]})")
+        notes.append(
+            f"config {config.name} ({config.hash[:12]}) is not the log's recorded config ({log_config.hash[:12]})"
+        )
 
 
 def score_deviation(rec_j: np.ndarray, new_j: np.ndarray, so_far: float | None = None) -> float:
@@ -334,7 +336,9 @@ def score_deviation(rec_j: np.ndarray, new_j: np.ndarray, so_far: float | None =
     return dev if so_far is None else max(so_far, dev)
 
 
-def verify_report(facts: LogFacts, cfg: Config, rec_events: np.ndarray, outcome: Outcome, notes: list[str]) -> VerifyReport:
+def verify_report(
+    facts: LogFacts, cfg: Config, rec_events: np.ndarray, outcome: Outcome, notes: list[str]
+) -> VerifyReport:
     """The one place verify's checks, notes and status are decided (whole and streaming verify)."""
     replayed = outcome.replayed
     n = replayed.steps
@@ -441,7 +445,8 @@ def _verify_checks(forced: bool, rec_events: np.ndarray, outcome: Outcome, n: in
     if not forced:
         out["per_step_event_counts"] = _check(
             n > 0, outcome.per_step_events == in_range,
-            f"the samples count {outcome.per_step_events} events in steps 0-{n - 1}, {in_range} event records are there",
+            f"the samples count {outcome.per_step_events} events in steps 0-{n - 1}, "
+            f"{in_range} event records are there",
         )
     return out
 

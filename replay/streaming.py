@@ -255,7 +255,8 @@ def _mcap_plant(source, config: Config | None):
     from mrac_telemetry.telemetry.log_checks import declared_steps
 
     if source.metadata.get("simulated") is not True:
-        return lambda n: (None, {"plant_resimulation": _check(False, None, "not a simulated log: the plant is not in it")})
+        not_simulated = _check(False, None, "not a simulated log: the plant is not in it")
+        return lambda n: (None, {"plant_resimulation": not_simulated})
     if config is not None and config.hash != source.config.hash:
         return lambda n: (None, {"plant_resimulation": _check(
             False, None, "needs every sample, no gap, and the log's own config")})

@@ -707,11 +707,17 @@ class _Reader:
         for a file in order; a file out of order is damaged and read whole). Returns the checks;
         ``problems`` holds every sentence, so a damaged file is known.
         """
-        gaps = [(int(r["step"]), int(r["count"])) for b in self.events.values() for r in b if r["kind"] == EV_TELEMETRY_GAP]
+        gaps = [
+            (int(r["step"]), int(r["count"]))
+            for block in self.events.values()
+            for r in block
+            if r["kind"] == EV_TELEMETRY_GAP
+        ]
         self._step_check(steps.problems(gaps), self.samples_streamed)
         indices = sorted(self.events)
         if indices and indices != list(range(indices[-1] + 1)):
-            self.problems.append(f"events {_ranges([i for i in range(indices[-1] + 1) if i not in self.events])} are missing")
+            missing = [i for i in range(indices[-1] + 1) if i not in self.events]
+            self.problems.append(f"events {_ranges(missing)} are missing")
         if self.windows_skipped != len(indices):
             self.problems.append(f"{self.windows_skipped} event windows for {len(indices)} events")
         summary, _ = self._closing_checks(meta, config, self.samples_streamed, gaps)

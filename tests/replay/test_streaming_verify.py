@@ -162,7 +162,7 @@ def test_plant_check_not_run_is_said_and_not_reproduced(sample_logs):
 )
 @pytest.mark.parametrize("block", [1, 3, 8])
 def test_step_watch_says_what_step_problems_says(steps, gaps, block):
-    """StepWatch fed in blocks gives step_problems' sentences; out of order, only the first (the rest needs every step)."""
+    """StepWatch in blocks says what step_problems says; out of order only its first sentence (the rest needs all)."""
     from mrac_telemetry.telemetry.log_checks import StepWatch, step_problems
 
     watch = StepWatch()
