@@ -3,9 +3,11 @@ them, and each block is compared as it comes, so memory is one block however lon
 
 The decision is :func:`replay.engine.verify`'s for the project's own logs (MCAP, RRD,
 memory): every controller field bit for bit over the contiguous prefix, every event bit for
-bit, the same notes and status. A seed CSV (forced replay, small) goes to the whole-log
-verify. Blocks come from :meth:`RunLog.iter_blocks` or from a chunked reader
-(:func:`mrac_telemetry.sinks.mcap_blocks.iter_mcap_blocks`).
+bit, the plant re-simulated on the recorded inputs (:mod:`replay.streaming_plant`), the
+reader's integrity checks; checks, notes and status come from the same builder as the whole
+verify's (:func:`replay.engine.verify_report`). A seed CSV (forced replay, small) goes to the
+whole-log verify. Blocks come from :meth:`RunLog.iter_blocks` or from a chunked reader
+(:func:`mrac_telemetry.sinks.mcap_blocks.open_mcap_blocks`).
 """
 
 from __future__ import annotations

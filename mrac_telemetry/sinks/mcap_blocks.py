@@ -1,10 +1,12 @@
 """An mrac-telemetry MCAP log as consecutive sample blocks, chunk by chunk: memory is one
 chunk (plus the events), however long the log. :func:`open_mcap_blocks`.
 
-The scan of the data section, the records' meaning and the config are the reader's
-(:mod:`.mcap_reader`): this module only replaces where decoded samples go (handed out per
-chunk instead of gathered) and skips the event windows (verify does not need them). The
-file's pages behind the pass are given back as it goes. A file with any damage is not for
+The scan of the data section, the records' meaning, the config and the integrity checks are
+the reader's (:mod:`.mcap_reader`), through its block iteration
+(:meth:`~.mcap_reader._Reader.iter_sample_blocks`, then
+:meth:`~.mcap_reader._Reader.streamed_checks`): samples are handed out per chunk instead of
+gathered, event windows are counted, not decoded (verify does not need them). The file's
+pages behind the pass are given back as it goes. A file any check finds damaged is not for
 this pass (``damaged``): read it whole with :func:`.mcap_reader.read_mcap`, which says what
 was lost.
 """
