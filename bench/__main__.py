@@ -30,8 +30,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     figures: dict[str, float] = {}
     if not args.json:
-        print(f"{'figure':34s} {'value':>14s}  {'baseline':34s} {'value':>14s}  {'unit':14s} {'speed-up':>8s}",
-              flush=True)
+        print(
+            f"{'figure':34s} {'value':>14s}  {'baseline':34s} {'value':>14s}  {'unit':14s} {'speed-up':>8s}", flush=True
+        )
     for module in discover(args.only):
         name = module.__name__.rsplit(".", 1)[-1]
         start = time.perf_counter()

@@ -42,9 +42,18 @@ def _specs(logs: list[Path], results: Path) -> list[dict]:
     specs = []
     for path, rid in zip(logs, run_ids(logs), strict=True):
         digest = content_hash(path)
-        specs.append({"path": str(path), "run_id": rid, "log_hash": digest, "config_toml": None, "config_hash": None,
-                      "reports": str(results / "reports" / rid), "scan": True,
-                      "key": task_key("audit", digest, None, {"bench": str(results)})})
+        specs.append(
+            {
+                "path": str(path),
+                "run_id": rid,
+                "log_hash": digest,
+                "config_toml": None,
+                "config_hash": None,
+                "reports": str(results / "reports" / rid),
+                "scan": True,
+                "key": task_key("audit", digest, None, {"bench": str(results)}),
+            }
+        )
     return specs
 
 
@@ -67,8 +76,9 @@ def _cluster(n: int, warm_log: Path):
 
     from distributed import Client, LocalCluster
 
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR)
+    cluster = LocalCluster(
+        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR
+    )
     with Client(cluster) as client:
         client.run(_warm, str(warm_log))
     return cluster

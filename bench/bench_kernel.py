@@ -53,18 +53,25 @@ def kernel_ns_per_step(steps: int | None = None, repeats: int = 15) -> float:
         pp, ps = place(*build_plant(cfg))
         t0 = time.perf_counter()
         simulate_block(
-            loop.params, loop.state, pp, ps, scenario.exo, 0, n, ring,
-            loop.ring_control, loop.events, loop.event_control, loop.scratch,
+            loop.params,
+            loop.state,
+            pp,
+            ps,
+            scenario.exo,
+            0,
+            n,
+            ring,
+            loop.ring_control,
+            loop.events,
+            loop.event_control,
+            loop.scratch,
         )
         times.append((time.perf_counter() - t0) / n * 1e9)
     return statistics.median(times[1:])
 
 
 def _python_ns_per_step(steps: int) -> float:
-    code = (
-        "import json, bench.bench_kernel as b;"
-        f"print(json.dumps(b.kernel_ns_per_step(steps={steps}, repeats=1)))"
-    )
+    code = f"import json, bench.bench_kernel as b;print(json.dumps(b.kernel_ns_per_step(steps={steps}, repeats=1)))"
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     out = subprocess.run([sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True)
     return float(json.loads(out.stdout.strip().splitlines()[-1]))

@@ -75,8 +75,9 @@ def record_every_sample(cfg, scenario, out_dir: Path):
     except BaseException:
         writer.abort()
         raise
-    writer.finish(stats.samples_written, stats.samples_dropped, loop.ring_control, int(loop.state["mode"][0]),
-                  stats.wall_seconds)
+    writer.finish(
+        stats.samples_written, stats.samples_dropped, loop.ring_control, int(loop.state["mode"][0]), stats.wall_seconds
+    )
     return stats
 
 
@@ -122,8 +123,21 @@ def _child(code: str, *args: str) -> dict:
 
 
 def run_rss_mb(duration: str, out_dir: Path) -> float:
-    report = _child(_CHILD_RUN, "run", "--scenario", SCENARIO, "--config", CONFIG, "--set", "dt=0.001",
-                    "--duration", duration, "--out", str(out_dir), "--no-rrd")
+    report = _child(
+        _CHILD_RUN,
+        "run",
+        "--scenario",
+        SCENARIO,
+        "--config",
+        CONFIG,
+        "--set",
+        "dt=0.001",
+        "--duration",
+        duration,
+        "--out",
+        str(out_dir),
+        "--no-rrd",
+    )
     if report["code"] != 0:
         raise RuntimeError(f"run --duration {duration} exited {report['code']}")
     return report["rss_kb"] / 1024.0
@@ -149,7 +163,7 @@ def measure(quick: bool = False) -> dict[str, float]:
         for path in (tmp / "run-1min", tmp / f"run-{long_label}"):
             (path / "run.mcap").unlink(missing_ok=True)
         rates = []
-        for label in (["10min"] if quick else ["1h", "10h"]):
+        for label in ["10min"] if quick else ["1h", "10h"]:
             report = verify_figures(label, tmp / f"verify-{label}")
             out[f"verify_peak_rss_mb_{label}_1khz"] = report["rss_kb"] / 1024.0
             rates.append(report["steps"] / report["wall"])

@@ -25,8 +25,9 @@ def timed_run(cache_dir: str) -> tuple[float, str]:
     """Wall seconds of one ``mrac-telemetry run`` with its numba cache in ``cache_dir``, and its stderr."""
     env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir, "CI": "1"}
     start = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "mrac_telemetry.cli", "run"], env=env,
-                          capture_output=True, text=True, timeout=900)
+    proc = subprocess.run(
+        [sys.executable, "-m", "mrac_telemetry.cli", "run"], env=env, capture_output=True, text=True, timeout=900
+    )
     seconds = time.perf_counter() - start
     if proc.returncode != 0:
         raise RuntimeError(f"mrac-telemetry run failed ({proc.returncode}): {proc.stderr.strip()}")

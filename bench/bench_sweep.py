@@ -62,10 +62,16 @@ def threshold_grid(cfg):
     for on, off, tp, td in itertools.product(
         np.linspace(0.45, 0.8, 10), (0.3, 0.36), np.linspace(0.2, 1.6, 10), (4.0, 8.0, 12.0, 20.0, 30.0)
     ):
-        out.append(cfg.with_overrides({
-            "supervisor.score_on": float(on), "supervisor.score_off": off,
-            "supervisor.persistence_time": float(tp), "supervisor.dwell_time": td,
-        }))
+        out.append(
+            cfg.with_overrides(
+                {
+                    "supervisor.score_on": float(on),
+                    "supervisor.score_off": off,
+                    "supervisor.persistence_time": float(tp),
+                    "supervisor.dwell_time": td,
+                }
+            )
+        )
     return out
 
 
@@ -74,17 +80,21 @@ def random_configs(cfg, n=1000, seed=7):
     out = []
     for _ in range(n):
         on = float(rng.uniform(0.45, 0.9))
-        out.append(cfg.with_overrides({
-            "supervisor.score_on": on,
-            "supervisor.score_off": float(on * rng.uniform(0.4, 0.9)),
-            "supervisor.persistence_time": float(rng.uniform(0.1, 1.5)),
-            "supervisor.dwell_time": float(rng.uniform(2.0, 25.0)),
-            "supervisor.reset_fraction": float(rng.uniform(0.2, 0.9)),
-            "monitor.weight_error": float(rng.uniform(0.2, 0.6)),
-            "monitor.weight_rate": float(rng.uniform(0.1, 0.3)),
-            "monitor.error_scale": float(rng.uniform(0.15, 0.3)),
-            "monitor.error_time_constant": float(rng.choice([0.5, 1.0, 2.0])),
-        }))
+        out.append(
+            cfg.with_overrides(
+                {
+                    "supervisor.score_on": on,
+                    "supervisor.score_off": float(on * rng.uniform(0.4, 0.9)),
+                    "supervisor.persistence_time": float(rng.uniform(0.1, 1.5)),
+                    "supervisor.dwell_time": float(rng.uniform(2.0, 25.0)),
+                    "supervisor.reset_fraction": float(rng.uniform(0.2, 0.9)),
+                    "monitor.weight_error": float(rng.uniform(0.2, 0.6)),
+                    "monitor.weight_rate": float(rng.uniform(0.1, 0.3)),
+                    "monitor.error_scale": float(rng.uniform(0.15, 0.3)),
+                    "monitor.error_time_constant": float(rng.choice([0.5, 1.0, 2.0])),
+                }
+            )
+        )
     return out
 
 
@@ -98,8 +108,13 @@ def numpy_sweep(prms: np.ndarray, inputs) -> list[list[int]]:
     from mrac_telemetry.kernel.layout import LAW_GRADIENT, PROJ_BOX, SUP_SEED
 
     q = prms
-    if not (np.all(q["p"] == 2) and np.all(q["law"] == LAW_GRADIENT) and np.all(q["projection"] == PROJ_BOX)
-            and np.all(q["supervisor"] == SUP_SEED) and np.all(q["bias_regressor"] == 0)):
+    if not (
+        np.all(q["p"] == 2)
+        and np.all(q["law"] == LAW_GRADIENT)
+        and np.all(q["projection"] == PROJ_BOX)
+        and np.all(q["supervisor"] == SUP_SEED)
+        and np.all(q["bias_regressor"] == 0)
+    ):
         raise ValueError("the numpy baseline covers the seed family only (p = 2, gradient law, box, seed supervisor)")
     y, r, u_limit, age, overrun = inputs
     n_cfg = len(q)
@@ -107,8 +122,12 @@ def numpy_sweep(prms: np.ndarray, inputs) -> list[list[int]]:
     for name in ("a_m", "b_m", "dt", "beta_g", "x_m0"):
         if not np.all(q[name] == q[name][0]):
             raise ValueError(f"the numpy baseline needs one {name} for all configurations")
-    if not (np.all(np.isfinite(y)) and np.all(np.abs(y) <= q["sensor_limit"].min()) and np.all(age <= q["max_delay"].min())
-            and not overrun.any()):
+    if not (
+        np.all(np.isfinite(y))
+        and np.all(np.abs(y) <= q["sensor_limit"].min())
+        and np.all(age <= q["max_delay"].min())
+        and not overrun.any()
+    ):
         raise ValueError("the numpy baseline needs valid measurements throughout")
     gamma0, gamma1 = q["gamma"][:, 0], q["gamma"][:, 1]
     c0, c1 = q["theta_center"][:, 0], q["theta_center"][:, 1]
@@ -160,8 +179,13 @@ def numpy_sweep(prms: np.ndarray, inputs) -> list[list[int]]:
         z1 = (th1 - ce1) / h1
         B = np.sqrt((z0 * z0 + z1 * z1) / 2.0)
         deficit = np.maximum(0.0, (q["excitation_floor"] - lam) / q["excitation_floor"])
-        J = (q["w_error"] * (np.sqrt(E) / q["error_scale"]) + q["w_boundary"] * B
-             + q["w_rate"] * (np.sqrt(R) / q["rate_scale"]) + q["w_saturation"] * S + q["w_excitation"] * deficit)
+        J = (
+            q["w_error"] * (np.sqrt(E) / q["error_scale"])
+            + q["w_boundary"] * B
+            + q["w_rate"] * (np.sqrt(R) / q["rate_scale"])
+            + q["w_saturation"] * S
+            + q["w_excitation"] * deficit
+        )
         J = np.where(B > q["near_bound_ratio"], np.maximum(J, q["near_bound_score"]), J)
         up = J > q["score_on"]
         down = ~up & (J < q["release_level"])
@@ -213,7 +237,9 @@ def check_numpy_baseline(configs, dtype, inputs, picks=(0, 137, 512, 999)) -> No
     mine = numpy_sweep(prms, inputs)
     for c in range(len(chosen)):
         if dec.reset_steps(c) != mine[c]:
-            raise AssertionError(f"numpy baseline resets {mine[c]} != kernel {dec.reset_steps(c)} for {chosen[c].supervisor}")
+            raise AssertionError(
+                f"numpy baseline resets {mine[c]} != kernel {dec.reset_steps(c)} for {chosen[c].supervisor}"
+            )
 
 
 def numpy_rate(configs, inputs, repeats: int) -> float:

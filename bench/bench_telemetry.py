@@ -109,14 +109,22 @@ def throughput(quick: bool) -> dict[str, float]:
         tmp = Path(tmp)
         fast = tmp / "fast.mcap"
         out = {
-            "mcap_write_samples_per_s": _median_rate(len(samples), lambda: _feed(McapSink(fast), info, samples, block), repeats),
-            "rrd_write_samples_per_s": _median_rate(len(samples), lambda: _feed(RerunSink(tmp / "run.rrd"), info, samples, block), repeats),
+            "mcap_write_samples_per_s": _median_rate(
+                len(samples), lambda: _feed(McapSink(fast), info, samples, block), repeats
+            ),
+            "rrd_write_samples_per_s": _median_rate(
+                len(samples), lambda: _feed(RerunSink(tmp / "run.rrd"), info, samples, block), repeats
+            ),
             "mcap_read_samples_per_s": _median_rate(len(samples), lambda: read_mcap(fast), repeats),
         }
         raw = tmp / "raw.mcap"
-        out["mcap_raw_write_samples_per_s"] = _median_rate(raw_n, lambda: _raw_write(raw, samples[:raw_n], cfg), max(1, repeats // 2))
+        out["mcap_raw_write_samples_per_s"] = _median_rate(
+            raw_n, lambda: _raw_write(raw, samples[:raw_n], cfg), max(1, repeats // 2)
+        )
         assert _raw_read(fast, 2).tobytes() == samples.tobytes()  # the baseline reads the same bytes
-        out["mcap_raw_read_samples_per_s"] = _median_rate(len(samples), lambda: _raw_read(fast, 2), max(1, repeats // 2))
+        out["mcap_raw_read_samples_per_s"] = _median_rate(
+            len(samples), lambda: _raw_read(fast, 2), max(1, repeats // 2)
+        )
     return out
 
 

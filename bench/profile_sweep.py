@@ -32,6 +32,7 @@ def profile(threads: int | None = None, repeats: int = 10) -> tuple[dict[str, fl
             out = fn(*args)
             spent[name] += time.perf_counter() - t0
             return out
+
         return wrapper
 
     originals = (kernel_sweep.advance_groups, kernel_sweep.advance_members, kernel_sweep.SharedSweep.regroup)

@@ -12,17 +12,16 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from . import __version__
-from .resources import KEEP_SAMPLES_BUDGET
 from .cli_support import EXIT_OK, Registrar, add_config_options, config_from_args, described, run_command
-from .errors import ConfigError, OutputPathError
+from .errors import ConfigError, OutputPathError, ScenarioError
 from .loop import RunResult, simulate
 from .output_paths import atomic_output, check_output_file, check_run_folder, run_outputs
 from .record_layout import EVENT_KIND_NAMES, RESET_KINDS
-from .errors import ScenarioError
+from .resources import KEEP_SAMPLES_BUDGET
 from .scenarios import SCENARIOS, make_scenario
 
 # ----------------------------------------------------------------------------- run
@@ -74,8 +73,10 @@ def print_run(result: RunResult, out=None) -> None:
             print(f"Event at t={ev['t']:6.2f} s: {describe(ev, cfg)}", file=out)
     print(f"Number of reset events: {len(result.reset_events)}", file=out)
     names = cfg.adaptation.parameter_names
-    print("Final estimate: " + ", ".join(
-        f"{names[i]} (theta[{i}]) = {v:.5f}" for i, v in enumerate(result.final_theta)), file=out)
+    print(
+        "Final estimate: " + ", ".join(f"{names[i]} (theta[{i}]) = {v:.5f}" for i, v in enumerate(result.final_theta)),
+        file=out,
+    )
     if result.stats.samples_dropped:
         print(f"Telemetry: {result.stats.samples_dropped} samples dropped (recorded as gap events)", file=out)
 
@@ -160,8 +161,10 @@ def cmd_config(args: argparse.Namespace) -> int:
             print(json.dumps([d.to_dict() for d in docs], indent=2))
         else:
             if args.explain == EXPLAIN_ALL:
-                print(f"{len(docs)} keys; shown as KEY = DEFAULT [UNIT] (the default applies when a config "
-                      "file leaves the key out); change one with --set KEY=VALUE\n")
+                print(
+                    f"{len(docs)} keys; shown as KEY = DEFAULT [UNIT] (the default applies when a config "
+                    "file leaves the key out); change one with --set KEY=VALUE\n"
+                )
             print_key_docs(docs, shown)
         return EXIT_OK
     if args.hash:
@@ -175,6 +178,7 @@ def cmd_config(args: argparse.Namespace) -> int:
 
 EXPLAIN_ALL = "*"
 
+
 def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mrac-telemetry",
@@ -183,16 +187,21 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"mrac-telemetry {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    run = sub.add_parser("run", help="simulate a scenario through the monitored loop", **described(
-        "Simulate a scenario (exogenous inputs and ground-truth fault intervals) through the monitored MRAC "
-        "and print every decision, the reset count and the final estimate; optionally record the run.",
-        "mrac-telemetry run                       # the seed lesson's run: resets at 43.30 s and 58.40 s",
-        "mrac-telemetry run --scenario bias --config recommended --out runs/bias",
-    ))
+    run = sub.add_parser(
+        "run",
+        help="simulate a scenario through the monitored loop",
+        **described(
+            "Simulate a scenario (exogenous inputs and ground-truth fault intervals) through the monitored MRAC "
+            "and print every decision, the reset count and the final estimate; optionally record the run.",
+            "mrac-telemetry run                       # the seed lesson's run: resets at 43.30 s and 58.40 s",
+            "mrac-telemetry run --scenario bias --config recommended --out runs/bias",
+        ),
+    )
     run.add_argument("--scenario", default="seed", help="scenario name (see 'scenarios'; default: seed)")
     run.add_argument("--seed", type=int, default=None, help="random seed of the scenario's streams")
     run.add_argument(
-        "--duration", default=None,
+        "--duration",
+        default=None,
         help="run length: seconds or a number with s, min or h (e.g. 10h; default: the scenario's own)",
     )
     add_config_options(run)
@@ -201,26 +210,43 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
     run.add_argument("--out", default=None, help="write run.mcap and run.rrd into this folder")
     run.add_argument("--no-rrd", action="store_true", help="with --out: skip the .rrd")
     run.add_argument("--no-mcap", action="store_true", help="with --out: skip the .mcap")
-    run.add_argument("--force", action="store_true",
-                     help="with --out: replace the earlier run in the folder (both files; refused without it)")
+    run.add_argument(
+        "--force",
+        action="store_true",
+        help="with --out: replace the earlier run in the folder (both files; refused without it)",
+    )
     run.set_defaults(func=cmd_run)
 
-    scen = sub.add_parser("scenarios", help="list the built-in scenarios", **described(
-        "List the built-in scenarios with their default random seed and what happens in them.",
-        "mrac-telemetry scenarios",
-        "mrac-telemetry run --scenario saturation --seed 3",
-    ))
+    scen = sub.add_parser(
+        "scenarios",
+        help="list the built-in scenarios",
+        **described(
+            "List the built-in scenarios with their default random seed and what happens in them.",
+            "mrac-telemetry scenarios",
+            "mrac-telemetry run --scenario saturation --seed 3",
+        ),
+    )
     scen.set_defaults(func=cmd_scenarios)
 
-    conf = sub.add_parser("config", help="print a config as TOML (after --set), its hash, or explain its keys", **described(
-        "Print a config as TOML after every --set, or its sha256 (recorded with every run), or explain the keys.",
-        "mrac-telemetry config --config recommended --set supervisor.score_on=0.5 > mine.toml",
-        "mrac-telemetry config --explain supervisor      # every supervisor key: meaning, unit, default, rule",
-    ))
+    conf = sub.add_parser(
+        "config",
+        help="print a config as TOML (after --set), its hash, or explain its keys",
+        **described(
+            "Print a config as TOML after every --set, or its sha256 (recorded with every run), or explain the keys.",
+            "mrac-telemetry config --config recommended --set supervisor.score_on=0.5 > mine.toml",
+            "mrac-telemetry config --explain supervisor      # every supervisor key: meaning, unit, default, rule",
+        ),
+    )
     add_config_options(conf)
     conf.add_argument("--hash", action="store_true", help="print only the sha256 of the config")
-    conf.add_argument("--explain", nargs="?", const=EXPLAIN_ALL, default=None, metavar="KEY",
-                      help="list every key (or KEY, or one section) with its meaning, unit, default and rule")
+    conf.add_argument(
+        "--explain",
+        nargs="?",
+        const=EXPLAIN_ALL,
+        default=None,
+        metavar="KEY",
+        help="list every key (or KEY, or one section) with its meaning, unit, default and rule",
+    )
     conf.add_argument("--json", action="store_true", help="with --explain: one JSON list")
     conf.set_defaults(func=cmd_config)
 

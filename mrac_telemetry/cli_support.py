@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 import textwrap
-from typing import Callable
+from collections.abc import Callable
 
 from .config import BUILTIN_CONFIGS, Config, load_config, parse_override
 from .errors import MracTelemetryError, RunInterrupted

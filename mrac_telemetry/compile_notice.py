@@ -29,15 +29,34 @@ ESTIMATE_S = {
     "replay_block": LOOP_ESTIMATE_S,
     "forced_replay_block": LOOP_ESTIMATE_S,
     "external_step": 15,
-    **{name: SWEEP_ESTIMATE_S for name in (
-        "sweep_block", "advance_groups", "advance_group", "advance_members", "advance_unit", "form_units",
-        "prepare_block", "finish_block", "row_hashes", "canonical_rows", "drain_decisions",
-    )},
+    **{
+        name: SWEEP_ESTIMATE_S
+        for name in (
+            "sweep_block",
+            "advance_groups",
+            "advance_group",
+            "advance_members",
+            "advance_unit",
+            "form_units",
+            "prepare_block",
+            "finish_block",
+            "row_hashes",
+            "canonical_rows",
+            "drain_decisions",
+        )
+    },
 }
 
 _lock = threading.Lock()
-_state = {"installed": False, "announced": False, "summarized": False, "depth": 0, "started": 0.0, "seconds": 0.0,
-          "stream": None}
+_state = {
+    "installed": False,
+    "announced": False,
+    "summarized": False,
+    "depth": 0,
+    "started": 0.0,
+    "seconds": 0.0,
+    "stream": None,
+}
 
 
 def _cached(dispatcher) -> bool:
@@ -62,8 +81,11 @@ def _listener_class():
                         _state["announced"] = True
                         about = ESTIMATE_S[name]
                         stream = _state["stream"] or sys.stderr
-                        print(f"mrac-telemetry: compiling the kernel (first run only, about {about} s)...",
-                              file=stream, flush=True)
+                        print(
+                            f"mrac-telemetry: compiling the kernel (first run only, about {about} s)...",
+                            file=stream,
+                            flush=True,
+                        )
                 _state["depth"] += 1
 
         def on_end(self, ev):
@@ -101,5 +123,7 @@ def summary() -> str | None:
     _state["summarized"] = True
     import numba
 
-    return (f"mrac-telemetry: the kernel compiled in {compile_seconds():.1f} s; later runs load it from "
-            f"the cache in {numba.config.CACHE_DIR}")
+    return (
+        f"mrac-telemetry: the kernel compiled in {compile_seconds():.1f} s; later runs load it from "
+        f"the cache in {numba.config.CACHE_DIR}"
+    )

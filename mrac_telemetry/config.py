@@ -17,9 +17,10 @@ import hashlib
 import json
 import math
 import tomllib
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable, ClassVar
+from typing import Any, ClassVar
 
 import attrs
 
@@ -154,10 +155,13 @@ class PlantConfig:
 
     _section: ClassVar[str] = "plant"
     a_p: float = attrs.field(
-        default=-0.8, validator=real(), metadata=doc("nominal plant pole a_p in x' = a_p x + b_p u + d", "1/s"),
+        default=-0.8,
+        validator=real(),
+        metadata=doc("nominal plant pole a_p in x' = a_p x + b_p u + d", "1/s"),
     )
     b_p: float = attrs.field(
-        default=1.1, validator=real(NONZERO),
+        default=1.1,
+        validator=real(NONZERO),
         metadata=doc(
             "nominal plant input gain b_p",
             "1/s per unit of u",
@@ -166,7 +170,8 @@ class PlantConfig:
     )
     x0: float = attrs.field(default=0.0, validator=real(), metadata=doc("initial plant state x(0)", "unit of x"))
     control_limit: float = attrs.field(
-        default=4.0, validator=real(POSITIVE),
+        default=4.0,
+        validator=real(POSITIVE),
         metadata=doc("static actuator limit: |u_act| <= control_limit", "unit of u"),
     )
 
@@ -177,14 +182,19 @@ class ReferenceModelConfig:
 
     _section: ClassVar[str] = "reference_model"
     a_m: float = attrs.field(
-        default=-1.5, validator=real(NEGATIVE_HURWITZ),
+        default=-1.5,
+        validator=real(NEGATIVE_HURWITZ),
         metadata=doc("reference model pole a_m in x_m' = a_m x_m + b_m r", "1/s"),
     )
     b_m: float = attrs.field(
-        default=1.5, validator=real(NONZERO), metadata=doc("reference model input gain b_m", "1/s"),
+        default=1.5,
+        validator=real(NONZERO),
+        metadata=doc("reference model input gain b_m", "1/s"),
     )
     x_m0: float = attrs.field(
-        default=0.0, validator=real(), metadata=doc("initial reference model state x_m(0)", "unit of x"),
+        default=0.0,
+        validator=real(),
+        metadata=doc("initial reference model state x_m(0)", "unit of x"),
     )
 
 
@@ -194,7 +204,8 @@ class AdaptationConfig:
 
     _section: ClassVar[str] = "adaptation"
     law: str = attrs.field(
-        default="gradient", validator=choice("gradient", "rls"),
+        default="gradient",
+        validator=choice("gradient", "rls"),
         metadata=doc(
             "adaptive law: normalized gradient, or recursive least squares",
             "-",
@@ -202,15 +213,18 @@ class AdaptationConfig:
         ),
     )
     regressor: str = attrs.field(
-        default="state_reference", validator=choice(*REGRESSOR_DIMENSION),
+        default="state_reference",
+        validator=choice(*REGRESSOR_DIMENSION),
         metadata=doc("regressor phi: [y, r] (theta = kx_hat, kr_hat) or [y, r, 1] (+ a bias gain)", "-"),
     )
     b_sign: int = attrs.field(
-        default=1, validator=integer(("+1 or -1", lambda v: v in (1, -1))),
+        default=1,
+        validator=integer(("+1 or -1", lambda v: v in (1, -1))),
         metadata=doc("known sign of the plant gain b_p", "-"),
     )
     gamma: tuple[float, ...] = attrs.field(
-        default=(10.0, 8.0), validator=vector(POSITIVE),
+        default=(10.0, 8.0),
+        validator=vector(POSITIVE),
         metadata=doc(
             "adaptation gains Gamma, one per parameter (gradient law)",
             "1/s",
@@ -218,19 +232,23 @@ class AdaptationConfig:
         ),
     )
     leakage: float = attrs.field(
-        default=0.002, validator=real(NONNEGATIVE),
+        default=0.002,
+        validator=real(NONNEGATIVE),
         metadata=doc("sigma-leakage pulling theta toward the leakage center", "1/s"),
     )
     dead_zone: float = attrs.field(
-        default=0.005, validator=real(NONNEGATIVE),
+        default=0.005,
+        validator=real(NONNEGATIVE),
         metadata=doc("dead zone: no adaptation while |e| is below it", "unit of x"),
     )
     normalization: float = attrs.field(
-        default=1.0, validator=real(POSITIVE),
+        default=1.0,
+        validator=real(POSITIVE),
         metadata=doc("normalization constant m^2 in 1 + m^2 |phi|^2 of the gradient law", "dimensionless"),
     )
     lower: tuple[float, ...] = attrs.field(
-        default=(-3.0, 0.2), validator=vector(),
+        default=(-3.0, 0.2),
+        validator=vector(),
         metadata=doc(
             "projection box lower bounds of theta, one per parameter",
             "unit of theta",
@@ -238,7 +256,8 @@ class AdaptationConfig:
         ),
     )
     upper: tuple[float, ...] = attrs.field(
-        default=(1.0, 3.0), validator=vector(),
+        default=(1.0, 3.0),
+        validator=vector(),
         metadata=doc(
             "projection box upper bounds of theta, one per parameter",
             "unit of theta",
@@ -246,15 +265,18 @@ class AdaptationConfig:
         ),
     )
     projection: str = attrs.field(
-        default="box", validator=choice("box", "smooth"),
+        default="box",
+        validator=choice("box", "smooth"),
         metadata=doc("projection: hard box clip, or smooth boundary layer", "-"),
     )
     projection_tolerance: float = attrs.field(
-        default=0.1, validator=real(OPEN_UNIT),
+        default=0.1,
+        validator=real(OPEN_UNIT),
         metadata=doc("smooth projection: relative width of the boundary layer", "dimensionless"),
     )
     theta_safe: tuple[float, ...] | None = attrs.field(
-        default=None, validator=vector(optional=True),
+        default=None,
+        validator=vector(optional=True),
         metadata=doc(
             "validated safe estimate theta_s (unset: the nominal plant's ideal gains)",
             "unit of theta",
@@ -262,7 +284,8 @@ class AdaptationConfig:
         ),
     )
     leakage_center: tuple[float, ...] | None = attrs.field(
-        default=None, validator=vector(optional=True),
+        default=None,
+        validator=vector(optional=True),
         metadata=doc(
             "point leakage pulls toward (unset: theta_s)",
             "unit of theta",
@@ -270,7 +293,8 @@ class AdaptationConfig:
         ),
     )
     rls_p0: float = attrs.field(
-        default=1.0, validator=real(POSITIVE),
+        default=1.0,
+        validator=real(POSITIVE),
         metadata=doc(
             "RLS: initial covariance P0 = rls_p0 * I",
             "dimensionless",
@@ -278,10 +302,13 @@ class AdaptationConfig:
         ),
     )
     rls_forgetting: float = attrs.field(
-        default=0.0, validator=real(NONNEGATIVE), metadata=doc("RLS: covariance growth (forgetting) rate", "1/s"),
+        default=0.0,
+        validator=real(NONNEGATIVE),
+        metadata=doc("RLS: covariance growth (forgetting) rate", "1/s"),
     )
     rls_p_max: float = attrs.field(
-        default=100.0, validator=real(POSITIVE),
+        default=100.0,
+        validator=real(POSITIVE),
         metadata=doc("RLS: covariance trace bound (P is rescaled above it)", "dimensionless"),
     )
 
@@ -299,18 +326,12 @@ class AdaptationConfig:
         for name in ("gamma", "lower", "upper", "theta_safe", "leakage_center"):
             value = getattr(self, name)
             if value is not None and len(value) != p:
-                _fail(
-                    f"adaptation.{name} must have {p} entries for regressor "
-                    f"{self.regressor!r} (got {len(value)})"
-                )
+                _fail(f"adaptation.{name} must have {p} entries for regressor {self.regressor!r} (got {len(value)})")
         for i, (lo, hi) in enumerate(zip(self.lower, self.upper)):
             if not lo < hi:
                 _fail(f"adaptation.lower[{i}] must be < adaptation.upper[{i}] (got {lo!r} >= {hi!r})")
         if self.rls_p0 > self.rls_p_max:
-            _fail(
-                "adaptation.rls_p0 must be <= adaptation.rls_p_max "
-                f"(got {self.rls_p0!r} > {self.rls_p_max!r})"
-            )
+            _fail(f"adaptation.rls_p0 must be <= adaptation.rls_p_max (got {self.rls_p0!r} > {self.rls_p_max!r})")
         for name in ("theta_safe", "leakage_center"):
             value = getattr(self, name)
             if value is None:
@@ -329,34 +350,43 @@ class MonitorConfig:
 
     _section: ClassVar[str] = "monitor"
     error_time_constant: float = attrs.field(
-        default=1.0, validator=real(POSITIVE),
+        default=1.0,
+        validator=real(POSITIVE),
         metadata=doc("memory of the tracking residual E (mean square of e)", "s"),
     )
     rate_time_constant: float = attrs.field(
-        default=1.0, validator=real(POSITIVE),
+        default=1.0,
+        validator=real(POSITIVE),
         metadata=doc("memory of the update rate R (mean square of theta_dot)", "s"),
     )
     saturation_time_constant: float = attrs.field(
-        default=1.0, validator=real(POSITIVE), metadata=doc("memory of the saturation fraction S", "s"),
+        default=1.0,
+        validator=real(POSITIVE),
+        metadata=doc("memory of the saturation fraction S", "s"),
     )
     gramian_time_constant: float = attrs.field(
-        default=3.0, validator=real(POSITIVE),
+        default=3.0,
+        validator=real(POSITIVE),
         metadata=doc("memory of the information matrix G (lambda_min = its smallest eigenvalue)", "s"),
     )
     error_scale: float = attrs.field(
-        default=0.20, validator=real(POSITIVE),
+        default=0.20,
+        validator=real(POSITIVE),
         metadata=doc("RMS tracking error at which the error term equals its weight", "unit of x"),
     )
     rate_scale: float = attrs.field(
-        default=1.50, validator=real(POSITIVE),
+        default=1.50,
+        validator=real(POSITIVE),
         metadata=doc("RMS update rate at which the rate term equals its weight", "unit of theta/s"),
     )
     excitation_floor: float = attrs.field(
-        default=0.04, validator=real(POSITIVE),
+        default=0.04,
+        validator=real(POSITIVE),
         metadata=doc("lambda_min(G) below which the excitation term grows", "unit of phi^2"),
     )
     weight_error: float = attrs.field(
-        default=0.40, validator=real(NONNEGATIVE),
+        default=0.40,
+        validator=real(NONNEGATIVE),
         metadata=doc(
             "weight of the error term c_error in J",
             "dimensionless",
@@ -364,45 +394,58 @@ class MonitorConfig:
         ),
     )
     weight_boundary: float = attrs.field(
-        default=0.25, validator=real(NONNEGATIVE),
+        default=0.25,
+        validator=real(NONNEGATIVE),
         metadata=doc("weight of the boundary term c_boundary in J", "dimensionless"),
     )
     weight_rate: float = attrs.field(
-        default=0.20, validator=real(NONNEGATIVE), metadata=doc("weight of the rate term c_rate in J", "dimensionless"),
+        default=0.20,
+        validator=real(NONNEGATIVE),
+        metadata=doc("weight of the rate term c_rate in J", "dimensionless"),
     )
     weight_saturation: float = attrs.field(
-        default=0.05, validator=real(NONNEGATIVE),
+        default=0.05,
+        validator=real(NONNEGATIVE),
         metadata=doc("weight of the saturation term c_saturation in J", "dimensionless"),
     )
     weight_excitation: float = attrs.field(
-        default=0.10, validator=real(NONNEGATIVE),
+        default=0.10,
+        validator=real(NONNEGATIVE),
         metadata=doc("weight of the excitation term c_excitation in J", "dimensionless"),
     )
     near_bound_ratio: float = attrs.field(
-        default=0.90, validator=real(POSITIVE),
+        default=0.90,
+        validator=real(POSITIVE),
         metadata=doc("boundary proximity B above which J is raised to near_bound_score", "dimensionless"),
     )
     near_bound_score: float = attrs.field(
-        default=1.10, validator=real(NONNEGATIVE),
+        default=1.10,
+        validator=real(NONNEGATIVE),
         metadata=doc("the score J is raised to when B > near_bound_ratio", "dimensionless"),
     )
     saturation_tolerance: float = attrs.field(
-        default=1e-12, validator=real(NONNEGATIVE),
+        default=1e-12,
+        validator=real(NONNEGATIVE),
         metadata=doc("|u_cmd - u_act| above which a sample counts as saturated", "unit of u"),
     )
     sensor_limit: float = attrs.field(
-        default=1000.0, validator=real(POSITIVE), metadata=doc("|y| above which a measurement is invalid", "unit of x"),
+        default=1000.0,
+        validator=real(POSITIVE),
+        metadata=doc("|y| above which a measurement is invalid", "unit of x"),
     )
     max_delay: float = attrs.field(
-        default=0.05, validator=real(NONNEGATIVE),
+        default=0.05,
+        validator=real(NONNEGATIVE),
         metadata=doc("measurement age above which a sample is flagged delayed", "s"),
     )
     plausibility_limit: float = attrs.field(
-        default=100.0, validator=real(POSITIVE),
+        default=100.0,
+        validator=real(POSITIVE),
         metadata=doc("|e| above which the tracking error is implausible", "unit of x"),
     )
     overrun_budget: float = attrs.field(
-        default=1.0, validator=real(POSITIVE),
+        default=1.0,
+        validator=real(POSITIVE),
         metadata=doc("step API: a cycle longer than overrun_budget * dt is a timing overrun", "dimensionless"),
     )
 
@@ -424,11 +467,13 @@ class SupervisorConfig:
 
     _section: ClassVar[str] = "supervisor"
     mode: str = attrs.field(
-        default="seed", validator=choice("seed", "hybrid"),
+        default="seed",
+        validator=choice("seed", "hybrid"),
         metadata=doc("supervisor: the seed's (soft reset + freeze) or the hybrid state machine", "-"),
     )
     score_on: float = attrs.field(
-        default=0.65, validator=real(POSITIVE),
+        default=0.65,
+        validator=real(POSITIVE),
         metadata=doc(
             "alarm threshold J_on: J above it counts toward persistence",
             "dimensionless",
@@ -436,7 +481,8 @@ class SupervisorConfig:
         ),
     )
     score_off: float = attrs.field(
-        default=0.36, validator=real(POSITIVE),
+        default=0.36,
+        validator=real(POSITIVE),
         metadata=doc(
             "release threshold J_off: J below it clears the alarm (hysteresis)",
             "dimensionless",
@@ -444,22 +490,28 @@ class SupervisorConfig:
         ),
     )
     persistence_time: float = attrs.field(
-        default=0.70, validator=real(NONNEGATIVE),
+        default=0.70,
+        validator=real(NONNEGATIVE),
         metadata=doc("how long J must stay above score_on before an intervention", "s"),
     )
     persistence_release: float = attrs.field(
-        default=0.75, validator=real(HALF_OPEN_UNIT),
+        default=0.75,
+        validator=real(HALF_OPEN_UNIT),
         metadata=doc("the persistence counter decays while J < persistence_release * score_on", "dimensionless"),
     )
     persistence_decrement: int = attrs.field(
-        default=2, validator=integer(NONNEGATIVE),
+        default=2,
+        validator=integer(NONNEGATIVE),
         metadata=doc("counts the persistence counter loses per step below the release level", "samples"),
     )
     dwell_time: float = attrs.field(
-        default=8.0, validator=real(NONNEGATIVE), metadata=doc("minimum time between two resets T_d", "s"),
+        default=8.0,
+        validator=real(NONNEGATIVE),
+        metadata=doc("minimum time between two resets T_d", "s"),
     )
     freeze_time: float = attrs.field(
-        default=2.0, validator=real(NONNEGATIVE),
+        default=2.0,
+        validator=real(NONNEGATIVE),
         metadata=doc("adaptation frozen (HOLD) for this long after a reset", "s"),
     )
     reset_strategy: str = attrs.field(
@@ -472,47 +524,52 @@ class SupervisorConfig:
         ),
     )
     reset_fraction: float = attrs.field(
-        default=0.55, validator=real(OPEN_UNIT),
+        default=0.55,
+        validator=real(OPEN_UNIT),
         metadata=doc("soft reset: theta <- theta + reset_fraction * (theta_s - theta)", "dimensionless"),
     )
     covariance_reset_fraction: float = attrs.field(
-        default=1.0, validator=real(CLOSED_UNIT),
+        default=1.0,
+        validator=real(CLOSED_UNIT),
         metadata=doc("covariance reset: P <- (1 - alpha) P + alpha P0 with this alpha", "dimensionless"),
     )
     fallback_gains: tuple[float, ...] | None = attrs.field(
-        default=None, validator=vector(optional=True),
+        default=None,
+        validator=vector(optional=True),
         metadata=doc("fixed validated gains of FALLBACK (unset: theta_s)", "unit of theta", also="p entries"),
     )
     recovery_time: float = attrs.field(
-        default=1.0, validator=real(POSITIVE),
+        default=1.0,
+        validator=real(POSITIVE),
         metadata=doc("how long the recovery test must pass before FALLBACK returns to HOLD", "s"),
     )
     max_invalid_time: float = attrs.field(
-        default=0.1, validator=real(POSITIVE),
+        default=0.1,
+        validator=real(POSITIVE),
         metadata=doc("invalid sensor data for this long sends the hybrid supervisor to FALLBACK", "s"),
     )
     bumpless: str = attrs.field(
-        default="blend", validator=choice("none", "blend", "rate_limit"),
+        default="blend",
+        validator=choice("none", "blend", "rate_limit"),
         metadata=doc("bumpless transfer on a gain switch: none, blend, or control-rate limit", "-"),
     )
     blend_time: float = attrs.field(
-        default=0.5, validator=real(POSITIVE), metadata=doc("blend: duration of the control blend after a switch", "s"),
+        default=0.5,
+        validator=real(POSITIVE),
+        metadata=doc("blend: duration of the control blend after a switch", "s"),
     )
     control_rate_limit: float = attrs.field(
-        default=50.0, validator=real(POSITIVE),
+        default=50.0,
+        validator=real(POSITIVE),
         metadata=doc("rate_limit: maximum |du/dt| after a switch", "unit of u/s"),
     )
 
     def __attrs_post_init__(self) -> None:
         if not self.score_off < self.score_on:
-            _fail(
-                "supervisor.score_off must be < supervisor.score_on "
-                f"(got {self.score_off!r} >= {self.score_on!r})"
-            )
+            _fail(f"supervisor.score_off must be < supervisor.score_on (got {self.score_off!r} >= {self.score_on!r})")
         if self.mode == "seed" and self.reset_strategy != "soft":
             _fail(
-                "supervisor.reset_strategy must be 'soft' when supervisor.mode is 'seed' "
-                f"(got {self.reset_strategy!r})"
+                f"supervisor.reset_strategy must be 'soft' when supervisor.mode is 'seed' (got {self.reset_strategy!r})"
             )
 
 
@@ -522,15 +579,18 @@ class TelemetryConfig:
 
     _section: ClassVar[str] = "telemetry"
     ring_capacity: int = attrs.field(
-        default=65536, validator=integer(("a power of two >= 1024", lambda v: v >= 1024 and v & (v - 1) == 0)),
+        default=65536,
+        validator=integer(("a power of two >= 1024", lambda v: v >= 1024 and v & (v - 1) == 0)),
         metadata=doc("sample ring size (bounded memory; overflow is counted as a gap)", "samples"),
     )
     event_capacity: int = attrs.field(
-        default=1024, validator=integer(("a power of two >= 16", lambda v: v >= 16 and v & (v - 1) == 0)),
+        default=1024,
+        validator=integer(("a power of two >= 16", lambda v: v >= 16 and v & (v - 1) == 0)),
         metadata=doc("event ring size", "events"),
     )
     block_size: int = attrs.field(
-        default=2048, validator=integer(("a power of two >= 64", lambda v: v >= 64 and v & (v - 1) == 0)),
+        default=2048,
+        validator=integer(("a power of two >= 64", lambda v: v >= 64 and v & (v - 1) == 0)),
         metadata=doc(
             "samples the kernel runs per compiled call before sinks are fed",
             "samples",
@@ -538,26 +598,36 @@ class TelemetryConfig:
         ),
     )
     pre_window: float = attrs.field(
-        default=2.0, validator=real(NONNEGATIVE), metadata=doc("signal window kept before each event", "s"),
+        default=2.0,
+        validator=real(NONNEGATIVE),
+        metadata=doc("signal window kept before each event", "s"),
     )
     post_window: float = attrs.field(
-        default=2.0, validator=real(NONNEGATIVE), metadata=doc("signal window kept after each event", "s"),
+        default=2.0,
+        validator=real(NONNEGATIVE),
+        metadata=doc("signal window kept after each event", "s"),
     )
     mcap_chunk_size: int = attrs.field(
-        default=1 << 20, validator=integer(("a size >= 4096 bytes", lambda v: v >= 4096)),
+        default=1 << 20,
+        validator=integer(("a size >= 4096 bytes", lambda v: v >= 4096)),
         metadata=doc("MCAP chunk size", "bytes"),
     )
     mcap_compression: str = attrs.field(
-        default="zstd", validator=choice("zstd", "none"), metadata=doc("MCAP chunk compression", "-"),
+        default="zstd",
+        validator=choice("zstd", "none"),
+        metadata=doc("MCAP chunk compression", "-"),
     )
     # What a simulated loop does when its sinks fall behind: wait for them between blocks
     # (``block``: nothing is lost; a simulation has no deadline) or drop and count samples
     # in gap records (``drop``). The externally driven step always drops: a rig has a
     # deadline. Left out of the canonical form at its default, so older configs keep their hash.
     overflow: str = attrs.field(
-        default="block", validator=choice("block", "drop"),
-        metadata={**doc("what a simulated loop does when its sinks fall behind: wait (block) or drop and count", "-"),
-                  "omit_default": True},
+        default="block",
+        validator=choice("block", "drop"),
+        metadata={
+            **doc("what a simulated loop does when its sinks fall behind: wait (block) or drop and count", "-"),
+            "omit_default": True,
+        },
     )
 
     def __attrs_post_init__(self) -> None:
@@ -584,11 +654,13 @@ class Config:
 
     _section: ClassVar[str] = ""
     name: str = attrs.field(
-        default="seed", validator=attrs.validators.instance_of(str),
+        default="seed",
+        validator=attrs.validators.instance_of(str),
         metadata=doc("the config's name, recorded with every run", "-"),
     )
     dt: float = attrs.field(
-        default=0.01, validator=real(POSITIVE),
+        default=0.01,
+        validator=real(POSITIVE),
         metadata=doc("sample time T_s of the loop (plant, controller, monitors)", "s"),
     )
     plant: PlantConfig = attrs.field(factory=PlantConfig)
@@ -602,14 +674,10 @@ class Config:
         a, s = self.adaptation, self.supervisor
         if (a.b_sign > 0) != (self.plant.b_p > 0):
             _fail(
-                "plant.b_p must have the sign of adaptation.b_sign "
-                f"(got b_p = {self.plant.b_p!r}, b_sign = {a.b_sign})"
+                f"plant.b_p must have the sign of adaptation.b_sign (got b_p = {self.plant.b_p!r}, b_sign = {a.b_sign})"
             )
         if s.reset_strategy.startswith("covariance") and a.law != "rls":
-            _fail(
-                f"supervisor.reset_strategy {s.reset_strategy!r} needs adaptation.law = 'rls' "
-                f"(got {a.law!r})"
-            )
+            _fail(f"supervisor.reset_strategy {s.reset_strategy!r} needs adaptation.law = 'rls' (got {a.law!r})")
         if s.mode == "seed" and a.law != "gradient":
             _fail(f"adaptation.law must be 'gradient' when supervisor.mode is 'seed' (got {a.law!r})")
         if s.fallback_gains is not None and len(s.fallback_gains) != a.dimension:
@@ -694,21 +762,21 @@ class Config:
         return hashlib.sha256(self.canonical_json().encode("utf-8")).hexdigest()
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], *, source: str = "config") -> "Config":
+    def from_dict(cls, data: dict[str, Any], *, source: str = "config") -> Config:
         return _build(data, source)
 
     @classmethod
-    def from_toml(cls, text: str, *, source: str = "config") -> "Config":
+    def from_toml(cls, text: str, *, source: str = "config") -> Config:
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{source}: not valid TOML: {exc}") from exc
         return _build(data, source)
 
-    def replace(self, **sections: Any) -> "Config":
+    def replace(self, **sections: Any) -> Config:
         return attrs.evolve(self, **sections)
 
-    def with_overrides(self, overrides: dict[str, Any]) -> "Config":
+    def with_overrides(self, overrides: dict[str, Any]) -> Config:
         """A new config with dotted keys replaced (``{"supervisor.score_on": 0.7}``), validated."""
         data = self.to_dict()
         for dotted, value in overrides.items():
@@ -862,12 +930,9 @@ def _build(data: dict[str, Any], source: str) -> Config:
         fields = {f.name: f for f in attrs.fields(klass)}
         for key in values:
             if key not in fields:
-                raise UnknownConfigKeyError(
-                    f"unknown key '{section}.{key}'{_suggest(key, sorted(fields))}"
-                )
+                raise UnknownConfigKeyError(f"unknown key '{section}.{key}'{_suggest(key, sorted(fields))}")
         section_kwargs = {
-            key: _coerce(f"{section}.{key}", value, str(fields[key].type))
-            for key, value in values.items()
+            key: _coerce(f"{section}.{key}", value, str(fields[key].type)) for key, value in values.items()
         }
         kwargs[section] = klass(**section_kwargs)
     return Config(**kwargs)

@@ -15,17 +15,18 @@ waiting and the run finishes dropping (the failure is the consumer's to report).
 from __future__ import annotations
 
 import time
-from typing import Callable, Protocol
+from collections.abc import Callable
+from typing import Protocol
 
 import attrs
 import numpy as np
 
 from .config import Config
+from .errors import ScenarioError
+from .exo_window import ExoWindow
 from .kernel.buffers import aligned_zeros, place
 from .kernel.layout import build_params, build_plant, initial_state
 from .kernel.loops import external_step, simulate_block
-from .errors import ScenarioError
-from .exo_window import ExoWindow
 from .record_layout import EVENT_DTYPE, RESET_KINDS, sample_dtype
 from .rings import EVENT_CONTROL_WORDS, EVENT_HEAD, RING_CONTROL_WORDS, RING_DROPPED, RING_HEAD, RING_TAIL, drain
 from .scenarios import Scenario
@@ -135,8 +136,11 @@ class ControlLoop:
         self.ring = aligned_zeros(tel.ring_capacity, self.sample_dtype)
         self.events = aligned_zeros(tel.event_capacity, EVENT_DTYPE)
         self.params, self.state, self.scratch, self.ring_control, self.event_control = place(
-            self.params, initial_state(cfg, self.params), np.zeros(1, self.sample_dtype),
-            np.zeros(RING_CONTROL_WORDS, np.int64), np.zeros(EVENT_CONTROL_WORDS, np.int64),
+            self.params,
+            initial_state(cfg, self.params),
+            np.zeros(1, self.sample_dtype),
+            np.zeros(RING_CONTROL_WORDS, np.int64),
+            np.zeros(EVENT_CONTROL_WORDS, np.int64),
         )
 
     def reset(self) -> None:
@@ -188,8 +192,18 @@ class ControlLoop:
                         blocking = False
                 self.ring_control[RING_TAIL] = consumer.consumed()
                 k = simulate_block(
-                    self.params, self.state, pp, ps, window.cover(k, end), k, end,
-                    self.ring, self.ring_control, self.events, self.event_control, self.scratch,
+                    self.params,
+                    self.state,
+                    pp,
+                    ps,
+                    window.cover(k, end),
+                    k,
+                    end,
+                    self.ring,
+                    self.ring_control,
+                    self.events,
+                    self.event_control,
+                    self.scratch,
                 )
                 published = self._publish(consumer, published)
                 self._drain_events(consumer)
@@ -211,8 +225,16 @@ class ControlLoop:
     def step(self, y: float, r: float, elapsed: float = 0.0) -> float:
         """One externally driven step (see :class:`mrac_telemetry.step_api.StepController`)."""
         return external_step(
-            self.params, self.state, y, r, elapsed, self.ring, self.ring_control,
-            self.events, self.event_control, self.scratch,
+            self.params,
+            self.state,
+            y,
+            r,
+            elapsed,
+            self.ring,
+            self.ring_control,
+            self.events,
+            self.event_control,
+            self.scratch,
         )
 
 

@@ -9,7 +9,7 @@ Vectors (phi, theta, theta_dot) are sub-arrays of length p, the parameter dimens
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 
@@ -124,7 +124,7 @@ def reason_names(bits: int) -> list[str]:
     return [name for bit, name in REASON_NAMES.items() if bits & bit]
 
 
-@lru_cache(maxsize=None)
+@cache
 def sample_dtype(p: int = 2) -> np.dtype:
     """The per-step sample record for parameter dimension ``p`` (layout pinned by tests)."""
     if not 1 <= p <= MAX_P:

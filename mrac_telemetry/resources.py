@@ -48,8 +48,11 @@ def config_buffers(cfg) -> list[tuple[str, str, float]]:
     post = tel.post_window / cfg.dt
     return [
         ("telemetry.ring_capacity", f"the sample ring ({record} bytes per sample)", float(tel.ring_capacity) * record),
-        ("telemetry.event_capacity", f"the event ring ({EVENT_DTYPE.itemsize} bytes per event)",
-         float(tel.event_capacity) * EVENT_DTYPE.itemsize),
+        (
+            "telemetry.event_capacity",
+            f"the event ring ({EVENT_DTYPE.itemsize} bytes per event)",
+            float(tel.event_capacity) * EVENT_DTYPE.itemsize,
+        ),
         # the window cutter keeps a pre-window of history; each event's message holds both windows
         ("telemetry.pre_window", f"{pre:.3g} samples of pre-trigger history at dt = {cfg.dt!r}", 2.0 * pre * record),
         ("telemetry.post_window", f"{post:.3g} samples of post-trigger window at dt = {cfg.dt!r}", 2.0 * post * record),

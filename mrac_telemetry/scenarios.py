@@ -24,7 +24,8 @@ from __future__ import annotations
 import math
 import random
 import re
-from typing import Any, Callable, Iterator
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import attrs
 import numpy as np
@@ -89,7 +90,7 @@ class ExoSource:
     fill: BlockFill
     noise: Callable[[], Any]  # a fresh noise stream, positioned at step 0
 
-    def open(self) -> "ExoStream":
+    def open(self) -> ExoStream:
         return ExoStream(self)
 
     def blocks(self, size: int) -> Iterator[tuple[int, np.ndarray]]:
@@ -175,7 +176,7 @@ class Scenario:
     def duration(self) -> float:
         return self.steps * self.dt
 
-    def open(self) -> ExoStream | "_ArrayStream":
+    def open(self) -> ExoStream | _ArrayStream:
         """A stream of this scenario's rows in step order (from the array when it is held)."""
         return _ArrayStream(self._exo) if self._exo is not None else self.source.open()
 
@@ -457,17 +458,31 @@ def _library(name, cfg, seed, duration, default, episode, summary_parts=None, **
         faults += extra
         labels += [_shift(label, offset) for label in more]
         repeats += bool(extra)
-    text = "; ".join(texts) + (f"; repeated {repeats} times, every {max(default, REPEAT_PERIOD):g} s" if repeats else "")
+    text = "; ".join(texts) + (
+        f"; repeated {repeats} times, every {max(default, REPEAT_PERIOD):g} s" if repeats else ""
+    )
     return Scenario(
-        name=name, seed=seed, dt=cfg.dt, exo=None, labels=_clip_labels(labels, until), description=text,
-        source=_source(cfg, steps, _base_fill(faults), lambda: np.random.default_rng(seed)), **plant,
+        name=name,
+        seed=seed,
+        dt=cfg.dt,
+        exo=None,
+        labels=_clip_labels(labels, until),
+        description=text,
+        source=_source(cfg, steps, _base_fill(faults), lambda: np.random.default_rng(seed)),
+        **plant,
     )
 
 
 @register("nominal", 1, "rich reference, noise and disturbance on the nominal plant: no fault")
 def _nominal(cfg: Config, seed: int, duration: float = LIBRARY_DURATION) -> Scenario:
-    return _library("nominal", cfg, seed, duration, LIBRARY_DURATION,
-                    lambda rng, labels, offset, until: ([], ["nominal plant, rich reference, no fault"]))
+    return _library(
+        "nominal",
+        cfg,
+        seed,
+        duration,
+        LIBRARY_DURATION,
+        lambda rng, labels, offset, until: ([], ["nominal plant, rich reference, no fault"]),
+    )
 
 
 def _single_fault(name: str, draw):
@@ -538,14 +553,26 @@ def _unmodeled(cfg: Config, seed: int, duration: float = LIBRARY_DURATION) -> Sc
         labels.append(Label(0.0, until, "unmodeled_dynamics", "tolerate"))
         return [fault], [f"actuator pole tau={actuator_tau} s, sensor pole tau={sensor_tau} s, 25 rad/s disturbance"]
 
-    return _library("unmodeled-dynamics", cfg, seed, duration, LIBRARY_DURATION, episode,
-                    actuator_tau=actuator_tau, sensor_tau=sensor_tau)
+    return _library(
+        "unmodeled-dynamics",
+        cfg,
+        seed,
+        duration,
+        LIBRARY_DURATION,
+        episode,
+        actuator_tau=actuator_tau,
+        sensor_tau=sensor_tau,
+    )
 
 
 @register("combined", 9, "bias, then saturation, dropouts and a late genuine plant change", COMBINED_DURATION)
 def _combined(cfg: Config, seed: int, duration: float = COMBINED_DURATION) -> Scenario:
     def episode(rng, labels, offset, until):
-        key = [seed] if offset == 0.0 else [seed, EPISODE_STREAM, int(round(offset / max(COMBINED_DURATION, REPEAT_PERIOD)))]
+        key = (
+            [seed]
+            if offset == 0.0
+            else [seed, EPISODE_STREAM, int(round(offset / max(COMBINED_DURATION, REPEAT_PERIOD)))]
+        )
         faults, parts = [], []
         fault, text = _draw_bias(rng, labels, cfg, _same_time, offset)
         faults.append(fault)
@@ -559,8 +586,9 @@ def _combined(cfg: Config, seed: int, duration: float = COMBINED_DURATION) -> Sc
         faults.append(fault)
         parts.append(text)
         if offset == 0.0:  # one genuine change; the changed plant stays
-            fault, text = _draw_plant_change(np.random.default_rng([*key, 3]), labels, cfg, lambda t: t - 85.0,
-                                             until - 85.0)
+            fault, text = _draw_plant_change(
+                np.random.default_rng([*key, 3]), labels, cfg, lambda t: t - 85.0, until - 85.0
+            )
             labels[-1] = _shift(labels[-1], 85.0)
             faults.append(fault)
             parts.append(text)
@@ -570,8 +598,9 @@ def _combined(cfg: Config, seed: int, duration: float = COMBINED_DURATION) -> Sc
     return _library("combined", cfg, seed, duration, COMBINED_DURATION, episode)
 
 
-@register("drift", 10, "slowly growing sensor bias and slowly varying disturbance under weak excitation",
-          DRIFT_DURATION)
+@register(
+    "drift", 10, "slowly growing sensor bias and slowly varying disturbance under weak excitation", DRIFT_DURATION
+)
 def _drift(cfg: Config, seed: int, duration: float = DRIFT_DURATION) -> Scenario:
     """The seed's section 2: parameter drift as a long-duration problem (bias ramp over the whole run)."""
     steps = step_count(duration, cfg)
@@ -597,16 +626,27 @@ def _drift(cfg: Config, seed: int, duration: float = DRIFT_DURATION) -> Scenario
         Label(onset, crossing, "sensor_bias_drift", "tolerate"),
         Label(crossing, until, "sensor_bias_drift", "intervene"),
     ]
-    text = (f"sensor bias ramp from {onset:.2f} s to {final:+.3f} at the end, disturbance envelope period "
-            f"{slow_period:.0f} s, offset period {offset_period:.0f} s, weak reference")
+    text = (
+        f"sensor bias ramp from {onset:.2f} s to {final:+.3f} at the end, disturbance envelope period "
+        f"{slow_period:.0f} s, offset period {offset_period:.0f} s, weak reference"
+    )
     return Scenario(
-        name="drift", seed=seed, dt=cfg.dt, exo=None, labels=_clip_labels(labels, until), description=text,
+        name="drift",
+        seed=seed,
+        dt=cfg.dt,
+        exo=None,
+        labels=_clip_labels(labels, until),
+        description=text,
         source=_source(cfg, steps, fill, lambda: np.random.default_rng(seed)),
     )
 
 
-@register("combined-timing", 11, "unmodeled poles throughout, a measurement delay, then weak excitation",
-          COMBINED_TIMING_DURATION)
+@register(
+    "combined-timing",
+    11,
+    "unmodeled poles throughout, a measurement delay, then weak excitation",
+    COMBINED_TIMING_DURATION,
+)
 def _combined_timing(cfg: Config, seed: int, duration: float = COMBINED_TIMING_DURATION) -> Scenario:
     """Section 8 item 5's other joint case: the conditions ``combined`` leaves out, in one run."""
     taus = _plan_rng(seed, step_count(COMBINED_TIMING_DURATION, cfg))
@@ -640,8 +680,16 @@ def _combined_timing(cfg: Config, seed: int, duration: float = COMBINED_TIMING_D
         labels.sort(key=lambda label: label.start)
         return faults, parts
 
-    return _library("combined-timing", cfg, seed, duration, COMBINED_TIMING_DURATION, episode,
-                    actuator_tau=actuator_tau, sensor_tau=sensor_tau)
+    return _library(
+        "combined-timing",
+        cfg,
+        seed,
+        duration,
+        COMBINED_TIMING_DURATION,
+        episode,
+        actuator_tau=actuator_tau,
+        sensor_tau=sensor_tau,
+    )
 
 
 def default_duration(name: str) -> float:

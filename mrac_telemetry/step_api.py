@@ -14,7 +14,7 @@ timing overrun for the sample.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numba
 import numpy as np
@@ -28,7 +28,7 @@ from .record_layout import EVENT_DTYPE
 from .rings import RING_DROPPED, drain
 
 
-@lru_cache(maxsize=None)
+@cache
 def _step_class(sample_dtype: np.dtype):
     spec = [
         ("params", numba.from_dtype(PARAM_DTYPE)[::1]),
@@ -53,8 +53,16 @@ def _step_class(sample_dtype: np.dtype):
 
         def step(self, y, r, elapsed):
             return external_step(
-                self.params, self.state, y, r, elapsed, self.ring, self.ring_control,
-                self.events, self.event_control, self.scratch,
+                self.params,
+                self.state,
+                y,
+                r,
+                elapsed,
+                self.ring,
+                self.ring_control,
+                self.events,
+                self.event_control,
+                self.scratch,
             )
 
     return StepKernel
@@ -69,8 +77,13 @@ class StepController:
         loop = self._loop
         klass = _step_class(loop.sample_dtype)
         self._kernel = klass(
-            loop.params, loop.state, loop.ring, loop.ring_control,
-            loop.events, loop.event_control, loop.scratch,
+            loop.params,
+            loop.state,
+            loop.ring,
+            loop.ring_control,
+            loop.events,
+            loop.event_control,
+            loop.scratch,
         )
         method = klass.class_type.jit_methods["step"]
         from . import compile_notice

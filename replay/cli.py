@@ -15,8 +15,8 @@ from pathlib import Path
 from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, config_from_args, described
 from mrac_telemetry.config import load_config
 from mrac_telemetry.errors import ConfigError, SerializationError
-from mrac_telemetry.sinks.read import resolve_log_path
 from mrac_telemetry.output_paths import check_output_file
+from mrac_telemetry.sinks.read import resolve_log_path
 
 from .grid_format import GRID_FORMAT
 from .loader import CSV_SUFFIXES, SCENARIO_PREFIX, open_log
@@ -170,13 +170,19 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     for c in result.invalid:
         print(f"skipped configuration {c.index} {c.overrides}: {c.error}")
     cols = [c for c in configs.columns if c not in ("kind", "pareto", "config_hash", "decisions_not_stored")]
-    print("scores against the logs' ground truth: justified = inside an intervene (a fault) or tolerate "
-          "interval; false_resets = outside them (an adapt interval is a genuine plant change); "
-          "missed_faults = intervene intervals with no intervention")
+    print(
+        "scores against the logs' ground truth: justified = inside an intervene (a fault) or tolerate "
+        "interval; false_resets = outside them (an adapt interval is a genuine plant change); "
+        "missed_faults = intervene intervals with no intervention"
+    )
     print("Pareto front (false resets vs censored detection delay):")
     print(result.pareto[cols].to_string(index=False))
     print("baselines:")
-    print(frame[frame["kind"] == "baseline"][["config", "resets", "false_resets", "missed_faults", "detection_delay_censored"]].to_string(index=False))
+    print(
+        frame[frame["kind"] == "baseline"][
+            ["config", "resets", "false_resets", "missed_faults", "detection_delay_censored"]
+        ].to_string(index=False)
+    )
     return EXIT_OK
 
 
@@ -184,10 +190,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _add_log_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("log", metavar="LOG", help="a run folder, a .mcap, .rrd or seed .csv log, or scenario:NAME[:SEED][:DURATION]")
+    p.add_argument(
+        "log", metavar="LOG", help="a run folder, a .mcap, .rrd or seed .csv log, or scenario:NAME[:SEED][:DURATION]"
+    )
     add_config_options(p, default="the log's recorded config")
-    p.add_argument("--log-config", default=None, metavar="F",
-                   help="the config a CSV log was recorded with (default: seed)")
+    p.add_argument(
+        "--log-config", default=None, metavar="F", help="the config a CSV log was recorded with (default: seed)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON summary")
 
 
@@ -198,63 +207,96 @@ def register(sub) -> None:
 
     register_audit(sub)
     register_fleet(sub)
-    replay = sub.add_parser("replay", help="re-run the monitors and supervisor over a recorded log", **described(
-        "Re-run the same compiled monitors and supervisor over a recorded log: reproduce it (verify), or ask "
-        "what another config would have decided, open loop (shadow) or closed loop (resimulate). Without "
-        "--config the log's recorded config applies.",
-        "mrac-telemetry replay verify sample_logs/seed",
-        "mrac-telemetry replay shadow sample_logs/bias --set supervisor.dwell_time=20",
-    ))
+    replay = sub.add_parser(
+        "replay",
+        help="re-run the monitors and supervisor over a recorded log",
+        **described(
+            "Re-run the same compiled monitors and supervisor over a recorded log: reproduce it (verify), or ask "
+            "what another config would have decided, open loop (shadow) or closed loop (resimulate). Without "
+            "--config the log's recorded config applies.",
+            "mrac-telemetry replay verify sample_logs/seed",
+            "mrac-telemetry replay shadow sample_logs/bias --set supervisor.dwell_time=20",
+        ),
+    )
     rsub = replay.add_subparsers(dest="replay_command", metavar="ACTION", required=True)
 
     v = rsub.add_parser(
-        "verify", help="reproduce every recorded decision with the recorded config (exit 1 if not)", **described(
+        "verify",
+        help="reproduce every recorded decision with the recorded config (exit 1 if not)",
+        **described(
             "Replay the log with its recorded config: exit 0 when every recorded decision (and, for the "
             "project's own logs, every monitor signal bit for bit) is reproduced, exit 1 naming the first "
             "divergence. A seed CSV is checked to a stated tolerance (see the report's criterion).",
             "mrac-telemetry replay verify sample_logs/seed",
             "mrac-telemetry replay verify tests/golden/seed_cpp.csv --json",
-        ))
+        ),
+    )
     _add_log_options(v)
-    v.add_argument("--stream", action="store_true",
-                   help="an .mcap log read and replayed chunk by chunk (memory flat in the log's length)")
+    v.add_argument(
+        "--stream",
+        action="store_true",
+        help="an .mcap log read and replayed chunk by chunk (memory flat in the log's length)",
+    )
     v.set_defaults(func=cmd_verify)
 
-    s = rsub.add_parser("shadow", help="open-loop replay with new thresholds: the decision diff", **described(
-        "Drive the controller with the recorded measurements and let it decide under another config: the "
-        "decisions added, removed and moved against the recording. After the first different decision the "
-        "result is only indicative (the recorded plant did not answer the new controller).",
-        "mrac-telemetry replay shadow sample_logs/bias --set supervisor.dwell_time=20",
-        "mrac-telemetry replay shadow run.mcap --config mine.toml --json",
-    ))
+    s = rsub.add_parser(
+        "shadow",
+        help="open-loop replay with new thresholds: the decision diff",
+        **described(
+            "Drive the controller with the recorded measurements and let it decide under another config: the "
+            "decisions added, removed and moved against the recording. After the first different decision the "
+            "result is only indicative (the recorded plant did not answer the new controller).",
+            "mrac-telemetry replay shadow sample_logs/bias --set supervisor.dwell_time=20",
+            "mrac-telemetry replay shadow run.mcap --config mine.toml --json",
+        ),
+    )
     _add_log_options(s)
     s.set_defaults(func=cmd_shadow)
 
-    r = rsub.add_parser("resimulate", help="closed-loop counterfactual under a new config", **described(
-        "Closed-loop counterfactual: the plant answers the new controller. A simulated log re-drives its "
-        "recorded exogenous inputs (exact); a CSV or rig log runs on an identified first-order plant "
-        "(model-based, judged within a stated tolerance).",
-        "mrac-telemetry replay resimulate sample_logs/seed --set supervisor.score_off=0.2",
-        "mrac-telemetry replay resimulate tests/golden/seed_python.csv --no-residuals",
-    ))
+    r = rsub.add_parser(
+        "resimulate",
+        help="closed-loop counterfactual under a new config",
+        **described(
+            "Closed-loop counterfactual: the plant answers the new controller. A simulated log re-drives its "
+            "recorded exogenous inputs (exact); a CSV or rig log runs on an identified first-order plant "
+            "(model-based, judged within a stated tolerance).",
+            "mrac-telemetry replay resimulate sample_logs/seed --set supervisor.score_off=0.2",
+            "mrac-telemetry replay resimulate tests/golden/seed_python.csv --no-residuals",
+        ),
+    )
     _add_log_options(r)
-    r.add_argument("--no-residuals", action="store_true",
-                   help="model-based runs: drop the fit residuals (noise-free model)")
+    r.add_argument(
+        "--no-residuals", action="store_true", help="model-based runs: drop the fit residuals (noise-free model)"
+    )
     r.set_defaults(func=cmd_resimulate)
 
-    w = sub.add_parser("sweep", help="grid or random search of thresholds over logs", **described(
-        "Replay many configurations (a grid or random search around a base config) over logs and simulated "
-        "scenarios, open loop; score each against the ground truth; print the Pareto front and two baselines.",
-        "mrac-telemetry sweep sample_logs/bias --grid grid.toml --out results.csv",
-        "mrac-telemetry sweep sample_logs/bias scenario:plant-change:1 --grid grid.toml --out r.parquet --json",
-        more=GRID_FORMAT,
-    ))
-    w.add_argument("logs", nargs="+", metavar="LOG", help="logs (run folders, .mcap, .rrd, .csv) or scenario:NAME[:SEED][:DURATION]")
+    w = sub.add_parser(
+        "sweep",
+        help="grid or random search of thresholds over logs",
+        **described(
+            "Replay many configurations (a grid or random search around a base config) over logs and simulated "
+            "scenarios, open loop; score each against the ground truth; print the Pareto front and two baselines.",
+            "mrac-telemetry sweep sample_logs/bias --grid grid.toml --out results.csv",
+            "mrac-telemetry sweep sample_logs/bias scenario:plant-change:1 --grid grid.toml --out r.parquet --json",
+            more=GRID_FORMAT,
+        ),
+    )
+    w.add_argument(
+        "logs",
+        nargs="+",
+        metavar="LOG",
+        help="logs (run folders, .mcap, .rrd, .csv) or scenario:NAME[:SEED][:DURATION]",
+    )
     w.add_argument("--grid", required=True, metavar="GRID.toml", help="the search space (format below)")
-    w.add_argument("--out", required=True, metavar="RESULTS",
-                   help="one row per configuration: RESULTS.csv (CSV) or RESULTS.parquet (Parquet)")
-    w.add_argument("--per-log", default=None, metavar="FILE",
-                   help="also one row per configuration and log (.csv or .parquet)")
+    w.add_argument(
+        "--out",
+        required=True,
+        metavar="RESULTS",
+        help="one row per configuration: RESULTS.csv (CSV) or RESULTS.parquet (Parquet)",
+    )
+    w.add_argument(
+        "--per-log", default=None, metavar="FILE", help="also one row per configuration and log (.csv or .parquet)"
+    )
     add_config_options(w, default="the grid file's base, else the logs' recorded config, else seed")
     w.add_argument("--log-config", default=None, metavar="F", help="the config CSV logs were recorded with")
     w.add_argument("--json", action="store_true", help="print one JSON summary")

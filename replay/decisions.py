@@ -15,7 +15,8 @@ controller produced, so an open-loop result is only indicative.
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import attrs
 import numpy as np
@@ -54,7 +55,7 @@ class Decision:
     label: str | None = None
 
     @classmethod
-    def from_event(cls, ev, labels: Sequence[Label] = ()) -> "Decision":
+    def from_event(cls, ev, labels: Sequence[Label] = ()) -> Decision:
         t = float(ev["t"])
         return cls(
             step=int(ev["step"]),
@@ -77,7 +78,9 @@ class Decision:
         return f"t={self.t:8.2f} s (step {self.step}) {self.kind}{where}: J={score}; reason {'+'.join(self.reasons) or '-'}; {mon}"
 
 
-def decisions(events: np.ndarray, labels: Sequence[Label] = (), kinds=DECISION_KINDS, until: int | None = None) -> list[Decision]:
+def decisions(
+    events: np.ndarray, labels: Sequence[Label] = (), kinds=DECISION_KINDS, until: int | None = None
+) -> list[Decision]:
     mask = np.isin(events["kind"], list(kinds))
     if until is not None:
         mask &= events["step"] < until
@@ -189,7 +192,9 @@ def first_divergence(rec_samples, rec_events, new_samples, new_events, n: int) -
     return int(idx[0]) if len(idx) else None
 
 
-def diff(rec_samples, rec_events, new_samples, new_events, n: int, dt: float, labels=(), window: float = 8.0) -> DecisionDiff:
+def diff(
+    rec_samples, rec_events, new_samples, new_events, n: int, dt: float, labels=(), window: float = 8.0
+) -> DecisionDiff:
     rec = decisions(rec_events, labels, INTERVENTION_KINDS, until=n)
     new = decisions(new_events, labels, INTERVENTION_KINDS, until=n)
     added, removed, shifted, unchanged = match(rec, new, window)

@@ -43,12 +43,45 @@ OPEN_LOOP_NOTE = (
 
 # fields the controller writes (its inputs are copied, its outputs recomputed)
 CONTROLLER_FIELDS = tuple(
-    n for n in (
-        "step", "t", "r", "x_m", "y", "u_cmd", "u_act", "e", "phi", "theta", "theta_dot",
-        "E", "R", "B", "lambda_min", "S", "c_error", "c_boundary", "c_rate", "c_saturation",
-        "c_excitation", "J", "cov_trace", "mode", "persistence", "dwell", "reason", "events",
-        "frozen", "alarm", "dead_zone", "projection", "sensor_invalid", "overrun", "override",
-        "u_limit", "age",
+    n
+    for n in (
+        "step",
+        "t",
+        "r",
+        "x_m",
+        "y",
+        "u_cmd",
+        "u_act",
+        "e",
+        "phi",
+        "theta",
+        "theta_dot",
+        "E",
+        "R",
+        "B",
+        "lambda_min",
+        "S",
+        "c_error",
+        "c_boundary",
+        "c_rate",
+        "c_saturation",
+        "c_excitation",
+        "J",
+        "cov_trace",
+        "mode",
+        "persistence",
+        "dwell",
+        "reason",
+        "events",
+        "frozen",
+        "alarm",
+        "dead_zone",
+        "projection",
+        "sensor_invalid",
+        "overrun",
+        "override",
+        "u_limit",
+        "age",
     )
 )
 
@@ -94,8 +127,9 @@ def _field_mismatch(a: np.ndarray, b: np.ndarray, tolerance: float | None = None
     return a != b
 
 
-def first_sample_divergence(rec: np.ndarray, new: np.ndarray, fields, n: int, dt: float,
-                            tolerance: float | None = None) -> Divergence | None:
+def first_sample_divergence(
+    rec: np.ndarray, new: np.ndarray, fields, n: int, dt: float, tolerance: float | None = None
+) -> Divergence | None:
     """Comparison of ``fields`` over the first n samples: bit-level, or within ``tolerance`` for floats."""
     best = None
     for name in fields:
@@ -269,9 +303,18 @@ class LogFacts:
     forced: bool = False
 
     @classmethod
-    def of(cls, log: RunLog) -> "LogFacts":
-        return cls(log.source, log.format, log.config, log.steps, log.declared_steps,
-                   dict(log.metadata.get("checks", {})), log.damage, log.dt, log.forced)
+    def of(cls, log: RunLog) -> LogFacts:
+        return cls(
+            log.source,
+            log.format,
+            log.config,
+            log.steps,
+            log.declared_steps,
+            dict(log.metadata.get("checks", {})),
+            log.damage,
+            log.dt,
+            log.forced,
+        )
 
 
 def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
@@ -397,7 +440,8 @@ def _csv_column_check(results) -> dict[str, Any]:
     detail = "; ".join(
         f"{c['column']}: max |dev| {c['max_deviation']:.3g} (tolerance {c['tolerance']})"
         + (f", first outside at step {c['first_bad_step']}" if c["first_bad_step"] is not None else "")
-        if c["checked"] else f"{c['column']}: {c['detail']}"
+        if c["checked"]
+        else f"{c['column']}: {c['detail']}"
         for c in columns
     )
     return {"ran": True, "passed": not bad, "detail": detail, "columns": columns, "not_checked": skipped}
@@ -433,26 +477,34 @@ def _verify_checks(forced: bool, rec_events: np.ndarray, outcome: Outcome, n: in
     divergence, event_mismatch = outcome.divergence, outcome.event_mismatch
     in_range = int((rec_events["step"] < n).sum())
     out = {
-        "replay": _check(n > 0, divergence is None, "no sample replayed" if n == 0 else (
-            f"{n} samples replayed, every compared field identical" if divergence is None else divergence.text())),
+        "replay": _check(
+            n > 0,
+            divergence is None,
+            "no sample replayed"
+            if n == 0
+            else (f"{n} samples replayed, every compared field identical" if divergence is None else divergence.text()),
+        ),
         "events": _check(n > 0, event_mismatch is None, event_mismatch or f"{in_range} recorded events matched"),
         "declared_steps": _check(
-            declared is not None, declared is not None and declared == n,
+            declared is not None,
+            declared is not None and declared == n,
             "the log declares no step count" if declared is None else f"{n} steps checked of the {declared} declared",
         ),
         "beyond_replay": _check(True, unverifiable == 0, f"{unverifiable} recorded events beyond the replayed samples"),
     }
     if not forced:
         out["per_step_event_counts"] = _check(
-            n > 0, outcome.per_step_events == in_range,
+            n > 0,
+            outcome.per_step_events == in_range,
             f"the samples count {outcome.per_step_events} events in steps 0-{n - 1}, "
             f"{in_range} event records are there",
         )
     return out
 
 
-def own_log_event_mismatch(rec_events: np.ndarray, replayed_events: np.ndarray, n: int, damage,
-                           divergence: Divergence | None, notes: list[str]) -> str | None:
+def own_log_event_mismatch(
+    rec_events: np.ndarray, replayed_events: np.ndarray, n: int, damage, divergence: Divergence | None, notes: list[str]
+) -> str | None:
     """An own log (MCAP, RRD, memory): the first difference between recorded and replayed events, or None."""
     in_range = rec_events[rec_events["step"] < n]
     event_mismatch = first_event_divergence(in_range, replayed_events)
@@ -573,7 +625,9 @@ class CounterfactualReport:
             "new_decisions": [d.to_dict() for d in self.new_decisions],
             "diff": self.diff.to_dict(),
             "trajectory_criterion": self.trajectory_criterion,
-            "trajectory_divergence": None if self.trajectory_divergence is None else self.trajectory_divergence.to_dict(),
+            "trajectory_divergence": None
+            if self.trajectory_divergence is None
+            else self.trajectory_divergence.to_dict(),
             "fit": None if self.fit is None else self.fit.to_dict(),
             "reproduction": self.reproduction,
             "notes": self.notes,
@@ -586,7 +640,10 @@ class CounterfactualReport:
             f"{self.recorded_config_name} ({self.recorded_config_hash[:12]})",
         ]
         if self.changes:
-            lines.append("config changes: " + ", ".join(f"{k} {v['recorded']!r} -> {v['new']!r}" for k, v in self.changes.items()))
+            lines.append(
+                "config changes: "
+                + ", ".join(f"{k} {v['recorded']!r} -> {v['new']!r}" for k, v in self.changes.items())
+            )
         else:
             lines.append("config changes: none (the recorded config)")
         if self.fit is not None:
@@ -597,13 +654,18 @@ class CounterfactualReport:
                 f"{self.reproduction['reset_steps']} (recorded {self.reproduction['recorded_reset_steps']}), "
                 f"max |y - y_recorded| {self.reproduction['max_abs_y_deviation']:.3g}"
             )
-        lines.append(f"reset steps: new {steps_and_seconds(self.reset_steps, self.dt)}, "
-                     f"recorded {steps_and_seconds(self.recorded_reset_steps, self.dt)}")
+        lines.append(
+            f"reset steps: new {steps_and_seconds(self.reset_steps, self.dt)}, "
+            f"recorded {steps_and_seconds(self.recorded_reset_steps, self.dt)}"
+        )
         lines.append(f"trajectory criterion: {self.trajectory_criterion}")
         lines.append("decision diff (interventions):")
         if any(d.label for d in (*self.recorded_decisions, *self.new_decisions)):
-            lines.append("  ([label] is the scenario's ground truth at the decision: "
-                         + "; ".join(f"{k} = {v}" for k, v in EXPECTATION_MEANINGS.items()) + ")")
+            lines.append(
+                "  ([label] is the scenario's ground truth at the decision: "
+                + "; ".join(f"{k} = {v}" for k, v in EXPECTATION_MEANINGS.items())
+                + ")"
+            )
         lines.extend(self.diff.lines())
         if self.diff.first_divergence is None:
             lines.append("decision streams identical throughout")
@@ -626,11 +688,21 @@ def shadow(log: RunLog, config: Config) -> CounterfactualReport:
     replayed = replay(log, config)
     n = replayed.steps
     rec_events = _recorded_decision_events(log)
-    d = dec.diff(log.samples, rec_events, replayed.samples, replayed.events, n, log.dt, log.labels, _match_window(log.config, config))
+    d = dec.diff(
+        log.samples,
+        rec_events,
+        replayed.samples,
+        replayed.events,
+        n,
+        log.dt,
+        log.labels,
+        _match_window(log.config, config),
+    )
     notes = _coverage(log, n)
     if d.first_divergence is not None:
         notes.append(
-            f"decisions first diverge at step {d.first_divergence} (t = {d.first_divergence_t:.2f} s): " + OPEN_LOOP_NOTE
+            f"decisions first diverge at step {d.first_divergence} (t = {d.first_divergence_t:.2f} s): "
+            + OPEN_LOOP_NOTE
         )
     else:
         notes.append("open-loop replay: no decision differs from the recording, so the result is exact")
@@ -647,12 +719,22 @@ def shadow(log: RunLog, config: Config) -> CounterfactualReport:
         None if log.forced else first_sample_divergence(log.samples, replayed.samples, CONTROLLER_FIELDS, n, log.dt)
     )
     criterion = (
-        "not compared (a forced CSV replay reuses the recorded estimate)" if log.forced
+        "not compared (a forced CSV replay reuses the recorded estimate)"
+        if log.forced
         else "every controller signal bit-identical"
     )
     return _report(
-        "shadow", "open-loop shadow replay (recorded measurements, new supervisor decisions)",
-        log, config, rec_events, replayed.samples, replayed.events, n, d, divergence, notes,
+        "shadow",
+        "open-loop shadow replay (recorded measurements, new supervisor decisions)",
+        log,
+        config,
+        rec_events,
+        replayed.samples,
+        replayed.events,
+        n,
+        d,
+        divergence,
+        notes,
         trajectory_criterion=criterion,
     )
 
@@ -685,9 +767,7 @@ def _report(command, method, log, config, rec_events, samples, events, n, d, div
 
 # ----------------------------------------------------------------------------- resimulate
 
-SIMULATED_FIELDS = tuple(n for n in CONTROLLER_FIELDS) + tuple(
-    n for n in SIMULATION_FIELDS if n not in PADDING_FIELDS
-)
+SIMULATED_FIELDS = tuple(n for n in CONTROLLER_FIELDS) + tuple(n for n in SIMULATION_FIELDS if n not in PADDING_FIELDS)
 
 
 def resimulate(log: RunLog, config: Config, residuals: bool = True) -> CounterfactualReport:
@@ -710,9 +790,8 @@ def resimulate(log: RunLog, config: Config, residuals: bool = True) -> Counterfa
         scenario = model_scenario(log, fit, residuals=residuals)
         model_cfg = config.with_overrides({"plant.x0": fit.y0})
         result = simulate(model_cfg, scenario)
-        method = (
-            "MODEL-BASED closed-loop resimulation on an identified first-order plant "
-            + ("(fit residuals held fixed as disturbance)" if residuals else "(noise-free model)")
+        method = "MODEL-BASED closed-loop resimulation on an identified first-order plant " + (
+            "(fit residuals held fixed as disturbance)" if residuals else "(noise-free model)"
         )
         notes.append(
             "model-based: the log holds no exogenous inputs, so the plant is the identified model; "
@@ -726,7 +805,9 @@ def resimulate(log: RunLog, config: Config, residuals: bool = True) -> Counterfa
             "max_abs_y_deviation": float(np.nanmax(np.abs(check.samples["y"] - log.samples["y"][:n0]))),
         }
     n = len(result.samples)
-    d = dec.diff(log.samples, rec_events, result.samples, result.events, n, log.dt, log.labels, _match_window(log.config, config))
+    d = dec.diff(
+        log.samples, rec_events, result.samples, result.events, n, log.dt, log.labels, _match_window(log.config, config)
+    )
     if log.simulated:
         tolerance, fields = None, SIMULATED_FIELDS
         criterion = "exact: every controller and plant signal bit-identical"
@@ -741,6 +822,18 @@ def resimulate(log: RunLog, config: Config, residuals: bool = True) -> Counterfa
         same = "bit-identical to" if tolerance is None else f"within {tolerance:g} of"
         notes.append(f"the resimulated trajectory is {same} the recording")
     return _report(
-        "resimulate", method, log, config, rec_events, result.samples, result.events, n, d, divergence, notes,
-        fit=fit, reproduction=reproduction, trajectory_criterion=criterion,
+        "resimulate",
+        method,
+        log,
+        config,
+        rec_events,
+        result.samples,
+        result.events,
+        n,
+        d,
+        divergence,
+        notes,
+        fit=fit,
+        reproduction=reproduction,
+        trajectory_criterion=criterion,
     )

@@ -91,9 +91,7 @@ def fit_first_order(samples: np.ndarray, dt: float, source: str = "log") -> Plan
     k = np.arange(n - m)
     usable = (cbad[k + m + 1] - cbad[k]) == 0  # every sample of the window valid, end included
     if usable.sum() < 3:
-        raise LogFormatError(
-            f"too few windows of valid samples to identify a plant ({int(usable.sum())})", path=source
-        )
+        raise LogFormatError(f"too few windows of valid samples to identify a plant ({int(usable.sum())})", path=source)
     k = k[usable]
     lhs = y[k + m] - y[k]
     X = np.column_stack([(cy[k + m] - cy[k]) * dt, (cu[k + m] - cu[k]) * dt, np.full(len(k), m * dt)])

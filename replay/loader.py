@@ -7,8 +7,8 @@
 * an in-memory run needs no loading: :meth:`replay.run_log.RunLog.from_result`.
 """
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from mrac_telemetry.config import Config, load_config
 from mrac_telemetry.errors import ConfigError, LogFormatError

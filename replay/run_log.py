@@ -8,8 +8,9 @@ Pick the reader for a file with :func:`replay.loader.load`.
 """
 
 import json
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import attrs
 import numpy as np
@@ -191,8 +192,9 @@ class RunLog:
             ("mode_after_name", "mode_after", MODE_NAMES),
         ):
             codes = frame[code_column].astype(int) if len(frame) else []
-            frame[column] = pd.Categorical([names.get(c, str(c)) for c in codes],
-                                           categories=[names[k] for k in sorted(names)])
+            frame[column] = pd.Categorical(
+                [names.get(c, str(c)) for c in codes], categories=[names[k] for k in sorted(names)]
+            )
         return frame
 
     def describe(self) -> dict[str, Any]:

@@ -7,8 +7,8 @@ import attrs
 import numpy as np
 
 from mrac_telemetry.config import Config
-from mrac_telemetry.kernel.forced import Forcing, forced_replay_block
 from mrac_telemetry.kernel.buffers import aligned_zeros, place
+from mrac_telemetry.kernel.forced import Forcing, forced_replay_block
 from mrac_telemetry.kernel.layout import PARAM_DTYPE, build_params, initial_state
 from mrac_telemetry.kernel.loops import replay_block
 from mrac_telemetry.record_layout import EVENT_DTYPE
@@ -19,15 +19,35 @@ from mrac_telemetry.rings import EVENT_CONTROL_WORDS, drain
 # in these still follows the recorded estimate until its first different decision
 DECISION_FIELDS = frozenset(
     {
-        "score_on", "score_off", "release_level", "persistence_time", "persistence_decrement",
-        "dwell_time", "n_persist", "n_dwell", "n_recovery", "n_invalid",
+        "score_on",
+        "score_off",
+        "release_level",
+        "persistence_time",
+        "persistence_decrement",
+        "dwell_time",
+        "n_persist",
+        "n_dwell",
+        "n_recovery",
+        "n_invalid",
     }
 )
 MONITOR_FIELDS = frozenset(
     {
-        "beta_e", "beta_r", "beta_s", "beta_g", "error_scale", "rate_scale", "excitation_floor",
-        "w_error", "w_boundary", "w_rate", "w_saturation", "w_excitation",
-        "near_bound_ratio", "near_bound_score", "saturation_tolerance",
+        "beta_e",
+        "beta_r",
+        "beta_s",
+        "beta_g",
+        "error_scale",
+        "rate_scale",
+        "excitation_floor",
+        "w_error",
+        "w_boundary",
+        "w_rate",
+        "w_saturation",
+        "w_excitation",
+        "near_bound_ratio",
+        "near_bound_score",
+        "saturation_tolerance",
     }
 )
 
@@ -72,8 +92,9 @@ def _replay_buffers(log, cfg: Config):
     n = log.contiguous
     prm = build_params(cfg)
     # placed as the live loop places its arrays (mrac_telemetry/kernel/buffers.py)
-    prm, st, events, ectl = place(prm, initial_state(cfg, prm), np.zeros(EVENT_RING, EVENT_DTYPE),
-                                  np.zeros(EVENT_CONTROL_WORDS, np.int64))
+    prm, st, events, ectl = place(
+        prm, initial_state(cfg, prm), np.zeros(EVENT_RING, EVENT_DTYPE), np.zeros(EVENT_CONTROL_WORDS, np.int64)
+    )
     return n, prm, st, aligned_zeros(n, log.samples.dtype), events, ectl
 
 

@@ -7,8 +7,8 @@ with forms like ``0.`` and ``1.2*^-9``). What the file does not hold is reconstr
 :mod:`replay.seed_csv_reconstruction`.
 """
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -97,12 +97,14 @@ def _check_header(line: tuple[int, bytes, bool], src: str) -> None:
             raise LogFormatError(
                 f"line 1, column {i + 1}: expected header field {want!r}, got {got!r} "
                 f"(the seed's header is {','.join(expected)})",
-                path=src, offset=header_offset,
+                path=src,
+                offset=header_offset,
             )
     raise LogFormatError(
         f"line 1: expected the seed's {len(expected)} header fields, got {len(header)} "
         f"(the seed's header is {','.join(expected)})",
-        path=src, offset=header_offset,
+        path=src,
+        offset=header_offset,
     )
 
 
@@ -136,7 +138,8 @@ def _parse_rows(body: list[tuple[int, bytes, bool]], src: str) -> tuple[list[lis
             except ValueError:
                 raise LogFormatError(
                     f"line {line_no}, column {c + 1} ({expected[c]}): expected a number, got {field.strip()!r}",
-                    path=src, offset=col_offset,
+                    path=src,
+                    offset=col_offset,
                 ) from None
             col_offset += len(field.encode("utf-8")) + 1
         rows.append(values)
@@ -193,7 +196,8 @@ def _check_csv_columns(cols: dict[str, np.ndarray], cfg: Config, src: str, body)
         raise LogFormatError(
             f"line {k + 2}, column 1 (time): expected {float(expected_t[k])!r} (step {k} at dt = {cfg.dt!r}), "
             f"got {float(cols['time'][k])!r}",
-            path=src, offset=body[k][0],
+            path=src,
+            offset=body[k][0],
         )
     for c, name in ((14, "alarm"), (15, "frozen")):
         bad = np.flatnonzero((cols[name] != 0.0) & (cols[name] != 1.0))
@@ -201,5 +205,6 @@ def _check_csv_columns(cols: dict[str, np.ndarray], cfg: Config, src: str, body)
             k = int(bad[0])
             raise LogFormatError(
                 f"line {k + 2}, column {c} ({name}): expected 0 or 1, got {float(cols[name][k])!r}",
-                path=src, offset=body[k][0],
+                path=src,
+                offset=body[k][0],
             )

@@ -82,9 +82,7 @@ CSV_RECONSTRUCTED = {
     "age": "0 (no measurement delay in the seed run)",
     "overrun": "0 (no timing overruns in the seed run)",
 }
-CSV_RECORDED = frozenset(
-    {"r", "x_m", "u_act", "e", "theta", "J", "B", "lambda_min", "S", "alarm", "frozen", "x"}
-)
+CSV_RECORDED = frozenset({"r", "x_m", "u_act", "e", "theta", "J", "B", "lambda_min", "S", "alarm", "frozen", "x"})
 
 
 def _seed_labels(steps: int, cfg: Config) -> tuple[Label, ...]:
@@ -92,7 +90,6 @@ def _seed_labels(steps: int, cfg: Config) -> tuple[Label, ...]:
 
     scenario = make_scenario("seed", cfg)
     return tuple(scenario.labels) if steps == scenario.steps else ()
-
 
 
 def _seed_run_length(steps: int, cfg: Config) -> dict:

@@ -97,18 +97,25 @@ def equal_row_ids(rows: np.ndarray) -> np.ndarray:
     return canon
 
 
-def config_rows(prms: np.ndarray, states: np.ndarray, sample_dtype: np.dtype,
-                capacity: int) -> tuple[Configs, DecisionRows]:
+def config_rows(
+    prms: np.ndarray, states: np.ndarray, sample_dtype: np.dtype, capacity: int
+) -> tuple[Configs, DecisionRows]:
     """The per-configuration arrays of both drivers (see :mod:`mrac_telemetry.kernel.sweep`)."""
     n = len(prms)
     cfg = Configs(
-        prms=prms, prm_words=words(prms), states=states, states_words=words(states),
-        scratch=np.zeros(n, sample_dtype), events=np.zeros((n, EVENT_RING), EVENT_DTYPE),
+        prms=prms,
+        prm_words=words(prms),
+        states=states,
+        states_words=words(states),
+        scratch=np.zeros(n, sample_dtype),
+        events=np.zeros((n, EVENT_RING), EVENT_DTYPE),
         ectl=np.zeros((n, 2), np.int64),
     )
     dec = DecisionRows(
-        step=np.full((n, capacity), -1, np.int64), kind=np.zeros((n, capacity), np.int32),
-        reason=np.zeros((n, capacity), np.uint32), count=np.zeros(n, np.int64),
+        step=np.full((n, capacity), -1, np.int64),
+        kind=np.zeros((n, capacity), np.int32),
+        reason=np.zeros((n, capacity), np.uint32),
+        count=np.zeros(n, np.int64),
     )
     return cfg, dec
 
@@ -127,16 +134,29 @@ def base_params(prms: np.ndarray) -> np.ndarray:
 def _group_rows(g: int, sample_dtype: np.dtype) -> Groups:
     gprm = np.zeros(g, PARAM_DTYPE)
     gst = np.zeros(g, STATE_DTYPE)
-    return Groups(prm=gprm, st=gst, st_words=words(gst), rec=np.zeros(g, sample_dtype),
-                  ev=np.zeros((g, EVENT_RING), EVENT_DTYPE), ectl=np.zeros((g, 2), np.int64))
+    return Groups(
+        prm=gprm,
+        st=gst,
+        st_words=words(gst),
+        rec=np.zeros(g, sample_dtype),
+        ev=np.zeros((g, EVENT_RING), EVENT_DTYPE),
+        ectl=np.zeros((g, 2), np.int64),
+    )
 
 
 def _unit_rows(n: int) -> Units:
     rep_prm = np.zeros(n, PARAM_DTYPE)
     rep_st = np.zeros(n, STATE_DTYPE)
-    return Units(first=np.zeros(n, np.int64), size=np.zeros(n, np.int64), members=np.zeros(n, np.int64),
-                 rep_prm=rep_prm, rep_prm_words=words(rep_prm), rep_st=rep_st, rep_st_words=words(rep_st),
-                 rep_end=np.zeros(n, np.int64))
+    return Units(
+        first=np.zeros(n, np.int64),
+        size=np.zeros(n, np.int64),
+        members=np.zeros(n, np.int64),
+        rep_prm=rep_prm,
+        rep_prm_words=words(rep_prm),
+        rep_st=rep_st,
+        rep_st_words=words(rep_st),
+        rep_end=np.zeros(n, np.int64),
+    )
 
 
 class SharedSweep:
@@ -157,9 +177,13 @@ class SharedSweep:
             seed_supervised=prms["supervisor"] == SUP_SEED,
         )
         self.units = _unit_rows(n)
-        self.sort = SortScratch(slot_start=np.zeros(n + 1, np.int64), bucket=np.zeros(n, np.int64),
-                                in_class=np.zeros(n, np.int64), key_hi=np.zeros(n, np.int64),
-                                key_lo=np.zeros(n, np.int64))
+        self.sort = SortScratch(
+            slot_start=np.zeros(n + 1, np.int64),
+            bucket=np.zeros(n, np.int64),
+            in_class=np.zeros(n, np.int64),
+            key_hi=np.zeros(n, np.int64),
+            key_lo=np.zeros(n, np.int64),
+        )
         self.action_id = equal_row_ids(prm_words[:, ACTION_WORDS])
         self.score_id = equal_row_ids(prm_words[:, SCORE_WORDS])
         self.signature_words = signature_words(int(prms["p"].max()))
@@ -177,8 +201,14 @@ class SharedSweep:
         self.free = list(range(g - 1, -1, -1))
         self.live: list[int] = []
         self.regroup_due = True
-        self.stats = {"full_steps": 0, "light_steps": 0, "class_steps": 0, "base_steps": 0, "rebuild_steps": 0,
-                      "groups_formed": 0}
+        self.stats = {
+            "full_steps": 0,
+            "light_steps": 0,
+            "class_steps": 0,
+            "base_steps": 0,
+            "rebuild_steps": 0,
+            "groups_formed": 0,
+        }
 
     # ----------------------------------------------------------------------- grouping
 
@@ -193,10 +223,14 @@ class SharedSweep:
         n_live = len(live)
         if len(detached) == 0 and n_live < 2:
             return
-        keys = np.ascontiguousarray(np.concatenate([
-            self._keys(self.groups.st_words[live], self.g_action[live]),
-            self._keys(self.cfg.states_words[detached], self.action_id[detached]),
-        ]))
+        keys = np.ascontiguousarray(
+            np.concatenate(
+                [
+                    self._keys(self.groups.st_words[live], self.g_action[live]),
+                    self._keys(self.cfg.states_words[detached], self.action_id[detached]),
+                ]
+            )
+        )
         canon = equal_row_ids(keys)
         # rows are the live groups, then the detached: a row's canonical row is a group if any
         # group has its key, the first such group
@@ -243,8 +277,14 @@ class SharedSweep:
 
     def _block_view(self, active: np.ndarray, k0: int, k1: int, group_slot, use_base) -> BlockView:
         slots = max(1, len(active))
-        return BlockView(active=active, snap=self.gsnap[:slots], trace=self.trace[:slots, : k1 - k0],
-                         group_slot=group_slot, use_base=use_base, detached_at=self.detached_at)
+        return BlockView(
+            active=active,
+            snap=self.gsnap[:slots],
+            trace=self.trace[:slots, : k1 - k0],
+            group_slot=group_slot,
+            use_base=use_base,
+            detached_at=self.detached_at,
+        )
 
     def run(self, inputs, progress=None) -> None:
         """Sweep every configuration over ``inputs`` (:data:`~mrac_telemetry.kernel.sweep.Inputs`)."""

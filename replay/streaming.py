@@ -12,8 +12,9 @@ whole-log verify. Blocks come from :meth:`RunLog.iter_blocks` or from a chunked 
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -39,8 +40,8 @@ from .engine import (
     verify_report,
 )
 from .run_log import RunLog
-from .streaming_plant import PlantCarry
 from .runner import EVENT_RING, ReplayOutput, _concat, _drain
+from .streaming_plant import PlantCarry
 
 DEFAULT_BLOCK = 1 << 16
 
@@ -176,8 +177,7 @@ def verify_blocks(
         if divergence is None and plant_divergence is not None:
             divergence = plant_divergence
     replayed = ReplayOutput(np.zeros(0, EVENT_DTYPE), replayed_events, n)  # samples are not kept
-    outcome = Outcome(replayed, OWN_LOG_CRITERION, divergence, event_mismatch, dev, run.per_step_events, extra,
-                      not_run)
+    outcome = Outcome(replayed, OWN_LOG_CRITERION, divergence, event_mismatch, dev, run.per_step_events, extra, not_run)
     return verify_report(facts, cfg, rec_events, outcome, notes)
 
 
@@ -212,7 +212,12 @@ def verify_streaming(log: RunLog, config: Config | None = None, block_size: int 
         return verify(log, config)
     cfg = log.config if config is None else config
     return verify_blocks(
-        log.iter_blocks(block_size), log.events, log.config, LogFacts.of(log), config=config, gaps=log.gaps,
+        log.iter_blocks(block_size),
+        log.events,
+        log.config,
+        LogFacts.of(log),
+        config=config,
+        gaps=log.gaps,
         plant=lambda n: _verify_plant(log, cfg, n),
     )
 
@@ -234,8 +239,13 @@ def verify_mcap_streaming(path: str | Path, config: Config | None = None) -> Ver
     try:
         plant = _mcap_plant(source, config)
         report = verify_blocks(
-            source.blocks(), lambda: source.events, source.config, lambda: _mcap_facts(source, path),
-            config=config, gaps=lambda: source.gaps, plant=plant,
+            source.blocks(),
+            lambda: source.events,
+            source.config,
+            lambda: _mcap_facts(source, path),
+            config=config,
+            gaps=lambda: source.gaps,
+            plant=plant,
         )
         damaged = source.damaged
     finally:
@@ -260,18 +270,29 @@ def _mcap_plant(source, config: Config | None):
         not_simulated = _check(False, None, "not a simulated log: the plant is not in it")
         return lambda n: (None, {"plant_resimulation": not_simulated})
     if config is not None and config.hash != source.config.hash:
-        return lambda n: (None, {"plant_resimulation": _check(
-            False, None, "needs every sample, no gap, and the log's own config")})
+        return lambda n: (
+            None,
+            {"plant_resimulation": _check(False, None, "needs every sample, no gap, and the log's own config")},
+        )
     meta = source.metadata
     steps = declared_steps(meta, meta.get("summary") or None) or 0
     scenario = source.scenario
-    return PlantCarry(source.config, steps, float(scenario.get("actuator_tau", 0.0)),
-                      float(scenario.get("sensor_tau", 0.0)))
+    return PlantCarry(
+        source.config, steps, float(scenario.get("actuator_tau", 0.0)), float(scenario.get("sensor_tau", 0.0))
+    )
 
 
 def _mcap_facts(source, path) -> LogFacts:
     from mrac_telemetry.telemetry.log_checks import declared_steps
 
     meta = source.metadata
-    return LogFacts(str(path), "mcap", source.config, source.samples_read,
-                    declared_steps(meta, meta.get("summary") or None), dict(source.checks), None, source.config.dt)
+    return LogFacts(
+        str(path),
+        "mcap",
+        source.config,
+        source.samples_read,
+        declared_steps(meta, meta.get("summary") or None),
+        dict(source.checks),
+        None,
+        source.config.dt,
+    )

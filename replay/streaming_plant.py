@@ -64,10 +64,23 @@ class PlantCarry:
             end = min(m, i + block)
             loop.ring_control[RING_TAIL] = loop.ring_control[RING_HEAD]
             loop.event_control[EVENT_TAIL] = loop.event_control[EVENT_HEAD]  # events are verify's, not this check's
-            reached = simulate_block(
-                loop.params, loop.state, self.pp, self.ps, self.exo, k0 + i, k0 + end,
-                loop.ring, loop.ring_control, loop.events, loop.event_control, loop.scratch,
-            ) - k0
+            reached = (
+                simulate_block(
+                    loop.params,
+                    loop.state,
+                    self.pp,
+                    self.ps,
+                    self.exo,
+                    k0 + i,
+                    k0 + end,
+                    loop.ring,
+                    loop.ring_control,
+                    loop.events,
+                    loop.event_control,
+                    loop.scratch,
+                )
+                - k0
+            )
             out = drain(loop.ring, loop.ring_control)
             if self.divergence is None and len(out) == reached - i:
                 d = first_sample_divergence(rec[i:reached], out, PLANT_FIELDS, reached - i, self.cfg.dt)

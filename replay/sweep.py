@@ -32,8 +32,9 @@ from __future__ import annotations
 import itertools
 import math
 import tomllib
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import attrs
 import numpy as np
@@ -91,7 +92,9 @@ def _grid_values(source: str, key: str, spec: Any) -> list:
     if isinstance(spec, dict):
         unknown = set(spec) - {"start", "stop", "num", "step"}
         if unknown:
-            raise SweepSpecError(f"{source}: grid.{key} has unknown field(s) {sorted(unknown)} (expected start, stop and num or step)")
+            raise SweepSpecError(
+                f"{source}: grid.{key} has unknown field(s) {sorted(unknown)} (expected start, stop and num or step)"
+            )
         try:
             start, stop = float(spec["start"]), float(spec["stop"])
         except KeyError as exc:
@@ -160,7 +163,9 @@ def candidates_from_spec(spec: dict, base: Config, source: str = "grid") -> list
         seed = rnd.pop("seed", 0)
         params = rnd.pop("parameters", None)
         if rnd:
-            raise SweepSpecError(f"{source}: [random] has unknown key(s) {sorted(rnd)} (expected samples, seed, parameters)")
+            raise SweepSpecError(
+                f"{source}: [random] has unknown key(s) {sorted(rnd)} (expected samples, seed, parameters)"
+            )
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise SweepSpecError(f"{source}: random.samples must be a positive integer (got {n!r})")
         if not isinstance(params, dict) or not params:
@@ -256,16 +261,18 @@ def _inputs(log: RunLog):
 METHODS = ("shared", "bruteforce")
 
 
-def sweep_log(log: RunLog, configs: Sequence[Config], progress=None, capacity: int = DECISION_CAPACITY,
-              method: str = "shared") -> SweepDecisions:
+def sweep_log(
+    log: RunLog, configs: Sequence[Config], progress=None, capacity: int = DECISION_CAPACITY, method: str = "shared"
+) -> SweepDecisions:
     """Open-loop replay of ``log`` under every configuration (compiled, parallel over configurations)."""
     _check_compatible(log, configs)
     prms, states = parameter_records(configs)
     return run_kernel(prms, states, _inputs(log), log.samples.dtype, progress, capacity, method)
 
 
-def run_kernel(prms, states, inputs, sample_dtype, progress=None, capacity: int = DECISION_CAPACITY,
-               method: str = "shared") -> SweepDecisions:
+def run_kernel(
+    prms, states, inputs, sample_dtype, progress=None, capacity: int = DECISION_CAPACITY, method: str = "shared"
+) -> SweepDecisions:
     """The compiled sweep: ``shared`` trajectories (default) or every configuration on its own
     (``bruteforce``, the reference); both give the same decisions bit for bit. ``inputs``:
     the recorded y, r, u_limit, age and overrun (:data:`~mrac_telemetry.kernel.sweep.Inputs`)."""
@@ -293,16 +300,14 @@ def _check_compatible(log: RunLog, configs: Sequence[Config]) -> None:
         if c.dt != log.dt:
             raise ConfigError(f"config {c.name!r} has dt = {c.dt!r}, the log {log.name} dt = {log.dt!r}")
         if c.adaptation.dimension != log.p:
-            raise ConfigError(
-                f"config {c.name!r} has {c.adaptation.dimension} parameters, the log {log.name} {log.p}"
-            )
+            raise ConfigError(f"config {c.name!r} has {c.adaptation.dimension} parameters, the log {log.name} {log.p}")
 
 
 # ============================================================================ scoring
 
 
 def _intervals(log: RunLog, expects: tuple[str, ...]) -> list[tuple[float, float]]:
-    return [(l.start, l.end) for l in log.labels if l.expect in expects]
+    return [(label.start, label.end) for label in log.labels if label.expect in expects]
 
 
 def score_decisions(log: RunLog, dec: SweepDecisions) -> dict[str, np.ndarray]:
@@ -346,7 +351,14 @@ def score_decisions(log: RunLog, dec: SweepDecisions) -> dict[str, np.ndarray]:
 
 def baselines(logs: Sequence[RunLog]) -> list[dict[str, Any]]:
     """The always-fire and never-fire reference rows (analytic)."""
-    always = {"resets": 0, "justified": 0, "false_resets": 0, "missed_faults": 0, "faults": 0, "decisions_not_stored": 0}
+    always = {
+        "resets": 0,
+        "justified": 0,
+        "false_resets": 0,
+        "missed_faults": 0,
+        "faults": 0,
+        "decisions_not_stored": 0,
+    }
     never = dict(always)
     censored_never = 0.0
     for log in logs:
@@ -365,10 +377,18 @@ def baselines(logs: Sequence[RunLog]) -> list[dict[str, Any]]:
         never["missed_faults"] += len(faults)
         censored_never += sum(end - start for start, end in faults)
     nf = max(1, never["faults"])
-    always.update(config="always-fire", kind="baseline", detection_delay=0.0 if always["faults"] else math.nan,
-                  detection_delay_censored=0.0)
-    never.update(config="never-fire", kind="baseline", detection_delay=math.nan,
-                 detection_delay_censored=censored_never / nf if never["faults"] else 0.0)
+    always.update(
+        config="always-fire",
+        kind="baseline",
+        detection_delay=0.0 if always["faults"] else math.nan,
+        detection_delay_censored=0.0,
+    )
+    never.update(
+        config="never-fire",
+        kind="baseline",
+        detection_delay=math.nan,
+        detection_delay_censored=censored_never / nf if never["faults"] else 0.0,
+    )
     return [always, never]
 
 
@@ -463,8 +483,9 @@ def write_table(frame, path: str | Path, parquet=None) -> Path:
     return path
 
 
-def run_sweep(logs: Sequence[RunLog], candidates: Sequence[Candidate], progress: bool = False,
-              method: str = "shared") -> SweepResult:
+def run_sweep(
+    logs: Sequence[RunLog], candidates: Sequence[Candidate], progress: bool = False, method: str = "shared"
+) -> SweepResult:
     """Replay every valid candidate over every log; score, Pareto front and baselines."""
     import pandas as pd
     from tqdm.auto import tqdm
@@ -472,13 +493,18 @@ def run_sweep(logs: Sequence[RunLog], candidates: Sequence[Candidate], progress:
     valid = [c for c in candidates if c.config is not None]
     invalid = [c for c in candidates if c.config is None]
     if not valid:
-        raise ConfigError("no valid configuration in the sweep" + (f" (first error: {invalid[0].error})" if invalid else ""))
+        raise ConfigError(
+            "no valid configuration in the sweep" + (f" (first error: {invalid[0].error})" if invalid else "")
+        )
     if not logs:
         raise ConfigError("no logs to sweep")
     configs = [c.config for c in valid]
     total = sum(log.contiguous for log in logs) * len(configs)
-    bar = _BarAfterFirstBlock(lambda initial: tqdm(total=total, initial=initial, unit="cfg·step", unit_scale=True,
-                                                    disable=not progress, desc="sweep"))
+    bar = _BarAfterFirstBlock(
+        lambda initial: tqdm(
+            total=total, initial=initial, unit="cfg·step", unit_scale=True, disable=not progress, desc="sweep"
+        )
+    )
     per_log_rows = []
     agg = None
     decisions: dict[str, SweepDecisions] = {}
@@ -488,9 +514,7 @@ def run_sweep(logs: Sequence[RunLog], candidates: Sequence[Candidate], progress:
             decisions[log.source] = dec
             sc = score_decisions(log, dec)
             for i, cand in enumerate(valid):
-                per_log_rows.append(
-                    {"config": cand.index, "log": log.source, **{k: v[i] for k, v in sc.items()}}
-                )
+                per_log_rows.append({"config": cand.index, "log": log.source, **{k: v[i] for k, v in sc.items()}})
             agg = sc if agg is None else {k: agg[k] + sc[k] for k in agg}
     finally:
         bar.close()
@@ -516,7 +540,9 @@ def run_sweep(logs: Sequence[RunLog], candidates: Sequence[Candidate], progress:
             }
         )
     frame = pd.DataFrame(rows)
-    frame["pareto"] = pareto_mask(frame["false_resets"].to_numpy(float), frame["detection_delay_censored"].to_numpy(float))
+    frame["pareto"] = pareto_mask(
+        frame["false_resets"].to_numpy(float), frame["detection_delay_censored"].to_numpy(float)
+    )
     base_rows = pd.DataFrame(baselines(logs))
     base_rows["pareto"] = False
     frame = pd.concat([frame, base_rows], ignore_index=True)

@@ -18,8 +18,8 @@ os.environ.setdefault("CI", "1")
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from replay.audit.analysis import audit, redacted
-from replay.loader import load
+from replay.audit.analysis import audit, redacted  # noqa: E402 -- after the sys.path entry above
+from replay.loader import load  # noqa: E402
 
 SAMPLES = ("seed", "bias", "saturation")
 OUT = ROOT / "tests" / "golden" / "audit"

@@ -33,13 +33,19 @@ def long_bias_scenario(cfg, hours: float = 1.0, seed: int = 0) -> Scenario:
         sc = episode if i == 0 else make_scenario("bias", cfg, seed + i)
         offset = i * sc.steps * cfg.dt
         exos.append(sc.exo)
-        labels.extend(Label(l.start + offset, l.end + offset, l.kind, l.expect) for l in sc.labels)
+        labels.extend(Label(lb.start + offset, lb.end + offset, lb.kind, lb.expect) for lb in sc.labels)
     steps = int(round(hours * 3600.0 / cfg.dt))
     exo = np.concatenate(exos)[:steps]
     end = steps * cfg.dt
-    labels = [Label(l.start, min(l.end, end), l.kind, l.expect) for l in labels if l.start < end]
-    return Scenario("bias-long", seed, cfg.dt, exo, tuple(labels),
-                    f"{count} back-to-back bias episodes ({hours:g} h at dt = {cfg.dt:g} s)")
+    labels = [Label(lb.start, min(lb.end, end), lb.kind, lb.expect) for lb in labels if lb.start < end]
+    return Scenario(
+        "bias-long",
+        seed,
+        cfg.dt,
+        exo,
+        tuple(labels),
+        f"{count} back-to-back bias episodes ({hours:g} h at dt = {cfg.dt:g} s)",
+    )
 
 
 def long_bias_log(hours: float = 1.0, dt: float = 0.01, seed: int = 0):
@@ -58,9 +64,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", required=True, help="folder for run.mcap (and run.rrd with --rrd)")
     ap.add_argument("--rrd", action="store_true")
-    ap.add_argument("--ring", type=int, default=None,
-                    help="telemetry.ring_capacity (a power of two; large enough for the whole run means no "
-                         "samples dropped however slow the writer)")
+    ap.add_argument(
+        "--ring",
+        type=int,
+        default=None,
+        help="telemetry.ring_capacity (a power of two; large enough for the whole run means no "
+        "samples dropped however slow the writer)",
+    )
     args = ap.parse_args(argv)
     from mrac_telemetry.telemetry.recorder import record_run
 

@@ -34,7 +34,9 @@ def main() -> int:
         sizes = {p.name: p.stat().st_size for p in sorted(folder.iterdir())}
         total += sum(sizes.values())
         listed = ", ".join(f"{name} {size / 1e6:.1f} MB" for name, size in sizes.items())
-        print(f"{folder.relative_to(ROOT)}: config {config_name}, {result.stats.steps} steps, {len(result.events)} events; {listed}")
+        print(
+            f"{folder.relative_to(ROOT)}: config {config_name}, {result.stats.steps} steps, {len(result.events)} events; {listed}"
+        )
     print(f"total {total / 1e6:.1f} MB (limit {LIMIT / 1e6:.0f} MB)")
     return 0 if total < LIMIT else 1
 

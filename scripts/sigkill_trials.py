@@ -56,8 +56,12 @@ def foreign(log, ref) -> str | None:
 def kill_at(folder: Path, at_bytes: int, timeout: float = 120) -> bool:
     """Run into ``folder`` and SIGKILL it once run.mcap.partial holds ``at_bytes``; False if it ended first."""
     env = dict(os.environ, CI="1")
-    proc = subprocess.Popen([sys.executable, "-m", "mrac_telemetry.cli", *RUN, "--out", str(folder)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mrac_telemetry.cli", *RUN, "--out", str(folder)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+    )
     mcap = folder / FILES[0]
     end = time.monotonic() + timeout
     reached = False
@@ -133,9 +137,11 @@ def main(argv: list[str] | None = None) -> int:
     else:
         for r in rows:
             damage = (r["damage"] or "-")[:90]
-            print(f"trial {r['trial']:>2} kill at {r['at_bytes']:>9} B  {r['file']:<17} size {r['size']!s:>9}  "
-                  f"samples {r['samples']!s:>6}  {r['verdict']:<11} {'OK' if not r['problems'] else r['problems']}  "
-                  f"{damage}")
+            print(
+                f"trial {r['trial']:>2} kill at {r['at_bytes']:>9} B  {r['file']:<17} size {r['size']!s:>9}  "
+                f"samples {r['samples']!s:>6}  {r['verdict']:<11} {'OK' if not r['problems'] else r['problems']}  "
+                f"{damage}"
+            )
     bad = [r for r in rows if r["problems"]]
     print(f"{len(rows) // len(FILES)} trials, {len(rows)} files, {len(bad)} breaking the contract", file=sys.stderr)
     return 1 if bad else 0

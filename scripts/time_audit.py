@@ -37,9 +37,11 @@ def main(argv=None) -> int:
             report = audit(log)
             times.append(time.perf_counter() - t0)
         margins = next(c["detail"] for c in report["checks"] if c["name"] == "margins")
-        print(f"dt = {dt:g} s, {log.steps} samples, {len(report['decisions'])} decisions: "
-              f"best {min(times):.2f} s of {', '.join(f'{t:.2f}' for t in times)} "
-              f"(load average {os.getloadavg()[0]:.1f}); margins: {margins}")
+        print(
+            f"dt = {dt:g} s, {log.steps} samples, {len(report['decisions'])} decisions: "
+            f"best {min(times):.2f} s of {', '.join(f'{t:.2f}' for t in times)} "
+            f"(load average {os.getloadavg()[0]:.1f}); margins: {margins}"
+        )
     return 0
 
 

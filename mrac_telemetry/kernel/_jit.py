@@ -29,7 +29,6 @@ from pathlib import Path
 
 import numba
 
-
 # modules outside kernel/ whose constants the kernel compiles in
 COMPILED_IN = ("record_layout.py", "rings.py")
 

@@ -64,14 +64,14 @@ from ..record_layout import (
     R_SCORE,
     R_SCORE_CLEARED,
     R_SENSOR_INVALID,
-    STRATEGY_COVARIANCE as _COV,
-    STRATEGY_COVARIANCE_HARD as _COV_HARD,
-    STRATEGY_COVARIANCE_SOFT as _COV_SOFT,
-    STRATEGY_FALLBACK as _FALLBACK,
-    STRATEGY_FREEZE as _FREEZE,
-    STRATEGY_HARD as _HARD,
-    STRATEGY_SOFT as _SOFT,
 )
+from ..record_layout import STRATEGY_COVARIANCE as _COV
+from ..record_layout import STRATEGY_COVARIANCE_HARD as _COV_HARD
+from ..record_layout import STRATEGY_COVARIANCE_SOFT as _COV_SOFT
+from ..record_layout import STRATEGY_FALLBACK as _FALLBACK
+from ..record_layout import STRATEGY_FREEZE as _FREEZE
+from ..record_layout import STRATEGY_HARD as _HARD
+from ..record_layout import STRATEGY_SOFT as _SOFT
 from ._jit import inline_jit, jit
 from .law import adapt, fill_regressor, integrate, measured_law
 from .layout import COUNT_CAP, SUP_HYBRID
@@ -338,9 +338,7 @@ def _supervise_hybrid(q, st, events, ectl, sig, bits, valid, p):
     elif mode == MODE_HOLD:
         if st["freeze"] == 0:
             if valid and below_off:
-                slot = begin_event(
-                    q, st, events, ectl, _code(EV_MODE_CHANGE), R_SCORE_CLEARED | bits, sig, _code(p)
-                )
+                slot = begin_event(q, st, events, ectl, _code(EV_MODE_CHANGE), R_SCORE_CLEARED | bits, sig, _code(p))
                 st["mode"] = MODE_NORMAL
                 st["since_switch"] = 0
                 st["exceed"] = 0

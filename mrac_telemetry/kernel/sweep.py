@@ -106,18 +106,40 @@ SNAPSHOT_EVERY = 32
 # ----------------------------------------------------------------------- field partitions
 # parameters that only the supervisor's decision reads
 DECISION_FIELDS = (
-    "score_on", "score_off", "release_level", "persistence_time", "persistence_decrement",
-    "dwell_time", "n_persist", "n_dwell", "n_recovery", "n_invalid",
+    "score_on",
+    "score_off",
+    "release_level",
+    "persistence_time",
+    "persistence_decrement",
+    "dwell_time",
+    "n_persist",
+    "n_dwell",
+    "n_recovery",
+    "n_invalid",
 )
 # parameters that only the composite score (and an event's reason bits) read
 SCORE_FIELDS = (
-    "error_scale", "rate_scale", "excitation_floor", "w_error", "w_boundary", "w_rate",
-    "w_saturation", "w_excitation", "near_bound_ratio", "near_bound_score",
+    "error_scale",
+    "rate_scale",
+    "excitation_floor",
+    "w_error",
+    "w_boundary",
+    "w_rate",
+    "w_saturation",
+    "w_excitation",
+    "near_bound_ratio",
+    "near_bound_score",
 )
 # parameters read only while an event is being carried out
 EVENT_ONLY_FIELDS = (
-    "supervisor", "strategy", "reset_fraction", "covariance_reset_fraction", "n_freeze",
-    "bumpless", "theta_safe", "rls_p0",
+    "supervisor",
+    "strategy",
+    "reset_fraction",
+    "covariance_reset_fraction",
+    "n_freeze",
+    "bumpless",
+    "theta_safe",
+    "rls_p0",
 )
 # The seed supervisor reads these only in its firing condition, where a smaller value never
 # fires later (exceed*dt >= persistence_time, t - last_reset >= dwell_time), and the counts
@@ -135,9 +157,27 @@ PRIVATE_FIELDS = ("exceed", "alarm", "recovery", "n_resets", "blocked_reported")
 SCRATCH_FIELDS = ("terms", "lambda_min", "phi", "m2", "drive", "theta_dot", "work", "work2", "jacobi")
 # state: everything else -- equal for every member of a group
 SHARED_FIELDS = (
-    "k", "x_m", "theta", "P", "E", "R", "S", "G", "freeze", "last_reset_time", "since_reset",
-    "since_switch", "mode", "invalid_run", "overrun_run", "overflow_run", "y_last", "u_prev", "blend_left",
-    "blend_offset", "rate_active",
+    "k",
+    "x_m",
+    "theta",
+    "P",
+    "E",
+    "R",
+    "S",
+    "G",
+    "freeze",
+    "last_reset_time",
+    "since_reset",
+    "since_switch",
+    "mode",
+    "invalid_run",
+    "overrun_run",
+    "overflow_run",
+    "y_last",
+    "u_prev",
+    "blend_left",
+    "blend_offset",
+    "rate_active",
 )
 # shared state the supervisors read before they act: carried in the base's trace and copied
 # into a member every light step (the seed supervisor reads k and last_reset_time, the
@@ -180,8 +220,9 @@ Groups = namedtuple("Groups", ["prm", "st", "st_words", "rec", "ev", "ectl"])
 BlockView = namedtuple("BlockView", ["active", "snap", "trace", "group_slot", "use_base", "detached_at"])
 # work unit u: members[first[u] : first[u] + size[u]]; a class's representative parameters
 # and state (and their words) in row u, and the step at which it stopped (rep_end[u])
-Units = namedtuple("Units", ["first", "size", "members", "rep_prm", "rep_prm_words", "rep_st", "rep_st_words",
-                             "rep_end"])
+Units = namedtuple(
+    "Units", ["first", "size", "members", "rep_prm", "rep_prm_words", "rep_st", "rep_st_words", "rep_end"]
+)
 # per configuration c: ids equal for configurations that may form a class (see form_units)
 ClassKeys = namedtuple("ClassKeys", ["seed_class_id", "alarm_free_id", "seed_supervised"])
 # form_units' scratch: slot_start (n + 1), bucket, in_class, key_hi, key_lo (n)
@@ -237,8 +278,9 @@ def sweep_block(cfg, inp, k0, k1, dec):
     for c in numba.prange(cfg.prms.shape[0]):
         # prange indices are typed differently in the parallel and the serial version of a loop:
         # one type for the callee, or it compiles twice
-        _full_steps(cfg.prms[c], cfg.states[c], inp, k0, k1, cfg.scratch[c], cfg.events[c], cfg.ectl[c],
-                    np.int64(c), dec)
+        _full_steps(
+            cfg.prms[c], cfg.states[c], inp, k0, k1, cfg.scratch[c], cfg.events[c], cfg.ectl[c], np.int64(c), dec
+        )
 
 
 # ----------------------------------------------------------------------- shared trajectories
@@ -415,8 +457,17 @@ def advance_unit(u, units, cfg, groups, block, inp, k0, k1, dec):
         copy_words(units.rep_st_words[u], cfg.states_words[lead])
         rs = units.rep_st[u]
         ks, exceed, alarm, _, _ = _light_run(
-            units.rep_prm[u], rs, block.trace, block.group_slot[lead], k0, k0, k1, False, block.use_base[lead] == 1,
-            cfg.events[lead], cfg.ectl[lead]
+            units.rep_prm[u],
+            rs,
+            block.trace,
+            block.group_slot[lead],
+            k0,
+            k0,
+            k1,
+            False,
+            block.use_base[lead] == 1,
+            cfg.events[lead],
+            cfg.ectl[lead],
         )
         units.rep_end[u] = ks
         if ks == k1:  # nobody acts in this block: the members end as the representative
@@ -628,8 +679,6 @@ def _rows_equal(words, a, b):
     return True
 
 
-ACTION_FIELDS = tuple(
-    n for n in PARAM_DTYPE.names if n not in DECISION_FIELDS + SCORE_FIELDS + EVENT_ONLY_FIELDS
-)
+ACTION_FIELDS = tuple(n for n in PARAM_DTYPE.names if n not in DECISION_FIELDS + SCORE_FIELDS + EVENT_ONLY_FIELDS)
 """Parameters the controller's state update reads (two configurations share a trajectory
 only if they agree on them)."""

@@ -24,9 +24,9 @@ from typing import BinaryIO
 import attrs
 import numpy as np
 import zstandard
+from mcap import records as mr
 from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.opcode import Opcode
-from mcap import records as mr
 
 from ..errors import ChunkError, ConfigError, RecordError
 from .protobuf import WireLayout
@@ -185,9 +185,22 @@ class ChunkWriter:
         self._write(serialize(schema))
         return schema.id
 
-    def add_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str] | None = None, layout: WireLayout | None = None) -> int:
+    def add_channel(
+        self,
+        topic: str,
+        message_encoding: str,
+        schema_id: int,
+        metadata: dict[str, str] | None = None,
+        layout: WireLayout | None = None,
+    ) -> int:
         """Register a channel; with ``layout`` its messages are fixed-layout and go through ``write_fixed``."""
-        channel = mr.Channel(id=len(self.channels) + 1, topic=topic, message_encoding=message_encoding, schema_id=schema_id, metadata=dict(metadata or {}))
+        channel = mr.Channel(
+            id=len(self.channels) + 1,
+            topic=topic,
+            message_encoding=message_encoding,
+            schema_id=schema_id,
+            metadata=dict(metadata or {}),
+        )
         self.channels[channel.id] = channel
         self._write(serialize(channel))
         if layout is not None:
@@ -219,7 +232,9 @@ class ChunkWriter:
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, sequence: int = 0) -> None:
         offset = self._misc.count
-        mr.Message(channel_id=channel_id, sequence=sequence & 0xFFFFFFFF, log_time=log_time, publish_time=log_time, data=data).write(self._misc)
+        mr.Message(
+            channel_id=channel_id, sequence=sequence & 0xFFFFFFFF, log_time=log_time, publish_time=log_time, data=data
+        ).write(self._misc)
         self._misc_index.setdefault(channel_id, []).append((log_time, offset))
         lo, hi = self._misc_range
         self._misc_range = [log_time if lo is None else min(lo, log_time), max(hi, log_time)]
@@ -234,10 +249,20 @@ class ChunkWriter:
 
     def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int = 0) -> None:
         offset = self._pos
-        record = serialize(mr.Attachment(create_time=log_time, log_time=log_time, name=name, media_type=media_type, data=data))
+        record = serialize(
+            mr.Attachment(create_time=log_time, log_time=log_time, name=name, media_type=media_type, data=data)
+        )
         self._write(record)
         self._attachment_indexes.append(
-            mr.AttachmentIndex(offset=offset, length=len(record), log_time=log_time, create_time=log_time, data_size=len(data), name=name, media_type=media_type)
+            mr.AttachmentIndex(
+                offset=offset,
+                length=len(record),
+                log_time=log_time,
+                create_time=log_time,
+                data_size=len(data),
+                name=name,
+                media_type=media_type,
+            )
         )
 
     # ------------------------------------------------------------------ chunks
@@ -270,7 +295,12 @@ class ChunkWriter:
         compression = self._compress.name.encode()
         start = self._pos
         body = 8 + 8 + 8 + 4 + 4 + len(compression) + 8 + len(data)
-        self._write(_CHUNK_HEAD.pack(Opcode.CHUNK, body, t0, t1, len(raw), crc) + struct.pack("<I", len(compression)) + compression + struct.pack("<Q", len(data)))
+        self._write(
+            _CHUNK_HEAD.pack(Opcode.CHUNK, body, t0, t1, len(raw), crc)
+            + struct.pack("<I", len(compression))
+            + compression
+            + struct.pack("<Q", len(data))
+        )
         self._write(data)
         chunk_length = self._pos - start
         index_start = self._pos
@@ -318,7 +348,11 @@ class ChunkWriter:
             for item in items:
                 item.write(builder)
             if builder.count > begin:
-                groups.append(mr.SummaryOffset(group_opcode=opcode, group_start=summary_start + begin, group_length=builder.count - begin))
+                groups.append(
+                    mr.SummaryOffset(
+                        group_opcode=opcode, group_start=summary_start + begin, group_length=builder.count - begin
+                    )
+                )
 
         lo, hi = self._time_range
         stats = mr.Statistics(
@@ -345,7 +379,9 @@ class ChunkWriter:
         crc = zlib.crc32(summary)
         crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offsets_start), crc)
         self._f.write(summary)
-        self._f.write(serialize(mr.Footer(summary_start=summary_start, summary_offset_start=offsets_start, summary_crc=crc)))
+        self._f.write(
+            serialize(mr.Footer(summary_start=summary_start, summary_offset_start=offsets_start, summary_crc=crc))
+        )
         self._f.write(MAGIC)
         self._f.flush()
         self._finished = True
@@ -406,13 +442,11 @@ def chunk_head(buf, offset: int) -> ChunkHead:
             stated = -1
         if stated >= 0 and stated != usize:
             raise ChunkError(
-                f"the chunk at offset {offset}: its zstd frame holds {stated} bytes, its "
-                f"header says {usize}"
+                f"the chunk at offset {offset}: its zstd frame holds {stated} bytes, its header says {usize}"
             )
         if stated < 0 and usize > 1024 * dlen + 4096:  # beyond what zstd expands to (and our frames state their size)
             raise ChunkError(
-                f"the chunk at offset {offset}: {dlen} compressed bytes cannot hold the "
-                f"{usize} its header says"
+                f"the chunk at offset {offset}: {dlen} compressed bytes cannot hold the {usize} its header says"
             )
     return ChunkHead(offset, 9 + length, t0, t1, usize, crc, compression, data_offset, dlen)
 

@@ -43,14 +43,33 @@ from .mcap_format import (
     self_checked,
     split_message,
 )
+from .mcap_sink import EVENT_TOPIC, SAMPLE_TOPIC, WINDOW_TOPIC
 
 _FOOTER = struct.Struct("<BQQQI")
 _DATA_SECTION_OPS = frozenset(
-    (Opcode.HEADER, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE, Opcode.CHUNK, Opcode.MESSAGE_INDEX,
-     Opcode.ATTACHMENT, Opcode.METADATA, Opcode.DATA_END, Opcode.FOOTER)
+    (
+        Opcode.HEADER,
+        Opcode.SCHEMA,
+        Opcode.CHANNEL,
+        Opcode.MESSAGE,
+        Opcode.CHUNK,
+        Opcode.MESSAGE_INDEX,
+        Opcode.ATTACHMENT,
+        Opcode.METADATA,
+        Opcode.DATA_END,
+        Opcode.FOOTER,
+    )
 )
 _RESYNC_OPS = frozenset(
-    (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.CHUNK, Opcode.MESSAGE_INDEX, Opcode.ATTACHMENT, Opcode.METADATA, Opcode.DATA_END)
+    (
+        Opcode.SCHEMA,
+        Opcode.CHANNEL,
+        Opcode.CHUNK,
+        Opcode.MESSAGE_INDEX,
+        Opcode.ATTACHMENT,
+        Opcode.METADATA,
+        Opcode.DATA_END,
+    )
 )
 _RESYNC_WINDOW = 1 << 20  # bytes searched for the next record after bytes that are none
 
@@ -60,8 +79,9 @@ def _fits(buf, offset: int, size: int) -> int | None:
     (length,) = struct.unpack_from("<Q", buf, offset + 1)
     end = offset + 9 + length
     return end if end <= size else None
+
+
 _CRC_BLOCK = 1 << 26
-from .mcap_sink import EVENT_TOPIC, SAMPLE_TOPIC, WINDOW_TOPIC
 
 
 class _Reader:
@@ -154,7 +174,9 @@ class _Reader:
             if resumed is None:
                 return end
             self.bytes_lost += resumed - end
-            self._lost(end, f"{resumed - end} bytes at offset {end} are not MCAP records: skipped to the record at {resumed}")
+            self._lost(
+                end, f"{resumed - end} bytes at offset {end} are not MCAP records: skipped to the record at {resumed}"
+            )
             p = resumed
 
     def _resync(self, start: int) -> int | None:
@@ -246,15 +268,14 @@ class _Reader:
     def _closing(self, summary_start: int):
         """Summary, Footer and closing magic after DataEnd, walked record by record (nothing may follow)."""
         footer_at = None
-        for op, offset, length in iter_records(self.buf, summary_start):
+        for op, offset, _length in iter_records(self.buf, summary_start):
             if op == Opcode.FOOTER:
                 footer_at = offset
                 break
         if footer_at is None:
             self._lost(
                 summary_start,
-                f"no Footer record after DataEnd (offset {summary_start}): the summary and "
-                "footer are missing",
+                f"no Footer record after DataEnd (offset {summary_start}): the summary and footer are missing",
             )
             self._check("summary", False, "no footer")
             return None
@@ -278,8 +299,7 @@ class _Reader:
         if start and start != summary_start:
             self._lost(
                 footer_at,
-                f"the Footer says the summary starts at {start}, it starts after DataEnd "
-                f"at {summary_start}",
+                f"the Footer says the summary starts at {start}, it starts after DataEnd at {summary_start}",
             )
             self._check("summary", False, "summary_start does not follow DataEnd")
             return None
@@ -369,8 +389,7 @@ class _Reader:
         if footer.summary_start >= self.size:
             self._lost(
                 self.size,
-                f"the Footer says the summary starts at {footer.summary_start}, past the "
-                "end of the file",
+                f"the Footer says the summary starts at {footer.summary_start}, past the end of the file",
             )
             return
         offsets: list[int] = []
@@ -406,8 +425,7 @@ class _Reader:
                     else:
                         self._lost(
                             data_end,
-                            f"the summary's metadata index for {index.name!r} points past the end of "
-                            "the file",
+                            f"the summary's metadata index for {index.name!r} points past the end of the file",
                         )
         except RecordError as exc:
             self.stats = None
@@ -492,7 +510,10 @@ class _Reader:
         if isinstance(raw, ChunkError):
             self.chunks_lost += 1
             self.bytes_lost += head.length
-            self._lost(head.offset, f"the chunk at offset {head.offset} is damaged ({raw}): its messages from log time {head.start_time} to {head.end_time} ns are lost")
+            self._lost(
+                head.offset,
+                f"the chunk at offset {head.offset} is damaged ({raw}): its messages from log time {head.start_time} to {head.end_time} ns are lost",
+            )
         elif records is not None:
             self._append(records)
         else:
@@ -570,7 +591,10 @@ class _Reader:
             elif topic is not None:
                 self._messages_read += 1
         if end != len(raw):
-            self._lost(head.offset, f"the chunk at offset {head.offset} ends inside a record: its last {len(raw) - end} bytes are lost")
+            self._lost(
+                head.offset,
+                f"the chunk at offset {head.offset} ends inside a record: its last {len(raw) - end} bytes are lost",
+            )
         if batch:
             self._samples_from_payloads(batch, self._p(channel), head)
 
@@ -636,8 +660,7 @@ class _Reader:
             samples, conflicting = _one_per_step(samples)
             if conflicting:
                 self.problems.append(
-                    f"{conflicting} steps were read twice with different bytes: neither copy "
-                    "is returned"
+                    f"{conflicting} steps were read twice with different bytes: neither copy is returned"
                 )
         indices = sorted(self.events)
         events = np.concatenate([self.events[i] for i in indices]) if indices else np.zeros(0, EVENT_DTYPE)
@@ -653,7 +676,9 @@ class _Reader:
                 absent.append(i)
                 windows.append((np.zeros(0, samples.dtype), np.zeros(0, samples.dtype), True))
         if absent:
-            self.problems.append(f"the windows of events {_ranges(absent)} were not written (they are returned empty and partial)")
+            self.problems.append(
+                f"the windows of events {_ranges(absent)} were not written (they are returned empty and partial)"
+            )
         gaps = [(int(ev["step"]), int(ev["count"])) for ev in events if ev["kind"] == EV_TELEMETRY_GAP]
         summary, scenario = self._closing_checks(meta, config, len(samples), gaps)
         meta["checks"] = dict(self.checks)
@@ -775,10 +800,7 @@ class _Reader:
             if channel is not None:
                 stated = self.stats.channel_message_counts.get(channel.id, 0)
                 if stated != held:
-                    found.append(
-                        f"the statistics count {stated} sample messages, {held} distinct "
-                        "samples were read"
-                    )
+                    found.append(f"the statistics count {stated} sample messages, {held} distinct samples were read")
             expected = self.stats.message_count
             got = self._messages_read
             if got != expected:
@@ -855,8 +877,7 @@ class _Reader:
         raw = self.metadata.get("mrac.scenario", {}).get("json")
         if raw is None:
             self.problems.append(
-                "the file holds no mrac.scenario record with its json: scenario and ground "
-                "truth unknown"
+                "the file holds no mrac.scenario record with its json: scenario and ground truth unknown"
             )
             return {}
         try:
@@ -883,7 +904,9 @@ class _Reader:
             samples_lost = max(0, int(planned) - len(samples) - dropped)
         else:
             samples_lost = None
-        held = f"{len(samples)} samples" + (f" (steps {int(samples['step'][0])}-{int(samples['step'][-1])})" if len(samples) else "")
+        held = f"{len(samples)} samples" + (
+            f" (steps {int(samples['step'][0])}-{int(samples['step'][-1])})" if len(samples) else ""
+        )
         tail = f"; the log holds {held} and {len(self.events)} events"
         if written is not None:
             tail += f"; {samples_lost} of the {written} samples written are not in the file"
@@ -960,8 +983,8 @@ def read_mcap(path: str | Path) -> DecodedLog:
         except Exception as exc:  # a damage no check above anticipated: still the project's error, never a traceback
             where = f" (first damage seen at offset {reader.first_bad})" if reader.first_bad is not None else ""
             raise LogFormatError(
-                f"the file is damaged in a way the reader cannot recover from{where}: {type(exc).__name__}: "
-                f"{exc}"
-            , path=str(path)) from exc
+                f"the file is damaged in a way the reader cannot recover from{where}: {type(exc).__name__}: {exc}",
+                path=str(path),
+            ) from exc
         finally:
             buf.close()

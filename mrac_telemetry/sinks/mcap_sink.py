@@ -112,7 +112,12 @@ class McapSink:
         )
         self._writer.add_message(self._events, event.t_ns, msg.SerializeToString(), event.index)
         level = _LOG_LEVEL.get(event.severity, pb.LOG_INFO)
-        self._writer.add_message(self._log, event.t_ns, pb.log_message(event.t_ns, level, f"t={event.t_ns / 1e9:.2f} s {event.description}"), event.index)
+        self._writer.add_message(
+            self._log,
+            event.t_ns,
+            pb.log_message(event.t_ns, level, f"t={event.t_ns / 1e9:.2f} s {event.description}"),
+            event.index,
+        )
 
     def write_window(self, event: TypedEvent, window: EventWindow) -> None:
         header = {
@@ -123,7 +128,9 @@ class McapSink:
             "pre_expected": window.pre_expected,
             "post_expected": window.post_expected,
         }
-        self._writer.add_message(self._windows, event.t_ns, pb.encode_window(header, window.pre, window.post, self._layout), event.index)
+        self._writer.add_message(
+            self._windows, event.t_ns, pb.encode_window(header, window.pre, window.post, self._layout), event.index
+        )
 
     def close(self, summary: RunSummary) -> None:
         if self._writer is None:

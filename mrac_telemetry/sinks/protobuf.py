@@ -16,7 +16,7 @@ layout depends only on p (recorded in the channel metadata).
 
 from __future__ import annotations
 
-from functools import cached_property, lru_cache
+from functools import cache, cached_property
 
 import attrs
 import numpy as np
@@ -225,7 +225,7 @@ def _fds(*files: descriptor_pb2.FileDescriptorProto) -> bytes:
     return fds.SerializeToString()
 
 
-@lru_cache(maxsize=None)
+@cache
 def schema_data(message: str) -> bytes:
     """Serialized FileDescriptorSet of ``message`` with its dependencies (MCAP schema data)."""
     if message == SAMPLE_MESSAGE:
@@ -237,7 +237,7 @@ def schema_data(message: str) -> bytes:
     raise UnknownNameError(message)
 
 
-@lru_cache(maxsize=None)
+@cache
 def message_class(message: str, data: bytes | None = None):
     """A google.protobuf message class for ``message`` built from schema data (ours by default)."""
     fds = descriptor_pb2.FileDescriptorSet.FromString(data if data is not None else schema_data(message))
@@ -265,7 +265,7 @@ class WireLayout:
     dst_idx: np.ndarray = attrs.field(repr=False)
     const_idx: np.ndarray = attrs.field(repr=False)
 
-    def shifted(self, prefix: np.ndarray, const_prefix: np.ndarray) -> "WireLayout":
+    def shifted(self, prefix: np.ndarray, const_prefix: np.ndarray) -> WireLayout:
         """The same layout behind ``prefix`` bytes (of which ``const_prefix`` are constant)."""
         n = len(prefix)
         return WireLayout(
@@ -281,7 +281,7 @@ class WireLayout:
         return len(self.template)
 
     @staticmethod
-    def build(dtype: np.dtype) -> "WireLayout":
+    def build(dtype: np.dtype) -> WireLayout:
         template = bytearray()
         src: list[int] = []
         dst: list[int] = []
@@ -401,7 +401,7 @@ def _decode(wire, offset, template, consts, p8, p4, p1, out):
     return -1
 
 
-@lru_cache(maxsize=None)
+@cache
 def sample_layout(p: int) -> WireLayout:
     return WireLayout.build(sample_dtype(p))
 

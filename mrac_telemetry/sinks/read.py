@@ -67,6 +67,4 @@ def read_log(path) -> DecodedLog:
         from .rerun_reader import read_rrd  # imports the Rerun SDK only when needed
 
         return read_rrd(path)
-    raise LogFormatError(
-        f"expected a .mcap or .rrd file, or a folder holding {MCAP_NAME} / {RRD_NAME}", path=str(path)
-    )
+    raise LogFormatError(f"expected a .mcap or .rrd file, or a folder holding {MCAP_NAME} / {RRD_NAME}", path=str(path))

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..telemetry.events import EventWindow
 from ..telemetry.decoded_log import DecodedLog
+from ..telemetry.events import EventWindow
 from ..telemetry.sink import RunInfo, RunSummary
 from .rerun_sink import FLUSH_ROWS, RerunSink
 

@@ -43,10 +43,19 @@ def block_digest(rows) -> int:
             clean[name] = 0
     return zlib.crc32(np.ascontiguousarray(clean).view(np.uint8))
 
+
 # 0xRRGGBBAA
 BLUE, ORANGE, GRAY, GREEN, RED, PURPLE, BROWN, PINK, OLIVE, CYAN = (
-    0x1F77B4FF, 0xFF7F0EFF, 0x7F7F7FFF, 0x2CA02CFF, 0xD62728FF,
-    0x9467BDFF, 0x8C564BFF, 0xE377C2FF, 0xBCBD22FF, 0x17BECFFF,
+    0x1F77B4FF,
+    0xFF7F0EFF,
+    0x7F7F7FFF,
+    0x2CA02CFF,
+    0xD62728FF,
+    0x9467BDFF,
+    0x8C564BFF,
+    0xE377C2FF,
+    0xBCBD22FF,
+    0x17BECFFF,
 )
 GOLD = 0xFFD54FFF
 PALETTE = (BLUE, GREEN, PURPLE, BROWN, PINK, OLIVE, CYAN, ORANGE)
@@ -113,7 +122,9 @@ def plot_entities(p: int, simulated: bool) -> dict[str, tuple[list[str], list[st
         "plots/tracking": tracking,
         "plots/control": (["u_cmd", "u_act"], ["u_cmd (commanded)", "u_act (applied)"], [PURPLE, ORANGE]),
         "plots/theta/estimate": (
-            [f"theta[{i}]" for i in range(p)], [f"{names[i]} (θ[{i}])" for i in range(p)], theta_colors(p)
+            [f"theta[{i}]" for i in range(p)],
+            [f"{names[i]} (θ[{i}])" for i in range(p)],
+            theta_colors(p),
         ),
         "plots/score/J": (["J"], ["J"], [BLUE]),
         "plots/terms": (
@@ -142,7 +153,10 @@ def blueprint(info: RunInfo) -> rrb.Blueprint:
 
     def series(panel: Panel):
         return rrb.TimeSeriesView(
-            origin=panel.origin, name=panel.name, time_ranges=ranges, axis_x=whole,
+            origin=panel.origin,
+            name=panel.name,
+            time_ranges=ranges,
+            axis_x=whole,
             plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True),
         )
 

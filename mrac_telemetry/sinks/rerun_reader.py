@@ -21,12 +21,11 @@ import pyarrow as pa
 from ..config import Config
 from ..errors import ConfigError, LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
-from ..telemetry.events import EventWindow
 from ..telemetry.decoded_log import Damage, DecodedLog
+from ..telemetry.events import EventWindow
 from ..telemetry.log_checks import checked_labels, declared_problems, metadata_problems, step_problems
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
 from .rerun_layout import DIGESTS, EVENTS, SAMPLES, WINDOWS, block_digest, plot_entities, plotted_fields
-
 
 RRD_MAGIC = b"RRF2"
 _RRD_HEADER = 12  # FourCC, version, encoding options
@@ -71,9 +70,8 @@ def _chunks(path: Path, problems: list[str]):
     if len(buf) < _RRD_HEADER or buf[:4] != RRD_MAGIC:
         got = buf[:4]
         raise LogFormatError(
-            f"not a readable .rrd file: its first bytes are {got!r}, not the FourCC "
-            f"{RRD_MAGIC!r}"
-        , path=str(path))
+            f"not a readable .rrd file: its first bytes are {got!r}, not the FourCC {RRD_MAGIC!r}", path=str(path)
+        )
     clean, closed = _complete_messages(buf)
     try:
         if closed:
@@ -111,7 +109,9 @@ def _tables(path: Path, problems: list[str]):
         else:
             batch = batch.drop_columns(["rerun.controls.RowId"])
             # timelines and components may share a name ("step"): prefix the timelines
-            names = [f"index:{f.name}" if (f.metadata or {}).get(b"rerun:kind") == b"index" else f.name for f in batch.schema]
+            names = [
+                f"index:{f.name}" if (f.metadata or {}).get(b"rerun:kind") == b"index" else f.name for f in batch.schema
+            ]
             temporal.setdefault(chunk.entity_path, []).append(batch.rename_columns(names))
     try:
         tables = {entity: pa.Table.from_batches(batches) for entity, batches in temporal.items()}
@@ -232,8 +232,15 @@ def read_rrd(path: str | Path) -> DecodedLog:
     windows = _windows(samples, events, tables.get("/" + WINDOWS), meta, path, problems)
     meta["checks"] = checks
     return DecodedLog(
-        source=str(path), samples=samples, events=events, config=config, scenario=scenario,
-        metadata=meta, windows=windows, gaps=gaps, damage=_damage(problems, meta, samples, events),
+        source=str(path),
+        samples=samples,
+        events=events,
+        config=config,
+        scenario=scenario,
+        metadata=meta,
+        windows=windows,
+        gaps=gaps,
+        damage=_damage(problems, meta, samples, events),
     )
 
 
@@ -250,9 +257,8 @@ def _run_record(static, path: Path) -> tuple[dict[str, Any], dict[str, Any], Con
         raise LogFormatError(f"the mrac recording property is incomplete: {exc}", path=str(path)) from None
     if not isinstance(meta, dict) or not isinstance(scenario, dict) or not isinstance(toml, str):
         raise LogFormatError(
-            "the mrac recording property does not hold the run record, scenario and "
-            "config"
-        , path=str(path))
+            "the mrac recording property does not hold the run record, scenario and config", path=str(path)
+        )
     if meta.get("format") != LOG_FORMAT:
         raise LogFormatError(f"run metadata format is {meta.get('format')!r}, expected {LOG_FORMAT!r}", path=str(path))
     try:
@@ -260,7 +266,9 @@ def _run_record(static, path: Path) -> tuple[dict[str, Any], dict[str, Any], Con
     except ConfigError as exc:
         raise LogFormatError(f"property mrac: the recorded config is invalid: {exc}", path=str(path)) from None
     if config.hash != recorded_hash:
-        raise LogFormatError(f"property mrac: the TOML hashes to {config.hash}, the recorded sha256 is {recorded_hash}", path=str(path))
+        raise LogFormatError(
+            f"property mrac: the TOML hashes to {config.hash}, the recorded sha256 is {recorded_hash}", path=str(path)
+        )
     return meta, scenario, config
 
 
@@ -271,8 +279,11 @@ def _check_source(source_damage, problems: list[str], checks: dict) -> None:
             f"converted from a damaged log ({_first(source_damage.get('source', ['?']))}): "
             f"{_first(source_damage.get('statement', ['(no statement)']))}"
         )
-    checks["source"] = {"ran": True, "passed": source_damage is None,
-                        "detail": "converted from a damaged log" if source_damage else "no damaged source"}
+    checks["source"] = {
+        "ran": True,
+        "passed": source_damage is None,
+        "detail": "converted from a damaged log" if source_damage else "no damaged source",
+    }
 
 
 def _closing_summary(summary_prop, footerless: bool, problems: list[str]) -> dict[str, Any] | None:
@@ -359,8 +370,11 @@ def _check_digests(samples: np.ndarray, table, problems: list[str], checks: dict
         )
     if unverified:
         problems.append(f"{unverified} samples have no digest (their block's digest is not in the file): not returned")
-    checks["sample_digests"] = {"ran": True, "passed": not bad and not unverified,
-                                "detail": f"{len(columns[0])} blocks, {len(bad)} failed, {unverified} without digest"}
+    checks["sample_digests"] = {
+        "ran": True,
+        "passed": not bad and not unverified,
+        "detail": f"{len(columns[0])} blocks, {len(bad)} failed, {unverified} without digest",
+    }
     return samples[keep]
 
 
@@ -411,7 +425,9 @@ def _windows(
     post = int(meta.get("post_window_samples", 0))
     counts = {}
     if table is not None:
-        columns = [table.column(name).combine_chunks().values.to_numpy() for name in ("event_index", "pre_count", "post_count")]
+        columns = [
+            table.column(name).combine_chunks().values.to_numpy() for name in ("event_index", "pre_count", "post_count")
+        ]
         counts = {int(i): (int(a), int(b)) for i, a, b in zip(*columns)}
     steps = samples["step"]
     out = []

@@ -62,7 +62,6 @@ def _column(samples: np.ndarray, field: str) -> np.ndarray:
     return samples[field]
 
 
-
 #: Recording streams whose file writer died: never disconnected (that would hang), never collected.
 _DEAD: list = []
 
@@ -129,7 +128,9 @@ class RerunSink:
         )
         numeric = {k: float(v) for k, v in cfg.thresholds().items() if not isinstance(v, str)}
         rec.send_property("thresholds", rr.AnyValues(reset_strategy=cfg.supervisor.reset_strategy, **numeric))
-        rec.send_property("config", rr.TextDocument(f"```toml\n{toml}```\n\nsha256 `{cfg.hash}`", media_type="text/markdown"))
+        rec.send_property(
+            "config", rr.TextDocument(f"```toml\n{toml}```\n\nsha256 `{cfg.hash}`", media_type="text/markdown")
+        )
         for entity, (_, names, colors) in self._plots.items():
             rec.log(entity, rr.SeriesLines(names=names, colors=_colors(colors)), static=True)
         self._control_limit = cfg.plant.control_limit
@@ -171,7 +172,11 @@ class RerunSink:
         a = cfg.adaptation
         names, colors = parameter_names(self._p), theta_colors(self._p)
         lines = {
-            "plots/score/thresholds": ([cfg.supervisor.score_on, cfg.supervisor.score_off], ["score_on (J_on)", "score_off (J_off)"], [RED, GREEN]),
+            "plots/score/thresholds": (
+                [cfg.supervisor.score_on, cfg.supervisor.score_off],
+                ["score_on (J_on)", "score_off (J_off)"],
+                [RED, GREEN],
+            ),
             "plots/theta/bounds": (
                 list(a.lower) + list(a.upper),
                 [f"{n} lower" for n in names] + [f"{n} upper" for n in names],
@@ -185,14 +190,22 @@ class RerunSink:
             ),
         }
         for entity, (values, names, colors) in lines.items():
-            self.rec.log(entity, rr.SeriesLines(names=names, colors=_colors(colors), widths=[1.0] * len(values)), static=True)
-            self.rec.send_columns(entity, indexes=self._index(ends), columns=rr.Scalars.columns(scalars=np.array([values, values], np.float64)))
+            self.rec.log(
+                entity, rr.SeriesLines(names=names, colors=_colors(colors), widths=[1.0] * len(values)), static=True
+            )
+            self.rec.send_columns(
+                entity,
+                indexes=self._index(ends),
+                columns=rr.Scalars.columns(scalars=np.array([values, values], np.float64)),
+            )
 
     def _lanes(self, info: RunInfo) -> None:
         values = [str(k) for k in MODE_NAMES]
         self.rec.log(
             "lanes/mode",
-            rr.StateConfiguration(values=values, labels=list(MODE_NAMES.values()), colors=_colors([MODE_COLORS[k] for k in MODE_NAMES])),
+            rr.StateConfiguration(
+                values=values, labels=list(MODE_NAMES.values()), colors=_colors([MODE_COLORS[k] for k in MODE_NAMES])
+            ),
             static=True,
         )
         labels = info.scenario.get("labels", [])
@@ -208,7 +221,9 @@ class RerunSink:
                 static=True,
             )
             steps = [round(label["start"] / info.config.dt), round(label["end"] / info.config.dt)]
-            self.rec.send_columns(entity, indexes=self._index(steps), columns=rr.StateChange.columns(state=["on", "off"]))
+            self.rec.send_columns(
+                entity, indexes=self._index(steps), columns=rr.StateChange.columns(state=["on", "off"])
+            )
 
     # ---------------------------------------------------------------- stream
 
@@ -246,7 +261,11 @@ class RerunSink:
         if self._mode is None or mode[0] != self._mode:
             change = np.r_[0, change]
         if len(change):
-            self.rec.send_columns("lanes/mode", indexes=self._index(rows["step"][change]), columns=rr.StateChange.columns(state=[str(int(m)) for m in mode[change]]))
+            self.rec.send_columns(
+                "lanes/mode",
+                indexes=self._index(rows["step"][change]),
+                columns=rr.StateChange.columns(state=[str(int(m)) for m in mode[change]]),
+            )
         self._mode = int(mode[-1])
         self.rec.send_columns(SAMPLES, indexes=index, columns=_archive_columns(rows, skip=self._skip))
         steps = rows["step"]
@@ -254,8 +273,10 @@ class RerunSink:
             DIGESTS,
             indexes=self._index(steps[-1:]),
             columns=rr.AnyValues.columns(
-                first_step=np.array([steps[0]], np.int64), last_step=np.array([steps[-1]], np.int64),
-                count=np.array([len(rows)], np.int64), crc32=np.array([block_digest(rows)], np.int64),
+                first_step=np.array([steps[0]], np.int64),
+                last_step=np.array([steps[-1]], np.int64),
+                count=np.array([len(rows)], np.int64),
+                crc32=np.array([block_digest(rows)], np.int64),
             ),
         )
         self._fill = 0
@@ -276,12 +297,22 @@ class RerunSink:
     def write_event(self, event: TypedEvent) -> None:
         ev = event.record
         index = self._index(ev["step"])
-        self.rec.send_columns("events", indexes=index, columns=rr.TextLog.columns(text=[f"t={event.t_ns / 1e9:.2f} s {event.description}"], level=[event.severity]))
+        self.rec.send_columns(
+            "events",
+            indexes=index,
+            columns=rr.TextLog.columns(
+                text=[f"t={event.t_ns / 1e9:.2f} s {event.description}"], level=[event.severity]
+            ),
+        )
         extra = {"index": np.array([event.index], np.int64), "description": [event.description]}
         self.rec.send_columns(EVENTS, indexes=index, columns=_archive_columns(ev, extra))
         if event.kind in RESET_KINDS:
-            self.rec.send_columns("plots/score/resets", indexes=index, columns=rr.Scalars.columns(scalars=ev["score"].astype(np.float64)))
-            self.rec.send_columns("plots/theta/resets", indexes=index, columns=rr.Scalars.columns(scalars=ev["theta_after"][:, : self._p]))
+            self.rec.send_columns(
+                "plots/score/resets", indexes=index, columns=rr.Scalars.columns(scalars=ev["score"].astype(np.float64))
+            )
+            self.rec.send_columns(
+                "plots/theta/resets", indexes=index, columns=rr.Scalars.columns(scalars=ev["theta_after"][:, : self._p])
+            )
 
     def write_window(self, event: TypedEvent, window: EventWindow) -> None:
         self.rec.send_columns(

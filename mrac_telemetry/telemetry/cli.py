@@ -87,22 +87,24 @@ def event_rows(run) -> list[dict]:
     rows = []
     for i, (ev, (_, _, partial)) in enumerate(zip(run.events, windows)):
         typed = typed_event(i, ev, run.config)
-        rows.append({
-            "step": typed.step,
-            "t": float(ev["t"]),
-            "kind": typed.kind_name,
-            "strategy": typed.strategy_name,
-            "reasons": list(typed.reason_names),
-            "score": float(ev["score"]),
-            "contributions": typed.contributions,
-            "crossed": list(typed.crossed),
-            "theta_before": typed.theta_before.tolist(),
-            "theta_after": typed.theta_after.tolist(),
-            "persistence_s": typed.persistence_s,
-            "dwell_s": None if math.isinf(typed.dwell_s) else typed.dwell_s,
-            "description": typed.description,
-            "window_partial": bool(partial),
-        })
+        rows.append(
+            {
+                "step": typed.step,
+                "t": float(ev["t"]),
+                "kind": typed.kind_name,
+                "strategy": typed.strategy_name,
+                "reasons": list(typed.reason_names),
+                "score": float(ev["score"]),
+                "contributions": typed.contributions,
+                "crossed": list(typed.crossed),
+                "theta_before": typed.theta_before.tolist(),
+                "theta_after": typed.theta_after.tolist(),
+                "persistence_s": typed.persistence_s,
+                "dwell_s": None if math.isinf(typed.dwell_s) else typed.dwell_s,
+                "description": typed.description,
+                "window_partial": bool(partial),
+            }
+        )
     return rows
 
 
@@ -110,22 +112,29 @@ def cmd_events(args: argparse.Namespace) -> int:
     run = read_log(Path(args.run))
     decisions = int((run.events["kind"] != EV_TELEMETRY_GAP).sum())
     if args.json:
-        print(json.dumps({
-            "source": run.source,
-            "config_name": run.config.name,
-            "config_hash": run.config.hash,
-            "decisions": decisions,
-            "events": event_rows(run),
-            "damage": None if run.damage is None else run.damage.statement,
-        }, indent=2))
+        print(
+            json.dumps(
+                {
+                    "source": run.source,
+                    "config_name": run.config.name,
+                    "config_hash": run.config.hash,
+                    "decisions": decisions,
+                    "events": event_rows(run),
+                    "damage": None if run.damage is None else run.damage.statement,
+                },
+                indent=2,
+            )
+        )
         return EXIT_OK if run.damage is None else EXIT_USAGE  # as the listing: a damaged log's is not whole
-    for ev, (pre, post, partial) in zip(run.events, run.windows or [(None, None, False)] * len(run.events)):
+    for ev, (_pre, _post, partial) in zip(run.events, run.windows or [(None, None, False)] * len(run.events)):
         note = " [window partial]" if partial else ""
         print(f"step {int(ev['step']):>8}  t={float(ev['t']):9.2f} s  {describe(ev, run.config)}{note}")
     if not decisions:
         steps = len(run.samples)
-        print(f"no decisions: the supervisor neither reset, froze nor changed mode in {steps} recorded steps "
-              f"({steps * run.config.dt:.2f} s) under config {run.config.name} ({run.config.hash[:12]})")
+        print(
+            f"no decisions: the supervisor neither reset, froze nor changed mode in {steps} recorded steps "
+            f"({steps * run.config.dt:.2f} s) under config {run.config.name} ({run.config.hash[:12]})"
+        )
     if run.damage is not None:  # the intact events are listed; the listing is not the whole run
         print(f"mrac-telemetry: {args.run}: damaged log: {run.damage.statement}", file=sys.stderr)
         return EXIT_USAGE
@@ -134,38 +143,55 @@ def cmd_events(args: argparse.Namespace) -> int:
 
 def register(sub) -> None:
     """Add the telemetry subcommands to the CLI."""
-    view = sub.add_parser("view", help="open a recorded run in the Rerun viewer", **described(
-        "Open a recorded run in the Rerun viewer with its layout (an MCAP is converted first), or render it "
-        "headless into a PNG.",
-        "mrac-telemetry view sample_logs/saturation",
-        "mrac-telemetry view runs/bias/run.mcap --screenshot bias.png",
-    ))
+    view = sub.add_parser(
+        "view",
+        help="open a recorded run in the Rerun viewer",
+        **described(
+            "Open a recorded run in the Rerun viewer with its layout (an MCAP is converted first), or render it "
+            "headless into a PNG.",
+            "mrac-telemetry view sample_logs/saturation",
+            "mrac-telemetry view runs/bias/run.mcap --screenshot bias.png",
+        ),
+    )
     view.add_argument("run", help="a run folder (run.rrd or run.mcap), an .rrd, or an .mcap (converted first)")
-    view.add_argument("--screenshot", default=None, metavar="PNG",
-                      help="render headless into PNG instead (no display needed; needs Vulkan, e.g. Mesa's "
-                           "mesa-vulkan-drivers libvulkan1), and check every view for errors")
+    view.add_argument(
+        "--screenshot",
+        default=None,
+        metavar="PNG",
+        help="render headless into PNG instead (no display needed; needs Vulkan, e.g. Mesa's "
+        "mesa-vulkan-drivers libvulkan1), and check every view for errors",
+    )
     view.add_argument("-v", "--verbose", action="store_true", help="let the Rerun viewer's own log lines through")
     view.set_defaults(func=cmd_view)
 
-    conv = sub.add_parser("convert", help="turn an MCAP log into the Rerun recording", **described(
-        "Write the Rerun recording (.rrd, layout embedded) of an MCAP log; a damaged log converts what is intact.",
-        "mrac-telemetry convert runs/bias/run.mcap bias.rrd",
-        "mrac-telemetry convert runs/bias bias.rrd        # a run folder: its run.mcap",
-    ))
+    conv = sub.add_parser(
+        "convert",
+        help="turn an MCAP log into the Rerun recording",
+        **described(
+            "Write the Rerun recording (.rrd, layout embedded) of an MCAP log; a damaged log converts what is intact.",
+            "mrac-telemetry convert runs/bias/run.mcap bias.rrd",
+            "mrac-telemetry convert runs/bias bias.rrd        # a run folder: its run.mcap",
+        ),
+    )
     conv.add_argument("mcap", help="input .mcap")
     conv.add_argument("rrd", help="output .rrd")
     conv.add_argument(
-        "--allow-damaged", action="store_true",
+        "--allow-damaged",
+        action="store_true",
         help="convert a damaged log's intact part; the .rrd records the damage (it verifies INCOMPLETE)",
     )
     conv.set_defaults(func=cmd_convert)
 
-    events = sub.add_parser("events", help="list a recorded run's events with their reasons", **described(
-        "List every event of a recorded run (resets, freezes, mode changes, fallbacks, gaps) with its step, "
-        "time and reason line.",
-        "mrac-telemetry events sample_logs/bias",
-        "mrac-telemetry events runs/bias/run.mcap --json",
-    ))
+    events = sub.add_parser(
+        "events",
+        help="list a recorded run's events with their reasons",
+        **described(
+            "List every event of a recorded run (resets, freezes, mode changes, fallbacks, gaps) with its step, "
+            "time and reason line.",
+            "mrac-telemetry events sample_logs/bias",
+            "mrac-telemetry events runs/bias/run.mcap --json",
+        ),
+    )
     events.add_argument("run", help="a run folder, an .mcap or an .rrd")
     events.add_argument("--json", action="store_true", help="print the events as one JSON object")
     events.set_defaults(func=cmd_events)

@@ -111,7 +111,11 @@ def _invalid_text(ev: np.void, cfg: Config) -> str:
     parts = []
     if reason & R_SENSOR_INVALID:
         y = float(ev["y"])
-        parts.append(f"y = {y:g} is not finite" if not math.isfinite(y) else f"|y| = {abs(y):.3g} > sensor_limit = {m.sensor_limit:g}")
+        parts.append(
+            f"y = {y:g} is not finite"
+            if not math.isfinite(y)
+            else f"|y| = {abs(y):.3g} > sensor_limit = {m.sensor_limit:g}"
+        )
     if reason & R_DELAY:
         parts.append(f"measurement older than max_delay = {m.max_delay:g} s")
     if reason & R_IMPLAUSIBLE:
@@ -156,7 +160,9 @@ def describe(event, cfg: Config) -> str:
         if reason & R_NEAR_BOUND:
             cause += f" (near a bound: B = {float(ev['B']):.2f} > {cfg.monitor.near_bound_ratio:g})"
         if reason & R_DWELL or kind == EV_DWELL_BLOCKED:
-            cause += f"; reset deferred: {_seconds(int(ev['dwell']), dt)} since the last reset < T_d = {s.dwell_time:g} s"
+            cause += (
+                f"; reset deferred: {_seconds(int(ev['dwell']), dt)} since the last reset < T_d = {s.dwell_time:g} s"
+            )
     elif reason & R_SCORE_CLEARED:
         cause = f"J = {J:.2f} < score_off (J_off) = {s.score_off:.2f}"
     elif reason & R_HOLD_EXPIRED:

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from ..config import Config
 from ..errors import RunInterrupted, TelemetryError
@@ -69,11 +69,16 @@ def record_run(
         interrupted = None
         if stats.stopped_by is not None:
             interrupted = {
-                "signal": signal_name(stats.stopped_by), "at_step": stats.steps, "steps_planned": scenario.steps,
+                "signal": signal_name(stats.stopped_by),
+                "at_step": stats.steps,
+                "steps_planned": scenario.steps,
             }
         try:
             samples, events = writer.finish(
-                stats.samples_written, stats.samples_dropped, loop.ring_control, int(loop.state["mode"][0]),
+                stats.samples_written,
+                stats.samples_dropped,
+                loop.ring_control,
+                int(loop.state["mode"][0]),
                 None if source_date_epoch() is not None else stats.wall_seconds,
                 interrupted=interrupted,
             )

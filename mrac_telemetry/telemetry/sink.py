@@ -56,7 +56,7 @@ def source_date_epoch() -> int | None:
 def recorded_time() -> str:
     """The run's start as stored in its logs: SOURCE_DATE_EPOCH when set (byte-reproducible logs), else now."""
     epoch = source_date_epoch()
-    when = _dt.datetime.now(_dt.timezone.utc) if epoch is None else _dt.datetime.fromtimestamp(epoch, _dt.timezone.utc)
+    when = _dt.datetime.now(_dt.UTC) if epoch is None else _dt.datetime.fromtimestamp(epoch, _dt.UTC)
     return when.isoformat(timespec="seconds")
 
 

@@ -156,7 +156,11 @@ def screenshot(
         state = viewer.get_state()
         reports = tuple(ViewReport(v.name or v.origin, r.severity, r.summary) for v in state.views for r in v.reports)
         logs = viewer.get_logs() if hasattr(viewer, "get_logs") else []
-        warnings = tuple(e.message for e in logs if str(e.level).upper() in ("WARN", "ERROR") and "Software rasterizer" not in e.message)
+        warnings = tuple(
+            e.message
+            for e in logs
+            if str(e.level).upper() in ("WARN", "ERROR") and "Software rasterizer" not in e.message
+        )
         return ViewerCheck(png, tuple(v.name or v.origin for v in state.views), reports, warnings)
     finally:
         viewer.quit()

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import threading
 from collections import deque
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -68,8 +68,14 @@ class TelemetryWriter:
         self._thread.start()
 
     def finish(
-        self, samples_written: int, samples_dropped: int, ring_control: np.ndarray, mode: int,
-        wall_seconds: float | None, *, interrupted: dict | None = None,
+        self,
+        samples_written: int,
+        samples_dropped: int,
+        ring_control: np.ndarray,
+        mode: int,
+        wall_seconds: float | None,
+        *,
+        interrupted: dict | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """After the loop: close an open gap, drain, cut the last windows, close the sinks.
 

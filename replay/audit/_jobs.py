@@ -33,8 +33,11 @@ ECTL_STRIDE = 8  # int64 words per job's [head, tail]: one 64-byte cache line
 def _matches(kind, target):
     if target == ANY_INTERVENTION:
         return (
-            kind == EV_SOFT_RESET or kind == EV_HARD_RESET or kind == EV_COVARIANCE_RESET
-            or kind == EV_FREEZE or kind == EV_FALLBACK
+            kind == EV_SOFT_RESET
+            or kind == EV_HARD_RESET
+            or kind == EV_COVARIANCE_RESET
+            or kind == EV_FREEZE
+            or kind == EV_FALLBACK
         )
     return kind == target
 
@@ -58,8 +61,9 @@ def run_job(q, s, inp, k0, k1, target, lo, hi, rec, ev, ctl):
 @parallel_jit
 def run_jobs(prms, states, inp, k0, k1, target, lo, hi, scratch, events, ectl, found):
     for j in numba.prange(prms.shape[0]):
-        found[j] = run_job(prms[j], states[j], inp, k0[j], k1[j], target[j], lo[j], hi[j],
-                           scratch[j], events[j], ectl[j])
+        found[j] = run_job(
+            prms[j], states[j], inp, k0[j], k1[j], target[j], lo[j], hi[j], scratch[j], events[j], ectl[j]
+        )
 
 
 def run_batch(prms, states, inputs, k0, k1, target, lo, hi, sample_dtype) -> np.ndarray:
@@ -78,10 +82,20 @@ def run_batch(prms, states, inputs, k0, k1, target, lo, hi, sample_dtype) -> np.
     order = np.argsort(-(np.asarray(k1) - np.asarray(k0)), kind="stable")
     ordered = np.ascontiguousarray(states[order])
     with numba.parallel_chunksize(1):
-        run_jobs(prms[order], ordered, inp,
-                 np.ascontiguousarray(k0[order]), np.ascontiguousarray(k1[order]),
-                 np.ascontiguousarray(target[order]), np.ascontiguousarray(lo[order]), np.ascontiguousarray(hi[order]),
-                 scratch, events, ectl, found)
+        run_jobs(
+            prms[order],
+            ordered,
+            inp,
+            np.ascontiguousarray(k0[order]),
+            np.ascontiguousarray(k1[order]),
+            np.ascontiguousarray(target[order]),
+            np.ascontiguousarray(lo[order]),
+            np.ascontiguousarray(hi[order]),
+            scratch,
+            events,
+            ectl,
+            found,
+        )
     states[order] = ordered
     out = np.empty(n, np.int64)
     out[order] = found

@@ -48,8 +48,11 @@ DECISION_KINDS = frozenset(INTERVENTION_KINDS | {EV_RECOVER, EV_MODE_CHANGE, EV_
 VERDICTS = {"intervene": "justified", "tolerate": "tolerable", "adapt": "premature"}
 TERM_KEYS = ("c_error", "c_boundary", "c_rate", "c_saturation", "c_excitation")  # the kernel's term order
 IMPLEMENTATION_BITS = {
-    R_SENSOR_INVALID: "sensor_invalid", R_DELAY: "delay", R_IMPLAUSIBLE: "implausible",
-    R_OVERRUN: "overrun", R_OVERFLOW: "overflow",
+    R_SENSOR_INVALID: "sensor_invalid",
+    R_DELAY: "delay",
+    R_IMPLAUSIBLE: "implausible",
+    R_OVERRUN: "overrun",
+    R_OVERFLOW: "overflow",
 }
 TIMELINE_POINTS = 2000
 WINDOW_POINTS = 401
@@ -106,8 +109,9 @@ def verdict_of(t: float, labels: Sequence[Label]) -> tuple[str, Label | None]:
 # ----------------------------------------------------------------------------- the audit
 
 
-def audit(log: RunLog, config: Config | None = None, *, margins: bool = True,
-          global_horizon: int = mg.GLOBAL_HORIZON) -> dict[str, Any]:
+def audit(
+    log: RunLog, config: Config | None = None, *, margins: bool = True, global_horizon: int = mg.GLOBAL_HORIZON
+) -> dict[str, Any]:
     """The audit report of ``log`` (and, with ``config``, its judgement under that config)."""
     return _Audit(log, config, margins, global_horizon).report()
 
@@ -199,8 +203,10 @@ class _Audit:
                 f"(t = {g['t_start']:.2f}-{g['t_end']:.2f} s)"
             )
         if log.format == "csv":
-            notes.append("seed CSV: the fields the file does not hold are reconstructed (replay.seed_csv_reconstruction); "
-                         "the estimate before each reset comes from the forced kernel replay")
+            notes.append(
+                "seed CSV: the fields the file does not hold are reconstructed (replay.seed_csv_reconstruction); "
+                "the estimate before each reset comes from the forced kernel replay"
+            )
         lost = 0 if damage is None else int(damage.samples_lost or 0)
         if damage is None and not self.gaps:
             statement = "intact: every declared sample and event is present"
@@ -245,9 +251,12 @@ class _Audit:
             "new_config": None if self.new is None else {"name": self.new.name, "hash": self.new.hash},
             "supervisor_mode": sup.mode,
             "thresholds": {
-                "score_on": sup.score_on, "score_off": sup.score_off,
-                "persistence_time": sup.persistence_time, "dwell_time": sup.dwell_time,
-                "N_p": self.n_p, "N_d": self.n_d,
+                "score_on": sup.score_on,
+                "score_off": sup.score_off,
+                "persistence_time": sup.persistence_time,
+                "dwell_time": sup.dwell_time,
+                "N_p": self.n_p,
+                "N_d": self.n_d,
             },
             "strategy": sup.reset_strategy,
             "bumpless": sup.bumpless if sup.mode == "hybrid" else "none",
@@ -267,26 +276,46 @@ class _Audit:
         out = []
         for first, count in self.log.gaps:
             first, count = int(first), int(count)
-            out.append({
-                "t_start": first * self.dt, "t_end": (first + count) * self.dt,
-                "step_start": first, "step_end": first + count - 1, "samples_lost": count,
-                "reason": "telemetry gap",
-            })
+            out.append(
+                {
+                    "t_start": first * self.dt,
+                    "t_end": (first + count) * self.dt,
+                    "step_start": first,
+                    "step_end": first + count - 1,
+                    "samples_lost": count,
+                    "reason": "telemetry gap",
+                }
+            )
         # steps missing between recorded samples that no gap event names (e.g. a lost chunk)
         jumps = np.flatnonzero(np.diff(self.steps) > 1)
         named = {(g["step_start"], g["step_end"]) for g in out}
         for j in jumps:
             a, b = int(self.steps[j]) + 1, int(self.steps[j + 1]) - 1
             if (a, b) not in named:
-                out.append({"t_start": a * self.dt, "t_end": (b + 1) * self.dt, "step_start": a, "step_end": b,
-                            "samples_lost": b - a + 1, "reason": "missing samples"})
+                out.append(
+                    {
+                        "t_start": a * self.dt,
+                        "t_end": (b + 1) * self.dt,
+                        "step_start": a,
+                        "step_end": b,
+                        "samples_lost": b - a + 1,
+                        "reason": "missing samples",
+                    }
+                )
         declared = self.log.scenario.get("steps")
         if self.log.damage is not None and declared is not None and self.log.steps:
             last = int(self.steps[-1])
             if int(declared) - 1 > last:
-                out.append({"t_start": (last + 1) * self.dt, "t_end": int(declared) * self.dt,
-                            "step_start": last + 1, "step_end": int(declared) - 1,
-                            "samples_lost": int(declared) - 1 - last, "reason": "damaged"})
+                out.append(
+                    {
+                        "t_start": (last + 1) * self.dt,
+                        "t_end": int(declared) * self.dt,
+                        "step_start": last + 1,
+                        "step_end": int(declared) - 1,
+                        "samples_lost": int(declared) - 1 - last,
+                        "reason": "damaged",
+                    }
+                )
         out.sort(key=lambda g: g["step_start"])
         return out
 
@@ -390,8 +419,12 @@ class _Audit:
             "mode_before": MODE_NAMES.get(int(ev["mode_before"]), str(int(ev["mode_before"]))),
             "mode_after": MODE_NAMES.get(int(ev["mode_after"]), str(int(ev["mode_after"]))),
             "strategy": STRATEGY_NAMES.get(int(ev["strategy"]), cfg.supervisor.reset_strategy),
-            "thresholds": {"score_on": cfg.supervisor.score_on, "score_off": cfg.supervisor.score_off,
-                           "N_p": self.n_p, "N_d": self.n_d},
+            "thresholds": {
+                "score_on": cfg.supervisor.score_on,
+                "score_off": cfg.supervisor.score_off,
+                "N_p": self.n_p,
+                "N_d": self.n_d,
+            },
             "persistence": {"count": persistence if persistence >= 0 else None, "N_p": self.n_p},
             "dwell": {"timer": dwell if dwell >= 0 else None, "N_d": self.n_d},
             "score": num(ev["score"]),
@@ -401,8 +434,10 @@ class _Audit:
             "theta_before": nums(before),
             "theta_after": nums(after),
             "distance_to_theta_s": {"before": _norm(before - safe), "after": _norm(after - safe)},
-            "distance_to_bounds": {"before": _bound_distance(before, lower, upper),
-                                   "after": _bound_distance(after, lower, upper)},
+            "distance_to_bounds": {
+                "before": _bound_distance(before, lower, upper),
+                "after": _bound_distance(after, lower, upper),
+            },
             "jump": self.jump(row, before, after),
             "bumpless": self.bumpless(ev, row),
             "verdict": verdict,
@@ -417,16 +452,26 @@ class _Audit:
     def jump(self, row, before, after) -> dict[str, Any]:
         star, source = self.theta_star(row)
         if star is None or not (np.isfinite(before).all() and np.isfinite(after).all()):
-            return {"theta_star": None if star is None else nums(star), "theta_star_source": source,
-                    "param_error_before": None, "param_error_after": None, "V_before": None, "V_after": None,
-                    "improved": None}
+            return {
+                "theta_star": None if star is None else nums(star),
+                "theta_star_source": source,
+                "param_error_before": None,
+                "param_error_after": None,
+                "V_before": None,
+                "V_after": None,
+                "improved": None,
+            }
         gamma_inv = 1.0 / np.array(self.cfg.adaptation.gamma, np.float64)
         eb, ea = before - star, after - star
         vb, va = float(eb @ (gamma_inv * eb)), float(ea @ (gamma_inv * ea))
         return {
-            "theta_star": nums(star), "theta_star_source": source,
-            "param_error_before": _norm(eb), "param_error_after": _norm(ea),
-            "V_before": num(vb), "V_after": num(va), "improved": bool(va < vb),
+            "theta_star": nums(star),
+            "theta_star_source": source,
+            "param_error_before": _norm(eb),
+            "param_error_after": _norm(ea),
+            "V_before": num(vb),
+            "V_after": num(va),
+            "improved": bool(va < vb),
         }
 
     def bumpless(self, ev, row) -> dict[str, Any]:
@@ -488,8 +533,11 @@ class _Audit:
 
     def missed_fault_labels(self) -> list[Label]:
         times = self.intervention_times()
-        return [label for label in self.log.labels
-                if label.expect == "intervene" and not ((times >= label.start) & (times < label.end)).any()]
+        return [
+            label
+            for label in self.log.labels
+            if label.expect == "intervene" and not ((times >= label.start) & (times < label.end)).any()
+        ]
 
     def missed_faults(self, fault_margins: dict) -> list[dict[str, Any]]:
         labels = getattr(self, "fault_list", None)
@@ -497,16 +545,21 @@ class _Audit:
             labels = self.missed_fault_labels()
         out = []
         for j, label in enumerate(labels):
-            sl = self.rows_between(int(math.ceil(label.start / self.dt - 1e-9)),
-                                   int(math.ceil(label.end / self.dt - 1e-9)) - 1)
+            sl = self.rows_between(
+                int(math.ceil(label.start / self.dt - 1e-9)), int(math.ceil(label.end / self.dt - 1e-9)) - 1
+            )
             J = self.s["J"][sl]
             m = fault_margins.get(f"fault:{j}")
-            out.append({
-                "label": label.kind, "t_start": label.start, "t_end": label.end,
-                "max_J": num(np.nanmax(J)) if len(J) and np.isfinite(J).any() else None,
-                "margins": {k: (None if m is None else m[k].change) for k in mg.MARGIN_KEYS},
-                "margin_search": None if m is None else {k: m[k].to_dict() for k in mg.MARGIN_KEYS},
-            })
+            out.append(
+                {
+                    "label": label.kind,
+                    "t_start": label.start,
+                    "t_end": label.end,
+                    "max_J": num(np.nanmax(J)) if len(J) and np.isfinite(J).any() else None,
+                    "margins": {k: (None if m is None else m[k].change) for k in mg.MARGIN_KEYS},
+                    "margin_search": None if m is None else {k: m[k].to_dict() for k in mg.MARGIN_KEYS},
+                }
+            )
         return out
 
     def near_misses(self) -> list[dict[str, Any]]:
@@ -529,8 +582,16 @@ class _Audit:
             if i < len(dec_steps) and dec_steps[i] <= s1:
                 continue
             peak = float(np.nanmax(J[a:b]))
-            out.append({"t_start": s0 * self.dt, "t_end": (s1 + 1) * self.dt, "step_start": s0, "step_end": s1,
-                        "max_J": num(peak), "fraction_of_score_on": num(peak / on)})
+            out.append(
+                {
+                    "t_start": s0 * self.dt,
+                    "t_end": (s1 + 1) * self.dt,
+                    "step_start": s0,
+                    "step_end": s1,
+                    "max_J": num(peak),
+                    "fraction_of_score_on": num(peak / on),
+                }
+            )
         return out
 
     # ------------------------------------------------------------------ run-level
@@ -550,14 +611,23 @@ class _Audit:
             a = int(np.searchsorted(self.steps, math.ceil(label.start / dt - 1e-9)))
             b = int(np.searchsorted(self.steps, math.ceil(label.end / dt - 1e-9)))
             inside_any[a:b] = True
-            intervals.append({"name": label.kind, "t_start": label.start, "t_end": label.end,
-                              "iae_e": num((ce[b] - ce[a]) * dt), "control_effort": num((cu[b] - cu[a]) * dt)})
+            intervals.append(
+                {
+                    "name": label.kind,
+                    "t_start": label.start,
+                    "t_end": label.end,
+                    "iae_e": num((ce[b] - ce[a]) * dt),
+                    "control_effort": num((cu[b] - cu[a]) * dt),
+                }
+            )
         out = ~inside_any
         return {
             "intervals": intervals,
             "outside": {"iae_e": num(float(e[out].sum()) * dt), "control_effort": num(float(u2[out].sum()) * dt)},
-            "definitions": {"iae_e": "sum of |e| dt over the recorded samples",
-                            "control_effort": "sum of u_act^2 dt over the recorded samples"},
+            "definitions": {
+                "iae_e": "sum of |e| dt over the recorded samples",
+                "control_effort": "sum of u_act^2 dt over the recorded samples",
+            },
         }
 
     def timeline(self) -> dict[str, Any]:
@@ -566,8 +636,14 @@ class _Audit:
         starts = np.arange(0, n, bucket)
         s = self.s
         series_src = {
-            "x": s["x"], "x_m": s["x_m"], "y": s["y"], "e": s["e"], "u_cmd": s["u_cmd"], "u_act": s["u_act"],
-            "u_limit": np.minimum(s["u_limit"], self.cfg.plant.control_limit), "J": s["J"],
+            "x": s["x"],
+            "x_m": s["x_m"],
+            "y": s["y"],
+            "e": s["e"],
+            "u_cmd": s["u_cmd"],
+            "u_act": s["u_act"],
+            "u_limit": np.minimum(s["u_limit"], self.cfg.plant.control_limit),
+            "J": s["J"],
             **{f"theta_{i}": s["theta"][:, i] for i in range(self.p)},
             "mode": s["mode"].astype(np.float64),
         }
@@ -591,34 +667,55 @@ class _Audit:
             out[name] = {
                 "added": [self.diff_decision(x) for x in d.added],
                 "removed": [self.diff_decision(x) for x in d.removed],
-                "shifted": [{"recorded": self.diff_decision(x.recorded), "new": self.diff_decision(x.new), "dt": x.dt}
-                            for x in d.shifted],
+                "shifted": [
+                    {"recorded": self.diff_decision(x.recorded), "new": self.diff_decision(x.new), "dt": x.dt}
+                    for x in d.shifted
+                ],
                 "unchanged": [self.diff_decision(x) for x in d.unchanged],
                 "first_divergent_step": d.first_divergence,
                 "first_divergent_t": num(d.first_divergence_t),
                 "method": rep.method,
                 "notes": list(rep.notes),
-                "counts": counts([{"verdict": verdict_of(x.t, self.log.labels)[0], "intervention": True}
-                                  for x in rep.new_decisions if x.kind in _INTERVENTION_NAMES]),
+                "counts": counts(
+                    [
+                        {"verdict": verdict_of(x.t, self.log.labels)[0], "intervention": True}
+                        for x in rep.new_decisions
+                        if x.kind in _INTERVENTION_NAMES
+                    ]
+                ),
             }
         return out
 
     def diff_decision(self, d) -> dict[str, Any]:
         verdict, label = verdict_of(d.t, self.log.labels)
-        return {"t": d.t, "step": d.step, "kind": d.kind, "reason_code": list(d.reasons), "score": d.score,
-                "verdict": verdict, "label": None if label is None else label.kind}
+        return {
+            "t": d.t,
+            "step": d.step,
+            "kind": d.kind,
+            "reason_code": list(d.reasons),
+            "score": d.score,
+            "verdict": verdict,
+            "label": None if label is None else label.kind,
+        }
 
     def summary_checks(self, decisions, missed) -> None:
         log = self.log
-        self.check("ground truth", bool(log.labels),
-                   f"{len(log.labels)} labelled interval(s)" if log.labels
-                   else "the log has no ground-truth labels: every verdict is 'unlabelled'")
+        self.check(
+            "ground truth",
+            bool(log.labels),
+            f"{len(log.labels)} labelled interval(s)"
+            if log.labels
+            else "the log has no ground-truth labels: every verdict is 'unlabelled'",
+        )
         star_sources = {d["jump"]["theta_star_source"] for d in decisions if d["jump"]["theta_star_source"]}
         if self.p != 2:
             self.check("jump analysis", False, f"θ* is defined for the 2-parameter regressor only (p = {self.p})")
         elif decisions:
-            self.check("jump analysis", bool(star_sources),
-                       "θ* from " + ", ".join(sorted(star_sources)) if star_sources else "no θ* available")
+            self.check(
+                "jump analysis",
+                bool(star_sources),
+                "θ* from " + ", ".join(sorted(star_sources)) if star_sources else "no θ* available",
+            )
         if self.want_margins:
             search = self.margin_search
             statuses: dict[str, int] = {}
@@ -627,34 +724,62 @@ class _Audit:
                 for m in (d["margin_search"] or {}).values():
                     statuses[m["status"]] = statuses.get(m["status"], 0) + 1
                     bases[m["basis"]] = bases.get(m["basis"], 0) + 1
-            csv_note = ("; a seed CSV is replayed free-running here (replay shadow forces the file's estimate "
-                        "while decisions agree), checked by the recorded config's replay reproducing each decision"
-                        if log.forced else "")
+            csv_note = (
+                "; a seed CSV is replayed free-running here (replay shadow forces the file's estimate "
+                "while decisions agree), checked by the recorded config's replay reproducing each decision"
+                if log.forced
+                else ""
+            )
             self.check(
-                "margins", True,
+                "margins",
+                True,
                 f"{search.evaluations} kernel replays over the recorded inputs ({log.contiguous} replayable samples); "
                 f"results by status {dict(sorted(statuses.items()))}, by basis {dict(sorted(bases.items()))}"
                 + csv_note,
             )
-            unreproduced = [d for d in decisions if d["margin_search"] and
-                            any(m["status"] == "not_reproduced" for m in d["margin_search"].values())]
-            beyond = sum(1 for d in decisions if d["margin_search"] and
-                         any(m["status"] == "not_replayable" for m in d["margin_search"].values()))
-            self.check("replay reproduces the recorded decisions", not unreproduced,
-                       ("every replayable recorded decision recurs in its window in the replay with the recorded config"
-                        + (f"; {beyond} decision(s) lie beyond the replayable samples (margins null)" if beyond else ""))
-                       if not unreproduced else
-                       f"{len(unreproduced)} decision(s) not reproduced by the replay: their margins are null")
-        self.check("decisions", True, f"{len(decisions)} decision(s), "
-                   f"{sum(1 for d in decisions if d['intervention'])} intervention(s)" if decisions
-                   else "the log holds no supervisor decision")
-        self.check("missed faults", bool(log.labels), f"{len(missed)} intervene interval(s) without an intervention"
-                   if log.labels else "no ground truth: missed faults cannot be known")
+            unreproduced = [
+                d
+                for d in decisions
+                if d["margin_search"] and any(m["status"] == "not_reproduced" for m in d["margin_search"].values())
+            ]
+            beyond = sum(
+                1
+                for d in decisions
+                if d["margin_search"] and any(m["status"] == "not_replayable" for m in d["margin_search"].values())
+            )
+            self.check(
+                "replay reproduces the recorded decisions",
+                not unreproduced,
+                (
+                    "every replayable recorded decision recurs in its window in the replay with the recorded config"
+                    + (f"; {beyond} decision(s) lie beyond the replayable samples (margins null)" if beyond else "")
+                )
+                if not unreproduced
+                else f"{len(unreproduced)} decision(s) not reproduced by the replay: their margins are null",
+            )
+        self.check(
+            "decisions",
+            True,
+            f"{len(decisions)} decision(s), {sum(1 for d in decisions if d['intervention'])} intervention(s)"
+            if decisions
+            else "the log holds no supervisor decision",
+        )
+        self.check(
+            "missed faults",
+            bool(log.labels),
+            f"{len(missed)} intervene interval(s) without an intervention"
+            if log.labels
+            else "no ground truth: missed faults cannot be known",
+        )
         reduced = sum(1 for d in decisions if d["trust"] == "reduced")
         self.check("trust", True, f"{reduced} decision(s) with reduced trust (evidence window meets a gap or damage)")
-        self.check("under new config", self.new is not None,
-                   "shadow and resimulate diffs against the recording" if self.new is not None
-                   else "no new config given (--config/--set)")
+        self.check(
+            "under new config",
+            self.new is not None,
+            "shadow and resimulate diffs against the recording"
+            if self.new is not None
+            else "no new config given (--config/--set)",
+        )
 
 
 VOLATILE = ("generated_at", "tool_version", "log.path")

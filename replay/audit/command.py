@@ -181,8 +181,14 @@ def _compare(args, out: Path) -> int:
 
         rs = resimulate(a_log, new_cfg)
         b_log = attrs.evolve(
-            a_log, source=f"{a_log.source} resimulated under {new_cfg.name} ({new_cfg.hash[:12]})",
-            samples=rs.samples, events=rs.events, config=new_cfg, windows=[], gaps=[], damage=None,
+            a_log,
+            source=f"{a_log.source} resimulated under {new_cfg.name} ({new_cfg.hash[:12]})",
+            samples=rs.samples,
+            events=rs.events,
+            config=new_cfg,
+            windows=[],
+            gaps=[],
+            damage=None,
         )
         a = audit(a_log, margins=not args.no_margins)
         b = audit(b_log, margins=not args.no_margins)
@@ -214,12 +220,20 @@ def _compare(args, out: Path) -> int:
 def register_audit(sub) -> None:
     """Add ``audit`` to the CLI."""
     p = sub.add_parser("audit", help="post-test reset audit: report.json, report.html, report.md per log")
-    p.add_argument("logs", nargs="*", metavar="LOG",
-                   help="a .mcap, .rrd or seed .csv log, a run folder, or scenario:NAME[:SEED]")
-    p.add_argument("--compare", nargs=2, metavar=("A", "B"), default=None,
-                   help="two logs side by side (the same log twice with --config/--set: recording vs resimulation)")
+    p.add_argument(
+        "logs", nargs="*", metavar="LOG", help="a .mcap, .rrd or seed .csv log, a run folder, or scenario:NAME[:SEED]"
+    )
+    p.add_argument(
+        "--compare",
+        nargs=2,
+        metavar=("A", "B"),
+        default=None,
+        help="two logs side by side (the same log twice with --config/--set: recording vs resimulation)",
+    )
     add_config_options(p)
-    p.add_argument("--log-config", default=None, metavar="F", help="the config a CSV log was recorded with (default: seed)")
+    p.add_argument(
+        "--log-config", default=None, metavar="F", help="the config a CSV log was recorded with (default: seed)"
+    )
     p.add_argument("--out", required=True, metavar="DIR", help="reports go to DIR/<log name>/")
     p.add_argument("--no-margins", action="store_true", help="skip the margin search (faster)")
     p.add_argument("--json", action="store_true", help="print one JSON summary")

@@ -199,8 +199,9 @@ def _bisect(lo: float, hi: float, precision: float, known_fail: list[float]):
     return a, b, False
 
 
-def _direction_search(sign: float, v0: float, bound: float, step0: float, precision: float,
-                      cap: float | None, guess: float | None = None) -> Generator[float, bool, tuple | None]:
+def _direction_search(
+    sign: float, v0: float, bound: float, step0: float, precision: float, cap: float | None, guess: float | None = None
+) -> Generator[float, bool, tuple | None]:
     """One direction: expansion, bisection, 90 % check. Yields changes (signed).
 
     Without a guess the change doubles from step0; with one (the size the recorded signals
@@ -249,8 +250,9 @@ def _direction_search(sign: float, v0: float, bound: float, step0: float, precis
     return None
 
 
-def _target_search(v0: float, lo: float, hi: float, step0: float, precision: float, fault: bool,
-                   guess: float | None = None):
+def _target_search(
+    v0: float, lo: float, hi: float, step0: float, precision: float, fault: bool, guess: float | None = None
+):
     """Both directions for a decision (the smaller flip wins), downward only for a fault."""
     results: dict[str, tuple | None] = {}
     if not fault:
@@ -333,15 +335,26 @@ class MarginSearch:
         one = np.ones(1, np.int64)
         rows = states.view(np.uint8).reshape(len(states), states.dtype.itemsize)
         for i, step in enumerate(steps):
-            run_batch(self.base, st, self.inputs, one * k, one * (step + 1), np.full(1, NEVER, np.int32),
-                      one * 0, one * 0, self.log.samples.dtype)
+            run_batch(
+                self.base,
+                st,
+                self.inputs,
+                one * k,
+                one * (step + 1),
+                np.full(1, NEVER, np.int32),
+                one * 0,
+                one * 0,
+                self.log.samples.dtype,
+            )
             rows[i] = st.view(np.uint8)
             k = step + 1
         self.pool = np.concatenate([self.state0, states])
         self.snap_rows = {step: i + 1 for i, step in enumerate(steps)}
         sync = set(self.sync_steps.tolist())
         # a quiet step whose replayed counter is not 0 (a log the replay does not reproduce): not a start
-        self.bad_quiet = {step for step in steps if step not in sync and int(states[self.snap_rows[step] - 1]["exceed"])}
+        self.bad_quiet = {
+            step for step in steps if step not in sync and int(states[self.snap_rows[step] - 1]["exceed"])
+        }
 
     def horizon(self, target: Target, start: int) -> float:
         """Seconds beyond which a persistence or dwell time changes nothing in this target's replay."""
@@ -395,10 +408,12 @@ class MarginSearch:
                 v0 = float(getattr(self.cfg.supervisor, key))
                 # the horizon of the earliest start: the searched range does not depend on where replays start
                 lo, hi = key_range(self.cfg, key, self.horizon(t, self.starts(t)[0]))
-                gen = _target_search(v0, lo, hi, initial_step(self.cfg, key), self.precision, t.fault,
-                                     self.guess(t, key))
-                searches.append({"target": t, "key": key, "v0": v0, "gen": gen, "probe": next(gen), "n": 1,
-                                 "range": (lo, hi)})
+                gen = _target_search(
+                    v0, lo, hi, initial_step(self.cfg, key), self.precision, t.fault, self.guess(t, key)
+                )
+                searches.append(
+                    {"target": t, "key": key, "v0": v0, "gen": gen, "probe": next(gen), "n": 1, "range": (lo, hi)}
+                )
         active = searches
         while active:
             flips = self.evaluate([(s["target"], s["key"], s["v0"] + s["probe"]) for s in active])
@@ -434,8 +449,18 @@ class MarginSearch:
 
     def _unsearched(self, t: Target, key: str, status: str, evaluations: int) -> Margin:
         basis, k0 = self._basis(t, key, math.inf)
-        return Margin(None, status, None, None, None, None, basis, k0, evaluations,
-                      key_range(self.cfg, key, self.horizon(t, k0 - 1)))
+        return Margin(
+            None,
+            status,
+            None,
+            None,
+            None,
+            None,
+            basis,
+            k0,
+            evaluations,
+            key_range(self.cfg, key, self.horizon(t, k0 - 1)),
+        )
 
     def _result(self, s: dict, results: dict) -> Margin:
         key = s["key"]
@@ -454,9 +479,16 @@ class MarginSearch:
         direction, (a, b) = choice
         basis, k0 = self._basis(s["target"], key, s["v0"] + b)
         return Margin(
-            float(b), "found", direction, (float(a), float(b)),
-            None if not up else float(up[1]), None if not down else float(down[1]),
-            basis, k0, s["n"], s["range"],
+            float(b),
+            "found",
+            direction,
+            (float(a), float(b)),
+            None if not up else float(up[1]),
+            None if not down else float(down[1]),
+            basis,
+            k0,
+            s["n"],
+            s["range"],
         )
 
 

@@ -341,8 +341,7 @@ def _panel_svg(panel: Panel, t0: float, t1: float, top: float, plot_w: float, po
     for v in yt:
         yy = float(fr.y(v))
         out.append(
-            f'<line x1="{LEFT}" y1="{yy:.1f}" x2="{LEFT + plot_w}" y2="{yy:.1f}" '
-            f'stroke="#e6e6e6" stroke-width="0.7"/>'
+            f'<line x1="{LEFT}" y1="{yy:.1f}" x2="{LEFT + plot_w}" y2="{yy:.1f}" stroke="#e6e6e6" stroke-width="0.7"/>'
         )
         out.append(_text(LEFT - 5, yy + 3.5, tick_label(v, yt), FONT - 1, "end", "#555"))
     legend = []

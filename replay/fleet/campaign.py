@@ -28,8 +28,9 @@ def scenario_names(spec: str) -> list[str]:
     names = [n.strip() for n in spec.split(",") if n.strip()]
     unknown = [n for n in names if n not in SCENARIOS]
     if unknown or not names:
-        raise ConfigError(f"--scenarios: unknown scenario(s) {unknown or spec!r} (expected all or a list of "
-                          f"{', '.join(SCENARIOS)})")
+        raise ConfigError(
+            f"--scenarios: unknown scenario(s) {unknown or spec!r} (expected all or a list of {', '.join(SCENARIOS)})"
+        )
     return names
 
 
@@ -44,23 +45,44 @@ def record_task(spec: dict) -> dict:
 
     cfg = Config.from_toml(spec["config_toml"])
     folder = Path(spec["folder"])
-    row = {"run_id": spec["run_id"], "scenario": spec["scenario"], "seed": spec["seed"], "config_name": cfg.name,
-           "config_hash": cfg.hash, "folder": str(folder), "mcap": str(folder / "run.mcap"),
-           "rrd": str(folder / "run.rrd"), "mcap_bytes": None, "rrd_bytes": None, "steps": None,
-           "samples_written": None, "samples_dropped": None, "events": None, "status": "failed", "error": None}
+    row = {
+        "run_id": spec["run_id"],
+        "scenario": spec["scenario"],
+        "seed": spec["seed"],
+        "config_name": cfg.name,
+        "config_hash": cfg.hash,
+        "folder": str(folder),
+        "mcap": str(folder / "run.mcap"),
+        "rrd": str(folder / "run.rrd"),
+        "mcap_bytes": None,
+        "rrd_bytes": None,
+        "steps": None,
+        "samples_written": None,
+        "samples_dropped": None,
+        "events": None,
+        "status": "failed",
+        "error": None,
+    }
     try:
         scenario = make_scenario(spec["scenario"], cfg, spec["seed"])
         result = record_run(cfg, scenario, folder, keep_samples=False)
-        row.update(mcap_bytes=(folder / "run.mcap").stat().st_size, rrd_bytes=(folder / "run.rrd").stat().st_size,
-                   steps=scenario.steps, samples_written=int(result.stats.samples_written),
-                   samples_dropped=int(result.stats.samples_dropped), events=len(result.events), status="ok")
+        row.update(
+            mcap_bytes=(folder / "run.mcap").stat().st_size,
+            rrd_bytes=(folder / "run.rrd").stat().st_size,
+            steps=scenario.steps,
+            samples_written=int(result.stats.samples_written),
+            samples_dropped=int(result.stats.samples_dropped),
+            events=len(result.events),
+            status="ok",
+        )
     except Exception as exc:
         row["error"] = traceback.format_exception_only(type(exc), exc)[-1].strip()
     return row
 
 
-def run_campaign(cfg: Config, scenarios: list[str], seeds: int, out: Path, workers: int | None = None,
-                 progress: bool = True):
+def run_campaign(
+    cfg: Config, scenarios: list[str], seeds: int, out: Path, workers: int | None = None, progress: bool = True
+):
     """Record every scenario x seed into ``out``; returns the manifest DataFrame (also written)."""
     import pandas as pd
     from tqdm.auto import tqdm
@@ -69,9 +91,17 @@ def run_campaign(cfg: Config, scenarios: list[str], seeds: int, out: Path, worke
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.toml").write_text(cfg.to_toml(), "utf-8")
     text = cfg.to_toml()
-    specs = [{"run_id": run_id(s, k), "scenario": s, "seed": k, "config_toml": text,
-              "folder": str(out / "runs" / run_id(s, k))}
-             for s in scenarios for k in range(SEED_BASE, SEED_BASE + seeds)]
+    specs = [
+        {
+            "run_id": run_id(s, k),
+            "scenario": s,
+            "seed": k,
+            "config_toml": text,
+            "folder": str(out / "runs" / run_id(s, k)),
+        }
+        for s in scenarios
+        for k in range(SEED_BASE, SEED_BASE + seeds)
+    ]
     rows = []
     n = max(1, min(workers or os.cpu_count() or 1, len(specs)))
     bar = tqdm(total=len(specs), unit="run", desc="campaign", disable=not progress, dynamic_ncols=True)

@@ -19,8 +19,15 @@ WORST_RUNS = 8
 
 
 def _item(key, title, section, verdict, evidence, runs=(), reason=None) -> dict[str, Any]:
-    return {"key": key, "title": title, "section": section, "verdict": verdict, "evidence": list(evidence),
-            "runs": list(dict.fromkeys(runs)), "reason": reason}
+    return {
+        "key": key,
+        "title": title,
+        "section": section,
+        "verdict": verdict,
+        "evidence": list(evidence),
+        "runs": list(dict.fromkeys(runs)),
+        "reason": reason,
+    }
 
 
 def _verdict(violations: list[str], unchecked: list[str], scope: int, empty_reason: str) -> tuple[str, str | None]:
@@ -30,7 +37,8 @@ def _verdict(violations: list[str], unchecked: list[str], scope: int, empty_reas
         return NOT_RUN, empty_reason
     if unchecked:
         return NOT_RUN, f"could not run on {len(unchecked)} run(s): {', '.join(unchecked[:6])}" + (
-            " ..." if len(unchecked) > 6 else "")
+            " ..." if len(unchecked) > 6 else ""
+        )
     return PASS, None
 
 
@@ -38,8 +46,10 @@ def _dist(values) -> str:
     v = np.asarray([x for x in values if x is not None and math.isfinite(x)], float)
     if not len(v):
         return "none"
-    return (f"n={len(v)}, min {v.min():.2f} s, median {np.median(v):.2f} s, p90 {np.quantile(v, 0.9):.2f} s, "
-            f"max {v.max():.2f} s")
+    return (
+        f"n={len(v)}, min {v.min():.2f} s, median {np.median(v):.2f} s, p90 {np.quantile(v, 0.9):.2f} s, "
+        f"max {v.max():.2f} s"
+    )
 
 
 def _unusable(runs) -> list[str]:
@@ -67,9 +77,13 @@ def build_checklist(runs, decisions, labels, scan) -> dict[str, Any]:
     ]
     verdicts = [i["verdict"] for i in items if i["verdict"] != LISTING]
     overall = PASS if all(v == PASS for v in verdicts) else (FAIL if FAIL in verdicts else NOT_RUN)
-    return {"overall": overall, "items": items,
-            "counts": {v: verdicts.count(v) for v in (PASS, FAIL, NOT_RUN)},
-            "runs": int(len(runs)), "configs": sorted(set(runs.get("config_name", []).dropna()) if len(runs) else [])}
+    return {
+        "overall": overall,
+        "items": items,
+        "counts": {v: verdicts.count(v) for v in (PASS, FAIL, NOT_RUN)},
+        "runs": int(len(runs)),
+        "configs": sorted(set(runs.get("config_name", []).dropna()) if len(runs) else []),
+    }
 
 
 # ----------------------------------------------------------------------------- items
@@ -77,13 +91,22 @@ def build_checklist(runs, decisions, labels, scan) -> dict[str, Any]:
 
 def _coverage(runs):
     bad = runs[runs["status"] != "ok"] if len(runs) else runs
-    ev = [f"{len(runs)} log(s): {int((runs['status'] == 'ok').sum()) if len(runs) else 0} audited completely, "
-          f"{int((runs['status'] == 'damaged').sum()) if len(runs) else 0} damaged, "
-          f"{int((runs['status'] == 'failed').sum()) if len(runs) else 0} failed"]
+    ev = [
+        f"{len(runs)} log(s): {int((runs['status'] == 'ok').sum()) if len(runs) else 0} audited completely, "
+        f"{int((runs['status'] == 'damaged').sum()) if len(runs) else 0} damaged, "
+        f"{int((runs['status'] == 'failed').sum()) if len(runs) else 0} failed"
+    ]
     ev += [f"{r.run_id}: {r.status}: {r.error}" for r in bad.itertuples()]
     verdict = PASS if len(runs) and bad.empty else (NOT_RUN if not len(runs) else FAIL)
-    return _item("coverage", "Every log of the campaign read and audited", "8", verdict, ev, bad["run_id"] if len(bad)
-                 else [], None if len(runs) else "no logs")
+    return _item(
+        "coverage",
+        "Every log of the campaign read and audited",
+        "8",
+        verdict,
+        ev,
+        bad["run_id"] if len(bad) else [],
+        None if len(runs) else "no logs",
+    )
 
 
 def _nominal(runs, decisions):
@@ -94,12 +117,15 @@ def _nominal(runs, decisions):
     hours = ok["duration_s"].sum() / 3600.0
     ev = [f"{len(scope)} nominal run(s), {int(ok['n_total'].sum()) if len(ok) else 0} intervention(s)"]
     if len(ok):
-        ev.append(f"false-reset rate {ok['n_false'].sum() / hours:.2f} per hour over {hours * 60:.1f} min "
-                  "of nominal runs")
+        ev.append(
+            f"false-reset rate {ok['n_false'].sum() / hours:.2f} per hour over {hours * 60:.1f} min of nominal runs"
+        )
         worst = ok.loc[ok["score_margin"].idxmin()] if ok["score_margin"].notna().any() else None
         if worst is not None:
-            ev.append(f"worst score margin to score_on: {worst['score_margin']:.4f} (max J {worst['max_J_quiet']:.4f} "
-                      f"vs score_on {worst['score_on']:.4f}) in {worst['run_id']}")
+            ev.append(
+                f"worst score margin to score_on: {worst['score_margin']:.4f} (max J {worst['max_J_quiet']:.4f} "
+                f"vs score_on {worst['score_on']:.4f}) in {worst['run_id']}"
+            )
     if ok["score_margin"].isna().any() if len(ok) else False:
         unusable += ok.loc[ok["score_margin"].isna(), "run_id"].tolist()
     verdict, reason = _verdict(bad["run_id"].tolist(), unusable, len(scope), "no nominal run in the campaign")
@@ -111,18 +137,30 @@ def _false_resets(runs, decisions):
     ok = runs[runs["status"] == "ok"]
     hours = ok["duration_s"].sum() / 3600.0 if len(ok) else 0.0
     false = decisions[(decisions["verdict"] == "false") & decisions["intervention"]] if len(decisions) else decisions
-    ev = [f"{len(false)} intervention(s) outside every labelled interval over {hours * 60:.1f} min of runs"
-          + (f" ({len(false) / hours:.2f} per hour)" if hours else "")]
+    ev = [
+        f"{len(false)} intervention(s) outside every labelled interval over {hours * 60:.1f} min of runs"
+        + (f" ({len(false) / hours:.2f} per hour)" if hours else "")
+    ]
     ev += [f"{d.run_id}: {d.kind} at t = {d.t:.2f} s: {d.reason}" for d in false.head(10).itertuples()]
     verdict, reason = _verdict(false["run_id"].tolist() if len(false) else [], _unusable(runs), len(runs), "no logs")
-    return _item("false-resets", "No false resets anywhere in the campaign", "8.2",
-                 verdict, ev, false["run_id"] if len(false) else [], reason)
+    return _item(
+        "false-resets",
+        "No false resets anywhere in the campaign",
+        "8.2",
+        verdict,
+        ev,
+        false["run_id"] if len(false) else [],
+        reason,
+    )
 
 
 def _faults(runs, labels, joint_runs, joint: bool):
     key = "faults-joint" if joint else "faults-separate"
-    title = "Each fault kind detected jointly (several conditions in one run)" if joint else \
-        "Each fault kind detected separately (one fault per run)"
+    title = (
+        "Each fault kind detected jointly (several conditions in one run)"
+        if joint
+        else "Each fault kind detected separately (one fault per run)"
+    )
     if not len(labels):
         return _item(key, title, "8.5", NOT_RUN, ["no labelled fault"], reason="no ground-truth labels")
     fl = labels[labels["expectation"] == "intervene"]
@@ -135,20 +173,29 @@ def _faults(runs, labels, joint_runs, joint: bool):
     for kind, part in fl_ok.groupby("label", sort=True):
         det = part["detected"].astype(bool)
         by_force = int((part["detected_by"] == "in force").sum())
-        ev.append(f"{kind}: detected {int(det.sum())}/{len(part)} ({det.mean():.0%}) in {part['run_id'].nunique()} "
-                  f"run(s)" + (f" ({by_force} began while an earlier intervention was in force)" if by_force else "")
-                  + f"; detection delay {_dist(part.loc[part['detected_by'] == 'intervention', 'detection_delay_s'])}")
+        ev.append(
+            f"{kind}: detected {int(det.sum())}/{len(part)} ({det.mean():.0%}) in {part['run_id'].nunique()} "
+            f"run(s)"
+            + (f" ({by_force} began while an earlier intervention was in force)" if by_force else "")
+            + f"; detection delay {_dist(part.loc[part['detected_by'] == 'intervention', 'detection_delay_s'])}"
+        )
         for r in part[~det].itertuples():
             missed.append(r.run_id)
             why = ""
             if r.sensor_invalid_events:
-                short = (f", shorter than max_invalid_time {r.max_invalid_time:.2f} s"
-                         if r.duration_s < r.max_invalid_time else "")
-                why = (f" ({r.duration_s:.2f} s{short}: {r.sensor_invalid_events} sensor_invalid event(s) logged by "
-                       f"the implementation-condition monitor, but no reset, freeze or fallback)")
+                short = (
+                    f", shorter than max_invalid_time {r.max_invalid_time:.2f} s"
+                    if r.duration_s < r.max_invalid_time
+                    else ""
+                )
+                why = (
+                    f" ({r.duration_s:.2f} s{short}: {r.sensor_invalid_events} sensor_invalid event(s) logged by "
+                    f"the implementation-condition monitor, but no reset, freeze or fallback)"
+                )
             ev.append(f"  missed: {r.run_id} {kind} {r.t_start:.2f}-{r.t_end:.2f} s{why}")
-    verdict, reason = _verdict(missed, unusable, len(covered),
-                               "no run with several conditions" if joint else "no single-fault run")
+    verdict, reason = _verdict(
+        missed, unusable, len(covered), "no run with several conditions" if joint else "no single-fault run"
+    )
     return _item(key, title, "8.5", verdict, ev or ["no fault interval"], missed, reason)
 
 
@@ -158,20 +205,31 @@ def _plant_change(runs, decisions, labels):
     status = runs.set_index("run_id")["status"]
     unusable = [r for r in covered if status.get(r) != "ok"]
     prem = decisions[(decisions["verdict"] == "premature") & decisions["intervention"]] if len(decisions) else decisions
-    ev = [f"{len(adapt)} genuine plant change(s) (adapt labels) in {len(covered)} run(s); "
-          f"{len(prem)} intervention(s) inside them"]
+    ev = [
+        f"{len(adapt)} genuine plant change(s) (adapt labels) in {len(covered)} run(s); "
+        f"{len(prem)} intervention(s) inside them"
+    ]
     ev += [f"{d.run_id}: {d.kind} at t = {d.t:.2f} s ({d.label}): {d.reason}" for d in prem.head(10).itertuples()]
-    verdict, reason = _verdict(prem["run_id"].tolist() if len(prem) else [], unusable, len(covered),
-                               "no run with a genuine plant change")
-    return _item("problem-6", "Problem 6: genuine plant changes adapted to, not reset", "8.6", verdict, ev,
-                 prem["run_id"] if len(prem) else covered[:3], reason)
+    verdict, reason = _verdict(
+        prem["run_id"].tolist() if len(prem) else [], unusable, len(covered), "no run with a genuine plant change"
+    )
+    return _item(
+        "problem-6",
+        "Problem 6: genuine plant changes adapted to, not reset",
+        "8.6",
+        verdict,
+        ev,
+        prem["run_id"] if len(prem) else covered[:3],
+        reason,
+    )
 
 
 def _switches(runs, decisions):
     if not len(decisions):
         return decisions
     return decisions[decisions["kind"].isin(SWITCH_KINDS)].merge(
-        runs[["run_id", "control_rate_limit_per_sample", "status"]], on="run_id", how="left")
+        runs[["run_id", "control_rate_limit_per_sample", "status"]], on="run_id", how="left"
+    )
 
 
 def _bumpless(runs, decisions):
@@ -187,20 +245,34 @@ def _bumpless(runs, decisions):
         over = known[ratio > 1 + 1e-9]
         bad = over["run_id"].tolist()
         modes = ", ".join(sorted(set(sw["bumpless_mode"])))
-        ev.append(f"{len(sw)} switch(es) (resets, freezes, fallbacks, recoveries, HOLD->NORMAL) in {len(covered)} "
-                  f"run(s); bumpless mode {modes}")
+        ev.append(
+            f"{len(sw)} switch(es) (resets, freezes, fallbacks, recoveries, HOLD->NORMAL) in {len(covered)} "
+            f"run(s); bumpless mode {modes}"
+        )
         if len(known):
             i = ratio.idxmax()
-            ev.append(f"largest applied control jump {known.loc[i, 'control_jump']:.4f} per sample = "
-                      f"{ratio.max():.2f} x the rate limit control_rate_limit*dt = "
-                      f"{known.loc[i, 'control_rate_limit_per_sample']:.4f} ({known.loc[i, 'run_id']}, "
-                      f"{known.loc[i, 'kind']} at t = {known.loc[i, 't']:.2f} s); largest controller jump without "
-                      f"transfer {known['controller_jump'].max():.4f}")
-        ev += [f"  over the limit: {r.run_id} {r.kind} at t = {r.t:.2f} s: jump {r.control_jump:.4f} > "
-               f"{r.control_rate_limit_per_sample:.4f}" for r in over.head(10).itertuples()]
+            ev.append(
+                f"largest applied control jump {known.loc[i, 'control_jump']:.4f} per sample = "
+                f"{ratio.max():.2f} x the rate limit control_rate_limit*dt = "
+                f"{known.loc[i, 'control_rate_limit_per_sample']:.4f} ({known.loc[i, 'run_id']}, "
+                f"{known.loc[i, 'kind']} at t = {known.loc[i, 't']:.2f} s); largest controller jump without "
+                f"transfer {known['controller_jump'].max():.4f}"
+            )
+        ev += [
+            f"  over the limit: {r.run_id} {r.kind} at t = {r.t:.2f} s: jump {r.control_jump:.4f} > "
+            f"{r.control_rate_limit_per_sample:.4f}"
+            for r in over.head(10).itertuples()
+        ]
     verdict, reason = _verdict(bad, sorted(set(unusable)), len(covered), "no switch in the campaign")
-    return _item("bumpless", "Bumpless transfer and control-rate limit at every switch", "8.7", verdict,
-                 ev or ["no switch"], bad, reason)
+    return _item(
+        "bumpless",
+        "Bumpless transfer and control-rate limit at every switch",
+        "8.7",
+        verdict,
+        ev or ["no switch"],
+        bad,
+        reason,
+    )
 
 
 def _dwell(runs, decisions):
@@ -208,7 +280,7 @@ def _dwell(runs, decisions):
     covered = sorted(set(resets["run_id"])) if len(resets) else []
     unusable = _unusable(runs[runs["run_id"].isin(covered)]) if covered else []
     bad, gaps = [], []
-    for run_id, part in (resets.groupby("run_id") if len(resets) else []):
+    for run_id, part in resets.groupby("run_id") if len(resets) else []:
         steps = np.sort(part["step"].to_numpy())
         n_d = int(part["N_d"].iloc[0])
         if len(steps) > 1:
@@ -225,8 +297,15 @@ def _dwell(runs, decisions):
         ev.append("no run has two resets: every spacing trivially respects N_d")
     ev += [f"  dwell violated in {r}" for r in bad]
     verdict, reason = _verdict(bad, unusable, len(covered), "no reset in the campaign")
-    return _item("dwell", "Dwell time respected between resets", "7 / 8.7", verdict, ev,
-                 bad or [g[2] for g in sorted(gaps)[:3]], reason)
+    return _item(
+        "dwell",
+        "Dwell time respected between resets",
+        "7 / 8.7",
+        verdict,
+        ev,
+        bad or [g[2] for g in sorted(gaps)[:3]],
+        reason,
+    )
 
 
 def _logged(runs, decisions):
@@ -236,18 +315,30 @@ def _logged(runs, decisions):
     iv = decisions[decisions["intervention"]] if len(decisions) else decisions
     no_window = iv[~iv["window_logged"].astype(bool)] if len(iv) else iv
     no_theta = iv[~iv["theta_logged"].astype(bool)] if len(iv) else iv
-    ev = [f"{int(ok['logged_resets'].sum()) if len(ok) else 0} reset(s) logged, "
-          f"{int(ok['replayed_resets'].sum()) if len(ok) else 0} counted by the kernel's replay with the recorded "
-          f"config; {len(not_repro)} run(s) where the replay's decisions differ from the log",
-          f"{len(iv)} intervention(s): {len(iv) - len(no_window)} with their recorded signal windows, "
-          f"{len(iv) - len(no_theta)} with theta before and after; every one carries reason, score and thresholds"]
+    ev = [
+        f"{int(ok['logged_resets'].sum()) if len(ok) else 0} reset(s) logged, "
+        f"{int(ok['replayed_resets'].sum()) if len(ok) else 0} counted by the kernel's replay with the recorded "
+        f"config; {len(not_repro)} run(s) where the replay's decisions differ from the log",
+        f"{len(iv)} intervention(s): {len(iv) - len(no_window)} with their recorded signal windows, "
+        f"{len(iv) - len(no_theta)} with theta before and after; every one carries reason, score and thresholds",
+    ]
     ev += [f"  not reproduced: {r}" for r in not_repro[:10]]
     ev += [f"  window missing: {r.run_id} {r.kind} at t = {r.t:.2f} s" for r in no_window.head(10).itertuples()]
-    bad = not_repro + (no_window["run_id"].tolist() if len(no_window) else []) + (
-        no_theta["run_id"].tolist() if len(no_theta) else [])
+    bad = (
+        not_repro
+        + (no_window["run_id"].tolist() if len(no_window) else [])
+        + (no_theta["run_id"].tolist() if len(no_theta) else [])
+    )
     verdict, reason = _verdict(bad, unusable, len(runs), "no logs")
-    return _item("logged", "Every reset counted and logged with reason, thresholds, theta and windows",
-                 "8.7 / 8.8", verdict, ev, bad, reason)
+    return _item(
+        "logged",
+        "Every reset counted and logged with reason, thresholds, theta and windows",
+        "8.7 / 8.8",
+        verdict,
+        ev,
+        bad,
+        reason,
+    )
 
 
 def _fallback(runs, decisions):
@@ -257,25 +348,50 @@ def _fallback(runs, decisions):
     unusable = _unusable(runs[runs["run_id"].isin(covered)]) if covered else []
     stuck = expected[expected["recovered_t"].isna()] if len(expected) else expected
     times = (expected["recovered_t"] - expected["t"]).tolist() if len(expected) else []
-    ev = [f"{len(fb)} fallback(s); {len(expected)} with time to recover before the run ends (fault end + "
-          f"max(dwell, recovery time) + 10 s); {len(expected) - len(stuck)} recovered; time to recovery {_dist(times)}"]
+    ev = [
+        f"{len(fb)} fallback(s); {len(expected)} with time to recover before the run ends (fault end + "
+        f"max(dwell, recovery time) + 10 s); {len(expected) - len(stuck)} recovered; time to recovery {_dist(times)}"
+    ]
     ev += [f"  not recovered: {r.run_id} fallback at t = {r.t:.2f} s" for r in stuck.head(10).itertuples()]
-    verdict, reason = _verdict(stuck["run_id"].tolist() if len(stuck) else [], unusable, len(covered),
-                               "no fallback with time to recover occurred in the campaign")
-    return _item("fallback", "Fallback recovered where expected", "7 / 8.7", verdict, ev,
-                 stuck["run_id"] if len(stuck) else covered[:3], reason)
+    verdict, reason = _verdict(
+        stuck["run_id"].tolist() if len(stuck) else [],
+        unusable,
+        len(covered),
+        "no fallback with time to recover occurred in the campaign",
+    )
+    return _item(
+        "fallback",
+        "Fallback recovered where expected",
+        "7 / 8.7",
+        verdict,
+        ev,
+        stuck["run_id"] if len(stuck) else covered[:3],
+        reason,
+    )
 
 
 def _margins(runs, decisions, scan):
     title = "Threshold margins: the range of score_on over which no check of the scan fails"
     if not len(scan):
-        return _item("margins", title, "8.3 / 5.6", NOT_RUN, ["no score_on scan in the results"],
-                     reason="the audit ran without the score_on scan (--no-scan)")
+        return _item(
+            "margins",
+            title,
+            "8.3 / 5.6",
+            NOT_RUN,
+            ["no score_on scan in the results"],
+            reason="the audit ran without the score_on scan (--no-scan)",
+        )
     unusable = _unusable(runs)
     on_values = sorted(set(runs.loc[runs["status"] == "ok", "score_on"]))
     if len(on_values) != 1:
-        return _item("margins", title, "8.3 / 5.6", NOT_RUN, [f"score_on differs between runs: {on_values}"],
-                     reason="the campaign mixes configurations")
+        return _item(
+            "margins",
+            title,
+            "8.3 / 5.6",
+            NOT_RUN,
+            [f"score_on differs between runs: {on_values}"],
+            reason="the campaign mixes configurations",
+        )
     on = on_values[0]
     scanned_runs = set(scan["run_id"])
     unusable += sorted(set(runs.loc[runs["status"] == "ok", "run_id"]) - scanned_runs)
@@ -283,28 +399,37 @@ def _margins(runs, decisions, scan):
     passing = (agg["scan_false_resets"] == 0) & (agg["scan_missed_faults"] == 0)
     values = agg.index.to_numpy(float)
     at = int(np.argmin(np.abs(values - on)))
-    ev = [f"open-loop replays of every log at {len(values)} score_on values {values[0]:.4g}-{values[-1]:.4g} "
-          f"(score_off = {runs['score_off'].iloc[0]:.4g} bounds it below; the recorded score_on is {on:.4g})"]
-    table = ", ".join(f"{v:.4g}: {int(r.scan_false_resets)} false/{int(r.scan_missed_faults)} missed"
-                      for v, r in zip(values, agg.itertuples(), strict=True))
+    ev = [
+        f"open-loop replays of every log at {len(values)} score_on values {values[0]:.4g}-{values[-1]:.4g} "
+        f"(score_off = {runs['score_off'].iloc[0]:.4g} bounds it below; the recorded score_on is {on:.4g})"
+    ]
+    table = ", ".join(
+        f"{v:.4g}: {int(r.scan_false_resets)} false/{int(r.scan_missed_faults)} missed"
+        for v, r in zip(values, agg.itertuples(), strict=True)
+    )
     ev.append("campaign totals per score_on: " + table)
     bad = []
     if not passing.iloc[at]:
-        worst = scan[(scan["scan_score_on"] == values[at]) &
-                     ((scan["scan_false_resets"] > 0) | (scan["scan_missed_faults"] > 0))]
+        worst = scan[
+            (scan["scan_score_on"] == values[at]) & ((scan["scan_false_resets"] > 0) | (scan["scan_missed_faults"] > 0))
+        ]
         bad = worst["run_id"].tolist()
-        ev.append(f"at the recorded score_on the scan has {int(agg.iloc[at].scan_false_resets)} false reset(s) and "
-                  f"{int(agg.iloc[at].scan_missed_faults)} missed fault(s)")
+        ev.append(
+            f"at the recorded score_on the scan has {int(agg.iloc[at].scan_false_resets)} false reset(s) and "
+            f"{int(agg.iloc[at].scan_missed_faults)} missed fault(s)"
+        )
     else:
         lo = hi = at
         while lo > 0 and passing.iloc[lo - 1]:
             lo -= 1
         while hi < len(values) - 1 and passing.iloc[hi + 1]:
             hi += 1
-        ev.append(f"every scanned check passes for score_on in [{values[lo]:.4g}, {values[hi]:.4g}]: margin "
-                  f"{values[lo] - on:+.4g} / {values[hi] - on:+.4g} around {on:.4g}"
-                  + (" (the lower end is the scan's lowest value)" if lo == 0 else "")
-                  + (" (the upper end is the scan's highest value)" if hi == len(values) - 1 else ""))
+        ev.append(
+            f"every scanned check passes for score_on in [{values[lo]:.4g}, {values[hi]:.4g}]: margin "
+            f"{values[lo] - on:+.4g} / {values[hi] - on:+.4g} around {on:.4g}"
+            + (" (the lower end is the scan's lowest value)" if lo == 0 else "")
+            + (" (the upper end is the scan's highest value)" if hi == len(values) - 1 else "")
+        )
         if lo == at or hi == at:
             bad = ["(no neighbour)"]
             ev.append("the recorded score_on passes but a neighbouring scanned value fails: no margin on one side")
@@ -312,8 +437,10 @@ def _margins(runs, decisions, scan):
         just = decisions[(decisions["verdict"] == "justified") & decisions["margin_score_on_up"].notna()]
         if len(just):
             r = just.loc[just["margin_score_on_up"].idxmin()]
-            ev.append(f"audit margins: the smallest score_on raise that removes a justified intervention is "
-                      f"{r['margin_score_on_up']:+.4g} ({r['run_id']}, {r['kind']} at t = {r['t']:.2f} s)")
+            ev.append(
+                f"audit margins: the smallest score_on raise that removes a justified intervention is "
+                f"{r['margin_score_on_up']:+.4g} ({r['run_id']}, {r['kind']} at t = {r['t']:.2f} s)"
+            )
     verdict, reason = _verdict(bad, unusable, len(scanned_runs), "no scan rows")
     return _item("margins", title, "8.3 / 5.6", verdict, ev, [b for b in bad if not b.startswith("(")], reason)
 
@@ -322,11 +449,22 @@ def _worst(ok_runs):
     if not len(ok_runs):
         return _item("worst", "The worst runs", "8", LISTING, ["no audited run"])
     score = ok_runs["n_false"] + ok_runs["n_premature"] + ok_runs["missed_faults"]
-    ranked = ok_runs.assign(_bad=score, _margin=ok_runs["score_margin"].fillna(np.inf)).sort_values(
-        ["_bad", "_margin"], ascending=[False, True]).head(WORST_RUNS)
-    ev = [f"{r.run_id}: {int(r.n_false)} false, {int(r.n_premature)} premature, {int(r.missed_faults)} missed of "
-          f"{int(r.faults)} fault(s), {int(r.n_total)} intervention(s), score margin "
-          + ("n/a" if r.score_margin is None or not math.isfinite(r.score_margin) else f"{r.score_margin:+.4f}")
-          for r in ranked.itertuples()]
-    return _item("worst", "The worst runs (false + premature + missed, then the smallest score margin)", "8",
-                 LISTING, ev, ranked["run_id"])
+    ranked = (
+        ok_runs.assign(_bad=score, _margin=ok_runs["score_margin"].fillna(np.inf))
+        .sort_values(["_bad", "_margin"], ascending=[False, True])
+        .head(WORST_RUNS)
+    )
+    ev = [
+        f"{r.run_id}: {int(r.n_false)} false, {int(r.n_premature)} premature, {int(r.missed_faults)} missed of "
+        f"{int(r.faults)} fault(s), {int(r.n_total)} intervention(s), score margin "
+        + ("n/a" if r.score_margin is None or not math.isfinite(r.score_margin) else f"{r.score_margin:+.4f}")
+        for r in ranked.itertuples()
+    ]
+    return _item(
+        "worst",
+        "The worst runs (false + premature + missed, then the smallest score margin)",
+        "8",
+        LISTING,
+        ev,
+        ranked["run_id"],
+    )

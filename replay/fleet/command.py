@@ -1,9 +1,9 @@
 """``mrac-telemetry campaign`` and ``mrac-telemetry fleet audit|sweep``.
 
-    mrac-telemetry campaign --config recommended --seeds 5 --out camp/
-    mrac-telemetry fleet audit camp/ --out results/            # embedded LocalCluster, one worker per core
-    mrac-telemetry fleet audit 'camp/runs/*' --scheduler tcp://10.0.0.5:8786 --out results/
-    mrac-telemetry fleet sweep camp/ --grid grid.toml --out sweep/
+mrac-telemetry campaign --config recommended --seeds 5 --out camp/
+mrac-telemetry fleet audit camp/ --out results/            # embedded LocalCluster, one worker per core
+mrac-telemetry fleet audit 'camp/runs/*' --scheduler tcp://10.0.0.5:8786 --out results/
+mrac-telemetry fleet sweep camp/ --grid grid.toml --out sweep/
 """
 
 from __future__ import annotations
@@ -48,8 +48,10 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     out = _out_dir(args.out)
     manifest = run_campaign(cfg, names, args.seeds, out, workers=args.workers, progress=not args.quiet)
     failed = manifest[manifest["status"] != "ok"]
-    print(f"recorded {len(manifest) - len(failed)} of {len(manifest)} run(s) ({len(names)} scenario(s) x "
-          f"{args.seeds} seed(s), config {cfg.name} {cfg.hash[:12]}) into {out}; manifest {out / 'manifest.parquet'}")
+    print(
+        f"recorded {len(manifest) - len(failed)} of {len(manifest)} run(s) ({len(names)} scenario(s) x "
+        f"{args.seeds} seed(s), config {cfg.name} {cfg.hash[:12]}) into {out}; manifest {out / 'manifest.parquet'}"
+    )
     for r in failed.itertuples():
         print(f"failed: {r.run_id}: {r.error}", file=sys.stderr)
     return EXIT_OK if failed.empty else EXIT_FAIL
@@ -74,19 +76,36 @@ def cmd_fleet_audit(args: argparse.Namespace) -> int:
     options = {"scan": not args.no_scan, "reports": not args.no_reports}
     specs = []
     for path, rid, digest in _specs_for_logs(args.logs):
-        specs.append({
-            "path": path, "run_id": rid, "log_hash": digest,
-            "config_toml": None if new is None else new.to_toml(), "config_hash": None if new is None else new.hash,
-            "reports": None if args.no_reports else str((out / "reports" / rid).resolve()), "scan": not args.no_scan,
-            "key": task_key("audit", digest, None if new is None else new.hash, {**options, "path": path, "run": rid}),
-        })
-    results, summary = run_tasks(audit_task, specs, out, scheduler=args.scheduler, workers=args.workers,
-                                 progress=not args.quiet, desc="fleet audit")
+        specs.append(
+            {
+                "path": path,
+                "run_id": rid,
+                "log_hash": digest,
+                "config_toml": None if new is None else new.to_toml(),
+                "config_hash": None if new is None else new.hash,
+                "reports": None if args.no_reports else str((out / "reports" / rid).resolve()),
+                "scan": not args.no_scan,
+                "key": task_key(
+                    "audit", digest, None if new is None else new.hash, {**options, "path": path, "run": rid}
+                ),
+            }
+        )
+    results, summary = run_tasks(
+        audit_task,
+        specs,
+        out,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        progress=not args.quiet,
+        desc="fleet audit",
+    )
     tables = write_results(results, out)
     checklist = build_checklist(tables["runs"], tables["decisions"], tables["labels"], tables["scan"])
     write_campaign(checklist, tables["runs"], out)
-    print(f"audited {len(specs)} log(s): {summary['ran']} run on {summary['workers']} worker(s), "
-          f"{summary['reused']} unchanged (reused), {summary['failed']} failed; results in {out}")
+    print(
+        f"audited {len(specs)} log(s): {summary['ran']} run on {summary['workers']} worker(s), "
+        f"{summary['reused']} unchanged (reused), {summary['failed']} failed; results in {out}"
+    )
     runs = tables["runs"]
     for r in runs[runs["status"] != "ok"].itertuples():
         print(f"{r.status}: {r.run_id} ({r.path}): {r.error}", file=sys.stderr)
@@ -113,40 +132,69 @@ def cmd_fleet_sweep(args: argparse.Namespace) -> int:
         raise ConfigError(f"{args.grid}: no valid configuration in the sweep")
     candidates_from_spec(spec_table, base)  # the workers rebuild the same candidates from the table
     out = _out_dir(args.out)
-    blocks = [valid[i:i + args.block] for i in range(0, len(valid), args.block)]
+    blocks = [valid[i : i + args.block] for i in range(0, len(valid), args.block)]
     base_toml = base.to_toml()
     specs = []
     for path, rid, digest in _specs_for_logs(args.logs):
         for block in blocks:
-            specs.append({"path": path, "run_id": rid, "log_hash": digest, "grid": spec_table, "base_toml": base_toml,
-                          "indices": block, "config_hash": base.hash,
-                          "key": task_key("sweep", digest, base.hash,
-                                          {"grid": spec_table, "block": block, "path": path, "run": rid})})
+            specs.append(
+                {
+                    "path": path,
+                    "run_id": rid,
+                    "log_hash": digest,
+                    "grid": spec_table,
+                    "base_toml": base_toml,
+                    "indices": block,
+                    "config_hash": base.hash,
+                    "key": task_key(
+                        "sweep", digest, base.hash, {"grid": spec_table, "block": block, "path": path, "run": rid}
+                    ),
+                }
+            )
     from .tasks import sweep_task
 
-    results, summary = run_tasks(sweep_task, specs, out, scheduler=args.scheduler, workers=args.workers,
-                                 progress=not args.quiet, desc="fleet sweep")
+    results, summary = run_tasks(
+        sweep_task,
+        specs,
+        out,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        progress=not args.quiet,
+        desc="fleet sweep",
+    )
     rows = [row for r in results for row in r.get("sweep", [])]
     per = pd.DataFrame(rows)
     write_table(per, out / "sweep")
     failed = [r for r in results if r["status"] == "failed"]
     if len(per):
         agg = per.groupby(["config", "config_hash", "overrides"], as_index=False)[
-            ["resets", "justified", "false_resets", "missed_faults", "faults"]].sum()
+            ["resets", "justified", "false_resets", "missed_faults", "faults"]
+        ].sum()
         agg.to_parquet(out / "sweep_summary.parquet", index=False)
-    print(f"swept {len(valid)} configuration(s) x {len(specs) // max(1, len(blocks))} log(s) in {len(specs)} task(s): "
-          f"{summary['ran']} run on {summary['workers']} worker(s), {summary['reused']} reused, "
-          f"{summary['failed']} failed; results in {out}")
+    print(
+        f"swept {len(valid)} configuration(s) x {len(specs) // max(1, len(blocks))} log(s) in {len(specs)} task(s): "
+        f"{summary['ran']} run on {summary['workers']} worker(s), {summary['reused']} reused, "
+        f"{summary['failed']} failed; results in {out}"
+    )
     for r in failed:
         print(f"failed: {r['run']['run_id']} ({r['run']['path']}): {r['run']['error']}", file=sys.stderr)
     return EXIT_OK if not failed else EXIT_FAIL
 
 
 def _add_cluster_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
-                   help="run on this Dask scheduler (default: an embedded LocalCluster; 'serial': in this process)")
-    p.add_argument("--workers", type=_workers, default=None, metavar="N",
-                   help=f"LocalCluster worker processes (default: the machine's {os.cpu_count()} cores)")
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="tcp://HOST:PORT",
+        help="run on this Dask scheduler (default: an embedded LocalCluster; 'serial': in this process)",
+    )
+    p.add_argument(
+        "--workers",
+        type=_workers,
+        default=None,
+        metavar="N",
+        help=f"LocalCluster worker processes (default: the machine's {os.cpu_count()} cores)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 

@@ -51,11 +51,19 @@ def write_results(results: list[dict], out: Path) -> dict:
     tables = frames(results)
     for name, frame in tables.items():
         write_table(frame, out / name)
-    index = pd.DataFrame([{
-        "key": r["key"], "run_id": (r.get("run") or {}).get("run_id"), "path": (r.get("run") or {}).get("path"),
-        "log_sha256": (r.get("run") or {}).get("log_sha256"), "status": r["status"],
-        "error": (r.get("run") or {}).get("error"),
-    } for r in results])
+    index = pd.DataFrame(
+        [
+            {
+                "key": r["key"],
+                "run_id": (r.get("run") or {}).get("run_id"),
+                "path": (r.get("run") or {}).get("path"),
+                "log_sha256": (r.get("run") or {}).get("log_sha256"),
+                "status": r["status"],
+                "error": (r.get("run") or {}).get("error"),
+            }
+            for r in results
+        ]
+    )
     index.to_parquet(out / "index.parquet", index=False)
     return tables
 

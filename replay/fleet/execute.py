@@ -59,8 +59,16 @@ def _bar(total: int, initial: int, desc: str, progress: bool):
     return tqdm(total=total, initial=initial, unit="log", desc=desc, disable=not progress, dynamic_ncols=True)
 
 
-def run_tasks(fn: Callable[[dict], dict], specs: list[dict], results: Path, *, scheduler: str | None = None,
-              workers: int | None = None, progress: bool = True, desc: str = "fleet") -> tuple[list[dict], dict]:
+def run_tasks(
+    fn: Callable[[dict], dict],
+    specs: list[dict],
+    results: Path,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = True,
+    desc: str = "fleet",
+) -> tuple[list[dict], dict]:
     """Every spec's result, in spec order, and a summary ``{ran, reused, failed, workers}``."""
     out: list[dict | None] = [None] * len(specs)
     todo = []
@@ -103,8 +111,9 @@ def _run_dask(fn, specs, todo, scheduler, workers, done, summary) -> None:
     cluster = None
     if scheduler is None:
         n = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=logging.ERROR)
+        cluster = LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=logging.ERROR
+        )
         client = Client(cluster)
     else:
         try:

@@ -11,8 +11,9 @@ from pathlib import Path
 import jinja2
 
 _LOADER = jinja2.PackageLoader("replay.fleet", "templates")
-_ENV = jinja2.Environment(loader=_LOADER, autoescape=False, undefined=jinja2.StrictUndefined,
-                          keep_trailing_newline=True)
+_ENV = jinja2.Environment(
+    loader=_LOADER, autoescape=False, undefined=jinja2.StrictUndefined, keep_trailing_newline=True
+)
 _HTML_ENV = jinja2.Environment(loader=_LOADER, autoescape=True, undefined=jinja2.StrictUndefined)
 
 

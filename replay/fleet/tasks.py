@@ -67,11 +67,22 @@ def task_key(kind: str, log_hash: str, config_hash: str | None, options: dict) -
 def failed_rows(spec: dict, reason: str) -> dict[str, Any]:
     """The result of a task that could not run: one run row with the reason, nothing else."""
     return {
-        "key": spec["key"], "status": "failed",
-        "run": {"run_id": spec["run_id"], "path": spec["path"], "log_sha256": spec["log_hash"],
-                "config_hash": None, "audit_config_hash": spec.get("config_hash"), "tool_version": __version__,
-                "status": "failed", "error": reason, "scenario": spec.get("scenario") or "unknown"},
-        "decisions": [], "labels": [], "scan": [],
+        "key": spec["key"],
+        "status": "failed",
+        "run": {
+            "run_id": spec["run_id"],
+            "path": spec["path"],
+            "log_sha256": spec["log_hash"],
+            "config_hash": None,
+            "audit_config_hash": spec.get("config_hash"),
+            "tool_version": __version__,
+            "status": "failed",
+            "error": reason,
+            "scenario": spec.get("scenario") or "unknown",
+        },
+        "decisions": [],
+        "labels": [],
+        "scan": [],
     }
 
 
@@ -102,8 +113,11 @@ def _audit_rows(spec: dict, log) -> dict[str, Any]:
     report = audit(log, new)
     verified = verify(log, log.config)
     ident = {
-        "run_id": spec["run_id"], "log_sha256": spec["log_hash"], "config_hash": log.config.hash,
-        "scenario": report["log"]["scenario"] or "unknown", "seed": report["log"]["seed"],
+        "run_id": spec["run_id"],
+        "log_sha256": spec["log_hash"],
+        "config_hash": log.config.hash,
+        "scenario": report["log"]["scenario"] or "unknown",
+        "seed": report["log"]["seed"],
     }
     decisions = [_decision_row(ident, log, report, d) for d in report["decisions"]]
     labels = _label_rows(ident, report, log)
@@ -116,8 +130,14 @@ def _audit_rows(spec: dict, log) -> dict[str, Any]:
         write_report(report, folder)
         reports = str(folder)
     run = _run_row(spec, ident, log, report, verified, decisions, labels, new, reports)
-    return {"key": spec["key"], "status": run["status"], "run": run, "decisions": decisions,
-            "labels": labels, "scan": scan}
+    return {
+        "key": spec["key"],
+        "status": run["status"],
+        "run": run,
+        "decisions": decisions,
+        "labels": labels,
+        "scan": scan,
+    }
 
 
 def _run_row(spec, ident, log, report, verified, decisions, labels, new, reports) -> dict[str, Any]:
@@ -266,18 +286,25 @@ def _label_rows(ident, report, log) -> list[dict[str, Any]]:
     force = in_force(decisions)
     for x in report["labels"]:
         first, covered = fault_outcome(x["t_start"], x["t_end"], decisions, force)
-        rows.append({
-            **ident, "label": x["name"], "expectation": x["expectation"], "t_start": x["t_start"],
-            "t_end": x["t_end"],
-            "interventions": sum(1 for t, k in decisions if k in INTERVENTION_NAMES and x["t_start"] <= t < x["t_end"]),
-            "detected": first is not None or covered,
-            "detected_by": "intervention" if first is not None else ("in force" if covered else None),
-            "first_intervention_t": first,
-            "detection_delay_s": _num(first - x["t_start"]) if first is not None else None,
-            "duration_s": _num(x["t_end"] - x["t_start"]),
-            "sensor_invalid_events": int(((invalid_t >= x["t_start"]) & (invalid_t < x["t_end"])).sum()),
-            "max_invalid_time": log.config.supervisor.max_invalid_time,
-        })
+        rows.append(
+            {
+                **ident,
+                "label": x["name"],
+                "expectation": x["expectation"],
+                "t_start": x["t_start"],
+                "t_end": x["t_end"],
+                "interventions": sum(
+                    1 for t, k in decisions if k in INTERVENTION_NAMES and x["t_start"] <= t < x["t_end"]
+                ),
+                "detected": first is not None or covered,
+                "detected_by": "intervention" if first is not None else ("in force" if covered else None),
+                "first_intervention_t": first,
+                "detection_delay_s": _num(first - x["t_start"]) if first is not None else None,
+                "duration_s": _num(x["t_end"] - x["t_start"]),
+                "sensor_invalid_events": int(((invalid_t >= x["t_start"]) & (invalid_t < x["t_end"])).sum()),
+                "max_invalid_time": log.config.supervisor.max_invalid_time,
+            }
+        )
     return rows
 
 
@@ -305,11 +332,17 @@ def _scan_rows(ident, log) -> list[dict[str, Any]]:
         for a, b in faults:
             first, covered = fault_outcome(a, b, decisions, force)
             missed += first is None and not covered
-        rows.append({
-            **ident, "scan_score_on": float(c.overrides["supervisor.score_on"]), "scan_resets": len(times),
-            "scan_false_resets": int(false), "scan_missed_faults": int(missed), "scan_samples": int(log.contiguous),
-            "scan_decisions_not_stored": int(max(0, int(dec.counts[i]) - dec.steps.shape[1])),
-        })
+        rows.append(
+            {
+                **ident,
+                "scan_score_on": float(c.overrides["supervisor.score_on"]),
+                "scan_resets": len(times),
+                "scan_false_resets": int(false),
+                "scan_missed_faults": int(missed),
+                "scan_samples": int(log.contiguous),
+                "scan_decisions_not_stored": int(max(0, int(dec.counts[i]) - dec.steps.shape[1])),
+            }
+        )
     return rows
 
 
@@ -336,12 +369,18 @@ def sweep_task(spec: dict) -> dict[str, Any]:
         rows = []
         for rec in per_log.to_dict(orient="records"):
             c = by_index[int(rec["config"])]
-            rows.append({
-                "run_id": spec["run_id"], "log_sha256": spec["log_hash"], "scenario": scenario,
-                "seed": log.scenario.get("seed"), "config": int(rec["config"]), "config_hash": c.config.hash,
-                "overrides": json.dumps(c.overrides, sort_keys=True),
-                **{k: _plain(v) for k, v in rec.items() if k not in ("config", "log")},
-            })
+            rows.append(
+                {
+                    "run_id": spec["run_id"],
+                    "log_sha256": spec["log_hash"],
+                    "scenario": scenario,
+                    "seed": log.scenario.get("seed"),
+                    "config": int(rec["config"]),
+                    "config_hash": c.config.hash,
+                    "overrides": json.dumps(c.overrides, sort_keys=True),
+                    **{k: _plain(v) for k, v in rec.items() if k not in ("config", "log")},
+                }
+            )
     except Exception as exc:
         tail = traceback.format_exception_only(type(exc), exc)[-1].strip()
         return failed_rows(spec, f"sweep failed: {tail}")

@@ -53,8 +53,14 @@ def test_seed_resets_justified_inside_bias_with_delay_from_onset():
     assert [d["verdict"] for d in resets] == ["justified", "justified"]
     assert [d["label"] for d in resets] == ["sensor_bias", "sensor_bias"]
     assert [round(d["detection_delay_s"], 2) for d in resets] == [8.30, 23.40]
-    assert sample_report("seed")["counts"] == {"justified": 2, "tolerable": 0, "false": 0, "premature": 0,
-                                               "unlabelled": 0, "total": 2}
+    assert sample_report("seed")["counts"] == {
+        "justified": 2,
+        "tolerable": 0,
+        "false": 0,
+        "premature": 0,
+        "unlabelled": 0,
+        "total": 2,
+    }
 
 
 def test_seed_resets_dominant_term_and_thresholds():
@@ -82,7 +88,9 @@ def test_seed_resets_theta_before_and_after_from_events():
 def test_seed_jump_analysis_against_true_plant():
     """θ* from the recorded true plant; ‖θ̃‖ and V = θ̃ᵀΓ⁻¹θ̃ before and after, recomputed here."""
     cfg = sample_log("seed").config
-    star = np.array([(cfg.reference_model.a_m - cfg.plant.a_p) / cfg.plant.b_p, cfg.reference_model.b_m / cfg.plant.b_p])
+    star = np.array(
+        [(cfg.reference_model.a_m - cfg.plant.a_p) / cfg.plant.b_p, cfg.reference_model.b_m / cfg.plant.b_p]
+    )
     gamma = np.array(cfg.adaptation.gamma)
     for d in seed_resets():
         j = d["jump"]
@@ -109,8 +117,11 @@ def test_csv_jump_uses_identified_plant_with_r_squared():
 # --------------------------------------------------------------------------- verdicts
 
 
-LABELS = (Label(10.0, 20.0, "bias", "intervene"), Label(15.0, 30.0, "weak", "tolerate"),
-          Label(40.0, 50.0, "change", "adapt"))
+LABELS = (
+    Label(10.0, 20.0, "bias", "intervene"),
+    Label(15.0, 30.0, "weak", "tolerate"),
+    Label(40.0, 50.0, "change", "adapt"),
+)
 VERDICT_CASES = [
     (12.0, LABELS, "justified", "bias"),
     (16.0, LABELS, "justified", "bias"),  # intervene beats tolerate
@@ -179,7 +190,9 @@ def test_bumpless_jump_measured_on_applied_control():
     for d in sample_report("saturation")["decisions"]:
         k = d["step"]
         assert d["bumpless"]["mode"] == "blend" and d["bumpless"]["rate_limit"] is None
-        assert d["bumpless"]["control_jump"] == pytest.approx(abs(log.samples["u_act"][k] - log.samples["u_act"][k - 1]))
+        assert d["bumpless"]["control_jump"] == pytest.approx(
+            abs(log.samples["u_act"][k] - log.samples["u_act"][k - 1])
+        )
 
 
 def test_decision_window_raw_samples_around_the_decision():
@@ -261,14 +274,24 @@ def test_decisions_after_a_lost_stretch_are_not_replayable():
     import numpy as np
 
     full = sample_log("bias")
-    keep = np.r_[0:4000, 4100:full.steps]
+    keep = np.r_[0:4000, 4100 : full.steps]
     log = attrs.evolve(full, samples=full.samples[keep])
     report = audit(log)
     validate(report)
-    assert report["gaps"] == [{"t_start": 40.0, "t_end": 41.0, "step_start": 4000, "step_end": 4099,
-                               "samples_lost": 100, "reason": "missing samples"}]
+    assert report["gaps"] == [
+        {
+            "t_start": 40.0,
+            "t_end": 41.0,
+            "step_start": 4000,
+            "step_end": 4099,
+            "samples_lost": 100,
+            "reason": "missing samples",
+        }
+    ]
     before = [d for d in report["decisions"] if d["step"] < 4000]
     after = [d for d in report["decisions"] if d["step"] >= 4100]
     assert before and after
     assert all(m["status"] == "found" or m["status"] == "none" for d in before for m in d["margin_search"].values())
-    assert all(m["status"] == "not_replayable" and m["change"] is None for d in after for m in d["margin_search"].values())
+    assert all(
+        m["status"] == "not_replayable" and m["change"] is None for d in after for m in d["margin_search"].values()
+    )

@@ -33,7 +33,9 @@ def test_run_folder_writes_three_files(capsys, tmp_path):
 
 def test_several_logs_and_json_summary(capsys, tmp_path):
     """Several logs (a file, a CSV) each get a folder; --json prints one summary."""
-    code, out, _ = run(capsys, SEED / "run.rrd", GOLDEN / "seed_python.csv", "--out", tmp_path, "--json", "--no-margins")
+    code, out, _ = run(
+        capsys, SEED / "run.rrd", GOLDEN / "seed_python.csv", "--out", tmp_path, "--json", "--no-margins"
+    )
     assert code == 0
     summary = json.loads(out)
     assert [r["dir"] for r in summary["reports"]] == [str(tmp_path / "seed"), str(tmp_path / "seed_python")]
@@ -49,8 +51,9 @@ def test_new_config_adds_diffs(capsys, tmp_path):
 
 def test_compare_recording_with_resimulation(capsys, tmp_path):
     """--compare LOG LOG with --set: the recording beside its resimulation under the new config."""
-    code, _, _ = run(capsys, "--compare", SEED, SEED, "--set", "supervisor.dwell_time=20", "--out", tmp_path,
-                       "--no-margins")
+    code, _, _ = run(
+        capsys, "--compare", SEED, SEED, "--set", "supervisor.dwell_time=20", "--out", tmp_path, "--no-margins"
+    )
     assert code == 0
     folder = tmp_path / "compare"
     a = json.loads((folder / "a.json").read_text("utf-8"))
@@ -86,9 +89,19 @@ def test_unwritable_out_fails_before_reading(tmp_path):
     """In a subprocess: an unwritable --out is reported (exit 2) without reading the (huge, absent) log."""
     (tmp_path / "file").write_text("x")
     proc = subprocess.run(
-        [sys.executable, "-m", "mrac_telemetry.cli", "audit", str(tmp_path / "absent.mcap"),
-         "--out", str(tmp_path / "file" / "out")],
-        capture_output=True, text=True, timeout=120, check=False,
+        [
+            sys.executable,
+            "-m",
+            "mrac_telemetry.cli",
+            "audit",
+            str(tmp_path / "absent.mcap"),
+            "--out",
+            str(tmp_path / "file" / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
     )
     assert proc.returncode == 2 and "--out" in proc.stderr and "absent.mcap" not in proc.stderr
     assert "Traceback" not in proc.stderr

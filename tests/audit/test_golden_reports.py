@@ -57,5 +57,8 @@ def test_redaction_covers_volatile_fields():
     red = redacted(report)
     assert red["generated_at"] == red["tool_version"] == red["log"]["path"] == "<redacted>"
     red["generated_at"], red["tool_version"], red["log"]["path"] = (
-        report["generated_at"], report["tool_version"], report["log"]["path"])
+        report["generated_at"],
+        report["tool_version"],
+        report["log"]["path"],
+    )
     assert red == report

@@ -69,8 +69,12 @@ def test_margin_bracket_within_one_percent(name):
 
 def test_every_sample_log_decision_gets_a_searched_margin():
     """Every decision of the sample logs is reproduced by the replay and searched for every key."""
-    statuses = {m["status"] for name in SAMPLE_LOGS for d in sample_report(name)["decisions"]
-                for m in d["margin_search"].values()}
+    statuses = {
+        m["status"]
+        for name in SAMPLE_LOGS
+        for d in sample_report(name)["decisions"]
+        for m in d["margin_search"].values()
+    }
     assert statuses <= {"found", "none"} and "found" in statuses
 
 
@@ -136,8 +140,11 @@ def test_threshold_params_equal_build_params(config, key):
 
 def test_bisection_continues_below_a_non_monotone_ninety_percent():
     """When 90 % of the bracketed change also flips, the search continues below it."""
+
     # the bisection converges on 0.5; 90 % of that lands in a narrow flip region below it
-    flips = lambda d: 0.4512 <= d <= 0.4516 or d >= 0.5
+    def flips(d):
+        return 0.4512 <= d <= 0.4516 or d >= 0.5
+
     gen = mg._direction_search(1.0, 0.0, 10.0, 0.3, 0.01, None)
     d = next(gen)
     try:
@@ -162,8 +169,11 @@ def test_quiet_start_equals_sync_start(name, monkeypatch):
 
     monkeypatch.setattr(mg.MarginSearch, "__init__", sync_only)
     sync = audit(log, global_horizon=0)
-    pairs = [(a["margin_search"][k], b["margin_search"][k]) for a, b in zip(quiet["decisions"], sync["decisions"])
-             for k in mg.MARGIN_KEYS]
+    pairs = [
+        (a["margin_search"][k], b["margin_search"][k])
+        for a, b in zip(quiet["decisions"], sync["decisions"])
+        for k in mg.MARGIN_KEYS
+    ]
     assert any(a["replayed_from_step"] > b["replayed_from_step"] for a, b in pairs)  # the quiet start is later
     assert [a["change"] for a, _ in pairs] == [b["change"] for _, b in pairs]
 

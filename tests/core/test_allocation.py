@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from support import AllocationCounter
 
 from mrac_telemetry.config import builtin
 from mrac_telemetry.kernel.layout import build_plant
@@ -11,8 +12,6 @@ from mrac_telemetry.kernel.loops import replay_block, simulate_block
 from mrac_telemetry.loop import ControlLoop
 from mrac_telemetry.scenarios import make_scenario
 from mrac_telemetry.step_api import StepController
-
-from support import AllocationCounter
 
 LONG = 112_000  # > 1e5 steps: the combined scenario (16,000 steps) seven times over
 
@@ -26,7 +25,10 @@ MODES = {
     "seed": ("seed", {}),
     "hybrid-soft": ("recommended", {}),
     "hybrid-freeze": ("recommended", {"supervisor.reset_strategy": "freeze"}),
-    "hybrid-hard-rate-limit": ("recommended", {"supervisor.reset_strategy": "hard", "supervisor.bumpless": "rate_limit"}),
+    "hybrid-hard-rate-limit": (
+        "recommended",
+        {"supervisor.reset_strategy": "hard", "supervisor.bumpless": "rate_limit"},
+    ),
     "hybrid-fallback": ("recommended", {"supervisor.reset_strategy": "fallback"}),
     "rls-covariance": ("recommended", {"adaptation.law": "rls", "supervisor.reset_strategy": "covariance"}),
     "rls-covariance-soft": ("recommended", {"adaptation.law": "rls", "supervisor.reset_strategy": "covariance_soft"}),
@@ -46,7 +48,9 @@ def run_blocks(loop, cfg, exo, n, actuator_tau, sensor_tau):
     loop.reset()
     ring = np.zeros(1 << 18, loop.sample_dtype)  # larger than LONG: nothing dropped, nothing drained
     events = np.zeros(1 << 14, loop.events.dtype)
-    k = simulate_block(loop.params, loop.state, pp, ps, exo, 0, n, ring, loop.ring_control, events, loop.event_control, loop.scratch)
+    k = simulate_block(
+        loop.params, loop.state, pp, ps, exo, 0, n, ring, loop.ring_control, events, loop.event_control, loop.scratch
+    )
     assert k == n
     return ring, events
 

@@ -30,8 +30,14 @@ def run_script(tmp_path, cache: bool, name: str = "simulate_block") -> str:
     env_cache = {"NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     import os
 
-    proc = subprocess.run([sys.executable, str(path)], capture_output=True, text=True, cwd=tmp_path,
-                          env={**os.environ, **env_cache}, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, str(path)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env={**os.environ, **env_cache},
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
     return proc.stderr
 

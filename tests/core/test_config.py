@@ -16,8 +16,10 @@ SEED_SCORE_ON = builtin("seed").supervisor.score_on
 
 # (toml snippet merged into the seed config, exact message)
 INVALID = [
-    ("[supervisor]\nscore_off = 0.70",
-     f"supervisor.score_off must be < supervisor.score_on (got 0.7 >= {SEED_SCORE_ON!r})"),
+    (
+        "[supervisor]\nscore_off = 0.70",
+        f"supervisor.score_off must be < supervisor.score_on (got 0.7 >= {SEED_SCORE_ON!r})",
+    ),
     ("[supervisor]\nscore_onn = 0.7", "unknown key 'supervisor.score_onn' (did you mean 'score_on'?)"),
     ("[superviser]\nscore_on = 0.7", "unknown key 'superviser' (did you mean 'supervisor'?)"),
     ("[supervisor]\nscore_on = 'high'", "supervisor.score_on must be a number (got str 'high')"),
@@ -27,7 +29,10 @@ INVALID = [
     ("[reference_model]\na_m = 0.5", "reference_model.a_m must be < 0 for a Hurwitz reference model (got 0.5)"),
     ("[reference_model]\na_m = 0.0", "reference_model.a_m must be < 0 for a Hurwitz reference model (got 0.0)"),
     ("[adaptation]\ngamma = [10.0, -8.0]", "adaptation.gamma[1] must be > 0 (got -8.0)"),
-    ("[adaptation]\ngamma = [10.0, 8.0, 1.0]", "adaptation.gamma must have 2 entries for regressor 'state_reference' (got 3)"),
+    (
+        "[adaptation]\ngamma = [10.0, 8.0, 1.0]",
+        "adaptation.gamma must have 2 entries for regressor 'state_reference' (got 3)",
+    ),
     ("[adaptation]\nlower = [1.0, 0.2]", "adaptation.lower[0] must be < adaptation.upper[0] (got 1.0 >= 1.0)"),
     ("[monitor]\ngramian_time_constant = 0.0", "monitor.gramian_time_constant must be > 0 (got 0.0)"),
     ("[monitor]\nerror_time_constant = -1.0", "monitor.error_time_constant must be > 0 (got -1.0)"),
@@ -35,7 +40,10 @@ INVALID = [
     ("[supervisor]\nreset_fraction = 1.5", "supervisor.reset_fraction must be in (0, 1) (got 1.5)"),
     ("[supervisor]\nreset_fraction = 0.0", "supervisor.reset_fraction must be in (0, 1) (got 0.0)"),
     ("[supervisor]\npersistence_release = 1.2", "supervisor.persistence_release must be in (0, 1] (got 1.2)"),
-    ("[supervisor]\npersistence_decrement = 1.5", "supervisor.persistence_decrement must be an integer (got float 1.5)"),
+    (
+        "[supervisor]\npersistence_decrement = 1.5",
+        "supervisor.persistence_decrement must be an integer (got float 1.5)",
+    ),
     ("[supervisor]\nmode = 'fancy'", "supervisor.mode must be one of 'seed', 'hybrid' (got 'fancy')"),
     ("[monitor]\nweight_rate = -0.2", "monitor.weight_rate must be >= 0 (got -0.2)"),
     ("[plant]\ncontrol_limit = 0.0", "plant.control_limit must be > 0 (got 0.0)"),
@@ -49,12 +57,17 @@ INVALID = [
         "[supervisor]\nmode = 'hybrid'\nreset_strategy = 'covariance'",
         "supervisor.reset_strategy 'covariance' needs adaptation.law = 'rls' (got 'gradient')",
     ),
-    ("[supervisor]\nreset_strategy = 'hard'", "supervisor.reset_strategy must be 'soft' when supervisor.mode is 'seed' (got 'hard')"),
+    (
+        "[supervisor]\nreset_strategy = 'hard'",
+        "supervisor.reset_strategy must be 'soft' when supervisor.mode is 'seed' (got 'hard')",
+    ),
     ("[telemetry]\nring_capacity = 1000", "telemetry.ring_capacity must be a power of two >= 1024 (got 1000)"),
     ("[adaptation]\nprojection_tolerance = 1.0", "adaptation.projection_tolerance must be in (0, 1) (got 1.0)"),
     ("[adaptation]\ngamma = 10.0", "adaptation.gamma must be a list of numbers (got float 10.0)"),
-    ("[monitor]\nweight_error = 0.0\nweight_boundary = 0.0\nweight_rate = 0.0\nweight_saturation = 0.0\nweight_excitation = 0.0",
-     "monitor weights must not all be 0 (got [0.0, 0.0, 0.0, 0.0, 0.0])"),
+    (
+        "[monitor]\nweight_error = 0.0\nweight_boundary = 0.0\nweight_rate = 0.0\nweight_saturation = 0.0\nweight_excitation = 0.0",
+        "monitor weights must not all be 0 (got [0.0, 0.0, 0.0, 0.0, 0.0])",
+    ),
 ]
 
 
@@ -109,7 +122,12 @@ def test_seed_builtin_is_the_seed_constants():
     s = cfg.supervisor
     # The values below are the seed lesson's text, restated on purpose: this test is what pins the defaults.
     assert (s.score_on, s.score_off, s.persistence_time, s.dwell_time, s.freeze_time, s.reset_fraction) == (
-        0.65, 0.36, 0.70, 8.0, 2.0, 0.55,
+        0.65,
+        0.36,
+        0.70,
+        8.0,
+        2.0,
+        0.55,
     )
     assert cfg.theta_safe == ((-1.5 - -0.8) / 1.1, 1.5 / 1.1)
 
@@ -163,7 +181,6 @@ def test_load_config_bad_toml(tmp_path):
         load_config(path)
 
 
-
 @settings(max_examples=60, deadline=None)
 @given(
     score_on=st.floats(0.1, 5.0),
@@ -187,8 +204,10 @@ def test_round_trip_property(score_on, ratio, dwell, gamma):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["run", "--set", "supervisor.score_off=0.70"],
-         f"supervisor.score_off must be < supervisor.score_on (got 0.7 >= {SEED_SCORE_ON!r})"),
+        (
+            ["run", "--set", "supervisor.score_off=0.70"],
+            f"supervisor.score_off must be < supervisor.score_on (got 0.7 >= {SEED_SCORE_ON!r})",
+        ),
         (["run", "--scenario", "nosuch"], "unknown scenario 'nosuch'"),
         (["run", "--config", "/nonexistent/x.toml"], "is neither a built-in"),
     ],

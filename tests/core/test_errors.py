@@ -45,8 +45,11 @@ def _builtin_raises() -> list[tuple[str, int, str]]:
 
 def test_no_builtin_exception_raised_outside_the_allow_list():
     """Every `raise <built-in>` in the packages is on the justified allow-list."""
-    stray = [f"{file}:{line}: raise {name}" for file, line, name in _builtin_raises()
-             if (file, name) not in ALLOWED_BUILTIN_RAISES]
+    stray = [
+        f"{file}:{line}: raise {name}"
+        for file, line, name in _builtin_raises()
+        if (file, name) not in ALLOWED_BUILTIN_RAISES
+    ]
     assert stray == []
 
 
@@ -83,12 +86,15 @@ def test_every_leaf_also_refines_a_builtin(cls):
     assert any(issubclass(cls, b) for b in (ValueError, TypeError, KeyError, RuntimeError, IndexError))
 
 
-@pytest.mark.parametrize("module, name", [
-    ("mrac_telemetry.sinks.mcap_format", "RecordError"),
-    ("mrac_telemetry.sinks.mcap_format", "ChunkError"),
-    ("replay.sweep", "SweepSpecError"),
-    ("replay.audit.command", "AuditUsageError"),
-])
+@pytest.mark.parametrize(
+    "module, name",
+    [
+        ("mrac_telemetry.sinks.mcap_format", "RecordError"),
+        ("mrac_telemetry.sinks.mcap_format", "ChunkError"),
+        ("replay.sweep", "SweepSpecError"),
+        ("replay.audit.command", "AuditUsageError"),
+    ],
+)
 def test_moved_classes_are_the_tree_classes(module, name):
     """The error classes once defined in other modules are now the ones of errors.py."""
     import importlib
@@ -118,11 +124,15 @@ def _bad_toml_grid(tmp_path):
     read_grid(path)
 
 
-@pytest.mark.parametrize(("trigger", "error", "cause"), [
-    (_bad_toml_config, errors.ConfigError, "TOMLDecodeError"),
-    (_undecodable_config, errors.ConfigError, "UnicodeDecodeError"),
-    (_bad_toml_grid, errors.SweepSpecError, "TOMLDecodeError"),
-], ids=lambda v: getattr(v, "__name__", None))
+@pytest.mark.parametrize(
+    ("trigger", "error", "cause"),
+    [
+        (_bad_toml_config, errors.ConfigError, "TOMLDecodeError"),
+        (_undecodable_config, errors.ConfigError, "UnicodeDecodeError"),
+        (_bad_toml_grid, errors.SweepSpecError, "TOMLDecodeError"),
+    ],
+    ids=lambda v: getattr(v, "__name__", None),
+)
 def test_error_keeps_the_cause_a_library_user_can_inspect(tmp_path, trigger, error, cause):
     """A wrapped parse or read failure is raised `from` the original exception."""
     with pytest.raises(error) as info:

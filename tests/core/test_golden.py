@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from support import GOLDEN, SNAPSHOT_SEED_RESET_STEPS, SNAPSHOT_SEED_STEPS, ulp_distance
 
 from mrac_telemetry.sinks.seed_csv import SEED_CSV_COLUMNS, seed_columns, write_seed_csv
-
-from support import GOLDEN, SNAPSHOT_SEED_RESET_STEPS, SNAPSHOT_SEED_STEPS, ulp_distance
 
 
 @pytest.fixture(scope="module")

@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 from mrac_telemetry.config import builtin
 from mrac_telemetry.kernel.controller import reset_covariance, soft_reset
-from mrac_telemetry.kernel.layout import build_params, initial_state
 from mrac_telemetry.kernel.law import smooth_projection
+from mrac_telemetry.kernel.layout import build_params, initial_state
 from mrac_telemetry.kernel.monitors import lambda_min_2x2, lambda_min_jacobi
 from mrac_telemetry.loop import simulate
 from mrac_telemetry.scenarios import make_scenario
@@ -38,13 +38,17 @@ def soft_reset_case(draw):
 def test_soft_reset_identity(case):
     """Problem 3: |z+|_W^2 = (1-rho)|a|_W^2 + rho|b|_W^2 - rho(1-rho)|a-b|_W^2 for the kernel's reset."""
     p, a, b, rho, W = case
-    cfg = builtin("recommended") if p == 2 else builtin("recommended").with_overrides(
-        {
-            "adaptation.regressor": "state_reference_bias",
-            "adaptation.gamma": [10.0, 8.0, 1.0],
-            "adaptation.lower": [-30.0, -30.0, -30.0],
-            "adaptation.upper": [30.0, 30.0, 30.0],
-        }
+    cfg = (
+        builtin("recommended")
+        if p == 2
+        else builtin("recommended").with_overrides(
+            {
+                "adaptation.regressor": "state_reference_bias",
+                "adaptation.gamma": [10.0, 8.0, 1.0],
+                "adaptation.lower": [-30.0, -30.0, -30.0],
+                "adaptation.upper": [30.0, 30.0, 30.0],
+            }
+        )
     )
     prm = build_params(cfg)
     prm[0]["theta_safe"][:p] = b
@@ -68,7 +72,9 @@ def covariance_case(draw):
 def test_covariance_reset_keeps_positive_definite(case):
     """Problem 4: P+ = (1-alpha)P- + alpha P0 is symmetric positive definite (kernel's map)."""
     p, P_minus, p0, alpha = case
-    cfg = builtin("recommended").with_overrides({"adaptation.law": "rls", "adaptation.rls_p0": p0, "adaptation.rls_p_max": max(100.0, p0)})
+    cfg = builtin("recommended").with_overrides(
+        {"adaptation.law": "rls", "adaptation.rls_p0": p0, "adaptation.rls_p_max": max(100.0, p0)}
+    )
     prm = build_params(cfg)
     prm[0]["p"] = p
     st_ = initial_state(cfg, prm)
@@ -188,7 +194,9 @@ def test_bias_regressor_runs_with_p3():
 
 def test_rls_law_tracks_and_keeps_covariance_bounded():
     """RLS: P stays symmetric positive definite, its trace bounded by rls_p_max, tracking good."""
-    cfg = builtin("recommended").with_overrides({"adaptation.law": "rls", "adaptation.rls_p0": 5.0, "adaptation.rls_forgetting": 0.05})
+    cfg = builtin("recommended").with_overrides(
+        {"adaptation.law": "rls", "adaptation.rls_p0": 5.0, "adaptation.rls_forgetting": 0.05}
+    )
     run = simulate(cfg, make_scenario("plant-change", cfg, 1))
     s = run.samples
     assert (s["cov_trace"] > 0).all() and (s["cov_trace"] <= cfg.adaptation.rls_p_max + 1e-9).all()

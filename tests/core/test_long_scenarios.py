@@ -71,10 +71,16 @@ def test_long_run_starts_with_the_default_run(name):
     assert head.tobytes() == default.exo.tobytes()
 
 
-@pytest.mark.parametrize(("name", "kind"), [
-    ("bias", "sensor_bias"), ("dropout", "sensor_dropout"), ("delay", "measurement_delay"),
-    ("saturation", "actuator_saturation"), ("combined", "actuator_saturation"),
-])
+@pytest.mark.parametrize(
+    ("name", "kind"),
+    [
+        ("bias", "sensor_bias"),
+        ("dropout", "sensor_dropout"),
+        ("delay", "measurement_delay"),
+        ("saturation", "actuator_saturation"),
+        ("combined", "actuator_saturation"),
+    ],
+)
 def test_faults_repeat_with_labels(name, kind):
     """Over 25 minutes a fault recurs in every 10-minute period, each labelled inside its period."""
     scenario = make_scenario(name, CFG, None, "25min", materialize=False)
@@ -125,8 +131,10 @@ def test_drift_default_duration_is_half_an_hour():
     assert make_scenario("drift", CFG, materialize=False).steps == 180_000
 
 
-@pytest.mark.parametrize(("text", "seconds"), [("10h", 36000.0), ("90min", 5400.0), ("30s", 30.0), ("12.5", 12.5),
-                                               (45, 45.0), ("1e2s", 100.0)])
+@pytest.mark.parametrize(
+    ("text", "seconds"),
+    [("10h", 36000.0), ("90min", 5400.0), ("30s", 30.0), ("12.5", 12.5), (45, 45.0), ("1e2s", 100.0)],
+)
 def test_parse_duration(text, seconds):
     """Durations take s, min or h suffixes, or plain seconds."""
     assert parse_duration(text) == seconds

@@ -14,8 +14,17 @@ from mrac_telemetry.errors import ScenarioError
 from mrac_telemetry.scenarios import EXPECTATIONS, SCENARIOS, make_scenario
 
 LIBRARY = [
-    "nominal", "bias", "dropout", "delay", "saturation", "weak-excitation", "plant-change", "unmodeled-dynamics",
-    "combined", "drift", "combined-timing",
+    "nominal",
+    "bias",
+    "dropout",
+    "delay",
+    "saturation",
+    "weak-excitation",
+    "plant-change",
+    "unmodeled-dynamics",
+    "combined",
+    "drift",
+    "combined-timing",
 ]
 CFG = builtin("seed")
 
@@ -140,7 +149,10 @@ def test_run_csv_has_seed_header(tmp_path):
     proc = run_cli("run", "--csv", str(out))
     assert proc.returncode == 0, proc.stderr
     header = out.read_text().splitlines()[0]
-    assert header == "time,x,x_model,reference,tracking_error,control,kx_hat,kr_hat,monitor_score,error_rms,parameter_ratio,lambda_min_gramian,saturation_ewma,alarm,frozen"
+    assert (
+        header
+        == "time,x,x_model,reference,tracking_error,control,kx_hat,kr_hat,monitor_score,error_rms,parameter_ratio,lambda_min_gramian,saturation_ewma,alarm,frozen"
+    )
 
 
 def test_scenario_dt_must_match_config():

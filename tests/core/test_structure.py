@@ -133,7 +133,7 @@ def test_replay_subcommands_plug_in():
 def test_sweep_decisions_are_the_recorded_decision_kinds():
     """The sweep kernel's compiled decision filter keeps exactly record_layout.DECISION_KINDS."""
     from mrac_telemetry.kernel.sweep import is_decision
-    from mrac_telemetry.record_layout import EVENT_KIND_NAMES, DECISION_KINDS
+    from mrac_telemetry.record_layout import DECISION_KINDS, EVENT_KIND_NAMES
 
     assert {kind for kind in EVENT_KIND_NAMES if is_decision(kind)} == DECISION_KINDS
     assert not is_decision(0) and not is_decision(-1) and not is_decision(64)

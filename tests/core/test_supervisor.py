@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 
@@ -139,7 +138,7 @@ def test_seed_mode_constant_alarm_resets_once():
     cfg = builtin("seed").with_overrides({"supervisor.score_on": 0.02, "supervisor.score_off": 0.01})
     run = simulate(cfg, sine_scenario(cfg, 40.0))
     assert len(run.reset_events) == 1
-    assert run.samples["alarm"][int(run.reset_events["step"][0]):].all()
+    assert run.samples["alarm"][int(run.reset_events["step"][0]) :].all()
 
 
 # ----------------------------------------------------------------------------- transitions
@@ -254,7 +253,9 @@ def test_covariance_reset(strategy):
         assert ev["theta_after"][:2].tolist() == list(cfg.theta_safe)
     else:
         rho = cfg.supervisor.reset_fraction
-        assert np.array_equal(ev["theta_after"][:2], (1 - rho) * ev["theta_before"][:2] + rho * np.array(cfg.theta_safe))
+        assert np.array_equal(
+            ev["theta_after"][:2], (1 - rho) * ev["theta_before"][:2] + rho * np.array(cfg.theta_safe)
+        )
 
 
 def test_fallback_strategy_switches_controller():
@@ -270,7 +271,9 @@ def test_bumpless_transfer_reduces_control_jump(bumpless):
     """A hard reset with bumpless transfer moves u less on the next step than without."""
 
     def jump(mode):
-        cfg = hybrid(**{"supervisor.reset_strategy": "hard", "supervisor.bumpless": mode, "supervisor.control_rate_limit": 10.0})
+        cfg = hybrid(
+            **{"supervisor.reset_strategy": "hard", "supervisor.bumpless": mode, "supervisor.control_rate_limit": 10.0}
+        )
         run, ev = first_reset(cfg, EV_HARD_RESET)
         k = int(ev["step"])
         return abs(run.samples["u_cmd"][k + 1] - run.samples["u_cmd"][k])
@@ -280,7 +283,13 @@ def test_bumpless_transfer_reduces_control_jump(bumpless):
 
 def test_rate_limit_bounds_control_rate():
     """With rate_limit, |du| <= limit*dt on every sample of the transition."""
-    cfg = hybrid(**{"supervisor.reset_strategy": "hard", "supervisor.bumpless": "rate_limit", "supervisor.control_rate_limit": 5.0})
+    cfg = hybrid(
+        **{
+            "supervisor.reset_strategy": "hard",
+            "supervisor.bumpless": "rate_limit",
+            "supervisor.control_rate_limit": 5.0,
+        }
+    )
     run, ev = first_reset(cfg, EV_HARD_RESET)
     k = int(ev["step"])
     du = np.abs(np.diff(run.samples["u_cmd"][k : k + 20]))

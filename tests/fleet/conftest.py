@@ -9,8 +9,21 @@ from fleet.fleet_support import CHEAP_SCENARIOS, CHEAP_SEEDS, damage_copies, run
 @pytest.fixture(scope="session")
 def cheap_campaign(tmp_path_factory):
     out = tmp_path_factory.mktemp("cheap") / "camp"
-    assert run_cli("campaign", "--config", "recommended", "--scenarios", CHEAP_SCENARIOS, "--seeds",
-                   str(CHEAP_SEEDS), "--out", str(out), "--quiet") == 0
+    assert (
+        run_cli(
+            "campaign",
+            "--config",
+            "recommended",
+            "--scenarios",
+            CHEAP_SCENARIOS,
+            "--seeds",
+            str(CHEAP_SEEDS),
+            "--out",
+            str(out),
+            "--quiet",
+        )
+        == 0
+    )
     return out
 
 
@@ -24,7 +37,8 @@ def fleet_logs(cheap_campaign, tmp_path_factory):
 @pytest.fixture(scope="session")
 def serial_results(fleet_logs, tmp_path_factory):
     out = tmp_path_factory.mktemp("serial")
-    code = run_cli("fleet", "audit", *fleet_logs[0], "--out", str(out), "--scheduler", "serial", "--no-reports",
-                   "--quiet")
+    code = run_cli(
+        "fleet", "audit", *fleet_logs[0], "--out", str(out), "--scheduler", "serial", "--no-reports", "--quiet"
+    )
     assert code == 1  # one task failed (the unreadable copy)
     return out

@@ -51,16 +51,45 @@ class DaskCluster:
         env = dict(os.environ)
         self.env = env
         self.scheduler = subprocess.Popen(
-            [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port",
-             str(self.port), "--no-dashboard"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            [
+                sys.executable,
+                "-m",
+                "distributed.cli.dask_scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(self.port),
+                "--no-dashboard",
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         self.workers = []
         try:
             self._wait_port()
             for i in range(workers):
-                self.workers.append(subprocess.Popen(
-                    [sys.executable, "-m", "distributed.cli.dask_worker", self.address, "--nthreads", "1",
-                     "--no-nanny", "--no-dashboard", "--name", f"w{i}", "--host", "127.0.0.1"],
-                    env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                self.workers.append(
+                    subprocess.Popen(
+                        [
+                            sys.executable,
+                            "-m",
+                            "distributed.cli.dask_worker",
+                            self.address,
+                            "--nthreads",
+                            "1",
+                            "--no-nanny",
+                            "--no-dashboard",
+                            "--name",
+                            f"w{i}",
+                            "--host",
+                            "127.0.0.1",
+                        ],
+                        env=env,
+                        stdout=subprocess.DEVNULL,
+                        stderr=subprocess.DEVNULL,
+                    )
+                )
             self.wait_for_workers(workers)
         except BaseException:
             self.close()

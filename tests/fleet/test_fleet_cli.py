@@ -37,8 +37,20 @@ def test_rows_carry_hashes(serial_results, cheap_campaign):
 def test_rerun_skips_unchanged_work(fleet_logs, serial_results, capsys):
     """A rerun reuses every stored result and runs only the failed task again."""
     capsys.readouterr()
-    assert run_cli("fleet", "audit", *fleet_logs[0], "--out", str(serial_results), "--scheduler", "serial",
-                   "--no-reports", "--quiet") == 1
+    assert (
+        run_cli(
+            "fleet",
+            "audit",
+            *fleet_logs[0],
+            "--out",
+            str(serial_results),
+            "--scheduler",
+            "serial",
+            "--no-reports",
+            "--quiet",
+        )
+        == 1
+    )
     out = capsys.readouterr().out
     assert "1 run on 1 worker(s), 49 unchanged (reused), 1 failed" in out
 
@@ -56,25 +68,51 @@ def test_checklist_not_run_where_a_log_is_damaged(serial_results):
 
 def _campaign_report(tmp_path, config, seeds, *extra, scenarios="all"):
     camp, res = tmp_path / "camp", tmp_path / "res"
-    assert run_cli("campaign", "--config", config, "--seeds", str(seeds), "--out", str(camp), "--quiet",
-                   "--scenarios", scenarios) == 0
+    assert (
+        run_cli(
+            "campaign",
+            "--config",
+            config,
+            "--seeds",
+            str(seeds),
+            "--out",
+            str(camp),
+            "--quiet",
+            "--scenarios",
+            scenarios,
+        )
+        == 0
+    )
     assert run_cli("fleet", "audit", str(camp), "--out", str(res), "--quiet", *extra) == 0
     return res, json.loads((res / "checklist.json").read_text())
 
 
 # The section-8 library; the 30-min ``drift`` scenario is left out: under recommended its
 # fallbacks do not recover before the run ends (an honest FAIL of that item, stated in the README).
-SECTION_8_SCENARIOS = ",".join((
-    "nominal", "bias", "dropout", "delay", "saturation", "weak-excitation", "plant-change",
-    "unmodeled-dynamics", "combined", "combined-timing",
-))
+SECTION_8_SCENARIOS = ",".join(
+    (
+        "nominal",
+        "bias",
+        "dropout",
+        "delay",
+        "saturation",
+        "weak-excitation",
+        "plant-change",
+        "unmodeled-dynamics",
+        "combined",
+        "combined-timing",
+    )
+)
 
 
 def test_recommended_campaign_checklist_passes(tmp_path):
     """The section-8 scenarios x 2 seeds under recommended, on the embedded LocalCluster: every item PASS."""
     res, checklist = _campaign_report(tmp_path, "recommended", 2, scenarios=SECTION_8_SCENARIOS)
-    failing = [(i["title"], i["verdict"], i["reason"], i["evidence"]) for i in checklist["items"]
-               if i["verdict"] not in ("PASS", "LISTING")]
+    failing = [
+        (i["title"], i["verdict"], i["reason"], i["evidence"])
+        for i in checklist["items"]
+        if i["verdict"] not in ("PASS", "LISTING")
+    ]
     assert checklist["overall"] == "PASS", failing
     html = (res / "campaign.html").read_text()
     md = (res / "campaign.md").read_text()
@@ -104,8 +142,23 @@ def test_fleet_sweep_equals_in_process_sweep(cheap_campaign, tmp_path):
     grid.write_text('base = "recommended"\n[grid]\n"supervisor.score_on" = [0.4, 0.45, 0.5]\n')
     logs = [cheap_campaign / "runs" / f"{n}-s001" / "run.mcap" for n in ("bias", "delay")]
     out = tmp_path / "sweep"
-    assert run_cli("fleet", "sweep", *map(str, logs), "--grid", str(grid), "--out", str(out), "--block", "2",
-                   "--scheduler", "serial", "--quiet") == 0
+    assert (
+        run_cli(
+            "fleet",
+            "sweep",
+            *map(str, logs),
+            "--grid",
+            str(grid),
+            "--out",
+            str(out),
+            "--block",
+            "2",
+            "--scheduler",
+            "serial",
+            "--quiet",
+        )
+        == 0
+    )
     got = table(out, "sweep").sort_values(["run_id", "config"]).reset_index(drop=True)
     _, cands = load_grid(grid)
     ref = run_sweep([load(p) for p in logs], cands).per_log
@@ -115,13 +168,16 @@ def test_fleet_sweep_equals_in_process_sweep(cheap_campaign, tmp_path):
         assert got[col].tolist() == expect[col].tolist(), col
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["fleet", "audit", "/nonexistent/logs", "--out", "{tmp}/r"], "no such file, folder or matching path"),
-    (["fleet", "audit", "{tmp}", "--out", "{tmp}/r"], "no .mcap or .rrd log found"),
-    (["fleet", "audit", "{log}", "--out", "{tmp}/r", "--scheduler", "tcp://127.0.0.1:9"], "cannot connect"),
-    (["campaign", "--scenarios", "nominal,bogus", "--out", "{tmp}/c"], "unknown scenario"),
-    (["fleet", "sweep", "{log}", "--grid", "{tmp}/missing.toml", "--out", "{tmp}/s"], "cannot read grid"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["fleet", "audit", "/nonexistent/logs", "--out", "{tmp}/r"], "no such file, folder or matching path"),
+        (["fleet", "audit", "{tmp}", "--out", "{tmp}/r"], "no .mcap or .rrd log found"),
+        (["fleet", "audit", "{log}", "--out", "{tmp}/r", "--scheduler", "tcp://127.0.0.1:9"], "cannot connect"),
+        (["campaign", "--scenarios", "nominal,bogus", "--out", "{tmp}/c"], "unknown scenario"),
+        (["fleet", "sweep", "{log}", "--grid", "{tmp}/missing.toml", "--out", "{tmp}/s"], "cannot read grid"),
+    ],
+)
 def test_bad_input_exits_2(argv, message, tmp_path, cheap_campaign, capsys):
     """Bad input: one error line naming what is wrong, exit 2, no traceback."""
     log = str(cheap_campaign / "runs" / "nominal-s001" / "run.mcap")
@@ -132,8 +188,9 @@ def test_bad_input_exits_2(argv, message, tmp_path, cheap_campaign, capsys):
 
 def test_short_dropout_is_a_reported_miss(tmp_path):
     """recommended misses a dropout shorter than max_invalid_time (dropout seed 4): FAIL, with that reason."""
-    res, checklist = _campaign_report(tmp_path, "recommended", 4, "--scheduler", "serial", "--no-reports",
-                                     scenarios="dropout")
+    res, checklist = _campaign_report(
+        tmp_path, "recommended", 4, "--scheduler", "serial", "--no-reports", scenarios="dropout"
+    )
     item = {i["key"]: i for i in checklist["items"]}["faults-separate"]
     assert item["verdict"] == "FAIL" and item["runs"] == ["dropout-s004"]
     missed = [e for e in item["evidence"] if "missed: dropout-s004" in e]
@@ -143,7 +200,7 @@ def test_short_dropout_is_a_reported_miss(tmp_path):
 def _readme_block(lang: str) -> str:
     text = (Path(__file__).parents[2] / "README.md").read_text()
     start = text.index(f"```{lang}\n", text.index("## Campaigns and fleet audits")) + len(lang) + 4
-    return text[start:text.index("```", start)]
+    return text[start : text.index("```", start)]
 
 
 def test_readme_queries_run(serial_results, monkeypatch):

@@ -22,9 +22,25 @@ def cluster():
 
 def _fleet_audit(logs, out, address) -> subprocess.Popen:
     code = "import sys; from mrac_telemetry.cli import main; sys.exit(main())"
-    return subprocess.Popen([sys.executable, "-c", code, "fleet", "audit", *logs, "--out", str(out), "--scheduler",
-                             address, "--no-reports", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            code,
+            "fleet",
+            "audit",
+            *logs,
+            "--out",
+            str(out),
+            "--scheduler",
+            address,
+            "--no-reports",
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _assert_same_rows(a, b) -> None:

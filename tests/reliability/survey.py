@@ -251,7 +251,7 @@ def fuzz(n: int, tmp: Path) -> list[dict]:
         tally: Counter = Counter()
         examples: dict[str, str] = {}
         count = n if not family.startswith("rrd") else max(4, n // 5)
-        for i in range(count):
+        for _i in range(count):
             tag = "seed-rrd" if family.startswith("rrd") else rnd.choice(["seed", "unc"])
             buf = rrd_buf if tag == "seed-rrd" else bufs[tag]
             data, what = mutate(family, buf, rnd)

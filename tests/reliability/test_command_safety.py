@@ -155,8 +155,13 @@ LONG_RUN = ("run", "--set", "dt=0.001")  # 120 000 steps, many chunks (simulated
 
 def _start_long_run(folder: Path) -> subprocess.Popen:
     env = dict(os.environ, CI="1")
-    return subprocess.Popen([sys.executable, "-m", "mrac_telemetry.cli", *LONG_RUN, "--out", str(folder)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    return subprocess.Popen(
+        [sys.executable, "-m", "mrac_telemetry.cli", *LONG_RUN, "--out", str(folder)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
 
 
 def _wait_for_bytes(proc: subprocess.Popen, path: Path, size: int, timeout: float = 60) -> bool:
@@ -227,8 +232,20 @@ def test_sigkill_leaves_readable_prefixes(at_bytes, tmp_path, long_reference):
 def test_simulated_run_with_overflow_block_records_every_sample(dt, duration, tmp_path):
     """A simulated run with telemetry.overflow=block loses nothing at 1 kHz and 20 kHz, and verifies REPRODUCED."""
     folder = tmp_path / "run"
-    proc = c.cli("run", "--set", f"dt={dt}", "--set", "telemetry.overflow=block", "--duration", duration,
-                 "--out", str(folder), "--no-rrd", "--json", timeout=600)
+    proc = c.cli(
+        "run",
+        "--set",
+        f"dt={dt}",
+        "--set",
+        "telemetry.overflow=block",
+        "--duration",
+        duration,
+        "--out",
+        str(folder),
+        "--no-rrd",
+        "--json",
+        timeout=600,
+    )
     _no_traceback(proc)
     assert proc.returncode == 0, proc.stderr[-400:]
     summary = json.loads(proc.stdout)
@@ -258,7 +275,9 @@ def test_source_date_epoch_gives_byte_identical_logs(tmp_path):
         proc = c.cli("run", "--out", str(tmp_path / name), env=env)
         assert proc.returncode == 0, proc.stderr[-400:]
     for file in ("run.mcap", "run.rrd"):
-        cmp = subprocess.run(["cmp", str(tmp_path / "a" / file), str(tmp_path / "b" / file)], capture_output=True, text=True, check=False)
+        cmp = subprocess.run(
+            ["cmp", str(tmp_path / "a" / file), str(tmp_path / "b" / file)], capture_output=True, text=True, check=False
+        )
         assert cmp.returncode == 0, f"{file} differs between two runs: {cmp.stdout.strip()}"
 
 

@@ -53,9 +53,7 @@ def test_buffers_each_within_but_together_beyond_the_budget_name_the_largest():
         builtin("seed").with_overrides({"telemetry.mcap_chunk_size": MEMORY_BUDGET // 4, "telemetry.pre_window": 2.4e4})
 
 
-@pytest.mark.parametrize(
-    "dt, rule", [(1e6, "at least one step"), (1e-9, "at most")], ids=["no-step", "too-many-steps"]
-)
+@pytest.mark.parametrize("dt, rule", [(1e6, "at least one step"), (1e-9, "at most")], ids=["no-step", "too-many-steps"])
 def test_dt_giving_an_absurd_step_count_is_refused_before_allocation(dt, rule):
     """make_scenario refuses a dt that gives a scenario no step, or more steps than fit, naming dt."""
     from mrac_telemetry.scenarios import make_scenario
@@ -164,8 +162,13 @@ def test_sigterm_closes_both_files_and_exits_143(tmp_path, long_reference, sigki
     """SIGTERM mid-run: exit 143 with one line, both files closed and renamed, the interruption stated in each."""
     folder = tmp_path / "run"
     env = dict(os.environ, CI="1")
-    proc = subprocess.Popen([sys.executable, "-m", "mrac_telemetry.cli", *sigkill_script.RUN, "--out", str(folder)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "mrac_telemetry.cli", *sigkill_script.RUN, "--out", str(folder)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     partial = folder / "run.mcap.partial"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:
@@ -206,7 +209,11 @@ def test_disk_full_is_reported_and_what_was_written_reads_back(tmp_path, long_re
     folder = tmp_path / "run"
     proc = subprocess.run(
         [sys.executable, "-m", "mrac_telemetry.cli", "run", "--set", "dt=0.001", "--out", str(folder)],
-        capture_output=True, text=True, env=dict(os.environ, CI="1"), preexec_fn=_limit_file_size, timeout=300,
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, CI="1"),
+        preexec_fn=_limit_file_size,
+        timeout=300,
         check=False,
     )
     errors = [line for line in proc.stderr.splitlines() if line.startswith("mrac-telemetry")]

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import pytest
+from support import GOLDEN
 
 from mrac_telemetry.config import builtin
 from mrac_telemetry.loop import simulate
 from mrac_telemetry.scenarios import make_scenario
-
-from support import GOLDEN
 
 
 @pytest.fixture(scope="session")
@@ -33,8 +32,8 @@ def recommended():
 @pytest.fixture(scope="session")
 def fault_logs(recommended):
     """Every library scenario under the hybrid recommended config (resets, fallbacks, recoveries)."""
-    from replay.run_log import RunLog
     from mrac_telemetry.scenarios import SCENARIOS
+    from replay.run_log import RunLog
 
     return {
         name: RunLog.from_result(simulate(recommended, make_scenario(name, recommended)))

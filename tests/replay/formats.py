@@ -31,7 +31,7 @@ def matlab_g12(x: float) -> str:
         return "NaN"
     if x in (float("inf"), float("-inf")):
         return "Inf" if x > 0 else "-Inf"
-    return "%.12g" % x
+    return f"{x:.12g}"
 
 
 def mathematica_inputform(x: float) -> str:
@@ -73,7 +73,9 @@ def write_mathematica(path: Path) -> None:
     with open(path, "w", newline="", encoding="utf-8") as fh:
         fh.write(",".join(f'"{h}"' for h in header) + "\n")
         for row in rows:
-            fh.write(",".join(str(int(v)) if i in flags else mathematica_inputform(v) for i, v in enumerate(row)) + "\n")
+            fh.write(
+                ",".join(str(int(v)) if i in flags else mathematica_inputform(v) for i, v in enumerate(row)) + "\n"
+            )
 
 
 if __name__ == "__main__":

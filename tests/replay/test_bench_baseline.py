@@ -6,7 +6,6 @@ import importlib.util
 
 import numpy as np
 import pytest
-
 from support import ROOT
 
 

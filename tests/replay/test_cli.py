@@ -8,12 +8,10 @@ import sys
 
 import pandas as pd
 import pytest
+from support import GOLDEN, ROOT, SNAPSHOT_SEED_RESET_STEPS
 
 from mrac_telemetry.cli import main
-
 from mrac_telemetry.config import builtin
-
-from support import GOLDEN, ROOT, SNAPSHOT_SEED_RESET_STEPS
 
 SEED_MCAP = ROOT / "sample_logs" / "seed" / "run.mcap"
 SEED_SUPERVISOR = builtin("seed").supervisor
@@ -64,7 +62,9 @@ def test_verify_with_override_fails(capsys):
 
 def test_shadow_set_removes_reset(capsys):
     """replay shadow --set supervisor.dwell_time=20 --json: the 58.40 s reset is removed."""
-    code, out, _ = run(capsys, "replay", "shadow", GOLDEN / "seed_python.csv", "--set", "supervisor.dwell_time=20.0", "--json")
+    code, out, _ = run(
+        capsys, "replay", "shadow", GOLDEN / "seed_python.csv", "--set", "supervisor.dwell_time=20.0", "--json"
+    )
     data = json.loads(out)
     assert code == 0
     assert [d["step"] for d in data["diff"]["removed"]] == [5840]
@@ -92,10 +92,14 @@ def test_resimulate_csv_model_based(capsys):
 
 ERRORS = [
     (["replay", "verify", "absent.csv"], "absent.csv: no such file"),
-    (["replay", "shadow", GOLDEN / "seed_python.csv", "--set", "supervisor.score_on=0.2"],
-     f"supervisor.score_off must be < supervisor.score_on (got {SEED_SUPERVISOR.score_off!r} >= 0.2)"),
-    (["replay", "shadow", GOLDEN / "seed_python.csv", "--set", "supervisor.score_onn=0.7"],
-     "unknown key 'supervisor.score_onn' (did you mean 'score_on'?)"),
+    (
+        ["replay", "shadow", GOLDEN / "seed_python.csv", "--set", "supervisor.score_on=0.2"],
+        f"supervisor.score_off must be < supervisor.score_on (got {SEED_SUPERVISOR.score_off!r} >= 0.2)",
+    ),
+    (
+        ["replay", "shadow", GOLDEN / "seed_python.csv", "--set", "supervisor.score_onn=0.7"],
+        "unknown key 'supervisor.score_onn' (did you mean 'score_on'?)",
+    ),
     (["replay", "verify", GOLDEN / "SYNTHESIZED.md"], "unknown log type '.md' (expected .mcap, .rrd or .csv)"),
     (["sweep", "scenario:seed", "--grid", "absent.toml", "--out", "x.parquet"], "absent.toml: cannot read grid"),
     (["sweep", "scenario:nope", "--grid", GOLDEN / "SYNTHESIZED.md", "--out", "x.parquet"], "not valid TOML"),
@@ -115,8 +119,9 @@ def test_bad_csv_exit_2_subprocess(tmp_path):
     """From the shell: a malformed CSV gives file, line and column, exit 2, no traceback."""
     path = tmp_path / "bad.csv"
     path.write_text("time,x\n0,1\n")
-    proc = subprocess.run([sys.executable, "-m", "mrac_telemetry.cli", "replay", "verify", str(path)],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "mrac_telemetry.cli", "replay", "verify", str(path)], capture_output=True, text=True
+    )
     assert proc.returncode == 2
     assert proc.stderr.strip() == (
         f"mrac-telemetry: error: {path} at offset 0: line 1: expected the seed's 15 header fields, got 2 "
@@ -133,7 +138,9 @@ def test_sweep_writes_parquet(capsys, tmp_path):
         f'[grid]\n"supervisor.score_on" = [0.6, {on!r}, 0.7]\n"supervisor.dwell_time" = [{dwell!r}, 20.0]\n'
     )
     out = tmp_path / "results.parquet"
-    code, stdout, _ = run(capsys, "sweep", SEED_MCAP, "scenario:seed", "--grid", grid, "--out", out, "--json", "--quiet")
+    code, stdout, _ = run(
+        capsys, "sweep", SEED_MCAP, "scenario:seed", "--grid", grid, "--out", out, "--json", "--quiet"
+    )
     assert code == 0
     frame = pd.read_parquet(out)
     assert (frame["kind"] == "config").sum() == 6
@@ -150,7 +157,10 @@ def test_sweep_reports_invalid_combinations(capsys, tmp_path):
     grid.write_text('[grid]\n"supervisor.score_off" = [0.3, 0.9]\n')
     code, stdout, _ = run(capsys, "sweep", "scenario:seed", "--grid", grid, "--out", tmp_path / "r.parquet", "--quiet")
     assert code == 0
-    assert "skipped configuration 1 {'supervisor.score_off': 0.9}: supervisor.score_off must be < supervisor.score_on" in stdout
+    assert (
+        "skipped configuration 1 {'supervisor.score_off': 0.9}: supervisor.score_off must be < supervisor.score_on"
+        in stdout
+    )
 
 
 def test_sweep_progress_bar(capsys, tmp_path):

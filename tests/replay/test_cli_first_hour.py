@@ -6,11 +6,10 @@ import json
 
 import pandas as pd
 import pytest
+from support import GOLDEN, ROOT
 
 from mrac_telemetry.cli import main
 from mrac_telemetry.config import builtin
-
-from support import GOLDEN, ROOT
 
 BIAS_FOLDER = ROOT / "sample_logs" / "bias"
 BIAS_MCAP = BIAS_FOLDER / "run.mcap"
@@ -32,8 +31,9 @@ def dwell_grid(tmp_path):
 
 def test_sweep_base_is_the_logs_recorded_config(capsys, tmp_path, dwell_grid):
     """sweep without --config builds on the log's recorded config (recommended): 2 justified resets."""
-    code, out, _ = run(capsys, "sweep", BIAS_MCAP, "--grid", dwell_grid, "--out", tmp_path / "r.parquet",
-                       "--quiet", "--json")
+    code, out, _ = run(
+        capsys, "sweep", BIAS_MCAP, "--grid", dwell_grid, "--out", tmp_path / "r.parquet", "--quiet", "--json"
+    )
     row = json.loads(out)["pareto"][0]
     assert code == 0
     assert (row["resets"], row["justified"], row["missed_faults"]) == (2, 2, 0)
@@ -50,8 +50,9 @@ def test_sweep_text_names_its_base(capsys, tmp_path, dwell_grid):
 def test_sweep_json_names_its_base(capsys, tmp_path, dwell_grid):
     """The sweep's JSON summary carries the base config's name, hash and where it came from."""
     recommended = builtin("recommended")
-    code, out, _ = run(capsys, "sweep", BIAS_MCAP, "--grid", dwell_grid, "--out", tmp_path / "r.parquet",
-                       "--quiet", "--json")
+    code, out, _ = run(
+        capsys, "sweep", BIAS_MCAP, "--grid", dwell_grid, "--out", tmp_path / "r.parquet", "--quiet", "--json"
+    )
     base = json.loads(out)["base"]
     assert code == 0
     assert (base["name"], base["hash"]) == ("recommended", recommended.hash)
@@ -60,8 +61,19 @@ def test_sweep_json_names_its_base(capsys, tmp_path, dwell_grid):
 
 def test_sweep_explicit_config_wins_over_the_recorded_one(capsys, tmp_path, dwell_grid):
     """--config seed makes seed the base even over a log recorded with recommended."""
-    code, out, _ = run(capsys, "sweep", BIAS_MCAP, "--grid", dwell_grid, "--out", tmp_path / "r.parquet",
-                       "--quiet", "--json", "--config", "seed")
+    code, out, _ = run(
+        capsys,
+        "sweep",
+        BIAS_MCAP,
+        "--grid",
+        dwell_grid,
+        "--out",
+        tmp_path / "r.parquet",
+        "--quiet",
+        "--json",
+        "--config",
+        "seed",
+    )
     data = json.loads(out)
     assert code == 0
     assert data["base"]["name"] == "seed" and data["pareto"][0]["missed_faults"] == 1
@@ -81,16 +93,19 @@ def test_replay_help_says_the_default_is_the_recorded_config(capsys, action):
     with pytest.raises(SystemExit):
         main(["replay", action, "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    config_help = text[text.index("--config CONFIG "):text.index("--set KEY=VALUE ")]
+    config_help = text[text.index("--config CONFIG ") : text.index("--set KEY=VALUE ")]
     assert "default: the log's recorded config" in config_help
     assert "default: seed" not in config_help
 
 
-@pytest.mark.parametrize("argv", [
-    ["replay", "verify", BIAS_FOLDER],
-    ["replay", "shadow", BIAS_FOLDER],
-    ["replay", "resimulate", BIAS_FOLDER],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["replay", "verify", BIAS_FOLDER],
+        ["replay", "shadow", BIAS_FOLDER],
+        ["replay", "resimulate", BIAS_FOLDER],
+    ],
+)
 def test_replay_takes_a_run_folder(capsys, argv):
     """Every replay command takes a run folder as well as a file."""
     code, _, err = run(capsys, *argv)
@@ -99,8 +114,9 @@ def test_replay_takes_a_run_folder(capsys, argv):
 
 def test_sweep_takes_a_run_folder(capsys, tmp_path, dwell_grid):
     """sweep takes a run folder as well as a file."""
-    code, out, err = run(capsys, "sweep", BIAS_FOLDER, "--grid", dwell_grid, "--out", tmp_path / "r.parquet",
-                         "--quiet", "--json")
+    code, out, err = run(
+        capsys, "sweep", BIAS_FOLDER, "--grid", dwell_grid, "--out", tmp_path / "r.parquet", "--quiet", "--json"
+    )
     assert code == 0, err
     assert json.loads(out)["pareto"][0]["justified"] == 2
 
@@ -160,8 +176,9 @@ def test_verify_gives_reset_steps_in_seconds_too(capsys):
 
 def test_shadow_explains_the_ground_truth_words(capsys):
     """Where [intervene] first appears, the report says what intervene, tolerate and adapt mean."""
-    code, out, _ = run(capsys, "replay", "shadow", ROOT / "sample_logs" / "seed" / "run.mcap",
-                       "--set", "supervisor.dwell_time=20")
+    code, out, _ = run(
+        capsys, "replay", "shadow", ROOT / "sample_logs" / "seed" / "run.mcap", "--set", "supervisor.dwell_time=20"
+    )
     lines = out.splitlines()
     legend = next(i for i, line in enumerate(lines) if "ground truth" in line)
     assert code == 0

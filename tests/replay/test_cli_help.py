@@ -5,15 +5,23 @@ from __future__ import annotations
 import tomllib
 
 import pytest
+from support import ROOT
 
 from mrac_telemetry.cli import main
 from mrac_telemetry.config import builtin
 
-from support import ROOT
-
 SUBCOMMANDS = [
-    ["run"], ["scenarios"], ["config"], ["view"], ["convert"], ["events"],
-    ["replay"], ["replay", "verify"], ["replay", "shadow"], ["replay", "resimulate"], ["sweep"],
+    ["run"],
+    ["scenarios"],
+    ["config"],
+    ["view"],
+    ["convert"],
+    ["events"],
+    ["replay"],
+    ["replay", "verify"],
+    ["replay", "shadow"],
+    ["replay", "resimulate"],
+    ["sweep"],
 ]
 
 
@@ -30,7 +38,7 @@ def test_help_has_description_and_examples(capsys, argv):
     text = help_text(capsys, argv)
     usage, description = text.split("\n\n")[:2]
     assert usage.startswith("usage: ") and len(description.split()) >= 8
-    examples = text[text.index("\nexamples:\n"):].splitlines()[2:]
+    examples = text[text.index("\nexamples:\n") :].splitlines()[2:]
     assert examples and examples[0].startswith(f"  mrac-telemetry {argv[0]}")
 
 
@@ -55,7 +63,7 @@ def test_grid_format_examples_are_valid(table):
     from replay.sweep import candidates_from_spec
 
     text = "\n".join(line[2:] for line in GRID_FORMAT.splitlines() if line.startswith("  "))
-    grid, random = text[: text.index("[random]")], text[text.index("[random]"):]
+    grid, random = text[: text.index("[random]")], text[text.index("[random]") :]
     spec = tomllib.loads(grid if table == "[grid]" else random)
     spec.pop("base", None)
     candidates = candidates_from_spec(spec, builtin("recommended"))

@@ -5,22 +5,21 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from support import SNAPSHOT_SEED_RESET_STEPS
 
 from replay import decisions as dec
 from replay.engine import CONTROLLER_FIELDS, resimulate, shadow, verify
 from replay.identify import fit_first_order
 
-from support import SNAPSHOT_SEED_RESET_STEPS
-
 FIRST_RESET, SECOND_RESET = SNAPSHOT_SEED_RESET_STEPS
 
-SIM_FIELDS = [n for n in ("x", "x_actuator", "x_sensor", "a_p", "b_p", "bias", "noise", "disturbance", "dropout", "delay")]
+SIM_FIELDS = [
+    n for n in ("x", "x_actuator", "x_sensor", "a_p", "b_p", "bias", "noise", "disturbance", "dropout", "delay")
+]
 
 
 def bit_equal(a, b, fields, n=None):
-    return all(
-        np.ascontiguousarray(a[f][:n]).tobytes() == np.ascontiguousarray(b[f][:n]).tobytes() for f in fields
-    )
+    return all(np.ascontiguousarray(a[f][:n]).tobytes() == np.ascontiguousarray(b[f][:n]).tobytes() for f in fields)
 
 
 # ------------------------------------------------------------------------ recorded config
@@ -273,9 +272,9 @@ def test_label_at_prefers_intervene():
 @pytest.mark.parametrize("name", ["seed/run.rrd", "bias/run.mcap", "saturation/run.rrd"])
 def test_sample_logs_recorded_config(name):
     """On the real sample logs, shadow with the recorded config equals verify, and resimulate is exact."""
-    from replay.loader import load
-
     from support import ROOT
+
+    from replay.loader import load
 
     log = load(ROOT / "sample_logs" / name)
     sh = shadow(log, log.config)

@@ -9,13 +9,12 @@ import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support import GOLDEN
 
 from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.sinks.seed_csv import SEED_CSV_COLUMNS, write_seed_csv
 from replay.loader import load
 from replay.seed_csv_reader import parse_number, read_seed_csv
-
-from support import GOLDEN
 
 FORMATS = ["python", "cpp", "java", "matlab_synth", "mathematica_synth"]
 HEADER = ",".join(SEED_CSV_COLUMNS)
@@ -71,10 +70,19 @@ def test_csv_recorded_columns_exact(name):
     assert log.steps == len(g) == 12000
     s = log.samples
     pairs = {
-        "x": s["x"], "x_model": s["x_m"], "reference": s["r"], "tracking_error": s["e"],
-        "control": s["u_act"], "kx_hat": s["theta"][:, 0], "kr_hat": s["theta"][:, 1],
-        "monitor_score": s["J"], "parameter_ratio": s["B"], "lambda_min_gramian": s["lambda_min"],
-        "saturation_ewma": s["S"], "alarm": s["alarm"], "frozen": s["frozen"],
+        "x": s["x"],
+        "x_model": s["x_m"],
+        "reference": s["r"],
+        "tracking_error": s["e"],
+        "control": s["u_act"],
+        "kx_hat": s["theta"][:, 0],
+        "kr_hat": s["theta"][:, 1],
+        "monitor_score": s["J"],
+        "parameter_ratio": s["B"],
+        "lambda_min_gramian": s["lambda_min"],
+        "saturation_ewma": s["S"],
+        "alarm": s["alarm"],
+        "frozen": s["frozen"],
     }
     for column, values in pairs.items():
         assert np.array_equal(values, g[column].to_numpy()), column
@@ -133,8 +141,10 @@ def test_csv_reset_events_from_alarm_edges(python_csv):
 
 def test_csv_seed_labels_attached(python_csv):
     """A seed-length CSV carries the seed scenario's ground truth."""
-    assert [(l.start, l.end, l.expect) for l in python_csv.labels] == [
-        (35.0, 65.0, "intervene"), (75.0, 120.0, "adapt"), (85.0, 120.0, "tolerate"),
+    assert [(lb.start, lb.end, lb.expect) for lb in python_csv.labels] == [
+        (35.0, 65.0, "intervene"),
+        (75.0, 120.0, "adapt"),
+        (85.0, 120.0, "tolerate"),
     ]
 
 
@@ -316,12 +326,14 @@ def test_csv_needs_two_parameters(tmp_path):
     """A config with a bias regressor (3 parameters) cannot describe a seed CSV."""
     from mrac_telemetry.config import builtin
 
-    cfg = builtin("recommended").with_overrides({
-        "adaptation.regressor": "state_reference_bias",
-        "adaptation.gamma": [10.0, 8.0, 1.0],
-        "adaptation.lower": [-3.0, 0.2, -1.0],
-        "adaptation.upper": [1.0, 3.0, 1.0],
-    })
+    cfg = builtin("recommended").with_overrides(
+        {
+            "adaptation.regressor": "state_reference_bias",
+            "adaptation.gamma": [10.0, 8.0, 1.0],
+            "adaptation.lower": [-3.0, 0.2, -1.0],
+            "adaptation.upper": [1.0, 3.0, 1.0],
+        }
+    )
     path = _write(tmp_path, HEADER + "\n" + "\n".join(_rows()) + "\n")
     with pytest.raises(LogFormatError, match="the seed CSV holds 2 parameters"):
         read_seed_csv(path, config=cfg)
@@ -333,7 +345,9 @@ def test_csv_needs_two_parameters(tmp_path):
 def _formats():
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("formats", __import__("pathlib").Path(__file__).with_name("formats.py"))
+    spec = importlib.util.spec_from_file_location(
+        "formats", __import__("pathlib").Path(__file__).with_name("formats.py")
+    )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module

@@ -7,13 +7,12 @@ import shutil
 import attrs
 import numpy as np
 import pytest
+from support import ROOT, SNAPSHOT_SEED_STEPS
 
 from mrac_telemetry.errors import ConfigError
 from replay.engine import verify
 from replay.loader import load
 from replay.streaming import verify_mcap_streaming, verify_streaming
-
-from support import ROOT, SNAPSHOT_SEED_STEPS
 
 SAMPLE_LOGS = ROOT / "sample_logs"
 SAMPLE_FILES = sorted(p for p in SAMPLE_LOGS.glob("**/*") if p.suffix in (".mcap", ".rrd"))
@@ -122,8 +121,9 @@ def _carried(log, block=4096, plant=True):
 
     carry = PlantCarry(log.config, log.declared_steps, 0.0, 0.0) if plant else None
     try:
-        return verify_blocks(log.iter_blocks(block), log.events, log.config, LogFacts.of(log), gaps=log.gaps,
-                             plant=carry)
+        return verify_blocks(
+            log.iter_blocks(block), log.events, log.config, LogFacts.of(log), gaps=log.gaps, plant=carry
+        )
     finally:
         if carry is not None:
             carry.close()

@@ -37,9 +37,15 @@ def threshold_grid(cfg, n_on=5, n_pt=4):
     for on in np.linspace(0.5, 0.8, n_on):
         for pt in np.linspace(0.2, 1.4, n_pt):
             for dw in (4.0, 8.0, 20.0):
-                out.append(cfg.with_overrides({
-                    "supervisor.score_on": float(on), "supervisor.persistence_time": float(pt), "supervisor.dwell_time": dw,
-                }))
+                out.append(
+                    cfg.with_overrides(
+                        {
+                            "supervisor.score_on": float(on),
+                            "supervisor.persistence_time": float(pt),
+                            "supervisor.dwell_time": dw,
+                        }
+                    )
+                )
     return out
 
 
@@ -70,8 +76,10 @@ def random_configs(cfg, n, seed, hybrid=False):
 
 def same_decisions(a: SweepDecisions, b: SweepDecisions) -> bool:
     return (
-        np.array_equal(a.steps, b.steps) and np.array_equal(a.kinds, b.kinds)
-        and np.array_equal(a.reasons, b.reasons) and np.array_equal(a.counts, b.counts)
+        np.array_equal(a.steps, b.steps)
+        and np.array_equal(a.kinds, b.kinds)
+        and np.array_equal(a.reasons, b.reasons)
+        and np.array_equal(a.counts, b.counts)
     )
 
 
@@ -98,12 +106,18 @@ def test_shared_equals_bruteforce_threshold_grid(seed_log, seed_config):
 def benchmark_grid(cfg):
     """The benchmark's 1,000 configurations: J_on x J_off x T_p x T_d = 10 x 2 x 10 x 5."""
     return [
-        cfg.with_overrides({
-            "supervisor.score_on": float(on), "supervisor.score_off": off,
-            "supervisor.persistence_time": float(tp), "supervisor.dwell_time": td,
-        })
-        for on in np.linspace(0.45, 0.8, 10) for off in (0.3, 0.36)
-        for tp in np.linspace(0.2, 1.6, 10) for td in (4.0, 8.0, 12.0, 20.0, 30.0)
+        cfg.with_overrides(
+            {
+                "supervisor.score_on": float(on),
+                "supervisor.score_off": off,
+                "supervisor.persistence_time": float(tp),
+                "supervisor.dwell_time": td,
+            }
+        )
+        for on in np.linspace(0.45, 0.8, 10)
+        for off in (0.3, 0.36)
+        for tp in np.linspace(0.2, 1.6, 10)
+        for td in (4.0, 8.0, 12.0, 20.0, 30.0)
     ]
 
 
@@ -157,8 +171,12 @@ def test_shared_equals_bruteforce_off_the_seed_path(recommended, family):
     from replay.run_log import RunLog
 
     extra = {
-        "bias-regressor": {"adaptation.regressor": "state_reference_bias", "adaptation.gamma": [10.0, 8.0, 2.0],
-                           "adaptation.lower": [-3.0, 0.2, -1.0], "adaptation.upper": [1.0, 3.0, 1.0]},
+        "bias-regressor": {
+            "adaptation.regressor": "state_reference_bias",
+            "adaptation.gamma": [10.0, 8.0, 2.0],
+            "adaptation.lower": [-3.0, 0.2, -1.0],
+            "adaptation.upper": [1.0, 3.0, 1.0],
+        },
         "rls": {"adaptation.law": "rls"},
     }[family]
     cfg = recommended.with_overrides(extra)
@@ -234,7 +252,8 @@ def _light_reads(node, record: str) -> set[str]:
 
 def _subscripts(node, record: str) -> set[str]:
     return {
-        n.slice.value for n in ast.walk(node)
+        n.slice.value
+        for n in ast.walk(node)
         if isinstance(n, ast.Subscript) and getattr(n.value, "id", None) == record and isinstance(n.slice, ast.Constant)
     }
 
@@ -256,17 +275,21 @@ def test_light_step_copies_the_traced_state():
     them, and they are shared state."""
     node = _function(K, "_light_step")
     copied = {
-        n.targets[0].slice.value for n in ast.walk(node)
+        n.targets[0].slice.value
+        for n in ast.walk(node)
         if isinstance(n, ast.Assign) and isinstance(n.targets[0], ast.Subscript) and _subscripts(n.value, "t")
     }
     assert copied == set(K.SUPERVISOR_SHARED_READS)
     assert set(K.SUPERVISOR_SHARED_READS) <= set(K.TRACE_DTYPE.names) & set(K.SHARED_FIELDS)
 
 
-@pytest.mark.parametrize("dtype", [
-    np.dtype([("a", "<i4"), ("b", "<i4")]),  # not 64-bit words
-    np.dtype({"names": ["a"], "formats": ["<f8"], "offsets": [4], "itemsize": 16}),  # not aligned
-])
+@pytest.mark.parametrize(
+    "dtype",
+    [
+        np.dtype([("a", "<i4"), ("b", "<i4")]),  # not 64-bit words
+        np.dtype({"names": ["a"], "formats": ["<f8"], "offsets": [4], "itemsize": 16}),  # not aligned
+    ],
+)
 def test_word_index_refuses_fields_that_are_not_words(dtype):
     """Rows compare word by word, so a field that is not made of aligned 64-bit words is refused."""
     with pytest.raises(TypeError, match="'a' is not made of aligned 64-bit words"):
@@ -275,9 +298,15 @@ def test_word_index_refuses_fields_that_are_not_words(dtype):
 
 def test_decision_overflow_counted(seed_log, seed_config):
     """Decisions beyond the capacity are counted, not stored."""
-    cfg = seed_config.with_overrides({"supervisor.score_on": 0.3, "supervisor.score_off": 0.29,
-                                       "supervisor.persistence_time": 0.0, "supervisor.dwell_time": 0.0,
-                                       "supervisor.freeze_time": 0.0})
+    cfg = seed_config.with_overrides(
+        {
+            "supervisor.score_on": 0.3,
+            "supervisor.score_off": 0.29,
+            "supervisor.persistence_time": 0.0,
+            "supervisor.dwell_time": 0.0,
+            "supervisor.freeze_time": 0.0,
+        }
+    )
     dec = sweep_log(seed_log, [cfg], capacity=4)
     assert dec.counts[0] > 4
     assert (dec.steps[0] >= 0).sum() == 4
@@ -291,21 +320,36 @@ GRID_ERRORS = [
     ({"grids": {}}, "grid: unknown key(s) ['grids'] (expected base, grid or random)"),
     ({"grid": {}}, "grid: [grid] lists no parameters"),
     ({"grid": {"supervisor.score_on": []}}, "grid: grid.supervisor.score_on is an empty list"),
-    ({"grid": {"supervisor.score_on": {"start": 0.5, "stop": 0.7}}}, "grid: grid.supervisor.score_on needs num or step"),
+    (
+        {"grid": {"supervisor.score_on": {"start": 0.5, "stop": 0.7}}},
+        "grid: grid.supervisor.score_on needs num or step",
+    ),
     ({"grid": {"supervisor.score_on": {"start": 0.5, "num": 3}}}, "grid: grid.supervisor.score_on needs 'stop'"),
-    ({"grid": {"supervisor.score_on": {"start": 0.5, "stop": 0.7, "num": 0}}},
-     "grid: grid.supervisor.score_on.num must be a positive integer (got 0)"),
-    ({"grid": {"supervisor.score_on": {"start": 0.5, "stop": 0.7, "step": -1}}},
-     "grid: grid.supervisor.score_on.step must be > 0 (got -1.0)"),
-    ({"random": {"seed": 1, "parameters": {"supervisor.score_on": {"low": 0.5, "high": 0.7}}}},
-     "grid: random.samples must be a positive integer (got None)"),
+    (
+        {"grid": {"supervisor.score_on": {"start": 0.5, "stop": 0.7, "num": 0}}},
+        "grid: grid.supervisor.score_on.num must be a positive integer (got 0)",
+    ),
+    (
+        {"grid": {"supervisor.score_on": {"start": 0.5, "stop": 0.7, "step": -1}}},
+        "grid: grid.supervisor.score_on.step must be > 0 (got -1.0)",
+    ),
+    (
+        {"random": {"seed": 1, "parameters": {"supervisor.score_on": {"low": 0.5, "high": 0.7}}}},
+        "grid: random.samples must be a positive integer (got None)",
+    ),
     ({"random": {"samples": 3}}, "grid: [random.parameters] lists no parameters"),
-    ({"random": {"samples": 3, "parameters": {"supervisor.score_on": {"low": 0.7, "high": 0.5}}}},
-     "grid: random.parameters.supervisor.score_on: low must be < high (got 0.7, 0.5)"),
-    ({"random": {"samples": 3, "parameters": {"monitor.weight_error": {"low": 0.0, "high": 1.0, "log": True}}}},
-     "grid: random.parameters.monitor.weight_error: log sampling needs low > 0 (got 0.0)"),
-    ({"random": {"samples": 3, "draws": 2, "parameters": {"supervisor.score_on": [0.6]}}},
-     "grid: [random] has unknown key(s) ['draws'] (expected samples, seed, parameters)"),
+    (
+        {"random": {"samples": 3, "parameters": {"supervisor.score_on": {"low": 0.7, "high": 0.5}}}},
+        "grid: random.parameters.supervisor.score_on: low must be < high (got 0.7, 0.5)",
+    ),
+    (
+        {"random": {"samples": 3, "parameters": {"monitor.weight_error": {"low": 0.0, "high": 1.0, "log": True}}}},
+        "grid: random.parameters.monitor.weight_error: log sampling needs low > 0 (got 0.0)",
+    ),
+    (
+        {"random": {"samples": 3, "draws": 2, "parameters": {"supervisor.score_on": [0.6]}}},
+        "grid: [random] has unknown key(s) ['draws'] (expected samples, seed, parameters)",
+    ),
 ]
 
 
@@ -319,11 +363,23 @@ def test_grid_errors(seed_config, spec, message):
 
 def test_grid_full_factorial(seed_config):
     """[grid] is the full factorial; range forms expand like linspace/arange, tidied."""
-    spec = {"grid": {"supervisor": {"score_on": {"start": 0.55, "stop": 0.65, "num": 3}},
-                     "supervisor.dwell_time": {"start": 4.0, "stop": 8.0, "step": 2.0}}}
+    spec = {
+        "grid": {
+            "supervisor": {"score_on": {"start": 0.55, "stop": 0.65, "num": 3}},
+            "supervisor.dwell_time": {"start": 4.0, "stop": 8.0, "step": 2.0},
+        }
+    }
     cands = candidates_from_spec(spec, seed_config)
     assert [(c.overrides["supervisor.score_on"], c.overrides["supervisor.dwell_time"]) for c in cands] == [
-        (0.55, 4.0), (0.55, 6.0), (0.55, 8.0), (0.6, 4.0), (0.6, 6.0), (0.6, 8.0), (0.65, 4.0), (0.65, 6.0), (0.65, 8.0),
+        (0.55, 4.0),
+        (0.55, 6.0),
+        (0.55, 8.0),
+        (0.6, 4.0),
+        (0.6, 6.0),
+        (0.6, 8.0),
+        (0.65, 4.0),
+        (0.65, 6.0),
+        (0.65, 8.0),
     ]
     assert cands[4].config.supervisor.score_on == 0.6 and cands[4].config.supervisor.dwell_time == 6.0
 
@@ -345,11 +401,17 @@ def test_grid_unknown_key_reported(seed_config):
 
 def test_random_search_reproducible(seed_config):
     """[random] draws the same configurations for the same seed, within the bounds."""
-    spec = {"random": {"samples": 20, "seed": 9, "parameters": {
-        "supervisor.score_on": {"low": 0.5, "high": 0.9},
-        "monitor.weight_error": {"low": 0.1, "high": 1.0, "log": True},
-        "supervisor.reset_strategy": ["soft"],
-    }}}
+    spec = {
+        "random": {
+            "samples": 20,
+            "seed": 9,
+            "parameters": {
+                "supervisor.score_on": {"low": 0.5, "high": 0.9},
+                "monitor.weight_error": {"low": 0.1, "high": 1.0, "log": True},
+                "supervisor.reset_strategy": ["soft"],
+            },
+        }
+    }
     a = candidates_from_spec(spec, seed_config)
     b = candidates_from_spec(spec, seed_config)
     assert [c.overrides for c in a] == [c.overrides for c in b]
@@ -391,8 +453,14 @@ def decisions_of(rows, cap=8):
 
 def test_scoring_counts():
     """Justified inside intervene/tolerate, false elsewhere (adapt included), missed and delay."""
-    log = FakeLog([Label(2.0, 4.0, "bias", "intervene"), Label(6.0, 8.0, "weak", "tolerate"),
-                   Label(8.0, 10.0, "plant", "adapt"), Label(5.0, 5.5, "bias2", "intervene")])
+    log = FakeLog(
+        [
+            Label(2.0, 4.0, "bias", "intervene"),
+            Label(6.0, 8.0, "weak", "tolerate"),
+            Label(8.0, 10.0, "plant", "adapt"),
+            Label(5.0, 5.5, "bias2", "intervene"),
+        ]
+    )
     rows = [
         [(250, 1), (650, 1), (900, 1)],  # in bias (delay 0.5), in tolerate, in adapt (false)
         [(100, 1)],  # before any fault: false, both faults missed
@@ -419,7 +487,12 @@ def test_baselines():
     """always-fire fires every step; never-fire misses every fault."""
     log = FakeLog([Label(2.0, 4.0, "bias", "intervene"), Label(6.0, 7.0, "weak", "tolerate")])
     always, never = baselines([log])
-    assert (always["resets"], always["justified"], always["false_resets"], always["missed_faults"]) == (1000, 300, 700, 0)
+    assert (always["resets"], always["justified"], always["false_resets"], always["missed_faults"]) == (
+        1000,
+        300,
+        700,
+        0,
+    )
     assert always["detection_delay_censored"] == 0.0
     assert (never["resets"], never["missed_faults"], never["detection_delay_censored"]) == (0, 1, 2.0)
 

@@ -6,12 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from support import GOLDEN, ROOT
 
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
 from replay.engine import verify
 from replay.loader import load
-
-from support import GOLDEN, ROOT
 
 SAMPLE_LOGS = ROOT / "sample_logs"
 SAMPLE_FILES = sorted(p for p in SAMPLE_LOGS.glob("**/*") if p.suffix in (".mcap", ".rrd"))
@@ -82,7 +81,10 @@ def test_extra_recorded_event_named(fresh_log, seed_log):
     extra["step"] = 9000
     log = fresh_log(seed_log, events=np.concatenate([seed_log.events, extra]))
     report = verify(log)
-    assert report.event_mismatch == "3 recorded events, 2 replayed: the first unmatched recorded event is soft_reset at step 9000"
+    assert (
+        report.event_mismatch
+        == "3 recorded events, 2 replayed: the first unmatched recorded event is soft_reset at step 9000"
+    )
 
 
 def test_telemetry_gap_is_incomplete(fresh_log, seed_log):
@@ -90,8 +92,12 @@ def test_telemetry_gap_is_incomplete(fresh_log, seed_log):
     keep = np.r_[0:6000, 6100:12000]
     gap = np.zeros(1, EVENT_DTYPE)
     gap["step"], gap["kind"], gap["count"] = 6000, EV_TELEMETRY_GAP, 100
-    log = fresh_log(seed_log, samples=seed_log.samples[keep].copy(), gaps=[(6000, 100)],
-                    events=np.concatenate([seed_log.events, gap]))
+    log = fresh_log(
+        seed_log,
+        samples=seed_log.samples[keep].copy(),
+        gaps=[(6000, 100)],
+        events=np.concatenate([seed_log.events, gap]),
+    )
     report = verify(log)
     assert report.status == "incomplete"
     assert report.steps_checked == 6000
@@ -118,9 +124,15 @@ def test_python_golden_within_1e9(python_csv):
     assert report.reset_steps == [4330, 5840]
 
 
-@pytest.mark.parametrize("name, resets", [
-    ("cpp", [4332, 5837]), ("java", [4331, 5838]), ("matlab_synth", [4330, 5840]), ("mathematica_synth", [4330, 5840]),
-])
+@pytest.mark.parametrize(
+    "name, resets",
+    [
+        ("cpp", [4332, 5837]),
+        ("java", [4331, 5838]),
+        ("matlab_synth", [4330, 5840]),
+        ("mathematica_synth", [4330, 5840]),
+    ],
+)
 def test_other_programs_within_1e9(name, resets):
     """C++, Java (12 digits) and the synthesized MATLAB/Mathematica files verify within 1e-9."""
     report = verify(load(GOLDEN / f"seed_{name}.csv"))

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import pytest
+from telemetry.telemetry_support import Recording
 
 from mrac_telemetry.config import builtin
 from mrac_telemetry.loop import simulate
 from mrac_telemetry.scenarios import make_scenario
 from mrac_telemetry.telemetry.recorder import record_run
-
-from telemetry.telemetry_support import Recording
 
 
 def _record(tmp_path_factory, name: str, cfg, scenario) -> Recording:

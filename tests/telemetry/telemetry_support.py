@@ -36,7 +36,9 @@ def truncated(scenario: Scenario, steps: int) -> Scenario:
 
 def rrd_verify(path) -> subprocess.CompletedProcess:
     exe = shutil.which("rerun")
-    return subprocess.run([exe, "rrd", "verify", str(path)], capture_output=True, text=True, env=dict(os.environ, CI="1"))
+    return subprocess.run(
+        [exe, "rrd", "verify", str(path)], capture_output=True, text=True, env=dict(os.environ, CI="1")
+    )
 
 
 def same_bytes(a: np.ndarray, b: np.ndarray) -> bool:

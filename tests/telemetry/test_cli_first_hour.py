@@ -5,10 +5,9 @@ from __future__ import annotations
 import json
 
 import pytest
+from support import ROOT
 
 from mrac_telemetry.cli import main
-
-from support import ROOT
 
 BIAS_FOLDER = ROOT / "sample_logs" / "bias"
 

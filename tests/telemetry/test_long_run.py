@@ -31,8 +31,9 @@ def _env():
 
 
 def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "mrac_telemetry.cli", *args], capture_output=True, text=True,
-                          env=_env())
+    return subprocess.run(
+        [sys.executable, "-m", "mrac_telemetry.cli", *args], capture_output=True, text=True, env=_env()
+    )
 
 
 @pytest.fixture(scope="module")

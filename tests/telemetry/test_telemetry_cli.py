@@ -5,13 +5,12 @@ from __future__ import annotations
 import shutil
 
 import pytest
+from telemetry.telemetry_support import rrd_verify, same_bytes
 
 from mrac_telemetry.cli import main
 from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.rerun_reader import read_rrd
 from mrac_telemetry.telemetry.cli import recording_for
-
-from telemetry.telemetry_support import rrd_verify, same_bytes
 
 
 def test_run_out_writes_mcap_and_rrd(tmp_path):
@@ -58,7 +57,10 @@ def test_events_lists_reason_lines(fault_recording, capsys):
     assert main(["events", str(fault_recording.folder)]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert len(lines) == len(fault_recording.reference.events)
-    assert lines[0] == "step     3245  t=    32.45 s  soft reset (NORMAL -> HOLD): error term 0.31 of J = 0.49 > score_on (J_on) = 0.45 for 0.70 s"
+    assert (
+        lines[0]
+        == "step     3245  t=    32.45 s  soft reset (NORMAL -> HOLD): error term 0.31 of J = 0.49 > score_on (J_on) = 0.45 for 0.70 s"
+    )
 
 
 def test_view_prefers_the_folders_rrd(seed_recording, tmp_path):
@@ -81,11 +83,23 @@ def test_view_converts_an_mcap_first(layout, seed_recording, tmp_path):
 BAD = [
     (["view", "{tmp}/absent"], "mrac-telemetry: error: {tmp}/absent: no such file or folder"),
     (["view", "{tmp}"], "mrac-telemetry: error: {tmp}: the folder holds neither run.rrd nor run.mcap"),
-    (["view", "{tmp}/notes.txt"], "mrac-telemetry: error: {tmp}/notes.txt: expected an .rrd or .mcap file, or a run folder"),
-    (["convert", "{tmp}/notes.txt", "{tmp}/x.rrd"], "mrac-telemetry: error: {tmp}/notes.txt: convert reads an .mcap file"),
+    (
+        ["view", "{tmp}/notes.txt"],
+        "mrac-telemetry: error: {tmp}/notes.txt: expected an .rrd or .mcap file, or a run folder",
+    ),
+    (
+        ["convert", "{tmp}/notes.txt", "{tmp}/x.rrd"],
+        "mrac-telemetry: error: {tmp}/notes.txt: convert reads an .mcap file",
+    ),
     (["convert", "{tmp}/x.mcap", "{tmp}/x.csv"], "mrac-telemetry: error: {tmp}/x.csv: convert writes an .rrd file"),
-    (["convert", "{tmp}/notes.mcap", "{tmp}/x.rrd"], "mrac-telemetry: error: {tmp}/notes.mcap at offset 0: not an MCAP file (the first 8 bytes are not the MCAP magic)"),
-    (["events", "{tmp}/notes.txt"], "mrac-telemetry: error: {tmp}/notes.txt: expected a .mcap or .rrd file, or a folder holding run.mcap / run.rrd"),
+    (
+        ["convert", "{tmp}/notes.mcap", "{tmp}/x.rrd"],
+        "mrac-telemetry: error: {tmp}/notes.mcap at offset 0: not an MCAP file (the first 8 bytes are not the MCAP magic)",
+    ),
+    (
+        ["events", "{tmp}/notes.txt"],
+        "mrac-telemetry: error: {tmp}/notes.txt: expected a .mcap or .rrd file, or a folder holding run.mcap / run.rrd",
+    ),
 ]
 
 

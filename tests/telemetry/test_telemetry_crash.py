@@ -12,6 +12,7 @@ import pytest
 from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Message
 from mcap.stream_reader import StreamReader
+from telemetry.telemetry_support import same_bytes, truncated
 
 from mrac_telemetry.config import builtin
 from mrac_telemetry.loop import simulate
@@ -19,9 +20,7 @@ from mrac_telemetry.record_layout import EV_TELEMETRY_GAP
 from mrac_telemetry.scenarios import make_scenario
 from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.mcap_sink import SAMPLE_TOPIC
-from mrac_telemetry.sinks.protobuf import message_class, SAMPLE_MESSAGE
-
-from telemetry.telemetry_support import same_bytes, truncated
+from mrac_telemetry.sinks.protobuf import SAMPLE_MESSAGE, message_class
 
 REPEAT = 10  # the seed run at 1 kHz, ten times over: 1.2 M steps, seconds of writing
 KILL_AT = 2_000_000  # bytes on disk when the writer is killed
@@ -46,7 +45,9 @@ def killed(tmp_path_factory):
     """An MCAP whose writer was killed with SIGKILL while writing chunks."""
     folder = tmp_path_factory.mktemp("crash")
     path = folder / "run.mcap.partial"  # a run writes NAME.partial until it has closed NAME
-    child = subprocess.Popen([sys.executable, "-c", CHILD, str(folder)], stdout=subprocess.PIPE, text=True, env=dict(os.environ, CI="1"))
+    child = subprocess.Popen(
+        [sys.executable, "-c", CHILD, str(folder)], stdout=subprocess.PIPE, text=True, env=dict(os.environ, CI="1")
+    )
     assert child.stdout.readline().strip() == "recording"
     deadline = time.monotonic() + 120
     while (not path.exists() or path.stat().st_size < KILL_AT) and child.poll() is None and time.monotonic() < deadline:
@@ -111,4 +112,7 @@ def test_reader_states_what_was_lost(killed):
     assert damage.samples_lost == planned - len(run.samples) - dropped
     assert "the writer did not finish" in damage.statement
     assert f"the log holds {len(run.samples)} samples (steps 0-{int(run.samples['step'][-1])})" in damage.statement
-    assert f"of the {planned} planned steps, {dropped} were dropped and counted in gap records and {damage.samples_lost} are not in the file" in damage.statement
+    assert (
+        f"of the {planned} planned steps, {dropped} were dropped and counted in gap records and {damage.samples_lost} are not in the file"
+        in damage.statement
+    )

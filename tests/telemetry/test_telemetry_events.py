@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from telemetry.telemetry_support import same_bytes, truncated
 
 from mrac_telemetry.config import builtin
 from mrac_telemetry.record_layout import (
@@ -43,8 +44,6 @@ from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.telemetry.events import WindowCutter, cut_windows, describe, typed_event
 from mrac_telemetry.telemetry.recorder import record_run
 
-from telemetry.telemetry_support import same_bytes, truncated
-
 SEED = builtin("seed")
 HYBRID = builtin("recommended")
 
@@ -75,17 +74,36 @@ LINES = [
     (
         "deferred by dwell, J already below score_on",
         HYBRID,
-        event(EV_DWELL_BLOCKED, R_SCORE | R_DWELL | R_TERM_ERROR, terms=(0.21, 0.05, 0.05, 0, 0.05), score=0.36, persistence=128, dwell=451),
+        event(
+            EV_DWELL_BLOCKED,
+            R_SCORE | R_DWELL | R_TERM_ERROR,
+            terms=(0.21, 0.05, 0.05, 0, 0.05),
+            score=0.36,
+            persistence=128,
+            dwell=451,
+        ),
         "dwell blocked: error term 0.21 of J = 0.36 <= score_on (J_on) = 0.45, after 1.28 s above score_on (T_p = 0.7 s); "
         "reset deferred: 4.51 s since the last reset < T_d = 8 s",
     ),
     (
         "near a bound",
         HYBRID,
-        event(EV_HARD_RESET, R_SCORE | R_NEAR_BOUND | R_TERM_BOUNDARY, terms=(0.1, 0.24, 0, 0, 0), score=1.1, B=0.95, modes=(0, 1)),
+        event(
+            EV_HARD_RESET,
+            R_SCORE | R_NEAR_BOUND | R_TERM_BOUNDARY,
+            terms=(0.1, 0.24, 0, 0, 0),
+            score=1.1,
+            B=0.95,
+            modes=(0, 1),
+        ),
         "hard reset (NORMAL -> HOLD): boundary term 0.24 + error term 0.10 of J = 1.10 > score_on (J_on) = 0.45 for 0.70 s (near a bound: B = 0.95 > 0.9)",
     ),
-    ("score cleared", HYBRID, event(EV_MODE_CHANGE, R_SCORE_CLEARED, score=0.3, modes=(1, 0)), "mode change (HOLD -> NORMAL): J = 0.30 < score_off (J_off) = 0.36"),
+    (
+        "score cleared",
+        HYBRID,
+        event(EV_MODE_CHANGE, R_SCORE_CLEARED, score=0.3, modes=(1, 0)),
+        "mode change (HOLD -> NORMAL): J = 0.30 < score_off (J_off) = 0.36",
+    ),
     (
         "hold expired",
         HYBRID,
@@ -98,10 +116,30 @@ LINES = [
         event(EV_RECOVER, R_RECOVERY_TEST, score=0.2, modes=(2, 1)),
         "recover (FALLBACK -> HOLD): recovery test passed: J < score_off (J_off) = 0.36 for 1 s",
     ),
-    ("NaN measurement", HYBRID, event(EV_SENSOR_INVALID, R_SENSOR_INVALID, y=math.nan), "sensor invalid: y = nan is not finite"),
-    ("measurement out of range", HYBRID, event(EV_SENSOR_INVALID, R_SENSOR_INVALID, y=2000.0), "sensor invalid: |y| = 2e+03 > sensor_limit = 1000"),
-    ("late measurement", HYBRID, event(EV_SENSOR_INVALID, R_DELAY), "sensor invalid: measurement older than max_delay = 0.05 s"),
-    ("implausible error", HYBRID, event(EV_SENSOR_INVALID, R_IMPLAUSIBLE, e=-150.0), "sensor invalid: |e| = 150 > plausibility_limit = 100"),
+    (
+        "NaN measurement",
+        HYBRID,
+        event(EV_SENSOR_INVALID, R_SENSOR_INVALID, y=math.nan),
+        "sensor invalid: y = nan is not finite",
+    ),
+    (
+        "measurement out of range",
+        HYBRID,
+        event(EV_SENSOR_INVALID, R_SENSOR_INVALID, y=2000.0),
+        "sensor invalid: |y| = 2e+03 > sensor_limit = 1000",
+    ),
+    (
+        "late measurement",
+        HYBRID,
+        event(EV_SENSOR_INVALID, R_DELAY),
+        "sensor invalid: measurement older than max_delay = 0.05 s",
+    ),
+    (
+        "implausible error",
+        HYBRID,
+        event(EV_SENSOR_INVALID, R_IMPLAUSIBLE, e=-150.0),
+        "sensor invalid: |e| = 150 > plausibility_limit = 100",
+    ),
     (
         "fallback on invalid signals",
         HYBRID,
@@ -145,7 +183,9 @@ def test_typed_event_carries_the_decision(seed_recording):
     record = seed_recording.reference.events[1]
     assert math.isclose(sum(second.contributions.values()), float(record["score"]), rel_tol=1e-12)
     assert second.thresholds == SEED.thresholds() and second.config_hash == SEED.hash
-    assert same_bytes(second.theta_before, record["theta_before"][:2]) and same_bytes(second.theta_after, record["theta_after"][:2])
+    assert same_bytes(second.theta_before, record["theta_before"][:2]) and same_bytes(
+        second.theta_after, record["theta_after"][:2]
+    )
     assert (first.dwell_s, second.dwell_s, second.persistence_s) == (math.inf, 1510 * SEED.dt, 70 * SEED.dt)
     assert (second.kind_name, second.strategy_name, second.crossed) == ("soft_reset", "soft", ("error", "excitation"))
     assert second.t_ns == 58_400_000_000

@@ -11,14 +11,13 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 from mcap_protobuf.decoder import DecoderFactory
+from telemetry.telemetry_support import same_bytes
 
 from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.record_layout import EVENT_DTYPE, sample_dtype
 from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.mcap_sink import EVENT_TOPIC, LOG_TOPIC, SAMPLE_TOPIC
 from mrac_telemetry.telemetry.events import cut_windows, describe
-
-from telemetry.telemetry_support import same_bytes
 
 
 def official_records(path, topic: str, dtype: np.dtype) -> np.ndarray:
@@ -155,7 +154,9 @@ def _official_copy(rec, path) -> None:
         for schema, channel, msg in reader.iter_messages():
             if channel.id not in ids:
                 sid = w.register_schema(schema.name, schema.encoding, schema.data)
-                ids[channel.id] = w.register_channel(channel.topic, channel.message_encoding, sid, dict(channel.metadata))
+                ids[channel.id] = w.register_channel(
+                    channel.topic, channel.message_encoding, sid, dict(channel.metadata)
+                )
             w.add_message(ids[channel.id], msg.log_time, msg.data, msg.publish_time, msg.sequence)
         for m in reader.iter_metadata():
             w.add_metadata(m.name, dict(m.metadata))
@@ -182,8 +183,14 @@ def test_crc_catches_corruption_without_zstd_checksums(seed_recording, tmp_path)
     data[chunk.chunk_start_offset + chunk.chunk_length - 100] ^= 0x01
     path.write_bytes(bytes(data))
     run = read_mcap(path)
-    assert run.damage.chunks_lost == 1 and f"the chunk at offset {chunk.chunk_start_offset} is damaged" in run.damage.statement
-    assert same_bytes(run.samples, seed_recording.reference.samples[np.isin(seed_recording.reference.samples["step"], run.samples["step"])])
+    assert (
+        run.damage.chunks_lost == 1
+        and f"the chunk at offset {chunk.chunk_start_offset} is damaged" in run.damage.statement
+    )
+    assert same_bytes(
+        run.samples,
+        seed_recording.reference.samples[np.isin(seed_recording.reference.samples["step"], run.samples["step"])],
+    )
 
 
 def _foreign_mcap() -> bytes:
@@ -215,8 +222,16 @@ def _with_metadata(seed_recording, name: str, key: str, value: str) -> bytes:
 
 BAD_FILES = [
     ("empty", lambda rec: b"", "{path}: the file is empty"),
-    ("not MCAP", lambda rec: b"PK\x03\x04" + bytes(100), "{path} at offset 0: not an MCAP file (the first 8 bytes are not the MCAP magic)"),
-    ("foreign MCAP", lambda rec: _foreign_mcap(), "{path}: no mrac.run metadata record: not a log written by mrac-telemetry"),
+    (
+        "not MCAP",
+        lambda rec: b"PK\x03\x04" + bytes(100),
+        "{path} at offset 0: not an MCAP file (the first 8 bytes are not the MCAP magic)",
+    ),
+    (
+        "foreign MCAP",
+        lambda rec: _foreign_mcap(),
+        "{path}: no mrac.run metadata record: not a log written by mrac-telemetry",
+    ),
     (
         "hash mismatch",
         lambda rec: _with_metadata(rec, "mrac.config", "sha256", "0" * 64),
@@ -224,7 +239,9 @@ BAD_FILES = [
     ),
     (
         "invalid config",
-        lambda rec: _with_metadata(rec, "mrac.config", "toml", rec.cfg.to_toml().replace("score_off = 0.36", "score_off = 0.9")),
+        lambda rec: _with_metadata(
+            rec, "mrac.config", "toml", rec.cfg.to_toml().replace("score_off = 0.36", "score_off = 0.9")
+        ),
         "{path}: metadata mrac.config: the recorded config is invalid: supervisor.score_off must be < supervisor.score_on (got 0.9 >= 0.65)",
     ),
 ]

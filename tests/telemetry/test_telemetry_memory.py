@@ -6,13 +6,12 @@ import tracemalloc
 
 import attrs
 import numpy as np
+from support import AllocationCounter
+from telemetry.telemetry_support import truncated
 
 from mrac_telemetry.config import builtin
 from mrac_telemetry.scenarios import make_scenario
 from mrac_telemetry.telemetry.recorder import record_run
-
-from support import AllocationCounter
-from telemetry.telemetry_support import truncated
 
 HYBRID = builtin("recommended")
 

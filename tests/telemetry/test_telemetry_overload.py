@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 import pytest
+from telemetry.telemetry_support import same_bytes
 
 from mrac_telemetry.config import builtin
 from mrac_telemetry.loop import ControlLoop, simulate
@@ -16,8 +17,6 @@ from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.mcap_sink import McapSink
 from mrac_telemetry.telemetry.sink import RunInfo
 from mrac_telemetry.telemetry.writer import TelemetryWriter
-
-from telemetry.telemetry_support import same_bytes
 
 RING = 1024
 BLOCK = 64
@@ -103,7 +102,9 @@ def run_with(cfg, scenario, path, stalled: StalledSink, slack: SlackLoop | None 
     stats = loop.run(scenario, slack if slack is not None else writer)
     sink_still_blocked = not stalled.returned.is_set()
     stalled.release = lambda: True
-    samples, events = writer.finish(stats.samples_written, stats.samples_dropped, loop.ring_control, int(loop.state["mode"][0]), stats.wall_seconds)
+    samples, events = writer.finish(
+        stats.samples_written, stats.samples_dropped, loop.ring_control, int(loop.state["mode"][0]), stats.wall_seconds
+    )
     return stats, sink_still_blocked, events
 
 

@@ -7,11 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from telemetry.telemetry_support import same_bytes
 
 from mrac_telemetry.record_layout import EVENT_DTYPE, sample_dtype
 from mrac_telemetry.sinks import protobuf as pb
-
-from telemetry.telemetry_support import same_bytes
 
 
 def random_records(data: bytes, p: int) -> np.ndarray:
@@ -26,7 +25,10 @@ def random_records(data: bytes, p: int) -> np.ndarray:
 
 
 record_bytes = st.integers(1, 6).flatmap(
-    lambda n: st.tuples(st.binary(min_size=n * sample_dtype(3).itemsize, max_size=n * sample_dtype(3).itemsize), st.sampled_from([1, 2, 3]))
+    lambda n: st.tuples(
+        st.binary(min_size=n * sample_dtype(3).itemsize, max_size=n * sample_dtype(3).itemsize),
+        st.sampled_from([1, 2, 3]),
+    )
 )
 
 
@@ -108,10 +110,21 @@ def test_decoder_rejects_a_flag_wider_than_a_byte():
 def test_event_message_round_trip(seed_recording):
     """A kernel event record survives mrac.Event, enrichment fields included."""
     record = seed_recording.reference.events[:1]
-    msg = pb.event_to_message(record[0], index=7, kind_name="soft_reset", reason_names=["score"], thresholds=[{"name": "score_on", "value": 0.65}])
+    msg = pb.event_to_message(
+        record[0],
+        index=7,
+        kind_name="soft_reset",
+        reason_names=["score"],
+        thresholds=[{"name": "score_on", "value": 0.65}],
+    )
     back = pb.message_class(pb.EVENT_MESSAGE).FromString(msg.SerializeToString())
     assert same_bytes(pb.message_to_event(back), record)
-    assert (back.index, back.kind_name, list(back.reason_names), back.thresholds[0].value) == (7, "soft_reset", ["score"], 0.65)
+    assert (back.index, back.kind_name, list(back.reason_names), back.thresholds[0].value) == (
+        7,
+        "soft_reset",
+        ["score"],
+        0.65,
+    )
 
 
 def test_window_message_round_trip(seed_recording):

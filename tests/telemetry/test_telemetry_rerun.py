@@ -5,14 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
+from telemetry.telemetry_support import rrd_verify, same_bytes
 
 from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.rerun_convert import write_rrd
 from mrac_telemetry.sinks.rerun_reader import read_rrd
 from mrac_telemetry.telemetry.events import cut_windows
-
-from telemetry.telemetry_support import rrd_verify, same_bytes
 
 
 @pytest.mark.parametrize("which", ["seed_recording", "fault_recording"])
@@ -28,7 +27,9 @@ def test_rrd_windows_and_run_description(fault_recording):
     """Windows, config, scenario labels and the simulated flag come back from the .rrd."""
     rec = fault_recording
     run = read_rrd(rec.rrd)
-    for (pre, post, partial), window in zip(run.windows, cut_windows(rec.reference.samples, rec.reference.events, rec.cfg), strict=True):
+    for (pre, post, partial), window in zip(
+        run.windows, cut_windows(rec.reference.samples, rec.reference.events, rec.cfg), strict=True
+    ):
         assert same_bytes(pre, window.pre) and same_bytes(post, window.post) and partial == window.partial
     assert run.config == rec.cfg
     assert run.scenario["labels"] == [label.to_dict() for label in rec.scenario.labels]

@@ -5,13 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from telemetry.telemetry_support import rrd_verify, same_bytes
 
 from mrac_telemetry.loop import simulate
 from mrac_telemetry.scenarios import make_scenario
 from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.rerun_reader import read_rrd
-
-from telemetry.telemetry_support import rrd_verify, same_bytes
 
 LOGS = Path(__file__).resolve().parents[2] / "sample_logs"
 RUNS = ["seed", "bias", "saturation"]

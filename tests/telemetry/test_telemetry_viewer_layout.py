@@ -97,11 +97,14 @@ def test_theta_components_have_distinct_colours_and_the_seed_names():
     assert not set(safe["colors"] + bounds["colors"]) & set(colors)
 
 
-@pytest.mark.parametrize(("color", "amount", "expected"), [
-    (0x1F77B4FF, 0.0, 0x1F77B4FF),
-    (0x1F77B4FF, 1.0, 0xFFFFFFFF),
-    (0x00000080, 0.5, 0x80808080),
-])
+@pytest.mark.parametrize(
+    ("color", "amount", "expected"),
+    [
+        (0x1F77B4FF, 0.0, 0x1F77B4FF),
+        (0x1F77B4FF, 1.0, 0xFFFFFFFF),
+        (0x00000080, 0.5, 0x80808080),
+    ],
+)
 def test_lighter_mixes_towards_white_and_keeps_alpha(color, amount, expected):
     """lighter(c, a) moves each RGB channel a of the way to 255 and leaves alpha alone."""
     assert rerun_layout.lighter(color, amount) == expected
@@ -138,10 +141,13 @@ def test_view_without_display_points_to_screenshot(capsys, monkeypatch):
     assert "no display" in err and "--screenshot" in err
 
 
-@pytest.mark.parametrize(("loader", "icd", "missing"), [
-    (None, True, "no Vulkan loader"),
-    ("libvulkan.so.1", False, "no Vulkan driver"),
-])
+@pytest.mark.parametrize(
+    ("loader", "icd", "missing"),
+    [
+        (None, True, "no Vulkan loader"),
+        ("libvulkan.so.1", False, "no Vulkan driver"),
+    ],
+)
 def test_headless_viewer_names_its_vulkan_requirement(monkeypatch, tmp_path, loader, icd, missing):
     """Without the Vulkan loader or a driver, screenshot() fails naming the Mesa packages and WGPU_BACKEND."""
     monkeypatch.setattr(viewer.sys, "platform", "linux")
