@@ -270,6 +270,10 @@ def register(sub) -> None:
     )
     r.set_defaults(func=cmd_resimulate)
 
+    _register_sweep(sub)
+
+
+def _register_sweep(sub) -> None:
     w = sub.add_parser(
         "sweep",
         help="grid or random search of thresholds over logs",

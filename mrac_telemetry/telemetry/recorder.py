@@ -16,6 +16,23 @@ from .stop import StopSignals, signal_name
 from .writer import TelemetryWriter
 
 
+def _file_sinks(out_dir: Path, rrd: bool, mcap: bool) -> tuple[list[str], list[Sink]]:
+    """The run's file names and their sinks, each writing its ``.partial`` file."""
+    names: list[str] = []
+    sinks: list[Sink] = []
+    if mcap:
+        from ..sinks.mcap_sink import McapSink
+
+        names.append(MCAP_NAME)
+        sinks.append(McapSink(partial_path(out_dir / MCAP_NAME)))
+    if rrd:
+        from ..sinks.rerun_sink import RerunSink  # imports the Rerun SDK only when needed
+
+        names.append(RRD_NAME)
+        sinks.append(RerunSink(partial_path(out_dir / RRD_NAME)))
+    return names, sinks
+
+
 def record_run(
     cfg: Config,
     scenario: Scenario,
@@ -43,18 +60,7 @@ def record_run(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     clear_partials(out_dir)
-    names: list[str] = []
-    all_sinks: list[Sink] = []
-    if mcap:
-        from ..sinks.mcap_sink import McapSink
-
-        names.append(MCAP_NAME)
-        all_sinks.append(McapSink(partial_path(out_dir / MCAP_NAME)))
-    if rrd:
-        from ..sinks.rerun_sink import RerunSink  # imports the Rerun SDK only when needed
-
-        names.append(RRD_NAME)
-        all_sinks.append(RerunSink(partial_path(out_dir / RRD_NAME)))
+    names, all_sinks = _file_sinks(out_dir, rrd, mcap)
     all_sinks.extend(sinks)
     loop = ControlLoop(cfg)
     writer = TelemetryWriter(cfg, all_sinks, keep=scenario.steps if keep_samples else 0)

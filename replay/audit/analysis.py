@@ -757,6 +757,11 @@ class _Audit:
                 if not unreproduced
                 else f"{len(unreproduced)} decision(s) not reproduced by the replay: their margins are null",
             )
+        self.outcome_checks(decisions, missed)
+
+    def outcome_checks(self, decisions, missed) -> None:
+        """The checks that state what the audit found: decisions, missed faults, trust, new config."""
+        log = self.log
         self.check(
             "decisions",
             True,
