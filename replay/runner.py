@@ -11,26 +11,14 @@ from mrac_telemetry.kernel.buffers import aligned_zeros, place
 from mrac_telemetry.kernel.forced import Forcing, forced_replay_block
 from mrac_telemetry.kernel.layout import PARAM_DTYPE, build_params, initial_state
 from mrac_telemetry.kernel.loops import replay_block
+from mrac_telemetry.kernel.sweep import DECISION_FIELDS as SUPERVISOR_DECISION_FIELDS
 from mrac_telemetry.record_layout import EVENT_DTYPE
 from mrac_telemetry.rings import EVENT_CONTROL_WORDS, drain
 
 # parameter fields that change only what the monitors report and what the supervisor
 # decides, never the estimate between decisions: a config that differs from the log's only
 # in these still follows the recorded estimate until its first different decision
-DECISION_FIELDS = frozenset(
-    {
-        "score_on",
-        "score_off",
-        "release_level",
-        "persistence_time",
-        "persistence_decrement",
-        "dwell_time",
-        "n_persist",
-        "n_dwell",
-        "n_recovery",
-        "n_invalid",
-    }
-)
+DECISION_FIELDS = frozenset(SUPERVISOR_DECISION_FIELDS)
 MONITOR_FIELDS = frozenset(
     {
         "beta_e",
