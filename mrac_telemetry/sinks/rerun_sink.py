@@ -368,11 +368,13 @@ class RerunSink:
             rec = self.rec
             # the SDK's file writer may be gone (disk full): then disconnect(), rerun's exit-time
             # shutdown and the stream's finalizer wait for it forever. The file keeps what it had.
-            _leave_without_rerun_teardown()
+            # Only then does the process end without the SDK's teardown: a live writer is closed
+            # normally, so a library caller (or a test runner) keeps its own exit code.
             try:
                 self._send()
                 rec.flush(timeout_sec=ABORT_TIMEOUT)
             except Exception:
+                _leave_without_rerun_teardown()
                 _DEAD.append(rec)  # never disconnected, never collected
                 return
             finally:
