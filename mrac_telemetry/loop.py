@@ -54,7 +54,25 @@ def _wait_polling(consumer: SampleConsumer, seq: int) -> bool:
     return True
 
 
-class Collector:
+class _EventKeeper:
+    """What both synchronous consumers share: every event kept, consumption reported at once."""
+
+    _consumed = 0
+
+    def consumed(self) -> int:
+        return self._consumed
+
+    def add_events(self, events: np.ndarray) -> None:
+        self._events.append(events)
+
+    @property
+    def events(self) -> np.ndarray:
+        if not self._events:
+            return np.zeros(0, EVENT_DTYPE)
+        return np.concatenate(self._events)
+
+
+class Collector(_EventKeeper):
     """Synchronous consumer that keeps every sample and event in memory."""
 
     def __init__(self, steps: int, dtype: np.dtype):
@@ -72,20 +90,8 @@ class Collector:
             self._n += hi - lo
         self._consumed = end
 
-    def consumed(self) -> int:
-        return self._consumed
 
-    def add_events(self, events: np.ndarray) -> None:
-        self._events.append(events)
-
-    @property
-    def events(self) -> np.ndarray:
-        if not self._events:
-            return np.zeros(0, EVENT_DTYPE)
-        return np.concatenate(self._events)
-
-
-class SummaryCollector:
+class SummaryCollector(_EventKeeper):
     """Synchronous consumer for long runs: keeps every event and only the most recent sample."""
 
     def __init__(self, dtype: np.dtype):
@@ -98,18 +104,6 @@ class SummaryCollector:
         self._last[0] = ring[(end - 1) % len(ring)]
         self.samples = self._last
         self._consumed = end
-
-    def consumed(self) -> int:
-        return self._consumed
-
-    def add_events(self, events: np.ndarray) -> None:
-        self._events.append(events)
-
-    @property
-    def events(self) -> np.ndarray:
-        if not self._events:
-            return np.zeros(0, EVENT_DTYPE)
-        return np.concatenate(self._events)
 
 
 @attrs.define

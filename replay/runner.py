@@ -12,6 +12,7 @@ from mrac_telemetry.kernel.forced import Forcing, forced_replay_block
 from mrac_telemetry.kernel.layout import PARAM_DTYPE, build_params, initial_state
 from mrac_telemetry.kernel.loops import replay_block
 from mrac_telemetry.kernel.sweep import DECISION_FIELDS as SUPERVISOR_DECISION_FIELDS
+from mrac_telemetry.kernel.sweep import SCORE_FIELDS as SUPERVISOR_SCORE_FIELDS
 from mrac_telemetry.record_layout import EVENT_DTYPE
 from mrac_telemetry.rings import EVENT_CONTROL_WORDS, drain
 
@@ -19,25 +20,8 @@ from mrac_telemetry.rings import EVENT_CONTROL_WORDS, drain
 # decides, never the estimate between decisions: a config that differs from the log's only
 # in these still follows the recorded estimate until its first different decision
 DECISION_FIELDS = frozenset(SUPERVISOR_DECISION_FIELDS)
-MONITOR_FIELDS = frozenset(
-    {
-        "beta_e",
-        "beta_r",
-        "beta_s",
-        "beta_g",
-        "error_scale",
-        "rate_scale",
-        "excitation_floor",
-        "w_error",
-        "w_boundary",
-        "w_rate",
-        "w_saturation",
-        "w_excitation",
-        "near_bound_ratio",
-        "near_bound_score",
-        "saturation_tolerance",
-    }
-)
+# the score fields plus the monitors' own forgetting factors and the saturation tolerance
+MONITOR_FIELDS = frozenset(SUPERVISOR_SCORE_FIELDS) | {"beta_e", "beta_r", "beta_s", "beta_g", "saturation_tolerance"}
 
 
 @attrs.frozen(eq=False)
