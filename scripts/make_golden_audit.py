@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -25,12 +26,18 @@ SAMPLES = ("seed", "bias", "saturation")
 OUT = ROOT / "tests" / "golden" / "audit"
 
 
+def readable_json(report) -> str:
+    """One key per line, each array of numbers or strings on one line: a diff shows which field moved."""
+    text = json.dumps(report, indent=1, allow_nan=False, ensure_ascii=False)
+    return re.sub(r"\[\s*\n[^\[\]{}]*?\]", lambda m: re.sub(r"\s*\n\s*", " ", m.group(0)), text)
+
+
 def main() -> int:
     OUT.mkdir(parents=True, exist_ok=True)
     for name in SAMPLES:
         report = redacted(audit(load(ROOT / "sample_logs" / name / "run.mcap")))
         path = OUT / f"{name}.json"
-        path.write_text(json.dumps(report, separators=(",", ":"), allow_nan=False, ensure_ascii=False) + "\n", "utf-8")
+        path.write_text(readable_json(report) + "\n", "utf-8")
         print(f"{path.relative_to(ROOT)}: {len(report['decisions'])} decisions, {path.stat().st_size / 1e3:.0f} kB")
     return 0
 

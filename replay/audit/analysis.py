@@ -99,7 +99,13 @@ def label_at(t: float, labels: Sequence[Label]) -> Label | None:
     return None
 
 
-def verdict_of(t: float, labels: Sequence[Label]) -> tuple[str, Label | None]:
+NOT_JUDGED = "n/a"  # a recovery or a return to NORMAL: not an action on a fault, so not judged against the labels
+
+
+def verdict_of(t: float, labels: Sequence[Label], intervention: bool = True) -> tuple[str, Label | None]:
+    """The ground-truth verdict of a decision at t and the label in force (n/a for a non-intervention)."""
+    if not intervention:
+        return NOT_JUDGED, label_at(t, labels)
     if not labels:
         return "unlabelled", None
     label = label_at(t, labels)
@@ -404,7 +410,7 @@ class _Audit:
                 before = np.array(same[0]["theta_before"][:p], np.float64)
         safe = np.array(cfg.theta_safe, np.float64)
         lower, upper = np.array(cfg.adaptation.lower), np.array(cfg.adaptation.upper)
-        verdict, label = verdict_of(t, self.log.labels)
+        verdict, label = verdict_of(t, self.log.labels, kind in INTERVENTION_KINDS)
         impl = [name for bit, name in IMPLEMENTATION_BITS.items() if bits & bit]
         persistence = int(ev["persistence"])
         dwell = int(ev["dwell"])
@@ -442,7 +448,7 @@ class _Audit:
             "bumpless": self.bumpless(ev, row),
             "verdict": verdict,
             "label": None if label is None else label.kind,
-            "detection_delay_s": None if label is None else num(t - label.start),
+            "detection_delay_s": None if label is None or verdict == NOT_JUDGED else num(t - label.start),
             "margins": {k: (None if margins is None else margins[k].change) for k in mg.MARGIN_KEYS},
             "margin_search": None if margins is None else {k: margins[k].to_dict() for k in mg.MARGIN_KEYS},
             **self.trust(step, index),
@@ -687,7 +693,7 @@ class _Audit:
         return out
 
     def diff_decision(self, d) -> dict[str, Any]:
-        verdict, label = verdict_of(d.t, self.log.labels)
+        verdict, label = verdict_of(d.t, self.log.labels, d.kind in _INTERVENTION_NAMES)
         return {
             "t": d.t,
             "step": d.step,

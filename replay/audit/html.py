@@ -34,14 +34,17 @@ VERDICTS = {
     "false": "outside every labelled fault: a false alarm",
     "premature": "during a genuine plant change (an adapt interval): adaptation should have followed, not a reset",
     "unlabelled": "the log carries no ground-truth labels, so no verdict against them",
+    "n/a": "not an intervention (a recovery or a return to NORMAL): not judged against the labels",
 }
 VERDICT_ORDER = ("justified", "tolerable", "false", "premature", "unlabelled")
+VERDICT_LEGEND = (*VERDICT_ORDER, "n/a")
 VERDICT_COLORS = {  # as the badges in style.css
     "justified": "#1b7f4b",
     "tolerable": "#9a6a00",
     "false": "#b3261e",
     "premature": "#8e3fb3",
     "unlabelled": "#5b5b63",
+    "n/a": "#5b5b63",
 }
 
 TERM_LABELS = {
@@ -406,7 +409,9 @@ def environment():
         term=lambda v: TERM_LABELS.get(v, str(v).replace("_", " ")) if isinstance(v, str) else numbers.MISSING,
         yesno=lambda v: "yes" if v is True else "no" if v is False else numbers.MISSING,
     )
-    env.globals.update(VERDICTS=VERDICTS, VERDICT_ORDER=VERDICT_ORDER, MISSING=numbers.MISSING)
+    env.globals.update(
+        VERDICTS=VERDICTS, VERDICT_ORDER=VERDICT_ORDER, VERDICT_LEGEND=VERDICT_LEGEND, MISSING=numbers.MISSING
+    )
     return env
 
 

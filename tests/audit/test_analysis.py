@@ -140,6 +140,12 @@ def test_verdict_against_labels(t, labels, verdict, label):
     assert got == verdict and (None if found is None else found.kind) == label
 
 
+@pytest.mark.parametrize("t, labels", [(12.0, LABELS), (35.0, LABELS), (12.0, ())])
+def test_non_intervention_is_not_judged(t, labels):
+    """A recovery or return to NORMAL gets verdict n/a, never false or justified, whatever the labels."""
+    assert verdict_of(t, labels, intervention=False)[0] == "n/a"
+
+
 # --------------------------------------------------------------------------- run-level sections
 
 
