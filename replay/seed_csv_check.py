@@ -94,8 +94,21 @@ def _compare(name: str, rec: np.ndarray, new: np.ndarray, tol: ColumnTolerance) 
 
 def plant_x(x: np.ndarray, u: np.ndarray, exo: np.ndarray, dt: float, x0: float) -> np.ndarray:
     """x predicted one step from the file's own previous x and control (seed plant, no actuator pole)."""
-    prev = np.r_[x0, x[:-1]]
-    return prev + dt * (exo["a_p"] * prev + exo["b_p"] * u + exo["disturbance"])
+    from mrac_telemetry.kernel.plant import one_step_predictions
+
+    f8 = np.float64
+    out = np.empty(len(x))
+    one_step_predictions(
+        np.ascontiguousarray(x, f8),
+        np.ascontiguousarray(u, f8),
+        np.ascontiguousarray(exo["a_p"], f8),
+        np.ascontiguousarray(exo["b_p"], f8),
+        np.ascontiguousarray(exo["disturbance"], f8),
+        float(dt),
+        float(x0),
+        out,
+    )
+    return out
 
 
 def check_columns(log, replayed_samples: np.ndarray, n: int, plant_exo: np.ndarray | None) -> list[ColumnResult]:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-from ._jit import jit
+from ._jit import inline_jit, jit
 from .layout import MAX_DELAY_STEPS
 
 
@@ -35,10 +35,24 @@ def advance(pp, ps, u_act, ex):
     else:
         u_applied = u_act
         ps["x_actuator"] = u_act
-    x = ps["x"]
-    x = x + dt * (ex["a_p"] * x + ex["b_p"] * u_applied + ex["disturbance"])
+    x = euler_x(ps["x"], u_applied, ex["a_p"], ex["b_p"], ex["disturbance"], dt)
     ps["x"] = x
     if pp["sensor_tau"] > 0.0:
         ps["x_sensor"] = ps["x_sensor"] + dt * (x - ps["x_sensor"]) / pp["sensor_tau"]
     else:
         ps["x_sensor"] = x
+
+
+@inline_jit
+def euler_x(x, u, a_p, b_p, disturbance, dt):
+    """The seed plant's forward Euler step: x + dt (a_p x + b_p u + d)."""
+    return x + dt * (a_p * x + b_p * u + disturbance)
+
+
+@jit
+def one_step_predictions(x, u, a_p, b_p, disturbance, dt, x0, out):
+    """out[k]: x[k] predicted from the recorded x[k-1] (x0 before the first) and u[k], the plant's own step."""
+    prev = x0
+    for k in range(len(x)):
+        out[k] = euler_x(prev, u[k], a_p[k], b_p[k], disturbance[k], dt)
+        prev = x[k]
