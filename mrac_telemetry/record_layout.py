@@ -15,7 +15,10 @@ import numpy as np
 
 from .errors import ConfigError
 
-SAMPLE_SCHEMA_VERSION = 1
+#: 2: ``elapsed`` appended (the caller's measured cycle time; NaN in a simulated run). Schema 1
+#: (without it) is still read: :func:`sample_dtype` with ``schema=1`` and :func:`upgrade_samples`.
+SAMPLE_SCHEMA_VERSION = 2
+SAMPLE_SCHEMAS = (1, 2)
 MAX_P = 8
 
 # --- supervisor modes
@@ -125,12 +128,46 @@ def reason_names(bits: int) -> list[str]:
 
 
 @cache
-def sample_dtype(p: int = 2) -> np.dtype:
-    """The per-step sample record for parameter dimension ``p`` (layout pinned by tests)."""
+def sample_dtype(p: int = 2, schema: int = SAMPLE_SCHEMA_VERSION) -> np.dtype:
+    """The per-step sample record for parameter dimension ``p`` (layout pinned by tests).
+
+    ``schema`` picks an earlier layout for reading older logs; each schema appends its fields
+    at the end, so an earlier record is a byte prefix of the current one (protobuf field
+    numbers follow the dtype order and stay the same).
+    """
     if not 1 <= p <= MAX_P:
         raise ConfigError(f"parameter dimension must be in [1, {MAX_P}] (got {p})")
-    return np.dtype(
-        [
+    if schema not in SAMPLE_SCHEMAS:
+        raise ConfigError(
+            f"sample schema version {schema!r} is not one this version reads ({', '.join(map(str, SAMPLE_SCHEMAS))})"
+        )
+    fields = _schema_1_fields(p)
+    if schema >= 2:
+        # the externally driven step's measured cycle time (s) as the caller passed it; a
+        # simulated run has none (NaN): its overrun flag is an exogenous input
+        fields.append(("elapsed", "<f8"))
+    return np.dtype(fields)
+
+
+def upgrade_samples(records: np.ndarray, schema: int) -> np.ndarray:
+    """Records of an earlier ``schema`` widened to the current layout (fields it lacks: NaN)."""
+    p = records.dtype["theta"].shape[0]
+    if schema == SAMPLE_SCHEMA_VERSION:
+        return records
+    old, new = sample_dtype(p, schema), sample_dtype(p)
+    if records.dtype != old:
+        raise ConfigError(f"records are not schema-{schema} samples of dimension {p}")
+    out = np.zeros(len(records), new)
+    out.view(np.uint8).reshape(len(records), new.itemsize)[:, : old.itemsize] = np.ascontiguousarray(
+        records
+    ).view(np.uint8).reshape(len(records), old.itemsize)
+    out["elapsed"] = np.nan
+    return out
+
+
+def _schema_1_fields(p: int) -> list:
+    """The fields of sample schema 1, in record order."""
+    return [
             ("step", "<i8"),
             ("t", "<f8"),
             # controller inputs and outputs
@@ -189,8 +226,7 @@ def sample_dtype(p: int = 2) -> np.dtype:
             ("dropout", "u1"),
             ("_pad2", "u1", (3,)),
             ("delay", "<i4"),
-        ]
-    )
+    ]
 
 
 EVENT_DTYPE = np.dtype(

@@ -4,23 +4,38 @@
     u = ctl.step(y_measured, r, elapsed=last_cycle_seconds)
     samples, events = ctl.drain()   # from a low-priority thread or between cycles
 
+or, recording the rig run as a log that ``replay verify``, ``resimulate`` and ``audit`` take:
+
+    with StepController(cfg, record_to="runs/rig") as ctl:   # runs/rig/run.mcap and run.rrd
+        while running:
+            u = ctl.step(y, r, elapsed)
+    print(ctl.summary.text())     # samples written, dropped, gaps (close() returns it too)
+
 Each call runs :func:`mrac_telemetry.kernel.loops.external_step` (the same controller step
 as the simulation and replay) on preallocated state. The controller state and rings are
 held by a compiled ``jitclass`` whose method is called through its compiled entry point:
 no Python-side type dispatch and no NRT allocation per call. ``elapsed`` is the caller's
 own measurement of its previous cycle; more than ``monitor.overrun_budget * dt`` flags a
-timing overrun for the sample.
+timing overrun for the sample; both are recorded in the sample (``elapsed``, ``overrun``).
+
+With ``record_to`` the same step is recorded by :class:`~.telemetry.rig.RigRecorder`: the
+writer thread (lowered in priority where the OS allows) takes the kernel's rings itself, so
+``step`` costs what it costs without recording and never waits; a full ring drops and counts
+samples in telemetry-gap records. The writer then owns the rings: :meth:`StepController.drain`
+refuses.
 """
 
 from __future__ import annotations
 
 from functools import cache
+from pathlib import Path
 
 import numba
 import numpy as np
 from numba.experimental import jitclass
 
 from .config import Config
+from .errors import TelemetryError
 from .kernel.layout import PARAM_DTYPE, STATE_DTYPE
 from .kernel.loops import external_step
 from .loop import ControlLoop
@@ -69,10 +84,30 @@ def _step_class(sample_dtype: np.dtype):
 
 
 class StepController:
-    """The monitored MRAC as a callable step with preallocated state and rings."""
+    """The monitored MRAC as a callable step with preallocated state and rings.
 
-    def __init__(self, cfg: Config):
+    ``record_to``: a run folder to record into (``run.mcap``, and ``run.rrd`` unless ``rrd`` is
+    False), written as ``.partial`` files and renamed by :meth:`close`; a folder holding an
+    earlier run is refused unless ``force``. ``labels``: ground truth the caller knows (e.g. the
+    interval of a fault it injects), recorded for the audit's verdicts. ``stall_writer`` (test
+    hook): seconds the writer thread sleeps once, at its first block, as a stalled disk would
+    hold it, or a :class:`~.telemetry.rig.WriterStall` (seconds, at_step) to place it later.
+    """
+
+    def __init__(
+        self,
+        cfg: Config,
+        record_to: str | Path | None = None,
+        *,
+        rrd: bool = True,
+        stall_writer=0.0,
+        force: bool = False,
+        name: str = "rig",
+        labels=(),
+    ):
         self.cfg = cfg
+        self._recorder = None
+        self.summary = None
         self._loop = ControlLoop(cfg)
         loop = self._loop
         klass = _step_class(loop.sample_dtype)
@@ -92,11 +127,20 @@ class StepController:
         self._kernel.step(0.0, 0.0, 0.0)  # compile, then start over from the initial state
         self._entry = method.overloads[method.signatures[0]].entry_point
         self.reset()
+        if record_to is not None:
+            from .telemetry.rig import RigRecorder, writer_stall
+
+            self._recorder = RigRecorder(
+                loop, record_to, rrd=rrd, stall=writer_stall(stall_writer), force=force, name=name, labels=labels
+            )
+            self._recorder.open()
 
     def reset(self) -> None:
-        """Back to the initial controller state; rings emptied."""
+        """Back to the initial controller state; rings emptied (not while recording: the log would restart)."""
         from .kernel.layout import initial_state
 
+        if self._recorder is not None:
+            raise TelemetryError("reset() while recording would restart the log's steps: close() and start anew")
         self._loop.state[:] = initial_state(self.cfg, self._loop.params)
         self._loop.ring_control[:] = 0
         self._loop.event_control[:] = 0
@@ -116,5 +160,30 @@ class StepController:
 
     def drain(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of the samples and events recorded since the last drain."""
+        if self._recorder is not None:
+            raise TelemetryError(
+                f"drain(): this StepController records to {self._recorder.out_dir}; its writer thread owns the "
+                "rings (read the log after close(), or make a StepController without record_to)"
+            )
         loop = self._loop
         return drain(loop.ring, loop.ring_control), drain(loop.events, loop.event_control)
+
+    @property
+    def recording(self) -> bool:
+        """True while a ``record_to`` recording is open."""
+        return self._recorder is not None and self._recorder.is_open
+
+    def close(self, ended_by: BaseException | None = None):
+        """Finish the recording: both files closed (summary, footer) and renamed; returns the
+        :class:`~.telemetry.rig.RigSummary` (samples written, dropped, gaps). ``ended_by``: the
+        exception that ended the loop (stated in the log). Without ``record_to``, or closed, None."""
+        if self._recorder is None or not self._recorder.is_open:
+            return self.summary
+        self.summary = self._recorder.close(ended_by)
+        return self.summary
+
+    def __enter__(self) -> StepController:
+        return self
+
+    def __exit__(self, kind, exc, tb) -> None:
+        self.close(exc)

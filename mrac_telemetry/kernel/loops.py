@@ -87,6 +87,7 @@ def simulate_block(prm, st, pp, ps, exo, k0, k1, ring, rctl, events, ectl, scrat
         rec["disturbance"] = ex["disturbance"]
         rec["dropout"] = ex["dropout"]
         rec["delay"] = ex["delay"]
+        rec["elapsed"] = math.nan  # a simulated step has no measured cycle time
         y = measure(plant_p, plant_s, ex)
         u = _live_step(q, s, StepInput(y, ex["r"], ex["u_limit"], ex["age"], ex["overrun"]), rec, events, ectl)
         advance(plant_p, plant_s, u, ex)
@@ -128,6 +129,7 @@ def external_step(prm, st, y, r, elapsed, ring, rctl, events, ectl, scratch):
     slot = _claim_slot(ring, rctl)
     kept = slot >= 0
     rec = ring[slot] if kept else scratch[0]
+    rec["elapsed"] = elapsed  # the overrun flag's evidence: replay derives nothing else from it
     u = _live_step(q, s, StepInput(y, r, math.inf, 0.0, overrun), rec, events, ectl)
     _commit(q, s, ring, rctl, events, ectl, kept, s["k"] - 1)
     return u

@@ -24,7 +24,7 @@ from mcap.opcode import Opcode
 
 from ..config import Config
 from ..errors import ChunkError, ConfigError, LogFormatError, MalformedDataError, RecordError
-from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
+from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, SAMPLE_SCHEMAS, sample_dtype, upgrade_samples
 from ..telemetry.decoded_log import Damage, DecodedLog
 from ..telemetry.log_checks import StepWatch, checked_labels, declared_problems, metadata_problems, step_problems
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
@@ -522,14 +522,14 @@ class _Reader:
     def _sample_message_layout(self):
         """The wire layout of a whole sample Message record, or None when there is no sample channel."""
         channel = self._sample_channel()
-        return None if channel is None else message_layout(pb.sample_layout(self._p(channel)), channel.id)
+        return None if channel is None else message_layout(self._layout(channel), channel.id)
 
     def _estimate(self) -> int:
         """An upper bound of the sample count: every chunk byte as sample messages."""
         channel = self._sample_channel()
         if channel is None:
             return 0
-        size = pb.sample_layout(self._p(channel)).size + MESSAGE_HEADER
+        size = self._layout(channel).size + MESSAGE_HEADER
         return sum(head.uncompressed_size for head in self.chunks) // size
 
     def _reserve(self, extra: int) -> None:
@@ -545,6 +545,7 @@ class _Reader:
             self._out = grown
 
     def _append(self, records: np.ndarray) -> None:
+        records = self._upgraded(records)
         self._messages_read += len(records)
         if self.streamed is not None:
             self.streamed.append(records)
@@ -559,6 +560,29 @@ class _Reader:
             if channel.topic == SAMPLE_TOPIC:
                 return channel
         return None
+
+    def _layout(self, channel):
+        return pb.sample_layout(self._p(channel), self._schema(channel))
+
+    def _schema(self, channel) -> int:
+        """The channel's sample schema version (schema 1 logs are widened as they are read)."""
+        raw = channel.metadata.get("sample_schema_version")
+        try:
+            schema = int(raw) if raw is not None else int(json.loads(self.metadata["mrac.run"]["sample_schema_version"]))
+        except (KeyError, ValueError, TypeError):
+            self.fail(f"channel {channel.topic} does not say its sample schema version")
+        if schema not in SAMPLE_SCHEMAS:
+            self.fail(
+                f"channel {channel.topic} holds sample schema version {schema}: this version reads "
+                f"{', '.join(map(str, SAMPLE_SCHEMAS))} (a newer mrac-telemetry wrote it?)"
+            )
+        return schema
+
+    def _upgraded(self, records: np.ndarray) -> np.ndarray:
+        """Samples of an older schema in the current layout (the fields it lacks: NaN)."""
+        if records.dtype.names is not None and "elapsed" not in records.dtype.names:
+            return upgrade_samples(records, self._schema(self._sample_channel()))
+        return records
 
     def _p(self, channel) -> int:
         try:
@@ -599,7 +623,7 @@ class _Reader:
             self._samples_from_payloads(batch, self._p(channel), head)
 
     def _samples_from_payloads(self, payloads: list[memoryview], p: int, head: ChunkHead) -> None:
-        layout = pb.sample_layout(p)
+        layout = self._layout(self._sample_channel())
         fixed = [m for m in payloads if len(m) == layout.size]
         if len(fixed) == len(payloads):
             rows = np.frombuffer(b"".join(fixed), np.uint8).reshape(-1, layout.size)
@@ -609,7 +633,7 @@ class _Reader:
                 return
         # some writer serialized mrac.Sample differently: decode message by message
         cls = pb.message_class(pb.SAMPLE_MESSAGE)
-        out = np.zeros(len(payloads), sample_dtype(p))
+        out = np.zeros(len(payloads), layout.dtype)
         specs = pb.field_specs(out.dtype)
         for i, payload in enumerate(payloads):
             try:
@@ -635,7 +659,8 @@ class _Reader:
             return
         channel = self._sample_channel()
         try:
-            fields, pre, post = pb.decode_window(bytes(payload), pb.sample_layout(self._p(channel)))
+            fields, pre, post = pb.decode_window(bytes(payload), self._layout(channel))
+            pre, post = self._upgraded(pre), self._upgraded(post)
         except Exception as exc:
             self.fail(f"an {WINDOW_TOPIC} message does not decode as {pb.WINDOW_MESSAGE}: {exc}", head.offset, exc)
         self.windows[int(fields["event_index"])] = (pre, post, bool(fields["partial"]))

@@ -24,7 +24,7 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, ti
 
 from ..errors import SchemaError, UnknownNameError, WireFormatError
 from ..kernel._jit import inline_jit, jit
-from ..record_layout import EVENT_DTYPE, sample_dtype
+from ..record_layout import EVENT_DTYPE, SAMPLE_SCHEMA_VERSION, sample_dtype
 
 FDP = descriptor_pb2.FieldDescriptorProto
 
@@ -402,8 +402,9 @@ def _decode(wire, offset, template, consts, p8, p4, p1, out):
 
 
 @cache
-def sample_layout(p: int) -> WireLayout:
-    return WireLayout.build(sample_dtype(p))
+def sample_layout(p: int, schema: int = SAMPLE_SCHEMA_VERSION) -> WireLayout:
+    """The wire layout of ``mrac.Sample`` for dimension ``p`` under sample ``schema`` (older ones: reading)."""
+    return WireLayout.build(sample_dtype(p, schema))
 
 
 # ----------------------------------------------------------------------------- events

@@ -25,11 +25,12 @@ def write_rrd(run: DecodedLog, path: str | Path, *, block: int = FLUSH_ROWS) -> 
     info = RunInfo(
         config=run.config,
         scenario=run.scenario,
-        steps=int(meta.get("steps", len(run.samples))),
+        steps=_planned_steps(meta, len(run.samples)),
         simulated=bool(meta.get("simulated", False)),
         source=str(meta.get("source", "recording")),
         started_at=str(meta.get("started_at", "")),
         versions=dict(meta.get("versions", {})),
+        extra={key: meta[key] for key in ("rig",) if key in meta},  # a rig log's statement travels with it
     )
     sink = RerunSink(path)
     sink.open(info)
@@ -60,3 +61,10 @@ def write_rrd(run: DecodedLog, path: str | Path, *, block: int = FLUSH_ROWS) -> 
         )
     )
     return Path(path)
+
+
+def _planned_steps(meta, held: int) -> int | None:
+    """The run record's planned steps (None for a rig recording, which has no plan)."""
+    if "steps" in meta and meta["steps"] is None:
+        return None
+    return int(meta.get("steps", held))

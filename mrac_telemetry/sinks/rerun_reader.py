@@ -20,7 +20,7 @@ import pyarrow as pa
 
 from ..config import Config
 from ..errors import ConfigError, LogFormatError
-from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
+from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, SAMPLE_SCHEMAS, sample_dtype, upgrade_samples
 from ..telemetry.decoded_log import Damage, DecodedLog
 from ..telemetry.events import EventWindow
 from ..telemetry.log_checks import checked_labels, declared_problems, metadata_problems, step_problems
@@ -191,6 +191,18 @@ def _samples(tables, dtype: np.dtype, simulated: bool, path: Path, problems: lis
     return samples
 
 
+def _sample_schema(meta: dict[str, Any], path: Path) -> int:
+    """The recording's sample schema version (schema 1 recordings lack ``elapsed``: read as NaN)."""
+    schema = meta.get("sample_schema_version", 1)
+    if isinstance(schema, bool) or schema not in SAMPLE_SCHEMAS:
+        raise LogFormatError(
+            f"the run record's sample_schema_version is {schema!r}: this version reads "
+            f"{', '.join(map(str, SAMPLE_SCHEMAS))} (a newer mrac-telemetry wrote it?)",
+            path=str(path),
+        )
+    return schema
+
+
 def _first(value):
     return value[0] if isinstance(value, list) else value
 
@@ -223,9 +235,11 @@ def read_rrd(path: str | Path) -> DecodedLog:
     detail = "; ".join(found) or "run record, summary, config agree"
     checks["metadata"] = {"ran": True, "passed": not found, "detail": detail}
     problems += found
-    dtype = sample_dtype(config.adaptation.dimension)
+    schema = _sample_schema(meta, path)
+    dtype = sample_dtype(config.adaptation.dimension, schema)
     samples = _samples(tables, dtype, bool(meta.get("simulated", False)), path, problems)
     samples = _check_digests(samples, tables.get("/" + DIGESTS), problems, checks)
+    samples = upgrade_samples(samples, schema)  # digests hold for the layout written
     events = _events(tables, path)
     gaps = [(int(ev["step"]), int(ev["count"])) for ev in events if ev["kind"] == EV_TELEMETRY_GAP]
     _check_counts(samples, gaps, meta, summary, problems, checks)

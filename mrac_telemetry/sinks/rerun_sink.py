@@ -139,7 +139,8 @@ class RerunSink:
             rr.SeriesLines(names=LIMIT_IN_FORCE_NAMES, colors=_colors([LIMIT_IN_FORCE_COLOR] * 2), widths=[1.5, 1.5]),
             static=True,
         )
-        self._constant_lines(cfg, info.steps)
+        if info.steps is not None:  # a rig's length is known at its end: its lines are drawn in close()
+            self._constant_lines(cfg, info.steps)
         self._lanes(info)
         rec.log(
             "plots/score/resets",
@@ -331,6 +332,8 @@ class RerunSink:
         if self.rec is None:
             return
         self._flush()
+        if self.info.steps is None:
+            self._constant_lines(self.info.config, summary.samples_written + summary.samples_dropped)
         if summary.interrupted is not None:  # the closing line of the event log
             index = self._index([int(summary.interrupted["at_step"])])
             text = interruption_statement(summary.interrupted)

@@ -28,7 +28,7 @@ RUN_KEYS: dict[str, tuple[type, ...]] = {
     "p": (int,),
     "dt": (float, int),
     "dt_ns": (int,),
-    "steps": (int,),
+    "steps": (int, type(None)),  # None: a rig recording (no plan; the summary counts what was written)
     "config_name": (str,),
     "config_hash": (str,),
     "scenario": (str, type(None)),

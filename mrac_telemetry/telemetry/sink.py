@@ -70,11 +70,13 @@ class RunInfo:
 
     config: Config
     scenario: dict[str, Any]  # Scenario.to_metadata(): name, seed, dt, steps, labels, ...
-    steps: int  # planned
+    steps: int | None  # planned; None for a rig, whose length is known only when it ends
     simulated: bool
-    source: str = "simulation"
+    source: str = "simulation"  # "rig" for the externally driven step (:mod:`.rig`)
     started_at: str = attrs.field(factory=recorded_time)
     versions: dict[str, str] = attrs.field(factory=versions)
+    #: further run-record keys (a rig's: what its log lacks, the writer's priority); none for a simulation
+    extra: dict[str, Any] = attrs.field(factory=dict)
 
     @property
     def recording_id(self) -> uuid.UUID:
@@ -112,6 +114,7 @@ class RunInfo:
             "pre_window_samples": pre,
             "post_window_samples": post,
             "versions": self.versions,
+            **self.extra,
         }
 
 
@@ -130,17 +133,21 @@ class RunSummary:
     gaps: int
     wall_seconds: float | None
     interrupted: dict[str, Any] | None = None
+    rig: dict[str, Any] | None = None  # a rig recording's closing facts (events lost, writer stall)
 
     def to_dict(self) -> dict[str, Any]:
         out = attrs.asdict(self)
-        if out["interrupted"] is None:  # a complete run's summary keeps its earlier keys
-            del out["interrupted"]
+        for key in ("interrupted", "rig"):
+            if out[key] is None:  # a complete simulated run's summary keeps its earlier keys
+                del out[key]
         return out
 
 
 def interruption_statement(interrupted: dict[str, Any]) -> str:
     """One sentence for a run stopped early (``RunSummary.interrupted``), as logs and readers state it."""
     at, planned = interrupted.get("at_step"), interrupted.get("steps_planned")
+    if planned is None:  # a rig: no plan, the loop ended early
+        return f"the run was interrupted by {interrupted.get('signal', 'a signal')} at step {at}: the loop ended there"
     return (
         f"the run was interrupted by {interrupted.get('signal', 'a signal')} at step {at} of {planned} planned: "
         f"steps {at} to {planned - 1 if isinstance(planned, int) else '?'} were never simulated"

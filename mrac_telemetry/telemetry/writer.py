@@ -11,11 +11,19 @@ dropped: the kernel reserves room for them and this queue keeps every one.
 
 Memory is bounded: the ring, one block per sink, and the window cutter's history. Keeping
 every sample for the caller (``keep``) is optional.
+
+A rig's externally driven step (:mod:`.rig`) has no driver between blocks: after
+:meth:`TelemetryWriter.follow` the writer thread itself reads the kernel's ring heads every
+``poll`` seconds, drains the event ring, and releases ring slots by moving the ring's tail.
+The step never waits for it (a full ring drops and counts, as above); between its sink
+calls the thread gives the GIL back at once, so the caller's loop waits for it at most the
+length of one Python-level sink call, never a switch interval.
 """
 
 from __future__ import annotations
 
 import threading
+import time
 from collections import deque
 from collections.abc import Sequence
 
@@ -24,7 +32,16 @@ import numpy as np
 from ..config import Config
 from ..errors import TelemetryError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, R_TELEMETRY, sample_dtype
-from ..rings import RING_GAP_COUNT, RING_GAP_START
+from ..rings import (
+    EVENT_HEAD,
+    EVENT_TAIL,
+    RING_DROPPED,
+    RING_GAP_COUNT,
+    RING_GAP_START,
+    RING_HEAD,
+    RING_TAIL,
+    drain,
+)
 from .events import TypedEvent, WindowCutter, typed_event, window_lengths
 from .sink import RunInfo, RunSummary, Sink
 
@@ -52,6 +69,67 @@ class TelemetryWriter:
         self._records: list[np.ndarray] = []
         self._pending: dict[int, TypedEvent] = {}
         self._thread = threading.Thread(target=self._run, name="mrac-telemetry-writer", daemon=True)
+        self._opened = threading.Event()  # the thread starts its work once the sinks are open
+        self._live: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._poll = 0.05
+        self._batch = 1  # live mode: samples worth a round of sink calls ...
+        self._latency = 0.0  # ... or seconds since the last round
+        self._last_round = 0.0
+        self._stall = None
+        self.events_lost = 0  # live mode: events overwritten in the kernel's ring before the writer took them
+        self.stalled_seconds = 0.0  # live mode: how long the stall hook held the thread
+
+    # ---------------------------------------------------------------- live mode (a rig)
+
+    def follow(
+        self,
+        ring,
+        ring_control,
+        events,
+        event_control,
+        *,
+        poll: float = 0.005,
+        batch: int = 256,
+        latency: float = 0.25,
+        stall=None,
+    ) -> None:
+        """Take samples and events from the kernel's rings on the writer thread (before :meth:`open`).
+
+        ``stall`` (test hook, :class:`.rig.WriterStall` or None): the thread sleeps ``stall.seconds`` once,
+        in its sink path, when it first takes a block holding step ``stall.at_step`` or later, as a
+        stalled disk would hold it. The sinks are fed once ``batch`` samples wait or ``latency``
+        seconds have passed: fewer, larger sink calls cost the caller's loop less GIL time.
+        """
+        self._live = (ring, ring_control, events, event_control)
+        self._ring = ring
+        self._poll = poll
+        self._batch = batch
+        self._latency = latency
+        self._stall = stall
+
+    def start(self) -> None:
+        """Start the thread (it waits for :meth:`open`), so its id is known before the sinks open."""
+        if not self._thread.is_alive():
+            self._thread.start()
+
+    @property
+    def native_id(self) -> int | None:
+        return self._thread.native_id
+
+    def _take_live(self) -> None:
+        """The kernel's new samples and events (under the GIL the step is atomic, so they agree)."""
+        ring, rctl, events, ectl = self._live
+        backlog = int(ectl[EVENT_HEAD]) - int(ectl[EVENT_TAIL])
+        if backlog > len(events):  # overwritten before this thread came: counted, the rest kept
+            self.events_lost += backlog - len(events)
+            ectl[EVENT_TAIL] = int(ectl[EVENT_HEAD]) - len(events)
+        taken = drain(events, ectl) if backlog else None
+        self._published = int(rctl[RING_HEAD])
+        if taken is not None and len(taken):
+            # handled once the samples before the first event's step are in: its windows are cut from
+            # the stream as it passes (a take after a long stall holds events of many blocks ago)
+            at = int(taken["step"][0]) - int(rctl[RING_DROPPED])  # its sample's sequence number, or less
+            self._queue.append((min(self._published, max(self._consumed, at)), taken))
 
     # ---------------------------------------------------------------- lifecycle
 
@@ -64,8 +142,11 @@ class TelemetryWriter:
         except BaseException:
             for sink in opened:
                 _abort(sink)
+            self._closing = True
+            self._opened.set()
             raise
-        self._thread.start()
+        self._opened.set()
+        self.start()
 
     def finish(
         self,
@@ -76,13 +157,21 @@ class TelemetryWriter:
         wall_seconds: float | None,
         *,
         interrupted: dict | None = None,
+        rig=None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """After the loop: close an open gap, drain, cut the last windows, close the sinks.
 
-        ``interrupted`` (see :class:`~.sink.RunSummary`) says the loop stopped early on a signal.
+        ``interrupted`` (see :class:`~.sink.RunSummary`) says the loop stopped early on a signal;
+        ``rig`` (a callable, asked once the thread has ended) gives a rig recording's closing facts.
 
         Returns (samples kept for the caller, every event record of the run).
         """
+        if self._live is not None:  # the thread takes what is left, then the open gap closes after it
+            self._closing = True
+            self._wake.set()
+            self._thread.join()
+            if self._error is None:
+                self._take_live()
         if ring_control[RING_GAP_COUNT] > 0:  # the run ended while samples were being dropped
             gap = np.zeros(1, EVENT_DTYPE)
             gap["step"] = ring_control[RING_GAP_START]
@@ -96,6 +185,11 @@ class TelemetryWriter:
         self._closing = True
         self._wake.set()
         self._thread.join()
+        if self._live is not None and self._error is None:
+            try:
+                self._drain()
+            except BaseException as exc:  # reported below, as a failure on the thread would be
+                self._error = exc
         if self._error is not None:
             self.abort()
             raise TelemetryError(f"telemetry writer failed: {self._error}") from self._error
@@ -103,7 +197,9 @@ class TelemetryWriter:
             self._emit_window(index, window)
         events = np.concatenate(self._records) if self._records else np.zeros(0, EVENT_DTYPE)
         gaps = int((events["kind"] == EV_TELEMETRY_GAP).sum())
-        summary = RunSummary(samples_written, samples_dropped, len(events), gaps, wall_seconds, interrupted)
+        summary = RunSummary(
+            samples_written, samples_dropped, len(events), gaps, wall_seconds, interrupted, None if rig is None else rig()
+        )
         for sink in self.sinks:
             sink.close(summary)
         kept = self._kept[: self._n_kept] if self._kept is not None else self._cutter.recent()
@@ -112,6 +208,7 @@ class TelemetryWriter:
     def abort(self) -> None:
         """Stop the thread and close every sink without a summary."""
         self._closing = True
+        self._opened.set()
         self._wake.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join()
@@ -150,9 +247,14 @@ class TelemetryWriter:
 
     def _run(self) -> None:
         try:
+            self._opened.wait()
             while True:
-                self._wake.wait(0.05)
+                self._wake.wait(self._poll)
                 self._wake.clear()
+                if self._live is not None:
+                    self._take_live()
+                    if not self._round_due():
+                        continue
                 self._drain()
                 if self._closing and self._consumed >= self._published and not self._queue:
                     return
@@ -182,8 +284,11 @@ class TelemetryWriter:
             slot = seq & mask
             take = min(limit - seq, len(ring) - slot, self.block)
             block = ring[slot : slot + take]  # slots stay ours until _consumed moves past them
+            if self._stall is not None and block["step"][-1] >= self._stall.at_step:
+                self._stall_once()
             for sink in self.sinks:
                 sink.write_samples(block)
+                self._yield_gil()
             if self._kept is not None:
                 n = min(take, len(self._kept) - self._n_kept)
                 self._kept[self._n_kept : self._n_kept + n] = block[:n]
@@ -191,8 +296,29 @@ class TelemetryWriter:
             for index, window in self._cutter.add_samples(block):
                 self._emit_window(index, window)
             self._consumed = seq + take
+            if self._live is not None:
+                self._live[1][RING_TAIL] = self._consumed  # the kernel may reuse these slots now
             with self._progress:
                 self._progress.notify_all()
+
+    def _round_due(self) -> bool:
+        now = time.monotonic()
+        waiting = self._published - self._consumed
+        if self._closing or waiting >= self._batch or (waiting or self._queue) and now - self._last_round >= self._latency:
+            self._last_round = now
+            return True
+        return False
+
+    def _stall_once(self) -> None:
+        stall, self._stall = self._stall, None
+        start = time.monotonic()
+        time.sleep(stall.seconds)
+        self.stalled_seconds = time.monotonic() - start
+
+    def _yield_gil(self) -> None:
+        """Live mode: let a caller waiting for the GIL in (sleep(0) releases it; a switch interval is 5 ms)."""
+        if self._live is not None:
+            time.sleep(0)
 
     def _handle_events(self, records: np.ndarray) -> None:
         for record in records:

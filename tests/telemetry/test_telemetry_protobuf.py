@@ -39,10 +39,12 @@ def test_sample_schema_has_one_field_per_record_field():
     assert names == [n for n in sample_dtype(2).names if not n.startswith("_")]
 
 
-@pytest.mark.parametrize("p, size", [(1, 402), (2, 426), (3, 450)])
-def test_sample_wire_size_is_pinned(p, size):
-    """The serialized size of a sample is fixed by p (changing it changes the log format)."""
-    assert pb.sample_layout(p).size == size
+@pytest.mark.parametrize(
+    "p, schema, size", [(1, 1, 402), (2, 1, 426), (3, 1, 450), (1, 2, 412), (2, 2, 436), (3, 2, 460)]
+)
+def test_sample_wire_size_is_pinned(p, schema, size):
+    """The serialized size of a sample is fixed by p and the sample schema (changing it changes the log format)."""
+    assert pb.sample_layout(p, schema).size == size
 
 
 @settings(max_examples=60, deadline=None)
