@@ -1,7 +1,9 @@
 """Kernel cost per step: the seed scenario through the compiled kernel, the same kernel
 functions run as plain Python (NUMBA_DISABLE_JIT=1 in a subprocess) beside it, the seed's
 own C++ loop without its I/O compiled with -O2 (:mod:`bench.cpp_seed`; what each of the two
-includes is listed there), and the externally driven step API per call."""
+includes is listed there), and the externally driven step API per call, without and with
+recording (``record_to``: the same call while the writer thread takes the ring into MCAP and
+RRD files; the step itself only writes the ring)."""
 
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ FIGURES = [
     ("cpp_seed_ns_per_step", None, "ns/step", "lower"),
     ("kernel_over_cpp_seed", None, "ratio", "lower"),
     ("step_api_ns_per_step", None, "ns/call", "lower"),
+    ("rig_step_record_ns_per_step", "step_api_ns_per_step", "ns/call", "lower"),
 ]
 
 GOLDEN_CPP = Path(__file__).resolve().parent.parent / "tests" / "golden" / "seed_cpp.csv"
@@ -114,6 +117,7 @@ def measure(quick: bool = False) -> dict[str, float]:
         out["kernel_over_cpp_seed"] = out["kernel_ns_per_step"] / out["cpp_seed_ns_per_step"]
     out["kernel_python_ns_per_step"] = _python_ns_per_step(600 if quick else 3000)
     out["step_api_ns_per_step"] = step_api_ns_per_call(calls=50_000 if quick else 200_000)
+    out["rig_step_record_ns_per_step"] = rig_step_record_ns_per_call(calls=50_000 if quick else 200_000)
     return out
 
 
@@ -132,4 +136,30 @@ def step_api_ns_per_call(calls: int = 200_000, repeats: int = 5) -> float:
         for y in ys:
             step(y, 0.5)
         times.append((time.perf_counter() - t0) / calls * 1e9)
+    return statistics.median(times)
+
+
+def rig_step_record_ns_per_call(calls: int = 200_000, repeats: int = 5) -> float:
+    """Median ns per call of the externally driven step recording to MCAP + RRD (the writer running).
+
+    Each repeat is one recording of ``calls`` steps into a fresh folder; the ring is larger
+    than a repeat (nothing dropped), so the figure is the step plus its ring write, with the
+    writer thread taking the GIL from the caller between sink calls as it would on a rig.
+    """
+    from mrac_telemetry.config import builtin
+    from mrac_telemetry.step_api import StepController
+
+    cfg = builtin("recommended").with_overrides({"telemetry.ring_capacity": 1 << 18})
+    ys = np.sin(np.arange(calls) * 0.01).tolist()
+    times = []
+    with tempfile.TemporaryDirectory(prefix="mrac-rig-bench-") as tmp:
+        for i in range(repeats):
+            with StepController(cfg, record_to=Path(tmp) / str(i)) as ctl:
+                step = ctl.step
+                t0 = time.perf_counter()
+                for y in ys:
+                    step(y, 0.5, 0.0)
+                times.append((time.perf_counter() - t0) / calls * 1e9)
+            if ctl.summary.samples_dropped:
+                raise RuntimeError(f"the bench dropped {ctl.summary.samples_dropped} samples: the figure would be wrong")
     return statistics.median(times)

@@ -336,6 +336,8 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
         plant, extra = _verify_plant(log, cfg, n)
         if divergence is None and plant is not None:
             divergence = plant
+        if log.is_rig:
+            extra.update(_overrun_check(log, cfg, n))
     per_step = int(np.asarray(log.samples["events"][:n], np.int64).sum()) if n else 0
     outcome = Outcome(replayed, criterion, divergence, event_mismatch, dev, per_step, extra)
     return verify_report(LogFacts.of(log), cfg, rec_events, outcome, notes)
@@ -466,6 +468,27 @@ def _verify_plant(log: RunLog, cfg: Config, n: int) -> tuple[Divergence | None, 
     divergence = first_sample_divergence(log.samples, result.samples, fields, min(n, len(result.samples)), cfg.dt)
     detail = "every plant field bit-identical" if divergence is None else divergence.text()
     return divergence, {"plant_resimulation": _check(True, divergence is None, detail)}
+
+
+def _overrun_check(log: RunLog, cfg: Config, n: int) -> dict[str, Any]:
+    """A rig log: every recorded overrun flag is the one its recorded ``elapsed`` sets (the kernel's rule,
+    elapsed > overrun_budget * dt, in the same float64 arithmetic), so the replay's input is the rig's."""
+    from mrac_telemetry.kernel.layout import build_params
+
+    q = build_params(cfg)[0]
+    elapsed = log.samples["elapsed"][:n]
+    if n == 0 or not np.isfinite(elapsed).all():
+        return {"overrun_from_elapsed": _check(False, None, "the log's samples carry no measured elapsed")}
+    derived = (elapsed > q["overrun_budget"] * q["dt"]).astype(np.uint8)
+    bad = np.flatnonzero(derived != log.samples["overrun"][:n])
+    overruns = int(derived.sum())
+    detail = (
+        f"{n} recorded overrun flags follow from elapsed > {float(q['overrun_budget'] * q['dt']):.6g} s ({overruns} overruns)"
+        if not len(bad)
+        else f"step {int(log.samples['step'][bad[0]])}: overrun {int(log.samples['overrun'][bad[0]])} but elapsed "
+        f"{float(elapsed[bad[0]])!r} s ({len(bad)} samples disagree)"
+    )
+    return {"overrun_from_elapsed": _check(True, not len(bad), detail)}
 
 
 def _check(ran: bool, passed: bool | None, detail: str) -> dict[str, Any]:

@@ -78,6 +78,23 @@ class RunLog:
         return self.config.dt
 
     @property
+    def origin(self) -> str | None:
+        """What made the run: ``simulation``, ``rig``, ``memory``; None for a file that does not say (seed CSV)."""
+        value = self.metadata.get("source")
+        return value if isinstance(value, str) else None
+
+    @property
+    def is_rig(self) -> bool:
+        """A rig recording (the externally driven step): no true plant, no exogenous inputs, ``elapsed`` measured."""
+        return self.origin == "rig"
+
+    @property
+    def rig(self) -> dict[str, Any] | None:
+        """A rig log's run-record statement (what it lacks, the writer's priority and stall), else None."""
+        value = self.metadata.get("rig")
+        return value if isinstance(value, dict) else None
+
+    @property
     def forced(self) -> bool:
         """True when replay must inject the recorded estimate (the log lacks the controller state)."""
         return self.theta_entering is not None
@@ -208,6 +225,7 @@ class RunLog:
             "steps": self.steps,
             "dt": self.dt,
             "simulated": self.simulated,
+            "origin": self.origin,
             "labels": [label.to_dict() for label in self.labels],
             "reconstructed": dict(self.reconstructed),
             "damage": None if self.damage is None else self.damage.statement,
@@ -218,7 +236,8 @@ class RunLog:
     def exogenous(self) -> np.ndarray:
         """The recorded exogenous inputs of a simulated run, one EXO_DTYPE row per step."""
         if not self.simulated:
-            raise LogFormatError("the log holds no exogenous inputs (not a simulated run)", path=self.source)
+            what = "a rig recording: its plant was real" if self.is_rig else "not a simulated run"
+            raise LogFormatError(f"the log holds no exogenous inputs ({what})", path=self.source)
         exo = np.zeros(self.contiguous, EXO_DTYPE)
         for name in EXO_FIELDS:
             exo[name] = self.samples[name][: len(exo)]

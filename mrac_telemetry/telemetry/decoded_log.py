@@ -56,3 +56,15 @@ class DecodedLog:
     def simulated(self) -> bool:
         """True when the log holds the exogenous inputs and true state (closed-loop resimulation is exact)."""
         return bool(self.metadata.get("simulated", False))
+
+    @property
+    def origin(self) -> str | None:
+        """What made the run: ``simulation``, ``rig`` (the externally driven step), or None when unrecorded."""
+        value = self.metadata.get("source")
+        return value if isinstance(value, str) else None
+
+    @property
+    def rig(self) -> dict[str, Any] | None:
+        """A rig log's statement of what it lacks and how it was written (run record ``rig``), else None."""
+        value = self.metadata.get("rig")
+        return value if isinstance(value, dict) else None
