@@ -182,6 +182,8 @@ class _Audit:
             "performance": self.performance(),
             "timeline": self.timeline(),
         }
+        if self.log.is_rig:  # only a rig log measures its cycle times (simulated reports are unchanged)
+            report["timing"] = self.timing(decisions)
         if self.new is not None:
             report["under_new_config"] = self.under_new_config()
         self.summary_checks(decisions, missed)
@@ -505,6 +507,23 @@ class _Audit:
         if index < len(self.log.windows) and self.log.windows[index][2]:
             reasons.append("the recorded event window is cut short")
         return {"trust": "reduced" if reasons else "full", "trust_reason": "; ".join(reasons) if reasons else None}
+
+    def timing(self, decisions) -> dict[str, Any]:
+        """The rig's cycle times, overruns, and the decisions with an overrun in their evidence window."""
+        from .timing import timing_section
+
+        budget = self.cfg.monitor.overrun_budget * self.dt
+        section = timing_section(self.s, self.dt, budget, decisions, self.n_p + self.n_pre)
+        hit = section["decisions_with_overrun"]
+        self.check(
+            "timing",
+            section["samples_measured"] > 0,
+            f"{section['samples_measured']} measured cycle times, {section['overruns']['count']} overruns "
+            f"(elapsed > {budget:.6g} s); {len(hit)} decision(s) with an overrun in their evidence window"
+            if section["samples_measured"]
+            else "the rig log's samples carry no measured elapsed",
+        )
+        return section
 
     def window(self, step: int) -> dict[str, Any]:
         sl = self.rows_between(step - self.n_pre, step + self.n_post)

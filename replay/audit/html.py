@@ -504,6 +504,53 @@ def page_context(report: dict) -> dict:
         "counts_interventions": any("intervention" in d for d in report.get("decisions") or []),
         "has_new_config": bool(new) or bool(_get(report, "config", "changed_keys")),
         "bucket": _get(report, "timeline", "bucket", default=1),
+        "timing": timing_view(report.get("timing")),
+    }
+
+
+def _us(seconds) -> str:
+    return f"{numbers.num(seconds * 1e6)} µs" if numbers.is_number(seconds) else numbers.MISSING
+
+
+def timing_view(timing: dict | None) -> dict | None:
+    """A rig log's timing section prepared for the page (None for a simulated log: no section)."""
+    if not timing:
+        return None
+    el = timing.get("elapsed_s") or {}
+    dev = timing.get("deviation_from_period_s") or {}
+    over = timing.get("overruns") or {}
+    hist = timing.get("histogram") or {}
+    edges, counts = hist.get("edges_s") or [], list(hist.get("counts") or [])
+    rows = [(f"{_us(edges[i])} – {_us(edges[i + 1])}", c) for i, c in enumerate(counts)]
+    rows.append((f"above {_us(edges[-1]) if edges else numbers.MISSING}", hist.get("above") or 0))
+    peak = max([c for _, c in rows] + [1])
+    budget = timing.get("budget_s")
+    return {
+        "figures": [
+            ("measured cycles", numbers.num(timing.get("samples_measured"))),
+            ("period", _us(timing.get("period_s"))),
+            ("overrun budget", _us(budget)),
+            ("cycle time p50 / p99 / max", f"{_us(el.get('p50'))} / {_us(el.get('p99'))} / {_us(el.get('max'))}"),
+            ("|deviation from the period| p99 / max", f"{_us(dev.get('p99_abs'))} / {_us(dev.get('max_abs'))}"),
+            ("overruns", f"{numbers.num(over.get('count'))} cycles in {numbers.num(over.get('runs'))} run(s)"),
+        ],
+        "histogram": [
+            {"range": r, "count": numbers.num(c), "width": round(100.0 * c / peak, 1), "over": i >= len(counts) // 2}
+            for i, (r, c) in enumerate(rows)
+        ],
+        "decisions": [
+            {
+                "index": d.get("index"),
+                "kind": d.get("kind"),
+                "t": d.get("t"),
+                "step": d.get("step"),
+                "evidence": f"{d['evidence_steps'][0]}–{d['evidence_steps'][1]}" if d.get("evidence_steps") else "",
+                "overruns": numbers.num(d.get("overruns")),
+                "first": d.get("first_overrun_step"),
+                "longest": _us(d.get("max_elapsed_s")),
+            }
+            for d in timing.get("decisions_with_overrun") or []
+        ],
     }
 
 

@@ -68,6 +68,46 @@ def decision_table(decisions: list[dict], tdec: int) -> list[str]:
     return head + [decision_row(i + 1, d, tdec) for i, d in enumerate(decisions)]
 
 
+def _us(seconds) -> str:
+    return f"{numbers.num(seconds * 1e6)} µs" if numbers.is_number(seconds) else numbers.MISSING
+
+
+def timing_lines(timing: dict, tdec: int) -> list[str]:
+    """A rig log's timing section: cycle-time figures, histogram, overruns, decisions they touch."""
+    el = timing.get("elapsed_s") or {}
+    over = timing.get("overruns") or {}
+    dev = timing.get("deviation_from_period_s") or {}
+    lines = [
+        "**Timing (rig):**",
+        f"- Cycle time over {numbers.num(timing.get('samples_measured'))} measured cycles "
+        f"(period {_us(timing.get('period_s'))}, overrun budget {_us(timing.get('budget_s'))}): "
+        f"p50 {_us(el.get('p50'))}, p99 {_us(el.get('p99'))}, max {_us(el.get('max'))}; "
+        f"|deviation from the period| p99 {_us(dev.get('p99_abs'))}, max {_us(dev.get('max_abs'))}",
+        f"- Overruns: {numbers.num(over.get('count'))} cycles in {numbers.num(over.get('runs'))} run(s)",
+    ]
+    hist = timing.get("histogram") or {}
+    edges, counts = hist.get("edges_s") or [], hist.get("counts") or []
+    if counts:
+        lines += ["", "| cycle time | cycles |", "|---|---:|"]
+        lines += [
+            f"| {_us(edges[i])}–{_us(edges[i + 1])} | {numbers.num(c)} |" for i, c in enumerate(counts) if c
+        ]
+        lines.append(f"| above {_us(edges[-1])} | {numbers.num(hist.get('above'))} |")
+    hit = timing.get("decisions_with_overrun") or []
+    lines.append("")
+    if hit:
+        lines.append(f"Decisions with an overrun in their evidence window ({len(hit)}):")
+        lines += [
+            f"- #{d.get('index')} {_cell(d.get('kind'))} at {numbers.time_s(d.get('t'), tdec)} (step {d.get('step')}): "
+            f"{numbers.num(d.get('overruns'))} overrun(s) from step {d.get('first_overrun_step')}, "
+            f"longest cycle {_us(d.get('max_elapsed_s'))}"
+            for d in hit
+        ]
+    else:
+        lines.append("No decision had an overrun in its evidence window.")
+    return lines
+
+
 def render_markdown(report: dict) -> str:
     """A paste-ready summary of the audit report."""
     log = report.get("log") or {}
@@ -132,6 +172,8 @@ def render_markdown(report: dict) -> str:
     near = report.get("near_misses") or []
     if near:
         lines += ["", f"Near-misses: {len(near)} (J above 95 % of score_on without a decision)."]
+    if report.get("timing"):
+        lines += [""] + timing_lines(report["timing"], tdec)
     for k, method in enumerate(m for m in ("shadow", "resimulate") if method_diff(report, m) is not None):
         diff = method_diff(report, method)
         if k == 0:

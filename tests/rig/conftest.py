@@ -16,7 +16,7 @@ from mrac_telemetry.config import builtin  # noqa: E402
 from mrac_telemetry.step_api import StepController  # noqa: E402
 
 STEPS = 12_000  # the seed's 120 s at dt = 0.01
-OVERRUN_STEPS = (3000, 3001, 7000)
+OVERRUN_STEPS = (3000, 3001, 4200, 7000)  # 4200: inside the evidence window of the first bias reset
 
 
 @pytest.fixture(scope="module")
