@@ -161,5 +161,7 @@ def rig_step_record_ns_per_call(calls: int = 200_000, repeats: int = 5) -> float
                     step(y, 0.5, 0.0)
                 times.append((time.perf_counter() - t0) / calls * 1e9)
             if ctl.summary.samples_dropped:
-                raise RuntimeError(f"the bench dropped {ctl.summary.samples_dropped} samples: the figure would be wrong")
+                raise RuntimeError(
+                    f"the bench dropped {ctl.summary.samples_dropped} samples: the figure would be wrong"
+                )
     return statistics.median(times)

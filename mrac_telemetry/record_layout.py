@@ -158,9 +158,9 @@ def upgrade_samples(records: np.ndarray, schema: int) -> np.ndarray:
     if records.dtype != old:
         raise ConfigError(f"records are not schema-{schema} samples of dimension {p}")
     out = np.zeros(len(records), new)
-    out.view(np.uint8).reshape(len(records), new.itemsize)[:, : old.itemsize] = np.ascontiguousarray(
-        records
-    ).view(np.uint8).reshape(len(records), old.itemsize)
+    out.view(np.uint8).reshape(len(records), new.itemsize)[:, : old.itemsize] = (
+        np.ascontiguousarray(records).view(np.uint8).reshape(len(records), old.itemsize)
+    )
     out["elapsed"] = np.nan
     return out
 
@@ -168,64 +168,64 @@ def upgrade_samples(records: np.ndarray, schema: int) -> np.ndarray:
 def _schema_1_fields(p: int) -> list:
     """The fields of sample schema 1, in record order."""
     return [
-            ("step", "<i8"),
-            ("t", "<f8"),
-            # controller inputs and outputs
-            ("r", "<f8"),
-            ("x_m", "<f8"),
-            ("y", "<f8"),
-            ("u_cmd", "<f8"),
-            ("u_act", "<f8"),
-            ("e", "<f8"),
-            ("phi", "<f8", (p,)),
-            ("theta", "<f8", (p,)),
-            ("theta_dot", "<f8", (p,)),
-            # monitors (section 5)
-            ("E", "<f8"),
-            ("R", "<f8"),
-            ("B", "<f8"),
-            ("lambda_min", "<f8"),
-            ("S", "<f8"),
-            # weighted score contributions and the composite score
-            ("c_error", "<f8"),
-            ("c_boundary", "<f8"),
-            ("c_rate", "<f8"),
-            ("c_saturation", "<f8"),
-            ("c_excitation", "<f8"),
-            ("J", "<f8"),
-            ("cov_trace", "<f8"),
-            # supervisor
-            ("mode", "<i4"),
-            ("persistence", "<i4"),
-            ("dwell", "<i4"),
-            ("reason", "<u4"),
-            ("events", "<i4"),
-            ("frozen", "u1"),
-            ("alarm", "u1"),
-            # 1: the dead zone suppressed adaptation this step (leakage only). The name is the log
-            # format's and stays; the code calls this flag ``adaptation_suppressed`` and the
-            # threshold test that causes it ``in_dead_zone`` (threshold: parameter ``dead_zone``).
-            ("dead_zone", "u1"),
-            ("projection", "u1"),
-            ("sensor_invalid", "u1"),
-            ("overrun", "u1"),
-            ("override", "u1"),
-            ("_pad", "u1"),
-            # controller inputs that are not signals of the loop itself
-            ("u_limit", "<f8"),
-            ("age", "<f8"),
-            # simulated runs only: exogenous inputs and the true state (NaN/0 for rig logs)
-            ("x", "<f8"),
-            ("a_p", "<f8"),
-            ("b_p", "<f8"),
-            ("bias", "<f8"),
-            ("noise", "<f8"),
-            ("disturbance", "<f8"),
-            ("x_actuator", "<f8"),
-            ("x_sensor", "<f8"),
-            ("dropout", "u1"),
-            ("_pad2", "u1", (3,)),
-            ("delay", "<i4"),
+        ("step", "<i8"),
+        ("t", "<f8"),
+        # controller inputs and outputs
+        ("r", "<f8"),
+        ("x_m", "<f8"),
+        ("y", "<f8"),
+        ("u_cmd", "<f8"),
+        ("u_act", "<f8"),
+        ("e", "<f8"),
+        ("phi", "<f8", (p,)),
+        ("theta", "<f8", (p,)),
+        ("theta_dot", "<f8", (p,)),
+        # monitors (section 5)
+        ("E", "<f8"),
+        ("R", "<f8"),
+        ("B", "<f8"),
+        ("lambda_min", "<f8"),
+        ("S", "<f8"),
+        # weighted score contributions and the composite score
+        ("c_error", "<f8"),
+        ("c_boundary", "<f8"),
+        ("c_rate", "<f8"),
+        ("c_saturation", "<f8"),
+        ("c_excitation", "<f8"),
+        ("J", "<f8"),
+        ("cov_trace", "<f8"),
+        # supervisor
+        ("mode", "<i4"),
+        ("persistence", "<i4"),
+        ("dwell", "<i4"),
+        ("reason", "<u4"),
+        ("events", "<i4"),
+        ("frozen", "u1"),
+        ("alarm", "u1"),
+        # 1: the dead zone suppressed adaptation this step (leakage only). The name is the log
+        # format's and stays; the code calls this flag ``adaptation_suppressed`` and the
+        # threshold test that causes it ``in_dead_zone`` (threshold: parameter ``dead_zone``).
+        ("dead_zone", "u1"),
+        ("projection", "u1"),
+        ("sensor_invalid", "u1"),
+        ("overrun", "u1"),
+        ("override", "u1"),
+        ("_pad", "u1"),
+        # controller inputs that are not signals of the loop itself
+        ("u_limit", "<f8"),
+        ("age", "<f8"),
+        # simulated runs only: exogenous inputs and the true state (NaN/0 for rig logs)
+        ("x", "<f8"),
+        ("a_p", "<f8"),
+        ("b_p", "<f8"),
+        ("bias", "<f8"),
+        ("noise", "<f8"),
+        ("disturbance", "<f8"),
+        ("x_actuator", "<f8"),
+        ("x_sensor", "<f8"),
+        ("dropout", "u1"),
+        ("_pad2", "u1", (3,)),
+        ("delay", "<i4"),
     ]
 
 

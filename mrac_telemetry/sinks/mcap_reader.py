@@ -568,7 +568,9 @@ class _Reader:
         """The channel's sample schema version (schema 1 logs are widened as they are read)."""
         raw = channel.metadata.get("sample_schema_version")
         try:
-            schema = int(raw) if raw is not None else int(json.loads(self.metadata["mrac.run"]["sample_schema_version"]))
+            schema = (
+                int(raw) if raw is not None else int(json.loads(self.metadata["mrac.run"]["sample_schema_version"]))
+            )
         except (KeyError, ValueError, TypeError):
             self.fail(f"channel {channel.topic} does not say its sample schema version")
         if schema not in SAMPLE_SCHEMAS:

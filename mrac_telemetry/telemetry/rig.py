@@ -178,7 +178,11 @@ class RigRecorder:
             "simulated_writer_stall": None if self.stall is None else attrs.asdict(self.stall),
         }
         info = RunInfo(
-            self.cfg, rig_scenario(self.cfg, self.name, self.labels), None, simulated=False, source=RIG_SOURCE,
+            self.cfg,
+            rig_scenario(self.cfg, self.name, self.labels),
+            None,
+            simulated=False,
+            source=RIG_SOURCE,
             extra={"rig": rig},
         )
         try:

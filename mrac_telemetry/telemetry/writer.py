@@ -198,7 +198,13 @@ class TelemetryWriter:
         events = np.concatenate(self._records) if self._records else np.zeros(0, EVENT_DTYPE)
         gaps = int((events["kind"] == EV_TELEMETRY_GAP).sum())
         summary = RunSummary(
-            samples_written, samples_dropped, len(events), gaps, wall_seconds, interrupted, None if rig is None else rig()
+            samples_written,
+            samples_dropped,
+            len(events),
+            gaps,
+            wall_seconds,
+            interrupted,
+            None if rig is None else rig(),
         )
         for sink in self.sinks:
             sink.close(summary)
@@ -304,7 +310,12 @@ class TelemetryWriter:
     def _round_due(self) -> bool:
         now = time.monotonic()
         waiting = self._published - self._consumed
-        if self._closing or waiting >= self._batch or (waiting or self._queue) and now - self._last_round >= self._latency:
+        if (
+            self._closing
+            or waiting >= self._batch
+            or (waiting or self._queue)
+            and now - self._last_round >= self._latency
+        ):
             self._last_round = now
             return True
         return False

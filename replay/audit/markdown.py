@@ -89,9 +89,7 @@ def timing_lines(timing: dict, tdec: int) -> list[str]:
     edges, counts = hist.get("edges_s") or [], hist.get("counts") or []
     if counts:
         lines += ["", "| cycle time | cycles |", "|---|---:|"]
-        lines += [
-            f"| {_us(edges[i])}–{_us(edges[i + 1])} | {numbers.num(c)} |" for i, c in enumerate(counts) if c
-        ]
+        lines += [f"| {_us(edges[i])}–{_us(edges[i + 1])} | {numbers.num(c)} |" for i, c in enumerate(counts) if c]
         lines.append(f"| above {_us(edges[-1])} | {numbers.num(hist.get('above'))} |")
     hit = timing.get("decisions_with_overrun") or []
     lines.append("")

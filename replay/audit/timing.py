@@ -15,7 +15,6 @@ from typing import Any
 
 import numpy as np
 
-
 HISTOGRAM_BINS = 20  # between 0 and twice the overrun budget; longer cycles are counted in "above"
 OVERRUN_RUNS_LISTED = 50
 
