@@ -816,9 +816,10 @@ def resimulate(log: RunLog, config: Config, residuals: bool = True) -> Counterfa
         method = "MODEL-BASED closed-loop resimulation on an identified first-order plant " + (
             "(fit residuals held fixed as disturbance)" if residuals else "(noise-free model)"
         )
+        why = "a rig log: its plant was real, " if log.is_rig else ""
         notes.append(
-            "model-based: the log holds no exogenous inputs, so the plant is the identified model; "
-            "its counterfactual is only as good as the fit"
+            f"model-based: the log holds no exogenous inputs ({why}no true state), so the plant is the identified "
+            f"model (R² = {fit.r_squared:.4f}); its counterfactual is only as good as the fit"
         )
         check = simulate(log.config.with_overrides({"plant.x0": fit.y0}), scenario)
         n0 = len(check.samples)

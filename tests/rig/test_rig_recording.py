@@ -70,6 +70,7 @@ def test_rig_log_resimulates_model_based(rig_run, rig_cfg):
     assert data["method"].startswith("MODEL-BASED"), data["method"]
     assert 0.5 < data["fit"]["r_squared"] <= 1.0  # the bias is no part of the first-order model: not a perfect fit
     assert data["fit"]["samples_used"] > 0.9 * STEPS
+    assert any("a rig log" in n and "R² =" in n for n in data["notes"]), data["notes"]
 
 
 def test_drain_refused_while_recording(rig_cfg, tmp_path):
