@@ -1,4 +1,4 @@
-"""Rig recordings shared by the rig tests (module-scoped: each drives the synthetic rig once)."""
+"""The rig recording shared by the rig tests (session-scoped: the synthetic rig is driven once)."""
 
 from __future__ import annotations
 
@@ -19,12 +19,12 @@ STEPS = 12_000  # the seed's 120 s at dt = 0.01
 OVERRUN_STEPS = (3000, 3001, 4200, 7000)  # 4200: inside the evidence window of the first bias reset
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def rig_cfg():
     return builtin("seed")
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def rig_run(rig_cfg, tmp_path_factory):
     """(folder, summary, elapsed fed): the seed plant with its sensor bias, a few overrun cycles."""
     folder = tmp_path_factory.mktemp("rig") / "run"

@@ -102,7 +102,7 @@ from mrac_telemetry.step_api import StepController
 sys.path.insert(0, sys.argv[2])
 from rig_support import drive
 cfg = builtin("seed").with_overrides({"dt": 0.001, "telemetry.mcap_chunk_size": 65536})
-ctl = StepController(cfg, record_to=sys.argv[1])
+ctl = StepController(cfg, record_to=sys.argv[1], rrd=False)  # the MCAP is what is read back
 print("recording", flush=True)
 drive(ctl, cfg, 600_000, pace=0.0001)
 print("finished", flush=True)
@@ -121,7 +121,7 @@ def test_sigkill_leaves_a_prefix_that_verifies_incomplete(tmp_path):
     )
     assert child.stdout.readline().strip() == "recording"
     deadline = time.monotonic() + 60
-    while (not partial.exists() or partial.stat().st_size < 300_000) and child.poll() is None:
+    while (not partial.exists() or partial.stat().st_size < 150_000) and child.poll() is None:
         assert time.monotonic() < deadline, "the rig wrote too little to be killed mid-run"
         time.sleep(0.01)
     os.kill(child.pid, signal.SIGKILL)
