@@ -15,9 +15,11 @@ every sample for the caller (``keep``) is optional.
 A rig's externally driven step (:mod:`.rig`) has no driver between blocks: after
 :meth:`TelemetryWriter.follow` the writer thread itself reads the kernel's ring heads every
 ``poll`` seconds, drains the event ring, and releases ring slots by moving the ring's tail.
-The step never waits for it (a full ring drops and counts, as above); between its sink
-calls the thread gives the GIL back at once, so the caller's loop waits for it at most the
-length of one Python-level sink call, never a switch interval.
+The step never waits for it (a full ring drops and counts, as above). The sample encoders
+(compiled, ``nogil``) and zstd run without the GIL; between sink calls the thread gives the
+GIL back at once (``sleep(0)``); inside a sink call's own Python code (the Rerun sink's
+column building, about every 16,384 samples) the caller may still wait for it up to the
+interpreter's switch interval (``sys.getswitchinterval()``, 5 ms by default).
 """
 
 from __future__ import annotations
