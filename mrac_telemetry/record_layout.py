@@ -15,7 +15,10 @@ import numpy as np
 
 from .errors import ConfigError
 
-SAMPLE_SCHEMA_VERSION = 1
+#: 2: ``elapsed`` appended (the caller's measured cycle time; NaN in a simulated run). Schema 1
+#: (without it) is still read: :func:`sample_dtype` with ``schema=1`` and :func:`upgrade_samples`.
+SAMPLE_SCHEMA_VERSION = 2
+SAMPLE_SCHEMAS = (1, 2)
 MAX_P = 8
 
 # --- supervisor modes
@@ -125,72 +128,105 @@ def reason_names(bits: int) -> list[str]:
 
 
 @cache
-def sample_dtype(p: int = 2) -> np.dtype:
-    """The per-step sample record for parameter dimension ``p`` (layout pinned by tests)."""
+def sample_dtype(p: int = 2, schema: int = SAMPLE_SCHEMA_VERSION) -> np.dtype:
+    """The per-step sample record for parameter dimension ``p`` (layout pinned by tests).
+
+    ``schema`` picks an earlier layout for reading older logs; each schema appends its fields
+    at the end, so an earlier record is a byte prefix of the current one (protobuf field
+    numbers follow the dtype order and stay the same).
+    """
     if not 1 <= p <= MAX_P:
         raise ConfigError(f"parameter dimension must be in [1, {MAX_P}] (got {p})")
-    return np.dtype(
-        [
-            ("step", "<i8"),
-            ("t", "<f8"),
-            # controller inputs and outputs
-            ("r", "<f8"),
-            ("x_m", "<f8"),
-            ("y", "<f8"),
-            ("u_cmd", "<f8"),
-            ("u_act", "<f8"),
-            ("e", "<f8"),
-            ("phi", "<f8", (p,)),
-            ("theta", "<f8", (p,)),
-            ("theta_dot", "<f8", (p,)),
-            # monitors (section 5)
-            ("E", "<f8"),
-            ("R", "<f8"),
-            ("B", "<f8"),
-            ("lambda_min", "<f8"),
-            ("S", "<f8"),
-            # weighted score contributions and the composite score
-            ("c_error", "<f8"),
-            ("c_boundary", "<f8"),
-            ("c_rate", "<f8"),
-            ("c_saturation", "<f8"),
-            ("c_excitation", "<f8"),
-            ("J", "<f8"),
-            ("cov_trace", "<f8"),
-            # supervisor
-            ("mode", "<i4"),
-            ("persistence", "<i4"),
-            ("dwell", "<i4"),
-            ("reason", "<u4"),
-            ("events", "<i4"),
-            ("frozen", "u1"),
-            ("alarm", "u1"),
-            # 1: the dead zone suppressed adaptation this step (leakage only). The name is the log
-            # format's and stays; the code calls this flag ``adaptation_suppressed`` and the
-            # threshold test that causes it ``in_dead_zone`` (threshold: parameter ``dead_zone``).
-            ("dead_zone", "u1"),
-            ("projection", "u1"),
-            ("sensor_invalid", "u1"),
-            ("overrun", "u1"),
-            ("override", "u1"),
-            ("_pad", "u1"),
-            # controller inputs that are not signals of the loop itself
-            ("u_limit", "<f8"),
-            ("age", "<f8"),
-            # simulated runs only: exogenous inputs and the true state (NaN/0 for rig logs)
-            ("x", "<f8"),
-            ("a_p", "<f8"),
-            ("b_p", "<f8"),
-            ("bias", "<f8"),
-            ("noise", "<f8"),
-            ("disturbance", "<f8"),
-            ("x_actuator", "<f8"),
-            ("x_sensor", "<f8"),
-            ("dropout", "u1"),
-            ("_pad2", "u1", (3,)),
-            ("delay", "<i4"),
-        ]
+    if schema not in SAMPLE_SCHEMAS:
+        raise ConfigError(
+            f"sample schema version {schema!r} is not one this version reads ({', '.join(map(str, SAMPLE_SCHEMAS))})"
+        )
+    fields = _schema_1_fields(p)
+    if schema >= 2:
+        # the externally driven step's measured cycle time (s) as the caller passed it; a
+        # simulated run has none (NaN): its overrun flag is an exogenous input
+        fields.append(("elapsed", "<f8"))
+    return np.dtype(fields)
+
+
+def upgrade_samples(records: np.ndarray, schema: int) -> np.ndarray:
+    """Records of an earlier ``schema`` widened to the current layout (fields it lacks: NaN)."""
+    p = records.dtype["theta"].shape[0]
+    if schema == SAMPLE_SCHEMA_VERSION:
+        return records
+    old, new = sample_dtype(p, schema), sample_dtype(p)
+    if records.dtype != old:
+        raise ConfigError(f"records are not schema-{schema} samples of dimension {p}")
+    out = np.zeros(len(records), new)
+    out.view(np.uint8).reshape(len(records), new.itemsize)[:, : old.itemsize] = (
+        np.ascontiguousarray(records).view(np.uint8).reshape(len(records), old.itemsize)
     )
+    out["elapsed"] = np.nan
+    return out
+
+
+def _schema_1_fields(p: int) -> list:
+    """The fields of sample schema 1, in record order."""
+    return [
+        ("step", "<i8"),
+        ("t", "<f8"),
+        # controller inputs and outputs
+        ("r", "<f8"),
+        ("x_m", "<f8"),
+        ("y", "<f8"),
+        ("u_cmd", "<f8"),
+        ("u_act", "<f8"),
+        ("e", "<f8"),
+        ("phi", "<f8", (p,)),
+        ("theta", "<f8", (p,)),
+        ("theta_dot", "<f8", (p,)),
+        # monitors (section 5)
+        ("E", "<f8"),
+        ("R", "<f8"),
+        ("B", "<f8"),
+        ("lambda_min", "<f8"),
+        ("S", "<f8"),
+        # weighted score contributions and the composite score
+        ("c_error", "<f8"),
+        ("c_boundary", "<f8"),
+        ("c_rate", "<f8"),
+        ("c_saturation", "<f8"),
+        ("c_excitation", "<f8"),
+        ("J", "<f8"),
+        ("cov_trace", "<f8"),
+        # supervisor
+        ("mode", "<i4"),
+        ("persistence", "<i4"),
+        ("dwell", "<i4"),
+        ("reason", "<u4"),
+        ("events", "<i4"),
+        ("frozen", "u1"),
+        ("alarm", "u1"),
+        # 1: the dead zone suppressed adaptation this step (leakage only). The name is the log
+        # format's and stays; the code calls this flag ``adaptation_suppressed`` and the
+        # threshold test that causes it ``in_dead_zone`` (threshold: parameter ``dead_zone``).
+        ("dead_zone", "u1"),
+        ("projection", "u1"),
+        ("sensor_invalid", "u1"),
+        ("overrun", "u1"),
+        ("override", "u1"),
+        ("_pad", "u1"),
+        # controller inputs that are not signals of the loop itself
+        ("u_limit", "<f8"),
+        ("age", "<f8"),
+        # simulated runs only: exogenous inputs and the true state (NaN/0 for rig logs)
+        ("x", "<f8"),
+        ("a_p", "<f8"),
+        ("b_p", "<f8"),
+        ("bias", "<f8"),
+        ("noise", "<f8"),
+        ("disturbance", "<f8"),
+        ("x_actuator", "<f8"),
+        ("x_sensor", "<f8"),
+        ("dropout", "u1"),
+        ("_pad2", "u1", (3,)),
+        ("delay", "<i4"),
+    ]
 
 
 EVENT_DTYPE = np.dtype(
