@@ -97,6 +97,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     for flag, given in (("--no-rrd", args.no_rrd), ("--no-mcap", args.no_mcap)):
         if given and args.out is None:
             raise ConfigError(f"{flag} only applies with --out DIR (without --out nothing is recorded)")
+    if args.start_time is not None and args.out is None:
+        raise ConfigError("--start-time only applies with --out DIR (it anchors the recorded log times)")
+    from .telemetry.sink import parse_start_time
+
+    start = parse_start_time(args.start_time) if args.start_time is not None else None
     cfg = config_from_args(args)
     scenario = make_scenario(args.scenario, cfg, args.seed, args.duration, materialize=False)
     keep = scenario.steps <= KEEP_SAMPLES_BUDGET
@@ -109,7 +114,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     if out is not None:
         from .telemetry.recorder import record_run  # MCAP + RRD sinks
 
-        result = record_run(cfg, scenario, out, rrd=not args.no_rrd, mcap=not args.no_mcap, keep_samples=keep)
+        result = record_run(
+            cfg, scenario, out, rrd=not args.no_rrd, mcap=not args.no_mcap, keep_samples=keep, start_time=start
+        )
     else:
         result = simulate(cfg, scenario, keep_samples=keep)
     if args.csv:
@@ -214,6 +221,13 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
         "--force",
         action="store_true",
         help="with --out: replace the earlier run in the folder (both files; refused without it)",
+    )
+    run.add_argument(
+        "--start-time",
+        default=None,
+        metavar="ISO8601|now",
+        help="with --out: anchor the MCAP log times at this wall-clock start (e.g. 2026-12-15T06:00:00Z; "
+        "recorded in the run metadata; default: log times start at 0, reproducible)",
     )
     run.set_defaults(func=cmd_run)
 

@@ -13,9 +13,14 @@ from functools import cache
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, LogFormatError
 
-SAMPLE_SCHEMA_VERSION = 1
+# 2: the sample's ``dwell`` is the dwell steps still blocking a reset (0: none), was the steps since
+# the last reset (COUNT_CAP before the first); MCAP: mode and the event codes are protobuf enums,
+# event θ/P carry p values. Readers convert version 1 (telemetry/schema_upgrade.py).
+SAMPLE_SCHEMA_VERSION = 2
+#: The schema versions the readers decode (older ones are converted to the current meaning).
+SCHEMA_VERSIONS_READ = (1, 2)
 MAX_P = 8
 
 # --- supervisor modes
@@ -120,6 +125,17 @@ INVALID_MASK = R_SENSOR_INVALID | R_DELAY | R_IMPLAUSIBLE
 TERM_NAMES = ("error", "boundary", "rate", "saturation", "excitation")
 
 
+def check_schema_version(version, path: str | None = None) -> int:
+    """``version`` when the readers decode it, else LogFormatError naming it (and the file)."""
+    if isinstance(version, bool) or not isinstance(version, int) or version not in SCHEMA_VERSIONS_READ:
+        raise LogFormatError(
+            f"sample schema version {version!r} is not one this mrac-telemetry reads (it reads "
+            f"{', '.join(map(str, SCHEMA_VERSIONS_READ))}): the log was written by another version",
+            path=path,
+        )
+    return version
+
+
 def reason_names(bits: int) -> list[str]:
     return [name for bit, name in REASON_NAMES.items() if bits & bit]
 
@@ -160,7 +176,7 @@ def sample_dtype(p: int = 2) -> np.dtype:
             # supervisor
             ("mode", "<i4"),
             ("persistence", "<i4"),
-            ("dwell", "<i4"),
+            ("dwell", "<i4"),  # dwell steps still blocking a reset: max(0, N_d - steps since it), 0 if none
             ("reason", "<u4"),
             ("events", "<i4"),
             ("frozen", "u1"),
@@ -203,7 +219,7 @@ EVENT_DTYPE = np.dtype(
         ("mode_before", "<i4"),
         ("mode_after", "<i4"),
         ("persistence", "<i4"),
-        ("dwell", "<i4"),
+        ("dwell", "<i4"),  # steps since the last reset; COUNT_CAP: none before (MCAP leaves it unset then)
         ("count", "<i8"),  # telemetry gap: samples lost
         ("score", "<f8"),
         ("terms", "<f8", (5,)),

@@ -559,7 +559,9 @@ def _record_rest(q, st, rec, inp, x_m, sig, u_act, flags, n_events, p):
     rec["cov_trace"] = trace
     rec["mode"] = st["mode"]
     rec["persistence"] = st["exceed"]
-    rec["dwell"] = st["since_reset"]
+    # the dwell steps still blocking a reset (0: none), not the steps since the last reset: that
+    # count starts at COUNT_CAP (no reset yet), a sentinel that wrecks a plot's autoscaling
+    rec["dwell"] = max(0, q["n_dwell"] - st["since_reset"])
     reason, override, adaptation_suppressed, projected = flags
     rec["reason"] = reason | (R_NEAR_BOUND if override else 0)
     rec["events"] = n_events

@@ -23,6 +23,7 @@ import numpy as np
 from ..errors import LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
 from ..telemetry.log_checks import StepWatch
+from ..telemetry.schema_upgrade import upgraded_samples
 from .mcap_reader import _Reader
 
 RELEASE_BYTES = 16 << 20
@@ -70,9 +71,10 @@ class McapBlocks:
 
     def blocks(self) -> Iterator[np.ndarray]:
         """Samples chunk by chunk (the reader's :meth:`~.mcap_reader._Reader.iter_sample_blocks`)."""
+        version = self._reader.version()
         for block in self._reader.iter_sample_blocks(lambda head: self._release(head.offset)):
             self._steps.feed(block["step"])
-            yield block
+            yield upgraded_samples(block, version, self.config, str(self.path))
         self.checks = self._reader.streamed_checks(self.metadata, self.config, self._steps)
 
     @property

@@ -24,9 +24,10 @@ from mcap.opcode import Opcode
 
 from ..config import Config
 from ..errors import ChunkError, ConfigError, LogFormatError, MalformedDataError, RecordError
-from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
+from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, check_schema_version, sample_dtype
 from ..telemetry.decoded_log import Damage, DecodedLog
 from ..telemetry.log_checks import StepWatch, checked_labels, declared_problems, metadata_problems, step_problems
+from ..telemetry.schema_upgrade import upgraded_samples
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
 from . import protobuf as pb
 from .mcap_format import (
@@ -522,14 +523,16 @@ class _Reader:
     def _sample_message_layout(self):
         """The wire layout of a whole sample Message record, or None when there is no sample channel."""
         channel = self._sample_channel()
-        return None if channel is None else message_layout(pb.sample_layout(self._p(channel)), channel.id)
+        if channel is None:
+            return None
+        return message_layout(pb.sample_layout(self._p(channel), self.version()), channel.id)
 
     def _estimate(self) -> int:
         """An upper bound of the sample count: every chunk byte as sample messages."""
         channel = self._sample_channel()
         if channel is None:
             return 0
-        size = pb.sample_layout(self._p(channel)).size + MESSAGE_HEADER
+        size = pb.sample_layout(self._p(channel), self.version()).size + MESSAGE_HEADER
         return sum(head.uncompressed_size for head in self.chunks) // size
 
     def _reserve(self, extra: int) -> None:
@@ -559,6 +562,26 @@ class _Reader:
             if channel.topic == SAMPLE_TOPIC:
                 return channel
         return None
+
+    def version(self) -> int:
+        """The sample schema version of the log's channels (channel metadata, else the run record).
+
+        LogFormatError when it is not one this reader knows; 1 for a file that names none
+        (the first format did not always say it).
+        """
+        raw = None
+        for channel in self.channels.values():
+            if channel.topic in (SAMPLE_TOPIC, EVENT_TOPIC, WINDOW_TOPIC):
+                raw = channel.metadata.get("sample_schema_version")
+                if raw is not None:
+                    break
+        if raw is None:
+            raw = self.metadata.get("mrac.run", {}).get("sample_schema_version", "1")
+        try:
+            version = int(raw)
+        except ValueError:
+            self.fail(f"the sample schema version {raw!r} is not an integer")
+        return check_schema_version(version, str(self.path))
 
     def _p(self, channel) -> int:
         try:
@@ -599,7 +622,8 @@ class _Reader:
             self._samples_from_payloads(batch, self._p(channel), head)
 
     def _samples_from_payloads(self, payloads: list[memoryview], p: int, head: ChunkHead) -> None:
-        layout = pb.sample_layout(p)
+        version = self.version()
+        layout = pb.sample_layout(p, version)
         fixed = [m for m in payloads if len(m) == layout.size]
         if len(fixed) == len(payloads):
             rows = np.frombuffer(b"".join(fixed), np.uint8).reshape(-1, layout.size)
@@ -608,9 +632,9 @@ class _Reader:
                 self._append(records)
                 return
         # some writer serialized mrac.Sample differently: decode message by message
-        cls = pb.message_class(pb.SAMPLE_MESSAGE)
+        cls = pb.message_class(pb.SAMPLE_MESSAGE, version=version)
         out = np.zeros(len(payloads), sample_dtype(p))
-        specs = pb.field_specs(out.dtype)
+        specs = pb.sample_specs(p, version)
         for i, payload in enumerate(payloads):
             try:
                 msg = cls.FromString(bytes(payload))
@@ -623,8 +647,9 @@ class _Reader:
 
     def _event(self, payload, head: ChunkHead) -> None:
         try:
-            msg = pb.message_class(pb.EVENT_MESSAGE).FromString(bytes(payload))
-            record = pb.message_to_event(msg)
+            version = self.version()
+            msg = pb.message_class(pb.EVENT_MESSAGE, version=version).FromString(bytes(payload))
+            record = pb.message_to_event(msg, version)
         except Exception as exc:
             self.fail(f"an {EVENT_TOPIC} message does not decode as {pb.EVENT_MESSAGE}: {exc}", head.offset, exc)
         self.events[int(msg.index)] = record
@@ -635,7 +660,9 @@ class _Reader:
             return
         channel = self._sample_channel()
         try:
-            fields, pre, post = pb.decode_window(bytes(payload), pb.sample_layout(self._p(channel)))
+            version = self.version()
+            layout = pb.sample_layout(self._p(channel), version)
+            fields, pre, post = pb.decode_window(bytes(payload), layout, version)
         except Exception as exc:
             self.fail(f"an {WINDOW_TOPIC} message does not decode as {pb.WINDOW_MESSAGE}: {exc}", head.offset, exc)
         self.windows[int(fields["event_index"])] = (pre, post, bool(fields["partial"]))
@@ -662,6 +689,7 @@ class _Reader:
                 self.problems.append(
                     f"{conflicting} steps were read twice with different bytes: neither copy is returned"
                 )
+        samples = upgraded_samples(samples, self.version(), config, str(self.path))
         indices = sorted(self.events)
         events = np.concatenate([self.events[i] for i in indices]) if indices else np.zeros(0, EVENT_DTYPE)
         missing = [i for i in range(indices[-1] + 1) if i not in self.events] if indices else []
@@ -671,7 +699,10 @@ class _Reader:
         absent = []
         for i in indices:
             if i in self.windows:
-                windows.append(self.windows[i])
+                pre, post, partial = self.windows[i]
+                windows.append(
+                    (upgraded_samples(pre, self.version(), config), upgraded_samples(post, self.version(), config), partial)
+                )
             else:
                 absent.append(i)
                 windows.append((np.zeros(0, samples.dtype), np.zeros(0, samples.dtype), True))

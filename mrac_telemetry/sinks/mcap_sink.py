@@ -9,7 +9,14 @@ Channels (all protobuf):
 * ``/mrac/event_window`` -- ``mrac.EventWindow``, an event's pre/post sample windows,
   written once the post window has filled (or the run ended: then marked partial);
 * ``/mrac/log`` -- ``foxglove.Log``, the reason line of every event (Foxglove's and
-  Rerun's log views show it as is).
+  Rerun's log views show it as is);
+* ``/mrac/limits`` -- ``mrac.Limits``, the run's static thresholds and bounds (score_on,
+  score_off, plant.control_limit, θ bounds and θ_s), once at the first and once at the last
+  sample's time, so a Plot panel draws them as lines across the run (docs/foxglove-layout.json).
+
+Log times are ``log_time_origin_ns + step * dt_ns``: the origin is 0 (deterministic) unless
+the run was anchored at a wall-clock start (``run --start-time``, recorded in ``mrac.run``).
+Readers use the steps in the payloads, never the log times.
 
 Metadata records ``mrac.run``, ``mrac.config`` (TOML and sha256), ``mrac.scenario`` and
 ``mrac.ground_truth`` are written before the first chunk, ``mrac.summary`` at the end; the
@@ -35,6 +42,7 @@ SAMPLE_TOPIC = "/mrac/sample"
 EVENT_TOPIC = "/mrac/event"
 WINDOW_TOPIC = "/mrac/event_window"
 LOG_TOPIC = "/mrac/log"
+LIMITS_TOPIC = "/mrac/limits"
 
 _LOG_LEVEL = {"INFO": pb.LOG_INFO, "WARN": pb.LOG_WARNING, "ERROR": pb.LOG_ERROR}
 
@@ -60,6 +68,9 @@ class McapSink:
         tel = cfg.telemetry
         self._info = info
         self._dt_ns = np.uint64(info.dt_ns)
+        self._origin = int(info.log_time_origin_ns)
+        self._first_step: int | None = None
+        self._last_step: int | None = None
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
         w = self._writer = ChunkWriter(
@@ -75,10 +86,13 @@ class McapSink:
         event_schema = w.add_schema(pb.EVENT_MESSAGE, "protobuf", pb.schema_data(pb.EVENT_MESSAGE))
         window_schema = w.add_schema(pb.WINDOW_MESSAGE, "protobuf", pb.schema_data(pb.WINDOW_MESSAGE))
         log_schema = w.add_schema(pb.LOG_MESSAGE, "protobuf", pb.schema_data(pb.LOG_MESSAGE))
+        limits_schema = w.add_schema(pb.LIMITS_MESSAGE, "protobuf", pb.schema_data(pb.LIMITS_MESSAGE))
         self._samples = w.add_channel(SAMPLE_TOPIC, "protobuf", sample_schema, meta, layout=layout)
         self._events = w.add_channel(EVENT_TOPIC, "protobuf", event_schema, meta)
         self._windows = w.add_channel(WINDOW_TOPIC, "protobuf", window_schema, meta)
         self._log = w.add_channel(LOG_TOPIC, "protobuf", log_schema)
+        self._limits = w.add_channel(LIMITS_TOPIC, "protobuf", limits_schema)
+        self._limits_data = pb.limits_message(run_limits(cfg))
         self._layout = layout
         toml = cfg.to_toml()
         w.add_metadata("mrac.run", _json_values(info.metadata()))
@@ -88,9 +102,19 @@ class McapSink:
         w.add_attachment("config.toml", "application/toml", toml.encode("utf-8"))
         self._file.flush()  # a file cut before its first chunk still says what run it is
 
+    def _time(self, step: int) -> int:
+        return self._origin + int(step) * int(self._dt_ns)
+
     def write_samples(self, samples: np.ndarray) -> None:
+        if len(samples) == 0:
+            return
         steps = samples["step"].astype(np.uint64)
-        self._writer.write_fixed(self._samples, samples, steps * self._dt_ns, (steps & 0xFFFFFFFF).astype(np.uint32))
+        if self._first_step is None:
+            self._first_step = int(steps[0])
+            self._writer.add_message(self._limits, self._time(self._first_step), self._limits_data, 0)
+        self._last_step = int(steps[-1])
+        times = steps * self._dt_ns + np.uint64(self._origin)
+        self._writer.write_fixed(self._samples, samples, times, (steps & 0xFFFFFFFF).astype(np.uint32))
 
     def write_event(self, event: TypedEvent) -> None:
         msg = pb.event_to_message(
@@ -110,12 +134,13 @@ class McapSink:
             contributions=[{"name": k, "value": v, "flag": k in event.crossed} for k, v in event.contributions.items()],
             thresholds=[_threshold(k, v) for k, v in event.thresholds.items()],
         )
-        self._writer.add_message(self._events, event.t_ns, msg.SerializeToString(), event.index)
+        t_ns = self._origin + event.t_ns
+        self._writer.add_message(self._events, t_ns, msg.SerializeToString(), event.index)
         level = _LOG_LEVEL.get(event.severity, pb.LOG_INFO)
         self._writer.add_message(
             self._log,
-            event.t_ns,
-            pb.log_message(event.t_ns, level, f"t={event.t_ns / 1e9:.2f} s {event.description}"),
+            t_ns,
+            pb.log_message(t_ns, level, f"t={event.t_ns / 1e9:.2f} s {event.description}"),
             event.index,
         )
 
@@ -129,14 +154,19 @@ class McapSink:
             "post_expected": window.post_expected,
         }
         self._writer.add_message(
-            self._windows, event.t_ns, pb.encode_window(header, window.pre, window.post, self._layout), event.index
+            self._windows,
+            self._origin + event.t_ns,
+            pb.encode_window(header, window.pre, window.post, self._layout),
+            event.index,
         )
 
     def close(self, summary: RunSummary) -> None:
         if self._writer is None:
             return
+        if self._last_step is not None and self._last_step != self._first_step:
+            self._writer.add_message(self._limits, self._time(self._last_step), self._limits_data, 1)
         if summary.interrupted is not None:  # the closing line Foxglove's log panel shows
-            t_ns = int(summary.interrupted["at_step"]) * int(self._dt_ns)
+            t_ns = self._time(int(summary.interrupted["at_step"]))
             text = interruption_statement(summary.interrupted)
             self._writer.add_message(self._log, t_ns, pb.log_message(t_ns, pb.LOG_WARNING, text, name="mrac.run"))
         self._writer.add_metadata("mrac.summary", _json_values(summary.to_dict()))
@@ -150,6 +180,18 @@ class McapSink:
             self._writer.flush()
             self._file.close()
             self._writer = None
+
+
+def run_limits(cfg) -> dict:
+    """The static thresholds and bounds of a run under ``cfg`` (the fields of ``mrac.Limits``)."""
+    return {
+        "score_on": float(cfg.supervisor.score_on),
+        "score_off": float(cfg.supervisor.score_off),
+        "control_limit": float(cfg.plant.control_limit),
+        "theta_lower": [float(v) for v in cfg.adaptation.lower],
+        "theta_upper": [float(v) for v in cfg.adaptation.upper],
+        "theta_safe": [float(v) for v in cfg.theta_safe],
+    }
 
 
 def _mode_name(code) -> str:

@@ -12,10 +12,24 @@ uint8 -> fixed32 (protobuf has no 8-bit type), length-p vectors -> packed repeat
 Padding fields (names starting with ``_``) are not sent; readers restore them as zeros.
 Field numbers follow the dtype order, so the schema is the same for every p and the byte
 layout depends only on p (recorded in the channel metadata).
+
+Schema version 2 (:data:`~mrac_telemetry.record_layout.SAMPLE_SCHEMA_VERSION`) sends the
+supervisor mode as the enum ``mrac.Mode`` (Foxglove shows NORMAL/HOLD/FALLBACK, not 0/1/2).
+An enum is a varint, so the layout stays fixed only while every mode encodes to one byte
+(0..127): the encoder refuses a record outside that range, and the decoder takes a row whose
+mode byte has its continuation bit set for a message of another layout (decoded message by
+message). ``reason`` stays a bit mask (fixed32): several reasons hold at once, which one enum
+value cannot say; ``mrac.Event`` names them as a repeated ``mrac.Event.Reason`` (one value per
+bit set) and as strings. In ``mrac.Event`` the kind, strategy and modes are enums, θ and P
+carry p values (the record keeps MAX_P, zero-padded; readers restore the padding), and the
+dwell count is left unset when there was no earlier reset (the record's COUNT_CAP).
+Version 1 logs (every integer fixed-width, event vectors of MAX_P) still decode: every
+function here takes the version of the log it reads.
 """
 
 from __future__ import annotations
 
+import math
 from functools import cache, cached_property
 
 import attrs
@@ -24,7 +38,18 @@ from google.protobuf import descriptor_pb2, descriptor_pool, message_factory, ti
 
 from ..errors import SchemaError, UnknownNameError, WireFormatError
 from ..kernel._jit import inline_jit, jit
-from ..record_layout import EVENT_DTYPE, sample_dtype
+from ..kernel.layout import COUNT_CAP
+from ..record_layout import (
+    EVENT_DTYPE,
+    EVENT_KIND_NAMES,
+    MAX_P,
+    MODE_NAMES,
+    REASON_NAMES,
+    SAMPLE_SCHEMA_VERSION,
+    STRATEGY_NAMES,
+    sample_dtype,
+)
+from ..record_layout import check_schema_version as check_version
 
 FDP = descriptor_pb2.FieldDescriptorProto
 
@@ -47,6 +72,36 @@ _SCALAR = {
     "u4": (FDP.TYPE_FIXED32, 5, 4),
     "u1": (FDP.TYPE_FIXED32, 5, 4),  # widened: the three high bytes are constant zeros
 }
+
+
+#: The largest value a one-byte varint holds: an enum field keeps the fixed layout up to it.
+ONE_BYTE_VARINT = 127
+
+MODE_ENUM = ".mrac.Mode"
+KIND_ENUM = ".mrac.Event.Kind"
+STRATEGY_ENUM = ".mrac.Event.Strategy"
+REASON_ENUM = ".mrac.Event.Reason"
+#: record field -> protobuf enum type, per schema version (version 1 has none)
+SAMPLE_ENUMS = {1: {}, 2: {"mode": MODE_ENUM}}
+EVENT_ENUMS = {
+    1: {},
+    2: {"kind": KIND_ENUM, "strategy": STRATEGY_ENUM, "mode_before": MODE_ENUM, "mode_after": MODE_ENUM},
+}
+# EVENT_DTYPE's vectors of MAX_P entries: version 2 sends the first p of them
+EVENT_P_VECTORS = tuple(n for n in EVENT_DTYPE.names if EVENT_DTYPE.fields[n][0].shape == (MAX_P,))
+
+
+def enum_values(enum: str) -> dict[str, int]:
+    """Value name -> number of one of the schema's enums (names as Foxglove shows them)."""
+    if enum == MODE_ENUM:
+        return {name: code for code, name in sorted(MODE_NAMES.items())}
+    if enum == KIND_ENUM:
+        return {"NO_KIND": 0} | {name.upper(): code for code, name in sorted(EVENT_KIND_NAMES.items())}
+    if enum == STRATEGY_ENUM:
+        return {f"STRATEGY_{name.upper()}": code for code, name in sorted(STRATEGY_NAMES.items())}
+    if enum == REASON_ENUM:
+        return {"REASON_NONE": 0} | {f"REASON_{name.upper()}": bit for bit, name in sorted(REASON_NAMES.items())}
+    raise UnknownNameError(enum)
 
 
 def varint(value: int) -> bytes:
@@ -73,14 +128,23 @@ class FieldSpec:
     number: int
     pb_type: int
     count: int  # 0: scalar; > 0: packed repeated of this length
+    type_name: str = ""  # of an enum field
 
     @property
     def repeated(self) -> bool:
         return self.count > 0
 
+    @property
+    def enum(self) -> bool:
+        return self.pb_type == FDP.TYPE_ENUM
 
-def field_specs(dtype: np.dtype) -> list[FieldSpec]:
-    """The protobuf fields of a flat record dtype (padding skipped, numbered in order)."""
+
+def field_specs(dtype: np.dtype, enums: dict[str, str] | None = None) -> list[FieldSpec]:
+    """The protobuf fields of a flat record dtype (padding skipped, numbered in order).
+
+    ``enums`` maps integer fields to the enum type they are sent as (see :data:`SAMPLE_ENUMS`).
+    """
+    enums = enums or {}
     specs = []
     number = 0
     for name in dtype.names:
@@ -93,11 +157,20 @@ def field_specs(dtype: np.dtype) -> list[FieldSpec]:
             if kind != "f8" or len(shape) != 1:
                 raise SchemaError(f"field {name}: only float64 vectors are supported (got {base}{shape})")
             specs.append(FieldSpec(name, number, FDP.TYPE_DOUBLE, shape[0]))
+        elif name in enums:
+            if base.kind not in "iu":
+                raise SchemaError(f"field {name}: an enum needs an integer field (got {base})")
+            specs.append(FieldSpec(name, number, FDP.TYPE_ENUM, 0, enums[name]))
         else:
             if kind not in _SCALAR:
                 raise SchemaError(f"field {name}: no fixed-width protobuf type for {base}")
             specs.append(FieldSpec(name, number, _SCALAR[kind][0], 0))
     return specs
+
+
+def sample_specs(p: int = 2, version: int = SAMPLE_SCHEMA_VERSION) -> list[FieldSpec]:
+    """The fields of ``mrac.Sample`` in schema ``version``."""
+    return field_specs(sample_dtype(p), SAMPLE_ENUMS[check_version(version)])
 
 
 # ----------------------------------------------------------------------------- descriptors
@@ -110,6 +183,8 @@ def _add_fields(message, specs: list[FieldSpec]) -> None:
         f.number = spec.number
         f.type = spec.pb_type
         f.json_name = spec.name
+        if spec.type_name:
+            f.type_name = spec.type_name
         if spec.repeated:
             f.label = FDP.LABEL_REPEATED
         else:
@@ -137,16 +212,24 @@ def _field(message, name: str, number: int, pb_type: int, *, repeated=False, typ
             message.oneof_decl.add().name = f"_{name}"
 
 
-def _sample_file() -> descriptor_pb2.FileDescriptorProto:
+def _add_enum(container, enum: str) -> None:
+    target = container.enum_type.add(name=enum.rsplit(".", 1)[1])
+    for name, number in enum_values(enum).items():
+        target.value.add(name=name, number=number)
+
+
+def _sample_file(version: int) -> descriptor_pb2.FileDescriptorProto:
     fd = descriptor_pb2.FileDescriptorProto(name="mrac/sample.proto", package="mrac", syntax="proto3")
-    _add_fields(fd.message_type.add(name="Sample"), field_specs(sample_dtype(2)))
+    if version >= 2:
+        _add_enum(fd, MODE_ENUM)
+    _add_fields(fd.message_type.add(name="Sample"), sample_specs(2, version))
     return fd
 
 
 EVENT_ENRICHMENT = 100  # enrichment fields of mrac.Event start here; 1..99 mirror EVENT_DTYPE
 
 
-def _event_file() -> descriptor_pb2.FileDescriptorProto:
+def _event_file(version: int) -> descriptor_pb2.FileDescriptorProto:
     fd = descriptor_pb2.FileDescriptorProto(name="mrac/event.proto", package="mrac", syntax="proto3")
     fd.dependency.append("mrac/sample.proto")
     named = fd.message_type.add(name="NamedValue")
@@ -155,7 +238,10 @@ def _event_file() -> descriptor_pb2.FileDescriptorProto:
     _field(named, "text", 3, FDP.TYPE_STRING)
     _field(named, "flag", 4, FDP.TYPE_BOOL)
     event = fd.message_type.add(name="Event")
-    _add_fields(event, field_specs(EVENT_DTYPE))
+    if version >= 2:
+        for enum in (KIND_ENUM, STRATEGY_ENUM, REASON_ENUM):
+            _add_enum(event, enum)
+    _add_fields(event, field_specs(EVENT_DTYPE, EVENT_ENUMS[version]))
     n = EVENT_ENRICHMENT
     for offset, (name, pb_type) in enumerate(
         [
@@ -176,10 +262,15 @@ def _event_file() -> descriptor_pb2.FileDescriptorProto:
     _field(event, "reason_names", n + 20, FDP.TYPE_STRING, repeated=True)
     _field(event, "contributions", n + 21, FDP.TYPE_MESSAGE, repeated=True, type_name=".mrac.NamedValue")
     _field(event, "thresholds", n + 22, FDP.TYPE_MESSAGE, repeated=True, type_name=".mrac.NamedValue")
+    if version >= 2:  # the reason mask as names Foxglove shows: one enum value per bit set
+        _field(event, "reasons", n + 23, FDP.TYPE_ENUM, repeated=True, type_name=REASON_ENUM)
     window = fd.message_type.add(name="EventWindow")
     _field(window, "event_index", 1, FDP.TYPE_UINT32)
     _field(window, "step", 2, FDP.TYPE_SFIXED64)
-    _field(window, "kind", 3, FDP.TYPE_INT32)
+    if version >= 2:
+        _field(window, "kind", 3, FDP.TYPE_ENUM, type_name=KIND_ENUM)
+    else:
+        _field(window, "kind", 3, FDP.TYPE_INT32)
     _field(window, "partial", 4, FDP.TYPE_BOOL)
     _field(window, "pre_expected", 5, FDP.TYPE_UINT32)
     _field(window, "post_expected", 6, FDP.TYPE_UINT32)
@@ -219,6 +310,20 @@ def _log_files() -> list[descriptor_pb2.FileDescriptorProto]:
     return [ts, fd]
 
 
+LIMITS_MESSAGE = "mrac.Limits"
+
+
+def _limits_file() -> descriptor_pb2.FileDescriptorProto:
+    """mrac.Limits: the run's static thresholds and bounds, for plots to draw next to the signals."""
+    fd = descriptor_pb2.FileDescriptorProto(name="mrac/limits.proto", package="mrac", syntax="proto3")
+    limits = fd.message_type.add(name="Limits")
+    for number, name in enumerate(["score_on", "score_off", "control_limit"], start=1):
+        _field(limits, name, number, FDP.TYPE_DOUBLE)
+    for number, name in enumerate(["theta_lower", "theta_upper", "theta_safe"], start=4):
+        _field(limits, name, number, FDP.TYPE_DOUBLE, repeated=True)
+    return fd
+
+
 def _fds(*files: descriptor_pb2.FileDescriptorProto) -> bytes:
     fds = descriptor_pb2.FileDescriptorSet()
     fds.file.extend(files)
@@ -226,21 +331,24 @@ def _fds(*files: descriptor_pb2.FileDescriptorProto) -> bytes:
 
 
 @cache
-def schema_data(message: str) -> bytes:
+def schema_data(message: str, version: int = SAMPLE_SCHEMA_VERSION) -> bytes:
     """Serialized FileDescriptorSet of ``message`` with its dependencies (MCAP schema data)."""
+    check_version(version)
     if message == SAMPLE_MESSAGE:
-        return _fds(_sample_file())
+        return _fds(_sample_file(version))
     if message in (EVENT_MESSAGE, WINDOW_MESSAGE):
-        return _fds(_sample_file(), _event_file())
+        return _fds(_sample_file(version), _event_file(version))
     if message == LOG_MESSAGE:
         return _fds(*_log_files())
+    if message == LIMITS_MESSAGE:
+        return _fds(_limits_file())
     raise UnknownNameError(message)
 
 
 @cache
-def message_class(message: str, data: bytes | None = None):
-    """A google.protobuf message class for ``message`` built from schema data (ours by default)."""
-    fds = descriptor_pb2.FileDescriptorSet.FromString(data if data is not None else schema_data(message))
+def message_class(message: str, data: bytes | None = None, version: int = SAMPLE_SCHEMA_VERSION):
+    """A google.protobuf message class for ``message`` built from schema data (ours of ``version`` by default)."""
+    fds = descriptor_pb2.FileDescriptorSet.FromString(data if data is not None else schema_data(message, version))
     pool = descriptor_pool.DescriptorPool()
     for fd in fds.file:
         pool.Add(fd)
@@ -264,6 +372,9 @@ class WireLayout:
     src_idx: np.ndarray = attrs.field(repr=False)
     dst_idx: np.ndarray = attrs.field(repr=False)
     const_idx: np.ndarray = attrs.field(repr=False)
+    # enum fields as one-byte varints: (record offset, record width, payload offset) per field
+    varints: np.ndarray = attrs.field(repr=False, factory=lambda: np.zeros((0, 3), np.int64))
+    varint_names: tuple[str, ...] = ()
 
     def shifted(self, prefix: np.ndarray, const_prefix: np.ndarray) -> WireLayout:
         """The same layout behind ``prefix`` bytes (of which ``const_prefix`` are constant)."""
@@ -274,6 +385,8 @@ class WireLayout:
             src_idx=self.src_idx,
             dst_idx=self.dst_idx + n,
             const_idx=np.concatenate([const_prefix, self.const_idx + n]).astype(np.int64),
+            varints=self.varints + np.array([0, 0, n], np.int64),
+            varint_names=self.varint_names,
         )
 
     @property
@@ -281,12 +394,24 @@ class WireLayout:
         return len(self.template)
 
     @staticmethod
-    def build(dtype: np.dtype) -> WireLayout:
+    def build(dtype: np.dtype, enums: dict[str, str] | None = None) -> WireLayout:
         template = bytearray()
         src: list[int] = []
         dst: list[int] = []
-        for spec in field_specs(dtype):
+        varints: list[tuple[int, int, int]] = []
+        names: list[str] = []
+        for spec in field_specs(dtype, enums):
             offset = dtype.fields[spec.name][1]
+            if spec.enum:  # a varint of one byte: the record's low byte (little-endian), checked both ways
+                if dtype.fields[spec.name][0].byteorder == ">":
+                    raise SchemaError(f"field {spec.name}: an enum needs a little-endian field")
+                template += varint(spec.number << 3 | 0)
+                varints.append((offset, dtype.fields[spec.name][0].itemsize, len(template)))
+                names.append(spec.name)
+                src.append(offset)
+                dst.append(len(template))
+                template += bytes(1)
+                continue
             if spec.repeated:
                 template += varint(spec.number << 3 | 2) + varint(8 * spec.count)
                 width, value_bytes = 8 * spec.count, 8 * spec.count
@@ -305,6 +430,8 @@ class WireLayout:
             src_idx=np.array(src, np.int64),
             dst_idx=np.array(dst, np.int64),
             const_idx=const.astype(np.int64),
+            varints=np.array(varints, np.int64).reshape(-1, 3),
+            varint_names=tuple(names),
         )
 
     @cached_property
@@ -323,9 +450,26 @@ class WireLayout:
         return tuple(np.array(pieces[w], np.int64).reshape(-1, 2) for w in (8, 4, 1))
 
     def encode_into(self, records: np.ndarray, out: np.ndarray, offset: int = 0) -> None:
-        """Write the payload of records[i] into out[i, offset:offset + size] (out: uint8 rows)."""
+        """Write the payload of records[i] into out[i, offset:offset + size] (out: uint8 rows).
+
+        WireFormatError when an enum field holds a value outside 0..127 (it would not be one
+        varint byte, so the message would not have this layout).
+        """
         p8, p4, p1 = self._pieces
-        _encode(_rows(records), out, offset, self.template, self.const_idx, p8, p4, p1)
+        bad = _encode(_rows(records), out, offset, self.template, self.const_idx, p8, p4, p1, self.varints)
+        if bad >= 0:
+            raise WireFormatError(self._unfit(records[bad]))
+
+    def _unfit(self, record) -> str:
+        for name in self.varint_names:
+            value = int(record[name])
+            if not 0 <= value <= ONE_BYTE_VARINT:
+                step = f" at step {int(record['step'])}" if "step" in self.dtype.names else ""
+                return (
+                    f"field {name}{step} holds {value}: an enum field of the fixed layout takes 0..{ONE_BYTE_VARINT} "
+                    "(one varint byte)"
+                )
+        return "a record does not fit the fixed layout"
 
     def encode(self, records: np.ndarray) -> np.ndarray:
         out = np.empty((len(records), self.size), np.uint8)
@@ -338,9 +482,13 @@ class WireLayout:
         return out, self.decode_into(wire, out, offset)
 
     def decode_into(self, wire: np.ndarray, out: np.ndarray, offset: int = 0) -> int:
-        """Decode into ``out`` (zeroed records, len(wire) of them); returns the first bad row or -1."""
+        """Decode into ``out`` (zeroed records, len(wire) of them); returns the first bad row or -1.
+
+        A row is bad when a constant byte differs or an enum byte has its varint continuation
+        bit set (a longer varint: the message is not in this layout).
+        """
         p8, p4, p1 = self._pieces
-        return _decode(wire, offset, self.template, self.const_idx, p8, p4, p1, _rows(out))
+        return _decode(wire, offset, self.template, self.const_idx, p8, p4, p1, _rows(out), self.varints)
 
 
 def _rows(records: np.ndarray) -> np.ndarray:
@@ -382,43 +530,70 @@ def _move_fields(dst, dst_offset, src, src_offset, p8, p4, p1, to_wire):
 
 
 @jit
-def _encode(src, out, offset, template, consts, p8, p4, p1):
+def _encode(src, out, offset, template, consts, p8, p4, p1, varints):
+    """Encode every row; returns the first row whose enum field is not one varint byte, or -1."""
     for i in range(src.shape[0]):
+        record = src[i]
+        for j in range(varints.shape[0]):  # value in 0..127: low byte < 0x80, the other bytes zero
+            at = varints[j, 0]
+            if record[at] > 127:
+                return i
+            for b in range(1, varints[j, 1]):
+                if record[at + b] != 0:
+                    return i
         row = out[i]
         for j in range(consts.shape[0]):
             row[offset + consts[j]] = template[consts[j]]
-        _move_fields(row, offset, src[i], 0, p8, p4, p1, True)
+        _move_fields(row, offset, record, 0, p8, p4, p1, True)
+    return -1
 
 
 @jit
-def _decode(wire, offset, template, consts, p8, p4, p1, out):
+def _decode(wire, offset, template, consts, p8, p4, p1, out, varints):
     for i in range(wire.shape[0]):
         row = wire[i]
         for j in range(consts.shape[0]):
             if row[offset + consts[j]] != template[consts[j]]:
+                return i
+        for j in range(varints.shape[0]):
+            if row[offset + varints[j, 2]] > 127:
                 return i
         _move_fields(out[i], 0, row, offset, p8, p4, p1, False)
     return -1
 
 
 @cache
-def sample_layout(p: int) -> WireLayout:
-    return WireLayout.build(sample_dtype(p))
+def sample_layout(p: int, version: int = SAMPLE_SCHEMA_VERSION) -> WireLayout:
+    """The fixed wire layout of ``mrac.Sample`` for parameter dimension ``p`` in schema ``version``."""
+    return WireLayout.build(sample_dtype(p), SAMPLE_ENUMS[check_version(version)])
 
 
 # ----------------------------------------------------------------------------- events
 
 
-def event_to_message(record: np.void, **enrichment):
-    """An ``mrac.Event`` message from a kernel event record plus enrichment fields."""
+def event_to_message(record: np.void, p: int | None = None, **enrichment):
+    """An ``mrac.Event`` message (schema version 2) from a kernel event record plus enrichment fields.
+
+    θ and P carry their first ``p`` values (``enrichment["p"]`` when not given); a dwell
+    count at COUNT_CAP (no earlier reset) and an infinite ``dwell_s`` are left unset.
+    """
+    p = int(enrichment.get("p", MAX_P) if p is None else p)
+    if not 1 <= p <= MAX_P:
+        raise SchemaError(f"an event's parameter dimension must be in [1, {MAX_P}] (got {p})")
+    enrichment["p"] = p
     cls = message_class(EVENT_MESSAGE)
     msg = cls()
-    for spec in field_specs(EVENT_DTYPE):
+    for spec in field_specs(EVENT_DTYPE, EVENT_ENUMS[SAMPLE_SCHEMA_VERSION]):
         value = record[spec.name]
         if spec.repeated:
-            getattr(msg, spec.name).extend(float(v) for v in value)
+            values = value[:p] if spec.name in EVENT_P_VECTORS else value
+            getattr(msg, spec.name).extend(float(v) for v in values)
+        elif spec.name == "dwell" and int(value) >= COUNT_CAP:
+            continue  # no earlier reset: unset, not a sentinel
         else:
             setattr(msg, spec.name, value.item())
+    bits = int(record["reason"])
+    msg.reasons.extend(bit for bit in REASON_NAMES if bits & bit)
     for name, value in enrichment.items():
         if name in ("contributions", "thresholds"):
             target = getattr(msg, name)
@@ -426,20 +601,38 @@ def event_to_message(record: np.void, **enrichment):
                 target.add(**item)
         elif name == "reason_names":
             msg.reason_names.extend(value)
+        elif name == "dwell_s" and math.isinf(value):
+            continue
         else:
             setattr(msg, name, value)
     return msg
 
 
-def message_to_event(msg) -> np.ndarray:
-    """The kernel event record held in an ``mrac.Event`` message (one-element array)."""
+def message_to_event(msg, version: int = SAMPLE_SCHEMA_VERSION, p: int | None = None) -> np.ndarray:
+    """The kernel event record held in an ``mrac.Event`` message of schema ``version`` (one-element array).
+
+    Version 2 messages carry θ and P with ``p`` values (the message's own ``p`` field; ``p``
+    given must agree): the record's remaining MAX_P - p entries are zeros, as the kernel
+    leaves them. An unset dwell count is COUNT_CAP (no earlier reset).
+    """
+    check_version(version)
     out = np.zeros(1, EVENT_DTYPE)
-    for spec in field_specs(EVENT_DTYPE):
+    sized = version >= 2
+    if sized:
+        carried = int(msg.p)
+        if not 1 <= carried <= MAX_P:
+            raise WireFormatError(f"mrac.Event field p is {carried}, expected 1..{MAX_P}")
+        if p is not None and carried != p:
+            raise WireFormatError(f"mrac.Event field p is {carried}, the log's parameter dimension is {p}")
+    for spec in field_specs(EVENT_DTYPE, EVENT_ENUMS[version]):
         value = getattr(msg, spec.name)
         if spec.repeated:
-            if len(value) != spec.count:
-                raise WireFormatError(f"field {spec.name} has {len(value)} values, expected {spec.count}")
-            out[spec.name][0] = np.array(value, np.float64)
+            expected = carried if sized and spec.name in EVENT_P_VECTORS else spec.count
+            if len(value) != expected:
+                raise WireFormatError(f"field {spec.name} has {len(value)} values, expected {expected}")
+            out[spec.name][0][:expected] = np.array(value, np.float64)
+        elif sized and spec.name == "dwell" and not msg.HasField("dwell"):
+            out[spec.name][0] = COUNT_CAP
         else:
             out[spec.name][0] = value
     return out
@@ -479,7 +672,9 @@ def _read_varint(data: bytes, pos: int) -> tuple[int, int]:
         shift += 7
 
 
-def decode_window(data: bytes, layout: WireLayout) -> tuple[dict, np.ndarray, np.ndarray]:
+def decode_window(
+    data: bytes, layout: WireLayout, version: int = SAMPLE_SCHEMA_VERSION
+) -> tuple[dict, np.ndarray, np.ndarray]:
     """(header fields, pre records, post records) of an ``mrac.EventWindow`` message."""
     spans: dict[int, list[int]] = {WINDOW_PRE: [], WINDOW_POST: []}
     rest = bytearray()
@@ -508,7 +703,7 @@ def decode_window(data: bytes, layout: WireLayout) -> tuple[dict, np.ndarray, np
         if pos > len(data):
             raise WireFormatError("field runs past the end of the message")
         rest += data[start:pos]
-    header = message_class(WINDOW_MESSAGE).FromString(bytes(rest))
+    header = message_class(WINDOW_MESSAGE, version=version).FromString(bytes(rest))
     buf = np.frombuffer(data, np.uint8)
     windows = []
     for number in (WINDOW_PRE, WINDOW_POST):
@@ -520,6 +715,11 @@ def decode_window(data: bytes, layout: WireLayout) -> tuple[dict, np.ndarray, np
         windows.append(records)
     fields = {f.name: getattr(header, f.name) for f in header.DESCRIPTOR.fields if f.name not in ("pre", "post")}
     return fields, windows[0], windows[1]
+
+
+def limits_message(limits: dict) -> bytes:
+    """A serialized ``mrac.Limits`` (keys: its field names)."""
+    return message_class(LIMITS_MESSAGE)(**limits).SerializeToString()
 
 
 def log_message(t_ns: int, level: int, text: str, name: str = "mrac.supervisor") -> bytes:

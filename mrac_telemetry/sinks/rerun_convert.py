@@ -30,6 +30,7 @@ def write_rrd(run: DecodedLog, path: str | Path, *, block: int = FLUSH_ROWS) -> 
         source=str(meta.get("source", "recording")),
         started_at=str(meta.get("started_at", "")),
         versions=dict(meta.get("versions", {})),
+        log_time_origin_ns=int(meta.get("log_time_origin_ns", 0) or 0),
     )
     sink = RerunSink(path)
     sink.open(info)

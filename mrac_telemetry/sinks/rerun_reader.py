@@ -24,6 +24,7 @@ from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, sample_dtype
 from ..telemetry.decoded_log import Damage, DecodedLog
 from ..telemetry.events import EventWindow
 from ..telemetry.log_checks import checked_labels, declared_problems, metadata_problems, step_problems
+from ..telemetry.schema_upgrade import upgraded_samples
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
 from .rerun_layout import DIGESTS, EVENTS, SAMPLES, WINDOWS, block_digest, plot_entities, plotted_fields
 
@@ -226,6 +227,8 @@ def read_rrd(path: str | Path) -> DecodedLog:
     dtype = sample_dtype(config.adaptation.dimension)
     samples = _samples(tables, dtype, bool(meta.get("simulated", False)), path, problems)
     samples = _check_digests(samples, tables.get("/" + DIGESTS), problems, checks)
+    version = meta.get("sample_schema_version", 1)
+    samples = upgraded_samples(samples, version, config, str(path))  # the digests hold the recorded bytes
     events = _events(tables, path)
     gaps = [(int(ev["step"]), int(ev["count"])) for ev in events if ev["kind"] == EV_TELEMETRY_GAP]
     _check_counts(samples, gaps, meta, summary, problems, checks)

@@ -42,6 +42,7 @@ def record_run(
     *,
     keep_samples: bool = True,
     sinks: Sequence[Sink] = (),
+    start_time: tuple[int, str] | None = None,
 ) -> RunResult:
     """Simulate ``scenario`` under ``cfg``, writing ``out_dir/run.mcap`` and ``out_dir/run.rrd``.
 
@@ -55,7 +56,10 @@ def record_run(
     raised. A sink that fails leaves its ``.partial`` file (readable, its loss stated) and
     raises TelemetryError after the loop has finished. With ``keep_samples`` the result
     holds every kept sample; without it memory stays bounded and ``result.samples`` holds
-    only the most recent ones. ``sinks`` adds further sinks.
+    only the most recent ones. ``sinks`` adds further sinks. ``start_time`` (ns since the
+    epoch, ISO text; :func:`.sink.parse_start_time`) anchors the MCAP log times at that
+    wall-clock start and is recorded as the run's ``started_at`` and ``log_time_origin_ns``;
+    without it log times start at 0.
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -64,7 +68,14 @@ def record_run(
     all_sinks.extend(sinks)
     loop = ControlLoop(cfg)
     writer = TelemetryWriter(cfg, all_sinks, keep=scenario.steps if keep_samples else 0)
-    info = RunInfo(cfg, scenario.to_metadata(), scenario.steps, simulated=True)
+    if start_time is None:
+        info = RunInfo(cfg, scenario.to_metadata(), scenario.steps, simulated=True)
+    else:
+        origin_ns, started_at = start_time
+        info = RunInfo(
+            cfg, scenario.to_metadata(), scenario.steps, simulated=True, started_at=started_at,
+            log_time_origin_ns=origin_ns,
+        )
     with StopSignals() as stop:
         writer.open(info)
         try:

@@ -60,6 +60,30 @@ def recorded_time() -> str:
     return when.isoformat(timespec="seconds")
 
 
+def parse_start_time(text: str) -> tuple[int, str]:
+    """``--start-time``: ``now`` or an ISO 8601 time with its UTC offset -> (ns since the epoch, ISO text).
+
+    ConfigError for a time without offset (ambiguous), before 1970 (MCAP log times are
+    unsigned) or not ISO 8601.
+    """
+    if text == "now":
+        when = _dt.datetime.now(_dt.UTC)
+    else:
+        try:
+            when = _dt.datetime.fromisoformat(text)
+        except ValueError:
+            raise ConfigError(
+                f"--start-time {text!r} is neither 'now' nor an ISO 8601 time (e.g. 2026-12-15T06:00:00Z)"
+            ) from None
+        if when.tzinfo is None:
+            raise ConfigError(f"--start-time {text!r} has no UTC offset: add one (Z, +01:00, ...)")
+    seconds = when - _dt.datetime(1970, 1, 1, tzinfo=_dt.UTC)
+    ns = (seconds.days * 86_400 + seconds.seconds) * 1_000_000_000 + seconds.microseconds * 1000
+    if ns < 0:
+        raise ConfigError(f"--start-time {text!r} is before 1970-01-01 (MCAP log times are unsigned)")
+    return ns, when.astimezone(_dt.UTC).isoformat(timespec="microseconds" if when.microsecond else "seconds")
+
+
 #: Namespace of the recording ids derived from a run's identity (uuid5).
 RECORDING_NAMESPACE = uuid.UUID("5b0f4d3e-9a7c-5e21-8f43-6d2a1c0b7e99")
 
@@ -75,6 +99,8 @@ class RunInfo:
     source: str = "simulation"
     started_at: str = attrs.field(factory=recorded_time)
     versions: dict[str, str] = attrs.field(factory=versions)
+    # the MCAP log time of step 0, ns since the Unix epoch: 0 (deterministic) unless anchored
+    log_time_origin_ns: int = attrs.field(default=0, kw_only=True)
 
     @property
     def recording_id(self) -> uuid.UUID:
@@ -109,6 +135,7 @@ class RunInfo:
             "simulated": self.simulated,
             "source": self.source,
             "started_at": self.started_at,
+            "log_time_origin_ns": self.log_time_origin_ns,
             "pre_window_samples": pre,
             "post_window_samples": post,
             "versions": self.versions,
