@@ -16,6 +16,7 @@ from telemetry.telemetry_support import same_bytes
 from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.record_layout import EVENT_DTYPE, sample_dtype
 from mrac_telemetry.sinks.mcap_reader import read_mcap
+from mrac_telemetry.sinks import protobuf as pb
 from mrac_telemetry.sinks.mcap_sink import EVENT_TOPIC, LOG_TOPIC, SAMPLE_TOPIC
 from mrac_telemetry.telemetry.events import cut_windows, describe
 
@@ -41,11 +42,19 @@ def test_official_reader_samples_are_bit_identical(which, request):
     assert same_bytes(official_records(rec.mcap, SAMPLE_TOPIC, sample_dtype(2)), rec.reference.samples)
 
 
+def official_events(path) -> np.ndarray:
+    """Events decoded by mcap + mcap_protobuf, padded back to MAX_P by the project's event rule."""
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
+        out = [pb.message_to_event(msg) for _, _, _, msg in reader.iter_decoded_messages(topics=[EVENT_TOPIC])]
+    return np.concatenate(out) if out else np.zeros(0, EVENT_DTYPE)
+
+
 @pytest.mark.parametrize("which", ["seed_recording", "fault_recording"])
 def test_official_reader_events_are_bit_identical(which, request):
     """Every event the official mcap reader decodes equals the kernel's event record."""
     rec = request.getfixturevalue(which)
-    assert same_bytes(official_records(rec.mcap, EVENT_TOPIC, EVENT_DTYPE), rec.reference.events)
+    assert same_bytes(official_events(rec.mcap), rec.reference.events)
 
 
 @pytest.mark.parametrize("which", ["seed_recording", "fault_recording"])
@@ -115,7 +124,8 @@ def test_damaged_chunk_is_skipped_and_named(seed_recording, tmp_path):
     """A corrupted chunk is reported with its offset; every other chunk still reads bit-identically."""
     data = bytearray(seed_recording.mcap.read_bytes())
     with open(seed_recording.mcap, "rb") as f:
-        chunk = make_reader(f).get_summary().chunk_indexes[1]
+        sample_chunks = [c for c in make_reader(f).get_summary().chunk_indexes if 1 in c.message_index_offsets]
+    chunk = sample_chunks[1]  # channel 1: /mrac/sample
     data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF
     path = tmp_path / "damaged.mcap"
     path.write_bytes(bytes(data))

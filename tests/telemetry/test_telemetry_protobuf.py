@@ -21,6 +21,7 @@ def random_records(data: bytes, p: int) -> np.ndarray:
     for name in dtype.names:
         if name.startswith("_"):
             records[name] = 0
+    records["mode"] &= pb.ONE_BYTE_VARINT  # an enum: the fixed layout holds 0..127 (see the mode tests)
     return records
 
 
@@ -39,7 +40,7 @@ def test_sample_schema_has_one_field_per_record_field():
     assert names == [n for n in sample_dtype(2).names if not n.startswith("_")]
 
 
-@pytest.mark.parametrize("p, size", [(1, 402), (2, 426), (3, 450)])
+@pytest.mark.parametrize("p, size", [(1, 399), (2, 423), (3, 447)])  # schema 2: mode is a one-byte varint
 def test_sample_wire_size_is_pinned(p, size):
     """The serialized size of a sample is fixed by p (changing it changes the log format)."""
     assert pb.sample_layout(p).size == size
@@ -56,7 +57,7 @@ def test_google_protobuf_reads_what_the_layout_writes(args):
     for record, row in zip(records, wire):
         msg = cls.FromString(row.tobytes())
         assert msg.SerializeToString() == row.tobytes()  # protobuf writes the same bytes back
-        for spec in pb.field_specs(records.dtype):
+        for spec in pb.sample_specs(p):
             value = np.array(getattr(msg, spec.name)).astype(records.dtype[spec.name].base)
             assert value.tobytes() == record[spec.name].tobytes(), spec.name
 
@@ -78,9 +79,11 @@ def test_layout_decodes_protobuf_serialized_samples(flags, row):
     """Samples serialized by google.protobuf (all fields set) decode with the fixed layout."""
     cls = pb.message_class(pb.SAMPLE_MESSAGE)
     msg = cls()
-    for spec in pb.field_specs(sample_dtype(2)):
+    for spec in pb.sample_specs(2):
         if spec.repeated:
             getattr(msg, spec.name).extend([0.5, -0.0])
+        elif spec.enum:
+            setattr(msg, spec.name, int(flags[row]) & pb.ONE_BYTE_VARINT)
         else:
             setattr(msg, spec.name, int(flags[row]) if spec.pb_type != pb.FDP.TYPE_DOUBLE else float(row))
     rows = np.frombuffer(msg.SerializeToString(), np.uint8).reshape(1, -1)
