@@ -65,7 +65,8 @@ def record_task(spec: dict) -> dict:
     }
     try:
         scenario = make_scenario(spec["scenario"], cfg, spec["seed"])
-        result = record_run(cfg, scenario, folder, keep_samples=False)
+        start = spec.get("start_time")
+        result = record_run(cfg, scenario, folder, keep_samples=False, start_time=tuple(start) if start else None)
         row.update(
             mcap_bytes=(folder / "run.mcap").stat().st_size,
             rrd_bytes=(folder / "run.rrd").stat().st_size,
@@ -81,9 +82,19 @@ def record_task(spec: dict) -> dict:
 
 
 def run_campaign(
-    cfg: Config, scenarios: list[str], seeds: int, out: Path, workers: int | None = None, progress: bool = True
+    cfg: Config,
+    scenarios: list[str],
+    seeds: int,
+    out: Path,
+    workers: int | None = None,
+    progress: bool = True,
+    start_time: tuple[int, str] | None = None,
 ):
-    """Record every scenario x seed into ``out``; returns the manifest DataFrame (also written)."""
+    """Record every scenario x seed into ``out``; returns the manifest DataFrame (also written).
+
+    ``start_time`` (:func:`mrac_telemetry.telemetry.sink.parse_start_time`) anchors every
+    run's MCAP log times at that wall-clock start (each run starts at step 0 there).
+    """
     import pandas as pd
     from tqdm.auto import tqdm
 
@@ -98,6 +109,7 @@ def run_campaign(
             "seed": k,
             "config_toml": text,
             "folder": str(out / "runs" / run_id(s, k)),
+            "start_time": start_time,
         }
         for s in scenarios
         for k in range(SEED_BASE, SEED_BASE + seeds)

@@ -43,10 +43,15 @@ def _workers(value: str) -> int:
 def cmd_campaign(args: argparse.Namespace) -> int:
     from .campaign import run_campaign, scenario_names
 
+    from mrac_telemetry.telemetry.sink import parse_start_time
+
+    start = parse_start_time(args.start_time) if args.start_time is not None else None
     cfg = config_from_args(args)
     names = scenario_names(args.scenarios)
     out = _out_dir(args.out)
-    manifest = run_campaign(cfg, names, args.seeds, out, workers=args.workers, progress=not args.quiet)
+    manifest = run_campaign(
+        cfg, names, args.seeds, out, workers=args.workers, progress=not args.quiet, start_time=start
+    )
     failed = manifest[manifest["status"] != "ok"]
     print(
         f"recorded {len(manifest) - len(failed)} of {len(manifest)} run(s) ({len(names)} scenario(s) x "
@@ -207,6 +212,13 @@ def register_fleet(sub) -> None:
     c.add_argument("--out", required=True, metavar="DIR")
     c.add_argument("--workers", type=_workers, default=None, metavar="N", help="recording processes (default: cores)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
+    c.add_argument(
+        "--start-time",
+        default=None,
+        metavar="ISO8601|now",
+        help="anchor every run's MCAP log times at this wall-clock start (recorded in each run's metadata; "
+        "default: log times start at 0)",
+    )
     c.set_defaults(func=cmd_campaign)
 
     fleet = sub.add_parser("fleet", help="audit or sweep many logs on Dask distributed")
