@@ -1,6 +1,6 @@
 """Write docs/foxglove-layout.json, the Foxglove layout of the MCAP logs (mrac_telemetry.sinks.foxglove_layout).
 
-    python scripts/make_foxglove_layout.py
+python scripts/make_foxglove_layout.py
 """
 
 from __future__ import annotations

@@ -701,7 +701,11 @@ class _Reader:
             if i in self.windows:
                 pre, post, partial = self.windows[i]
                 windows.append(
-                    (upgraded_samples(pre, self.version(), config), upgraded_samples(post, self.version(), config), partial)
+                    (
+                        upgraded_samples(pre, self.version(), config),
+                        upgraded_samples(post, self.version(), config),
+                        partial,
+                    )
                 )
             else:
                 absent.append(i)

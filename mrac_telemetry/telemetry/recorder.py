@@ -73,7 +73,11 @@ def record_run(
     else:
         origin_ns, started_at = start_time
         info = RunInfo(
-            cfg, scenario.to_metadata(), scenario.steps, simulated=True, started_at=started_at,
+            cfg,
+            scenario.to_metadata(),
+            scenario.steps,
+            simulated=True,
+            started_at=started_at,
             log_time_origin_ns=origin_ns,
         )
     with StopSignals() as stop:

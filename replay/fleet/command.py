@@ -41,9 +41,9 @@ def _workers(value: str) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from .campaign import run_campaign, scenario_names
-
     from mrac_telemetry.telemetry.sink import parse_start_time
+
+    from .campaign import run_campaign, scenario_names
 
     start = parse_start_time(args.start_time) if args.start_time is not None else None
     cfg = config_from_args(args)

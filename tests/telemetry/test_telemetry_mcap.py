@@ -15,8 +15,8 @@ from telemetry.telemetry_support import same_bytes
 
 from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.record_layout import EVENT_DTYPE, sample_dtype
-from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks import protobuf as pb
+from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.mcap_sink import EVENT_TOPIC, LOG_TOPIC, SAMPLE_TOPIC
 from mrac_telemetry.telemetry.events import cut_windows, describe
 
