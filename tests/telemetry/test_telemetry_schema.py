@@ -22,10 +22,12 @@ from mrac_telemetry.sinks import protobuf as pb
 from mrac_telemetry.sinks.mcap_blocks import open_mcap_blocks
 from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.mcap_sink import EVENT_TOPIC, SAMPLE_TOPIC
+from mrac_telemetry.sinks.rerun_reader import read_rrd
 
 ROOT = Path(__file__).resolve().parents[2]
 LOGS = ROOT / "sample_logs"
 V1_LOG = ROOT / "tests" / "golden" / "v1" / "bias_36s.mcap"
+V1_RRD = V1_LOG.with_suffix(".rrd")
 
 
 def first_messages(path: Path, topic: str, n: int = 1) -> list:
@@ -187,6 +189,13 @@ def test_sample_dwell_is_zero_before_the_first_reset():
 def test_schema_1_log_reads_as_todays_kernel_computes(v1_reference):
     """The schema-1 fixture reads intact, its samples (dwell converted) and events bit-identical to today's run."""
     run = read_mcap(V1_LOG)
+    assert run.damage is None and run.metadata["sample_schema_version"] == 1
+    assert same_bytes(run.samples, v1_reference.samples) and same_bytes(run.events, v1_reference.events)
+
+
+def test_schema_1_recording_reads_as_todays_kernel_computes(v1_reference):
+    """The schema-1 .rrd fixture reads intact, its samples (dwell converted) and events bit-identical to today's run."""
+    run = read_rrd(V1_RRD)
     assert run.damage is None and run.metadata["sample_schema_version"] == 1
     assert same_bytes(run.samples, v1_reference.samples) and same_bytes(run.events, v1_reference.events)
 
