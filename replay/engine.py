@@ -21,6 +21,7 @@ import numpy as np
 
 from mrac_telemetry.config import Config
 from mrac_telemetry.errors import MracTelemetryError
+from mrac_telemetry.kernel.layout import sample_count
 from mrac_telemetry.loop import simulate
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, RESET_KINDS
 from mrac_telemetry.scenarios import EXPECTATION_MEANINGS
@@ -84,6 +85,20 @@ CONTROLLER_FIELDS = tuple(
         "age",
     )
 )
+
+
+def compared_fields(fields: tuple[str, ...], recorded: Config, config: Config) -> tuple[str, ...]:
+    """``fields`` less the samples' ``dwell`` when the two configs' dwell times differ in steps.
+
+    A sample's dwell is the dwell steps still blocking a reset, N_d minus the steps since the
+    last one: under another N_d the same trajectory records another count, which is no
+    divergence of the loop (the decisions a new dwell time changes are compared as decisions).
+    """
+    if sample_count(recorded.supervisor.dwell_time, recorded.dt) == sample_count(
+        config.supervisor.dwell_time, config.dt
+    ):
+        return fields
+    return tuple(f for f in fields if f != "dwell")
 
 
 # ----------------------------------------------------------------------------- comparison
@@ -331,7 +346,8 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
         criterion, divergence, event_mismatch, extra = _verify_csv(log, replayed, n, resets, rec_resets, notes)
     else:
         criterion = OWN_LOG_CRITERION
-        divergence = first_sample_divergence(log.samples, replayed.samples, CONTROLLER_FIELDS, n, cfg.dt)
+        fields = compared_fields(CONTROLLER_FIELDS, log.config, cfg)
+        divergence = first_sample_divergence(log.samples, replayed.samples, fields, n, cfg.dt)
         event_mismatch = own_log_event_mismatch(rec_events, replayed.events, n, log.damage, divergence, notes)
         plant, extra = _verify_plant(log, cfg, n)
         if divergence is None and plant is not None:
@@ -715,9 +731,8 @@ def shadow(log: RunLog, config: Config) -> CounterfactualReport:
             )
         else:
             notes.append("forced replay throughout: the recorded estimate was injected at every step")
-    divergence = (
-        None if log.forced else first_sample_divergence(log.samples, replayed.samples, CONTROLLER_FIELDS, n, log.dt)
-    )
+    fields = compared_fields(CONTROLLER_FIELDS, log.config, config)
+    divergence = None if log.forced else first_sample_divergence(log.samples, replayed.samples, fields, n, log.dt)
     criterion = (
         "not compared (a forced CSV replay reuses the recorded estimate)"
         if log.forced
@@ -809,7 +824,7 @@ def resimulate(log: RunLog, config: Config, residuals: bool = True) -> Counterfa
         log.samples, rec_events, result.samples, result.events, n, log.dt, log.labels, _match_window(log.config, config)
     )
     if log.simulated:
-        tolerance, fields = None, SIMULATED_FIELDS
+        tolerance, fields = None, compared_fields(SIMULATED_FIELDS, log.config, config)
         criterion = "exact: every controller and plant signal bit-identical"
     else:
         tolerance, fields = MODEL_TRAJECTORY_TOLERANCE, MODEL_TRAJECTORY_FIELDS

@@ -33,6 +33,7 @@ from .engine import (
     VerifyReport,
     _check,
     _verify_plant,
+    compared_fields,
     first_sample_divergence,
     own_log_event_mismatch,
     scope_notes,
@@ -49,9 +50,10 @@ DEFAULT_BLOCK = 1 << 16
 class _BlockVerifier:
     """The running comparison: kernel state, first divergence, score deviation, replayed events."""
 
-    def __init__(self, cfg: Config, plant: PlantCarry | None = None):
+    def __init__(self, cfg: Config, plant: PlantCarry | None = None, fields: tuple[str, ...] = CONTROLLER_FIELDS):
         self.cfg = cfg
         self.plant = plant
+        self.fields = fields
         self.prm = build_params(cfg)
         self.state = initial_state(cfg, self.prm)
         self.events = np.zeros(EVENT_RING, EVENT_DTYPE)
@@ -89,8 +91,8 @@ class _BlockVerifier:
         while i < m:
             i = replay_block(self.prm, self.state, rec, i, m, out, self.events, self.ectl)
             _drain(self.events, self.ectl, self.kept)
-        if self.divergence is None and _differs(rec, out):
-            d = first_sample_divergence(rec, out, CONTROLLER_FIELDS, m, self.cfg.dt)
+        if self.divergence is None and _differs(rec, out, self.fields):
+            d = first_sample_divergence(rec, out, self.fields, m, self.cfg.dt)
             if d is not None:
                 k = d.step + self.n
                 self.divergence = Divergence(k, k * self.cfg.dt, d.signal, d.recorded, d.replayed)
@@ -105,24 +107,24 @@ class _BlockVerifier:
         self.n += m
 
 
-_MASKS: dict[np.dtype, np.ndarray] = {}
+_MASKS: dict[tuple[np.dtype, tuple[str, ...]], np.ndarray] = {}
 
 
-def _controller_mask(dtype: np.dtype) -> np.ndarray:
+def _controller_mask(dtype: np.dtype, fields: tuple[str, ...]) -> np.ndarray:
     """32-bit lanes of a record, all ones over the bytes of the compared fields."""
-    mask = _MASKS.get(dtype)
+    mask = _MASKS.get((dtype, fields))
     if mask is None:
         raw = np.zeros(dtype.itemsize + (-dtype.itemsize) % 4, np.uint8)
-        for name in CONTROLLER_FIELDS:
+        for name in fields:
             field, offset = dtype.fields[name][:2]
             raw[offset : offset + field.itemsize] = 0xFF
-        mask = _MASKS[dtype] = raw.view(np.uint32)
+        mask = _MASKS[(dtype, fields)] = raw.view(np.uint32)
     return mask
 
 
-def _differs(rec: np.ndarray, new: np.ndarray) -> bool:
+def _differs(rec: np.ndarray, new: np.ndarray, fields: tuple[str, ...] = CONTROLLER_FIELDS) -> bool:
     """True when any compared field differs in any bit (a screen: the exact search follows)."""
-    mask = _controller_mask(rec.dtype)
+    mask = _controller_mask(rec.dtype, fields)
     if rec.dtype.itemsize % 4 or not (rec.flags.c_contiguous and new.flags.c_contiguous):
         return True
     a = rec.view(np.uint32).reshape(len(rec), -1)
@@ -151,7 +153,8 @@ def verify_blocks(
     Status, notes and checks are :func:`replay.engine.verify_report`'s.
     """
     cfg = log_config if config is None else config
-    run = _BlockVerifier(cfg, plant if isinstance(plant, PlantCarry) else None)
+    fields = compared_fields(CONTROLLER_FIELDS, log_config, cfg)
+    run = _BlockVerifier(cfg, plant if isinstance(plant, PlantCarry) else None, fields)
     for block in blocks:
         run.feed(block)
     facts = facts() if callable(facts) else facts
