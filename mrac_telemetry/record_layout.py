@@ -13,12 +13,15 @@ from functools import cache
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, LogFormatError
 
-#: 2: ``elapsed`` appended (the caller's measured cycle time; NaN in a simulated run). Schema 1
-#: (without it) is still read: :func:`sample_dtype` with ``schema=1`` and :func:`upgrade_samples`.
+# Sample schema 2 (against 1): ``elapsed`` appended (the caller's measured cycle time; NaN in a
+# simulated run); ``dwell`` is the dwell steps still blocking a reset (0: none), was the steps since
+# the last reset (COUNT_CAP before the first); MCAP: mode and the event codes are protobuf enums,
+# event θ/P carry p values. Readers convert version 1 (telemetry/schema_upgrade.py).
 SAMPLE_SCHEMA_VERSION = 2
-SAMPLE_SCHEMAS = (1, 2)
+#: The schema versions the readers decode (older ones are converted to the current meaning).
+SCHEMA_VERSIONS_READ = (1, 2)
 MAX_P = 8
 
 # --- supervisor modes
@@ -123,6 +126,17 @@ INVALID_MASK = R_SENSOR_INVALID | R_DELAY | R_IMPLAUSIBLE
 TERM_NAMES = ("error", "boundary", "rate", "saturation", "excitation")
 
 
+def check_schema_version(version, path: str | None = None) -> int:
+    """``version`` when the readers decode it, else LogFormatError naming it (and the file)."""
+    if isinstance(version, bool) or not isinstance(version, int) or version not in SCHEMA_VERSIONS_READ:
+        raise LogFormatError(
+            f"sample schema version {version!r} is not one this mrac-telemetry reads (it reads "
+            f"{', '.join(map(str, SCHEMA_VERSIONS_READ))}): the log was written by another version",
+            path=path,
+        )
+    return version
+
+
 def reason_names(bits: int) -> list[str]:
     return [name for bit, name in REASON_NAMES.items() if bits & bit]
 
@@ -137,9 +151,9 @@ def sample_dtype(p: int = 2, schema: int = SAMPLE_SCHEMA_VERSION) -> np.dtype:
     """
     if not 1 <= p <= MAX_P:
         raise ConfigError(f"parameter dimension must be in [1, {MAX_P}] (got {p})")
-    if schema not in SAMPLE_SCHEMAS:
+    if schema not in SCHEMA_VERSIONS_READ:
         raise ConfigError(
-            f"sample schema version {schema!r} is not one this version reads ({', '.join(map(str, SAMPLE_SCHEMAS))})"
+            f"sample schema version {schema!r} is not one this version reads ({', '.join(map(str, SCHEMA_VERSIONS_READ))})"
         )
     fields = _schema_1_fields(p)
     if schema >= 2:
@@ -149,10 +163,15 @@ def sample_dtype(p: int = 2, schema: int = SAMPLE_SCHEMA_VERSION) -> np.dtype:
     return np.dtype(fields)
 
 
-def upgrade_samples(records: np.ndarray, schema: int) -> np.ndarray:
-    """Records of an earlier ``schema`` widened to the current layout (fields it lacks: NaN)."""
+def widened_samples(records: np.ndarray, schema: int) -> np.ndarray:
+    """Records of an earlier ``schema`` widened to the current layout (fields it lacks: NaN).
+
+    Records already in the current layout are returned as they are. Only the layout changes:
+    the meaning of a field that changed between schemas is converted by
+    :func:`mrac_telemetry.telemetry.schema_upgrade.upgraded_samples`.
+    """
     p = records.dtype["theta"].shape[0]
-    if schema == SAMPLE_SCHEMA_VERSION:
+    if schema == SAMPLE_SCHEMA_VERSION or records.dtype == sample_dtype(p):
         return records
     old, new = sample_dtype(p, schema), sample_dtype(p)
     if records.dtype != old:
@@ -197,7 +216,7 @@ def _schema_1_fields(p: int) -> list:
         # supervisor
         ("mode", "<i4"),
         ("persistence", "<i4"),
-        ("dwell", "<i4"),
+        ("dwell", "<i4"),  # schema 2: dwell steps still blocking a reset, 0 if none (1: steps since the last reset)
         ("reason", "<u4"),
         ("events", "<i4"),
         ("frozen", "u1"),
@@ -239,7 +258,7 @@ EVENT_DTYPE = np.dtype(
         ("mode_before", "<i4"),
         ("mode_after", "<i4"),
         ("persistence", "<i4"),
-        ("dwell", "<i4"),
+        ("dwell", "<i4"),  # steps since the last reset; COUNT_CAP: none before (MCAP leaves it unset then)
         ("count", "<i8"),  # telemetry gap: samples lost
         ("score", "<f8"),
         ("terms", "<f8", (5,)),

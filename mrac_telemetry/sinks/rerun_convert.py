@@ -31,6 +31,7 @@ def write_rrd(run: DecodedLog, path: str | Path, *, block: int = FLUSH_ROWS) -> 
         started_at=str(meta.get("started_at", "")),
         versions=dict(meta.get("versions", {})),
         extra={key: meta[key] for key in ("rig",) if key in meta},  # a rig log's statement travels with it
+        log_time_origin_ns=int(meta.get("log_time_origin_ns", 0) or 0),
     )
     sink = RerunSink(path)
     sink.open(info)

@@ -20,10 +20,11 @@ import pyarrow as pa
 
 from ..config import Config
 from ..errors import ConfigError, LogFormatError
-from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, SAMPLE_SCHEMAS, sample_dtype, upgrade_samples
+from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, SCHEMA_VERSIONS_READ, sample_dtype
 from ..telemetry.decoded_log import Damage, DecodedLog
 from ..telemetry.events import EventWindow
 from ..telemetry.log_checks import checked_labels, declared_problems, metadata_problems, step_problems
+from ..telemetry.schema_upgrade import upgraded_samples
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
 from .rerun_layout import DIGESTS, EVENTS, SAMPLES, WINDOWS, block_digest, plot_entities, plotted_fields
 
@@ -194,10 +195,10 @@ def _samples(tables, dtype: np.dtype, simulated: bool, path: Path, problems: lis
 def _sample_schema(meta: dict[str, Any], path: Path) -> int:
     """The recording's sample schema version (schema 1 recordings lack ``elapsed``: read as NaN)."""
     schema = meta.get("sample_schema_version", 1)
-    if isinstance(schema, bool) or schema not in SAMPLE_SCHEMAS:
+    if isinstance(schema, bool) or schema not in SCHEMA_VERSIONS_READ:
         raise LogFormatError(
             f"the run record's sample_schema_version is {schema!r}: this version reads "
-            f"{', '.join(map(str, SAMPLE_SCHEMAS))} (a newer mrac-telemetry wrote it?)",
+            f"{', '.join(map(str, SCHEMA_VERSIONS_READ))} (a newer mrac-telemetry wrote it?)",
             path=str(path),
         )
     return schema
@@ -239,7 +240,7 @@ def read_rrd(path: str | Path) -> DecodedLog:
     dtype = sample_dtype(config.adaptation.dimension, schema)
     samples = _samples(tables, dtype, bool(meta.get("simulated", False)), path, problems)
     samples = _check_digests(samples, tables.get("/" + DIGESTS), problems, checks)
-    samples = upgrade_samples(samples, schema)  # digests hold for the layout written
+    samples = upgraded_samples(samples, schema, config, str(path))  # the digests hold the recorded bytes
     events = _events(tables, path)
     gaps = [(int(ev["step"]), int(ev["count"])) for ev in events if ev["kind"] == EV_TELEMETRY_GAP]
     _check_counts(samples, gaps, meta, summary, problems, checks)

@@ -1,62 +1,41 @@
-"""Sample schema 2 (``elapsed`` appended): simulated runs record NaN, schema-1 logs still read, unknown ones refused."""
+"""Sample schema 2 appends ``elapsed``: simulated runs record NaN, and a schema-1 log reads with NaN there.
+
+The schema-1 fixture and its other conversions are tested in test_telemetry_schema.py.
+"""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
-from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.loop import simulate
 from mrac_telemetry.scenarios import make_scenario
-from mrac_telemetry.sinks import protobuf as pb
 from mrac_telemetry.sinks.mcap_reader import read_mcap
-from mrac_telemetry.telemetry import sink as sink_module
-from mrac_telemetry.telemetry.recorder import record_run
-from replay.engine import verify
-from replay.loader import load
+from mrac_telemetry.sinks.rerun_reader import read_rrd
+
+from .test_telemetry_schema import V1_LOG, V1_RRD
 
 STEPS = 1500
 
 
-@pytest.fixture(scope="module")
-def short_seed(seed_config):
+def test_simulated_run_records_elapsed_as_nan(seed_config):
+    """A simulated step has no measured cycle time: elapsed is NaN in every sample."""
+    scenario = make_scenario("seed", seed_config)
     import attrs
 
-    scenario = make_scenario("seed", seed_config)
-    return attrs.evolve(scenario, exo=scenario.exo[:STEPS])
+    short = attrs.evolve(scenario, exo=scenario.exo[:STEPS])
+    assert np.isnan(simulate(seed_config, short).samples["elapsed"]).all()
 
 
-def _record(cfg, scenario, folder, monkeypatch, schema):
-    """Record an MCAP as a writer of sample schema ``schema`` would (its wire layout and run record)."""
-    current = pb.sample_layout
-    monkeypatch.setattr(pb, "sample_layout", lambda p, s=schema: current(p, s))
-    monkeypatch.setattr(sink_module, "SAMPLE_SCHEMA_VERSION", schema)
-    record_run(cfg, scenario, folder, rrd=False)
-    monkeypatch.undo()
-    return folder / "run.mcap"
+def test_schema_1_mcap_reads_elapsed_as_nan():
+    """A schema-1 MCAP (written before elapsed existed) reads with elapsed NaN in samples and windows."""
+    run = read_mcap(V1_LOG)
+    assert run.metadata["sample_schema_version"] == 1 and "elapsed" in run.samples.dtype.names
+    assert np.isnan(run.samples["elapsed"]).all()
+    assert run.windows and all(
+        np.isnan(pre["elapsed"]).all() and np.isnan(post["elapsed"]).all() for pre, post, _ in run.windows
+    )
 
 
-def test_simulated_run_records_elapsed_as_nan(seed_config, short_seed):
-    """A simulated step has no measured cycle time: elapsed is NaN in every sample."""
-    assert np.isnan(simulate(seed_config, short_seed).samples["elapsed"]).all()
-
-
-def test_schema_1_log_reads_with_elapsed_nan(seed_config, short_seed, tmp_path, monkeypatch):
-    """A schema-1 MCAP (no elapsed) reads back: every other field bit-identical, elapsed NaN; it verifies REPRODUCED."""
-    path = _record(seed_config, short_seed, tmp_path / "old", monkeypatch, 1)
-    run = read_mcap(path)
-    assert run.metadata["sample_schema_version"] == 1 and run.damage is None
-    expected = simulate(seed_config, short_seed).samples
-    assert run.samples.dtype == expected.dtype
-    assert run.samples.tobytes() == expected.tobytes()  # NaN elapsed in both: the same bytes
-    assert all(np.isnan(w[0]["elapsed"]).all() for w in run.windows)
-    assert verify(load(path)).status == "reproduced"
-
-
-def test_unknown_schema_refused(seed_config, short_seed, tmp_path, monkeypatch):
-    """A log of a sample schema this version does not know is refused, the version named."""
-    monkeypatch.setattr(sink_module, "SAMPLE_SCHEMA_VERSION", 3)
-    record_run(seed_config, short_seed, tmp_path / "new", rrd=False)
-    monkeypatch.undo()
-    with pytest.raises(LogFormatError, match="sample schema version 3"):
-        read_mcap(tmp_path / "new" / "run.mcap")
+def test_schema_1_rrd_reads_elapsed_as_nan():
+    """A schema-1 .rrd reads with elapsed NaN too."""
+    assert np.isnan(read_rrd(V1_RRD).samples["elapsed"]).all()

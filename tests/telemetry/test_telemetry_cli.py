@@ -32,7 +32,7 @@ def test_convert_writes_a_verified_recording(seed_recording, tmp_path, capsys):
 def test_convert_of_a_damaged_log_is_refused_without_allow_damaged(seed_recording, tmp_path, capsys):
     """A truncated MCAP is refused (exit 2, one line naming the damage, no output file) unless --allow-damaged."""
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(seed_recording.mcap.read_bytes()[:1_500_000])
+    cut.write_bytes(seed_recording.mcap.read_bytes()[: _inside_a_middle_chunk(seed_recording.mcap)])
     assert main(["convert", str(cut), str(tmp_path / "cut.rrd")]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"mrac-telemetry: error: {cut}: the log is damaged, refusing to convert")
@@ -40,10 +40,20 @@ def test_convert_of_a_damaged_log_is_refused_without_allow_damaged(seed_recordin
     assert not (tmp_path / "cut.rrd").exists()
 
 
+def _inside_a_middle_chunk(path) -> int:
+    """A byte offset halfway through the file's middle Chunk record (from the official reader's chunk index)."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    middle = chunks[len(chunks) // 2]
+    return middle.chunk_start_offset + middle.chunk_length // 2
+
+
 def test_convert_allow_damaged_carries_the_damage(seed_recording, tmp_path, capsys):
     """With --allow-damaged a truncated MCAP converts what is intact, and the .rrd states the source's damage."""
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(seed_recording.mcap.read_bytes()[:1_500_000])
+    cut.write_bytes(seed_recording.mcap.read_bytes()[: _inside_a_middle_chunk(seed_recording.mcap)])
     assert main(["convert", str(cut), str(tmp_path / "cut.rrd"), "--allow-damaged"]) == 0
     err = capsys.readouterr().err
     assert err.startswith(f"mrac-telemetry: warning: {cut}: the file ends inside a Chunk record")
