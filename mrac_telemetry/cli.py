@@ -16,7 +16,15 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from . import __version__
-from .cli_support import EXIT_OK, Registrar, add_config_options, config_from_args, described, run_command
+from .cli_support import (
+    EXIT_OK,
+    Registrar,
+    add_config_options,
+    add_start_time_option,
+    config_from_args,
+    described,
+    run_command,
+)
 from .errors import ConfigError, OutputPathError, ScenarioError
 from .loop import RunResult, simulate
 from .output_paths import atomic_output, check_output_file, check_run_folder, run_outputs
@@ -222,13 +230,7 @@ def build_parser(extra: Sequence[Registrar] = ()) -> argparse.ArgumentParser:
         action="store_true",
         help="with --out: replace the earlier run in the folder (both files; refused without it)",
     )
-    run.add_argument(
-        "--start-time",
-        default=None,
-        metavar="ISO8601|now",
-        help="with --out: anchor the MCAP log times at this wall-clock start (e.g. 2026-12-15T06:00:00Z; "
-        "recorded in the run metadata; default: log times start at 0, reproducible)",
-    )
+    add_start_time_option(run, "(with --out) the run's")
     run.set_defaults(func=cmd_run)
 
     scen = sub.add_parser(

@@ -38,6 +38,17 @@ def described(description: str, *examples: str, more: str = "") -> dict:
     }
 
 
+def add_start_time_option(parser: argparse.ArgumentParser, what: str) -> None:
+    """--start-time ISO8601|now: anchor the MCAP log times of ``what`` at a wall-clock start."""
+    parser.add_argument(
+        "--start-time",
+        default=None,
+        metavar="ISO8601|now",
+        help=f"anchor {what} MCAP log times at this wall-clock start (e.g. 2026-12-15T06:00:00Z; recorded in the "
+        "run metadata; default: log times start at 0, reproducible)",
+    )
+
+
 def add_config_options(parser: argparse.ArgumentParser, default: str = "seed") -> None:
     """--config and --set; ``default`` says in the help what applies without --config."""
     parser.add_argument(

@@ -33,6 +33,16 @@ def _file_sinks(out_dir: Path, rrd: bool, mcap: bool) -> tuple[list[str], list[S
     return names, sinks
 
 
+def _run_info(cfg: Config, scenario: Scenario, start_time: tuple[int, str] | None) -> RunInfo:
+    """The run's description; ``start_time`` (ns, ISO text) anchors its log times and is its recorded start."""
+    if start_time is None:
+        return RunInfo(cfg, scenario.to_metadata(), scenario.steps, simulated=True)
+    origin_ns, started_at = start_time
+    return RunInfo(
+        cfg, scenario.to_metadata(), scenario.steps, simulated=True, started_at=started_at, log_time_origin_ns=origin_ns
+    )
+
+
 def record_run(
     cfg: Config,
     scenario: Scenario,
@@ -68,18 +78,7 @@ def record_run(
     all_sinks.extend(sinks)
     loop = ControlLoop(cfg)
     writer = TelemetryWriter(cfg, all_sinks, keep=scenario.steps if keep_samples else 0)
-    if start_time is None:
-        info = RunInfo(cfg, scenario.to_metadata(), scenario.steps, simulated=True)
-    else:
-        origin_ns, started_at = start_time
-        info = RunInfo(
-            cfg,
-            scenario.to_metadata(),
-            scenario.steps,
-            simulated=True,
-            started_at=started_at,
-            log_time_origin_ns=origin_ns,
-        )
+    info = _run_info(cfg, scenario, start_time)
     with StopSignals() as stop:
         writer.open(info)
         try:

@@ -14,7 +14,7 @@ import sys
 import tomllib
 from pathlib import Path
 
-from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, config_from_args
+from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, add_start_time_option, config_from_args
 from mrac_telemetry.errors import ConfigError
 
 
@@ -212,13 +212,7 @@ def register_fleet(sub) -> None:
     c.add_argument("--out", required=True, metavar="DIR")
     c.add_argument("--workers", type=_workers, default=None, metavar="N", help="recording processes (default: cores)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
-    c.add_argument(
-        "--start-time",
-        default=None,
-        metavar="ISO8601|now",
-        help="anchor every run's MCAP log times at this wall-clock start (recorded in each run's metadata; "
-        "default: log times start at 0)",
-    )
+    add_start_time_option(c, "every run's")
     c.set_defaults(func=cmd_campaign)
 
     fleet = sub.add_parser("fleet", help="audit or sweep many logs on Dask distributed")
