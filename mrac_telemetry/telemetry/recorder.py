@@ -34,7 +34,7 @@ def _file_sinks(out_dir: Path, rrd: bool, mcap: bool) -> tuple[list[str], list[S
 
 
 def _run_info(cfg: Config, scenario: Scenario, start_time: tuple[int, str] | None) -> RunInfo:
-    """The run record; ``start_time`` (ns since the epoch, ISO text) anchors the log times."""
+    """The run's description; ``start_time`` (ns, ISO text) anchors its log times and is its recorded start."""
     if start_time is None:
         return RunInfo(cfg, scenario.to_metadata(), scenario.steps, simulated=True)
     origin_ns, started_at = start_time
