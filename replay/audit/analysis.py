@@ -41,6 +41,7 @@ from mrac_telemetry.telemetry.events import describe
 
 from ..run_log import RunLog
 from . import margins as mg
+from .fault_response import SAMPLE_LEVEL_KINDS, dropout_outcome, dropout_response
 
 SCHEMA_VERSION = 1
 INTERVENTION_KINDS = frozenset(RESET_KINDS | {EV_FALLBACK})
@@ -532,12 +533,23 @@ class _Audit:
         return ev["t"][np.isin(ev["kind"], list(INTERVENTION_KINDS))]
 
     def missed_fault_labels(self) -> list[Label]:
+        """The intervene labels the run did not answer: no intervention inside, or for a dropout its
+        sample-level response (:mod:`replay.audit.fault_response`) not given."""
         times = self.intervention_times()
-        return [
-            label
-            for label in self.log.labels
-            if label.expect == "intervene" and not ((times >= label.start) & (times < label.end)).any()
-        ]
+        ev = self.log.events
+        decisions = [(float(t), EVENT_KIND_NAMES.get(int(k), str(k))) for t, k in zip(ev["t"], ev["kind"])]
+        n_invalid = max(1, sample_count(self.cfg.supervisor.max_invalid_time, self.dt))
+        out = []
+        for label in self.log.labels:
+            if label.expect != "intervene":
+                continue
+            if label.kind in SAMPLE_LEVEL_KINDS:
+                response = dropout_response(self.log.samples, label.start, label.end, self.dt, n_invalid)
+                if not dropout_outcome(label.start, label.end, response, decisions)[0]:
+                    out.append(label)
+            elif not ((times >= label.start) & (times < label.end)).any():
+                out.append(label)
+        return out
 
     def missed_faults(self, fault_margins: dict) -> list[dict[str, Any]]:
         labels = getattr(self, "fault_list", None)

@@ -52,12 +52,18 @@ def _dist(values) -> str:
     )
 
 
+def _known(v) -> bool:
+    return v is not None and v == v
+
+
 def _unusable(runs) -> list[str]:
     return sorted(runs.loc[runs["status"] != "ok", "run_id"].tolist())
 
 
-def build_checklist(runs, decisions, labels, scan) -> dict[str, Any]:
-    """The checklist dict: items, the overall verdict, counts and the worst runs."""
+def build_checklist(runs, decisions, labels, scan, sweep=None) -> dict[str, Any]:
+    """The checklist dict: items, the overall verdict, counts and the worst runs. ``sweep``: the rows
+    of a ``fleet sweep`` over the same logs (``RESULTS/sweep``); when given, the margins item reads
+    its score_on values instead of the audit's own scan."""
     ok_runs = runs[runs["status"] == "ok"] if len(runs) else runs
     kinds_per_run = labels.groupby("run_id")["label"].nunique() if len(labels) else None
     joint_runs = set(kinds_per_run[kinds_per_run > 1].index) if kinds_per_run is not None else set()
@@ -72,7 +78,7 @@ def build_checklist(runs, decisions, labels, scan) -> dict[str, Any]:
         _dwell(runs, decisions),
         _logged(runs, decisions),
         _fallback(runs, decisions),
-        _margins(runs, decisions, scan),
+        _margins(runs, decisions, scan) if sweep is None else _margins_from_sweep(runs, decisions, sweep),
         _worst(ok_runs),
     ]
     verdicts = [i["verdict"] for i in items if i["verdict"] != LISTING]
@@ -172,31 +178,49 @@ def _faults(runs, labels, joint_runs, joint: bool):
     ev, missed = [], []
     for kind, part in fl_ok.groupby("label", sort=True):
         det = part["detected"].astype(bool)
-        by_force = int((part["detected_by"] == "in force").sum())
+        by = part["detected_by"]
+        by_force = int((by == "in force").sum())
+        by_samples = int((by == "samples").sum())
         ev.append(
             f"{kind}: detected {int(det.sum())}/{len(part)} ({det.mean():.0%}) in {part['run_id'].nunique()} "
             f"run(s)"
             + (f" ({by_force} began while an earlier intervention was in force)" if by_force else "")
-            + f"; detection delay {_dist(part.loc[part['detected_by'] == 'intervention', 'detection_delay_s'])}"
+            + (
+                f" ({by_samples} shorter than max_invalid_time: answered on the samples, every dropped sample "
+                f"flagged sensor_invalid and not used by the law)"
+                if by_samples
+                else ""
+            )
+            + f"; detection delay {_dist(part.loc[by.isin(('intervention', 'samples')), 'detection_delay_s'])}"
         )
         for r in part[~det].itertuples():
             missed.append(r.run_id)
-            why = ""
-            if r.sensor_invalid_events:
-                short = (
-                    f", shorter than max_invalid_time {r.max_invalid_time:.2f} s"
-                    if r.duration_s < r.max_invalid_time
-                    else ""
-                )
-                why = (
-                    f" ({r.duration_s:.2f} s{short}: {r.sensor_invalid_events} sensor_invalid event(s) logged by "
-                    f"the implementation-condition monitor, but no reset, freeze or fallback)"
-                )
-            ev.append(f"  missed: {r.run_id} {kind} {r.t_start:.2f}-{r.t_end:.2f} s{why}")
+            ev.append(f"  missed: {r.run_id} {kind} {r.t_start:.2f}-{r.t_end:.2f} s{_miss_reason(r)}")
     verdict, reason = _verdict(
         missed, unusable, len(covered), "no run with several conditions" if joint else "no single-fault run"
     )
     return _item(key, title, "8.5", verdict, ev or ["no fault interval"], missed, reason)
+
+
+def _miss_reason(r) -> str:
+    """Why a fault counted as missed, in the terms of its kind's expected response."""
+    dropped = getattr(r, "dropped_samples", None)
+    if not _known(dropped):  # not a sample-level kind
+        return " (no reset, freeze or fallback inside, none in force at its onset)"
+    dropped, flagged, adapted = int(dropped), int(r.flagged_samples), int(r.adapted_samples)
+    if dropped == 0:
+        return " (no dropped sample recorded in the interval: the response cannot be checked)"
+    parts = []
+    if flagged < dropped:
+        parts.append(f"{dropped - flagged} of {dropped} dropped sample(s) not flagged sensor_invalid")
+    if adapted:
+        parts.append(f"the law ran on {adapted} dropped sample(s)")
+    if not parts:
+        parts.append(
+            f"{r.duration_s:.2f} s >= max_invalid_time {r.max_invalid_time:.2f} s and no fallback inside, "
+            "none in force at its onset"
+        )
+    return " (" + "; ".join(parts) + ")"
 
 
 def _plant_change(runs, decisions, labels):
@@ -353,6 +377,18 @@ def _fallback(runs, decisions):
         f"max(dwell, recovery time) + 10 s); {len(expected) - len(stuck)} recovered; time to recovery {_dist(times)}"
     ]
     ev += [f"  not recovered: {r.run_id} fallback at t = {r.t:.2f} s" for r in stuck.head(10).itertuples()]
+    unexpected = fb[~fb["recovery_expected"].astype(bool)] if len(fb) else fb
+    if len(unexpected):
+        persists = unexpected[unexpected["fault_until_t"].notna()] if "fault_until_t" in unexpected else unexpected
+        ev.append(
+            f"{len(unexpected)} fallback(s) with no recovery expected, {len(persists)} of them because the fault "
+            "they answer lasts (within the slack) to the run's end: the recovery test cannot pass while it acts"
+        )
+        ev += [
+            f"  no recovery expected: {r.run_id} fallback at t = {r.t:.2f} s, fault until {r.fault_until_t:.2f} s"
+            + (f", recovered at {r.recovered_t:.2f} s" if _known(r.recovered_t) else ", not recovered")
+            for r in persists.head(10).itertuples()
+        ]
     verdict, reason = _verdict(
         stuck["run_id"].tolist() if len(stuck) else [],
         unusable,
@@ -370,8 +406,75 @@ def _fallback(runs, decisions):
     )
 
 
+MARGINS_TITLE = "Threshold margins: the range of score_on over which no check of the scan fails"
+
+
+def sweep_as_scan(sweep):
+    """The rows of a ``fleet sweep`` that vary supervisor.score_on alone, as scan rows
+    (run_id, log_sha256, scan_score_on, scan_false_resets, scan_missed_faults), and the number of
+    rows left out because they change other keys."""
+    import json
+
+    import pandas as pd
+
+    keys = sweep["overrides"].map(lambda text: tuple(sorted(json.loads(text))))
+    only_on = sweep[keys == ("supervisor.score_on",)]
+    scan = pd.DataFrame(
+        {
+            "run_id": only_on["run_id"],
+            "log_sha256": only_on["log_sha256"],
+            "base_config_hash": only_on["base_config_hash"],
+            "scan_score_on": only_on["overrides"].map(lambda text: float(json.loads(text)["supervisor.score_on"])),
+            "scan_false_resets": only_on["checklist_false_resets"],
+            "scan_missed_faults": only_on["checklist_missed_faults"],
+        }
+    )
+    return scan.reset_index(drop=True), int(len(sweep) - len(only_on))
+
+
+def _margins_from_sweep(runs, decisions, sweep):
+    """The margins item from a fleet sweep: the sweep must cover the audited logs (same bytes) from
+    the recorded config, varying score_on alone."""
+    if sweep is None or not len(sweep):
+        return _item("margins", MARGINS_TITLE, "8.3 / 5.6", NOT_RUN, ["the sweep has no rows"], reason="empty sweep")
+    needed = {"overrides", "checklist_false_resets", "checklist_missed_faults", "base_config_hash"}
+    if not needed <= set(sweep.columns):
+        missing = ", ".join(sorted(needed - set(sweep.columns)))
+        return _item(
+            "margins",
+            MARGINS_TITLE,
+            "8.3 / 5.6",
+            NOT_RUN,
+            [f"the sweep rows lack {missing}"],
+            reason="a sweep from an older fleet sweep: run it again",
+        )
+    scan, other = sweep_as_scan(sweep)
+    ok = runs[runs["status"] == "ok"]
+    ev = [
+        f"from the fleet sweep: {scan['scan_score_on'].nunique()} score_on value(s) x {scan['run_id'].nunique()} "
+        f"log(s)" + (f"; {other} row(s) that change other keys left out" if other else "")
+    ]
+    hashes = dict(zip(ok["run_id"], ok["log_sha256"], strict=True))
+    stale = sorted({r for r, h in zip(scan["run_id"], scan["log_sha256"], strict=True) if hashes.get(r, h) != h})
+    base = sorted(set(scan["base_config_hash"]) - set(ok["config_hash"]))
+    per_value = scan.groupby("scan_score_on")["run_id"].nunique()
+    partial = per_value[per_value < scan["run_id"].nunique()]
+    if stale or base or len(partial):
+        why = []
+        if stale:
+            why.append(f"{len(stale)} log(s) swept with other bytes than audited: {', '.join(stale[:6])}")
+        if len(partial):
+            why.append(f"{len(partial)} score_on value(s) not swept over every log (a failed sweep task?)")
+        if base:
+            why.append("the sweep's base config is not the recorded config (" + ", ".join(h[:12] for h in base) + ")")
+        return _item("margins", MARGINS_TITLE, "8.3 / 5.6", NOT_RUN, ev + why, reason="; ".join(why))
+    item = _margins(runs, decisions, scan)
+    item["evidence"] = ev + item["evidence"]
+    return item
+
+
 def _margins(runs, decisions, scan):
-    title = "Threshold margins: the range of score_on over which no check of the scan fails"
+    title = MARGINS_TITLE
     if not len(scan):
         return _item(
             "margins",

@@ -4,6 +4,7 @@ mrac-telemetry campaign --config recommended --seeds 5 --out camp/
 mrac-telemetry fleet audit camp/ --out results/            # embedded LocalCluster, one worker per core
 mrac-telemetry fleet audit 'camp/runs/*' --scheduler tcp://10.0.0.5:8786 --out results/
 mrac-telemetry fleet sweep camp/ --grid grid.toml --out sweep/
+mrac-telemetry fleet report results/ --sweep sweep/            # the checklist again, margins from the sweep
 """
 
 from __future__ import annotations
@@ -65,14 +66,13 @@ def _specs_for_logs(logs: list[str]):
 
 
 def cmd_fleet_audit(args: argparse.Namespace) -> int:
-    from .checklist import build_checklist
     from .dataset import write_results
     from .execute import run_tasks
-    from .report import write_campaign
     from .tasks import audit_task, task_key
 
     new = config_from_args(args) if (args.config is not None or args.overrides) else None
     out = _out_dir(args.out)
+    sweep = _sweep_rows(args.sweep)  # read before the work starts: a bad --sweep exits 2 at once
     options = {"scan": not args.no_scan, "reports": not args.no_reports}
     specs = []
     for path, rid, digest in _specs_for_logs(args.logs):
@@ -100,8 +100,6 @@ def cmd_fleet_audit(args: argparse.Namespace) -> int:
         desc="fleet audit",
     )
     tables = write_results(results, out)
-    checklist = build_checklist(tables["runs"], tables["decisions"], tables["labels"], tables["scan"])
-    write_campaign(checklist, tables["runs"], out)
     print(
         f"audited {len(specs)} log(s): {summary['ran']} run on {summary['workers']} worker(s), "
         f"{summary['reused']} unchanged (reused), {summary['failed']} failed; results in {out}"
@@ -109,10 +107,44 @@ def cmd_fleet_audit(args: argparse.Namespace) -> int:
     runs = tables["runs"]
     for r in runs[runs["status"] != "ok"].itertuples():
         print(f"{r.status}: {r.run_id} ({r.path}): {r.error}", file=sys.stderr)
+    _write_checklist(tables, sweep, out)
+    return EXIT_OK if summary["failed"] == 0 else EXIT_FAIL
+
+
+def _sweep_rows(path: str | None):
+    """The rows of a ``fleet sweep`` results folder (its ``sweep`` dataset), or None."""
+    if path is None:
+        return None
+    from .dataset import read_table
+
+    folder = Path(path)
+    if not (folder / "sweep").is_dir():
+        raise ConfigError(f"--sweep {path}: no fleet sweep results there (expected {folder / 'sweep'})")
+    return read_table(folder, "sweep")
+
+
+def _write_checklist(tables: dict, sweep, out: Path) -> dict:
+    from .checklist import build_checklist
+    from .report import write_campaign
+
+    checklist = build_checklist(tables["runs"], tables["decisions"], tables["labels"], tables["scan"], sweep)
+    write_campaign(checklist, tables["runs"], out)
     print(f"campaign checklist: {checklist['overall']} ({out / 'campaign.html'}, {out / 'campaign.md'})")
     for item in checklist["items"]:
         print(f"  {item['verdict']:8s} {item['title']}" + (f" -- {item['reason']}" if item["reason"] else ""))
-    return EXIT_OK if summary["failed"] == 0 else EXIT_FAIL
+    return checklist
+
+
+def cmd_fleet_report(args: argparse.Namespace) -> int:
+    """Rebuild the checklist and campaign report from stored audit results (and a sweep's rows)."""
+    from .dataset import TABLES, read_table
+
+    out = Path(args.results)
+    if not (out / "index.parquet").is_file() or not (out / "runs").is_dir():
+        raise ConfigError(f"{args.results}: no fleet audit results there (expected index.parquet and runs/)")
+    tables = {name: read_table(out, name) for name in TABLES}
+    _write_checklist(tables, _sweep_rows(args.sweep), out)
+    return EXIT_OK
 
 
 def cmd_fleet_sweep(args: argparse.Namespace) -> int:
@@ -217,8 +249,14 @@ def register_fleet(sub) -> None:
     a.add_argument("--out", required=True, metavar="RESULTS")
     a.add_argument("--no-scan", action="store_true", help="skip the per-log score_on scan (the margins item)")
     a.add_argument("--no-reports", action="store_true", help="skip the per-run report.json/html/md")
+    a.add_argument("--sweep", metavar="SWEEP", help="a fleet sweep's --out over the same logs: the margins item")
     _add_cluster_options(a)
     a.set_defaults(func=cmd_fleet_audit)
+
+    rp = fsub.add_parser("report", help="rebuild the checklist and campaign report from fleet audit results")
+    rp.add_argument("results", metavar="RESULTS", help="a fleet audit's --out")
+    rp.add_argument("--sweep", metavar="SWEEP", help="a fleet sweep's --out over the same logs: the margins item")
+    rp.set_defaults(func=cmd_fleet_report)
 
     w = fsub.add_parser("sweep", help="sweep a grid over every log: one task per log x block of configurations")
     w.add_argument("logs", nargs="+", metavar="DIR|GLOB")

@@ -23,6 +23,7 @@ import numpy as np
 from mrac_telemetry import __version__
 from mrac_telemetry.config import Config
 from mrac_telemetry.errors import MracTelemetryError
+from mrac_telemetry.kernel.layout import sample_count
 from mrac_telemetry.record_layout import (
     EV_FALLBACK,
     EV_RECOVER,
@@ -33,13 +34,20 @@ from mrac_telemetry.record_layout import (
     MODE_NORMAL,
     RESET_KINDS,
 )
+from replay.audit.fault_response import (
+    SAMPLE_LEVEL_KINDS,
+    DropoutResponse,
+    dropout_outcome,
+    dropout_response,
+    fault_end,
+)
 
 #: score_on values the per-log scan replays, as multiples of the recorded score_on
 SCAN_FACTORS = tuple(round(0.5 + 0.05 * i, 2) for i in range(23))  # 0.50 ... 1.60
 #: time after a fault interval (or an unlabelled fallback) within which a fallback must have recovered
 RECOVERY_SLACK_S = 10.0
 INTERVENTION_NAMES = frozenset(EVENT_KIND_NAMES[k] for k in INTERVENTION_KINDS)
-TASK_VERSION = 2  # bump when the rows change: part of the results index key
+TASK_VERSION = 3  # bump when the rows change: part of the results index key
 
 
 def _num(v) -> float | None:
@@ -206,17 +214,16 @@ def _decision_row(ident, log, report, d) -> dict[str, Any]:
     ms = (d["margin_search"] or {}).get("score_on") or {}
     recovered_t = None
     recovery_expected = None
+    fault_until = None
     if kind_code == EV_FALLBACK:
         ev = log.events
         later = ev["t"][(ev["step"] > d["step"]) & (ev["kind"] == EV_RECOVER)]
         recovered_t = _num(later.min()) if len(later) else None
-        end = d["t"]
-        for label in log.labels:
-            if label.expect == "intervene" and label.start <= d["t"] < label.end:
-                end = max(end, label.end)
+        end = fault_end(d["t"], log.labels)
         sup = log.config.supervisor
         slack = max(sup.dwell_time, sup.recovery_time) + RECOVERY_SLACK_S
         recovery_expected = bool(end + slack <= report["log"]["duration_s"])
+        fault_until = _num(end) if end > d["t"] else None
     b = d["bumpless"]
     return {
         **ident,
@@ -250,6 +257,7 @@ def _decision_row(ident, log, report, d) -> dict[str, Any]:
         "margin_score_on_status": ms.get("status"),
         "recovered_t": recovered_t,
         "recovery_expected": recovery_expected,
+        "fault_until_t": fault_until,
     }
 
 
@@ -279,13 +287,46 @@ def fault_outcome(start: float, end: float, decisions: list[tuple[float, str]], 
     return (inside[0] if inside else None), covered
 
 
+def _responses(log) -> dict[int, DropoutResponse]:
+    """The sample-level response to each dropout label, by the label's index in ``log.labels``."""
+    n_invalid = max(1, sample_count(log.config.supervisor.max_invalid_time, log.dt))
+    return {
+        i: dropout_response(log.samples, x.start, x.end, log.dt, n_invalid)
+        for i, x in enumerate(log.labels)
+        if x.expect == "intervene" and x.kind in SAMPLE_LEVEL_KINDS
+    }
+
+
+def label_outcome(label, response, decisions, force) -> tuple[bool, str | None, float | None]:
+    """(detected, detected_by, the answer's time) of one label under ``decisions``: a dropout by its
+    sample-level response (:mod:`replay.audit.fault_response`), every other fault by an intervention
+    inside or one in force at its onset."""
+    if response is not None:
+        return dropout_outcome(label.start, label.end, response, decisions)
+    first, covered = fault_outcome(label.start, label.end, decisions, force)
+    if first is not None:
+        return True, "intervention", first
+    return covered, ("in force" if covered else None), None
+
+
+def _expected_response(label, response) -> str:
+    if label.expect != "intervene":
+        return "no reset" if label.expect == "adapt" else "none required"
+    if response is None:
+        return "intervention"
+    return "flag+freeze samples, fallback" if response.fallback_required else "flag+freeze samples"
+
+
 def _label_rows(ident, report, log) -> list[dict[str, Any]]:
     rows = []
     decisions = [(d["t"], d["kind"]) for d in report["decisions"]]
     invalid_t = log.events["t"][log.events["kind"] == EV_SENSOR_INVALID]
     force = in_force(decisions)
-    for x in report["labels"]:
-        first, covered = fault_outcome(x["t_start"], x["t_end"], decisions, force)
+    responses = _responses(log)
+    for i, (x, label) in enumerate(zip(report["labels"], log.labels, strict=True)):
+        response = responses.get(i)
+        detected, by, at = label_outcome(label, response, decisions, force)
+        first, _ = fault_outcome(x["t_start"], x["t_end"], decisions, force)
         rows.append(
             {
                 **ident,
@@ -296,22 +337,42 @@ def _label_rows(ident, report, log) -> list[dict[str, Any]]:
                 "interventions": sum(
                     1 for t, k in decisions if k in INTERVENTION_NAMES and x["t_start"] <= t < x["t_end"]
                 ),
-                "detected": first is not None or covered,
-                "detected_by": "intervention" if first is not None else ("in force" if covered else None),
+                "detected": bool(detected),
+                "detected_by": by,
+                "expected_response": _expected_response(label, response),
                 "first_intervention_t": first,
-                "detection_delay_s": _num(first - x["t_start"]) if first is not None else None,
+                "detection_delay_s": _num(at - x["t_start"]) if at is not None else None,
                 "duration_s": _num(x["t_end"] - x["t_start"]),
                 "sensor_invalid_events": int(((invalid_t >= x["t_start"]) & (invalid_t < x["t_end"])).sum()),
                 "max_invalid_time": log.config.supervisor.max_invalid_time,
+                "dropped_samples": None if response is None else response.dropped,
+                "flagged_samples": None if response is None else response.flagged,
+                "adapted_samples": None if response is None else response.adapted,
             }
         )
     return rows
 
 
+def checklist_counts(log, decisions: list[tuple[float, str]], responses: dict) -> tuple[int, int, int]:
+    """(interventions, false resets, missed faults) of one configuration's decisions on ``log`` by the
+    checklist's rules: a false reset is an intervention outside every intervene/tolerate interval
+    (an adapt interval included); a fault is missed by :func:`label_outcome`'s rule for its kind."""
+    allowed = [(x.start, x.end) for x in log.labels if x.expect in ("intervene", "tolerate")]
+    times = [t for t, kind in decisions if kind in INTERVENTION_NAMES]
+    false = sum(1 for t in times if not any(a <= t < b for a, b in allowed)) if log.labels else 0
+    force = in_force(decisions)
+    missed = 0
+    for i, label in enumerate(log.labels):
+        if label.expect == "intervene":
+            missed += not label_outcome(label, responses.get(i), decisions, force)[0]
+    return len(times), int(false), int(missed)
+
+
 def _scan_rows(ident, log) -> list[dict[str, Any]]:
-    """Per scanned score_on: this log's false resets (interventions outside intervene/tolerate
-    intervals, an adapt interval included) and missed faults (the label rows' rule), from the compiled
-    sweep's open-loop replay of the recorded measurements (:func:`replay.sweep.sweep_log`)."""
+    """Per scanned score_on: this log's interventions, false resets and missed faults
+    (:func:`checklist_counts`), from the compiled sweep's open-loop replay of the recorded
+    measurements (:func:`replay.sweep.sweep_log`). A dropout's sample-level response (the flags,
+    the law's skip) does not depend on score_on: the recorded one holds for every scanned value."""
     from replay.sweep import candidates_from_spec, sweep_log
 
     on = log.config.supervisor.score_on
@@ -320,25 +381,17 @@ def _scan_rows(ident, log) -> list[dict[str, Any]]:
     if not cands or log.contiguous == 0:
         return []
     dec = sweep_log(log, [c.config for c in cands])
-    allowed = [(x.start, x.end) for x in log.labels if x.expect in ("intervene", "tolerate")]
-    faults = [(x.start, x.end) for x in log.labels if x.expect == "intervene"]
+    responses = _responses(log)
     rows = []
     for i, c in enumerate(cands):
-        decisions = [(step * log.dt, kind) for step, kind in dec.of(i)]
-        times = [t for t, kind in decisions if kind in INTERVENTION_NAMES]
-        false = sum(1 for t in times if not any(a <= t < b for a, b in allowed)) if log.labels else 0
-        force = in_force(decisions)
-        missed = 0
-        for a, b in faults:
-            first, covered = fault_outcome(a, b, decisions, force)
-            missed += first is None and not covered
+        n, false, missed = checklist_counts(log, [(step * log.dt, kind) for step, kind in dec.of(i)], responses)
         rows.append(
             {
                 **ident,
                 "scan_score_on": float(c.overrides["supervisor.score_on"]),
-                "scan_resets": len(times),
-                "scan_false_resets": int(false),
-                "scan_missed_faults": int(missed),
+                "scan_resets": n,
+                "scan_false_resets": false,
+                "scan_missed_faults": missed,
                 "scan_samples": int(log.contiguous),
                 "scan_decisions_not_stored": int(max(0, int(dec.counts[i]) - dec.steps.shape[1])),
             }
@@ -363,12 +416,17 @@ def sweep_task(spec: dict) -> dict[str, Any]:
         base = Config.from_toml(spec["base_toml"])
         wanted = set(spec["indices"])
         cands = [c for c in candidates_from_spec(spec["grid"], base) if c.index in wanted and c.config]
-        per_log = run_sweep([log], cands).per_log
+        result = run_sweep([log], cands)
+        per_log, dec = result.per_log, result.decisions[log.source]
+        position = {c.index: i for i, c in enumerate(cands)}
+        responses = _responses(log)
         by_index = {c.index: c for c in cands}
         scenario = log.scenario.get("name") or "unknown"
         rows = []
         for rec in per_log.to_dict(orient="records"):
             c = by_index[int(rec["config"])]
+            decisions = [(step * log.dt, kind) for step, kind in dec.of(position[c.index])]
+            _, false, missed = checklist_counts(log, decisions, responses)
             rows.append(
                 {
                     "run_id": spec["run_id"],
@@ -377,8 +435,12 @@ def sweep_task(spec: dict) -> dict[str, Any]:
                     "seed": log.scenario.get("seed"),
                     "config": int(rec["config"]),
                     "config_hash": c.config.hash,
+                    "base_config_hash": base.hash,
+                    "recorded_config_hash": log.config.hash,
                     "overrides": json.dumps(c.overrides, sort_keys=True),
                     **{k: _plain(v) for k, v in rec.items() if k not in ("config", "log")},
+                    "checklist_false_resets": false,
+                    "checklist_missed_faults": missed,
                 }
             )
     except Exception as exc:
