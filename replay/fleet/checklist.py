@@ -503,7 +503,8 @@ def _margins(runs, decisions, scan):
     values = agg.index.to_numpy(float)
     at = int(np.argmin(np.abs(values - on)))
     ev = [
-        f"open-loop replays of every log at {len(values)} score_on values {values[0]:.4g}-{values[-1]:.4g} "
+        f"open-loop replays of {len(scanned_runs)} log(s) at {len(values)} score_on values "
+        f"{values[0]:.4g}-{values[-1]:.4g} "
         f"(score_off = {runs['score_off'].iloc[0]:.4g} bounds it below; the recorded score_on is {on:.4g})"
     ]
     table = ", ".join(
@@ -511,7 +512,7 @@ def _margins(runs, decisions, scan):
         for v, r in zip(values, agg.itertuples(), strict=True)
     )
     ev.append("campaign totals per score_on: " + table)
-    bad = []
+    bad, edge = [], False
     if not passing.iloc[at]:
         worst = scan[
             (scan["scan_score_on"] == values[at]) & ((scan["scan_false_resets"] > 0) | (scan["scan_missed_faults"] > 0))
@@ -533,9 +534,13 @@ def _margins(runs, decisions, scan):
             + (" (the lower end is the scan's lowest value)" if lo == 0 else "")
             + (" (the upper end is the scan's highest value)" if hi == len(values) - 1 else "")
         )
-        if lo == at or hi == at:
+        failing_side = (lo == at and at > 0) or (hi == at and at < len(values) - 1)
+        if failing_side:
             bad = ["(no neighbour)"]
             ev.append("the recorded score_on passes but a neighbouring scanned value fails: no margin on one side")
+        elif at in (0, len(values) - 1):
+            edge = True
+            ev.append("the scan has no value on one side of the recorded score_on: that side's margin is unknown")
     if len(decisions):
         just = decisions[(decisions["verdict"] == "justified") & decisions["margin_score_on_up"].notna()]
         if len(just):
@@ -545,6 +550,8 @@ def _margins(runs, decisions, scan):
                 f"{r['margin_score_on_up']:+.4g} ({r['run_id']}, {r['kind']} at t = {r['t']:.2f} s)"
             )
     verdict, reason = _verdict(bad, unusable, len(scanned_runs), "no scan rows")
+    if verdict == PASS and edge:
+        verdict, reason = NOT_RUN, "the recorded score_on is at the scan's edge: one side's margin is unknown"
     return _item("margins", title, "8.3 / 5.6", verdict, ev, [b for b in bad if not b.startswith("(")], reason)
 
 

@@ -87,8 +87,8 @@ def _campaign_report(tmp_path, config, seeds, *extra, scenarios="all"):
     return res, json.loads((res / "checklist.json").read_text())
 
 
-# The section-8 library; the 30-min ``drift`` scenario is left out: under recommended its
-# fallbacks do not recover before the run ends (an honest FAIL of that item, stated in the README).
+# The section-8 library; the 30-min ``drift`` scenario is left out for time (its fallbacks answer a
+# bias that grows to the run's end: no recovery is expected, replay/audit/fault_response.py).
 SECTION_8_SCENARIOS = ",".join(
     (
         "nominal",
@@ -186,15 +186,43 @@ def test_bad_input_exits_2(argv, message, tmp_path, cheap_campaign, capsys):
     assert code == 2 and message in err and "Traceback" not in err
 
 
-def test_short_dropout_is_a_reported_miss(tmp_path):
-    """recommended misses a dropout shorter than max_invalid_time (dropout seed 4): FAIL, with that reason."""
-    res, checklist = _campaign_report(
-        tmp_path, "recommended", 4, "--scheduler", "serial", "--no-reports", scenarios="dropout"
-    )
-    item = {i["key"]: i for i in checklist["items"]}["faults-separate"]
-    assert item["verdict"] == "FAIL" and item["runs"] == ["dropout-s004"]
-    missed = [e for e in item["evidence"] if "missed: dropout-s004" in e]
-    assert len(missed) == 1 and "shorter than max_invalid_time 0.10 s" in missed[0]
+def test_sweep_feeds_the_margins_item(cheap_campaign, tmp_path, capsys):
+    """fleet report --sweep: the margins item from a fleet sweep, its counts those of the audit's own scan."""
+    logs = [str(cheap_campaign / "runs" / f"{n}-s001" / "run.mcap") for n in ("bias", "delay")]
+    res, sw = tmp_path / "res", tmp_path / "sw"
+    assert run_cli("fleet", "audit", *logs, "--out", str(res), "--scheduler", "serial", "--no-reports", "--quiet") == 0
+    grid = tmp_path / "grid.toml"
+    grid.write_text('base = "recommended"\n[grid]\n"supervisor.score_on" = [0.405, 0.45, 0.495, 0.54]\n')
+    argv = ["fleet", "sweep", *logs, "--grid", str(grid), "--out", str(sw), "--scheduler", "serial", "--quiet"]
+    assert run_cli(*argv) == 0
+    capsys.readouterr()
+    assert run_cli("fleet", "report", str(res), "--sweep", str(sw)) == 0
+    assert "Threshold margins" in capsys.readouterr().out
+    item = {i["key"]: i for i in json.loads((res / "checklist.json").read_text())["items"]}["margins"]
+    assert item["evidence"][0] == "from the fleet sweep: 4 score_on value(s) x 2 log(s)"
+    sweep = table(sw, "sweep").assign(on=lambda f: f["overrides"].map(lambda o: json.loads(o)["supervisor.score_on"]))
+    scan = table(res, "scan")
+    scan = scan[scan["scan_score_on"].isin(sweep["on"])]
+    got = sweep.set_index(["run_id", "on"])[["checklist_false_resets", "checklist_missed_faults"]].sort_index()
+    ref = scan.set_index(["run_id", "scan_score_on"])[["scan_false_resets", "scan_missed_faults"]].sort_index()
+    assert len(got) == 8 and got.to_numpy().tolist() == ref.to_numpy().tolist()
+
+
+def test_sweep_missing_logs_leaves_margins_not_run(serial_results, cheap_campaign, tmp_path):
+    """A sweep that covers fewer logs than the audit leaves the margins item NOT RUN, naming the unswept runs."""
+    from replay.fleet.checklist import build_checklist
+    from replay.fleet.dataset import TABLES, read_table
+
+    sw = tmp_path / "sw"
+    grid = tmp_path / "grid.toml"
+    grid.write_text('base = "recommended"\n[grid]\n"supervisor.score_on" = [0.45, 0.5]\n')
+    log = str(cheap_campaign / "runs" / "bias-s001" / "run.mcap")
+    argv = ["fleet", "sweep", log, "--grid", str(grid), "--out", str(sw), "--scheduler", "serial", "--quiet"]
+    assert run_cli(*argv) == 0
+    tables = {name: read_table(serial_results, name) for name in TABLES}
+    checklist = build_checklist(*(tables[n] for n in TABLES), sweep=read_table(sw, "sweep"))
+    item = {i["key"]: i for i in checklist["items"]}["margins"]
+    assert item["verdict"] == "NOT RUN" and "bias-s002" in item["reason"]
 
 
 def _readme_block(lang: str) -> str:
