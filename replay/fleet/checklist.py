@@ -512,6 +512,10 @@ def _margins(runs, decisions, scan):
         for v, r in zip(values, agg.itertuples(), strict=True)
     )
     ev.append("campaign totals per score_on: " + table)
+    if not math.isclose(values[at], on, rel_tol=1e-9):
+        ev.append(
+            f"the recorded score_on {on:.4g} is not among the scanned values: the nearest, {values[at]:.4g}, stands for it"
+        )
     bad, edge = [], False
     if not passing.iloc[at]:
         worst = scan[
