@@ -473,6 +473,41 @@ def _margins_from_sweep(runs, decisions, sweep):
     return item
 
 
+def _passing_range(passing, values, at: int, on: float) -> tuple[list[str], list[str], bool]:
+    """(evidence, failing marker, at the scan's edge) of the run of passing values around ``at``."""
+    lo = hi = at
+    while lo > 0 and passing.iloc[lo - 1]:
+        lo -= 1
+    while hi < len(values) - 1 and passing.iloc[hi + 1]:
+        hi += 1
+    ev = [
+        f"every scanned check passes for score_on in [{values[lo]:.4g}, {values[hi]:.4g}]: margin "
+        f"{values[lo] - on:+.4g} / {values[hi] - on:+.4g} around {on:.4g}"
+        + (" (the lower end is the scan's lowest value)" if lo == 0 else "")
+        + (" (the upper end is the scan's highest value)" if hi == len(values) - 1 else "")
+    ]
+    if (lo == at and at > 0) or (hi == at and at < len(values) - 1):
+        ev.append("the recorded score_on passes but a neighbouring scanned value fails: no margin on one side")
+        return ev, ["(no neighbour)"], False
+    if at in (0, len(values) - 1):
+        ev.append("the scan has no value on one side of the recorded score_on: that side's margin is unknown")
+        return ev, [], True
+    return ev, [], False
+
+
+def _audit_margin_line(decisions) -> list[str]:
+    if not len(decisions):
+        return []
+    just = decisions[(decisions["verdict"] == "justified") & decisions["margin_score_on_up"].notna()]
+    if not len(just):
+        return []
+    r = just.loc[just["margin_score_on_up"].idxmin()]
+    return [
+        f"audit margins: the smallest score_on raise that removes a justified intervention is "
+        f"{r['margin_score_on_up']:+.4g} ({r['run_id']}, {r['kind']} at t = {r['t']:.2f} s)"
+    ]
+
+
 def _margins(runs, decisions, scan):
     title = MARGINS_TITLE
     if not len(scan):
@@ -527,32 +562,9 @@ def _margins(runs, decisions, scan):
             f"{int(agg.iloc[at].scan_missed_faults)} missed fault(s)"
         )
     else:
-        lo = hi = at
-        while lo > 0 and passing.iloc[lo - 1]:
-            lo -= 1
-        while hi < len(values) - 1 and passing.iloc[hi + 1]:
-            hi += 1
-        ev.append(
-            f"every scanned check passes for score_on in [{values[lo]:.4g}, {values[hi]:.4g}]: margin "
-            f"{values[lo] - on:+.4g} / {values[hi] - on:+.4g} around {on:.4g}"
-            + (" (the lower end is the scan's lowest value)" if lo == 0 else "")
-            + (" (the upper end is the scan's highest value)" if hi == len(values) - 1 else "")
-        )
-        failing_side = (lo == at and at > 0) or (hi == at and at < len(values) - 1)
-        if failing_side:
-            bad = ["(no neighbour)"]
-            ev.append("the recorded score_on passes but a neighbouring scanned value fails: no margin on one side")
-        elif at in (0, len(values) - 1):
-            edge = True
-            ev.append("the scan has no value on one side of the recorded score_on: that side's margin is unknown")
-    if len(decisions):
-        just = decisions[(decisions["verdict"] == "justified") & decisions["margin_score_on_up"].notna()]
-        if len(just):
-            r = just.loc[just["margin_score_on_up"].idxmin()]
-            ev.append(
-                f"audit margins: the smallest score_on raise that removes a justified intervention is "
-                f"{r['margin_score_on_up']:+.4g} ({r['run_id']}, {r['kind']} at t = {r['t']:.2f} s)"
-            )
+        lines, bad, edge = _passing_range(passing, values, at, on)
+        ev += lines
+    ev += _audit_margin_line(decisions)
     verdict, reason = _verdict(bad, unusable, len(scanned_runs), "no scan rows")
     if verdict == PASS and edge:
         verdict, reason = NOT_RUN, "the recorded score_on is at the scan's edge: one side's margin is unknown"
