@@ -266,8 +266,15 @@ def one_thread_rate(repeats: int) -> float:
 
 @contextmanager
 def busy_core():
-    """One CPU-bound process of the bench's own for the duration (it spins until killed)."""
-    proc = subprocess.Popen([sys.executable, "-c", "while True:\n    pass"])
+    """One CPU-bound process of the bench's own for the duration (it spins until killed).
+
+    It runs in a session of its own: with the kernel's autogroup scheduling (Linux's
+    default on desktops and here) CPU time is shared fairly between sessions first, so a
+    spinner in the bench's session would take its share from the sweep's threads -- on a
+    machine busy with other sessions, a third of the sweep's time whatever the sweep does --
+    rather than occupy a core the way another program would.
+    """
+    proc = subprocess.Popen([sys.executable, "-c", "while True:\n    pass"], start_new_session=True)
     try:
         time.sleep(0.3)  # let it start spinning
         yield proc
