@@ -73,7 +73,7 @@ from ..record_layout import STRATEGY_FREEZE as _FREEZE
 from ..record_layout import STRATEGY_HARD as _HARD
 from ..record_layout import STRATEGY_SOFT as _SOFT
 from ._jit import inline_jit, jit
-from .law import adapt, fill_regressor, integrate, measured_law
+from .law import adapt_inline, fill_regressor, integrate_inline, measured_law
 from .layout import COUNT_CAP, SUP_HYBRID
 from .monitors import (
     boundary_ratio,
@@ -426,8 +426,8 @@ def _adapt_and_project(q, st, e, in_dead_zone, valid, p):
         for i in range(p):
             theta_dot[i] = 0.0
     else:
-        adaptation_suppressed = adapt(q, st, e, in_dead_zone, theta_dot, p)
-    projected = integrate(q, st["theta"], theta_dot, st["P"], st["work"], st["work2"], p)
+        adaptation_suppressed = adapt_inline(q, st, e, in_dead_zone, theta_dot, p)
+    projected = integrate_inline(q, st["theta"], theta_dot, st["P"], st["work"], st["work2"], p)
     return adaptation_suppressed, projected
 
 

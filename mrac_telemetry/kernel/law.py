@@ -7,7 +7,7 @@ the seed scenario reproduces its reference numbers.
 
 from __future__ import annotations
 
-from ._jit import jit
+from ._jit import inline_jit, jit
 from .layout import LAW_RLS, PROJ_SMOOTH
 
 
@@ -189,3 +189,10 @@ def adapt(q, st, e, in_dead_zone, theta_dot, p):
     else:
         gradient_rate(q, st["theta"], st["drive"], theta_dot, p)
     return 0
+
+
+# The law's two calls on every step, inlined into the step's compiled body (the same
+# Python functions): called, each passed its record and array views through memory, and
+# the live loop's step made two calls every sample.
+adapt_inline = inline_jit(adapt.py_func)
+integrate_inline = inline_jit(integrate.py_func)
