@@ -22,8 +22,10 @@ start to its u sent: above ``monitor.overrun_budget * dt`` the cycle missed its 
 times go into ``rig_timing.npz`` beside the log, the rig's counters and timing figures into
 ``rig.json``. After the run the log goes through ``replay verify``, ``replay resimulate``
 (model-based: a rig log holds no true plant state) and ``audit``, whose summaries are
-printed. Exit 0 when the log verifies REPRODUCED and every step ran; 1 otherwise; 2 on bad
-arguments; 130 on Ctrl-C (the plant process is ended either way).
+printed. Exit 0 when every step ran, no event was lost and the log verifies REPRODUCED (or,
+when a full ring dropped samples, INCOMPLETE naming every gap: the controller state across a
+gap is not in the log); 1 otherwise; 2 on bad arguments; 130 on Ctrl-C (the plant process is
+ended either way).
 """
 
 from __future__ import annotations
@@ -480,7 +482,8 @@ def print_summary(summary: dict) -> None:
         f"y {p.get('y_lost_simulated', 0)}"
     )
     if summary["recorder"] is not None:
-        print(f"recorder: {json.dumps(summary['recorder'], default=str)}")
+        rec = summary["recorder"]
+        print(f"{rec['text']}; the writer stalled {rec['writer_stalled_seconds']:.2f} s")
     checks = summary.get("checks") or {}
     if "verify" in checks:
         v = checks["verify"]
@@ -530,6 +533,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-stall", action="store_true", help="no writer stall")
     p.add_argument("--no-record", action="store_true", help="run the loop without recording (timing only)")
     p.add_argument("--force", action="store_true", help="replace a run already in --out")
+    p.add_argument("--no-checks", action="store_true", help="record only: no verify, resimulate or audit after")
     p.add_argument("--normal-priority", action="store_true", help="do not ask for a higher priority")
     p.add_argument("--plant", choices=("seed", "unmodeled"), default="seed", help="the seed's plant, or with poles")
     p.add_argument("--loss", type=float, default=0.0, help="fraction of datagrams the plant drops (simulated loss)")
@@ -551,10 +555,12 @@ def validate(opts) -> None:
 
 
 def _recorder_summary(summary) -> dict | None:
+    """The recording's RigSummary (samples written and dropped, gaps, events, writer stall) as a dict."""
     if summary is None:
         return None
-    to_dict = getattr(summary, "to_dict", None)
-    return to_dict() if to_dict is not None else {"text": str(summary)}
+    import attrs
+
+    return {**attrs.asdict(summary), "out_dir": str(summary.out_dir), "text": summary.text()}
 
 
 def run_rig(opts) -> dict:
@@ -570,19 +576,19 @@ def run_rig(opts) -> dict:
         try:
             link.handshake()
             loop = control_loop(ctl, link, steps, timing)
+            plant = link.finish(steps)  # before the recording closes: the plant stops on its own when left waiting
         except BaseException as exc:
             ended_by = exc
             raise
         finally:
             recorder = _recorder_summary(ctl.close(ended_by)) if not opts.no_record else None
-        plant = link.finish(steps)
     finally:
         link.kill()
     opts.out.mkdir(parents=True, exist_ok=True)
     timing.save(opts.out / "rig_timing.npz")
     summary = summarize(opts, loop, plant, timing, recorder)
     summary["priority"] = granted
-    summary["checks"] = {} if opts.no_record else check_log(opts.out)
+    summary["checks"] = {} if (opts.no_record or opts.no_checks) else check_log(opts.out)
     (opts.out / "rig.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     return summary
 
@@ -592,10 +598,20 @@ def failures(summary: dict, opts) -> list[str]:
     found = []
     if summary["plant"].get("steps") != summary["steps"]:
         found.append(f"the plant ran {summary['plant'].get('steps')} steps, the controller {summary['steps']}")
-    if not opts.no_record:
+    rec = summary["recorder"]
+    if rec is not None and rec["events_lost"]:
+        found.append(f"the recording lost {rec['events_lost']} event(s)")
+    if summary["checks"]:
         v = summary["checks"]["verify"]
-        if v["status"] != "reproduced":
-            found.append(f"replay verify: {v['status'] or v['error']} (expected REPRODUCED)")
+        # a full ring drops samples (the step never waits); the controller state across a gap is not in
+        # the log, so verify replays up to the first gap and must say INCOMPLETE, naming every gap
+        expected = "incomplete" if rec["gaps"] else "reproduced"
+        if v["status"] != expected:
+            found.append(f"replay verify: {v['status'] or v['error']} (expected {expected.upper()})")
+        elif rec["gaps"]:
+            named = [f"telemetry gap: {count} samples lost from step {first}" for first, count in rec["gaps"]]
+            if v["steps_checked"] != rec["gaps"][0][0] or not set(named) <= set(v["notes"]):
+                found.append(f"replay verify does not state the gaps {rec['gaps']}: {v['notes']}")
         for name in ("resimulate", "audit"):
             if summary["checks"][name]["exit"] != 0:
                 found.append(f"{name} exited {summary['checks'][name]['exit']}: {summary['checks'][name]['error']}")

@@ -1,8 +1,11 @@
-"""examples/rig_loopback.py: two processes over UDP at 1 kHz, recorded with a stalled writer, replayed.
+"""examples/rig_loopback.py: two processes over UDP at 1 kHz, recorded, replayed, audited.
 
-One 10 s rig run serves every check: on two contended cores a second (unstalled) run would
-double the time, and its load could differ from the first run's anyway. The loop's cycle
-times during the 2 s writer stall are compared against the 2 s just before it in the same run.
+Two 10 s rig runs. ``rig``: no writer stall, 0.2 % of the datagrams dropped: its log must
+verify REPRODUCED, show the bias detected and the measured cycle times, and the losses must
+be held and counted. ``stalled``: the writer blocked for 2 s in a 1024-sample ring, so
+samples are dropped: the gap records and the events are checked there. The loop's cycle
+times during the stall are compared with the 2 s just before it in the same run (on two
+contended cores a comparison across runs would compare the machine's load, not the stall).
 """
 
 from __future__ import annotations
@@ -20,8 +23,10 @@ import pytest
 from support import ROOT
 
 EXAMPLE = ROOT / "examples" / "rig_loopback.py"
-SECONDS, BIAS_AT, STALL_AT, STALL_SECONDS, LOSS = 10.0, 4.0, 4.5, 2.0, 0.002
-DT = 0.001
+SECONDS, BIAS_AT, LOSS, DT = 10.0, 4.0, 0.002, 0.001
+STALL_AT, STALL_SECONDS = 3.0, 2.0  # the reset after the bias (~0.8 s after it) falls in the stall's drops
+SMALL_RING = ["--set", "telemetry.ring_capacity=1024", "--set", "telemetry.block_size=512"]
+SUBWINDOW = 250  # cycles: the p99 of each quarter second; a window's figure is their median
 
 
 def run_example(*args: str, timeout: float = 600.0) -> subprocess.CompletedProcess:
@@ -31,12 +36,8 @@ def run_example(*args: str, timeout: float = 600.0) -> subprocess.CompletedProce
     )
 
 
-@pytest.fixture(scope="module")
-def rig(tmp_path_factory):
-    """One recorded rig run with the writer stalled at STALL_AT and a bias at BIAS_AT (its summary)."""
-    out = tmp_path_factory.mktemp("rig") / "run"
-    args = ["--seconds", str(SECONDS), "--out", str(out), "--bias-at", str(BIAS_AT), "--stall-at", str(STALL_AT)]
-    done = run_example(*args, "--loss", str(LOSS), "--json")
+def _run(out: Path, *args: str) -> dict:
+    done = run_example("--seconds", str(SECONDS), "--out", str(out), "--bias-at", str(BIAS_AT), *args, "--json")
     assert done.returncode == 0, f"the rig failed (exit {done.returncode}):\n{done.stderr[-3000:]}"
     summary = json.loads(done.stdout)
     summary["out"] = out
@@ -44,10 +45,29 @@ def rig(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def rig(tmp_path_factory):
+    """A recorded rig run without a writer stall, with simulated datagram loss (its summary)."""
+    return _run(tmp_path_factory.mktemp("rig") / "run", "--no-stall", "--loss", str(LOSS))
+
+
+@pytest.fixture(scope="module")
+def stalled(tmp_path_factory):
+    """A recorded rig run whose writer stalls 2 s at STALL_AT with a ring of ~1 s (its summary)."""
+    return _run(tmp_path_factory.mktemp("stalled") / "run", "--stall-at", str(STALL_AT), *SMALL_RING, "--no-checks")
+
+
+@pytest.fixture(scope="module")
 def rig_log(rig):
     from replay.loader import load
 
     return load(rig["out"])
+
+
+@pytest.fixture(scope="module")
+def stalled_log(stalled):
+    from replay.loader import load
+
+    return load(stalled["out"])
 
 
 def test_rig_log_verifies_reproduced(rig):
@@ -72,14 +92,28 @@ def test_injected_bias_is_detected(rig_log):
     assert not (resets < BIAS_AT).any(), f"a reset before the bias: {resets.tolist()}"
 
 
-def test_stalled_writer_does_not_slow_the_loop(rig):
-    """The cycle-time p99 during the 2 s writer stall is within 2x of the 2 s before it in the same run."""
-    timing = np.load(rig["out"] / "rig_timing.npz")
+def _typical_p99(cycles: np.ndarray) -> float:
+    """The median of the quarter-second p99s: one burst of the machine's other load does not move it."""
+    return float(np.median([np.percentile(part, 99) for part in np.split(cycles, len(cycles) // SUBWINDOW)]))
+
+
+def test_stalled_writer_does_not_slow_the_loop(stalled):
+    """The cycle-time p99 while the writer is stalled is within 2x of the 2 s before the stall."""
+    timing = np.load(stalled["out"] / "rig_timing.npz")
     cycles = np.diff(timing["start_ns"]) / 1e3  # cycles[k - 1]: start of cycle k minus start of cycle k - 1
     first, last = round(STALL_AT / DT), round((STALL_AT + STALL_SECONDS) / DT)
-    stalled = np.percentile(cycles[first - 1 : last - 1], 99)
-    before = np.percentile(cycles[2 * first - last - 1 : first - 1], 99)
-    assert stalled <= 2.0 * before, f"p99 {stalled:.0f} us in the stall, {before:.0f} us before it"
+    during = _typical_p99(cycles[first - 1 : last - 1])
+    before = _typical_p99(cycles[2 * first - last - 1 : first - 1])
+    assert during <= 2.0 * before, f"p99 {during:.0f} us during the stall, {before:.0f} us before it"
+
+
+def test_stalled_writer_never_holds_the_loop(stalled):
+    """No cycle during the stall starts later than 100 ms after its time (a waiting step would be 2 s late)."""
+    timing = np.load(stalled["out"] / "rig_timing.npz")
+    period = int(timing["period_ns"])
+    late = timing["start_ns"] - np.arange(len(timing["start_ns"]), dtype=np.int64) * period
+    first, last = round(STALL_AT / DT), round((STALL_AT + STALL_SECONDS) / DT)
+    assert late[first:last].max() < 100e6, f"a cycle started {late[first:last].max() / 1e6:.0f} ms late"
 
 
 def test_log_records_the_measured_cycle_times(rig, rig_log):
@@ -95,24 +129,35 @@ def test_log_records_the_measured_cycle_times(rig, rig_log):
     np.testing.assert_array_equal(overrun, elapsed > budget)
 
 
-def test_writer_stall_gap_is_recorded_with_its_length(rig, rig_log):
-    """The writer's 2 s stall is in the log with its length."""
-    stalls = rig_log.metadata.get("writer_stalls")
-    assert stalls, f"no writer stall in the log's metadata (keys {sorted(rig_log.metadata)})"
-    assert any(abs(s["seconds"] - STALL_SECONDS) < 0.1 for s in stalls), stalls
-
-
-def test_no_event_is_lost_during_the_stall(rig, rig_log):
-    """Every event the loop emitted is in the log, those decided while the writer was stalled included."""
+def test_writer_stall_gap_is_recorded_with_its_length(stalled, stalled_log):
+    """Every telemetry gap of the stalled run names its first step and how many samples it lost, exactly."""
     from mrac_telemetry.record_layout import EV_TELEMETRY_GAP
-    from replay.runner import replay
 
-    recorded = rig_log.events[rig_log.events["kind"] != EV_TELEMETRY_GAP]  # the writer's own records aside
-    replayed = replay(rig_log, rig_log.config).events
-    assert recorded["step"].tolist() == replayed["step"].tolist()
-    assert recorded["kind"].tolist() == replayed["kind"].tolist()
-    inside = (recorded["t"] >= STALL_AT) & (recorded["t"] < STALL_AT + STALL_SECONDS)
-    assert inside.any(), f"no event inside the stall window: {recorded['t'].tolist()}"
+    steps = stalled_log.samples["step"]
+    missing = np.setdiff1d(np.arange(round(SECONDS / DT)), steps)
+    runs = np.split(missing, np.flatnonzero(np.diff(missing) != 1) + 1) if missing.size else []
+    actual = [(int(run[0]), len(run)) for run in runs]
+    gaps = stalled_log.events[stalled_log.events["kind"] == EV_TELEMETRY_GAP]
+    recorded = [(int(g["step"]), int(g["count"])) for g in gaps]
+    assert actual and recorded == actual
+    assert sum(count for _, count in recorded) == stalled["recorder"]["samples_dropped"]
+    stall = (round(STALL_AT / DT), round((STALL_AT + STALL_SECONDS) / DT))
+    assert any(first < stall[1] and first + count > stall[0] for first, count in recorded), recorded
+    assert stalled_log.metadata["summary"]["rig"]["writer_stalled_seconds"] == pytest.approx(STALL_SECONDS, abs=0.05)
+
+
+def test_no_event_is_lost_while_the_writer_is_stalled(stalled, stalled_log):
+    """Every event is in the stalled run's log, the reset decided while its samples were being dropped included."""
+    from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, RESET_KINDS
+
+    rec = stalled["recorder"]
+    assert rec["events_lost"] == 0
+    assert len(stalled_log.events) == rec["events"]
+    dropped = set(np.setdiff1d(np.arange(round(SECONDS / DT)), stalled_log.samples["step"]).tolist())
+    decided = stalled_log.events[np.isin(stalled_log.events["kind"], list(RESET_KINDS))]
+    assert any(int(step) in dropped for step in decided["step"]), (decided["step"].tolist(), rec["gaps"])
+    kernel_events = stalled_log.events[stalled_log.events["kind"] != EV_TELEMETRY_GAP]
+    assert (np.diff(kernel_events["step"]) >= 0).all()  # in the order the loop emitted them
 
 
 def test_lost_datagrams_are_held_and_counted(rig):
