@@ -569,19 +569,23 @@ def run_rig(opts) -> dict:
     granted = None if opts.normal_priority else prepare_realtime()
     steps = round(opts.seconds * RATE_HZ)
     timing = Timing(steps, round(cfg.dt * 1e9))
+    clock = [("start", time.perf_counter())]
     link = PlantLink(opts)
     try:
         ctl = open_controller(cfg, opts)
         ended_by = None
         try:
             link.handshake()
+            clock.append(("startup", time.perf_counter()))
             loop = control_loop(ctl, link, steps, timing)
+            clock.append(("loop", time.perf_counter()))
             plant = link.finish(steps)  # before the recording closes: the plant stops on its own when left waiting
         except BaseException as exc:
             ended_by = exc
             raise
         finally:
             recorder = _recorder_summary(ctl.close(ended_by)) if not opts.no_record else None
+            clock.append(("close", time.perf_counter()))
     finally:
         link.kill()
     opts.out.mkdir(parents=True, exist_ok=True)
@@ -589,6 +593,8 @@ def run_rig(opts) -> dict:
     summary = summarize(opts, loop, plant, timing, recorder)
     summary["priority"] = granted
     summary["checks"] = {} if (opts.no_record or opts.no_checks) else check_log(opts.out)
+    clock.append(("checks", time.perf_counter()))
+    summary["wall_seconds"] = {name: round(t - clock[i][1], 3) for i, (name, t) in enumerate(clock[1:])}
     (opts.out / "rig.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     return summary
 
