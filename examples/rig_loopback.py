@@ -427,7 +427,9 @@ def check_log(out: Path) -> dict:
     checks["resimulate"] = {"exit": code, "error": err if data is None else None}
     if data is not None:
         fit = data.get("fit") or {}
-        checks["resimulate"].update(method=data["method"], r_squared=fit.get("r_squared"), reset_steps=data["reset_steps"])
+        checks["resimulate"].update(
+            method=data["method"], r_squared=fit.get("r_squared"), reset_steps=data["reset_steps"]
+        )
     code, data, err = _cli_json(["audit", str(out), "--out", str(out / "audit"), "--json"])
     checks["audit"] = {"exit": code, "error": err if data is None else None}
     if data is not None:
@@ -487,16 +489,22 @@ def print_summary(summary: dict) -> None:
     checks = summary.get("checks") or {}
     if "verify" in checks:
         v = checks["verify"]
-        print(f"replay verify: {v['status'] or v['error']} ({v.get('steps_checked')} of {v.get('steps_recorded')} steps)")
+        print(
+            f"replay verify: {v['status'] or v['error']} ({v.get('steps_checked')} of {v.get('steps_recorded')} steps)"
+        )
         for note in v.get("notes") or []:
             print(f"  note: {note}")
     if "resimulate" in checks:
         r = checks["resimulate"]
         r2 = r.get("r_squared")
-        print(f"replay resimulate: {r.get('method') or r['error']}; identified plant R^2 = {r2 if r2 is None else f'{r2:.4f}'}")
+        print(
+            f"replay resimulate: {r.get('method') or r['error']}; identified plant R^2 = {r2 if r2 is None else f'{r2:.4f}'}"
+        )
     if "audit" in checks:
         a = checks["audit"]
-        print(f"audit: {a.get('decisions')} decision(s) {a.get('counts')}; {a.get('damage') or a['error']} -> {a.get('dir')}")
+        print(
+            f"audit: {a.get('decisions')} decision(s) {a.get('counts')}; {a.get('damage') or a['error']} -> {a.get('dir')}"
+        )
 
 
 # ----------------------------------------------------------------------------- command line
@@ -550,7 +558,12 @@ def validate(opts) -> None:
         raise UsageError(f"--seconds must be positive (got {opts.seconds})")
     if not 0.0 <= opts.loss < 1.0:
         raise UsageError(f"--loss must be in [0, 1) (got {opts.loss})")
-    if opts.plant_of is None and not opts.no_stall and not opts.no_record and opts.stall_at + STALL_SECONDS > opts.seconds:
+    if (
+        opts.plant_of is None
+        and not opts.no_stall
+        and not opts.no_record
+        and opts.stall_at + STALL_SECONDS > opts.seconds
+    ):
         raise UsageError(f"--stall-at {opts.stall_at:g} + the {STALL_SECONDS:g} s stall must end within --seconds")
 
 
