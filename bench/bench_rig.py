@@ -7,14 +7,15 @@ loop and the recording are timed): ``StepController(cfg)`` (off) and
 alternating segments of a few seconds each. A cycle's time is start to start of
 consecutive cycles; per segment the p99 and the largest deviation from the 1000 us
 period; the figure of each mode is the median over its segments (the machine is shared:
-alternation exposes both modes to the same load). Target (issue 16): recording adds at most
-100 us at p99.
+alternation exposes both modes to the same load). A recording segment starts one second
+after the recording opened; that first second (the writer thread opening its sinks) has its
+own figure, ``rig_cycle_max_dev_us_rec_opening``. Target (issue 16): recording adds at
+most 100 us at p99.
 """
 
 from __future__ import annotations
 
 import importlib.util
-import math
 import statistics
 import sys
 import tempfile
@@ -30,6 +31,7 @@ FIGURES = [
     ("rig_cycle_max_dev_us_recording", "rig_cycle_max_dev_us_off", "us", "lower"),
     ("rig_cycle_max_dev_us_off", None, "us", "lower"),
     ("rig_recording_adds_p99_us", None, "us", "lower"),
+    ("rig_cycle_max_dev_us_rec_opening", None, "us", "lower"),
 ]
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "rig_loopback.py"
@@ -50,7 +52,7 @@ def paced_segment(rig, ctl, cfg, seconds: float) -> np.ndarray:
 
     steps = round(seconds / cfg.dt)
     period_ns = round(cfg.dt * 1e9)
-    plant = rig.Plant(cfg, types.SimpleNamespace(plant="seed", bias_at=math.inf, bias=0.0, seed=4))
+    plant = rig.Plant(cfg, types.SimpleNamespace(plant="seed", bias_at=0.0, bias=0.0, seed=4))
     pacer = rig.Pacer(period_ns)
     starts = np.zeros(steps, np.int64)
     step, clock, dt = ctl.step, time.perf_counter_ns, cfg.dt
@@ -85,6 +87,7 @@ def measure(quick: bool = False) -> dict[str, float]:
     seconds, rounds = (1.0, 2) if quick else (3.0, 4)
     period_ns = round(cfg.dt * 1e9)
     results: dict[str, list[tuple[float, float]]] = {"off": [], "recording": []}
+    opening: list[float] = []
     with tempfile.TemporaryDirectory(prefix="mrac-bench-rig-") as tmp:
         off = StepController(cfg)
         paced_segment(rig, off, cfg, 0.2)  # warm: first calls, first pages
@@ -92,10 +95,13 @@ def measure(quick: bool = False) -> dict[str, float]:
             off.reset()
             results["off"].append(cycle_figures(paced_segment(rig, off, cfg, seconds), period_ns))
             with StepController(cfg, record_to=Path(tmp) / f"rec{i}") as recording:
+                # the first second after the recording opens (the writer thread starting its sinks), apart
+                opening.append(cycle_figures(paced_segment(rig, recording, cfg, 1.0), period_ns)[1])
                 results["recording"].append(cycle_figures(paced_segment(rig, recording, cfg, seconds), period_ns))
     out = {}
     for mode, figures in results.items():
         out[f"rig_cycle_p99_us_{mode}"] = statistics.median(p99 for p99, _ in figures)
         out[f"rig_cycle_max_dev_us_{mode}"] = statistics.median(dev for _, dev in figures)
     out["rig_recording_adds_p99_us"] = out["rig_cycle_p99_us_recording"] - out["rig_cycle_p99_us_off"]
+    out["rig_cycle_max_dev_us_rec_opening"] = statistics.median(opening)
     return out
