@@ -108,12 +108,15 @@ def test_stalled_writer_does_not_slow_the_loop(stalled):
 
 
 def test_stalled_writer_never_holds_the_loop(stalled):
-    """No cycle during the stall starts later than 100 ms after its time (a waiting step would be 2 s late)."""
+    """No cycle during the stall starts 0.5 s after its time: a step that waited for room in the ~1 s ring would.
+
+    (The machine's own load has made cycles up to ~0.16 s late on two cores shared with a dozen processes.)
+    """
     timing = np.load(stalled["out"] / "rig_timing.npz")
     period = int(timing["period_ns"])
     late = timing["start_ns"] - np.arange(len(timing["start_ns"]), dtype=np.int64) * period
     first, last = round(STALL_AT / DT), round((STALL_AT + STALL_SECONDS) / DT)
-    assert late[first:last].max() < 100e6, f"a cycle started {late[first:last].max() / 1e6:.0f} ms late"
+    assert late[first:last].max() < 0.5e9, f"a cycle started {late[first:last].max() / 1e6:.0f} ms late"
 
 
 def test_log_records_the_measured_cycle_times(rig, rig_log):
