@@ -9,13 +9,16 @@ consecutive cycles; per segment the p99 and the largest deviation from the 1000 
 period; the figure of each mode is the median over its segments (the machine is shared:
 alternation exposes both modes to the same load). A recording segment starts one second
 after the recording opened; that first second (the writer thread opening its sinks) has its
-own figure, ``rig_cycle_max_dev_us_rec_opening``. Target (issue 16): recording adds at
-most 100 us at p99.
+own figure, ``rig_cycle_max_dev_us_rec_opening``. Where the OS allows, the loop's thread runs
+at SCHED_FIFO during a segment (``rig_loop_sched_fifo`` = 1; the writer thread keeps its normal
+policy): the machine's other load then stays out of the figures. Target (issue 16): recording
+adds at most 100 us at p99.
 """
 
 from __future__ import annotations
 
 import importlib.util
+import os
 import statistics
 import sys
 import tempfile
@@ -32,6 +35,7 @@ FIGURES = [
     ("rig_cycle_max_dev_us_off", None, "us", "lower"),
     ("rig_recording_adds_p99_us", None, "us", "lower"),
     ("rig_cycle_max_dev_us_rec_opening", None, "us", "lower"),
+    ("rig_loop_sched_fifo", None, "1 = granted", "higher"),
 ]
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "rig_loopback.py"
@@ -57,18 +61,44 @@ def paced_segment(rig, ctl, cfg, seconds: float) -> np.ndarray:
     starts = np.zeros(steps, np.int64)
     step, clock, dt = ctl.step, time.perf_counter_ns, cfg.dt
     elapsed = 0.0
-    pacer.start()
-    t0 = pacer.t0
     k0 = ctl.steps  # a recording controller keeps counting across segments: rig time is its k
-    for i in range(steps):
-        due = pacer.wait(i)
-        begun = clock()
-        y = plant.measure(i)
-        u = step(y, seed_reference((k0 + i) * dt), elapsed)
-        plant.advance(u)
-        starts[i] = begun - t0
-        elapsed = (clock() - due) * 1e-9
+    with RealtimeThread() as realtime:
+        pacer.start()
+        t0 = pacer.t0
+        for i in range(steps):
+            due = pacer.wait(i)
+            begun = clock()
+            y = plant.measure(i)
+            u = step(y, seed_reference((k0 + i) * dt), elapsed)
+            plant.advance(u)
+            starts[i] = begun - t0
+            elapsed = (clock() - due) * 1e-9
+    paced_segment.realtime = realtime.granted
     return starts
+
+
+class RealtimeThread:
+    """The calling thread (only: the writer thread keeps its own policy) at SCHED_FIFO while inside, where allowed.
+
+    On a machine shared with other work the loop's tail is the machine's load, not the recording:
+    a real-time priority for the loop's own thread takes the load out, so what is left is what the
+    recording costs it (the writer holding the GIL). ``granted`` says whether it was allowed.
+    """
+
+    granted = False
+
+    def __enter__(self):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # 0: this thread (Linux)
+            self.granted = True
+        except (AttributeError, OSError):
+            self.granted = False
+        return self
+
+    def __exit__(self, *exc):
+        if self.granted:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        return False
 
 
 def cycle_figures(starts: np.ndarray, period_ns: int) -> tuple[float, float]:
@@ -104,4 +134,5 @@ def measure(quick: bool = False) -> dict[str, float]:
         out[f"rig_cycle_max_dev_us_{mode}"] = statistics.median(dev for _, dev in figures)
     out["rig_recording_adds_p99_us"] = out["rig_cycle_p99_us_recording"] - out["rig_cycle_p99_us_off"]
     out["rig_cycle_max_dev_us_rec_opening"] = statistics.median(opening)
+    out["rig_loop_sched_fifo"] = 1.0 if paced_segment.realtime else 0.0
     return out
