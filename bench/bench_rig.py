@@ -18,7 +18,6 @@ adds at most 100 us at p99.
 from __future__ import annotations
 
 import importlib.util
-import os
 import statistics
 import sys
 import tempfile
@@ -62,7 +61,7 @@ def paced_segment(rig, ctl, cfg, seconds: float) -> np.ndarray:
     step, clock, dt = ctl.step, time.perf_counter_ns, cfg.dt
     elapsed = 0.0
     k0 = ctl.steps  # a recording controller keeps counting across segments: rig time is its k
-    with RealtimeThread() as realtime:
+    with rig.RealtimeThread() as realtime:
         pacer.start()
         t0 = pacer.t0
         for i in range(steps):
@@ -75,30 +74,6 @@ def paced_segment(rig, ctl, cfg, seconds: float) -> np.ndarray:
             elapsed = (clock() - due) * 1e-9
     paced_segment.realtime = realtime.granted
     return starts
-
-
-class RealtimeThread:
-    """The calling thread (only: the writer thread keeps its own policy) at SCHED_FIFO while inside, where allowed.
-
-    On a machine shared with other work the loop's tail is the machine's load, not the recording:
-    a real-time priority for the loop's own thread takes the load out, so what is left is what the
-    recording costs it (the writer holding the GIL). ``granted`` says whether it was allowed.
-    """
-
-    granted = False
-
-    def __enter__(self):
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # 0: this thread (Linux)
-            self.granted = True
-        except (AttributeError, OSError):
-            self.granted = False
-        return self
-
-    def __exit__(self, *exc):
-        if self.granted:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
-        return False
 
 
 def cycle_figures(starts: np.ndarray, period_ns: int) -> tuple[float, float]:

@@ -53,6 +53,7 @@ RATE_HZ = 1000
 STALL_SECONDS = 2.0
 SPIN_NS = 100_000  # the last stretch before a cycle start is spun, not slept (sleep overshoots)
 RIG_NICENESS = -10  # both processes ask for a higher CPU share than the machine's other work
+RT_PRIORITY = 10  # SCHED_FIFO priority of the paced loop's thread (and the plant's), where allowed
 HANDSHAKE_S = 180.0  # the plant process's first start compiles its plant step (tens of seconds)
 SILENCE_S = 5.0  # the plant gives up after this long without a packet from the controller
 POLL_EVERY = 256  # cycles between checks that the plant process is alive
@@ -99,6 +100,31 @@ def prepare_realtime() -> dict:
         if libc.prctl(29, 1000, 0, 0, 0) == 0:  # PR_SET_TIMERSLACK, ns
             granted["timer_slack_ns"] = 1000
     return granted
+
+
+class RealtimeThread:
+    """The calling thread (only: a recorder's writer thread keeps its own policy) at SCHED_FIFO
+    while inside, where the OS allows; ``granted`` says whether it was.
+
+    On a machine shared with other work the loop's timing is otherwise the machine's load. Only
+    the paced loop runs at this priority: it sleeps most of each period, and the work after it
+    (verify, audit) runs at the normal policy again.
+    """
+
+    granted = False
+
+    def __enter__(self):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))  # 0: this thread (Linux)
+            self.granted = True
+        except (AttributeError, OSError):
+            self.granted = False
+        return self
+
+    def __exit__(self, *exc):
+        if self.granted:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        return False
 
 
 # ----------------------------------------------------------------------------- plant process
@@ -164,14 +190,20 @@ def plant_main(opts) -> int:
     if not opts.normal_priority:
         prepare_realtime()
     plant = Plant(cfg, opts)
-    loss = np.random.default_rng([opts.seed, 1])
     counts = {"u_received": 0, "u_lost_simulated": 0, "u_held": 0, "u_stale": 0, "y_lost_simulated": 0}
     sock = udp_socket()
     sock.connect(("127.0.0.1", opts.plant_of))
     sock.settimeout(HANDSHAKE_S)  # the controller may still be starting its own step
+    sock.send(WIRE.pack(0, plant.measure(0), HELLO))  # y_0, and the plant's address
+    with RealtimeThread() if not opts.normal_priority else contextlib.nullcontext():
+        return _serve(plant, sock, opts, counts)
+
+
+def _serve(plant: Plant, sock: socket.socket, opts, counts: dict) -> int:
+    """Answer every u_k with y_{k+1} until the controller's stop; print the counters."""
+    loss = np.random.default_rng([opts.seed, 1])
     buf = bytearray(WIRE.size)
     k, u = 0, 0.0
-    sock.send(WIRE.pack(0, plant.measure(0), HELLO))  # y_0, and the plant's address
     while True:
         try:
             sock.recv_into(buf)
@@ -590,7 +622,10 @@ def run_rig(opts) -> dict:
         try:
             link.handshake()
             clock.append(("startup", time.perf_counter()))
-            loop = control_loop(ctl, link, steps, timing)
+            with RealtimeThread() if granted is not None else contextlib.nullcontext() as realtime:
+                loop = control_loop(ctl, link, steps, timing)
+            if granted is not None:
+                granted["sched_fifo"] = realtime.granted
             clock.append(("loop", time.perf_counter()))
             plant = link.finish(steps)  # before the recording closes: the plant stops on its own when left waiting
         except BaseException as exc:
