@@ -20,7 +20,9 @@ every step to ``run.mcap`` and ``run.rrd``; at ``--stall-at`` its writer is bloc
 start to its u sent: above ``monitor.overrun_budget * dt`` the cycle missed its deadline
 (the next cycle's start) and the sample is flagged as an overrun. Each cycle's start and end
 times go into ``rig_timing.npz`` beside the log, the rig's counters and timing figures into
-``rig.json``. After the run the log goes through ``replay verify``, ``replay resimulate``
+``rig.json``. Where the OS allows, the paced loop's thread and the plant's run at SCHED_FIFO
+(the recorder's writer thread keeps the normal policy; ``--normal-priority`` asks for
+nothing). After the run the log goes through ``replay verify``, ``replay resimulate``
 (model-based: a rig log holds no true plant state) and ``audit``, whose summaries are
 printed. Exit 0 when every step ran, no event was lost and the log verifies REPRODUCED (or,
 when a full ring dropped samples, INCOMPLETE naming every gap: the controller state across a
