@@ -36,7 +36,10 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 
+import numba
 import numpy as np
+from numba.core import errors, types
+from numba.extending import intrinsic
 
 from ..record_layout import (
     EV_COVARIANCE_RESET,
@@ -619,8 +622,49 @@ def _controller_step(q, st, inp, rec, events, ectl, p, full, supervised):
     return _act(q, st, inp, _sense(q, st, inp, p), rec, events, ectl, p, full, supervised)
 
 
-# Public entry points. Loops over the parameter vector run with a compile-time trip count on
-# the p = 2 path (the seed's dimension), which LLVM unrolls: about a third of the step's cost.
+# Public entry points. Loops over the parameter vector run with a compile-time trip count,
+# which LLVM unrolls: about a third of the step's cost on the seed's p = 2.
+
+
+def _record_dimension_type(rec):
+    """p of a sample record type: the length of its ``theta`` field (a sample record is sized to p)."""
+    theta = rec.typeof("theta") if isinstance(rec, types.Record) and "theta" in rec.fields else None
+    if not isinstance(theta, types.NestedArray) or theta.ndim != 1:
+        raise errors.TypingError(f"a sample record with a theta[p] field was expected, got {rec}")
+    return theta.shape[0]
+
+
+@intrinsic
+def _record_dimension(typingctx, rec):
+    p = _record_dimension_type(rec)
+
+    def codegen(context, builder, signature, args):
+        return context.get_constant(types.int64, p)
+
+    # typed as the literal p: the step and the functions it calls compile for this p as a
+    # constant, and LLVM unrolls their loops over the parameter vector
+    return types.literal(p)(rec), codegen
+
+
+if numba.config.DISABLE_JIT:
+
+    def record_dimension(rec):
+        """The parameter dimension p of the sample record ``rec`` (plain Python)."""
+        return rec["theta"].shape[0]
+
+else:
+    # the parameter dimension p of a sample record: compiled, the constant of its type
+    record_dimension = _record_dimension
+
+
+@inline_jit
+def full_step(q, st, inp, rec, events, ectl):
+    """The whole step into the sample record ``rec`` (inp: :data:`StepInput`); return u_act.
+
+    p is the constant that ``rec``'s type carries, so each record type compiles the one body
+    for its own p: no run-time branch between a p = 2 and a general body, and no second body
+    compiled beside the one that runs."""
+    return _controller_step(q, st, inp, rec, events, ectl, record_dimension(rec), True, True)
 
 
 @jit
@@ -632,10 +676,7 @@ def controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl):
     since y was sampled; overrun: 1 when the previous step overran its budget.
     rec: the sample record to fill; events/ectl: the event ring and its [head, tail].
     """
-    inp = StepInput(y, r, u_limit, age, overrun)
-    if q["p"] == 2:
-        return _controller_step(q, st, inp, rec, events, ectl, 2, True, True)
-    return _controller_step(q, st, inp, rec, events, ectl, q["p"], True, True)
+    return full_step(q, st, StepInput(y, r, u_limit, age, overrun), rec, events, ectl)
 
 
 @jit
