@@ -10,12 +10,12 @@ is formed; the supervisor decides (and may jump theta).
 
 A step is two halves. :func:`_sense` is what the measurements alone determine: the
 reference model, the implementation checks, the regressor, the law's drive, E, G and
-lambda_min, and the error and excitation terms of the score. :func:`_act` is the rest,
-which depends on theta, P and the supervisor. Their operations are those of one step
-in the seed's order (no result of one half is read by the other before it is formed), so
-the split changes no bit.
+lambda_min, and the error and excitation terms of the score. The state half, the rest of
+:func:`_controller_step`, depends on theta, P and the supervisor. Their operations are
+those of one step in the seed's order (no result of one half is read by the other before it
+is formed), so the split changes no bit.
 
-:func:`_act` is itself a sequence of inline-compiled pieces, each one concept:
+The state half is itself a sequence of inline-compiled pieces, each one concept:
 :func:`_control`, :func:`_adapt_and_project`, :func:`_monitor_and_score`, the overflow
 check and reset (:func:`_overflowed`, :func:`_overflow_reset`), the implementation-condition
 events (:func:`_condition_events`), the supervisor (:func:`_supervise`), and the record
@@ -24,11 +24,12 @@ the single body they were cut from, with the same operations in the same order. 
 travels between them goes in named tuples: :data:`StepInput` (a sample's inputs),
 :data:`Sensed` (what :func:`_sense` hands on) and :data:`Signals` (what an event records).
 
-The halves and the step are inlined (at numba's level) into :func:`controller_step` and
-into the threshold sweep's loops: a call of a whole step with its dozen arguments costs a
-third of the step, and inlined, LLVM keeps the parameters in registers across the loop.
-Each inlined body costs seconds of compilation, so only those loops inline it; the live
-loops call :func:`controller_step`.
+The step is inlined (at numba's level) into its loops: :func:`controller_step` (replay),
+the live loops (``loops.py``) and the threshold sweep's loops. A call of a whole step with
+its dozen arguments costs a third of the step, and inlined, LLVM keeps the parameters in
+registers across the loop. Each inlined body costs seconds of compilation, so each loop
+compiles the one body for the dimension p its sample record carries
+(:func:`record_dimension`): the seed's run compiles one step body, for p = 2.
 """
 
 from __future__ import annotations
@@ -577,12 +578,20 @@ def _record_rest(q, st, rec, inp, x_m, sig, u_act, flags, n_events, p):
 
 
 @inline_jit
-def _act(q, st, inp, sensed, rec, events, ectl, p, full, supervised):
-    """The state half of a step, after :func:`_sense` gave ``sensed``.
+def _controller_step(q, st, inp, rec, events, ectl, p, full, supervised):
+    """Advance the monitored controller by one sample; write its record; return u_act.
 
+    q, st: parameter and state records; inp: the step's :data:`StepInput`.
+    rec: the sample record to fill; events/ectl: the event ring and its [head, tail].
+    p: the parameter dimension (a compile-time constant: :func:`record_dimension`).
+    full: write the whole sample record (else only the monitor signals a sweep shares).
     supervised=False leaves the supervisor out, for a controller whose supervisor never acts
     (a threshold sweep's shared trajectory, whose parameters give score_on = inf: the seed
-    supervisor then only compares); state, record and events are otherwise the same."""
+    supervisor then only compares); state, record and events are otherwise the same.
+    """
+    sensed = _sense(q, st, inp, p)
+    # the state half, in this body rather than a function of its own: numba's inliner copies
+    # an inlined callee's whole body at every level, so one level fewer is seconds less compile
     events_before = ectl[0]
     x_m = st["x_m"]
     e = sensed.e
@@ -607,19 +616,6 @@ def _act(q, st, inp, sensed, rec, events, ectl, p, full, supervised):
         _record_rest(q, st, rec, inp, x_m, sig, u_act, flags, ectl[0] - events_before, p)
     st["k"] += 1
     return u_act
-
-
-@inline_jit
-def _controller_step(q, st, inp, rec, events, ectl, p, full, supervised):
-    """Advance the monitored controller by one sample; write its record; return u_act.
-
-    q, st: parameter and state records; inp: the step's :data:`StepInput`.
-    rec: the sample record to fill; events/ectl: the event ring and its [head, tail].
-    p: the parameter dimension (a compile-time constant on the p = 2 path).
-    full: write the whole sample record (else only the monitor signals a sweep shares).
-    supervised: run the supervisor (see :func:`_act`).
-    """
-    return _act(q, st, inp, _sense(q, st, inp, p), rec, events, ectl, p, full, supervised)
 
 
 # Public entry points. Loops over the parameter vector run with a compile-time trip count,
@@ -657,16 +653,6 @@ else:
     record_dimension = _record_dimension
 
 
-@inline_jit
-def full_step(q, st, inp, rec, events, ectl):
-    """The whole step into the sample record ``rec`` (inp: :data:`StepInput`); return u_act.
-
-    p is the constant that ``rec``'s type carries, so each record type compiles the one body
-    for its own p: no run-time branch between a p = 2 and a general body, and no second body
-    compiled beside the one that runs."""
-    return _controller_step(q, st, inp, rec, events, ectl, record_dimension(rec), True, True)
-
-
 @jit
 def controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl):
     """Advance the monitored controller by one sample; write its record; return u_act.
@@ -676,7 +662,8 @@ def controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl):
     since y was sampled; overrun: 1 when the previous step overran its budget.
     rec: the sample record to fill; events/ectl: the event ring and its [head, tail].
     """
-    return full_step(q, st, StepInput(y, r, u_limit, age, overrun), rec, events, ectl)
+    inp = StepInput(y, r, u_limit, age, overrun)
+    return _controller_step(q, st, inp, rec, events, ectl, record_dimension(rec), True, True)
 
 
 @jit

@@ -16,7 +16,7 @@ import math
 from ..record_layout import EV_TELEMETRY_GAP, R_TELEMETRY
 from ..rings import EVENT_HEAD, EVENT_TAIL, RING_DROPPED, RING_GAP_COUNT, RING_GAP_START, RING_HEAD, RING_TAIL
 from ._jit import jit
-from .controller import Signals, StepInput, _code, begin_event, controller_step, full_step
+from .controller import Signals, StepInput, _code, _controller_step, begin_event, controller_step, record_dimension
 from .plant import advance, measure
 
 EVENT_HEADROOM = 16
@@ -39,9 +39,7 @@ def _commit(q, st, ring, rctl, events, ectl, kept, k):
             # wrapped ring slot keeps nothing of its old event); the loop's signals at
             # the gap's close stand in, the score being unknown for the lost samples
             unknown = Signals(math.nan, math.nan, math.nan, math.nan, math.nan)
-            slot = begin_event(
-                q, st, events, ectl, _code(EV_TELEMETRY_GAP), _code(R_TELEMETRY), unknown, _code(q["p"])
-            )
+            slot = begin_event(q, st, events, ectl, _code(EV_TELEMETRY_GAP), _code(R_TELEMETRY), unknown, _code(q["p"]))
             ev = events[slot]
             ev["step"] = rctl[RING_GAP_START]
             ev["t"] = rctl[RING_GAP_START] * q["dt"]
@@ -81,7 +79,8 @@ def simulate_block(prm, st, pp, ps, exo, k0, k1, ring, rctl, events, ectl, scrat
         rec["dropout"] = ex["dropout"]
         rec["delay"] = ex["delay"]
         y = measure(plant_p, plant_s, ex)
-        u = full_step(q, s, StepInput(y, ex["r"], ex["u_limit"], ex["age"], ex["overrun"]), rec, events, ectl)
+        inp = StepInput(y, ex["r"], ex["u_limit"], ex["age"], ex["overrun"])
+        u = _controller_step(q, s, inp, rec, events, ectl, record_dimension(rec), True, True)
         advance(plant_p, plant_s, u, ex)
         rec["x"] = plant_s["x"]
         rec["x_actuator"] = plant_s["x_actuator"]
@@ -121,6 +120,7 @@ def external_step(prm, st, y, r, elapsed, ring, rctl, events, ectl, scratch):
     slot = _claim_slot(ring, rctl)
     kept = slot >= 0
     rec = ring[slot] if kept else scratch[0]
-    u = full_step(q, s, StepInput(y, r, math.inf, 0.0, overrun), rec, events, ectl)
+    inp = StepInput(y, r, math.inf, 0.0, overrun)
+    u = _controller_step(q, s, inp, rec, events, ectl, record_dimension(rec), True, True)
     _commit(q, s, ring, rctl, events, ectl, kept, s["k"] - 1)
     return u

@@ -96,7 +96,7 @@ def test_exceptions_are_few_needed_and_explained():
 def test_the_walk_sees_the_whole_tree():
     """The scan covers both packages, methods and nested functions included."""
     names = project_functions()
-    assert "mrac_telemetry/kernel/controller.py:_act" in names
+    assert "mrac_telemetry/kernel/controller.py:_controller_step" in names
     assert "replay/shared_sweep.py:SharedSweep.run" in names
     assert any(name.count(".") >= 1 and "SharedSweep" not in name for name in names)  # other methods or nested
 
