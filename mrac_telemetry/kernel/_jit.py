@@ -28,6 +28,7 @@ import tempfile
 from pathlib import Path
 
 import numba
+from numba.core.registry import CPUDispatcher
 
 # modules outside kernel/ whose constants the kernel compiles in
 COMPILED_IN = ("record_layout.py", "rings.py")
@@ -55,7 +56,39 @@ def _kernel_cache_dir() -> str:
 numba.config.CACHE_DIR = _kernel_cache_dir()
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-jit = numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=False)
+_OPTIONS = {"nogil": True, "error_model": "numpy", "_nrt": False}
+jit = numba.njit(cache=True, **_OPTIONS)
+
+
+class _CompiledCallersOnly(CPUDispatcher):
+    """A kernel function compiled without the CPython and C wrappers (see :func:`helper_jit`).
+
+    Calling such a function from Python would jump through a wrapper that was never built and
+    crash the interpreter, so a call from Python (a test, a notebook) runs a twin compiled
+    with the wrapper, once per process and uncached (numba's cache key does not tell the
+    two builds apart)."""
+
+    def __call__(self, *args, **kwargs):
+        twin = self.__dict__.get("_python_twin")
+        if twin is None:
+            twin = self._python_twin = numba.njit(**_OPTIONS)(self.py_func)
+        return twin(*args, **kwargs)
+
+
+def helper_jit(func):
+    """The kernel's policy for a function that only compiled code calls (the step's pieces).
+
+    No CPython wrapper: unboxing every record and array argument is about half the compile
+    time of a small function, and the seed run compiles some forty of them on a first run.
+    Cached like :data:`jit`, so the next entry point to compile finds them on disk."""
+    if numba.config.DISABLE_JIT:
+        return func
+    options = {**_OPTIONS, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
+    dispatcher = _CompiledCallersOnly(py_func=func, locals={}, targetoptions=options)
+    dispatcher.enable_caching()
+    return dispatcher
+
+
 parallel_jit = numba.njit(cache=True, nogil=True, error_model="numpy", parallel=True)
 # helpers on a hot loop's every iteration: inlined into their caller at numba's level (LLVM
 # does not inline a call between separately compiled functions)

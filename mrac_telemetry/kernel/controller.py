@@ -76,7 +76,7 @@ from ..record_layout import STRATEGY_FALLBACK as _FALLBACK
 from ..record_layout import STRATEGY_FREEZE as _FREEZE
 from ..record_layout import STRATEGY_HARD as _HARD
 from ..record_layout import STRATEGY_SOFT as _SOFT
-from ._jit import inline_jit, jit
+from ._jit import helper_jit, inline_jit, jit
 from .law import adapt, fill_regressor, integrate, measured_law
 from .layout import COUNT_CAP, SUP_HYBRID
 from .monitors import (
@@ -104,7 +104,7 @@ Signals = namedtuple("Signals", ["J", "B", "y", "e", "u"])
 Sensed = namedtuple("Sensed", ["e", "reason", "in_dead_zone"])
 
 
-@jit
+@helper_jit
 def control_output(q, gains, phi, p):
     """u = gains' phi, accumulated like the seed's theta[0]*x + theta[1]*r."""
     u = gains[0] * phi[0]
@@ -113,7 +113,7 @@ def control_output(q, gains, phi, p):
     return u
 
 
-@jit
+@helper_jit
 def begin_event(q, st, events, ectl, kind, reason, sig, p):
     """Claim the next event slot, fill what is known before the action (sig: :data:`Signals`),
     return the slot."""
@@ -159,7 +159,7 @@ def begin_event(q, st, events, ectl, kind, reason, sig, p):
     return slot
 
 
-@jit
+@helper_jit
 def end_event(q, st, events, slot, u_after, p):
     """Fill what the action changed."""
     ev = events[slot]
@@ -172,14 +172,14 @@ def end_event(q, st, events, slot, u_after, p):
         ev["cov_after"][i] = P[i, i]
 
 
-@jit
+@helper_jit
 def current_gains_output(q, st, phi, p):
     if st["mode"] == MODE_FALLBACK:
         return control_output(q, q["fallback_gains"], phi, p)
     return control_output(q, st["theta"], phi, p)
 
 
-@jit
+@helper_jit
 def start_bumpless(q, st, u_old, u_new):
     """Bumpless transfer from the controller that produced u_old to the one giving u_new."""
     if q["bumpless"] == 1:
@@ -189,7 +189,7 @@ def start_bumpless(q, st, u_old, u_new):
         st["rate_active"] = 1
 
 
-@jit
+@helper_jit
 def reset_covariance(q, st, alpha, p):
     """P+ = (1 - alpha) P- + alpha P0 with P0 = rls_p0 I (convex: stays positive definite)."""
     P = st["P"]
@@ -200,7 +200,7 @@ def reset_covariance(q, st, alpha, p):
             P[i, j] = (1.0 - alpha) * P[i, j] + alpha * target
 
 
-@jit
+@helper_jit
 def soft_reset(q, theta, rho, p):
     """theta+ = (1 - rho) theta- + rho theta_s (the seed's expression)."""
     safe = q["theta_safe"]
@@ -208,14 +208,14 @@ def soft_reset(q, theta, rho, p):
         theta[i] = (1.0 - rho) * theta[i] + rho * safe[i]
 
 
-@jit
+@helper_jit
 def hard_reset(q, theta, p):
     safe = q["theta_safe"]
     for i in range(p):
         theta[i] = safe[i]
 
 
-@jit
+@helper_jit
 def enter_fallback(q, st, events, ectl, reason, sig, p):
     u_cmd = sig.u
     slot = begin_event(q, st, events, ectl, _code(EV_FALLBACK), reason, sig, _code(p))
@@ -228,7 +228,7 @@ def enter_fallback(q, st, events, ectl, reason, sig, p):
     end_event(q, st, events, slot, u_new, p)
 
 
-@jit
+@helper_jit
 def reset_action(q, st, events, ectl, reason, sig, p):
     """The configured parameter action when the persistent alarm fires (hybrid mode)."""
     strategy = q["strategy"]
@@ -294,7 +294,7 @@ def _supervise_seed(q, st, events, ectl, sig, bits, p):
         st["alarm"] = 0
 
 
-@jit  # an event path: called, not inlined (less to compile into every step)
+@helper_jit  # an event path: called, not inlined (less to compile into every step)
 def _recover(q, st, events, ectl, sig, bits, p):
     """FALLBACK -> HOLD after the recovery test: adaptation restarts from theta_s and P0."""
     slot = begin_event(q, st, events, ectl, _code(EV_RECOVER), R_RECOVERY_TEST | bits, sig, _code(p))
@@ -460,7 +460,7 @@ def _overflowed(theta, J, p):
     return overflow
 
 
-@jit  # an event path: called, not inlined (less to compile into every step)
+@helper_jit  # an event path: called, not inlined (less to compile into every step)
 def _overflow_reset(q, st, events, ectl, sig, p):
     """Sanitize after an overflow: theta_s, P0, monitors cleared; returns the new (B, J, override)."""
     # a persisting cause (e.g. an absurd but in-range input) is reported once, then sanitized

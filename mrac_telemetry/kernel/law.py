@@ -7,11 +7,11 @@ the seed scenario reproduces its reference numbers.
 
 from __future__ import annotations
 
-from ._jit import jit
+from ._jit import helper_jit
 from .layout import LAW_RLS, PROJ_SMOOTH
 
 
-@jit
+@helper_jit
 def fill_regressor(q, y, r, phi):
     """phi = [y, r] (or [y, r, 1] with the bias regressor)."""
     phi[0] = y
@@ -20,7 +20,7 @@ def fill_regressor(q, y, r, phi):
         phi[2] = 1.0
 
 
-@jit
+@helper_jit
 def regressor_norm(q, phi, p):
     """delta_n + phi'phi, accumulated left to right like the seed's 1.0 + phi0*phi0 + phi1*phi1."""
     m2 = q["normalization"]
@@ -29,7 +29,7 @@ def regressor_norm(q, phi, p):
     return m2
 
 
-@jit
+@helper_jit
 def leakage_rate(q, theta, theta_dot, p):
     """theta_dot = -sigma (theta - theta_0): all that is left inside the dead zone."""
     leak = q["leakage"]
@@ -38,7 +38,7 @@ def leakage_rate(q, theta, theta_dot, p):
         theta_dot[i] = -leak * (theta[i] - center[i])
 
 
-@jit
+@helper_jit
 def gradient_drive(q, phi, e, m2, drive, p):
     """drive = -Gamma phi e sgn(b) / m2: the gradient law's measurement-driven part."""
     s = e * q["b_sign"]
@@ -47,7 +47,7 @@ def gradient_drive(q, phi, e, m2, drive, p):
         drive[i] = -gamma[i] * phi[i] * s / m2
 
 
-@jit
+@helper_jit
 def gradient_rate(q, theta, drive, theta_dot, p):
     """theta_dot = -Gamma phi e sgn(b) / m2 - sigma (theta - theta_0), from the drive."""
     leak = q["leakage"]
@@ -56,7 +56,7 @@ def gradient_rate(q, theta, drive, theta_dot, p):
         theta_dot[i] = drive[i] - leak * (theta[i] - center[i])
 
 
-@jit
+@helper_jit
 def rls_rate(q, theta, P, phi, e, m2, theta_dot, p_phi, p):
     """Normalized least squares: theta_dot = -P phi e sgn(b)/m2 - sigma (theta - theta_0).
 
@@ -93,7 +93,7 @@ def rls_rate(q, theta, P, phi, e, m2, theta_dot, p_phi, p):
                 P[i, j] *= scale
 
 
-@jit
+@helper_jit
 def smooth_projection(q, theta, P, ydot, grad, out, p):
     """Lyapunov-compatible projection Proj(theta, y) for the ellipsoid inscribed in the box.
 
@@ -137,7 +137,7 @@ def smooth_projection(q, theta, P, ydot, grad, out, p):
     return 1
 
 
-@jit
+@helper_jit
 def integrate(q, theta, theta_dot, P, grad, direction, p):
     """theta += dt * Proj(theta_dot), then the seed's componentwise clamp to [lower, upper].
 
@@ -161,7 +161,7 @@ def integrate(q, theta, theta_dot, P, grad, direction, p):
     return active
 
 
-@jit
+@helper_jit
 def measured_law(q, st, e, p):
     """The law's part that the measurement alone determines (not theta, not P).
 
@@ -177,7 +177,7 @@ def measured_law(q, st, e, p):
     return 0
 
 
-@jit
+@helper_jit
 def adapt(q, st, e, in_dead_zone, theta_dot, p):
     """One step of the configured law after :func:`measured_law`; returns ``adaptation_suppressed``
     (1: the dead zone suppressed it, leakage only)."""

@@ -15,14 +15,14 @@ import math
 
 from ..record_layout import EV_TELEMETRY_GAP, R_TELEMETRY
 from ..rings import EVENT_HEAD, EVENT_TAIL, RING_DROPPED, RING_GAP_COUNT, RING_GAP_START, RING_HEAD, RING_TAIL
-from ._jit import jit
+from ._jit import helper_jit, jit
 from .controller import Signals, StepInput, _code, _controller_step, begin_event, controller_step, record_dimension
 from .plant import advance, measure
 
 EVENT_HEADROOM = 16
 
 
-@jit
+@helper_jit
 def _claim_slot(ring, rctl):
     """Ring index for the next sample, or -1 when the ring is full (the sample is dropped)."""
     head = rctl[RING_HEAD]
@@ -31,7 +31,7 @@ def _claim_slot(ring, rctl):
     return -1
 
 
-@jit
+@helper_jit
 def _commit(q, st, ring, rctl, events, ectl, kept, k):
     if kept:
         if rctl[RING_GAP_COUNT] > 0:

@@ -12,12 +12,12 @@ from __future__ import annotations
 import math
 
 from ..record_layout import R_TERM_BOUNDARY, R_TERM_ERROR, R_TERM_EXCITATION, R_TERM_RATE, R_TERM_SATURATION
-from ._jit import jit
+from ._jit import helper_jit
 
 JACOBI_SWEEPS = 12
 
 
-@jit
+@helper_jit
 def lambda_min_2x2(g00, g01, g11):
     """Smallest eigenvalue of [[g00, g01], [g01, g11]], clipped at 0 like the seed."""
     d = g00 - g11
@@ -25,7 +25,7 @@ def lambda_min_2x2(g00, g01, g11):
     return max(0.0, 0.5 * (g00 + g11 - discriminant))
 
 
-@jit
+@helper_jit
 def lambda_min_jacobi(G, p, A):
     """Smallest eigenvalue of the symmetric p x p matrix G by cyclic Jacobi rotations.
 
@@ -70,7 +70,7 @@ def lambda_min_jacobi(G, p, A):
     return max(0.0, smallest)
 
 
-@jit
+@helper_jit
 def update_signal_monitors(q, st, e, phi, use_signal, p):
     """Advance E and G by one sample and refresh lambda_min(G): the monitors that the
     measurements alone drive.
@@ -95,7 +95,7 @@ def update_signal_monitors(q, st, e, phi, use_signal, p):
         st["lambda_min"] = lambda_min_jacobi(G, p, st["jacobi"])
 
 
-@jit
+@helper_jit
 def update_state_monitors(q, st, theta_dot, u_cmd, u_act, p):
     """Advance R and S by one sample (they advance on invalid samples too); returns the
     saturation indicator of this sample (0.0 or 1.0)."""
@@ -110,7 +110,7 @@ def update_state_monitors(q, st, theta_dot, u_cmd, u_act, p):
     return saturated
 
 
-@jit
+@helper_jit
 def boundary_ratio(q, theta, p):
     """B = sqrt(mean(((theta_i - c_i) / h_i)^2))."""
     center = q["center"]
@@ -122,7 +122,7 @@ def boundary_ratio(q, theta, p):
     return math.sqrt(total / p)
 
 
-@jit
+@helper_jit
 def signal_terms(q, E, lam, terms):
     """The score's error and excitation terms (terms[0] and terms[4])."""
     error_metric = math.sqrt(E) / q["error_scale"]
@@ -132,7 +132,7 @@ def signal_terms(q, E, lam, terms):
     terms[4] = q["w_excitation"] * deficit
 
 
-@jit
+@helper_jit
 def state_score(q, R, B, S, terms):
     """J from terms[0] and terms[4] already formed (:func:`signal_terms`) and the boundary,
     rate and saturation terms formed here; see :func:`score`."""
@@ -150,7 +150,7 @@ def state_score(q, R, B, S, terms):
     return J, override
 
 
-@jit
+@helper_jit
 def score(q, E, R, B, S, lam, terms):
     """Composite score J with the near-bound override; fills the 5 weighted terms.
 
@@ -161,7 +161,7 @@ def score(q, E, R, B, S, lam, terms):
     return state_score(q, R, B, S, terms)
 
 
-@jit
+@helper_jit
 def crossing_bits(q, terms, B):
     """Reason bits of the score terms that crossed their own scale at a decision.
 

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import math
 
-from ._jit import jit
+from ._jit import helper_jit
 from .layout import MAX_DELAY_STEPS
 
 
-@jit
+@helper_jit
 def measure(pp, ps, ex):
     """The measured output for this step: delayed (filtered) x + bias + noise, NaN on dropout."""
     source = ps["x_sensor"] if pp["sensor_tau"] > 0.0 else ps["x"]
@@ -25,7 +25,7 @@ def measure(pp, ps, ex):
     return y
 
 
-@jit
+@helper_jit
 def advance(pp, ps, u_act, ex):
     """x <- x + dt (a_p x + b_p u + d), with the actuator pole applied to u first."""
     dt = pp["dt"]
