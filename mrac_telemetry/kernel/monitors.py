@@ -11,6 +11,9 @@ from __future__ import annotations
 
 import math
 
+from numba.core import types
+from numba.extending import overload
+
 from ..record_layout import R_TERM_BOUNDARY, R_TERM_ERROR, R_TERM_EXCITATION, R_TERM_RATE, R_TERM_SATURATION
 from ._jit import helper_jit
 
@@ -70,6 +73,33 @@ def lambda_min_jacobi(G, p, A):
     return max(0.0, smallest)
 
 
+def lambda_min(G, p, scratch):
+    """lambda_min(G) of the leading p x p block: closed form for p = 2, Jacobi otherwise."""
+    if p == 2:
+        return lambda_min_2x2(G[0, 0], G[0, 1], G[1, 1])
+    return lambda_min_jacobi(G, p, scratch)
+
+
+@overload(lambda_min, jit_options={"nogil": True, "error_model": "numpy", "_nrt": False}, prefer_literal=True)
+def _lambda_min_for_p(G, p, scratch):
+    # chosen when the caller compiles: numba compiles both arms of ``if p == 2`` even for a
+    # literal p (its branch pruning knows only None), and Jacobi is a second of compile on
+    # every first run at p = 2
+    if not isinstance(p, types.IntegerLiteral):
+        return lambda_min  # p known at run time only: the run-time choice
+    if p.literal_value == 2:
+
+        def closed_form(G, p, scratch):
+            return lambda_min_2x2(G[0, 0], G[0, 1], G[1, 1])
+
+        return closed_form
+
+    def jacobi(G, p, scratch):
+        return lambda_min_jacobi(G, p, scratch)
+
+    return jacobi
+
+
 @helper_jit
 def update_signal_monitors(q, st, e, phi, use_signal, p):
     """Advance E and G by one sample and refresh lambda_min(G): the monitors that the
@@ -89,10 +119,7 @@ def update_signal_monitors(q, st, e, phi, use_signal, p):
                 v = bg * G[i, j] + (1.0 - bg) * phi[i] * phi[j]
                 G[i, j] = v
                 G[j, i] = v
-    if p == 2:
-        st["lambda_min"] = lambda_min_2x2(G[0, 0], G[0, 1], G[1, 1])
-    else:
-        st["lambda_min"] = lambda_min_jacobi(G, p, st["jacobi"])
+    st["lambda_min"] = lambda_min(G, p, st["jacobi"])
 
 
 @helper_jit
