@@ -121,9 +121,9 @@ def summary() -> str | None:
     if not _state["announced"] or _state.get("summarized"):
         return None
     _state["summarized"] = True
-    import numba
+    from .kernel._jit import KERNEL_CACHE_DIR
 
     return (
         f"mrac-telemetry: the kernel compiled in {compile_seconds():.1f} s; later runs load it from "
-        f"the cache in {numba.config.CACHE_DIR}"
+        f"the cache in {KERNEL_CACHE_DIR}"
     )

@@ -5,11 +5,20 @@ gives IEEE division (inf/nan) without Python-style zero checks in the hot path.
 ``_nrt=False``: the kernel cannot allocate at all, so "allocation-free" holds by
 construction. With ``NUMBA_DISABLE_JIT=1`` the same functions run as plain Python.
 
-Numba's on-disk cache only checks the timestamp of the file that defines a function, not
-of the functions it calls in other files: a loop in ``loops.py`` would keep running an
-old ``controller.py``. The cache therefore lives in a folder named by a hash of every
-kernel source file and of the files whose constants the kernel compiles in
-(``COMPILED_IN``: the record layouts and the ring control words).
+Numba's on-disk cache only checks the source of the file that defines a function, not of
+the functions it calls in other files: a loop in ``loops.py`` would keep running an old
+``controller.py``. The cache therefore lives in a folder named by a hash of every kernel
+source file and of the files whose constants the kernel compiles in (``COMPILED_IN``: the
+record layouts and the ring control words): :data:`KERNEL_CACHE_DIR`.
+
+That folder is in the user's cache (``$XDG_CACHE_HOME`` or ``~/.cache``, then
+``mrac-telemetry/numba``; under ``$NUMBA_CACHE_DIR`` when the user set it), not in the
+package, and :class:`_PackageCacheLocator` names each module's cache by its place in the
+package, not by the path it is installed at. With numba's content-hash source stamps, a
+reinstall or a new virtual environment with the same kernel sources loads the compiled
+kernel instead of compiling it again, and a read-only install caches like any other. Only
+this project's functions are placed there; other numba code in the process keeps numba's
+own cache locations.
 
 The parallel loops (the threshold sweep) run many short parallel regions. OpenMP's default
 lets a thread that reaches a region's end spin for a while before it sleeps: on a machine
@@ -24,36 +33,88 @@ from __future__ import annotations
 
 import hashlib
 import os
+import sys
 import tempfile
 from pathlib import Path
 
 import numba
+from numba.core import caching
 from numba.core.registry import CPUDispatcher
 
 # modules outside kernel/ whose constants the kernel compiles in
 COMPILED_IN = ("record_layout.py", "rings.py")
 
 
-def _kernel_cache_dir() -> str:
+def _kernel_digest() -> str:
     here = Path(__file__).resolve().parent
     digest = hashlib.sha256()
     for path in sorted(here.glob("*.py")) + [here.parent / name for name in COMPILED_IN]:
         digest.update(path.name.encode())
         digest.update(path.read_bytes())
-    name = f"kernel-{digest.hexdigest()[:16]}"
+    return digest.hexdigest()[:16]
+
+
+def _user_cache_home() -> Path:
+    """The platform's per-user cache folder (what platformdirs.user_cache_dir gives)."""
+    if sys.platform == "win32":
+        return Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    if sys.platform == "darwin":
+        return Path.home() / "Library" / "Caches"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+
+
+def _writable(folder: Path) -> bool:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        return os.access(folder, os.W_OK)
+    except OSError:
+        return False
+
+
+def _kernel_cache_dir() -> str:
+    name = f"kernel-{_kernel_digest()}"
     if os.environ.get("NUMBA_CACHE_DIR"):
         return str(Path(os.environ["NUMBA_CACHE_DIR"]) / name)
-    for base in (here / "__pycache__", Path.home() / ".cache" / "mrac-telemetry"):
-        try:
-            (base / name).mkdir(parents=True, exist_ok=True)
-            if os.access(base / name, os.W_OK):
-                return str(base / name)
-        except OSError:
-            continue  # a read-only install: try the user's cache
+    here = Path(__file__).resolve().parent
+    for base in (_user_cache_home() / "mrac-telemetry" / "numba", here / "__pycache__"):
+        if _writable(base / name):
+            return str(base / name)
     return str(Path(tempfile.gettempdir()) / "mrac-telemetry" / name)
 
 
-numba.config.CACHE_DIR = _kernel_cache_dir()
+KERNEL_CACHE_DIR = _kernel_cache_dir()
+# the folder that holds this project's packages (mrac_telemetry, replay)
+_PACKAGE_ROOT = Path(__file__).resolve().parents[2]
+_PACKAGES = ("mrac_telemetry", "replay")
+
+
+class _PackageCacheLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):
+    """numba's cache locator for this project's functions: ``KERNEL_CACHE_DIR`` / the module's
+    package folder (``mrac_telemetry.kernel``), whatever path the package is installed at.
+    The source stamp stays numba's (a content hash of the defining file)."""
+
+    def __init__(self, py_func, py_file):
+        self._py_file = py_file
+        self._lineno = py_func.__code__.co_firstlineno
+        folder = Path(py_file).resolve().parent.relative_to(_PACKAGE_ROOT)
+        self._cache_path = str(Path(KERNEL_CACHE_DIR) / ".".join(folder.parts))
+
+    def get_cache_path(self):
+        return self._cache_path
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        try:
+            place = Path(py_file).resolve().relative_to(_PACKAGE_ROOT)
+        except ValueError:
+            return None  # not this project's: numba's own locators
+        if place.parts[0] not in _PACKAGES:
+            return None
+        return super().from_function(py_func, py_file)  # None when the folder is not writable
+
+
+if _PackageCacheLocator not in caching.CacheImpl._locator_classes:
+    caching.CacheImpl._locator_classes.insert(0, _PackageCacheLocator)
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 _OPTIONS = {"nogil": True, "error_model": "numpy", "_nrt": False}
