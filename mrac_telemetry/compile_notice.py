@@ -20,15 +20,17 @@ import time
 
 #: Cold compile time of the kernel's entry points on a 2-core machine (measured with
 #: bench/bench_startup.py and the numba event API; see the module doc): the estimate the notice
-#: gives. Each of them compiles the whole controller step into itself. Other cached functions
-#: (the MCAP decoder, about 1 s) compile silently; their time still counts in compile_seconds().
-LOOP_ESTIMATE_S = 25
+#: gives. Each of them compiles the whole controller step into itself (the seed run: 6-7 s of CPU
+#: for simulate_block and the step's pieces; more wall time on a loaded machine). Other cached
+#: functions (the MCAP decoder, about 1 s) compile silently; their time still counts in
+#: compile_seconds().
+LOOP_ESTIMATE_S = 8
 SWEEP_ESTIMATE_S = 45  # the sweep's parallel entry points together
 ESTIMATE_S = {
     "simulate_block": LOOP_ESTIMATE_S,
     "replay_block": LOOP_ESTIMATE_S,
     "forced_replay_block": LOOP_ESTIMATE_S,
-    "external_step": 15,
+    "external_step": LOOP_ESTIMATE_S,
     **{
         name: SWEEP_ESTIMATE_S
         for name in (

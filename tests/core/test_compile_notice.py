@@ -51,7 +51,7 @@ def test_first_compile_is_announced(first_and_second):
     """A cache miss prints the notice with the entry point's estimate, then the closing line."""
     first, _ = first_and_second
     lines = first.splitlines()
-    assert lines[0] == "mrac-telemetry: compiling the kernel (first run only, about 25 s)..."
+    assert lines[0] == "mrac-telemetry: compiling the kernel (first run only, about 8 s)..."
     assert lines[1].startswith("mrac-telemetry: the kernel compiled in ")
 
 
