@@ -10,12 +10,12 @@ is formed; the supervisor decides (and may jump theta).
 
 A step is two halves. :func:`_sense` is what the measurements alone determine: the
 reference model, the implementation checks, the regressor, the law's drive, E, G and
-lambda_min, and the error and excitation terms of the score. :func:`_act` is the rest,
-which depends on theta, P and the supervisor. Their operations are those of one step
-in the seed's order (no result of one half is read by the other before it is formed), so
-the split changes no bit.
+lambda_min, and the error and excitation terms of the score. The state half, the rest of
+:func:`_controller_step`, depends on theta, P and the supervisor. Their operations are
+those of one step in the seed's order (no result of one half is read by the other before it
+is formed), so the split changes no bit.
 
-:func:`_act` is itself a sequence of inline-compiled pieces, each one concept:
+The state half is itself a sequence of inline-compiled pieces, each one concept:
 :func:`_control`, :func:`_adapt_and_project`, :func:`_monitor_and_score`, the overflow
 check and reset (:func:`_overflowed`, :func:`_overflow_reset`), the implementation-condition
 events (:func:`_condition_events`), the supervisor (:func:`_supervise`), and the record
@@ -24,11 +24,12 @@ the single body they were cut from, with the same operations in the same order. 
 travels between them goes in named tuples: :data:`StepInput` (a sample's inputs),
 :data:`Sensed` (what :func:`_sense` hands on) and :data:`Signals` (what an event records).
 
-The halves and the step are inlined (at numba's level) into :func:`controller_step` and
-into the threshold sweep's loops: a call of a whole step with its dozen arguments costs a
-third of the step, and inlined, LLVM keeps the parameters in registers across the loop.
-Each inlined body costs seconds of compilation, so only those loops inline it; the live
-loops call :func:`controller_step`.
+The step is inlined (at numba's level) into its loops: :func:`controller_step` (replay),
+the live loops (``loops.py``) and the threshold sweep's loops. A call of a whole step with
+its dozen arguments costs a third of the step, and inlined, LLVM keeps the parameters in
+registers across the loop. Each inlined body costs seconds of compilation, so each loop
+compiles the one body for the dimension p its sample record carries
+(:func:`record_dimension`): the seed's run compiles one step body, for p = 2.
 """
 
 from __future__ import annotations
@@ -36,7 +37,10 @@ from __future__ import annotations
 import math
 from collections import namedtuple
 
+import numba
 import numpy as np
+from numba.core import errors, types
+from numba.extending import intrinsic
 
 from ..record_layout import (
     EV_COVARIANCE_RESET,
@@ -72,7 +76,7 @@ from ..record_layout import STRATEGY_FALLBACK as _FALLBACK
 from ..record_layout import STRATEGY_FREEZE as _FREEZE
 from ..record_layout import STRATEGY_HARD as _HARD
 from ..record_layout import STRATEGY_SOFT as _SOFT
-from ._jit import inline_jit, jit
+from ._jit import helper_jit, inline_jit, jit
 from .law import adapt_inline, fill_regressor, integrate_inline, measured_law
 from .layout import COUNT_CAP, SUP_HYBRID
 from .monitors import (
@@ -100,7 +104,7 @@ Signals = namedtuple("Signals", ["J", "B", "y", "e", "u"])
 Sensed = namedtuple("Sensed", ["e", "reason", "in_dead_zone"])
 
 
-@jit
+@helper_jit
 def control_output(q, gains, phi, p):
     """u = gains' phi, accumulated like the seed's theta[0]*x + theta[1]*r."""
     u = gains[0] * phi[0]
@@ -109,7 +113,7 @@ def control_output(q, gains, phi, p):
     return u
 
 
-@jit
+@helper_jit
 def begin_event(q, st, events, ectl, kind, reason, sig, p):
     """Claim the next event slot, fill what is known before the action (sig: :data:`Signals`),
     return the slot."""
@@ -155,7 +159,7 @@ def begin_event(q, st, events, ectl, kind, reason, sig, p):
     return slot
 
 
-@jit
+@helper_jit
 def end_event(q, st, events, slot, u_after, p):
     """Fill what the action changed."""
     ev = events[slot]
@@ -168,14 +172,14 @@ def end_event(q, st, events, slot, u_after, p):
         ev["cov_after"][i] = P[i, i]
 
 
-@jit
+@helper_jit
 def current_gains_output(q, st, phi, p):
     if st["mode"] == MODE_FALLBACK:
         return control_output(q, q["fallback_gains"], phi, p)
     return control_output(q, st["theta"], phi, p)
 
 
-@jit
+@helper_jit
 def start_bumpless(q, st, u_old, u_new):
     """Bumpless transfer from the controller that produced u_old to the one giving u_new."""
     if q["bumpless"] == 1:
@@ -185,7 +189,7 @@ def start_bumpless(q, st, u_old, u_new):
         st["rate_active"] = 1
 
 
-@jit
+@helper_jit
 def reset_covariance(q, st, alpha, p):
     """P+ = (1 - alpha) P- + alpha P0 with P0 = rls_p0 I (convex: stays positive definite)."""
     P = st["P"]
@@ -196,7 +200,7 @@ def reset_covariance(q, st, alpha, p):
             P[i, j] = (1.0 - alpha) * P[i, j] + alpha * target
 
 
-@jit
+@helper_jit
 def soft_reset(q, theta, rho, p):
     """theta+ = (1 - rho) theta- + rho theta_s (the seed's expression)."""
     safe = q["theta_safe"]
@@ -204,14 +208,14 @@ def soft_reset(q, theta, rho, p):
         theta[i] = (1.0 - rho) * theta[i] + rho * safe[i]
 
 
-@jit
+@helper_jit
 def hard_reset(q, theta, p):
     safe = q["theta_safe"]
     for i in range(p):
         theta[i] = safe[i]
 
 
-@jit
+@helper_jit
 def enter_fallback(q, st, events, ectl, reason, sig, p):
     u_cmd = sig.u
     slot = begin_event(q, st, events, ectl, _code(EV_FALLBACK), reason, sig, _code(p))
@@ -224,7 +228,7 @@ def enter_fallback(q, st, events, ectl, reason, sig, p):
     end_event(q, st, events, slot, u_new, p)
 
 
-@jit
+@helper_jit
 def reset_action(q, st, events, ectl, reason, sig, p):
     """The configured parameter action when the persistent alarm fires (hybrid mode)."""
     strategy = q["strategy"]
@@ -290,7 +294,7 @@ def _supervise_seed(q, st, events, ectl, sig, bits, p):
         st["alarm"] = 0
 
 
-@jit  # an event path: called, not inlined (less to compile into every step)
+@helper_jit  # an event path: called, not inlined (less to compile into every step)
 def _recover(q, st, events, ectl, sig, bits, p):
     """FALLBACK -> HOLD after the recovery test: adaptation restarts from theta_s and P0."""
     slot = begin_event(q, st, events, ectl, _code(EV_RECOVER), R_RECOVERY_TEST | bits, sig, _code(p))
@@ -456,7 +460,7 @@ def _overflowed(theta, J, p):
     return overflow
 
 
-@jit  # an event path: called, not inlined (less to compile into every step)
+@helper_jit  # an event path: called, not inlined (less to compile into every step)
 def _overflow_reset(q, st, events, ectl, sig, p):
     """Sanitize after an overflow: theta_s, P0, monitors cleared; returns the new (B, J, override)."""
     # a persisting cause (e.g. an absurd but in-range input) is reported once, then sanitized
@@ -576,12 +580,20 @@ def _record_rest(q, st, rec, inp, x_m, sig, u_act, flags, n_events, p):
 
 
 @inline_jit
-def _act(q, st, inp, sensed, rec, events, ectl, p, full, supervised):
-    """The state half of a step, after :func:`_sense` gave ``sensed``.
+def _controller_step(q, st, inp, rec, events, ectl, p, full, supervised):
+    """Advance the monitored controller by one sample; write its record; return u_act.
 
+    q, st: parameter and state records; inp: the step's :data:`StepInput`.
+    rec: the sample record to fill; events/ectl: the event ring and its [head, tail].
+    p: the parameter dimension (a compile-time constant: :func:`record_dimension`).
+    full: write the whole sample record (else only the monitor signals a sweep shares).
     supervised=False leaves the supervisor out, for a controller whose supervisor never acts
     (a threshold sweep's shared trajectory, whose parameters give score_on = inf: the seed
-    supervisor then only compares); state, record and events are otherwise the same."""
+    supervisor then only compares); state, record and events are otherwise the same.
+    """
+    sensed = _sense(q, st, inp, p)
+    # the state half, in this body rather than a function of its own: numba's inliner copies
+    # an inlined callee's whole body at every level, so one level fewer is seconds less compile
     events_before = ectl[0]
     x_m = st["x_m"]
     e = sensed.e
@@ -608,21 +620,39 @@ def _act(q, st, inp, sensed, rec, events, ectl, p, full, supervised):
     return u_act
 
 
-@inline_jit
-def _controller_step(q, st, inp, rec, events, ectl, p, full, supervised):
-    """Advance the monitored controller by one sample; write its record; return u_act.
-
-    q, st: parameter and state records; inp: the step's :data:`StepInput`.
-    rec: the sample record to fill; events/ectl: the event ring and its [head, tail].
-    p: the parameter dimension (a compile-time constant on the p = 2 path).
-    full: write the whole sample record (else only the monitor signals a sweep shares).
-    supervised: run the supervisor (see :func:`_act`).
-    """
-    return _act(q, st, inp, _sense(q, st, inp, p), rec, events, ectl, p, full, supervised)
+# Public entry points. Loops over the parameter vector run with a compile-time trip count,
+# which LLVM unrolls: about a third of the step's cost on the seed's p = 2.
 
 
-# Public entry points. Loops over the parameter vector run with a compile-time trip count on
-# the p = 2 path (the seed's dimension), which LLVM unrolls: about a third of the step's cost.
+def _record_dimension_type(rec):
+    """p of a sample record type: the length of its ``theta`` field (a sample record is sized to p)."""
+    theta = rec.typeof("theta") if isinstance(rec, types.Record) and "theta" in rec.fields else None
+    if not isinstance(theta, types.NestedArray) or theta.ndim != 1:
+        raise errors.TypingError(f"a sample record with a theta[p] field was expected, got {rec}")
+    return theta.shape[0]
+
+
+@intrinsic
+def _record_dimension(typingctx, rec):
+    p = _record_dimension_type(rec)
+
+    def codegen(context, builder, signature, args):
+        return context.get_constant(types.int64, p)
+
+    # typed as the literal p: the step and the functions it calls compile for this p as a
+    # constant, and LLVM unrolls their loops over the parameter vector
+    return types.literal(p)(rec), codegen
+
+
+if numba.config.DISABLE_JIT:
+
+    def record_dimension(rec):
+        """The parameter dimension p of the sample record ``rec`` (plain Python)."""
+        return rec["theta"].shape[0]
+
+else:
+    # the parameter dimension p of a sample record: compiled, the constant of its type
+    record_dimension = _record_dimension
 
 
 @jit
@@ -635,9 +665,7 @@ def controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl):
     rec: the sample record to fill; events/ectl: the event ring and its [head, tail].
     """
     inp = StepInput(y, r, u_limit, age, overrun)
-    if q["p"] == 2:
-        return _controller_step(q, st, inp, rec, events, ectl, 2, True, True)
-    return _controller_step(q, st, inp, rec, events, ectl, q["p"], True, True)
+    return _controller_step(q, st, inp, rec, events, ectl, record_dimension(rec), True, True)
 
 
 @jit

@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import math
 
+from numba.core import types
+from numba.extending import overload
+
 from ..record_layout import R_TERM_BOUNDARY, R_TERM_ERROR, R_TERM_EXCITATION, R_TERM_RATE, R_TERM_SATURATION
-from ._jit import jit
+from ._jit import helper_jit
 
 JACOBI_SWEEPS = 12
 
 
-@jit
+@helper_jit
 def lambda_min_2x2(g00, g01, g11):
     """Smallest eigenvalue of [[g00, g01], [g01, g11]], clipped at 0 like the seed."""
     d = g00 - g11
@@ -25,7 +28,7 @@ def lambda_min_2x2(g00, g01, g11):
     return max(0.0, 0.5 * (g00 + g11 - discriminant))
 
 
-@jit
+@helper_jit
 def lambda_min_jacobi(G, p, A):
     """Smallest eigenvalue of the symmetric p x p matrix G by cyclic Jacobi rotations.
 
@@ -70,7 +73,34 @@ def lambda_min_jacobi(G, p, A):
     return max(0.0, smallest)
 
 
-@jit
+def lambda_min(G, p, scratch):
+    """lambda_min(G) of the leading p x p block: closed form for p = 2, Jacobi otherwise."""
+    if p == 2:
+        return lambda_min_2x2(G[0, 0], G[0, 1], G[1, 1])
+    return lambda_min_jacobi(G, p, scratch)
+
+
+@overload(lambda_min, jit_options={"nogil": True, "error_model": "numpy", "_nrt": False}, prefer_literal=True)
+def _lambda_min_for_p(G, p, scratch):
+    # chosen when the caller compiles: numba compiles both arms of ``if p == 2`` even for a
+    # literal p (its branch pruning knows only None), and Jacobi is a second of compile on
+    # every first run at p = 2
+    if not isinstance(p, types.IntegerLiteral):
+        return lambda_min  # p known at run time only: the run-time choice
+    if p.literal_value == 2:
+
+        def closed_form(G, p, scratch):
+            return lambda_min_2x2(G[0, 0], G[0, 1], G[1, 1])
+
+        return closed_form
+
+    def jacobi(G, p, scratch):
+        return lambda_min_jacobi(G, p, scratch)
+
+    return jacobi
+
+
+@helper_jit
 def update_signal_monitors(q, st, e, phi, use_signal, p):
     """Advance E and G by one sample and refresh lambda_min(G): the monitors that the
     measurements alone drive.
@@ -89,13 +119,10 @@ def update_signal_monitors(q, st, e, phi, use_signal, p):
                 v = bg * G[i, j] + (1.0 - bg) * phi[i] * phi[j]
                 G[i, j] = v
                 G[j, i] = v
-    if p == 2:
-        st["lambda_min"] = lambda_min_2x2(G[0, 0], G[0, 1], G[1, 1])
-    else:
-        st["lambda_min"] = lambda_min_jacobi(G, p, st["jacobi"])
+    st["lambda_min"] = lambda_min(G, p, st["jacobi"])
 
 
-@jit
+@helper_jit
 def update_state_monitors(q, st, theta_dot, u_cmd, u_act, p):
     """Advance R and S by one sample (they advance on invalid samples too); returns the
     saturation indicator of this sample (0.0 or 1.0)."""
@@ -110,7 +137,7 @@ def update_state_monitors(q, st, theta_dot, u_cmd, u_act, p):
     return saturated
 
 
-@jit
+@helper_jit
 def boundary_ratio(q, theta, p):
     """B = sqrt(mean(((theta_i - c_i) / h_i)^2))."""
     center = q["center"]
@@ -122,7 +149,7 @@ def boundary_ratio(q, theta, p):
     return math.sqrt(total / p)
 
 
-@jit
+@helper_jit
 def signal_terms(q, E, lam, terms):
     """The score's error and excitation terms (terms[0] and terms[4])."""
     error_metric = math.sqrt(E) / q["error_scale"]
@@ -132,7 +159,7 @@ def signal_terms(q, E, lam, terms):
     terms[4] = q["w_excitation"] * deficit
 
 
-@jit
+@helper_jit
 def state_score(q, R, B, S, terms):
     """J from terms[0] and terms[4] already formed (:func:`signal_terms`) and the boundary,
     rate and saturation terms formed here; see :func:`score`."""
@@ -150,7 +177,7 @@ def state_score(q, R, B, S, terms):
     return J, override
 
 
-@jit
+@helper_jit
 def score(q, E, R, B, S, lam, terms):
     """Composite score J with the near-bound override; fills the 5 weighted terms.
 
@@ -161,7 +188,7 @@ def score(q, E, R, B, S, lam, terms):
     return state_score(q, R, B, S, terms)
 
 
-@jit
+@helper_jit
 def crossing_bits(q, terms, B):
     """Reason bits of the score terms that crossed their own scale at a decision.
 
