@@ -53,6 +53,15 @@ class McapBlocks:
         self._buf = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
         self._released = 0
         self._reader = _Reader(self.path, self._buf)
+        try:
+            self._open()
+        except BaseException:
+            self.close()  # the reader's crc thread may be reading the mapping
+            raise
+        self._steps = StepWatch()
+        self.checks: dict | None = None
+
+    def _open(self) -> None:
         # Each record header read maps the pages around it (the kernel's fault-around): over a
         # long log that is about 90 kB per chunk resident, 1.5 GB for 10 h, unless released.
         self._reader.scanned = self._release
@@ -62,8 +71,6 @@ class McapBlocks:
         self._released = 0
         self.metadata = self._reader._run_metadata()
         self.config = self._reader._config(self.metadata)
-        self._steps = StepWatch()
-        self.checks: dict | None = None
 
     def _release(self, offset: int) -> None:
         self._released = release_pages(self._buf, self._released, offset)
@@ -109,6 +116,7 @@ class McapBlocks:
             raise LogFormatError("the samples have not all been read yet", path=str(self.path))
 
     def close(self) -> None:
+        self._reader.close()
         self._buf.close()
         self._file.close()
 

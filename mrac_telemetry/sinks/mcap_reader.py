@@ -29,7 +29,9 @@ from ..telemetry.decoded_log import Damage, DecodedLog
 from ..telemetry.log_checks import StepWatch, checked_labels, declared_problems, metadata_problems, step_problems
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
 from . import protobuf as pb
+from .mcap_decode import ChunkDecoder
 from .mcap_format import (
+    _RECORD_HEAD,
     MAGIC,
     MESSAGE_HEADER,
     ChunkHead,
@@ -81,7 +83,35 @@ def _fits(buf, offset: int, size: int) -> int | None:
     return end if end <= size else None
 
 
-_CRC_BLOCK = 1 << 26
+_CRC_BLOCK = 1 << 24
+
+
+class _CrcJob:
+    """crc32 of buf[:end] on a thread of its own; ``slot``: where its sentence goes among the problems.
+
+    The pages it has read are given back as it goes: resident memory stays one block however
+    long the file (a whole-file read maps the chunks again as it decodes them).
+    """
+
+    def __init__(self, buf, end: int, stated: int, slot: int):
+        self.end, self.stated, self.slot = end, stated, slot
+        self._crc = 0
+        self._thread = threading.Thread(target=self._run, args=(buf,), name="mcap-data-crc", daemon=True)
+        self._thread.start()
+
+    def _run(self, buf) -> None:
+        crc = 0
+        with memoryview(buf) as view:
+            for lo in range(0, self.end, _CRC_BLOCK):
+                hi = min(self.end, lo + _CRC_BLOCK)
+                crc = zlib.crc32(view[lo:hi], crc)
+                if hi - lo >= mmap.PAGESIZE and isinstance(buf, mmap.mmap):
+                    buf.madvise(mmap.MADV_DONTNEED, lo, (hi - lo) // mmap.PAGESIZE * mmap.PAGESIZE)
+        self._crc = crc
+
+    def result(self) -> int:
+        self._thread.join()
+        return self._crc
 
 
 class _Reader:
@@ -102,7 +132,8 @@ class _Reader:
         self.first_bad: int | None = None
         self.complete = False  # the data section ended with DataEnd
         self.data_end: int | None = None  # offset of the DataEnd record
-        self.data_crc_ok: bool | None = None  # None: not checked (no DataEnd, or crc 0)
+        self._data_crc_ok: bool | None = None  # None: not checked (no DataEnd, or crc 0)
+        self._crc_pending: _CrcJob | None = None
         self.stats = None
         self.summary_ok = False  # a summary section was found and its crc matched (or was 0)
         self.chunk_index_offsets: list[int] | None = None
@@ -247,23 +278,42 @@ class _Reader:
         """DataEnd's crc32 of every byte before it (0: not computed, as the specification allows)."""
         if len(body) < 4:
             self._lost(offset, f"the DataEnd record at offset {offset} is too short to hold its crc")
-            self.data_crc_ok = False
+            self._data_crc_ok = False
             self._check("data_section_crc", False, "DataEnd too short")
             return
         (stated,) = struct.unpack_from("<I", body, 0)
         if stated == 0:
             self._check("data_section_crc", None, "DataEnd states no crc (0)")
             return
-        crc = 0
-        for lo in range(0, offset, _CRC_BLOCK):
-            crc = zlib.crc32(self.buf[lo : min(offset, lo + _CRC_BLOCK)], crc)
-        self.data_crc_ok = crc == stated
-        if not self.data_crc_ok:  # it cannot say where: the first bad offset stays what a local check found
-            self.problems.append(
-                f"the data section's crc32 is 0x{crc:08x}, DataEnd (offset {offset}) says 0x{stated:08x}: "
+        # the crc of the whole data section runs beside the chunks' decoding (zlib releases the GIL);
+        # its check and sentence keep the places they would have had here (see _settle_crc)
+        self._check("data_section_crc", None, "pending")
+        self._crc_pending = _CrcJob(self.buf, offset, stated, len(self.problems))
+
+    @property
+    def data_crc_ok(self) -> bool | None:
+        """The data section's crc matched (None: not checked); waits for the crc when it is still running."""
+        self._settle_crc()
+        return self._data_crc_ok
+
+    def _settle_crc(self) -> None:
+        job, self._crc_pending = self._crc_pending, None
+        if job is None:
+            return
+        crc = job.result()
+        self._data_crc_ok = crc == job.stated
+        if not self._data_crc_ok:  # it cannot say where: the first bad offset stays what a local check found
+            self.problems.insert(
+                job.slot,
+                f"the data section's crc32 is 0x{crc:08x}, DataEnd (offset {job.end}) says 0x{job.stated:08x}: "
                 "bytes before it differ from what was written",
             )
-        self._check("data_section_crc", self.data_crc_ok, f"crc32 0x{crc:08x}, DataEnd says 0x{stated:08x}")
+        self._check("data_section_crc", self._data_crc_ok, f"crc32 0x{crc:08x}, DataEnd says 0x{job.stated:08x}")
+
+    def close(self) -> None:
+        """Wait for the crc still running (it reads the mapping) before the mapping is closed."""
+        if self._crc_pending is not None:
+            self._crc_pending.result()
 
     def _closing(self, summary_start: int):
         """Summary, Footer and closing magic after DataEnd, walked record by record (nothing may follow)."""
@@ -467,7 +517,7 @@ class _Reader:
         zstd and the compiled decoder release the GIL, so the workers run in parallel; the
         main thread only copies decoded blocks into place and walks the event chunks.
         """
-        layout = self._sample_message_layout()
+        decoder = self._sample_decoder()
         local = threading.local()
 
         def inflate(head: ChunkHead):
@@ -477,9 +527,9 @@ class _Reader:
                 raw = chunk_payload(self.buf, head, local.dctx, check_crc=False)
             except ChunkError as exc:
                 return exc, None
-            return raw, _decode_fixed(raw, layout)
+            return raw, None if decoder is None else decoder.decode(raw)
 
-        if self.data_crc_ok is False:
+        if not all(self_checked(self.buf, head) for head in self.chunks) and self.data_crc_ok is False:
             self._drop_unverified()
         with ThreadPoolExecutor(max_workers=2) as pool:
             pending: deque = deque()
@@ -506,7 +556,7 @@ class _Reader:
         )
 
     def _take_chunk(self, head: ChunkHead, future) -> None:
-        raw, records = future.result()
+        raw, decoded = future.result()
         if isinstance(raw, ChunkError):
             self.chunks_lost += 1
             self.bytes_lost += head.length
@@ -514,15 +564,22 @@ class _Reader:
                 head.offset,
                 f"the chunk at offset {head.offset} is damaged ({raw}): its messages from log time {head.start_time} to {head.end_time} ns are lost",
             )
-        elif records is not None:
-            self._append(records)
+        elif decoded is not None:  # the compiled walk found a clean chunk: only its other records are left
+            records, others = decoded
+            if len(records):
+                self._append(records)
+            for offset in others.tolist():
+                op, length = _RECORD_HEAD.unpack_from(raw, offset)
+                self._record(raw, op, offset, length, head)
         else:
             self._walk(raw, head)
 
-    def _sample_message_layout(self):
-        """The wire layout of a whole sample Message record, or None when there is no sample channel."""
+    def _sample_decoder(self) -> ChunkDecoder | None:
+        """The compiled chunk walk for the sample channel, or None when there is no sample channel."""
         channel = self._sample_channel()
-        return None if channel is None else message_layout(pb.sample_layout(self._p(channel)), channel.id)
+        if channel is None:
+            return None
+        return ChunkDecoder.of(message_layout(pb.sample_layout(self._p(channel)), channel.id), channel.id)
 
     def _estimate(self) -> int:
         """An upper bound of the sample count: every chunk byte as sample messages."""
@@ -567,6 +624,7 @@ class _Reader:
             self.fail(f"channel {channel.topic} does not say its parameter dimension p")
 
     def _walk(self, raw: bytes, head: ChunkHead) -> None:
+        """A chunk record by record in Python: any chunk the compiled walk does not take as clean."""
         channel = self._sample_channel()
         batch: list[memoryview] = []
         end = 0
@@ -576,20 +634,12 @@ class _Reader:
                 self._register(op, raw[offset + 9 : end], head.offset)
                 channel = self._sample_channel()
                 continue
-            if op != Opcode.MESSAGE:
-                continue
-            cid, _seq, _log_time, payload = split_message(raw, offset, length)
-            topic = self.channels[cid].topic if cid in self.channels else None
-            if channel is not None and cid == channel.id:
-                batch.append(payload)
-            elif topic == EVENT_TOPIC:
-                self._messages_read += 1
-                self._event(payload, head)
-            elif topic == WINDOW_TOPIC:
-                self._messages_read += 1
-                self._window(payload, head)
-            elif topic is not None:
-                self._messages_read += 1
+            if op == Opcode.MESSAGE and channel is not None:
+                cid, _seq, _log_time, payload = split_message(raw, offset, length)
+                if cid == channel.id:
+                    batch.append(payload)
+                    continue
+            self._record(raw, op, offset, length, head)
         if end != len(raw):
             self._lost(
                 head.offset,
@@ -597,6 +647,21 @@ class _Reader:
             )
         if batch:
             self._samples_from_payloads(batch, self._p(channel), head)
+
+    def _record(self, raw, op: int, offset: int, length: int, head: ChunkHead) -> None:
+        """A record of a chunk that is neither a sample message nor a Schema or Channel."""
+        if op != Opcode.MESSAGE:
+            return
+        cid, _seq, _log_time, payload = split_message(raw, offset, length)
+        topic = self.channels[cid].topic if cid in self.channels else None
+        if topic == EVENT_TOPIC:
+            self._messages_read += 1
+            self._event(payload, head)
+        elif topic == WINDOW_TOPIC:
+            self._messages_read += 1
+            self._window(payload, head)
+        elif topic is not None:
+            self._messages_read += 1
 
     def _samples_from_payloads(self, payloads: list[memoryview], p: int, head: ChunkHead) -> None:
         layout = pb.sample_layout(p)
@@ -643,6 +708,7 @@ class _Reader:
     # ---------------------------------------------------------------- the run
 
     def run(self) -> DecodedLog:
+        self._settle_crc()
         meta = self._run_metadata()
         config = self._config(meta)
         p = config.adaptation.dimension
@@ -730,6 +796,7 @@ class _Reader:
         for a file in order; a file out of order is damaged and read whole). Returns the checks;
         ``problems`` holds every sentence, so a damaged file is known.
         """
+        self._settle_crc()
         gaps = [
             (int(r["step"]), int(r["count"]))
             for block in self.events.values()
@@ -937,15 +1004,6 @@ def _one_per_step(samples: np.ndarray) -> np.ndarray:
     return kept, len(conflicting)
 
 
-def _decode_fixed(raw: bytes, layout) -> np.ndarray | None:
-    """The samples of a chunk that is one array of sample messages, else None."""
-    if layout is None or len(raw) < layout.size or len(raw) % layout.size:
-        return None
-    rows = np.frombuffer(raw, np.uint8).reshape(-1, layout.size)
-    records, bad = layout.decode(rows)
-    return records if bad < 0 else None
-
-
 def _ranges(values: list[int]) -> str:
     spans = []
     start = prev = values[0]
@@ -987,4 +1045,5 @@ def read_mcap(path: str | Path) -> DecodedLog:
                 path=str(path),
             ) from exc
         finally:
+            reader.close()
             buf.close()

@@ -1,0 +1,166 @@
+"""A chunk's record stream decoded in one compiled pass: :class:`ChunkDecoder`.
+
+The uncompressed chunk is walked record by record (opcode, length, channel id) in numba;
+every Message of the sample channel has each of its constant bytes checked against the
+channel's wire template (tags, packed lengths, widened zeros, the record's own opcode,
+length and channel id) and its values gathered straight into the sample records. Bytes
+move as whole 8-, 4- and 1-byte words (unaligned loads and stores: a record of 457 bytes
+sits at every alignment in a chunk); the constant bytes are checked as masked 8-byte words. Records
+of other channels (events, windows, log lines) are only located: the reader handles them
+in Python, they are few. The layout comes from :mod:`.protobuf`'s description of the
+sample (:func:`~.protobuf.sample_layout` behind :func:`~.mcap_format.message_layout`), so a
+change of the sample record flows through.
+
+The pass fails closed: anything but a clean chunk (a sample message of another size or
+with a constant byte changed, a Message too short for its header, a record cut at the
+chunk's end, a Schema or Channel inside the chunk) returns None, and the reader walks that chunk in Python as before, which says
+what is wrong and where.
+"""
+
+from __future__ import annotations
+
+import attrs
+import numpy as np
+from llvmlite import ir
+from mcap.opcode import Opcode
+from numba import types
+from numba.extending import intrinsic
+
+from ..kernel._jit import jit
+from .protobuf import WireLayout
+
+_MESSAGE = int(Opcode.MESSAGE)
+_MESSAGE_FIELDS = 22  # channel id u16, sequence u32, log_time u64, publish_time u64
+_CLEAN, _FOREIGN = 0, 1  # a clean chunk; a record the Python walk must judge
+_SETUP = np.array([Opcode.SCHEMA, Opcode.CHANNEL], np.uint8)  # records that change what a chunk's messages mean
+
+
+def _unaligned(width: int):
+    """(load, store) of a little-endian ``width``-byte word at any byte index of a uint8 array."""
+    word = getattr(types, f"uint{8 * width}")
+
+    def address(context, builder, aty, array, index):
+        data = context.make_array(aty)(context, builder, array).data
+        return builder.bitcast(builder.gep(data, [index]), ir.IntType(8 * width).as_pointer())
+
+    @intrinsic
+    def load(typingctx, array, index):
+        def codegen(context, builder, signature, args):
+            return builder.load(address(context, builder, signature.args[0], *args), align=1)
+
+        return word(array, types.intp), codegen
+
+    @intrinsic
+    def store(typingctx, array, index, value):
+        def codegen(context, builder, signature, args):
+            builder.store(args[2], address(context, builder, signature.args[0], args[0], args[1]), align=1)
+            return context.get_dummy_value()
+
+        return types.void(array, types.intp, word), codegen
+
+    return load, store
+
+
+_load8, _store8 = _unaligned(8)
+_load4, _store4 = _unaligned(4)
+_load2, _ = _unaligned(2)
+
+
+@jit
+def _sample_message(raw, p, record, out, q):
+    """Check the constant words of the sample message at ``p`` and move its values to out[q:]; False when a word differs."""
+    offsets, masks, values, p8, p4, p1 = record
+    for j in range(offsets.shape[0]):
+        if _load8(raw, p + offsets[j]) & masks[j] != values[j]:
+            return False
+    for j in range(p8.shape[0]):
+        _store8(out, q + p8[j, 0], _load8(raw, p + p8[j, 1]))
+    for j in range(p4.shape[0]):
+        _store4(out, q + p4[j, 0], _load4(raw, p + p4[j, 1]))
+    for j in range(p1.shape[0]):
+        out[q + p1[j, 0]] = raw[p + p1[j, 1]]
+    return True
+
+
+@jit
+def _walk_chunk(raw, channel_id, size, record, out, itemsize, others, result):
+    """Sample messages into ``out`` (the sample records' bytes), other records' offsets into ``others``.
+
+    result: [samples, other records, offset where the walk stopped, status].
+    """
+    n = raw.shape[0]
+    p = 0
+    k = 0
+    m = 0
+    status = _CLEAN
+    while p + 9 <= n:
+        length = _load8(raw, p + 1)
+        if length > np.uint64(n - p - 9):
+            break
+        if raw[p] == _MESSAGE:
+            if length < _MESSAGE_FIELDS:  # too short for its own fields: the Python walk says so
+                status = _FOREIGN
+                break
+            if _load2(raw, p + 9) == channel_id:
+                if length + 9 != size or not _sample_message(raw, p, record, out, k * itemsize):
+                    status = _FOREIGN
+                    break
+                k += 1
+                p += size
+                continue
+        others[m] = p
+        m += 1
+        p += 9 + np.int64(length)
+    result[0] = k
+    result[1] = m
+    result[2] = p
+    result[3] = status
+
+
+def _constant_words(record: WireLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(offset, mask, value) of 8-byte words inside the record that cover every constant byte."""
+    offsets, masks, values = [], [], []
+    template = record.template.tobytes()
+    consts = sorted(int(c) for c in record.const_idx)
+    i = 0
+    while i < len(consts):
+        start = min(consts[i], record.size - 8)
+        mask = bytearray(8)
+        while i < len(consts) and consts[i] < start + 8:
+            mask[consts[i] - start] = 0xFF
+            i += 1
+        offsets.append(start)
+        masks.append(int.from_bytes(mask, "little"))
+        values.append(int.from_bytes(template[start : start + 8], "little") & masks[-1])
+    return np.array(offsets, np.int64), np.array(masks, np.uint64), np.array(values, np.uint64)
+
+
+@attrs.frozen(eq=False)
+class ChunkDecoder:
+    """The compiled walk of chunks holding Message records of one fixed-layout channel."""
+
+    record: WireLayout  # of the whole Message record (mcap_format.message_layout)
+    channel_id: int
+    words: tuple = attrs.field(repr=False)  # constant words and value pieces, as _sample_message takes them
+
+    @classmethod
+    def of(cls, record: WireLayout, channel_id: int) -> ChunkDecoder:
+        if record.size < 8:
+            raise ValueError("a Message record is longer than 8 bytes")
+        return cls(record, channel_id, (*_constant_words(record), *record._pieces))
+
+    def decode(self, raw) -> tuple[np.ndarray, np.ndarray] | None:
+        """(sample records, offsets of the other records) of a clean chunk, else None (see the module)."""
+        buf = np.frombuffer(raw, np.uint8)
+        out = np.zeros(len(buf) // self.record.size, self.record.dtype)
+        others = np.empty(len(buf) // 9 + 1, np.int64)
+        result = np.zeros(4, np.int64)
+        flat = out.view(np.uint8)
+        _walk_chunk(buf, self.channel_id, self.record.size, self.words, flat, out.dtype.itemsize, others, result)
+        samples, count, stop, status = (int(v) for v in result)
+        if status != _CLEAN or stop != len(buf):
+            return None
+        others = others[:count]
+        if count and np.isin(buf[others], _SETUP).any():
+            return None
+        return out[:samples], others
