@@ -479,6 +479,24 @@ def _read_varint(data: bytes, pos: int) -> tuple[int, int]:
         shift += 7
 
 
+def _same_fields_after(data: bytes, pos: int, number: int, size: int, starts: list[int]) -> int:
+    """Past the run of nested samples at ``pos`` that repeat field ``number`` with ``size`` bytes each.
+
+    A window holds thousands of them back to back: found in one numpy pass, not a varint at a time.
+    Their value offsets go to ``starts``; returns where the run ends (``pos`` when there is none).
+    """
+    prefix = np.frombuffer(varint(number << 3 | 2) + varint(size), np.uint8)
+    stride = len(prefix) + size
+    count = (len(data) - pos) // stride
+    if count <= 0:
+        return pos
+    rows = np.frombuffer(data, np.uint8, count * stride, pos).reshape(count, stride)
+    same = (rows[:, : len(prefix)] == prefix).all(axis=1)
+    run = count if same.all() else int(np.argmin(same))
+    starts.extend(range(pos + len(prefix), pos + run * stride, stride))
+    return pos + run * stride
+
+
 def decode_window(data: bytes, layout: WireLayout) -> tuple[dict, np.ndarray, np.ndarray]:
     """(header fields, pre records, post records) of an ``mrac.EventWindow`` message."""
     spans: dict[int, list[int]] = {WINDOW_PRE: [], WINDOW_POST: []}
@@ -501,6 +519,7 @@ def decode_window(data: bytes, layout: WireLayout) -> tuple[dict, np.ndarray, np
                     raise WireFormatError(f"window sample of {length} bytes, expected {layout.size}")
                 spans[number].append(pos)
                 pos += length
+                pos = _same_fields_after(data, pos, number, layout.size, spans[number])
                 continue
             pos += length
         else:

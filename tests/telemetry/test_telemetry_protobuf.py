@@ -144,3 +144,20 @@ def test_event_dtype_fields_are_all_in_the_event_message():
     """Every kernel event field has a field of the same name in mrac.Event."""
     names = {f.name for f in pb.message_class(pb.EVENT_MESSAGE).DESCRIPTOR.fields}
     assert set(EVENT_DTYPE.names) <= names
+
+
+def test_window_fields_in_another_order_decode_the_same(seed_recording):
+    """A window whose nested samples are interleaved with header fields (another writer's order) decodes alike."""
+    samples = seed_recording.reference.samples
+    layout = pb.sample_layout(2)
+    header = {"event_index": 3, "step": 120, "kind": 2, "partial": False, "pre_expected": 20, "post_expected": 10}
+    ours = pb.encode_window(header, samples[100:120], samples[120:130], layout)
+    head = pb.message_class(pb.WINDOW_MESSAGE)(**header).SerializeToString()
+    pre_fields = ours[len(head) :][: 20 * (len(ours) - len(head)) // 30]
+    post_fields = ours[len(head) + len(pre_fields) :]
+    shuffled = pre_fields[: len(pre_fields) // 2] + head + post_fields + pre_fields[len(pre_fields) // 2 :]
+    fields, pre, post = pb.decode_window(shuffled, layout)
+    assert fields == header
+    assert same_bytes(pre, samples[100:120]) and same_bytes(post, samples[120:130])
+    parsed = pb.message_class(pb.WINDOW_MESSAGE).FromString(shuffled)
+    assert [m.step for m in parsed.pre] == list(range(100, 120))
