@@ -9,7 +9,11 @@ Choices that matter for a telemetry log:
 * A fixed-layout channel (the samples) gets chunks of its own: the uncompressed chunk is a
   plain array of equal-size Message records, written and read as one numpy array.
 * Other messages (events, windows, log lines) collect in a small chunk that is written
-  after every sample chunk, so a crash loses at most the messages of one chunk period.
+  after every sample chunk, so a crash loses at most the messages of one chunk period
+  (plus the chunks still compressing, see below).
+* Chunks are compressed on two worker threads (zstd releases the GIL) while the next one
+  fills, and written in order as they finish: at most ``COMPRESSING`` chunks are in flight,
+  ``flush`` and ``finish`` wait for all of them.
 * Every chunk is flushed to the operating system when written, and zstd frames carry
   their checksum, so a reader detects a damaged chunk instead of decoding garbage.
 """
@@ -18,7 +22,10 @@ from __future__ import annotations
 
 import io
 import struct
+import threading
 import zlib
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from typing import BinaryIO
 
 import attrs
@@ -36,6 +43,7 @@ MESSAGE_HEADER = 31  # opcode u8, length u64, channel u16, sequence u32, log_tim
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompressed size, crc
 _MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")
 _RECORD_HEAD = struct.Struct("<BQ")
+COMPRESSING = 2  # chunks compressed ahead of the file (each on a worker thread)
 
 _READERS = {
     Opcode.HEADER: mr.Header,
@@ -108,19 +116,24 @@ def header_view(rows: np.ndarray) -> np.ndarray:
 
 
 class Compressor:
-    """zstd (frames with checksums) or no compression, and the chunk's crc32."""
+    """zstd (frames with checksums) or no compression, and the chunk's crc32; callable from
+    several threads (each has its own zstd context: one is not to be shared)."""
 
     def __init__(self, compression: str, level: int = 3):
         if compression not in ("zstd", "none"):
             raise ConfigError(f"compression must be 'zstd' or 'none' (got {compression!r})")
         self.name = "zstd" if compression == "zstd" else ""
-        self._zstd = zstandard.ZstdCompressor(level=level, write_checksum=True) if self.name else None
+        self.level = level
+        self._local = threading.local()
 
     def __call__(self, raw) -> tuple[bytes, int]:
         crc = zlib.crc32(raw)
-        if self._zstd is None:
+        if not self.name:
             return bytes(raw), crc
-        return self._zstd.compress(raw), crc
+        zstd = getattr(self._local, "zstd", None)
+        if zstd is None:
+            zstd = self._local.zstd = zstandard.ZstdCompressor(level=self.level, write_checksum=True)
+        return zstd.compress(raw), crc
 
 
 @attrs.define
@@ -161,10 +174,17 @@ class ChunkWriter:
         self._time_range: list[int | None] = [None, None]
         self._message_count = 0
         self._finished = False
+        self._pool: ThreadPoolExecutor | None = None
+        self._compressing: deque = deque()  # (future of (data, crc), t0, t1, indexes, raw size), in file order
         self._write(MAGIC)
         self._write(serialize(mr.Header(profile=profile, library=library)))
 
     # ------------------------------------------------------------------ low level
+
+    def _write_record(self, data) -> None:
+        """A record outside the chunks: after every chunk handed to the workers, as if written at once."""
+        self._write_compressed_all()
+        self._write(data)
 
     def _write(self, data) -> None:
         self._f.write(data)
@@ -182,7 +202,7 @@ class ChunkWriter:
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
         schema = mr.Schema(id=len(self.schemas) + 1, name=name, encoding=encoding, data=data)
         self.schemas[schema.id] = schema
-        self._write(serialize(schema))
+        self._write_record(serialize(schema))
         return schema.id
 
     def add_channel(
@@ -202,7 +222,7 @@ class ChunkWriter:
             metadata=dict(metadata or {}),
         )
         self.channels[channel.id] = channel
-        self._write(serialize(channel))
+        self._write_record(serialize(channel))
         if layout is not None:
             record = message_layout(layout, channel.id)
             capacity = max(1, self.chunk_size // record.size)
@@ -242,12 +262,14 @@ class ChunkWriter:
             self._emit_misc()
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        self._write_compressed_all()
         offset = self._pos
         record = serialize(mr.Metadata(name=name, metadata=data))
         self._write(record)
         self._metadata_indexes.append(mr.MetadataIndex(offset=offset, length=len(record), name=name))
 
     def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int = 0) -> None:
+        self._write_compressed_all()
         offset = self._pos
         record = serialize(
             mr.Attachment(create_time=log_time, log_time=log_time, name=name, media_type=media_type, data=data)
@@ -291,12 +313,26 @@ class ChunkWriter:
         self._write_chunk(raw, lo, hi, indexes)
 
     def _write_chunk(self, raw, t0: int, t1: int, indexes: dict[int, np.ndarray]) -> None:
-        data, crc = self._compress(raw)
+        """Hand the chunk to a compressing worker (``raw`` is copied: its buffer is reused) and
+        write out the chunks ahead of it that are done."""
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=COMPRESSING, thread_name_prefix="mcap-compress")
+        raw = bytes(raw)
+        self._compressing.append((self._pool.submit(self._compress, raw), t0, t1, indexes, len(raw)))
+        while self._compressing and (len(self._compressing) > COMPRESSING or self._compressing[0][0].done()):
+            self._write_compressed(*self._compressing.popleft())
+
+    def _write_compressed_all(self) -> None:
+        while self._compressing:
+            self._write_compressed(*self._compressing.popleft())
+
+    def _write_compressed(self, future, t0: int, t1: int, indexes: dict[int, np.ndarray], raw_size: int) -> None:
+        data, crc = future.result()
         compression = self._compress.name.encode()
         start = self._pos
         body = 8 + 8 + 8 + 4 + 4 + len(compression) + 8 + len(data)
         self._write(
-            _CHUNK_HEAD.pack(Opcode.CHUNK, body, t0, t1, len(raw), crc)
+            _CHUNK_HEAD.pack(Opcode.CHUNK, body, t0, t1, raw_size, crc)
             + struct.pack("<I", len(compression))
             + compression
             + struct.pack("<Q", len(data))
@@ -320,7 +356,7 @@ class ChunkWriter:
                 message_index_length=self._pos - index_start,
                 compression=self._compress.name,
                 compressed_size=len(data),
-                uncompressed_size=len(raw),
+                uncompressed_size=raw_size,
             )
         )
         self._f.flush()
@@ -330,7 +366,14 @@ class ChunkWriter:
         for cid in self._fixed:
             self._emit_fixed(cid)
         self._emit_misc()
+        self._write_compressed_all()
         self._f.flush()
+
+    def close_workers(self) -> None:
+        """Stop the compressing threads (after ``finish``, or when the file is abandoned)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
 
     # ------------------------------------------------------------------ summary
 
@@ -385,6 +428,7 @@ class ChunkWriter:
         self._f.write(MAGIC)
         self._f.flush()
         self._finished = True
+        self.close_workers()
 
 
 # ----------------------------------------------------------------------------- reading

@@ -147,9 +147,12 @@ class McapSink:
     def abort(self) -> None:
         """Stop without a summary (the file stays readable up to its last chunk)."""
         if self._writer is not None:
-            self._writer.flush()
-            self._file.close()
-            self._writer = None
+            try:
+                self._writer.flush()
+            finally:
+                self._writer.close_workers()
+                self._file.close()
+                self._writer = None
 
 
 def _mode_name(code) -> str:
