@@ -39,6 +39,7 @@ from .engine import (
     verify,
     verify_report,
 )
+from .block_compare import first_differing_row
 from .run_log import RunLog
 from .runner import EVENT_RING, ReplayOutput, _concat, _drain
 from .streaming_plant import PlantCarry
@@ -78,7 +79,7 @@ class _BlockVerifier:
         if m:
             self._replay(block[:m])
             if self.plant is not None:
-                self.plant.feed(block[:m])
+                self.plant.submit(block[:m])
 
     def _replay(self, rec: np.ndarray) -> None:
         m = len(rec)
@@ -89,7 +90,7 @@ class _BlockVerifier:
         while i < m:
             i = replay_block(self.prm, self.state, rec, i, m, out, self.events, self.ectl)
             _drain(self.events, self.ectl, self.kept)
-        if self.divergence is None and _differs(rec, out):
+        if self.divergence is None and first_differing_row(rec, out, CONTROLLER_FIELDS) >= 0:
             d = first_sample_divergence(rec, out, CONTROLLER_FIELDS, m, self.cfg.dt)
             if d is not None:
                 k = d.step + self.n
@@ -103,31 +104,6 @@ class _BlockVerifier:
             self.finite_mismatch = True
         self.per_step_events += int(np.asarray(rec["events"], np.int64).sum())
         self.n += m
-
-
-_MASKS: dict[np.dtype, np.ndarray] = {}
-
-
-def _controller_mask(dtype: np.dtype) -> np.ndarray:
-    """32-bit lanes of a record, all ones over the bytes of the compared fields."""
-    mask = _MASKS.get(dtype)
-    if mask is None:
-        raw = np.zeros(dtype.itemsize + (-dtype.itemsize) % 4, np.uint8)
-        for name in CONTROLLER_FIELDS:
-            field, offset = dtype.fields[name][:2]
-            raw[offset : offset + field.itemsize] = 0xFF
-        mask = _MASKS[dtype] = raw.view(np.uint32)
-    return mask
-
-
-def _differs(rec: np.ndarray, new: np.ndarray) -> bool:
-    """True when any compared field differs in any bit (a screen: the exact search follows)."""
-    mask = _controller_mask(rec.dtype)
-    if rec.dtype.itemsize % 4 or not (rec.flags.c_contiguous and new.flags.c_contiguous):
-        return True
-    a = rec.view(np.uint32).reshape(len(rec), -1)
-    b = new.view(np.uint32).reshape(len(new), -1)
-    return bool(((a ^ b) & mask).any())
 
 
 def verify_blocks(
@@ -154,6 +130,8 @@ def verify_blocks(
     run = _BlockVerifier(cfg, plant if isinstance(plant, PlantCarry) else None)
     for block in blocks:
         run.feed(block)
+    if isinstance(plant, PlantCarry):
+        plant.settle()
     facts = facts() if callable(facts) else facts
     n = run.n
     events = events() if callable(events) else events

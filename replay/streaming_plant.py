@@ -11,6 +11,8 @@ Memory is one block, however long the log.
 from __future__ import annotations
 
 import mmap
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor, wait
 from typing import Any
 
 import numpy as np
@@ -22,13 +24,15 @@ from mrac_telemetry.kernel.layout import build_plant
 from mrac_telemetry.kernel.loops import simulate_block
 from mrac_telemetry.loop import ControlLoop
 from mrac_telemetry.record_layout import EXO_DTYPE
-from mrac_telemetry.rings import EVENT_HEAD, EVENT_TAIL, RING_HEAD, RING_TAIL, drain
+from mrac_telemetry.rings import EVENT_HEAD, EVENT_TAIL, RING_HEAD, RING_TAIL
 
+from .block_compare import first_differing_row
 from .engine import Divergence, _check, first_sample_divergence
 from .run_log import EXO_FIELDS, PADDING_FIELDS, SIMULATION_FIELDS
 
 PLANT_FIELDS = tuple(f for f in SIMULATION_FIELDS if f not in PADDING_FIELDS)
 RELEASE_BYTES = 16 << 20
+AHEAD = 4  # blocks the caller may run ahead of the carry's own thread (bounded memory)
 
 
 class PlantCarry:
@@ -44,6 +48,8 @@ class PlantCarry:
         self.k = 0
         self.divergence: Divergence | None = None
         self.too_long = False
+        self._pool: ThreadPoolExecutor | None = None
+        self._pending: deque = deque()
 
     @property
     def open(self) -> bool:
@@ -81,14 +87,7 @@ class PlantCarry:
                 )
                 - k0
             )
-            out = drain(loop.ring, loop.ring_control)
-            if self.divergence is None and len(out) == reached - i:
-                d = first_sample_divergence(rec[i:reached], out, PLANT_FIELDS, reached - i, self.cfg.dt)
-                if d is not None:
-                    k = d.step + k0 + i
-                    self.divergence = Divergence(k, k * self.cfg.dt, d.signal, d.recorded, d.replayed)
-            elif self.divergence is None:
-                raise TelemetryError("the plant check's ring dropped samples")  # capacity < block: a config bug
+            self._compare(rec, i, reached, k0)
             i = reached
         self.k += m
         end = (self.k * EXO_DTYPE.itemsize) // mmap.PAGESIZE * mmap.PAGESIZE
@@ -96,7 +95,46 @@ class PlantCarry:
             self._map.madvise(mmap.MADV_DONTNEED, self._released, end - self._released)
             self._released = end
 
+    def submit(self, rec: np.ndarray) -> None:
+        """:meth:`feed` on the carry's own thread, at most ``AHEAD`` blocks behind the caller.
+
+        The compiled loop and comparison release the GIL, so the plant re-simulation runs beside
+        the controller replay; ``rec`` must not change until :meth:`settle`.
+        """
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="verify-plant")
+        self._pending.append(self._pool.submit(self.feed, rec))
+        while len(self._pending) > AHEAD:
+            self._pending.popleft().result()
+
+    def settle(self) -> None:
+        """Wait for every submitted block (raising what the carry raised)."""
+        while self._pending:
+            self._pending.popleft().result()
+
+    def _compare(self, rec: np.ndarray, i: int, reached: int, k0: int) -> None:
+        """The plant fields of rec[i:reached] against what the loop just wrote into its ring (read in place)."""
+        ring, control = self.loop.ring, self.loop.ring_control
+        tail, head = int(control[RING_TAIL]), int(control[RING_HEAD])
+        control[RING_TAIL] = head
+        if self.divergence is not None:
+            return
+        if head - tail != reached - i:
+            raise TelemetryError("the plant check's ring dropped samples")  # capacity < block: a config bug
+        start = tail & (len(ring) - 1)
+        cut = min(head - tail, len(ring) - start)  # the ring wraps after this many
+        for lo, new in ((0, ring[start : start + cut]), (cut, ring[: head - tail - cut])):
+            if not len(new):
+                continue
+            recorded = rec[i + lo : i + lo + len(new)]
+            if first_differing_row(recorded, new, PLANT_FIELDS) >= 0:
+                d = first_sample_divergence(recorded, new, PLANT_FIELDS, len(new), self.cfg.dt)
+                k = d.step + k0 + i + lo
+                self.divergence = Divergence(k, k * self.cfg.dt, d.signal, d.recorded, d.replayed)
+                return
+
     def check(self) -> tuple[Divergence | None, dict[str, Any]]:
+        self.settle()
         if self.too_long and self.divergence is None:
             detail = f"not run: the log holds more samples than the {len(self.exo)} it declares"
             return None, {"plant_resimulation": _check(False, None, detail)}
@@ -104,5 +142,10 @@ class PlantCarry:
         return self.divergence, {"plant_resimulation": _check(True, self.divergence is None, detail)}
 
     def close(self) -> None:
+        wait(self._pending)  # nothing may still write into the mapping (an error was raised already, or settled)
+        self._pending.clear()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
         del self.exo
         self._map.close()

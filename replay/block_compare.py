@@ -1,0 +1,74 @@
+"""Bit-for-bit comparison of two blocks of records over chosen fields, compiled: :func:`first_differing_row`.
+
+Verify compares every recorded block with its replay. Per field in numpy that is a pass
+(and a temporary) per field per block; here one compiled pass over the records' 32-bit
+lanes, masked to the compared fields' bytes, finds the first row that differs in any bit
+(NaN payloads included) and stops there. Which field and value differ is then asked of
+:func:`replay.engine.first_sample_divergence` on that one block, so the sentences stay its own.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from mrac_telemetry.kernel._jit import jit
+
+_MASKS: dict[tuple[np.dtype, tuple[str, ...]], np.ndarray] = {}
+
+
+def field_mask(dtype: np.dtype, fields: Sequence[str]) -> np.ndarray:
+    """The record's 32-bit lanes, all ones over the bytes of ``fields`` (padded to whole lanes)."""
+    key = (dtype, tuple(fields))
+    mask = _MASKS.get(key)
+    if mask is None:
+        raw = np.zeros(dtype.itemsize + (-dtype.itemsize) % 4, np.uint8)
+        for name in fields:
+            field, offset = dtype.fields[name][:2]
+            raw[offset : offset + field.itemsize] = 0xFF
+        mask = _MASKS[key] = raw.view(np.uint32)
+    return mask
+
+
+@jit
+def _first_masked_difference(a, b, mask):
+    """First row i where (a[i] ^ b[i]) & mask has a bit set, else -1 (a, b: uint32 lanes, one row per record)."""
+    for i in range(a.shape[0]):
+        acc = np.uint32(0)
+        for j in range(mask.shape[0]):
+            acc |= (a[i, j] ^ b[i, j]) & mask[j]
+        if acc:
+            return i
+    return -1
+
+
+def _lanes(records: np.ndarray) -> np.ndarray | None:
+    if records.dtype.itemsize % 4 or not records.flags.c_contiguous:
+        return None
+    return records.view(np.uint32).reshape(len(records), -1)
+
+
+def first_differing_row(rec: np.ndarray, new: np.ndarray, fields: Sequence[str]) -> int:
+    """The first row where ``fields`` of ``rec`` and ``new`` (same dtype and length) differ in any bit, else -1."""
+    if rec.dtype != new.dtype or len(rec) != len(new):
+        raise ValueError(f"blocks of {len(rec)} {rec.dtype} and {len(new)} {new.dtype} records are not comparable")
+    a, b = _lanes(rec), _lanes(new)
+    if a is None:
+        a = _lanes(np.ascontiguousarray(rec))
+        if a is None:  # a record size that is no whole number of lanes: one field at a time
+            return _per_field(rec, new, fields)
+    if b is None:
+        b = _lanes(np.ascontiguousarray(new))
+    return int(_first_masked_difference(a, b, field_mask(rec.dtype, fields)))
+
+
+def _per_field(rec: np.ndarray, new: np.ndarray, fields: Sequence[str]) -> int:
+    first = -1
+    for name in fields:
+        x = np.ascontiguousarray(rec[name]).view(np.uint8).reshape(len(rec), -1)
+        y = np.ascontiguousarray(new[name]).view(np.uint8).reshape(len(new), -1)
+        rows = np.flatnonzero((x != y).any(axis=1))
+        if len(rows) and (first < 0 or rows[0] < first):
+            first = int(rows[0])
+    return first
