@@ -1,6 +1,7 @@
 """Long runs in bounded memory (issue 15): peak RSS of ``mrac-telemetry run --out`` for
 1 min and 10 h at 1 kHz, peak RSS of the streaming verify over 1 h and 10 h logs at 1 kHz,
-and the streaming verify's rate (MCAP decoding included).
+and the streaming verify's rate (MCAP decoding included) beside the official ``mcap`` reader
+only iterating the same log's sample messages (payloads not decoded).
 
 Each figure comes from a fresh subprocess reporting its own ``ru_maxrss``. The run
 figures are the CLI as a user calls it (the bias scenario, recommended config, MCAP only):
@@ -27,7 +28,8 @@ FIGURES = [
     ("verify_peak_rss_mb_1h_1khz", None, "MB", "lower"),
     ("verify_peak_rss_mb_10h_1khz", "verify_peak_rss_mb_1h_1khz", "MB", "lower"),
     ("verify_peak_rss_mb_10min_1khz", None, "MB", "lower"),
-    ("verify_samples_per_s", None, "samples/s", "higher"),
+    ("verify_samples_per_s", "verify_raw_read_samples_per_s", "samples/s", "higher"),
+    ("verify_raw_read_samples_per_s", None, "samples/s", "higher"),
 ]
 
 SCENARIO = "bias"
@@ -110,6 +112,16 @@ print(json.dumps({"status": report.status, "steps": report.steps_checked, "wall"
                   "rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}), file=sys.stderr)
 """
 
+# the baseline: the official mcap reader iterating the same log's sample messages, payloads not decoded
+_CHILD_RAW_READ = """
+import json, sys, time
+from mcap.reader import make_reader
+t0 = time.perf_counter()
+with open(sys.argv[1], "rb") as f:
+    n = sum(1 for _ in make_reader(f).iter_messages(topics=["/mrac/sample"]))
+print(json.dumps({"messages": n, "wall": time.perf_counter() - t0}), file=sys.stderr)
+"""
+
 
 def _child(code: str, *args: str) -> dict:
     """Run ``code`` in a fresh interpreter; its last stderr line is a JSON report."""
@@ -150,6 +162,10 @@ def verify_figures(duration: str, out_dir: Path) -> dict:
     report = _child(_CHILD_VERIFY, str(out_dir / "run.mcap"))
     if report["status"] != "reproduced" or report["steps"] != recorded["written"]:
         raise RuntimeError(f"the {duration} log did not verify: {report}")
+    raw = _child(_CHILD_RAW_READ, str(out_dir / "run.mcap"))
+    if raw["messages"] != recorded["written"]:
+        raise RuntimeError(f"the official reader found {raw['messages']} sample messages in the {duration} log")
+    report["raw_rate"] = raw["messages"] / raw["wall"]
     return report
 
 
@@ -166,7 +182,8 @@ def measure(quick: bool = False) -> dict[str, float]:
         for label in ["10min"] if quick else ["1h", "10h"]:
             report = verify_figures(label, tmp / f"verify-{label}")
             out[f"verify_peak_rss_mb_{label}_1khz"] = report["rss_kb"] / 1024.0
-            rates.append(report["steps"] / report["wall"])
+            rates.append((report["steps"] / report["wall"], report["raw_rate"]))
             (tmp / f"verify-{label}" / "run.mcap").unlink()
-        out["verify_samples_per_s"] = rates[-1]  # the longest log: start-up amortized
+        # the longest log: start-up amortized
+        out["verify_samples_per_s"], out["verify_raw_read_samples_per_s"] = rates[-1]
     return out

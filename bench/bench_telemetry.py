@@ -2,6 +2,12 @@
 official ``mcap`` writer and reader on the same data beside them; then a one-hour run at
 1 kHz (3.6 M samples) recorded to MCAP and RRD, with its memory over time.
 
+Baselines: the official ``Writer`` writing the same payload bytes (encoded beforehand, one
+``add_message`` per sample); the official reader iterating the same file's sample messages
+without decoding their payloads. ``mcap_read`` is :func:`read_mcap` (every sample decoded and
+gathered, every integrity check); ``mcap_block_read`` the chunk-by-chunk pass streaming verify
+reads with (samples handed out per chunk, the same checks).
+
 Data: the seed scenario at dt = 1 ms (120,000 samples of p = 2). Rates are samples per
 second including file open, summary and close; the median of the repeats is reported.
 """
@@ -21,6 +27,7 @@ import numpy as np
 FIGURES = [
     ("mcap_write_samples_per_s", "mcap_raw_write_samples_per_s", "samples/s", "higher"),
     ("mcap_read_samples_per_s", "mcap_raw_read_samples_per_s", "samples/s", "higher"),
+    ("mcap_block_read_samples_per_s", "mcap_raw_read_samples_per_s", "samples/s", "higher"),
     ("rrd_write_samples_per_s", None, "samples/s", "higher"),
     ("mcap_raw_write_samples_per_s", None, "samples/s", "higher"),
     ("mcap_raw_read_samples_per_s", None, "samples/s", "higher"),
@@ -83,8 +90,16 @@ def _raw_write(path: Path, samples: np.ndarray, cfg) -> None:
         w.finish()
 
 
-def _raw_read(path: Path, p: int) -> np.ndarray:
-    """The official mcap reader, into the same numpy records (payloads decoded in one block)."""
+def _raw_read(path: Path) -> int:
+    """The official mcap reader iterating the file's sample messages, payloads not decoded: their count."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        return sum(1 for _ in make_reader(f).iter_messages(topics=["/mrac/sample"]))
+
+
+def _official_samples(path: Path, p: int) -> np.ndarray:
+    """The sample records as the official mcap reader sees the file (the cross-check of both readers)."""
     from mcap.reader import make_reader
 
     from mrac_telemetry.sinks import protobuf as pb
@@ -92,8 +107,23 @@ def _raw_read(path: Path, p: int) -> np.ndarray:
     layout = pb.sample_layout(p)
     with open(path, "rb") as f:
         data = b"".join(m.data for _, _, m in make_reader(f).iter_messages(topics=["/mrac/sample"]))
-    records, _ = layout.decode(np.frombuffer(data, np.uint8).reshape(-1, layout.size))
+    records, bad = layout.decode(np.frombuffer(data, np.uint8).reshape(-1, layout.size))
+    if bad >= 0:
+        raise RuntimeError(f"sample message {bad} is not in the fixed layout")
     return records
+
+
+def _block_read(path: Path) -> int:
+    from mrac_telemetry.sinks.mcap_blocks import open_mcap_blocks
+
+    source = open_mcap_blocks(path)
+    try:
+        n = sum(len(block) for block in source.blocks())
+        if source.damaged:
+            raise RuntimeError(f"{path}: the block pass found the file damaged")
+    finally:
+        source.close()
+    return n
 
 
 def throughput(quick: bool) -> dict[str, float]:
@@ -116,15 +146,19 @@ def throughput(quick: bool) -> dict[str, float]:
                 len(samples), lambda: _feed(RerunSink(tmp / "run.rrd"), info, samples, block), repeats
             ),
             "mcap_read_samples_per_s": _median_rate(len(samples), lambda: read_mcap(fast), repeats),
+            "mcap_block_read_samples_per_s": _median_rate(len(samples), lambda: _block_read(fast), repeats),
         }
         raw = tmp / "raw.mcap"
         out["mcap_raw_write_samples_per_s"] = _median_rate(
             raw_n, lambda: _raw_write(raw, samples[:raw_n], cfg), max(1, repeats // 2)
         )
-        assert _raw_read(fast, 2).tobytes() == samples.tobytes()  # the baseline reads the same bytes
-        out["mcap_raw_read_samples_per_s"] = _median_rate(
-            len(samples), lambda: _raw_read(fast, 2), max(1, repeats // 2)
-        )
+        if _official_samples(fast, 2).tobytes() != samples.tobytes() or read_mcap(fast).samples.tobytes() != (
+            samples.tobytes()
+        ):  # both readers read the same bytes, or the figures compare nothing
+            raise RuntimeError("the official reader and read_mcap disagree with the samples written")
+        if _raw_read(fast) != len(samples):
+            raise RuntimeError("the official reader does not count every sample message")
+        out["mcap_raw_read_samples_per_s"] = _median_rate(len(samples), lambda: _raw_read(fast), max(1, repeats // 2))
     return out
 
 
