@@ -24,6 +24,7 @@ from mrac_telemetry.kernel.loops import replay_block
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
 from mrac_telemetry.rings import EVENT_CONTROL_WORDS
 
+from .block_compare import first_differing_row
 from .engine import (
     CONTROLLER_FIELDS,
     OWN_LOG_CRITERION,
@@ -39,7 +40,6 @@ from .engine import (
     verify,
     verify_report,
 )
-from .block_compare import first_differing_row
 from .run_log import RunLog
 from .runner import EVENT_RING, ReplayOutput, _concat, _drain
 from .streaming_plant import PlantCarry
