@@ -26,6 +26,7 @@ from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, RESET_KINDS
 from mrac_telemetry.scenarios import EXPECTATION_MEANINGS
 
 from . import decisions as dec
+from .block_compare import first_differing_row
 from .identify import PlantFit, fit_first_order, model_scenario
 from .run_log import PADDING_FIELDS, SIMULATION_FIELDS, RunLog
 from .runner import ReplayOutput, replay
@@ -131,6 +132,9 @@ def first_sample_divergence(
     rec: np.ndarray, new: np.ndarray, fields, n: int, dt: float, tolerance: float | None = None
 ) -> Divergence | None:
     """Comparison of ``fields`` over the first n samples: bit-level, or within ``tolerance`` for floats."""
+    if tolerance is None and rec.dtype == new.dtype and min(len(rec), len(new)) >= n:
+        if first_differing_row(rec[:n], new[:n], fields) < 0:  # one compiled pass: the usual answer, none
+            return None
     best = None
     for name in fields:
         a = np.ascontiguousarray(rec[name][:n])
