@@ -532,7 +532,11 @@ def decode_window(data: bytes, layout: WireLayout) -> tuple[dict, np.ndarray, np
     windows = []
     for number in (WINDOW_PRE, WINDOW_POST):
         starts = np.array(spans[number], np.int64)
-        rows = buf[starts[:, None] + np.arange(layout.size)] if len(starts) else np.zeros((0, layout.size), np.uint8)
+        rows = (  # whole rows gathered (each one contiguous), not byte by byte
+            np.lib.stride_tricks.sliding_window_view(buf, layout.size)[starts]
+            if len(starts)
+            else np.zeros((0, layout.size), np.uint8)
+        )
         records, bad = layout.decode(rows)
         if bad >= 0:
             raise WireFormatError(f"window sample {bad} is not in the fixed mrac.Sample layout")
