@@ -125,6 +125,8 @@ def step_problems(steps: np.ndarray, gaps: list[tuple[int, int]]) -> list[str]:
     if len(steps) == 0:
         return out
     back = np.flatnonzero(np.diff(steps) <= 0)
+    if not len(back) and steps[0] == 0 and steps[-1] == len(steps) - 1:
+        return out  # 0, 1, ..., n-1: nothing repeated, nothing missing (the sorts below are for the rest)
     if len(back):
         i = int(back[0])
         out.append(
