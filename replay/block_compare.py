@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from mrac_telemetry.errors import SchemaError
 from mrac_telemetry.kernel._jit import jit
 
 _MASKS: dict[tuple[np.dtype, tuple[str, ...]], np.ndarray] = {}
@@ -52,7 +53,7 @@ def _lanes(records: np.ndarray) -> np.ndarray | None:
 def first_differing_row(rec: np.ndarray, new: np.ndarray, fields: Sequence[str]) -> int:
     """The first row where ``fields`` of ``rec`` and ``new`` (same dtype and length) differ in any bit, else -1."""
     if rec.dtype != new.dtype or len(rec) != len(new):
-        raise ValueError(f"blocks of {len(rec)} {rec.dtype} and {len(new)} {new.dtype} records are not comparable")
+        raise SchemaError(f"blocks of {len(rec)} {rec.dtype} and {len(new)} {new.dtype} records are not comparable")
     a, b = _lanes(rec), _lanes(new)
     if a is None:
         a = _lanes(np.ascontiguousarray(rec))

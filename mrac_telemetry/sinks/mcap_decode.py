@@ -26,6 +26,7 @@ from mcap.opcode import Opcode
 from numba import types
 from numba.extending import intrinsic
 
+from ..errors import SchemaError
 from ..kernel._jit import jit
 from .protobuf import WireLayout
 
@@ -145,8 +146,8 @@ class ChunkDecoder:
 
     @classmethod
     def of(cls, record: WireLayout, channel_id: int) -> ChunkDecoder:
-        if record.size < 8:
-            raise ValueError("a Message record is longer than 8 bytes")
+        if record.size < 8:  # the constant words are 8 bytes inside the record
+            raise SchemaError(f"a Message record of {record.size} bytes: it is at least 8 bytes long")
         return cls(record, channel_id, (*_constant_words(record), *record._pieces))
 
     def decode(self, raw) -> tuple[np.ndarray, np.ndarray] | None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mrac_telemetry.errors import SchemaError
 from mrac_telemetry.record_layout import sample_dtype
 from replay.block_compare import first_differing_row
 
@@ -78,7 +79,7 @@ def test_the_earliest_row_wins_across_fields():
 
 def test_blocks_of_other_shapes_are_refused():
     """Blocks of different lengths cannot be compared row by row."""
-    with pytest.raises(ValueError, match="not comparable"):
+    with pytest.raises(SchemaError, match="not comparable"):
         first_differing_row(_block(5), _block(6), ("J",))
 
 
