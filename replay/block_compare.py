@@ -47,13 +47,15 @@ def _first_masked_difference(a, b, mask):
 def _lanes(records: np.ndarray) -> np.ndarray | None:
     if records.dtype.itemsize % 4 or not records.flags.c_contiguous:
         return None
-    return records.view(np.uint32).reshape(len(records), -1)
+    return records.view(np.uint32).reshape(len(records), records.dtype.itemsize // 4)
 
 
 def first_differing_row(rec: np.ndarray, new: np.ndarray, fields: Sequence[str]) -> int:
     """The first row where ``fields`` of ``rec`` and ``new`` (same dtype and length) differ in any bit, else -1."""
     if rec.dtype != new.dtype or len(rec) != len(new):
         raise SchemaError(f"blocks of {len(rec)} {rec.dtype} and {len(new)} {new.dtype} records are not comparable")
+    if not len(rec):
+        return -1
     a, b = _lanes(rec), _lanes(new)
     if a is None:
         a = _lanes(np.ascontiguousarray(rec))

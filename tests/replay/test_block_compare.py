@@ -89,3 +89,8 @@ def test_a_non_contiguous_block_is_compared_too():
     new = rec.copy()
     new["J"][22] = -1.0
     assert first_differing_row(rec[::2], new[::2], ("J",)) == 11
+
+
+def test_empty_blocks_do_not_differ():
+    """Two empty blocks (a log that holds no sample) have no differing row."""
+    assert first_differing_row(_block(0), _block(0), ("J",)) == -1
