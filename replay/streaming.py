@@ -24,6 +24,7 @@ from mrac_telemetry.kernel.loops import replay_block
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
 from mrac_telemetry.rings import EVENT_CONTROL_WORDS
 
+from .block_compare import first_differing_row
 from .engine import (
     CONTROLLER_FIELDS,
     OWN_LOG_CRITERION,
@@ -80,7 +81,7 @@ class _BlockVerifier:
         if m:
             self._replay(block[:m])
             if self.plant is not None:
-                self.plant.feed(block[:m])
+                self.plant.submit(block[:m])
 
     def _replay(self, rec: np.ndarray) -> None:
         m = len(rec)
@@ -91,7 +92,7 @@ class _BlockVerifier:
         while i < m:
             i = replay_block(self.prm, self.state, rec, i, m, out, self.events, self.ectl)
             _drain(self.events, self.ectl, self.kept)
-        if self.divergence is None and _differs(rec, out, self.fields):
+        if self.divergence is None and first_differing_row(rec, out, self.fields) >= 0:
             d = first_sample_divergence(rec, out, self.fields, m, self.cfg.dt)
             if d is not None:
                 k = d.step + self.n
@@ -105,31 +106,6 @@ class _BlockVerifier:
             self.finite_mismatch = True
         self.per_step_events += int(np.asarray(rec["events"], np.int64).sum())
         self.n += m
-
-
-_MASKS: dict[tuple[np.dtype, tuple[str, ...]], np.ndarray] = {}
-
-
-def _controller_mask(dtype: np.dtype, fields: tuple[str, ...]) -> np.ndarray:
-    """32-bit lanes of a record, all ones over the bytes of the compared fields."""
-    mask = _MASKS.get((dtype, fields))
-    if mask is None:
-        raw = np.zeros(dtype.itemsize + (-dtype.itemsize) % 4, np.uint8)
-        for name in fields:
-            field, offset = dtype.fields[name][:2]
-            raw[offset : offset + field.itemsize] = 0xFF
-        mask = _MASKS[(dtype, fields)] = raw.view(np.uint32)
-    return mask
-
-
-def _differs(rec: np.ndarray, new: np.ndarray, fields: tuple[str, ...] = CONTROLLER_FIELDS) -> bool:
-    """True when any compared field differs in any bit (a screen: the exact search follows)."""
-    mask = _controller_mask(rec.dtype, fields)
-    if rec.dtype.itemsize % 4 or not (rec.flags.c_contiguous and new.flags.c_contiguous):
-        return True
-    a = rec.view(np.uint32).reshape(len(rec), -1)
-    b = new.view(np.uint32).reshape(len(new), -1)
-    return bool(((a ^ b) & mask).any())
 
 
 def verify_blocks(
@@ -157,6 +133,8 @@ def verify_blocks(
     run = _BlockVerifier(cfg, plant if isinstance(plant, PlantCarry) else None, fields)
     for block in blocks:
         run.feed(block)
+    if isinstance(plant, PlantCarry):
+        plant.settle()
     facts = facts() if callable(facts) else facts
     n = run.n
     events = events() if callable(events) else events

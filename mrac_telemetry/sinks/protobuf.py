@@ -672,6 +672,24 @@ def _read_varint(data: bytes, pos: int) -> tuple[int, int]:
         shift += 7
 
 
+def _same_fields_after(data: bytes, pos: int, number: int, size: int, starts: list[int]) -> int:
+    """Past the run of nested samples at ``pos`` that repeat field ``number`` with ``size`` bytes each.
+
+    A window holds thousands of them back to back: found in one numpy pass, not a varint at a time.
+    Their value offsets go to ``starts``; returns where the run ends (``pos`` when there is none).
+    """
+    prefix = np.frombuffer(varint(number << 3 | 2) + varint(size), np.uint8)
+    stride = len(prefix) + size
+    count = (len(data) - pos) // stride
+    if count <= 0:
+        return pos
+    rows = np.frombuffer(data, np.uint8, count * stride, pos).reshape(count, stride)
+    same = (rows[:, : len(prefix)] == prefix).all(axis=1)
+    run = count if same.all() else int(np.argmin(same))
+    starts.extend(range(pos + len(prefix), pos + run * stride, stride))
+    return pos + run * stride
+
+
 def decode_window(
     data: bytes, layout: WireLayout, version: int = SAMPLE_SCHEMA_VERSION
 ) -> tuple[dict, np.ndarray, np.ndarray]:
@@ -696,6 +714,7 @@ def decode_window(
                     raise WireFormatError(f"window sample of {length} bytes, expected {layout.size}")
                 spans[number].append(pos)
                 pos += length
+                pos = _same_fields_after(data, pos, number, layout.size, spans[number])
                 continue
             pos += length
         else:
@@ -708,7 +727,11 @@ def decode_window(
     windows = []
     for number in (WINDOW_PRE, WINDOW_POST):
         starts = np.array(spans[number], np.int64)
-        rows = buf[starts[:, None] + np.arange(layout.size)] if len(starts) else np.zeros((0, layout.size), np.uint8)
+        rows = (  # whole rows gathered (each one contiguous), not byte by byte
+            np.lib.stride_tricks.sliding_window_view(buf, layout.size)[starts]
+            if len(starts)
+            else np.zeros((0, layout.size), np.uint8)
+        )
         records, bad = layout.decode(rows)
         if bad >= 0:
             raise WireFormatError(f"window sample {bad} is not in the fixed mrac.Sample layout")
