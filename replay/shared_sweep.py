@@ -9,8 +9,6 @@ which configurations share a base and hands the kernel's compiled blocks their a
 from __future__ import annotations
 
 import math
-import threading
-from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -44,19 +42,8 @@ from mrac_telemetry.kernel.sweep import (
 )
 from mrac_telemetry.record_layout import EVENT_DTYPE
 
-# A sweep on several threads runs independent shards (contiguous runs of configurations),
-# each a SharedSweep of its own over the whole log on one thread, taken from a queue: no
-# thread ever waits for another before the end. (One sweep with a parallel region per
-# block waited for the slowest thread at every region: with another process on one of
-# two cores it ran at half the speed of one thread.) Sharding costs sharing (a group split
-# across shards runs one base per shard): SHARDS_PER_THREAD trades that for balance, and
-# a shard has at least MIN_SHARD configurations.
-SHARDS_PER_THREAD = 1
-MIN_SHARD = 16
-# steps per block: the host's work between two compiled calls holds the GIL, which shard
-# threads share; longer blocks cost about as much kernel work (members that detach run
-# full steps until the block ends, but fewer blocks mean fewer regroupings to run)
-BLOCK = 1024
+# members are handed to the threads in chunks this large (their costs differ a hundredfold)
+MEMBER_CHUNK = 16
 
 
 def _word_index(dtype: np.dtype, names, p: int | None = None) -> np.ndarray:
@@ -176,7 +163,7 @@ class SharedSweep:
     """Shared-trajectory sweep of many configurations over one input stream (see
     :mod:`mrac_telemetry.kernel.sweep`)."""
 
-    def __init__(self, prms: np.ndarray, states: np.ndarray, sample_dtype: np.dtype, capacity: int, block: int = BLOCK):
+    def __init__(self, prms: np.ndarray, states: np.ndarray, sample_dtype: np.dtype, capacity: int, block: int = 256):
         n = len(prms)
         self.n = n
         self.block = block
@@ -319,7 +306,8 @@ class SharedSweep:
             if len(active):
                 advance_groups(self.groups, block, inputs, k0, k1)
             units, n_classes = self.classes(block)
-            advance_members(units, self.cfg, self.groups, block, inputs, k0, k1, self.dec)
+            with numba.parallel_chunksize(MEMBER_CHUNK):
+                advance_members(units, self.cfg, self.groups, block, inputs, k0, k1, self.dec)
             self.stats["class_steps"] += int((self.units.rep_end[:n_classes] - k0).sum())
             self.stats["base_steps"] += (k1 - k0) * len(active)
             if finish_block(k0, k1, self.group_of, block, counts):
@@ -328,50 +316,3 @@ class SharedSweep:
                 progress.update((k1 - k0) * self.n)
         for name, count in zip(("full_steps", "light_steps", "rebuild_steps"), counts.tolist()):
             self.stats[name] += count
-
-
-def shard_bounds(n: int, threads: int) -> list[tuple[int, int]]:
-    """Contiguous shards [lo, hi) of n configurations for ``threads`` threads (see SHARDS_PER_THREAD)."""
-    shards = max(1, min(threads * SHARDS_PER_THREAD, n // MIN_SHARD))
-    cuts = [i * n // shards for i in range(shards + 1)]
-    return list(zip(cuts[:-1], cuts[1:]))
-
-
-class _LockedProgress:
-    """One progress object updated from several shard threads."""
-
-    def __init__(self, progress):
-        self._progress = progress
-        self._lock = threading.Lock()
-
-    def update(self, n: int) -> None:
-        with self._lock:
-            self._progress.update(n)
-
-
-def sweep_shared(prms, states, sample_dtype, capacity: int, inputs, progress=None, threads: int | None = None):
-    """Every configuration over ``inputs`` by shared trajectories: (DecisionRows, stats).
-
-    On ``threads`` threads (default: numba's thread count) in shards (see SHARDS_PER_THREAD);
-    each configuration's decisions are those of a single SharedSweep over all of them (a
-    configuration's decisions never depend on whom it shares with). ``states`` is advanced
-    in place.
-    """
-    threads = numba.get_num_threads() if threads is None else threads
-    bounds = shard_bounds(len(prms), threads)
-    if len(bounds) == 1:
-        sweep = SharedSweep(prms, states, sample_dtype, capacity)
-        sweep.run(inputs, progress)
-        return sweep.dec, sweep.stats
-    locked = None if progress is None else _LockedProgress(progress)
-
-    def one(bound):
-        sweep = SharedSweep(prms[bound[0] : bound[1]], states[bound[0] : bound[1]], sample_dtype, capacity)
-        sweep.run(inputs, locked)
-        return sweep
-
-    with ThreadPoolExecutor(min(threads, len(bounds)), thread_name_prefix="sweep-shard") as pool:
-        sweeps = list(pool.map(one, bounds))
-    dec = DecisionRows(*(np.concatenate([getattr(s.dec, f) for s in sweeps]) for f in DecisionRows._fields))
-    stats = {name: sum(s.stats[name] for s in sweeps) for name in sweeps[0].stats}
-    return dec, stats

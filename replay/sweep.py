@@ -46,7 +46,7 @@ from mrac_telemetry.kernel.sweep import Inputs, sweep_block
 from mrac_telemetry.record_layout import EVENT_KIND_NAMES, INTERVENTION_KINDS, RESET_KINDS
 
 from .run_log import RunLog
-from .shared_sweep import config_rows, sweep_shared
+from .shared_sweep import SharedSweep, config_rows
 
 INTERVENTION_CODES = np.array(sorted(INTERVENTION_KINDS), np.int32)
 DECISION_CAPACITY = 256
@@ -281,7 +281,9 @@ def run_kernel(
     inputs = Inputs(*inputs)
     n = len(inputs.y)
     if method == "shared":
-        dec, stats = sweep_shared(prms, states, sample_dtype, capacity, inputs, progress)
+        sw = SharedSweep(prms, states, sample_dtype, capacity)
+        sw.run(inputs, progress)
+        dec, stats = sw.dec, sw.stats
     else:
         cfg, dec = config_rows(prms, states, sample_dtype, capacity)
         for k0 in range(0, n, BLOCK):

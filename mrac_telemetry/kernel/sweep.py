@@ -1,8 +1,6 @@
-"""Compiled threshold sweep: many parameter records over one recorded input stream (open
-loop: the recorded y, r, u_limit, age and overrun drive every configuration, as in a
-shadow replay). The reference driver runs in parallel over configurations; the shared
-driver's blocks run on the calling thread, the host running independent shards of the
-configurations on several threads (:func:`replay.shared_sweep.sweep_shared`).
+"""Compiled threshold sweep: many parameter records over one recorded input stream, in
+parallel over configurations (open loop: the recorded y, r, u_limit, age and overrun
+drive every configuration, as in a shadow replay).
 
 Two drivers, one result (the decisions of every configuration, bit for bit):
 
@@ -46,7 +44,7 @@ block's active groups and each configuration's place in them), :data:`Units`,
 :data:`ClassKeys` and :data:`SortScratch` (the work units of :func:`form_units`).
 
 The step is inlined into the loops that run it (:func:`_full_steps`, :func:`advance_group`);
-each loop over items calls one such compiled function per item, since a step inlined into a
+each parallel loop calls one such compiled function per item, since a step inlined into a
 ``prange`` body compiles for minutes.
 """
 
@@ -295,14 +293,14 @@ def copy_words(dst, src):
         dst[b] = src[b]
 
 
-@jit
+@parallel_jit
 def advance_groups(groups, block, inp, k0, k1):
     """Run each active group's base step k0..k1-1 and record what its members need.
 
     block.snap[a, j] receives the group's state entering step k0 + j * SNAPSHOT_EVERY, from
     which a detaching member rebuilds the state entering its own step.
     """
-    for a in range(block.active.shape[0]):
+    for a in numba.prange(block.active.shape[0]):
         advance_group(np.int64(a), groups, block, inp, k0, k1)
 
 
@@ -326,7 +324,7 @@ def _trace_step(t, k, rec, s, flag):
     t["last_reset_time"] = s["last_reset_time"]
 
 
-@jit  # one compiled function per item: the loops over items stay small
+@jit  # the parallel loops call one compiled function per item: their own bodies stay small
 def advance_group(a, groups, block, inp, k0, k1):
     """One group's base over k0..k1-1 (see :func:`advance_groups`)."""
     g = block.active[a]
@@ -428,7 +426,7 @@ def _member_steps(c, ks, cfg, groups, block, inp, k0, k1, dec):
     _full_steps(q, s, inp, k, k1, rec, ev, ctl, c, dec)
 
 
-@jit
+@parallel_jit
 def advance_members(units, cfg, groups, block, inp, k0, k1, dec):
     """Every configuration over k0..k1-1: light steps while attached to a group, full steps otherwise.
 
@@ -444,11 +442,11 @@ def advance_members(units, cfg, groups, block, inp, k0, k1, dec):
     -1 when detached. block.detached_at[c] receives the step at which c left its group in
     this block (-1: it did not).
     """
-    for u in range(units.first.shape[0]):
+    for u in numba.prange(units.first.shape[0]):
         advance_unit(np.int64(u), units, cfg, groups, block, inp, k0, k1, dec)
 
 
-@jit  # see advance_group
+@jit  # called from the parallel loop (see advance_group)
 def advance_unit(u, units, cfg, groups, block, inp, k0, k1, dec):
     """Work unit u over k0..k1-1 (see :func:`advance_members`)."""
     first = units.first[u]

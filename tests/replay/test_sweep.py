@@ -130,32 +130,6 @@ def test_shared_equals_bruteforce_benchmark_grid(seed_log, seed_config):
     assert shared.stats["class_steps"] > 0 and shared.stats["rebuild_steps"] > 0
 
 
-@pytest.mark.parametrize("threads", [1, 2, 3])
-def test_sharded_equals_bruteforce(seed_log, seed_config, threads):
-    """Shards of the configurations on their own threads (whatever the machine's thread count):
-    each configuration's decisions are the reference's."""
-    configs = threshold_grid(seed_config)  # 60 configurations: up to three shards of 20
-    prms, states = parameter_records(configs)
-    inputs = K.Inputs(*(np.ascontiguousarray(seed_log.samples[n]) for n in K.Inputs._fields))
-    dec, stats = shared_sweep.sweep_shared(prms, states.copy(), seed_log.samples.dtype, 64, inputs, threads=threads)
-    assert len(shared_sweep.shard_bounds(len(configs), threads)) == threads
-    brute = run_kernel(prms, states.copy(), inputs, seed_log.samples.dtype, capacity=64, method="bruteforce")
-    sharded = SweepDecisions(dec.step, dec.kind, dec.reason, dec.count, len(inputs.y), stats)
-    assert same_decisions(sharded, brute)
-    assert stats["light_steps"] > 0
-
-
-@pytest.mark.parametrize(("n", "threads"), [(1, 2), (15, 4), (33, 2), (40, 3), (1000, 2), (1000, 7)])
-def test_shard_bounds_cover_every_configuration_once(n, threads):
-    """Shards are contiguous, cover 0..n once, number at most threads * SHARDS_PER_THREAD, and
-    hold at least MIN_SHARD configurations unless there is only one."""
-    bounds = shared_sweep.shard_bounds(n, threads)
-    assert bounds[0][0] == 0 and bounds[-1][1] == n
-    assert all(a[1] == b[0] for a, b in zip(bounds, bounds[1:]))
-    assert len(bounds) <= max(1, threads * shared_sweep.SHARDS_PER_THREAD)
-    assert len(bounds) == 1 or all(hi - lo >= shared_sweep.MIN_SHARD for lo, hi in bounds)
-
-
 def test_sweep_through_overflow(seed_log, seed_config):
     """An absurd but in-range measurement overflows theta in every configuration: every member
     rebuilds and takes its own overflow reset, and the decisions stay the reference's."""
