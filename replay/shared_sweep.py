@@ -53,10 +53,9 @@ from mrac_telemetry.record_layout import EVENT_DTYPE
 # a shard has at least MIN_SHARD configurations.
 SHARDS_PER_THREAD = 1
 MIN_SHARD = 16
-# steps per block: the host's work between two compiled calls holds the GIL, which shard
-# threads share; longer blocks cost about as much kernel work (members that detach run
-# full steps until the block ends, but fewer blocks mean fewer regroupings to run)
-BLOCK = 1024
+# steps per block (measured on the benchmark grid with two shards: 512 and 1024 ran 1.6x
+# and 3x slower in wall time, 128 a little slower)
+BLOCK = 256
 
 
 def _word_index(dtype: np.dtype, names, p: int | None = None) -> np.ndarray:
