@@ -268,13 +268,13 @@ def one_thread_rate(repeats: int) -> float:
 def busy_core():
     """One CPU-bound process of the bench's own for the duration (it spins until killed).
 
-    It runs in a session of its own: with the kernel's autogroup scheduling (Linux's
-    default on desktops and here) CPU time is shared fairly between sessions first, so a
-    spinner in the bench's session would take its share from the sweep's threads -- on a
-    machine busy with other sessions, a third of the sweep's time whatever the sweep does --
-    rather than occupy a core the way another program would.
+    It runs in the bench's session. With autogroup scheduling (Linux's default, on here)
+    CPU time is shared between sessions first: on an otherwise quiet machine the sweep's
+    two threads and the spinner then share both cores; on a machine that other sessions
+    keep busy, the spinner takes its share from the sweep's session, so the contended
+    figure can then be at most 2/3 of the one-thread figure whatever the sweep does.
     """
-    proc = subprocess.Popen([sys.executable, "-c", "while True:\n    pass"], start_new_session=True)
+    proc = subprocess.Popen([sys.executable, "-c", "while True:\n    pass"])
     try:
         time.sleep(0.3)  # let it start spinning
         yield proc
