@@ -457,7 +457,12 @@ def _verify_plant(log: RunLog, cfg: Config, n: int) -> tuple[Divergence | None, 
     by re-running the recorded config's closed loop on the recorded inputs: bit for bit.
     """
     if not log.simulated or log.format == "memory":
-        return None, {"plant_resimulation": _check(False, None, "not a simulated log: the plant is not in it")}
+        what = (
+            "a rig log: its plant was real and is not in it"
+            if log.is_rig
+            else "not a simulated log: the plant is not in it"
+        )
+        return None, {"plant_resimulation": _check(False, None, what)}
     if n == 0 or n < log.steps or log.gaps or cfg.hash != log.config.hash:
         return None, {"plant_resimulation": _check(False, None, "needs every sample, no gap, and the log's own config")}
     try:

@@ -267,7 +267,12 @@ def _mcap_plant(source, config: Config | None):
     from mrac_telemetry.telemetry.log_checks import declared_steps
 
     if source.metadata.get("simulated") is not True:
-        not_simulated = _check(False, None, "not a simulated log: the plant is not in it")
+        rig = source.metadata.get("source") == "rig"
+        not_simulated = _check(
+            False,
+            None,
+            "a rig log: its plant was real and is not in it" if rig else "not a simulated log: the plant is not in it",
+        )
         return lambda n: (None, {"plant_resimulation": not_simulated})
     if config is not None and config.hash != source.config.hash:
         return lambda n: (

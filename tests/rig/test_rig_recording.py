@@ -22,6 +22,7 @@ def test_rig_log_verifies_reproduced(rig_run, name):
     assert report.status == "reproduced", report.text()
     assert report.steps_checked == STEPS
     assert report.checks["plant_resimulation"]["ran"] is False
+    assert report.checks["plant_resimulation"]["detail"].startswith("a rig log")
     assert report.checks["overrun_from_elapsed"]["passed"] is True
 
 
