@@ -2,9 +2,7 @@
 
 Times the benchmark grid's sweep (see :mod:`bench.bench_sweep`) by phase -- base
 trajectories (``advance_groups``), members (``advance_members``), regrouping, and the rest
-(Python between blocks) -- best of the repeats, and prints the kernel's work counts. On
-several threads the shards run at once and each phase is summed over them (so the phases
-can add up to more than the total): ``--threads 1`` gives the plain split.
+(Python between blocks) -- best of the repeats, and prints the kernel's work counts.
 """
 
 from __future__ import annotations

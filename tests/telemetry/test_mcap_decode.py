@@ -27,6 +27,7 @@ def _records(n: int, p: int = 2) -> np.ndarray:
         if name.startswith("_"):
             out[name] = blank[name]
     out["step"] = np.arange(n)
+    out["mode"] = rng.integers(0, 128, n)  # an enum: one varint byte on the wire (0..127)
     return out
 
 
