@@ -27,8 +27,17 @@ from .exo_window import ExoWindow
 from .kernel.buffers import aligned_zeros, place
 from .kernel.layout import build_params, build_plant, initial_state
 from .kernel.loops import external_step, simulate_block
-from .record_layout import EVENT_DTYPE, RESET_KINDS, sample_dtype
-from .rings import EVENT_CONTROL_WORDS, EVENT_HEAD, RING_CONTROL_WORDS, RING_DROPPED, RING_HEAD, RING_TAIL, drain
+from .record_layout import EVENT_DTYPE, INPUT_DTYPE, RESET_KINDS, sample_dtype
+from .rings import (
+    EVENT_CONTROL_WORDS,
+    EVENT_HEAD,
+    INPUT_CONTROL_WORDS,
+    RING_CONTROL_WORDS,
+    RING_DROPPED,
+    RING_HEAD,
+    RING_TAIL,
+    drain,
+)
 from .scenarios import Scenario
 
 
@@ -136,11 +145,15 @@ class ControlLoop:
             np.zeros(RING_CONTROL_WORDS, np.int64),
             np.zeros(EVENT_CONTROL_WORDS, np.int64),
         )
+        # the input journal of dropped samples: one entry unless a recording StepController deepens it
+        self.inputs = np.zeros(1, INPUT_DTYPE)
+        self.input_control = np.zeros(INPUT_CONTROL_WORDS, np.int64)
 
     def reset(self) -> None:
         self.state[:] = initial_state(self.cfg, self.params)
         self.ring_control[:] = 0
         self.event_control[:] = 0
+        self.input_control[:] = 0
 
     def _drain_events(self, consumer: SampleConsumer) -> None:
         events = drain(self.events, self.event_control)
@@ -229,6 +242,8 @@ class ControlLoop:
             self.events,
             self.event_control,
             self.scratch,
+            self.inputs,
+            self.input_control,
         )
 
 

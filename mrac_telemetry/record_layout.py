@@ -295,3 +295,9 @@ EXO_DTYPE = np.dtype(
         ("delay", "<i4"),
     ]
 )
+
+
+#: A rig step's kernel inputs (32 bytes), journalled for the steps whose sample the ring had no room
+#: for: with u_limit = inf, age = 0 and the overrun flag derived from ``elapsed`` they are all the
+#: externally driven step takes, so a replay re-derives the dropped samples from them.
+INPUT_DTYPE = np.dtype([("step", "<i8"), ("y", "<f8"), ("r", "<f8"), ("elapsed", "<f8")])

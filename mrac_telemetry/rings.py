@@ -17,6 +17,15 @@ RING_GAP_COUNT = 3  # samples dropped in that gap so far (0: no gap open)
 RING_DROPPED = 4  # samples dropped in the whole run
 RING_CONTROL_WORDS = 5
 
+# input journal control words (a rig's kernel inputs of dropped samples, record_layout.INPUT_DTYPE)
+INPUT_HEAD = 0  # inputs journalled so far
+INPUT_TAIL = 1  # inputs the writer has taken
+INPUT_LOST = 2  # inputs of dropped samples the full journal had no room for (those gaps are unrecoverable)
+INPUT_CONTROL_WORDS = 3
+#: default journal depth of a recording StepController: 2^20 inputs, 32 MiB, about 2.9 hours of
+#: dropped samples at dt = 0.01 (the sample ring's default 65,536 holds 11 minutes)
+INPUT_JOURNAL_CAPACITY = 1 << 20
+
 # event ring control words
 EVENT_HEAD = 0  # events written so far
 EVENT_TAIL = 1  # events drained

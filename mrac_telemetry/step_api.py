@@ -39,8 +39,16 @@ from .errors import TelemetryError
 from .kernel.layout import PARAM_DTYPE, STATE_DTYPE
 from .kernel.loops import external_step
 from .loop import ControlLoop
-from .record_layout import EVENT_DTYPE
-from .rings import RING_DROPPED, drain
+from .errors import ConfigError
+from .kernel.buffers import aligned_zeros
+from .record_layout import EVENT_DTYPE, INPUT_DTYPE
+from .rings import INPUT_JOURNAL_CAPACITY, RING_DROPPED, drain
+
+
+def _journal_capacity(value) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1 or value & (value - 1):
+        raise ConfigError(f"input_journal must be a power of two >= 1 (entries of 32 bytes; got {value!r})")
+    return value
 
 
 @cache
@@ -53,11 +61,13 @@ def _step_class(sample_dtype: np.dtype):
         ("events", numba.from_dtype(EVENT_DTYPE)[::1]),
         ("event_control", numba.int64[::1]),
         ("scratch", numba.from_dtype(sample_dtype)[::1]),
+        ("inputs", numba.from_dtype(INPUT_DTYPE)[::1]),
+        ("input_control", numba.int64[::1]),
     ]
 
     @jitclass(spec)
     class StepKernel:
-        def __init__(self, params, state, ring, ring_control, events, event_control, scratch):
+        def __init__(self, params, state, ring, ring_control, events, event_control, scratch, inputs, input_control):
             self.params = params
             self.state = state
             self.ring = ring
@@ -65,6 +75,8 @@ def _step_class(sample_dtype: np.dtype):
             self.events = events
             self.event_control = event_control
             self.scratch = scratch
+            self.inputs = inputs
+            self.input_control = input_control
 
         def step(self, y, r, elapsed):
             return external_step(
@@ -78,6 +90,8 @@ def _step_class(sample_dtype: np.dtype):
                 self.events,
                 self.event_control,
                 self.scratch,
+                self.inputs,
+                self.input_control,
             )
 
     return StepKernel
@@ -92,6 +106,9 @@ class StepController:
     interval of a fault it injects), recorded for the audit's verdicts. ``stall_writer`` (test
     hook): seconds the writer thread sleeps once, at its first block, as a stalled disk would
     hold it, or a :class:`~.telemetry.rig.WriterStall` (seconds, at_step) to place it later.
+    ``input_journal`` (recording only): entries (a power of two, 32 bytes each; default 2^20 = 32 MiB)
+    of the journal that keeps the kernel inputs of every step whose sample the ring dropped, so that
+    ``replay verify`` re-derives the lost samples; inputs beyond it are counted lost.
     """
 
     def __init__(
@@ -104,12 +121,15 @@ class StepController:
         force: bool = False,
         name: str = "rig",
         labels=(),
+        input_journal: int = INPUT_JOURNAL_CAPACITY,
     ):
         self.cfg = cfg
         self._recorder = None
         self.summary = None
         self._loop = ControlLoop(cfg)
         loop = self._loop
+        if record_to is not None:  # 32 bytes per entry: the default 2^20 costs 32 MiB
+            loop.inputs = aligned_zeros(_journal_capacity(input_journal), INPUT_DTYPE)
         klass = _step_class(loop.sample_dtype)
         self._kernel = klass(
             loop.params,
@@ -119,6 +139,8 @@ class StepController:
             loop.events,
             loop.event_control,
             loop.scratch,
+            loop.inputs,
+            loop.input_control,
         )
         method = klass.class_type.jit_methods["step"]
         from . import compile_notice
@@ -144,6 +166,7 @@ class StepController:
         self._loop.state[:] = initial_state(self.cfg, self._loop.params)
         self._loop.ring_control[:] = 0
         self._loop.event_control[:] = 0
+        self._loop.input_control[:] = 0
 
     def step(self, y: float, r: float, elapsed: float = 0.0) -> float:
         """Advance one sample with measurement ``y`` and reference ``r``; return the applied u."""

@@ -27,6 +27,7 @@ from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, RESET_KINDS
 from mrac_telemetry.scenarios import EXPECTATION_MEANINGS
 
 from . import decisions as dec
+from .journal import Bridge, bridge, journal_shortfall
 from .identify import PlantFit, fit_first_order, model_scenario
 from .run_log import PADDING_FIELDS, SIMULATION_FIELDS, RunLog
 from .runner import ReplayOutput, replay
@@ -333,11 +334,20 @@ class LogFacts:
 
 
 def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
-    """Re-run the monitors and supervisor over the log with its recorded config (or ``config``)."""
+    """Re-run the monitors and supervisor over the log with its recorded config (or ``config``).
+
+    A rig log whose input journal holds every dropped sample's inputs is replayed through its gaps
+    (:mod:`replay.journal`); one whose journal lacks some stops at the first gap, the reason stated.
+    """
     cfg = log.config if config is None else config
+    bridged = bridge(log) if log.is_rig and log.gaps else None
+    if bridged is not None:
+        return _verify_bridged(log, bridged, cfg, config)
     replayed = replay(log, cfg) if not log.forced else _forced_verify_replay(log, cfg)
     n = replayed.steps
     notes = _coverage(log, n)
+    if log.is_rig and log.gaps:
+        notes.append(f"the gaps are not bridged: {journal_shortfall(log)}")
     rec_events = _recorded_decision_events(log)
     scope_notes(notes, rec_events, n, log.config, config)
     dev = score_deviation(log.samples["J"][:n], replayed.samples["J"][:n])
@@ -357,6 +367,36 @@ def verify(log: RunLog, config: Config | None = None) -> VerifyReport:
     per_step = int(np.asarray(log.samples["events"][:n], np.int64).sum()) if n else 0
     outcome = Outcome(replayed, criterion, divergence, event_mismatch, dev, per_step, extra)
     return verify_report(LogFacts.of(log), cfg, rec_events, outcome, notes)
+
+
+def _verify_bridged(log: RunLog, bridged: Bridge, cfg: Config, config: Config | None) -> VerifyReport:
+    """verify of a rig log through its gaps: the kernel re-runs on the journalled inputs there, and every
+    recorded sample after them and every event (those inside the gaps too) is compared bit for bit."""
+    replayed = replay(attrs.evolve(log, samples=bridged.samples, gaps=[]), cfg)
+    n = replayed.steps
+    notes = [f"telemetry gap: {count} samples lost from step {first}" for first, count in log.gaps]
+    if log.damage is not None:
+        notes.append(f"damaged log: {log.damage.statement}")
+    rec_events = _recorded_decision_events(log)
+    scope_notes(notes, rec_events, n, log.config, config)
+    held = replayed.samples[bridged.recorded]  # the replayed samples of the recorded steps, in step order
+    dev = score_deviation(log.samples["J"], held["J"])
+    fields = compared_fields(CONTROLLER_FIELDS, log.config, cfg)
+    divergence = first_sample_divergence(log.samples, held, fields, log.steps, cfg.dt)
+    if divergence is not None:  # its index is among the recorded samples: name the step
+        step = int(log.samples["step"][divergence.step])
+        divergence = attrs.evolve(divergence, step=step, t=step * cfg.dt)
+    event_mismatch = own_log_event_mismatch(rec_events, replayed.events, n, log.damage, divergence, notes)
+    extra = {"plant_resimulation": _check(False, None, "not a simulated log: the plant is not in it")}
+    extra.update(_overrun_check(log, cfg, log.steps))
+    extra["journal_bridge"] = _check(True, True, bridged.statement())
+    per_step = int(np.asarray(log.samples["events"], np.int64).sum())
+    per_step += int(np.asarray(replayed.samples["events"][~bridged.recorded], np.int64).sum())
+    outcome = Outcome(replayed, OWN_LOG_CRITERION, divergence, event_mismatch, dev, per_step, extra)
+    report = verify_report(LogFacts.of(log), cfg, rec_events, outcome, notes)
+    if report.reproduced:
+        notes.append(f"{bridged.statement()}; every recorded sample and every event reproduced")
+    return report
 
 
 OWN_LOG_CRITERION = "own log: every monitor signal and decision bit-identical, every event bit-identical"

@@ -62,6 +62,9 @@ class RunLog:
     windows: list = attrs.field(factory=list)
     gaps: list[tuple[int, int]] = attrs.field(factory=list)
     damage: Damage | None = None
+    #: a rig log's journalled kernel inputs of its dropped samples (see DecodedLog.journal), and the lost count
+    journal: np.ndarray | None = None
+    journal_lost: int = 0
 
     # ------------------------------------------------------------------ shape
 
@@ -280,6 +283,8 @@ class RunLog:
             windows=list(run.windows),
             gaps=list(run.gaps),
             damage=run.damage,
+            journal=run.journal,
+            journal_lost=run.journal_lost,
         )
 
     @classmethod

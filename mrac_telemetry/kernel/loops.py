@@ -7,6 +7,11 @@ open gap, [4] samples dropped in all. A full ring never blocks the loop: the sam
 dropped and counted, and when room returns a telemetry-gap event (first step, count) is
 written. Events are never dropped: a block returns early when the event ring is nearly
 full, and the driver drains it. ``ectl`` (int64): [0] head, [1] tail.
+
+The externally driven step also keeps an input journal (``inputs``, ``record_layout.INPUT_DTYPE``;
+``ictl``: [0] head, [1] tail, [2] lost): the kernel inputs (step, y, r, elapsed) of every step
+whose sample it drops, so the lost samples can be re-derived. A full journal counts the input as
+lost instead (that gap is then unrecoverable). A step whose sample is kept writes nothing there.
 """
 
 from __future__ import annotations
@@ -14,7 +19,18 @@ from __future__ import annotations
 import math
 
 from ..record_layout import EV_TELEMETRY_GAP, R_TELEMETRY
-from ..rings import EVENT_HEAD, EVENT_TAIL, RING_DROPPED, RING_GAP_COUNT, RING_GAP_START, RING_HEAD, RING_TAIL
+from ..rings import (
+    EVENT_HEAD,
+    EVENT_TAIL,
+    INPUT_HEAD,
+    INPUT_LOST,
+    INPUT_TAIL,
+    RING_DROPPED,
+    RING_GAP_COUNT,
+    RING_GAP_START,
+    RING_HEAD,
+    RING_TAIL,
+)
 from ._jit import inline_jit, jit
 from .controller import Signals, StepInput, _controller_step, begin_event, controller_step
 from .plant import advance, measure
@@ -117,17 +133,35 @@ def replay_block(prm, st, inputs, k0, k1, out, events, ectl):
 
 
 @jit
-def external_step(prm, st, y, r, elapsed, ring, rctl, events, ectl, scratch):
+def _journal_input(inputs, ictl, k, y, r, elapsed):
+    """The inputs of step k, whose sample is dropped, into the journal (or counted lost when it is full)."""
+    head = ictl[INPUT_HEAD]
+    if head - ictl[INPUT_TAIL] < inputs.shape[0]:
+        entry = inputs[head & (inputs.shape[0] - 1)]  # capacities are powers of two
+        entry["step"] = k
+        entry["y"] = y
+        entry["r"] = r
+        entry["elapsed"] = elapsed
+        ictl[INPUT_HEAD] = head + 1
+    else:
+        ictl[INPUT_LOST] += 1
+
+
+@jit
+def external_step(prm, st, y, r, elapsed, ring, rctl, events, ectl, scratch, inputs, ictl):
     """One externally driven step (a rig's own I/O): returns u_act.
 
     ``elapsed`` is the caller's measured duration of the previous cycle in seconds; more
-    than overrun_budget * dt flags a timing overrun for this sample.
+    than overrun_budget * dt flags a timing overrun for this sample. A dropped sample's
+    inputs go to the journal ``inputs`` (see the module doc).
     """
     q = prm[0]
     s = st[0]
     overrun = 1 if elapsed > q["overrun_budget"] * q["dt"] else 0
     slot = _claim_slot(ring, rctl)
     kept = slot >= 0
+    if not kept:
+        _journal_input(inputs, ictl, s["k"], y, r, elapsed)
     rec = ring[slot] if kept else scratch[0]
     rec["elapsed"] = elapsed  # the overrun flag's evidence: replay derives nothing else from it
     u = _live_step(q, s, StepInput(y, r, math.inf, 0.0, overrun), rec, events, ectl)

@@ -24,7 +24,14 @@ from mcap.opcode import Opcode
 
 from ..config import Config
 from ..errors import ChunkError, ConfigError, LogFormatError, MalformedDataError, RecordError
-from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, check_schema_version, sample_dtype, widened_samples
+from ..record_layout import (
+    EV_TELEMETRY_GAP,
+    EVENT_DTYPE,
+    INPUT_DTYPE,
+    check_schema_version,
+    sample_dtype,
+    widened_samples,
+)
 from ..telemetry.decoded_log import Damage, DecodedLog
 from ..telemetry.log_checks import StepWatch, checked_labels, declared_problems, metadata_problems, step_problems
 from ..telemetry.schema_upgrade import upgraded_samples
@@ -44,7 +51,7 @@ from .mcap_format import (
     self_checked,
     split_message,
 )
-from .mcap_sink import EVENT_TOPIC, SAMPLE_TOPIC, WINDOW_TOPIC
+from .mcap_sink import EVENT_TOPIC, INPUTS_TOPIC, SAMPLE_TOPIC, WINDOW_TOPIC
 
 _FOOTER = struct.Struct("<BQQQI")
 _DATA_SECTION_OPS = frozenset(
@@ -114,6 +121,8 @@ class _Reader:
         self._n = 0
         self._messages_read = 0
         self.events: dict[int, np.ndarray] = {}
+        self.journal: list[np.ndarray] | None = None  # a rig's /mrac/inputs blocks, None without the channel
+        self.journal_lost = 0
         self.windows: dict[int, tuple[np.ndarray, np.ndarray, bool]] = {}
         self.streamed: list[np.ndarray] | None = None  # iter_sample_blocks: samples handed out, not gathered
         self.samples_streamed = 0
@@ -612,6 +621,9 @@ class _Reader:
             elif topic == WINDOW_TOPIC:
                 self._messages_read += 1
                 self._window(payload, head)
+            elif topic == INPUTS_TOPIC:
+                self._messages_read += 1
+                self._inputs(payload, head)
             elif topic is not None:
                 self._messages_read += 1
         if end != len(raw):
@@ -667,6 +679,21 @@ class _Reader:
         except Exception as exc:
             self.fail(f"an {WINDOW_TOPIC} message does not decode as {pb.WINDOW_MESSAGE}: {exc}", head.offset, exc)
         self.windows[int(fields["event_index"])] = (pre, post, bool(fields["partial"]))
+
+    def _inputs(self, payload, head: ChunkHead) -> None:
+        try:
+            inputs, lost = pb.decode_input_block(payload)
+        except Exception as exc:
+            self.fail(f"an {INPUTS_TOPIC} message does not decode as {pb.INPUT_BLOCK_MESSAGE}: {exc}", head.offset, exc)
+        self.journal = [] if self.journal is None else self.journal
+        self.journal.append(inputs)
+        self.journal_lost = max(self.journal_lost, lost)
+
+    def _journal(self) -> np.ndarray | None:
+        if self.journal is None:
+            return None
+        inputs = np.concatenate(self.journal) if self.journal else np.zeros(0, INPUT_DTYPE)
+        return inputs[np.argsort(inputs["step"], kind="stable")]
 
     # ---------------------------------------------------------------- the run
 
@@ -729,6 +756,8 @@ class _Reader:
             windows=windows,
             gaps=gaps,
             damage=damage,
+            journal=self._journal(),
+            journal_lost=self.journal_lost,
         )
 
     def _step_check(self, order: list[str], held: int) -> None:

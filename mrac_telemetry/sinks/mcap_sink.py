@@ -10,6 +10,8 @@ Channels (all protobuf):
   written once the post window has filled (or the run ended: then marked partial);
 * ``/mrac/log`` -- ``foxglove.Log``, the reason line of every event (Foxglove's and
   Rerun's log views show it as is);
+* ``/mrac/inputs`` -- ``mrac.InputBlock``, a rig's journalled kernel inputs (step, y, r, elapsed)
+  of the samples its ring dropped, and the inputs its full journal lost (only in such a log)
 * ``/mrac/limits`` -- ``mrac.Limits``, the run's static thresholds and bounds (score_on,
   score_off, plant.control_limit, θ bounds and θ_s), once at the first and once at the last
   sample's time, so a Plot panel draws them as lines across the run (docs/foxglove-layout.json).
@@ -43,6 +45,7 @@ EVENT_TOPIC = "/mrac/event"
 WINDOW_TOPIC = "/mrac/event_window"
 LOG_TOPIC = "/mrac/log"
 LIMITS_TOPIC = "/mrac/limits"
+INPUTS_TOPIC = "/mrac/inputs"
 
 _LOG_LEVEL = {"INFO": pb.LOG_INFO, "WARN": pb.LOG_WARNING, "ERROR": pb.LOG_ERROR}
 
@@ -94,6 +97,8 @@ class McapSink:
         self._limits = w.add_channel(LIMITS_TOPIC, "protobuf", limits_schema)
         self._limits_data = pb.limits_message(run_limits(cfg))
         self._layout = layout
+        self._inputs: int | None = None  # the journal's channel, registered at its first block
+        self._input_blocks = 0
         toml = cfg.to_toml()
         w.add_metadata("mrac.run", _json_values(info.metadata()))
         w.add_metadata("mrac.config", {"toml": toml, "sha256": cfg.hash})
@@ -159,6 +164,17 @@ class McapSink:
             pb.encode_window(header, window.pre, window.post, self._layout),
             event.index,
         )
+
+    def write_inputs(self, inputs: np.ndarray, lost: int) -> None:
+        """A rig's journalled kernel inputs of dropped samples (``record_layout.INPUT_DTYPE``), one
+        ``mrac.InputBlock``; the channel exists only in a log that dropped samples."""
+        w = self._writer
+        if self._inputs is None:
+            schema = w.add_schema(pb.INPUT_BLOCK_MESSAGE, "protobuf", pb.schema_data(pb.INPUT_BLOCK_MESSAGE))
+            self._inputs = w.add_channel(INPUTS_TOPIC, "protobuf", schema)
+        step = int(inputs["step"][0]) if len(inputs) else (self._last_step or 0)
+        w.add_message(self._inputs, self._time(step), pb.encode_input_block(inputs, lost), self._input_blocks)
+        self._input_blocks += 1
 
     def close(self, summary: RunSummary) -> None:
         if self._writer is None:

@@ -324,6 +324,55 @@ def _limits_file() -> descriptor_pb2.FileDescriptorProto:
     return fd
 
 
+INPUT_BLOCK_MESSAGE = "mrac.InputBlock"
+#: mrac.InputBlock fields: packed columns of record_layout.INPUT_DTYPE, then the journal's lost count
+INPUT_BLOCK_FIELDS = (
+    ("step", 1, FDP.TYPE_SFIXED64, "<i8"),
+    ("y", 2, FDP.TYPE_DOUBLE, "<f8"),
+    ("r", 3, FDP.TYPE_DOUBLE, "<f8"),
+    ("elapsed", 4, FDP.TYPE_DOUBLE, "<f8"),
+)
+INPUT_BLOCK_LOST = 5
+
+
+def _input_block_file() -> descriptor_pb2.FileDescriptorProto:
+    """mrac.InputBlock: a rig's journalled kernel inputs of dropped samples, as packed columns.
+
+    ``inputs_lost``: inputs the full journal had no room for, in the whole run up to this block.
+    """
+    fd = descriptor_pb2.FileDescriptorProto(name="mrac/inputs.proto", package="mrac", syntax="proto3")
+    block = fd.message_type.add(name="InputBlock")
+    for name, number, pb_type, _ in INPUT_BLOCK_FIELDS:
+        _field(block, name, number, pb_type, repeated=True)
+    _field(block, "inputs_lost", INPUT_BLOCK_LOST, FDP.TYPE_SFIXED64)
+    return fd
+
+
+def encode_input_block(inputs: np.ndarray, lost: int) -> bytes:
+    """A serialized ``mrac.InputBlock``: each column one packed field (tag, length, little-endian values)."""
+    parts = []
+    for name, number, _, code in INPUT_BLOCK_FIELDS:
+        data = np.ascontiguousarray(inputs[name], code).tobytes()
+        if data:
+            parts += [varint(number << 3 | 2), varint(len(data)), data]
+    parts += [varint(INPUT_BLOCK_LOST << 3 | 1), np.int64(lost).astype("<i8").tobytes()]
+    return b"".join(parts)
+
+
+def decode_input_block(data: bytes) -> tuple[np.ndarray, int]:
+    """(inputs as record_layout.INPUT_DTYPE, inputs lost so far) of a serialized ``mrac.InputBlock``."""
+    from ..record_layout import INPUT_DTYPE
+
+    msg = message_class(INPUT_BLOCK_MESSAGE).FromString(bytes(data))
+    columns = [np.asarray(getattr(msg, name), code) for name, _, _, code in INPUT_BLOCK_FIELDS]
+    if len({len(c) for c in columns}) > 1:
+        raise WireFormatError(f"mrac.InputBlock columns differ in length: {[len(c) for c in columns]}")
+    out = np.zeros(len(columns[0]), INPUT_DTYPE)
+    for (name, *_), column in zip(INPUT_BLOCK_FIELDS, columns):
+        out[name] = column
+    return out, int(msg.inputs_lost)
+
+
 def _fds(*files: descriptor_pb2.FileDescriptorProto) -> bytes:
     fds = descriptor_pb2.FileDescriptorSet()
     fds.file.extend(files)
@@ -342,6 +391,8 @@ def schema_data(message: str, version: int = SAMPLE_SCHEMA_VERSION) -> bytes:
         return _fds(*_log_files())
     if message == LIMITS_MESSAGE:
         return _fds(_limits_file())
+    if message == INPUT_BLOCK_MESSAGE:
+        return _fds(_input_block_file())
     raise UnknownNameError(message)
 
 

@@ -39,7 +39,10 @@ class DecodedLog:
     scenario: the scenario metadata dict (name, seed, dt, steps, labels, actuator_tau, sensor_tau);
     metadata: everything else recorded (versions, wall-clock start, source, drop counts);
     gaps: (first_step, count) of every telemetry gap recorded in the log;
-    damage: None for an intact file.
+    damage: None for an intact file;
+    journal: a rig log's journalled kernel inputs of its dropped samples (``record_layout.INPUT_DTYPE``,
+    in step order), None when the log has no journal (a simulation, a rig that dropped nothing, an .rrd);
+    journal_lost: inputs of dropped samples the rig's full journal had no room for.
     """
 
     source: str
@@ -51,6 +54,8 @@ class DecodedLog:
     windows: list[tuple[np.ndarray, np.ndarray, bool]] = attrs.field(factory=list)
     gaps: list[tuple[int, int]] = attrs.field(factory=list)
     damage: Damage | None = None
+    journal: np.ndarray | None = None
+    journal_lost: int = 0
 
     @property
     def simulated(self) -> bool:

@@ -88,6 +88,8 @@ class RigSummary:
     writer_priority: dict[str, Any]
     writer_stalled_seconds: float
     ended_by: str | None  # None: closed normally; else the exception that ended the loop
+    inputs_journalled: int = 0  # kernel inputs of dropped samples written to the log's journal
+    inputs_lost: int = 0  # inputs of dropped samples the full journal had no room for
 
     def text(self) -> str:
         gaps = ", ".join(f"{count} from step {first}" for first, count in self.gaps) or "none"
@@ -96,6 +98,10 @@ class RigSummary:
             f"{self.samples_written} samples written, {self.samples_dropped} dropped (gaps: {gaps}), "
             f"{self.events} events" + (f", {self.events_lost} events LOST" if self.events_lost else "")
         )
+        if self.samples_dropped:
+            line += f"; inputs of dropped samples journalled: {self.inputs_journalled}"
+            if self.inputs_lost:
+                line += f", {self.inputs_lost} LOST (journal full: those gaps cannot be re-derived)"
         if self.ended_by:
             line += f"; the loop ended by {self.ended_by}"
         return line
@@ -163,7 +169,15 @@ class RigRecorder:
         self._names, sinks = _file_sinks(self.out_dir, self.rrd, True)
         loop = self.loop
         writer = TelemetryWriter(self.cfg, sinks)
-        writer.follow(loop.ring, loop.ring_control, loop.events, loop.event_control, stall=self.stall)
+        writer.follow(
+            loop.ring,
+            loop.ring_control,
+            loop.events,
+            loop.event_control,
+            stall=self.stall,
+            inputs=loop.inputs,
+            input_control=loop.input_control,
+        )
         writer.start()  # waits for open(); its thread id is known now
         self.priority = lower_priority(writer.native_id)
         rig = {
@@ -175,6 +189,16 @@ class RigRecorder:
                 "elapsed is the caller's measured cycle time that set the overrun flag"
             ),
             "writer_priority": self.priority,
+            "input_journal": {
+                "capacity": len(loop.inputs),
+                "bytes": loop.inputs.nbytes,
+                "topic": "/mrac/inputs",
+                "statement": (
+                    "the kernel inputs (step, y, r, elapsed) of every sample the ring dropped are journalled "
+                    "(the .mcap only); inputs beyond the journal's capacity are counted lost (their gap is "
+                    "unrecoverable)"
+                ),
+            },
             "simulated_writer_stall": None if self.stall is None else attrs.asdict(self.stall),
         }
         info = RunInfo(
@@ -213,7 +237,12 @@ class RigRecorder:
                 int(loop.state["mode"][0]),
                 wall,
                 interrupted=interrupted,
-                rig=lambda: {"events_lost": writer.events_lost, "writer_stalled_seconds": writer.stalled_seconds},
+                rig=lambda: {
+                    "events_lost": writer.events_lost,
+                    "writer_stalled_seconds": writer.stalled_seconds,
+                    "inputs_journalled": writer.inputs_journalled,
+                    "inputs_lost": writer.inputs_lost,
+                },
             )
         except TelemetryError as exc:
             left = ", ".join(partial_path(name).name for name in self._names)
@@ -235,6 +264,8 @@ class RigRecorder:
             writer_priority=self.priority,
             writer_stalled_seconds=writer.stalled_seconds,
             ended_by=None if interrupted is None else interrupted["signal"],
+            inputs_journalled=writer.inputs_journalled,
+            inputs_lost=writer.inputs_lost,
         )
 
     def abort(self) -> None:

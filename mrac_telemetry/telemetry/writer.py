@@ -9,6 +9,9 @@ full, drops samples, counts them and later writes a telemetry-gap event; a gap s
 is closed here, so every dropped sample is accounted for in the log. Events are never
 dropped: the kernel reserves room for them and this queue keeps every one.
 
+A rig's input journal (the kernel inputs of the samples it dropped) is drained with the events
+and written to the sinks that take it (the MCAP's ``/mrac/inputs``), so verify re-derives them.
+
 Memory is bounded: the ring, one block per sink, and the window cutter's history. Keeping
 every sample for the caller (``keep``) is optional.
 
@@ -37,6 +40,9 @@ from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, R_TELEMETRY, sample_d
 from ..rings import (
     EVENT_HEAD,
     EVENT_TAIL,
+    INPUT_HEAD,
+    INPUT_LOST,
+    INPUT_TAIL,
     RING_DROPPED,
     RING_GAP_COUNT,
     RING_GAP_START,
@@ -80,6 +86,10 @@ class TelemetryWriter:
         self._stall = None
         self.events_lost = 0  # live mode: events overwritten in the kernel's ring before the writer took them
         self.stalled_seconds = 0.0  # live mode: how long the stall hook held the thread
+        self._journal = None  # live mode: the kernel's input journal (inputs, control)
+        self._journal_queue: deque[tuple[np.ndarray, int]] = deque()  # (inputs taken, lost so far)
+        self.inputs_journalled = 0  # live mode: inputs of dropped samples written to the sinks
+        self.inputs_lost = 0  # live mode: inputs the full journal had no room for
 
     # ---------------------------------------------------------------- live mode (a rig)
 
@@ -94,6 +104,8 @@ class TelemetryWriter:
         batch: int = 256,
         latency: float = 0.25,
         stall=None,
+        inputs=None,
+        input_control=None,
     ) -> None:
         """Take samples and events from the kernel's rings on the writer thread (before :meth:`open`).
 
@@ -101,8 +113,11 @@ class TelemetryWriter:
         in its sink path, when it first takes a block holding step ``stall.at_step`` or later, as a
         stalled disk would hold it. The sinks are fed once ``batch`` samples wait or ``latency``
         seconds have passed: fewer, larger sink calls cost the caller's loop less GIL time.
+        ``inputs``/``input_control``: the kernel's input journal of dropped samples; what it holds goes to
+        every sink that takes it (``write_inputs(block, lost)``, ``lost``: inputs the full journal dropped).
         """
         self._live = (ring, ring_control, events, event_control)
+        self._journal = None if inputs is None else (inputs, input_control)
         self._ring = ring
         self._poll = poll
         self._batch = batch
@@ -126,6 +141,11 @@ class TelemetryWriter:
             self.events_lost += backlog - len(events)
             ectl[EVENT_TAIL] = int(ectl[EVENT_HEAD]) - len(events)
         taken = drain(events, ectl) if backlog else None
+        if self._journal is not None:
+            inputs, ictl = self._journal
+            if ictl[INPUT_HEAD] > ictl[INPUT_TAIL] or ictl[INPUT_LOST] > self.inputs_lost:
+                self.inputs_lost = int(ictl[INPUT_LOST])
+                self._journal_queue.append((drain(inputs, ictl), self.inputs_lost))
         self._published = int(rctl[RING_HEAD])
         if taken is not None and len(taken):
             # handled once the samples before the first event's step are in: its windows are cut from
@@ -190,6 +210,7 @@ class TelemetryWriter:
         if self._live is not None and self._error is None:
             try:
                 self._drain()
+                self._write_journal()
             except BaseException as exc:  # reported below, as a failure on the thread would be
                 self._error = exc
         if self._error is not None:
@@ -264,6 +285,7 @@ class TelemetryWriter:
                     if not self._round_due():
                         continue
                 self._drain()
+                self._write_journal()
                 if self._closing and self._consumed >= self._published and not self._queue:
                     return
         except BaseException as exc:  # reported by finish(); the loop keeps running and drops
@@ -308,6 +330,15 @@ class TelemetryWriter:
                 self._live[1][RING_TAIL] = self._consumed  # the kernel may reuse these slots now
             with self._progress:
                 self._progress.notify_all()
+
+    def _write_journal(self) -> None:
+        while self._journal_queue:
+            inputs, lost = self._journal_queue.popleft()
+            for sink in self.sinks:
+                write = getattr(sink, "write_inputs", None)
+                if write is not None:
+                    write(inputs, lost)
+            self.inputs_journalled += len(inputs)
 
     def _round_due(self) -> bool:
         now = time.monotonic()

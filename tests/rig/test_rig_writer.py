@@ -78,14 +78,15 @@ def test_stalled_writer_loses_no_event(stalled):
     assert len(reference) > 0 and decisions.tobytes() == reference.tobytes()
 
 
-def test_stalled_log_verifies_its_prefix(stalled):
-    """verify replays the samples up to the gap, says INCOMPLETE, and names the gap."""
+def test_stalled_rrd_verifies_its_prefix(stalled):
+    """The .rrd holds no input journal: verify replays the samples up to the gap, says INCOMPLETE, and says why."""
     folder, summary, _ = stalled
-    report = verify(load(folder))
+    report = verify(load(folder / "run.rrd"))
     assert report.status == "incomplete", report.text()
     assert report.steps_checked == summary.gaps[0][0]
     assert report.first_divergence is None and report.event_mismatch is None
     assert any(f"{summary.gaps[0][1]} samples lost from step {summary.gaps[0][0]}" in n for n in report.notes)
+    assert any("the .rrd holds no input journal" in n for n in report.notes), report.text()
 
 
 def test_stall_is_stated_in_the_log(stalled):

@@ -1,0 +1,121 @@
+"""Issue 16: a stalled rig writer drops samples, never their inputs: the kernel journals a dropped step's
+(step, y, r, elapsed), the MCAP carries them on /mrac/inputs, and verify re-derives the gap through them."""
+
+from __future__ import annotations
+
+import attrs
+import numpy as np
+import pytest
+from rig_support import drive
+
+from mrac_telemetry.config import builtin
+from mrac_telemetry.errors import ConfigError
+from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, RESET_KINDS
+from mrac_telemetry.step_api import StepController
+from mrac_telemetry.telemetry.rig import WriterStall
+from replay.engine import verify
+from replay.loader import load
+
+STEPS = 8000
+STALL_AT = 3300  # the gap opens about a ring later, before the seed's first bias reset (step 4353)
+SMALL_RING = {"telemetry.ring_capacity": 1024, "telemetry.block_size": 512}
+TINY_JOURNAL = 256
+
+
+def _record(tmp_path_factory, name: str, **kwargs):
+    cfg = builtin("seed").with_overrides(SMALL_RING)
+    folder = tmp_path_factory.mktemp(name) / "run"
+    with StepController(cfg, record_to=folder, rrd=False, stall_writer=WriterStall(1.0, STALL_AT), **kwargs) as ctl:
+        drive(ctl, cfg, STEPS, pace=0.0002)
+    return folder, ctl.summary
+
+
+@pytest.fixture(scope="module")
+def journalled(tmp_path_factory):
+    """(folder, summary): a paced rig whose writer stalls 1 s at step 3300 with a 1024-sample ring."""
+    return _record(tmp_path_factory, "journal")
+
+
+@pytest.fixture(scope="module")
+def overflowed(tmp_path_factory):
+    """(folder, summary): the same stall with a journal of only 256 inputs."""
+    return _record(tmp_path_factory, "overflow", input_journal=TINY_JOURNAL)
+
+
+def test_gap_is_recorded_and_journalled(journalled):
+    """The stall drops samples in a gap record with its count; the journal holds the inputs of exactly those steps."""
+    folder, summary = journalled
+    assert summary.samples_dropped > 0, "the stall dropped nothing: the test did not stall the writer"
+    log = load(folder)
+    assert log.gaps == list(summary.gaps) and sum(c for _, c in log.gaps) == summary.samples_dropped
+    dropped = np.concatenate([np.arange(first, first + count) for first, count in log.gaps])
+    assert np.array_equal(log.journal["step"], dropped)
+    assert log.journal_lost == 0 and summary.inputs_journalled == summary.samples_dropped
+    assert not np.isin(log.journal["step"], log.samples["step"]).any()
+
+
+def test_journalled_gap_verifies_reproduced(journalled):
+    """verify re-runs the kernel through the gap on the journalled inputs: REPRODUCED, the re-derivation stated."""
+    folder, summary = journalled
+    log = load(folder)
+    report = verify(log)
+    assert report.status == "reproduced", report.text()
+    assert report.steps_checked == STEPS
+    first, count = summary.gaps[0]
+    assert any(
+        f"{count} samples were not recorded (gap at step {first}, length {count}); their inputs were journalled"
+        in n
+        and "every recorded sample and every event reproduced" in n
+        for n in report.notes
+    ), report.text()
+
+
+def test_events_inside_the_gap_are_checked(journalled):
+    """A reset the loop decided inside the gap is in the log and in the replay through the gap."""
+    folder, summary = journalled
+    log = load(folder)
+    first, count = summary.gaps[0]
+    inside = [int(e["step"]) for e in log.events if e["kind"] in RESET_KINDS and first <= e["step"] < first + count]
+    assert inside, f"no reset inside the gap {summary.gaps}: the test does not cover events in a gap"
+    assert inside == [s for s in verify(log).reset_steps if first <= s < first + count]
+
+
+def test_tampered_journal_is_not_reproduced(journalled):
+    """One journalled y changed makes the replay through the gap diverge from the samples recorded after it."""
+    log = load(journalled[0])
+    journal = log.journal.copy()
+    journal["y"][len(journal) // 2] += 0.5
+    report = verify(attrs.evolve(log, journal=journal))
+    assert report.status == "diverged", report.text()
+    assert report.first_divergence is not None or report.event_mismatch is not None
+
+
+def test_journal_overflow_is_counted_and_incomplete(overflowed):
+    """A journal too small for the gap loses inputs (counted in the log); verify stops at the gap, saying why."""
+    folder, summary = overflowed
+    assert summary.samples_dropped > TINY_JOURNAL
+    log = load(folder)
+    assert summary.inputs_lost == log.journal_lost == summary.samples_dropped - len(log.journal) > 0
+    assert log.metadata["summary"]["rig"]["inputs_lost"] == summary.inputs_lost
+    report = verify(log)
+    assert report.status == "incomplete", report.text()
+    assert report.steps_checked == summary.gaps[0][0]
+    assert any(
+        f"the rig's input journal was full: {summary.inputs_lost} inputs lost" in n and "cannot be re-derived" in n
+        for n in report.notes
+    ), report.text()
+
+
+def test_unrecorded_events_lost_none(journalled):
+    """No event is lost by the stall: the gap record and the loop's decisions are all there."""
+    folder, summary = journalled
+    log = load(folder)
+    assert summary.events_lost == 0
+    assert int((log.events["kind"] == EV_TELEMETRY_GAP).sum()) == len(summary.gaps)
+
+
+@pytest.mark.parametrize("bad", [0, 3, 1000, -4, 2.0, True])
+def test_journal_capacity_must_be_a_power_of_two(bad, tmp_path):
+    """input_journal is refused unless a power of two, the value named."""
+    with pytest.raises(ConfigError, match="input_journal must be a power of two"):
+        StepController(builtin("seed"), record_to=tmp_path / "run", input_journal=bad)
