@@ -231,7 +231,8 @@ def verify_mcap_streaming(path: str | Path, config: Config | None = None) -> Ver
     The reader's integrity checks run on what goes by; the plant re-simulation is carried block
     by block (:class:`replay.streaming_plant.PlantCarry`). A damaged
     file (any integrity check failed, anything lost) is judged by the whole-log verify, whose
-    reader says what was lost.
+    reader says what was lost; so is a rig log with an input journal (its gaps are bridged on the
+    whole log, :mod:`replay.journal`: that log is read whole, not chunk by chunk).
     """
     from mrac_telemetry.sinks.mcap_blocks import open_mcap_blocks
 
@@ -250,7 +251,7 @@ def verify_mcap_streaming(path: str | Path, config: Config | None = None) -> Ver
             gaps=lambda: source.gaps,
             plant=plant,
         )
-        damaged = source.damaged
+        damaged = source.damaged or source.journalled
     finally:
         if isinstance(plant, PlantCarry):
             plant.close()

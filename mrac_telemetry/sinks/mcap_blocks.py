@@ -101,6 +101,11 @@ class McapBlocks:
         return [(int(ev["step"]), int(ev["count"])) for ev in self.events if ev["kind"] == EV_TELEMETRY_GAP]
 
     @property
+    def journalled(self) -> bool:
+        """True when the log holds a rig's input journal (``/mrac/inputs``): some samples were dropped."""
+        return self._reader.journal is not None
+
+    @property
     def damaged(self) -> bool:
         """True when any integrity check or the scan found a problem (the whole-file reader must judge it)."""
         self._require_done()

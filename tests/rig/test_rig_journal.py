@@ -119,3 +119,11 @@ def test_journal_capacity_must_be_a_power_of_two(bad, tmp_path):
     """input_journal is refused unless a power of two, the value named."""
     with pytest.raises(ConfigError, match="input_journal must be a power of two"):
         StepController(builtin("seed"), record_to=tmp_path / "run", input_journal=bad)
+
+
+def test_streaming_verify_bridges_a_journalled_gap(journalled):
+    """verify --stream on a journalled rig log is judged by the whole-log verify: REPRODUCED, not a prefix."""
+    from replay.streaming import verify_mcap_streaming
+
+    report = verify_mcap_streaming(journalled[0] / "run.mcap")
+    assert report.status == "reproduced" and report.steps_checked == STEPS, report.text()
