@@ -35,12 +35,11 @@ import numpy as np
 from numba.experimental import jitclass
 
 from .config import Config
-from .errors import TelemetryError
+from .errors import ConfigError, TelemetryError
+from .kernel.buffers import aligned_zeros
 from .kernel.layout import PARAM_DTYPE, STATE_DTYPE
 from .kernel.loops import external_step
 from .loop import ControlLoop
-from .errors import ConfigError
-from .kernel.buffers import aligned_zeros
 from .record_layout import EVENT_DTYPE, INPUT_DTYPE
 from .rings import INPUT_JOURNAL_CAPACITY, RING_DROPPED, drain
 

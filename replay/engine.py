@@ -27,8 +27,8 @@ from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, RESET_KINDS
 from mrac_telemetry.scenarios import EXPECTATION_MEANINGS
 
 from . import decisions as dec
-from .journal import Bridge, bridge, journal_shortfall
 from .identify import PlantFit, fit_first_order, model_scenario
+from .journal import Bridge, bridge, journal_shortfall
 from .run_log import PADDING_FIELDS, SIMULATION_FIELDS, RunLog
 from .runner import ReplayOutput, replay
 

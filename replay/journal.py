@@ -29,8 +29,7 @@ class Bridge:
         spans = "; ".join(f"gap at step {first}, length {count}" for first, count in self.gaps)
         lost = int((~self.recorded).sum())
         return (
-            f"{lost} samples were not recorded ({spans}); their inputs were journalled and the replay "
-            "re-derived them"
+            f"{lost} samples were not recorded ({spans}); their inputs were journalled and the replay re-derived them"
         )
 
 
@@ -39,8 +38,6 @@ def journal_shortfall(log) -> str | None:
     if not log.gaps:
         return "the log has no telemetry gap"
     if log.journal is None:
-        if log.is_rig and log.format == "rrd":
-            return "the .rrd holds no input journal (it is in the .mcap's /mrac/inputs)"
         return "the log holds no input journal of its dropped samples"
     missing = _missing_steps(log)
     if not len(missing):

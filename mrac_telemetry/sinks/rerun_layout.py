@@ -28,6 +28,7 @@ APP_ID = "mrac_telemetry"
 SAMPLES = "mrac/samples"
 EVENTS = "mrac/events"
 WINDOWS = "mrac/windows"
+INPUTS = "mrac/inputs"  # a rig's journalled kernel inputs of dropped samples (only in a log that dropped some)
 DIGESTS = "mrac/digests"  # per block of samples: first and last step, count, crc32 of the records
 
 

@@ -20,13 +20,13 @@ import pyarrow as pa
 
 from ..config import Config
 from ..errors import ConfigError, LogFormatError
-from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, SCHEMA_VERSIONS_READ, sample_dtype
+from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, INPUT_DTYPE, SCHEMA_VERSIONS_READ, sample_dtype
 from ..telemetry.decoded_log import Damage, DecodedLog
 from ..telemetry.events import EventWindow
 from ..telemetry.log_checks import checked_labels, declared_problems, metadata_problems, step_problems
 from ..telemetry.schema_upgrade import upgraded_samples
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
-from .rerun_layout import DIGESTS, EVENTS, SAMPLES, WINDOWS, block_digest, plot_entities, plotted_fields
+from .rerun_layout import DIGESTS, EVENTS, INPUTS, SAMPLES, WINDOWS, block_digest, plot_entities, plotted_fields
 
 RRD_MAGIC = b"RRF2"
 _RRD_HEADER = 12  # FourCC, version, encoding options
@@ -256,7 +256,19 @@ def read_rrd(path: str | Path) -> DecodedLog:
         windows=windows,
         gaps=gaps,
         damage=_damage(problems, meta, samples, events),
+        **_journal(tables.get("/" + INPUTS), meta, path),
     )
+
+
+def _journal(table, meta: dict[str, Any], path: Path) -> dict[str, Any]:
+    """A rig's input journal (``mrac/inputs``) and the inputs its full journal lost; none without the entity."""
+    if table is None:
+        return {}
+    table = _sorted(table)
+    journal = _records(table, INPUT_DTYPE, path, INPUTS)
+    lost = _records(table, np.dtype([("inputs_lost", "<i8")]), path, INPUTS)["inputs_lost"]
+    in_summary = ((meta.get("summary") or {}).get("rig") or {}).get("inputs_lost", 0)
+    return {"journal": journal, "journal_lost": int(max(lost.max(initial=0), in_summary or 0))}
 
 
 def _run_record(static, path: Path) -> tuple[dict[str, Any], dict[str, Any], Config]:

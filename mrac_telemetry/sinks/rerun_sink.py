@@ -27,6 +27,7 @@ from .rerun_layout import (
     EVENTS,
     GRAY,
     GREEN,
+    INPUTS,
     LIMIT_IN_FORCE,
     LIMIT_IN_FORCE_COLOR,
     LIMIT_IN_FORCE_NAMES,
@@ -314,6 +315,13 @@ class RerunSink:
             self.rec.send_columns(
                 "plots/theta/resets", indexes=index, columns=rr.Scalars.columns(scalars=ev["theta_after"][:, : self._p])
             )
+
+    def write_inputs(self, inputs: np.ndarray, lost: int) -> None:
+        """A rig's journalled kernel inputs of dropped samples (``record_layout.INPUT_DTYPE``) on ``mrac/inputs``,
+        each row with the inputs the full journal had lost by then (a block of none is in the run summary)."""
+        if len(inputs):
+            extra = {"inputs_lost": np.full(len(inputs), lost, np.int64)}
+            self.rec.send_columns(INPUTS, indexes=self._index(inputs["step"]), columns=_archive_columns(inputs, extra))
 
     def write_window(self, event: TypedEvent, window: EventWindow) -> None:
         self.rec.send_columns(

@@ -41,7 +41,7 @@ class DecodedLog:
     gaps: (first_step, count) of every telemetry gap recorded in the log;
     damage: None for an intact file;
     journal: a rig log's journalled kernel inputs of its dropped samples (``record_layout.INPUT_DTYPE``,
-    in step order), None when the log has no journal (a simulation, a rig that dropped nothing, an .rrd);
+    in step order), None when the log has no journal (a simulation, a rig that dropped nothing);
     journal_lost: inputs of dropped samples the rig's full journal had no room for.
     """
 

@@ -195,8 +195,8 @@ class RigRecorder:
                 "topic": "/mrac/inputs",
                 "statement": (
                     "the kernel inputs (step, y, r, elapsed) of every sample the ring dropped are journalled "
-                    "(the .mcap only); inputs beyond the journal's capacity are counted lost (their gap is "
-                    "unrecoverable)"
+                    "(/mrac/inputs in the .mcap, mrac/inputs in the .rrd); inputs beyond the journal's capacity "
+                    "are counted lost (their gap is unrecoverable)"
                 ),
             },
             "simulated_writer_stall": None if self.stall is None else attrs.asdict(self.stall),

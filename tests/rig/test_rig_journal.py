@@ -22,10 +22,10 @@ SMALL_RING = {"telemetry.ring_capacity": 1024, "telemetry.block_size": 512}
 TINY_JOURNAL = 256
 
 
-def _record(tmp_path_factory, name: str, **kwargs):
+def _record(tmp_path_factory, name: str, rrd: bool = False, **kwargs):
     cfg = builtin("seed").with_overrides(SMALL_RING)
     folder = tmp_path_factory.mktemp(name) / "run"
-    with StepController(cfg, record_to=folder, rrd=False, stall_writer=WriterStall(1.0, STALL_AT), **kwargs) as ctl:
+    with StepController(cfg, record_to=folder, rrd=rrd, stall_writer=WriterStall(1.0, STALL_AT), **kwargs) as ctl:
         drive(ctl, cfg, STEPS, pace=0.0002)
     return folder, ctl.summary
 
@@ -33,7 +33,7 @@ def _record(tmp_path_factory, name: str, **kwargs):
 @pytest.fixture(scope="module")
 def journalled(tmp_path_factory):
     """(folder, summary): a paced rig whose writer stalls 1 s at step 3300 with a 1024-sample ring."""
-    return _record(tmp_path_factory, "journal")
+    return _record(tmp_path_factory, "journal", rrd=True)
 
 
 @pytest.fixture(scope="module")
@@ -42,11 +42,12 @@ def overflowed(tmp_path_factory):
     return _record(tmp_path_factory, "overflow", input_journal=TINY_JOURNAL)
 
 
-def test_gap_is_recorded_and_journalled(journalled):
+@pytest.mark.parametrize("name", ["run.mcap", "run.rrd"])
+def test_gap_is_recorded_and_journalled(journalled, name):
     """The stall drops samples in a gap record with its count; the journal holds the inputs of exactly those steps."""
     folder, summary = journalled
     assert summary.samples_dropped > 0, "the stall dropped nothing: the test did not stall the writer"
-    log = load(folder)
+    log = load(folder / name)
     assert log.gaps == list(summary.gaps) and sum(c for _, c in log.gaps) == summary.samples_dropped
     dropped = np.concatenate([np.arange(first, first + count) for first, count in log.gaps])
     assert np.array_equal(log.journal["step"], dropped)
@@ -54,30 +55,33 @@ def test_gap_is_recorded_and_journalled(journalled):
     assert not np.isin(log.journal["step"], log.samples["step"]).any()
 
 
-def test_journalled_gap_verifies_reproduced(journalled):
+@pytest.mark.parametrize("name", ["run.mcap", "run.rrd"])
+def test_journalled_gap_verifies_reproduced(journalled, name):
     """verify re-runs the kernel through the gap on the journalled inputs: REPRODUCED, the re-derivation stated."""
     folder, summary = journalled
-    log = load(folder)
+    log = load(folder / name)
     report = verify(log)
     assert report.status == "reproduced", report.text()
     assert report.steps_checked == STEPS
-    first, count = summary.gaps[0]
-    assert any(
-        f"{count} samples were not recorded (gap at step {first}, length {count}); their inputs were journalled"
-        in n
-        and "every recorded sample and every event reproduced" in n
-        for n in report.notes
-    ), report.text()
+    spans = "; ".join(f"gap at step {first}, length {count}" for first, count in summary.gaps)
+    statement = (
+        f"{summary.samples_dropped} samples were not recorded ({spans}); their inputs were journalled and the "
+        "replay re-derived them; every recorded sample and every event reproduced"
+    )
+    assert statement in report.notes, report.text()
 
 
 def test_events_inside_the_gap_are_checked(journalled):
     """A reset the loop decided inside the gap is in the log and in the replay through the gap."""
     folder, summary = journalled
     log = load(folder)
-    first, count = summary.gaps[0]
-    inside = [int(e["step"]) for e in log.events if e["kind"] in RESET_KINDS and first <= e["step"] < first + count]
-    assert inside, f"no reset inside the gap {summary.gaps}: the test does not cover events in a gap"
-    assert inside == [s for s in verify(log).reset_steps if first <= s < first + count]
+
+    def in_gap(step) -> bool:
+        return any(first <= step < first + count for first, count in summary.gaps)
+
+    inside = [int(e["step"]) for e in log.events if e["kind"] in RESET_KINDS and in_gap(e["step"])]
+    assert inside, f"no reset inside the gaps {summary.gaps}: the test does not cover events in a gap"
+    assert inside == [s for s in verify(log).reset_steps if in_gap(s)]
 
 
 def test_tampered_journal_is_not_reproduced(journalled):

@@ -78,15 +78,14 @@ def test_stalled_writer_loses_no_event(stalled):
     assert len(reference) > 0 and decisions.tobytes() == reference.tobytes()
 
 
-def test_stalled_rrd_verifies_its_prefix(stalled):
-    """The .rrd holds no input journal: verify replays the samples up to the gap, says INCOMPLETE, and says why."""
+@pytest.mark.parametrize("name", ["run.mcap", "run.rrd"])
+def test_stalled_log_verifies_through_the_gap(stalled, name):
+    """Both files carry the dropped samples' inputs: verify replays through the gap, REPRODUCED, the gap named."""
     folder, summary, _ = stalled
-    report = verify(load(folder / "run.rrd"))
-    assert report.status == "incomplete", report.text()
-    assert report.steps_checked == summary.gaps[0][0]
-    assert report.first_divergence is None and report.event_mismatch is None
+    report = verify(load(folder / name))
+    assert report.status == "reproduced", report.text()
+    assert report.steps_checked == STALL_STEPS
     assert any(f"{summary.gaps[0][1]} samples lost from step {summary.gaps[0][0]}" in n for n in report.notes)
-    assert any("the .rrd holds no input journal" in n for n in report.notes), report.text()
 
 
 def test_stall_is_stated_in_the_log(stalled):
