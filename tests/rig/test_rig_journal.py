@@ -118,6 +118,14 @@ def test_unrecorded_events_lost_none(journalled):
     assert int((log.events["kind"] == EV_TELEMETRY_GAP).sum()) == len(summary.gaps)
 
 
+def test_a_rig_that_dropped_nothing_writes_no_journal(rig_run):
+    """A kept sample journals nothing: a rig log without a gap has no /mrac/inputs (nor mrac/inputs)."""
+    folder, summary, _ = rig_run
+    assert summary.samples_dropped == 0 and summary.inputs_journalled == 0
+    for name in ("run.mcap", "run.rrd"):
+        assert load(folder / name).journal is None
+
+
 @pytest.mark.parametrize("bad", [0, 3, 1000, -4, 2.0, True])
 def test_journal_capacity_must_be_a_power_of_two(bad, tmp_path):
     """input_journal is refused unless a power of two, the value named."""
