@@ -94,6 +94,49 @@ def test_tampered_journal_is_not_reproduced(journalled):
     assert report.first_divergence is not None or report.event_mismatch is not None
 
 
+def _rewrite(src, dst, tamper: bool) -> None:
+    """Copy an MCAP with the official mcap writer; with ``tamper``, one journalled y moved by 0.5."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    from mrac_telemetry.sinks import protobuf as pb
+
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        reader = make_reader(f)
+        writer = Writer(g)
+        writer.start(profile="", library="tamper")
+        summary = reader.get_summary()
+        schemas = {s.id: writer.register_schema(s.name, s.encoding, s.data) for s in summary.schemas.values()}
+        channels = {
+            c.id: writer.register_channel(c.topic, c.message_encoding, schemas[c.schema_id], c.metadata)
+            for c in summary.channels.values()
+        }
+        tampered = False
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            data = message.data
+            if tamper and not tampered and channel.topic == "/mrac/inputs":
+                inputs, lost = pb.decode_input_block(data)
+                inputs["y"][len(inputs) // 2] += 0.5
+                data, tampered = pb.encode_input_block(inputs, lost), True
+            writer.add_message(channels[channel.id], message.log_time, data, message.publish_time, message.sequence)
+        for metadata in reader.iter_metadata():
+            writer.add_metadata(metadata.name, metadata.metadata)
+        for a in reader.iter_attachments():
+            writer.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
+        writer.finish()
+    assert tampered or not tamper
+
+
+@pytest.mark.parametrize(("tamper", "status"), [(False, "reproduced"), (True, "diverged")])
+def test_journal_rewritten_by_the_mcap_writer(journalled, tmp_path, tamper, status):
+    """The log copied by the official mcap writer verifies REPRODUCED; with one journalled y changed, NOT REPRODUCED."""
+    _rewrite(journalled[0] / "run.mcap", tmp_path / "run.mcap", tamper)
+    log = load(tmp_path / "run.mcap")
+    assert log.damage is None and log.journal is not None
+    report = verify(log)
+    assert report.status == status, report.text()
+
+
 def test_journal_overflow_is_counted_and_incomplete(overflowed):
     """A journal too small for the gap loses inputs (counted in the log); verify stops at the gap, saying why."""
     folder, summary = overflowed
