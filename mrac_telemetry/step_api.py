@@ -127,8 +127,11 @@ class StepController:
         self.summary = None
         self._loop = ControlLoop(cfg)
         loop = self._loop
-        if record_to is not None:  # 32 bytes per entry: the default 2^20 costs 32 MiB
+        if record_to is not None:  # 32 bytes per entry: the default 2^20 costs 32 MiB, resident
             loop.inputs = aligned_zeros(_journal_capacity(input_journal), INPUT_DTYPE)
+            # written once here so that its pages are mapped now: a stalled writer's drops then cost the
+            # step a store each, not a page fault every 128 steps inside the caller's deadline
+            loop.inputs.view(np.uint8)[:] = 0
         klass = _step_class(loop.sample_dtype)
         self._kernel = klass(
             loop.params,
