@@ -153,7 +153,7 @@ def test_journal_overflow_is_counted_and_incomplete(overflowed):
     ), report.text()
 
 
-def test_unrecorded_events_lost_none(journalled):
+def test_stall_loses_no_event(journalled):
     """No event is lost by the stall: the gap record and the loop's decisions are all there."""
     folder, summary = journalled
     log = load(folder)
