@@ -24,10 +24,10 @@ times go into ``rig_timing.npz`` beside the log, the rig's counters and timing f
 (the recorder's writer thread keeps the normal policy; ``--normal-priority`` asks for
 nothing). After the run the log goes through ``replay verify``, ``replay resimulate``
 (model-based: a rig log holds no true plant state) and ``audit``, whose summaries are
-printed. Exit 0 when every step ran, no event was lost and the log verifies REPRODUCED (or,
-when a full ring dropped samples, INCOMPLETE naming every gap: the controller state across a
-gap is not in the log); 1 otherwise; 2 on bad arguments; 130 on Ctrl-C (the plant process is
-ended either way).
+printed. Exit 0 when every step ran, no event was lost and the log verifies REPRODUCED (when
+a full ring dropped samples, through every gap: the kernel journalled the dropped steps'
+inputs, and verify must name each gap); 1 otherwise; 2 on bad arguments; 130 on Ctrl-C (the
+plant process is ended either way).
 """
 
 from __future__ import annotations
@@ -617,9 +617,13 @@ def run_rig(opts) -> dict:
     steps = round(opts.seconds * RATE_HZ)
     timing = Timing(steps, round(cfg.dt * 1e9))
     clock = [("start", time.perf_counter())]
-    link = PlantLink(opts)
+    ctl = open_controller(cfg, opts)  # compiled before the plant starts: a signal then meets a running rig
     try:
-        ctl = open_controller(cfg, opts)
+        link = PlantLink(opts)
+    except BaseException as exc:
+        ctl.close(exc)
+        raise
+    try:
         ended_by = None
         try:
             link.handshake()
@@ -659,15 +663,18 @@ def failures(summary: dict, opts) -> list[str]:
         found.append(f"the recording lost {rec['events_lost']} event(s)")
     if summary["checks"]:
         v = summary["checks"]["verify"]
-        # a full ring drops samples (the step never waits); the controller state across a gap is not in
-        # the log, so verify replays up to the first gap and must say INCOMPLETE, naming every gap
-        expected = "incomplete" if rec["gaps"] else "reproduced"
-        if v["status"] != expected:
-            found.append(f"replay verify: {v['status'] or v['error']} (expected {expected.upper()})")
-        elif rec["gaps"]:
-            named = [f"telemetry gap: {count} samples lost from step {first}" for first, count in rec["gaps"]]
-            if v["steps_checked"] != rec["gaps"][0][0] or not set(named) <= set(v["notes"]):
-                found.append(f"replay verify does not state the gaps {rec['gaps']}: {v['notes']}")
+        # a full ring drops samples (the step never waits); the kernel journals those steps' inputs,
+        # so verify re-derives them and must still say REPRODUCED, naming every gap it bridged
+        if v["status"] != "reproduced":
+            found.append(f"replay verify: {v['status'] or v['error']} (expected REPRODUCED)")
+        else:
+            unnamed = [
+                (first, n)
+                for first, n in rec["gaps"]
+                if not any(f"gap at step {first}, length {n}" in x for x in v["notes"])
+            ]
+            if unnamed:
+                found.append(f"replay verify does not state the gaps {unnamed}: {v['notes']}")
         for name in ("resimulate", "audit"):
             if summary["checks"][name]["exit"] != 0:
                 found.append(f"{name} exited {summary['checks'][name]['exit']}: {summary['checks'][name]['error']}")

@@ -3,7 +3,8 @@
 Two 10 s rig runs. ``rig``: no writer stall, 0.2 % of the datagrams dropped: its log must
 verify REPRODUCED, show the bias detected and the measured cycle times, and the losses must
 be held and counted. ``stalled``: the writer blocked for 2 s in a 1024-sample ring, so
-samples are dropped: the gap records and the events are checked there. The loop's cycle
+samples are dropped: the gap records and the events are checked there, and its log must
+verify REPRODUCED through the gaps (the dropped steps' inputs are journalled). The loop's cycle
 times during the stall are compared with the 2 s just before it in the same run (on two
 contended cores a comparison across runs would compare the machine's load, not the stall).
 """
@@ -53,7 +54,7 @@ def rig(tmp_path_factory):
 @pytest.fixture(scope="module")
 def stalled(tmp_path_factory):
     """A recorded rig run whose writer stalls 2 s at STALL_AT with a ring of ~1 s (its summary)."""
-    return _run(tmp_path_factory.mktemp("stalled") / "run", "--stall-at", str(STALL_AT), *SMALL_RING, "--no-checks")
+    return _run(tmp_path_factory.mktemp("stalled") / "run", "--stall-at", str(STALL_AT), *SMALL_RING)
 
 
 @pytest.fixture(scope="module")
@@ -130,6 +131,14 @@ def test_log_records_the_measured_cycle_times(rig, rig_log):
     overrun = rig_log.samples["overrun"].astype(bool)
     budget = rig_log.config.monitor.overrun_budget * DT
     np.testing.assert_array_equal(overrun, elapsed > budget)
+
+
+def test_stalled_rig_log_verifies_reproduced_through_its_gaps(stalled):
+    """The stalled run dropped samples, and its log still verifies REPRODUCED, each gap named with its length."""
+    verify, gaps = stalled["checks"]["verify"], stalled["recorder"]["gaps"]
+    assert gaps and verify["status"] == "reproduced", verify
+    for first, count in gaps:
+        assert any(f"gap at step {first}, length {count}" in note for note in verify["notes"]), verify["notes"]
 
 
 def test_writer_stall_gap_is_recorded_with_its_length(stalled, stalled_log):
