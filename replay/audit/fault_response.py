@@ -24,7 +24,7 @@ the recovery test failing, and no recovery is expected then.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 
 import attrs
 import numpy as np
@@ -76,18 +76,25 @@ def dropout_response(samples: np.ndarray, start: float, end: float, dt: float, n
     )
 
 
-def fallback_intervals(decisions: Sequence[tuple[float, str]]) -> list[tuple[float, float]]:
-    """[t0, t1) in which FALLBACK is in force: from a ``fallback`` to the next ``recover``."""
+def intervals_between(
+    decisions: Sequence[tuple[float, str]], opens: Collection[str], closes: Collection[str]
+) -> list[tuple[float, float]]:
+    """[t0, t1) from a decision of a kind in ``opens`` to the next of a kind in ``closes`` (open: to inf)."""
     out, since = [], None
     for t, kind in sorted(decisions):
-        if kind == "fallback" and since is None:
+        if kind in opens and since is None:
             since = t
-        elif kind == "recover" and since is not None:
+        elif kind in closes and since is not None:
             out.append((since, t))
             since = None
     if since is not None:
         out.append((since, math.inf))
     return out
+
+
+def fallback_intervals(decisions: Sequence[tuple[float, str]]) -> list[tuple[float, float]]:
+    """[t0, t1) in which FALLBACK is in force: from a ``fallback`` to the next ``recover``."""
+    return intervals_between(decisions, ("fallback",), ("recover",))
 
 
 def dropout_outcome(

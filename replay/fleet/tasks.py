@@ -40,6 +40,7 @@ from replay.audit.fault_response import (
     dropout_outcome,
     dropout_response,
     fault_end,
+    intervals_between,
 )
 
 #: score_on values the per-log scan replays, as multiples of the recorded score_on
@@ -264,16 +265,7 @@ def _decision_row(ident, log, report, d) -> dict[str, Any]:
 def in_force(decisions: list[tuple[float, str]]) -> list[tuple[float, float]]:
     """Intervals [t0, t1) in which an intervention is in force: from an intervention (reset, freeze,
     fallback) to the next return to NORMAL (``mode_change``); open at the end of the run."""
-    out, since = [], None
-    for t, kind in sorted(decisions):
-        if kind in INTERVENTION_NAMES and since is None:
-            since = t
-        elif kind == "mode_change" and since is not None:
-            out.append((since, t))
-            since = None
-    if since is not None:
-        out.append((since, math.inf))
-    return out
+    return intervals_between(decisions, INTERVENTION_NAMES, ("mode_change",))
 
 
 def fault_outcome(start: float, end: float, decisions: list[tuple[float, str]], force=None):
