@@ -194,5 +194,5 @@ def adapt(q, st, e, in_dead_zone, theta_dot, p):
 # The law's two calls on every step, inlined into the step's compiled body (the same
 # Python functions): called, each passed its record and array views through memory, and
 # the live loop's step made two calls every sample.
-adapt_inline = inline_jit(adapt.py_func)
-integrate_inline = inline_jit(integrate.py_func)
+adapt_inline = inline_jit(getattr(adapt, "py_func", adapt))  # plain Python under NUMBA_DISABLE_JIT
+integrate_inline = inline_jit(getattr(integrate, "py_func", integrate))
