@@ -26,7 +26,7 @@ from .errors import ScenarioError
 from .exo_window import ExoWindow
 from .kernel.buffers import aligned_zeros, place
 from .kernel.layout import build_params, build_plant, initial_state
-from .kernel.loops import external_step, simulate_block
+from .kernel.loops import simulate_block
 from .record_layout import EVENT_DTYPE, INPUT_DTYPE, RESET_KINDS, sample_dtype
 from .rings import (
     EVENT_CONTROL_WORDS,
@@ -225,25 +225,6 @@ class ControlLoop:
             wall_seconds=wall,
             steps_planned=n,
             stopped_by=stopped_by,
-        )
-
-    # ------------------------------------------------------------- externally driven step
-
-    def step(self, y: float, r: float, elapsed: float = 0.0) -> float:
-        """One externally driven step (see :class:`mrac_telemetry.step_api.StepController`)."""
-        return external_step(
-            self.params,
-            self.state,
-            y,
-            r,
-            elapsed,
-            self.ring,
-            self.ring_control,
-            self.events,
-            self.event_control,
-            self.scratch,
-            self.inputs,
-            self.input_control,
         )
 
 

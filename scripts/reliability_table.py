@@ -267,17 +267,7 @@ def main() -> int:
                         },
                     )
                 )
-        families = [
-            "truncation",
-            "bit-flip",
-            "huge-length",
-            "chunks",
-            "inserted",
-            "metadata",
-            "rrd-truncation",
-            "rrd-bit-flip",
-        ]
-        for family in families:
+        for family in survey.FAMILIES:
             rnd = random.Random(f"mrac-table-{family}")
             count = args.fuzz if not family.startswith("rrd") else max(4, args.fuzz // 5)
             for i in range(count):

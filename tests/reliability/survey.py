@@ -133,6 +133,19 @@ def all_cases(tmp: Path):
 # ---------------------------------------------------------------------------- random mutations (no early stop)
 
 
+#: the damage families :func:`mutate` knows, in survey order
+FAMILIES = (
+    "truncation",
+    "bit-flip",
+    "huge-length",
+    "chunks",
+    "inserted",
+    "metadata",
+    "rrd-truncation",
+    "rrd-bit-flip",
+)
+
+
 def mutate(family: str, buf: bytes, rnd) -> tuple[bytes, str]:
     """One random mutation of the Hypothesis family of the same name (test_reader_fuzz.py); (bytes, description)."""
     recs = c.records(buf)
@@ -237,16 +250,7 @@ def fuzz(n: int, tmp: Path) -> list[dict]:
     bufs = {tag: p.read_bytes() for tag, p in sources.items()}
     rrd_buf = (c.SAMPLE_LOGS / "seed" / "run.rrd").read_bytes()
     rows = []
-    for family in (
-        "truncation",
-        "bit-flip",
-        "huge-length",
-        "chunks",
-        "inserted",
-        "metadata",
-        "rrd-truncation",
-        "rrd-bit-flip",
-    ):
+    for family in FAMILIES:
         rnd = random.Random(f"mrac-{family}")
         tally: Counter = Counter()
         examples: dict[str, str] = {}
