@@ -40,13 +40,19 @@ def journal_shortfall(log) -> str | None:
     if log.journal is None:
         return "the log holds no input journal of its dropped samples"
     missing = _missing_steps(log)
-    if not len(missing):
-        return None
-    lost = f" (the rig's input journal was full: {log.journal_lost} inputs lost)" if log.journal_lost else ""
-    return (
-        f"the input journal lacks {len(missing)} dropped steps, the first {int(missing[0])}{lost}: "
-        "those samples cannot be re-derived"
-    )
+    if len(missing):
+        lost = f" (the rig's input journal was full: {log.journal_lost} inputs lost)" if log.journal_lost else ""
+        return (
+            f"the input journal lacks {len(missing)} dropped steps, the first {int(missing[0])}{lost}: "
+            "those samples cannot be re-derived"
+        )
+    dropped = _gap_steps(log)
+    if not np.array_equal(log.journal["step"], dropped):  # the writer journals each dropped step once, in order
+        return (
+            f"the input journal's {len(log.journal)} entries are not the {len(dropped)} dropped steps once each in "
+            "step order (a damaged or foreign journal): those samples are not re-derived"
+        )
+    return None
 
 
 def _gap_steps(log) -> np.ndarray:
@@ -71,8 +77,7 @@ def bridge(log) -> Bridge | None:
         return None  # gaps and samples do not tile the run: nothing to bridge honestly
     out = np.zeros(total, log.samples.dtype)
     out[steps] = log.samples
-    entries = log.journal[np.isin(log.journal["step"], dropped)]
-    entries = entries[np.unique(entries["step"], return_index=True)[1]]
+    entries = log.journal  # exactly the dropped steps in order (journal_shortfall)
     q = build_params(log.config)[0]
     at = entries["step"]
     out["step"][at] = at

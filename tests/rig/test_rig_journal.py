@@ -94,8 +94,37 @@ def test_tampered_journal_is_not_reproduced(journalled):
     assert report.first_divergence is not None or report.event_mismatch is not None
 
 
-def _rewrite(src, dst, tamper: bool) -> None:
-    """Copy an MCAP with the official mcap writer; with ``tamper``, one journalled y moved by 0.5."""
+def _move_y(inputs):
+    inputs["y"][len(inputs) // 2] += 0.5
+    return inputs
+
+
+def _recorded_step(inputs):
+    inputs["step"][len(inputs) // 2] = inputs["step"][0] - 1  # a step whose sample is in the log
+    return inputs
+
+
+def _drop_entry(inputs):
+    return np.delete(inputs, len(inputs) // 2)
+
+
+def _duplicate_entry(inputs):
+    return np.insert(inputs, len(inputs) // 2, inputs[len(inputs) // 2])
+
+
+def _beyond_the_run(inputs):
+    inputs["step"][-1] = 10**12
+    return inputs
+
+
+def _extra_entry(inputs):
+    extra = inputs[:1].copy()
+    extra["step"] = inputs["step"][-1] + 1  # a step after the gap, whose sample is in the log
+    return np.concatenate([inputs, extra])
+
+
+def _rewrite(src, dst, tamper) -> None:
+    """Copy an MCAP with the official mcap writer; ``tamper`` (if any) rewrites the first journal block."""
     from mcap.reader import make_reader
     from mcap.writer import Writer
 
@@ -116,8 +145,7 @@ def _rewrite(src, dst, tamper: bool) -> None:
             data = message.data
             if tamper and not tampered and channel.topic == "/mrac/inputs":
                 inputs, lost = pb.decode_input_block(data)
-                inputs["y"][len(inputs) // 2] += 0.5
-                data, tampered = pb.encode_input_block(inputs, lost), True
+                data, tampered = pb.encode_input_block(np.ascontiguousarray(tamper(inputs.copy())), lost), True
             writer.add_message(channels[channel.id], message.log_time, data, message.publish_time, message.sequence)
         for metadata in reader.iter_metadata():
             writer.add_metadata(metadata.name, metadata.metadata)
@@ -127,7 +155,7 @@ def _rewrite(src, dst, tamper: bool) -> None:
     assert tampered or not tamper
 
 
-@pytest.mark.parametrize(("tamper", "status"), [(False, "reproduced"), (True, "diverged")])
+@pytest.mark.parametrize(("tamper", "status"), [(None, "reproduced"), (_move_y, "diverged")])
 def test_journal_rewritten_by_the_mcap_writer(journalled, tmp_path, tamper, status):
     """The log copied by the official mcap writer verifies REPRODUCED; with one journalled y changed, NOT REPRODUCED."""
     _rewrite(journalled[0] / "run.mcap", tmp_path / "run.mcap", tamper)
@@ -135,6 +163,23 @@ def test_journal_rewritten_by_the_mcap_writer(journalled, tmp_path, tamper, stat
     assert log.damage is None and log.journal is not None
     report = verify(log)
     assert report.status == status, report.text()
+
+
+@pytest.mark.parametrize("tamper", [_recorded_step, _drop_entry, _duplicate_entry, _extra_entry, _beyond_the_run])
+def test_forged_journal_never_verifies_reproduced(journalled, tmp_path, tamper):
+    """A journal that does not hold exactly the gaps' steps once each is refused or not REPRODUCED.
+
+    (The readers put the entries in step order, as the timelines do; a reordering keeps each step's inputs.)
+    """
+    from mrac_telemetry.errors import MracTelemetryError
+
+    _rewrite(journalled[0] / "run.mcap", tmp_path / "run.mcap", tamper)
+    try:
+        log = load(tmp_path / "run.mcap")
+    except MracTelemetryError:
+        return  # refused with a clear error
+    report = verify(log)
+    assert report.status != "reproduced", report.text()
 
 
 def test_journal_overflow_is_counted_and_incomplete(overflowed):
