@@ -8,7 +8,8 @@ never re-implements a monitor.
     verify(log).reproduced                            # True: every decision bit-identical
     shadow(log, log.config.with_overrides({"supervisor.dwell_time": 20.0})).diff
 
-Modules: ``run_log`` (the RunLog model), ``loader`` (load any log by suffix),
+Modules: ``run_log`` (the RunLog model), ``log_blocks`` (a log file as column blocks, not held whole),
+``streaming_counterfactual`` (shadow and resimulate chunk by chunk), ``loader`` (load any log by suffix),
 ``seed_csv_reader`` and ``seed_csv_reconstruction`` (the seed lesson's CSV), ``engine``
 (verify, shadow, resimulate), ``decisions`` (decision diff), ``identify`` (plant fit for
 model-based resimulation), ``runner`` (kernel drivers), ``sweep`` (threshold search),
@@ -18,6 +19,9 @@ model-based resimulation), ``runner`` (kernel drivers), ``sweep`` (threshold sea
 _EXPORTS = {
     "load": "loader",
     "RunLog": "run_log",
+    "iter_column_blocks": "log_blocks",
+    "shadow_streaming": "streaming_counterfactual",
+    "resimulate_streaming": "streaming_counterfactual",
     "read_seed_csv": "seed_csv_reader",
     "verify": "engine",
     "shadow": "engine",

@@ -16,7 +16,7 @@ from mrac_telemetry.cli_support import EXIT_FAIL, EXIT_OK, add_config_options, c
 from mrac_telemetry.config import load_config
 from mrac_telemetry.errors import ConfigError, SerializationError
 from mrac_telemetry.output_paths import check_output_file
-from mrac_telemetry.sinks.read import resolve_log_path
+from mrac_telemetry.sinks.read import log_suffix, resolve_log_path
 
 from .grid_format import GRID_FORMAT
 from .loader import CSV_SUFFIXES, SCENARIO_PREFIX, open_log
@@ -96,29 +96,55 @@ def cmd_verify(args: argparse.Namespace) -> int:
     return EXIT_OK if report.reproduced else EXIT_FAIL
 
 
-def cmd_shadow(args: argparse.Namespace) -> int:
-    from .engine import shadow
+def _streamed_mcap(spec: str) -> Path | None:
+    """The MCAP file ``spec`` names (a file or run folder), which shadow and resimulate read chunk by chunk; else None."""
+    if spec.startswith(SCENARIO_PREFIX):
+        return None
+    path = resolve_log_path(spec)
+    return path if log_suffix(path) == ".mcap" else None
 
-    log = open_log(args.log, _log_config(args))
-    cfg = config_from_args(args, default=log.config)
-    report = shadow(log, cfg)
+
+def _recorded_config(path: Path):
+    from mrac_telemetry.sinks.mcap_blocks import open_mcap_blocks
+
+    blocks = open_mcap_blocks(path)
+    blocks.close()
+    return blocks.config
+
+
+def _print_report(args: argparse.Namespace, report) -> None:
     if args.json:
         print_json(report.to_dict())
     else:
         print(report.text())
+
+
+def cmd_shadow(args: argparse.Namespace) -> int:
+    from .engine import shadow
+    from .streaming_counterfactual import shadow_mcap_streaming
+
+    mcap = _streamed_mcap(args.log)
+    if mcap is not None:  # chunk by chunk: the same report, memory flat in the log's length
+        report = shadow_mcap_streaming(mcap, config_from_args(args, default=_recorded_config(mcap)))
+    else:
+        log = open_log(args.log, _log_config(args))
+        report = shadow(log, config_from_args(args, default=log.config))
+    _print_report(args, report)
     return EXIT_OK
 
 
 def cmd_resimulate(args: argparse.Namespace) -> int:
     from .engine import resimulate
+    from .streaming_counterfactual import resimulate_mcap_streaming
 
-    log = open_log(args.log, _log_config(args))
-    cfg = config_from_args(args, default=log.config)
-    report = resimulate(log, cfg, residuals=not args.no_residuals)
-    if args.json:
-        print_json(report.to_dict())
+    mcap = _streamed_mcap(args.log)
+    if mcap is not None:  # a simulated log's inputs chunk by chunk (others are resimulated whole)
+        cfg = config_from_args(args, default=_recorded_config(mcap))
+        report = resimulate_mcap_streaming(mcap, cfg, residuals=not args.no_residuals)
     else:
-        print(report.text())
+        log = open_log(args.log, _log_config(args))
+        report = resimulate(log, config_from_args(args, default=log.config), residuals=not args.no_residuals)
+    _print_report(args, report)
     return EXIT_OK
 
 

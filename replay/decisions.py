@@ -173,30 +173,60 @@ def match(recorded: Sequence[Decision], new: Sequence[Decision], window: float):
     return tuple(added), tuple(removed), tuple(shifted), tuple(unchanged)
 
 
-def _decision_steps(events: np.ndarray, n: int) -> np.ndarray:
-    """Per step: a bit mask of the decision kinds that fired (0 for none)."""
-    out = np.zeros(n, np.int64)
+def _decision_steps(events: np.ndarray, n: int) -> dict[int, int]:
+    """Per step that has one: a bit mask of the decision kinds that fired (absent steps: none)."""
+    out: dict[int, int] = {}
     mask = np.isin(events["kind"], list(DECISION_KINDS)) & (events["step"] < n) & (events["step"] >= 0)
     for ev in events[mask]:
-        out[int(ev["step"])] |= 1 << int(ev["kind"])
+        k = int(ev["step"])
+        out[k] = out.get(k, 0) | 1 << int(ev["kind"])
     return out
+
+
+FLAG_FIELDS = ("mode", "alarm", "frozen")  # the sample fields a decision shows in
+
+
+def first_flag_difference(rec_samples, new_samples, n: int) -> int | None:
+    """First of the n steps where mode, alarm or frozen differ (None: none)."""
+    differs = np.zeros(n, bool)
+    for name in FLAG_FIELDS:
+        differs |= rec_samples[name][:n] != new_samples[name][:n]
+    idx = np.flatnonzero(differs)
+    return int(idx[0]) if len(idx) else None
+
+
+def first_event_step_difference(rec_events, new_events, n: int) -> int | None:
+    """First of the n steps where the decision events that fired differ (None: none)."""
+    a, b = _decision_steps(rec_events, n), _decision_steps(new_events, n)
+    differ = [k for k in a.keys() | b.keys() if a.get(k, 0) != b.get(k, 0)]
+    return min(differ) if differ else None
 
 
 def first_divergence(rec_samples, rec_events, new_samples, new_events, n: int) -> int | None:
     """First step where mode, alarm, frozen or the decision events differ."""
-    differs = np.zeros(n, bool)
-    for name in ("mode", "alarm", "frozen"):
-        differs |= rec_samples[name][:n] != new_samples[name][:n]
-    differs |= _decision_steps(rec_events, n) != _decision_steps(new_events, n)
-    idx = np.flatnonzero(differs)
-    return int(idx[0]) if len(idx) else None
+    return _earliest(first_flag_difference(rec_samples, new_samples, n), rec_events, new_events, n)
+
+
+def _earliest(flag_step: int | None, rec_events, new_events, n: int) -> int | None:
+    steps = [k for k in (flag_step, first_event_step_difference(rec_events, new_events, n)) if k is not None]
+    return min(steps) if steps else None
 
 
 def diff(
     rec_samples, rec_events, new_samples, new_events, n: int, dt: float, labels=(), window: float = 8.0
 ) -> DecisionDiff:
+    return diff_of_events(
+        rec_events, new_events, n, dt, first_flag_difference(rec_samples, new_samples, n), labels, window
+    )
+
+
+def diff_of_events(
+    rec_events, new_events, n: int, dt: float, flag_step: int | None, labels=(), window: float = 8.0
+) -> DecisionDiff:
+    """:func:`diff` from the events and the first step whose flags differ (:func:`first_flag_difference`,
+    found block by block by a streamed replay): nothing per sample is needed."""
     rec = decisions(rec_events, labels, INTERVENTION_KINDS, until=n)
     new = decisions(new_events, labels, INTERVENTION_KINDS, until=n)
     added, removed, shifted, unchanged = match(rec, new, window)
-    first = first_divergence(rec_samples, rec_events, new_samples, new_events, n)
+    first = _earliest(flag_step, rec_events, new_events, n)
     return DecisionDiff(added, removed, shifted, unchanged, first, None if first is None else first * dt, window)

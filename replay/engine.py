@@ -771,6 +771,20 @@ def _match_window(a: Config, b: Config) -> float:
     return max(1.0, a.supervisor.dwell_time, b.supervisor.dwell_time)
 
 
+SHADOW_METHOD = "open-loop shadow replay (recorded measurements, new supervisor decisions)"
+SHADOW_CRITERION = "every controller signal bit-identical"
+
+
+def open_loop_note(d: dec.DecisionDiff) -> str:
+    """The shadow's note on how far its open-loop result is exact."""
+    if d.first_divergence is not None:
+        return (
+            f"decisions first diverge at step {d.first_divergence} (t = {d.first_divergence_t:.2f} s): "
+            + OPEN_LOOP_NOTE
+        )
+    return "open-loop replay: no decision differs from the recording, so the result is exact"
+
+
 def shadow(log: RunLog, config: Config) -> CounterfactualReport:
     """Open-loop replay with ``config``: the supervisor's decisions on the recorded signals."""
     replayed = replay(log, config)
@@ -786,14 +800,7 @@ def shadow(log: RunLog, config: Config) -> CounterfactualReport:
         log.labels,
         _match_window(log.config, config),
     )
-    notes = _coverage(log, n)
-    if d.first_divergence is not None:
-        notes.append(
-            f"decisions first diverge at step {d.first_divergence} (t = {d.first_divergence_t:.2f} s): "
-            + OPEN_LOOP_NOTE
-        )
-    else:
-        notes.append("open-loop replay: no decision differs from the recording, so the result is exact")
+    notes = _coverage(log, n) + [open_loop_note(d)]
     if log.forced:
         if replayed.forced_until == 0:
             notes.append("the config changes the adaptive law: the CSV replay runs free from the first step")
@@ -805,14 +812,10 @@ def shadow(log: RunLog, config: Config) -> CounterfactualReport:
             notes.append("forced replay throughout: the recorded estimate was injected at every step")
     fields = compared_fields(CONTROLLER_FIELDS, log.config, config)
     divergence = None if log.forced else first_sample_divergence(log.samples, replayed.samples, fields, n, log.dt)
-    criterion = (
-        "not compared (a forced CSV replay reuses the recorded estimate)"
-        if log.forced
-        else "every controller signal bit-identical"
-    )
+    criterion = "not compared (a forced CSV replay reuses the recorded estimate)" if log.forced else SHADOW_CRITERION
     return _report(
         "shadow",
-        "open-loop shadow replay (recorded measurements, new supervisor decisions)",
+        SHADOW_METHOD,
         log,
         config,
         rec_events,
@@ -857,6 +860,15 @@ def _report(command, method, log, config, rec_events, samples, events, n, d, div
 SIMULATED_FIELDS = tuple(n for n in CONTROLLER_FIELDS) + tuple(n for n in SIMULATION_FIELDS if n not in PADDING_FIELDS)
 
 
+RESIMULATE_EXACT_METHOD = "closed-loop resimulation on the recorded exogenous inputs and plant schedule (exact)"
+RESIMULATE_EXACT_CRITERION = "exact: every controller and plant signal bit-identical"
+
+
+def same_trajectory_note(tolerance: float | None) -> str:
+    same = "bit-identical to" if tolerance is None else f"within {tolerance:g} of"
+    return f"the resimulated trajectory is {same} the recording"
+
+
 def resimulate(log: RunLog, config: Config, residuals: bool = True) -> CounterfactualReport:
     """Closed-loop counterfactual: the plant answers the new controller.
 
@@ -871,7 +883,7 @@ def resimulate(log: RunLog, config: Config, residuals: bool = True) -> Counterfa
     if log.simulated:
         scenario = log.scenario_for_replay()
         result = simulate(config, scenario)
-        method = "closed-loop resimulation on the recorded exogenous inputs and plant schedule (exact)"
+        method = RESIMULATE_EXACT_METHOD
     else:
         fit = fit_first_order(log.samples[: log.contiguous], log.dt, log.source)
         scenario = model_scenario(log, fit, residuals=residuals)
@@ -898,7 +910,7 @@ def resimulate(log: RunLog, config: Config, residuals: bool = True) -> Counterfa
     )
     if log.simulated:
         tolerance, fields = None, compared_fields(SIMULATED_FIELDS, log.config, config)
-        criterion = "exact: every controller and plant signal bit-identical"
+        criterion = RESIMULATE_EXACT_CRITERION
     else:
         tolerance, fields = MODEL_TRAJECTORY_TOLERANCE, MODEL_TRAJECTORY_FIELDS
         criterion = (
@@ -907,8 +919,7 @@ def resimulate(log: RunLog, config: Config, residuals: bool = True) -> Counterfa
         )
     divergence = first_sample_divergence(log.samples, result.samples, fields, n, log.dt, tolerance)
     if divergence is None:
-        same = "bit-identical to" if tolerance is None else f"within {tolerance:g} of"
-        notes.append(f"the resimulated trajectory is {same} the recording")
+        notes.append(same_trajectory_note(tolerance))
     return _report(
         "resimulate",
         method,

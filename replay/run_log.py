@@ -16,7 +16,7 @@ import attrs
 import numpy as np
 
 from mrac_telemetry.config import Config
-from mrac_telemetry.errors import ConfigError, LogFormatError
+from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.record_layout import (
     EVENT_DTYPE,
     EVENT_KIND_NAMES,
@@ -30,9 +30,10 @@ from mrac_telemetry.record_layout import (
 from mrac_telemetry.scenarios import Label, Scenario
 from mrac_telemetry.telemetry.decoded_log import Damage, DecodedLog
 
+from .log_blocks import PADDING_FIELDS, check_block_size, columns_of
+
 SIMULATION_FIELDS = ("x", "a_p", "b_p", "bias", "noise", "disturbance", "x_actuator", "x_sensor", "dropout", "delay")
 EXO_FIELDS = ("r", "bias", "noise", "disturbance", "a_p", "b_p", "u_limit", "age", "dropout", "overrun", "delay")
-PADDING_FIELDS = ("_pad", "_pad2")
 
 
 @attrs.frozen(eq=False)
@@ -133,17 +134,7 @@ class RunLog:
     @property
     def columns(self) -> dict[str, np.ndarray]:
         """Dict-of-columns view: one 1-D array per scalar field, vectors split as theta_0, theta_1, ..."""
-        out: dict[str, np.ndarray] = {}
-        for name in self.samples.dtype.names:
-            if name in PADDING_FIELDS:
-                continue
-            col = self.samples[name]
-            if col.ndim == 1:
-                out[name] = col
-            else:
-                for i in range(col.shape[1]):
-                    out[f"{name}_{i}"] = col[:, i]
-        return out
+        return columns_of(self.samples)
 
     def named_codes(self) -> dict[str, tuple[np.ndarray, list[str]]]:
         """The integer-coded columns as (codes into names, names): ``mode_name`` (NORMAL, HOLD,
@@ -155,9 +146,9 @@ class RunLog:
         return {"mode_name": (mode_codes, modes), "reason_names": (reason_codes.astype(np.int32), reasons)}
 
     def iter_blocks(self, n: int):
-        """The samples in consecutive blocks of ``n`` (views; the last may be shorter)."""
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ConfigError(f"block size must be a positive integer (got {n!r})")
+        """The samples in consecutive blocks of ``n`` (views; the last may be shorter). For a file too
+        long to load whole, :func:`replay.log_blocks.iter_column_blocks` reads it block by block."""
+        check_block_size(n)
         for k in range(0, len(self.samples), n):
             yield self.samples[k : k + n]
 

@@ -51,8 +51,15 @@ DEFAULT_BLOCK = 1 << 16
 class _BlockVerifier:
     """The running comparison: kernel state, first divergence, score deviation, replayed events."""
 
-    def __init__(self, cfg: Config, plant: PlantCarry | None = None, fields: tuple[str, ...] = CONTROLLER_FIELDS):
+    def __init__(
+        self,
+        cfg: Config,
+        plant: PlantCarry | None = None,
+        fields: tuple[str, ...] = CONTROLLER_FIELDS,
+        dt: float | None = None,
+    ):
         self.cfg = cfg
+        self.dt = cfg.dt if dt is None else dt  # the log's step, for the divergence's time
         self.plant = plant
         self.fields = fields
         self.prm = build_params(cfg)
@@ -93,10 +100,10 @@ class _BlockVerifier:
             i = replay_block(self.prm, self.state, rec, i, m, out, self.events, self.ectl)
             _drain(self.events, self.ectl, self.kept)
         if self.divergence is None and first_differing_row(rec, out, self.fields) >= 0:
-            d = first_sample_divergence(rec, out, self.fields, m, self.cfg.dt)
+            d = first_sample_divergence(rec, out, self.fields, m, self.dt)
             if d is not None:
                 k = d.step + self.n
-                self.divergence = Divergence(k, k * self.cfg.dt, d.signal, d.recorded, d.replayed)
+                self.divergence = Divergence(k, k * self.dt, d.signal, d.recorded, d.replayed)
         rec_j, new_j = rec["J"], out["J"]
         both = np.isfinite(rec_j) & np.isfinite(new_j)
         if both.any():
@@ -105,7 +112,11 @@ class _BlockVerifier:
         if (np.isfinite(rec_j) != np.isfinite(new_j)).any():
             self.finite_mismatch = True
         self.per_step_events += int(np.asarray(rec["events"], np.int64).sum())
+        self._seen(rec, out)
         self.n += m
+
+    def _seen(self, rec: np.ndarray, out: np.ndarray) -> None:
+        """Each replayed block beside its recording, before ``n`` moves past it (for subclasses)."""
 
 
 def verify_blocks(

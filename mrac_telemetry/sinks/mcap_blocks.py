@@ -42,7 +42,7 @@ class McapBlocks:
     """``blocks()`` yields sample arrays in file order; after it, ``events``, ``gaps``, ``checks``
     (the reader's integrity checks, run on what went by) and ``damaged``."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, *, window_flags: bool = False):
         self.path = Path(path)
         try:
             self._file = open(self.path, "rb")
@@ -54,12 +54,15 @@ class McapBlocks:
         self._buf = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
         self._released = 0
         self._reader = _Reader(self.path, self._buf)
+        if window_flags:  # each event window's partial flag is kept (the events listing shows it)
+            self._reader.window_flags = {}
         try:
             self._open()
         except BaseException:
             self.close()  # the reader's crc thread may be reading the mapping
             raise
         self._steps = StepWatch()
+        self._span: tuple[int, int] | None = None  # the first and last step read
         self.checks: dict | None = None
 
     def _open(self) -> None:
@@ -81,6 +84,9 @@ class McapBlocks:
         version = self._reader.version()
         for block in self._reader.iter_sample_blocks(lambda head: self._release(head.offset)):
             self._steps.feed(block["step"])
+            if len(block):
+                first = int(block["step"][0]) if self._span is None else self._span[0]
+                self._span = (first, int(block["step"][-1]))
             yield upgraded_samples(block, version, self.config, str(self.path))
         self.checks = self._reader.streamed_checks(self.metadata, self.config, self._steps)
 
@@ -92,6 +98,42 @@ class McapBlocks:
         except ValueError:
             return {}
         return scenario if isinstance(scenario, dict) else {}
+
+    @property
+    def declared_summary(self) -> dict:
+        """The run's summary record as the file states it, before the pass (its values not checked yet)."""
+        out = {}
+        for key, value in (self._reader.metadata.get("mrac.summary") or {}).items():
+            try:
+                out[key] = json.loads(value)
+            except ValueError:  # the pass's checks state it
+                continue
+        return out
+
+    @property
+    def recorded_scenario(self) -> dict:
+        """After the pass: the scenario as the whole-file reader returns it (its labels checked)."""
+        self._require_done()
+        return self._reader.checked_scenario or {}
+
+    @property
+    def window_partial(self) -> list[bool]:
+        """After a pass opened with ``window_flags``: per event (in index order), its window's partial
+        flag (True for a window that was not written, as the whole reader returns it)."""
+        self._require_done()
+        flags = self._reader.window_flags or {}
+        return [flags.get(i, True) for i in sorted(self._reader.events)]
+
+    @property
+    def damage(self):
+        """After the pass: the reader's loss statement (:class:`~..telemetry.decoded_log.Damage`), None when intact.
+
+        From the same checks as the whole-file reader's; where they differ, the whole reader
+        (which sorts steps out of file order back into place) says more.
+        """
+        self._require_done()
+        meta = self.metadata
+        return self._reader.damage(self.samples_read, self._span, self.gaps, meta, meta.get("summary") or {})
 
     @property
     def samples_read(self) -> int:
@@ -128,6 +170,7 @@ class McapBlocks:
         self._file.close()
 
 
-def open_mcap_blocks(path: str | Path) -> McapBlocks:
-    """The log at ``path`` ready for one pass of :meth:`McapBlocks.blocks`."""
-    return McapBlocks(path)
+def open_mcap_blocks(path: str | Path, *, window_flags: bool = False) -> McapBlocks:
+    """The log at ``path`` ready for one pass of :meth:`McapBlocks.blocks` (``window_flags``: keep
+    each event window's partial flag, :attr:`McapBlocks.window_partial`)."""
+    return McapBlocks(path, window_flags=window_flags)

@@ -159,6 +159,8 @@ class _Reader:
         self.samples_streamed = 0
         self.keep_windows = True
         self.windows_skipped = 0
+        self.window_flags: dict[int, bool] | None = None  # a streaming pass: event index -> window partial
+        self.checked_scenario: dict[str, Any] | None = None  # streamed_checks: the scenario as run() returns it
         self.scanned = None  # called with each data-section record's offset as the scan passes it
 
     def fail(self, message: str, offset: int | None = None, cause: BaseException | None = None):
@@ -734,7 +736,8 @@ class _Reader:
     def _window(self, payload, head: ChunkHead) -> None:
         if not self.keep_windows:  # a streaming pass: the windows are not needed, only counted
             self.windows_skipped += 1
-            return
+            if self.window_flags is None:
+                return
         channel = self._sample_channel()
         try:
             version = self.version()
@@ -742,6 +745,9 @@ class _Reader:
             fields, pre, post = pb.decode_window(bytes(payload), layout, version)
         except Exception as exc:
             self.fail(f"an {WINDOW_TOPIC} message does not decode as {pb.WINDOW_MESSAGE}: {exc}", head.offset, exc)
+        if not self.keep_windows:  # the streaming pass that lists events keeps only each window's partial flag
+            self.window_flags[int(fields["event_index"])] = bool(fields["partial"])
+            return
         self.windows[int(fields["event_index"])] = (pre, post, bool(fields["partial"]))
 
     def _inputs(self, payload, head: ChunkHead) -> None:
@@ -810,7 +816,10 @@ class _Reader:
         gaps = [(int(ev["step"]), int(ev["count"])) for ev in events if ev["kind"] == EV_TELEMETRY_GAP]
         summary, scenario = self._closing_checks(meta, config, len(samples), gaps)
         meta["checks"] = dict(self.checks)
-        damage = self._damage(samples, gaps, meta, summary or {})
+        if isinstance((summary or {}).get("interrupted"), dict):  # closed cleanly, but short of its planned steps
+            self.problems.append(interruption_statement(summary["interrupted"]))
+        span = (int(samples["step"][0]), int(samples["step"][-1])) if len(samples) else None
+        damage = self.damage(len(samples), span, gaps, meta, summary or {})
         return DecodedLog(
             source=str(self.path),
             samples=samples,
@@ -874,7 +883,7 @@ class _Reader:
             self.problems.append(f"events {_ranges(missing)} are missing")
         if self.windows_skipped != len(indices):
             self.problems.append(f"{self.windows_skipped} event windows for {len(indices)} events")
-        summary, _ = self._closing_checks(meta, config, self.samples_streamed, gaps)
+        summary, self.checked_scenario = self._closing_checks(meta, config, self.samples_streamed, gaps)
         if isinstance((summary or {}).get("interrupted"), dict):
             self.problems.append(interruption_statement(summary["interrupted"]))
         return dict(self.checks)
@@ -1021,24 +1030,21 @@ class _Reader:
             return {}
         return scenario
 
-    def _damage(self, samples: np.ndarray, gaps, meta, summary) -> Damage | None:
-        if isinstance(summary.get("interrupted"), dict):  # closed cleanly, but short of its planned steps
-            self.problems.append(interruption_statement(summary["interrupted"]))
+    def damage(self, held: int, span: tuple[int, int] | None, gaps, meta, summary) -> Damage | None:
+        """The loss statement from :attr:`problems`, ``held`` samples (first and last step ``span``) read."""
         if not self.problems:
             return None
         written = summary.get("samples_written")
         planned = meta.get("steps")
         dropped = sum(count for _, count in gaps)
         if written is not None:
-            samples_lost = max(0, int(written) - len(samples))
+            samples_lost = max(0, int(written) - held)
         elif planned is not None:
-            samples_lost = max(0, int(planned) - len(samples) - dropped)
+            samples_lost = max(0, int(planned) - held - dropped)
         else:
             samples_lost = None
-        held = f"{len(samples)} samples" + (
-            f" (steps {int(samples['step'][0])}-{int(samples['step'][-1])})" if len(samples) else ""
-        )
-        tail = f"; the log holds {held} and {len(self.events)} events"
+        holds = f"{held} samples" + (f" (steps {span[0]}-{span[1]})" if span is not None else "")
+        tail = f"; the log holds {holds} and {len(self.events)} events"
         if written is not None:
             tail += f"; {samples_lost} of the {written} samples written are not in the file"
         elif planned is not None:
