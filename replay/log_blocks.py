@@ -17,6 +17,7 @@ import numpy as np
 
 from mrac_telemetry.config import Config
 from mrac_telemetry.errors import ConfigError, LogFormatError
+from mrac_telemetry.sinks.mcap_blocks import reblock
 from mrac_telemetry.sinks.read import log_suffix, resolve_log_path
 from mrac_telemetry.telemetry.decoded_log import Damage
 
@@ -43,27 +44,6 @@ def check_block_size(n) -> int:
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ConfigError(f"block size must be a positive integer (got {n!r})")
     return int(n)
-
-
-def reblock(blocks: Iterable[np.ndarray], n: int) -> Iterator[np.ndarray]:
-    """Record arrays of any lengths regrouped into consecutive arrays of exactly ``n`` (the last may be
-    shorter); each yielded array is new (the caller may keep it)."""
-    buf: np.ndarray | None = None
-    fill = 0
-    for block in blocks:
-        i = 0
-        while i < len(block):
-            if buf is None:
-                buf = np.empty(n, block.dtype)
-            take = min(n - fill, len(block) - i)
-            buf[fill : fill + take] = block[i : i + take]
-            fill += take
-            i += take
-            if fill == n:
-                yield buf
-                buf, fill = None, 0
-    if buf is not None and fill:
-        yield buf[:fill]
 
 
 class ColumnBlocks:

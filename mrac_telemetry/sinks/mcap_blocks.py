@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import mmap
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -168,6 +168,27 @@ class McapBlocks:
         self._reader.close()
         self._buf.close()
         self._file.close()
+
+
+def reblock(blocks: Iterable[np.ndarray], n: int) -> Iterator[np.ndarray]:
+    """Record arrays of any lengths regrouped into consecutive arrays of exactly ``n`` (the last may be
+    shorter); each yielded array is new (the caller may keep it)."""
+    buf: np.ndarray | None = None
+    fill = 0
+    for block in blocks:
+        i = 0
+        while i < len(block):
+            if buf is None:
+                buf = np.empty(n, block.dtype)
+            take = min(n - fill, len(block) - i)
+            buf[fill : fill + take] = block[i : i + take]
+            fill += take
+            i += take
+            if fill == n:
+                yield buf
+                buf, fill = None, 0
+    if buf is not None and fill:
+        yield buf[:fill]
 
 
 def open_mcap_blocks(path: str | Path, *, window_flags: bool = False) -> McapBlocks:

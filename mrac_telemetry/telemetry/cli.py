@@ -9,19 +9,25 @@ import sys
 import tempfile
 from pathlib import Path
 
+import attrs
+import numpy as np
+
 from ..cli_support import EXIT_FAIL, EXIT_OK, EXIT_USAGE, described
+from ..config import Config
 from ..errors import LogFormatError
 from ..output_paths import atomic_output, check_output_file
 from ..record_layout import EV_TELEMETRY_GAP
-from ..sinks.read import MCAP_NAME, RRD_NAME, read_log, resolve_log_path
+from ..sinks.read import MCAP_NAME, RRD_NAME, log_suffix, read_log, resolve_log_path
+from .decoded_log import Damage
 from .events import describe
 
 
 def convert(mcap_path: Path, rrd_path: Path, *, err=None, allow_damaged: bool = True) -> Path:
     """Write the Rerun recording of an MCAP log.
 
-    A damaged log is refused (LogFormatError) unless ``allow_damaged``; then what is intact
-    is converted and the recording carries the source's damage (it verifies INCOMPLETE).
+    An intact log is read chunk by chunk (:func:`~..sinks.rerun_convert.write_rrd_streamed`). A damaged
+    log is refused (LogFormatError) unless ``allow_damaged``; then what is intact is converted (read
+    whole) and the recording carries the source's damage (it verifies INCOMPLETE).
     """
     from ..sinks.mcap_reader import read_mcap
     from ..sinks.rerun_convert import write_rrd
@@ -31,7 +37,14 @@ def convert(mcap_path: Path, rrd_path: Path, *, err=None, allow_damaged: bool = 
     mcap_path = resolve_log_path(mcap_path, prefer=(MCAP_NAME,))
     if mcap_path.suffix != ".mcap":
         raise LogFormatError("convert reads an .mcap file", path=str(mcap_path))
-    run = read_mcap(mcap_path)
+    from ..sinks.rerun_convert import intact_mcap, write_rrd_streamed
+
+    intact = intact_mcap(mcap_path)
+    if intact is not None:  # an intact log, chunk by chunk: memory flat in its length
+        with atomic_output(rrd_path) as partial:
+            write_rrd_streamed(intact, partial)
+        return Path(rrd_path)
+    run = read_mcap(mcap_path)  # damaged: read whole, its reader says what was lost
     if run.damage is not None:
         if not allow_damaged:
             raise LogFormatError(
@@ -79,13 +92,52 @@ def cmd_convert(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+@attrs.frozen(eq=False)
+class EventListing:
+    """What ``events`` shows of a log: its events, each window's partial flag, the samples held, the damage."""
+
+    source: str
+    config: Config
+    events: np.ndarray
+    window_partial: list[bool]
+    steps: int
+    damage: Damage | None
+
+
+def event_listing(path) -> EventListing:
+    """The events of the log at ``path``; an .mcap is read chunk by chunk (the samples are decoded for the
+    reader's integrity checks, then dropped: memory flat in the log's length). A damaged .mcap, and
+    an .rrd, are read whole (the whole reader says what was lost)."""
+    path = resolve_log_path(path)
+    if log_suffix(path) == ".mcap":
+        from ..sinks.mcap_blocks import open_mcap_blocks
+
+        source = open_mcap_blocks(path, window_flags=True)
+        try:
+            blocks = source.blocks()
+            try:
+                for _ in blocks:
+                    pass
+            finally:
+                blocks.close()  # the reader's decode workers stop before its file is closed
+            if not source.damaged:
+                events = source.events
+                return EventListing(
+                    str(path), source.config, events, source.window_partial, source.samples_read, None
+                )
+        finally:
+            source.close()
+    run = read_log(path)
+    partial = [w[2] for w in run.windows] if run.windows else [False] * len(run.events)
+    return EventListing(run.source, run.config, run.events, partial, len(run.samples), run.damage)
+
+
 def event_rows(run) -> list[dict]:
-    """One plain dict per event of a decoded run (``events --json``)."""
+    """One plain dict per event of a listing (``events --json``)."""
     from .events import typed_event
 
-    windows = run.windows or [(None, None, False)] * len(run.events)
     rows = []
-    for i, (ev, (_, _, partial)) in enumerate(zip(run.events, windows)):
+    for i, (ev, partial) in enumerate(zip(run.events, run.window_partial)):
         typed = typed_event(i, ev, run.config)
         rows.append(
             {
@@ -109,7 +161,7 @@ def event_rows(run) -> list[dict]:
 
 
 def cmd_events(args: argparse.Namespace) -> int:
-    run = read_log(Path(args.run))
+    run = event_listing(Path(args.run))
     decisions = int((run.events["kind"] != EV_TELEMETRY_GAP).sum())
     if args.json:
         print(
@@ -126,11 +178,11 @@ def cmd_events(args: argparse.Namespace) -> int:
             )
         )
         return EXIT_OK if run.damage is None else EXIT_USAGE  # as the listing: a damaged log's is not whole
-    for ev, (_pre, _post, partial) in zip(run.events, run.windows or [(None, None, False)] * len(run.events)):
+    for ev, partial in zip(run.events, run.window_partial):
         note = " [window partial]" if partial else ""
         print(f"step {int(ev['step']):>8}  t={float(ev['t']):9.2f} s  {describe(ev, run.config)}{note}")
     if not decisions:
-        steps = len(run.samples)
+        steps = run.steps
         print(
             f"no decisions: the supervisor neither reset, froze nor changed mode in {steps} recorded steps "
             f"({steps * run.config.dt:.2f} s) under config {run.config.name} ({run.config.hash[:12]})"
