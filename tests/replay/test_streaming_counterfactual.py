@@ -1,0 +1,103 @@
+"""Streaming everywhere: column blocks of a log file, shadow and resimulate chunk by chunk, equal to the whole-log ones."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from support import ROOT
+
+from mrac_telemetry.errors import ConfigError
+from replay.engine import resimulate, shadow
+from replay.loader import load
+from replay.log_blocks import iter_column_blocks
+from replay.streaming_counterfactual import resimulate_mcap_streaming, shadow_mcap_streaming
+
+BIAS = ROOT / "sample_logs" / "bias" / "run.mcap"
+SEED = ROOT / "sample_logs" / "seed" / "run.mcap"
+NEW_THRESHOLDS = [{}, {"supervisor.dwell_time": 20.0}, {"supervisor.score_off": 0.2}]
+
+
+@pytest.fixture(scope="module")
+def logs():
+    return {path: load(path) for path in (BIAS, SEED)}
+
+
+def _damaged(tmp_path, how: str):
+    data = bytearray(BIAS.read_bytes())
+    if how == "cut":
+        data = data[: int(len(data) * 0.6)]
+    else:  # a flipped byte inside the data section: one chunk's crc fails
+        data[len(data) // 2] ^= 0xFF
+    path = tmp_path / f"{how}.mcap"
+    path.write_bytes(bytes(data))
+    return path
+
+
+def _joined(blocks, names):
+    parts = list(blocks)
+    return parts, {k: np.concatenate([p[k] for p in parts]) for k in names}
+
+
+@pytest.mark.parametrize("path", [BIAS, BIAS.with_suffix(".rrd")], ids=["mcap", "rrd"])
+def test_column_blocks_are_the_whole_logs_columns(logs, path):
+    """The column blocks of a file, joined, are RunLog.columns: names, dtypes and bytes; blocks of the size asked."""
+    whole = load(path)
+    blocks = iter_column_blocks(path, block_samples=3000)
+    parts, joined = _joined(blocks, whole.columns)
+    assert [len(p["step"]) for p in parts] == [3000, 3000, 3000, 1000]
+    assert list(parts[0]) == list(whole.columns)
+    for name, column in whole.columns.items():
+        assert joined[name].dtype == column.dtype and joined[name].tobytes() == column.tobytes(), name
+    assert blocks.damage is None and blocks.events.tobytes() == whole.events.tobytes()
+
+
+@pytest.mark.parametrize("how", ["cut", "flipped"])
+def test_column_blocks_of_a_damaged_log_are_the_intact_samples_and_the_loss(tmp_path, how):
+    """A damaged MCAP yields the whole reader's intact samples, then its loss statement."""
+    path = _damaged(tmp_path, how)
+    whole = load(path)
+    assert whole.damage is not None
+    blocks = iter_column_blocks(path, block_samples=4096)
+    _, joined = _joined(blocks, whole.columns)
+    assert all(joined[k].tobytes() == v.tobytes() for k, v in whole.columns.items())
+    assert blocks.damage == whole.damage
+
+
+@pytest.mark.parametrize("size", [0, -1, 2.5, True, "64"])
+def test_column_block_size_must_be_a_positive_integer(size):
+    """A block size that is not a positive integer is refused, naming it."""
+    with pytest.raises(ConfigError, match="block size must be a positive integer"):
+        iter_column_blocks(BIAS, block_samples=size)
+
+
+@pytest.mark.parametrize("overrides", NEW_THRESHOLDS, ids=lambda o: ",".join(o) or "recorded")
+@pytest.mark.parametrize("path", [BIAS, SEED], ids=["bias", "seed"])
+def test_streamed_shadow_is_the_whole_shadow(logs, path, overrides):
+    """shadow chunk by chunk gives the whole-log shadow's report (dict and text), keeping no sample."""
+    log = logs[path]
+    cfg = log.config.with_overrides(overrides)
+    streamed = shadow_mcap_streaming(path, cfg)
+    whole = shadow(log, cfg)
+    assert len(streamed.samples) == 0 < len(whole.samples)
+    assert streamed.to_dict() == whole.to_dict() and streamed.text() == whole.text()
+
+
+@pytest.mark.parametrize("overrides", NEW_THRESHOLDS, ids=lambda o: ",".join(o) or "recorded")
+@pytest.mark.parametrize("path", [BIAS, SEED], ids=["bias", "seed"])
+def test_streamed_resimulate_is_the_whole_resimulate(logs, path, overrides):
+    """resimulate with the inputs read chunk by chunk gives the whole-log report (dict and text), keeping no sample."""
+    log = logs[path]
+    cfg = log.config.with_overrides(overrides)
+    streamed = resimulate_mcap_streaming(path, cfg)
+    whole = resimulate(log, cfg)
+    assert len(streamed.samples) == 0 < len(whole.samples)
+    assert streamed.to_dict() == whole.to_dict() and streamed.text() == whole.text()
+
+
+def test_streamed_counterfactuals_of_a_damaged_log_are_the_whole_ones(tmp_path):
+    """A damaged log is judged by the whole-log shadow and resimulate, whose reader says what was lost."""
+    path = _damaged(tmp_path, "cut")
+    log = load(path)
+    cfg = log.config.with_overrides({"supervisor.score_off": 0.2})
+    assert shadow_mcap_streaming(path, cfg).to_dict() == shadow(log, cfg).to_dict()
+    assert resimulate_mcap_streaming(path, cfg).to_dict() == resimulate(log, cfg).to_dict()
