@@ -16,34 +16,15 @@ from pathlib import Path
 import numpy as np
 
 from mrac_telemetry.config import Config
-from mrac_telemetry.errors import ConfigError, LogFormatError
+from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.sinks.mcap_blocks import reblock
 from mrac_telemetry.sinks.read import log_suffix, resolve_log_path
 from mrac_telemetry.telemetry.decoded_log import Damage
 
+from .columns import check_block_size, columns_of
+from .loader import load
+
 DEFAULT_BLOCK_SAMPLES = 1 << 16
-PADDING_FIELDS = ("_pad", "_pad2")
-
-
-def columns_of(samples: np.ndarray) -> dict[str, np.ndarray]:
-    """Dict-of-columns view of sample records: one 1-D array per scalar field, vectors split as theta_0, ..."""
-    out: dict[str, np.ndarray] = {}
-    for name in samples.dtype.names:
-        if name in PADDING_FIELDS:
-            continue
-        col = samples[name]
-        if col.ndim == 1:
-            out[name] = col
-        else:
-            for i in range(col.shape[1]):
-                out[f"{name}_{i}"] = col[:, i]
-    return out
-
-
-def check_block_size(n) -> int:
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ConfigError(f"block size must be a positive integer (got {n!r})")
-    return int(n)
 
 
 class ColumnBlocks:
@@ -64,8 +45,6 @@ class ColumnBlocks:
             self.config: Config = self._source.config
             self.metadata = self._source.metadata
         else:
-            from .loader import load
-
             self._source = None
             self._log = load(self.path)
             self.config = self._log.config

@@ -30,7 +30,7 @@ from mrac_telemetry.record_layout import (
 from mrac_telemetry.scenarios import Label, Scenario
 from mrac_telemetry.telemetry.decoded_log import Damage, DecodedLog
 
-from .log_blocks import PADDING_FIELDS, check_block_size, columns_of
+from .columns import PADDING_FIELDS, check_block_size, columns_of
 
 SIMULATION_FIELDS = ("x", "a_p", "b_p", "bias", "noise", "disturbance", "x_actuator", "x_sensor", "dropout", "delay")
 EXO_FIELDS = ("r", "bias", "noise", "disturbance", "a_p", "b_p", "u_limit", "age", "dropout", "overrun", "delay")
