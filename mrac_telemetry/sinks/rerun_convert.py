@@ -73,33 +73,74 @@ def intact_mcap(mcap_path: str | Path) -> IntactMcap | None:
 
 def write_rrd_streamed(log: IntactMcap, path: str | Path, *, block: int = FLUSH_ROWS) -> Path:
     """:func:`write_rrd` of an intact MCAP log (:func:`intact_mcap`), its samples read chunk by chunk:
-    the same bytes, memory flat in the log's length (the event windows are cut out as the samples go by).
+    the same bytes, memory flat in the log's length.
+
+    As :func:`write_rrd` writes them: every sample first (one pass), then each event with its
+    window (another pass, each window cut out as its samples go by and sent once it is whole, so
+    only the windows in flight are held, not every event's).
     """
     from .mcap_blocks import open_mcap_blocks, reblock
 
     meta, config, events = log.metadata, log.config, log.events
-    pre, post = _window_lengths(meta)
-    ks = events["step"].astype(np.int64)
-    parts: list[tuple[list, list]] = [([], []) for _ in range(len(events))]
     sink = RerunSink(path)
     sink.open(_run_info(meta, log.scenario, config, log.held))
-    second = open_mcap_blocks(log.path)
+    samples = open_mcap_blocks(log.path)
     try:
-        for rows in reblock(_drained(second), block):
+        for rows in reblock(_drained(samples), block):
             sink.write_samples(rows)
-            steps = rows["step"]
-            lo, hi = int(steps[0]), int(steps[-1])
-            for i in np.flatnonzero((ks - pre <= hi) & (ks + post > lo)):
-                k = int(ks[i])
-                a, b, c = np.searchsorted(steps, [k - pre, k, k + post], "left")
-                parts[i][0].append(rows[a:b].copy())
-                parts[i][1].append(rows[b:c].copy())
     finally:
-        second.close()
-    dtype = sample_dtype(config.adaptation.dimension)
-    windows = [(_joined(a, dtype), _joined(b, dtype)) for a, b in parts]
-    _close(sink, meta, config, events, windows, log.gaps, log.held)
+        samples.close()
+    windows = _WindowCutter(sink, meta, config, events)
+    again = open_mcap_blocks(log.path)
+    try:
+        for rows in _drained(again):
+            windows.feed(rows)
+    finally:
+        again.close()
+    windows.finish()
+    _close(sink, meta, config, events, [], log.gaps, log.held, first=len(events))
     return Path(path)
+
+
+class _WindowCutter:
+    """Sends the events in index order, each with its window (the samples of steps [k - pre, k) and
+    [k, k + post) the log holds) once the samples have gone past it."""
+
+    def __init__(self, sink: RerunSink, meta, config, events: np.ndarray):
+        self.sink, self.config, self.events = sink, config, events
+        self.pre, self.post = _window_lengths(meta)
+        self.ks = events["step"].astype(np.int64)
+        self.parts: dict[int, tuple[list, list]] = {}
+        self.next = 0  # the next event to send
+        self.dtype = sample_dtype(config.adaptation.dimension)
+
+    def feed(self, rows: np.ndarray) -> None:
+        if not len(rows):
+            return
+        steps = rows["step"]
+        lo, hi = int(steps[0]), int(steps[-1])
+        for i in np.flatnonzero((self.ks - self.pre <= hi) & (self.ks + self.post > lo)):
+            k = int(self.ks[i])
+            a, b, c = np.searchsorted(steps, [k - self.pre, k, k + self.post], "left")
+            pre, post = self.parts.setdefault(int(i), ([], []))
+            pre.append(rows[a:b].copy())
+            post.append(rows[b:c].copy())
+        while self.next < len(self.events) and self.ks[self.next] + self.post - 1 <= hi:
+            self._send(self.next)
+
+    def finish(self) -> None:
+        while self.next < len(self.events):
+            self._send(self.next)
+
+    def _send(self, i: int) -> None:
+        from ..telemetry.events import typed_event
+
+        pre, post = self.parts.pop(i, ([], []))
+        event = typed_event(i, self.events[i], self.config)
+        self.sink.write_event(event)
+        window = EventWindow(_joined(pre, self.dtype), _joined(post, self.dtype), self.pre, self.post)
+        self.sink.write_window(event, window)
+        self.next += 1
 
 
 def _drained(source):
@@ -133,13 +174,15 @@ def _run_info(meta, scenario, config, held: int) -> RunInfo:
     )
 
 
-def _close(sink: RerunSink, meta, config, events, windows, gaps, held: int) -> None:
-    """The events with their windows (``windows[i]`` = (pre, post) of event i, for the first
-    ``len(windows)`` events), then the run's summary."""
+def _close(sink: RerunSink, meta, config, events, windows, gaps, held: int, first: int = 0) -> None:
+    """The events from ``first`` on with their windows (``windows[i]`` = (pre, post) of event i, for the
+    first ``len(windows)`` events), then the run's summary."""
     from ..telemetry.events import typed_event
 
     pre, post = _window_lengths(meta)
     for i, record in enumerate(events):
+        if i < first:
+            continue
         event = typed_event(i, record, config)
         sink.write_event(event)
         if i < len(windows):
