@@ -13,6 +13,7 @@ was lost.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import mmap
 from collections.abc import Iterable, Iterator
@@ -57,7 +58,8 @@ class McapBlocks:
         if window_flags:  # each event window's partial flag is kept (the events listing shows it)
             self._reader.window_flags = {}
         try:
-            self._open()
+            with self._unexpected_as_damage():
+                self._open()
         except BaseException:
             self.close()  # the reader's crc thread may be reading the mapping
             raise
@@ -79,16 +81,32 @@ class McapBlocks:
     def _release(self, offset: int) -> None:
         self._released = release_pages(self._buf, self._released, offset)
 
+    @contextlib.contextmanager
+    def _unexpected_as_damage(self):
+        """A damage no check anticipated is still the project's error, never a traceback (as read_mcap says it)."""
+        try:
+            yield
+        except LogFormatError:
+            raise
+        except Exception as exc:
+            first_bad = self._reader.first_bad
+            where = f" (first damage seen at offset {first_bad})" if first_bad is not None else ""
+            raise LogFormatError(
+                f"the file is damaged in a way the reader cannot recover from{where}: {type(exc).__name__}: {exc}",
+                path=str(self.path),
+            ) from exc
+
     def blocks(self) -> Iterator[np.ndarray]:
         """Samples chunk by chunk (the reader's :meth:`~.mcap_reader._Reader.iter_sample_blocks`)."""
-        version = self._reader.version()
-        for block in self._reader.iter_sample_blocks(lambda head: self._release(head.offset)):
-            self._steps.feed(block["step"])
-            if len(block):
-                first = int(block["step"][0]) if self._span is None else self._span[0]
-                self._span = (first, int(block["step"][-1]))
-            yield upgraded_samples(block, version, self.config, str(self.path))
-        self.checks = self._reader.streamed_checks(self.metadata, self.config, self._steps)
+        with self._unexpected_as_damage():
+            version = self._reader.version()
+            for block in self._reader.iter_sample_blocks(lambda head: self._release(head.offset)):
+                self._steps.feed(block["step"])
+                if len(block):
+                    first = int(block["step"][0]) if self._span is None else self._span[0]
+                    self._span = (first, int(block["step"][-1]))
+                yield upgraded_samples(block, version, self.config, str(self.path))
+            self.checks = self._reader.streamed_checks(self.metadata, self.config, self._steps)
 
     @property
     def scenario(self) -> dict:

@@ -101,3 +101,28 @@ def test_streamed_counterfactuals_of_a_damaged_log_are_the_whole_ones(tmp_path):
     cfg = log.config.with_overrides({"supervisor.score_off": 0.2})
     assert shadow_mcap_streaming(path, cfg).to_dict() == shadow(log, cfg).to_dict()
     assert resimulate_mcap_streaming(path, cfg).to_dict() == resimulate(log, cfg).to_dict()
+
+
+STREAMED_COMMANDS = [["events"], ["convert", "{out}"], ["replay", "shadow"], ["replay", "resimulate"]]
+BAD_LOGS = {
+    "not-mcap": b"this is not an MCAP file at all, just text" * 10,
+    "empty": b"",
+    "magic-only": b"\x89MCAP0\r\n",
+}
+
+
+@pytest.mark.parametrize("bad", [*BAD_LOGS, "missing"])
+@pytest.mark.parametrize("command", STREAMED_COMMANDS, ids=["events", "convert", "shadow", "resimulate"])
+def test_streamed_commands_refuse_a_bad_log_naming_it(tmp_path, capsys, command, bad):
+    """Every streamed command exits 2 on a bad log with a message naming the file, no traceback."""
+    from mrac_telemetry.cli import main
+
+    log = tmp_path / f"{bad}.mcap"
+    if bad != "missing":
+        log.write_bytes(BAD_LOGS[bad])
+    head, rest = (command[:1], command[1:]) if command[0] != "replay" else (command[:2], command[2:])
+    argv = [*head, str(log), *(a.format(out=tmp_path / "out.rrd") for a in rest)]
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and str(log) in err and "Traceback" not in err
+    assert not (tmp_path / "out.rrd").exists()
