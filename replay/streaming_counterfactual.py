@@ -11,8 +11,9 @@ first differences found. Their reports are :func:`replay.engine.shadow`'s and
 
 A log this pass cannot judge alone goes to the whole-log function, as
 :func:`replay.streaming.verify_mcap_streaming` does: a damaged file (its reader says what was
-lost), and for resimulate a log that is not simulated (the plant fit needs every sample), has
-telemetry gaps, or does not state its steps.
+lost), and for resimulate a log that is not simulated (the plant fit needs every sample) or does
+not state its steps. A log with telemetry gaps is resimulated up to its first gap, as the whole
+resimulate does (a first pass, stopping there, finds it).
 """
 
 from __future__ import annotations
@@ -111,7 +112,9 @@ def shadow_mcap_streaming(path: str | Path, config: Config) -> CounterfactualRep
     n = run.n
     rec_events = events[events["kind"] != EV_TELEMETRY_GAP]
     new_events = _concat(run.kept)
-    d = dec.diff_of_events(rec_events, new_events, n, head.dt, run.flag_step, head.labels, _match_window(log_cfg, config))
+    d = dec.diff_of_events(
+        rec_events, new_events, n, head.dt, run.flag_step, head.labels, _match_window(log_cfg, config)
+    )
     notes = _coverage_notes(n, run.recorded, run.next_step, gaps, None) + [open_loop_note(d)]
     empty = np.zeros(0, sample_dtype(log_cfg.adaptation.dimension))  # samples are not kept
     return _report(
@@ -161,12 +164,17 @@ class _RecordedInputs:
             self.position += m
             i += m
 
-    def rest(self) -> int:
-        """Reads the samples left after the resimulated steps (the reader's checks need the whole pass)."""
-        left = 0 if self.carry is None else len(self.carry)
+    def rest(self) -> tuple[int, int | None]:
+        """Reads the samples left after the resimulated steps (the reader's checks need the whole pass):
+        (their count, the step of the first)."""
+        left, first = 0, None
+        if self.carry is not None and len(self.carry):
+            left, first = len(self.carry), int(self.carry["step"][0])
         for block in self.blocks:
+            if first is None and len(block):
+                first = int(block["step"][0])
             left += len(block)
-        return left
+        return left, first
 
 
 class _TrajectoryCompare:
@@ -244,13 +252,16 @@ def resimulate_mcap_streaming(path: str | Path, config: Config, residuals: bool 
     try:
         meta, summary = source.metadata, source.declared_summary
         steps = declared_steps(meta, summary or None)
-        if meta.get("simulated") is True and steps and summary.get("samples_dropped", 0) == 0:
-            whole, report_parts = _resimulated(source, config, steps)
+        if meta.get("simulated") is True and steps:
+            # the inputs of the contiguous prefix re-drive the loop: all of them, or up to the first gap
+            n = steps if summary.get("samples_dropped", 0) == 0 else _contiguous_prefix(path)
+            if n:
+                whole, report_parts = _resimulated(source, config, n)
     finally:
         source.close()
     if whole:
         return resimulate(load(path), config, residuals=residuals)
-    compare, scenario, events, log_cfg = report_parts
+    compare, scenario, events, log_cfg, gaps, recorded, next_step = report_parts
     head = _LogHead(str(path), log_cfg, log_cfg.dt, labels_from_metadata(scenario.get("labels", ())))
     n = compare.n
     rec_events = events[events["kind"] != EV_TELEMETRY_GAP]
@@ -258,7 +269,9 @@ def resimulate_mcap_streaming(path: str | Path, config: Config, residuals: bool 
     d = dec.diff_of_events(
         rec_events, new_events, n, head.dt, compare.flag_step, head.labels, _match_window(log_cfg, config)
     )
-    notes = [] if compare.divergence is not None else [same_trajectory_note(None)]
+    notes = _coverage_notes(n, recorded, next_step, gaps, None)
+    if compare.divergence is None:
+        notes.append(same_trajectory_note(None))
     return _report(
         "resimulate",
         RESIMULATE_EXACT_METHOD,
@@ -304,7 +317,31 @@ def _resimulated_from(source, config: Config, steps: int, blocks, pending: deque
     )
     compare = _TrajectoryCompare(pending, compared_fields(SIMULATED_FIELDS, log_cfg, config), log_cfg.dt)
     stats = ControlLoop(config).run(scenario, compare)
-    left = inputs.rest()
-    if inputs.broken or compare.short or left or source.damaged or stats.steps != steps or compare.n != steps:
+    left, next_step = inputs.rest()
+    if inputs.broken or compare.short or source.damaged or stats.steps != steps or compare.n != steps:
         return True, None
-    return False, (compare, source.recorded_scenario, source.events, log_cfg)
+    if left and not source.gaps:  # samples beyond the steps the log declares: not a log this pass can judge
+        return True, None
+    parts = (compare, source.recorded_scenario, source.events, log_cfg, source.gaps, steps + left, next_step)
+    return False, parts
+
+
+def _contiguous_prefix(path: Path) -> int:
+    """The samples before the first telemetry gap (a pass that stops there)."""
+    from mrac_telemetry.sinks.mcap_blocks import open_mcap_blocks
+
+    source = open_mcap_blocks(path)
+    n = 0
+    try:
+        blocks = source.blocks()
+        try:
+            for block in blocks:
+                bad = np.flatnonzero(block["step"] != np.arange(n, n + len(block)))
+                if len(bad):
+                    return n + int(bad[0])
+                n += len(block)
+        finally:
+            blocks.close()  # the reader's decode workers stop before its file is closed
+    finally:
+        source.close()
+    return n

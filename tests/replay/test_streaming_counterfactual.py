@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 from support import ROOT
@@ -31,6 +33,59 @@ def _damaged(tmp_path, how: str):
     path = tmp_path / f"{how}.mcap"
     path.write_bytes(bytes(data))
     return path
+
+
+class _GapMaker:
+    """Between loop and writer: the writer caught up at every block, except that over ``frozen`` blocks the
+    loop is told nothing more was consumed, so the ring fills and the kernel drops: one gap, deterministic."""
+
+    def __init__(self, writer, frozen: range):
+        self.writer, self.frozen, self.blocks, self.held = writer, frozen, 0, None
+
+    def publish(self, ring, start, end):
+        self.writer.publish(ring, start, end)
+
+    def consumed(self):
+        self.blocks += 1
+        if self.blocks in self.frozen:
+            self.held = self._caught_up() if self.held is None else self.held
+            return self.held
+        return self._caught_up()
+
+    def _caught_up(self):
+        while self.writer.consumed() < self.writer.samples_published:
+            time.sleep(0.0005)
+        return self.writer.consumed()
+
+    def add_events(self, events):
+        self.writer.add_events(events)
+
+
+@pytest.fixture(scope="module")
+def gapped(tmp_path_factory):
+    """A simulated MCAP log of the bias scenario with one telemetry gap mid-run."""
+    from mrac_telemetry.config import builtin
+    from mrac_telemetry.loop import ControlLoop
+    from mrac_telemetry.scenarios import make_scenario
+    from mrac_telemetry.sinks.mcap_sink import McapSink
+    from mrac_telemetry.telemetry.sink import RunInfo
+    from mrac_telemetry.telemetry.writer import TelemetryWriter
+
+    cfg = builtin("recommended").with_overrides(
+        {"telemetry.ring_capacity": 1024, "telemetry.block_size": 64, "telemetry.overflow": "drop"}
+    )
+    scenario = make_scenario("bias", cfg)
+    path = tmp_path_factory.mktemp("gapped") / "run.mcap"
+    loop = ControlLoop(cfg)
+    writer = TelemetryWriter(cfg, [McapSink(path)], keep=0)
+    writer.open(RunInfo(cfg, scenario.to_metadata(), scenario.steps, simulated=True))
+    stats = loop.run(scenario, _GapMaker(writer, range(60, 100)))
+    writer.finish(
+        stats.samples_written, stats.samples_dropped, loop.ring_control, int(loop.state["mode"][0]), stats.wall_seconds
+    )
+    log = load(path)
+    assert log.damage is None and len(log.gaps) == 1 and 0 < log.contiguous < log.steps
+    return path, log
 
 
 def _joined(blocks, names):
@@ -92,6 +147,29 @@ def test_streamed_resimulate_is_the_whole_resimulate(logs, path, overrides):
     whole = resimulate(log, cfg)
     assert len(streamed.samples) == 0 < len(whole.samples)
     assert streamed.to_dict() == whole.to_dict() and streamed.text() == whole.text()
+
+
+@pytest.mark.parametrize("overrides", NEW_THRESHOLDS[:2], ids=lambda o: ",".join(o) or "recorded")
+def test_streamed_counterfactuals_of_a_gapped_log_stop_at_its_gap(gapped, overrides):
+    """On a log with a telemetry gap, both streamed counterfactuals stop where the whole ones do, same notes."""
+    path, log = gapped
+    cfg = log.config.with_overrides(overrides)
+    for streamed, whole in (
+        (shadow_mcap_streaming(path, cfg), shadow(log, cfg)),
+        (resimulate_mcap_streaming(path, cfg), resimulate(log, cfg)),
+    ):
+        assert len(streamed.samples) == 0 and streamed.steps == log.contiguous
+        assert any("telemetry gap" in note for note in streamed.notes)
+        assert streamed.to_dict() == whole.to_dict() and streamed.text() == whole.text()
+
+
+def test_column_blocks_of_a_gapped_log_are_its_columns(gapped):
+    """A log with a gap: the column blocks hold every recorded sample, no loss statement (the gap is recorded)."""
+    path, log = gapped
+    blocks = iter_column_blocks(path, block_samples=2048)
+    _, joined = _joined(blocks, log.columns)
+    assert all(joined[k].tobytes() == v.tobytes() for k, v in log.columns.items())
+    assert blocks.damage is None
 
 
 def test_streamed_counterfactuals_of_a_damaged_log_are_the_whole_ones(tmp_path):
