@@ -8,7 +8,11 @@ figures are the CLI as a user calls it (the bias scenario, recommended config, M
 the writer drops the samples it cannot keep up with (telemetry.overflow=block is separate
 work), which does not change what the loop holds. The verify logs are recorded with every
 sample (:func:`record_every_sample`: the loop waits between blocks for the writer), so the
-verify replays all of them and must say REPRODUCED. ``--quick`` replaces 10 h by 10 min.
+verify replays all of them and must say REPRODUCED. On the same logs, the peak RSS of
+``events``, ``convert`` (to .rrd), ``replay shadow`` and ``replay resimulate`` (a changed dwell
+time), each a fresh ``mrac-telemetry`` process, and the whole-log shadow on the shorter log
+beside the streamed one. ``--quick`` replaces the 10 h run by 10 min and the 1 h and 10 h
+logs by 10 min and 1 h.
 """
 
 from __future__ import annotations
@@ -31,6 +35,21 @@ FIGURES = [
     ("verify_samples_per_s", "verify_raw_read_samples_per_s", "samples/s", "higher"),
     ("verify_raw_read_samples_per_s", None, "samples/s", "higher"),
 ]
+# the other commands that read a log, as a user calls them, on the verify logs: flat in the log's length
+STREAMED_COMMANDS = {
+    "events": ["events", "{log}"],
+    "convert": ["convert", "{log}", "{out}/run.rrd"],
+    "shadow": ["replay", "shadow", "{log}", "--set", "supervisor.dwell_time=20"],
+    "resimulate": ["replay", "resimulate", "{log}", "--set", "supervisor.dwell_time=20"],
+}
+for _cmd in STREAMED_COMMANDS:
+    FIGURES += [
+        (f"{_cmd}_peak_rss_mb_10min_1khz", None, "MB", "lower"),
+        (f"{_cmd}_peak_rss_mb_1h_1khz", f"{_cmd}_peak_rss_mb_10min_1khz", "MB", "lower"),
+        (f"{_cmd}_peak_rss_mb_10h_1khz", f"{_cmd}_peak_rss_mb_1h_1khz", "MB", "lower"),
+    ]
+# the whole-log shadow (the log loaded into a RunLog) on the shorter log: what the streamed one replaces
+FIGURES.append(("shadow_whole_peak_rss_mb_10min_1khz", "shadow_peak_rss_mb_10min_1khz", "MB", "lower"))
 
 SCENARIO = "bias"
 CONFIG = "recommended"
@@ -123,6 +142,16 @@ print(json.dumps({"messages": n, "wall": time.perf_counter() - t0}), file=sys.st
 """
 
 
+_CHILD_WHOLE_SHADOW = """
+import json, resource, sys
+from replay.engine import shadow
+from replay.loader import load
+log = load(sys.argv[1])
+report = shadow(log, log.config.with_overrides({"supervisor.dwell_time": 20.0}))
+print(json.dumps({"steps": report.steps, "rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}), file=sys.stderr)
+"""
+
+
 def _child(code: str, *args: str) -> dict:
     """Run ``code`` in a fresh interpreter; its last stderr line is a JSON report."""
     env = dict(os.environ, CI="1")
@@ -169,6 +198,18 @@ def verify_figures(duration: str, out_dir: Path) -> dict:
     return report
 
 
+def streamed_command_figures(label: str, log: Path, out_dir: Path) -> dict[str, float]:
+    """Peak RSS of each of :data:`STREAMED_COMMANDS` on ``log``, each in a fresh process."""
+    out = {}
+    for name, argv in STREAMED_COMMANDS.items():
+        report = _child(_CHILD_RUN, *(a.format(log=log, out=out_dir) for a in argv))
+        if report["code"] != 0:
+            raise RuntimeError(f"{name} on the {label} log exited {report['code']}")
+        out[f"{name}_peak_rss_mb_{label}_1khz"] = report["rss_kb"] / 1024.0
+        (out_dir / "run.rrd").unlink(missing_ok=True)
+    return out
+
+
 def measure(quick: bool = False) -> dict[str, float]:
     long_label, long_duration = ("10min", "10min") if quick else ("10h", "10h")
     out: dict[str, float] = {}
@@ -179,11 +220,16 @@ def measure(quick: bool = False) -> dict[str, float]:
         for path in (tmp / "run-1min", tmp / f"run-{long_label}"):
             (path / "run.mcap").unlink(missing_ok=True)
         rates = []
-        for label in ["10min"] if quick else ["1h", "10h"]:
+        for label in ["10min", "1h"] if quick else ["1h", "10h"]:
             report = verify_figures(label, tmp / f"verify-{label}")
             out[f"verify_peak_rss_mb_{label}_1khz"] = report["rss_kb"] / 1024.0
             rates.append((report["steps"] / report["wall"], report["raw_rate"]))
-            (tmp / f"verify-{label}" / "run.mcap").unlink()
+            log = tmp / f"verify-{label}" / "run.mcap"
+            out.update(streamed_command_figures(label, log, tmp / f"verify-{label}"))
+            if label == "10min":
+                whole = _child(_CHILD_WHOLE_SHADOW, str(log))
+                out["shadow_whole_peak_rss_mb_10min_1khz"] = whole["rss_kb"] / 1024.0
+            log.unlink()
         # the longest log: start-up amortized
         out["verify_samples_per_s"], out["verify_raw_read_samples_per_s"] = rates[-1]
     return out
