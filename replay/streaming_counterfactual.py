@@ -29,7 +29,7 @@ from mrac_telemetry.config import Config
 from mrac_telemetry.loop import ControlLoop
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, sample_dtype
 from mrac_telemetry.scenarios import ExoSource, Label, Scenario
-from mrac_telemetry.sinks.read import log_suffix, resolve_log_path
+from mrac_telemetry.sinks.read import resolve_log_path
 
 from . import decisions as dec
 from .block_compare import first_differing_row
@@ -77,11 +77,6 @@ class _ShadowPass(_BlockVerifier):
             k = dec.first_flag_difference(rec, out, len(rec))
             if k is not None:
                 self.flag_step = self.n + k
-
-
-def is_mcap(spec: str | Path) -> bool:
-    """True when ``spec`` (a file or run folder) resolves to an MCAP log: the logs these passes stream."""
-    return log_suffix(resolve_log_path(spec)) == ".mcap"
 
 
 def shadow_mcap_streaming(path: str | Path, config: Config) -> CounterfactualReport:
