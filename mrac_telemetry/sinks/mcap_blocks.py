@@ -42,7 +42,7 @@ class McapBlocks:
     """``blocks()`` yields sample arrays in file order; after it, ``events``, ``gaps``, ``checks``
     (the reader's integrity checks, run on what went by) and ``damaged``."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, window_flags: bool = False):
         self.path = Path(path)
         try:
             self._file = open(self.path, "rb")
@@ -54,6 +54,8 @@ class McapBlocks:
         self._buf = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
         self._released = 0
         self._reader = _Reader(self.path, self._buf)
+        if window_flags:  # each event window's cut-short flag (the audit's trust), not its samples
+            self._reader.window_partial = {}
         try:
             self._open()
         except BaseException:
@@ -104,6 +106,12 @@ class McapBlocks:
         return np.concatenate([self._reader.events[i] for i in indices]) if indices else np.zeros(0, EVENT_DTYPE)
 
     @property
+    def window_partial(self) -> dict[int, bool]:
+        """Event index -> its window was cut short (only with ``window_flags``)."""
+        self._require_done()
+        return dict(self._reader.window_partial or {})
+
+    @property
     def gaps(self) -> list[tuple[int, int]]:
         return [(int(ev["step"]), int(ev["count"])) for ev in self.events if ev["kind"] == EV_TELEMETRY_GAP]
 
@@ -128,6 +136,7 @@ class McapBlocks:
         self._file.close()
 
 
-def open_mcap_blocks(path: str | Path) -> McapBlocks:
-    """The log at ``path`` ready for one pass of :meth:`McapBlocks.blocks`."""
-    return McapBlocks(path)
+def open_mcap_blocks(path: str | Path, window_flags: bool = False) -> McapBlocks:
+    """The log at ``path`` ready for one pass of :meth:`McapBlocks.blocks` (``window_flags``: keep
+    each event window's cut-short flag, :attr:`McapBlocks.window_partial`)."""
+    return McapBlocks(path, window_flags)

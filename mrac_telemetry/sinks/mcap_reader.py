@@ -159,6 +159,7 @@ class _Reader:
         self.samples_streamed = 0
         self.keep_windows = True
         self.windows_skipped = 0
+        self.window_partial: dict[int, bool] | None = None  # set to {} to keep the flags in a streaming pass
         self.scanned = None  # called with each data-section record's offset as the scan passes it
 
     def fail(self, message: str, offset: int | None = None, cause: BaseException | None = None):
@@ -734,7 +735,8 @@ class _Reader:
     def _window(self, payload, head: ChunkHead) -> None:
         if not self.keep_windows:  # a streaming pass: the windows are not needed, only counted
             self.windows_skipped += 1
-            return
+            if self.window_partial is None:  # (the streamed audit keeps each window's cut-short flag)
+                return
         channel = self._sample_channel()
         try:
             version = self.version()
@@ -742,6 +744,9 @@ class _Reader:
             fields, pre, post = pb.decode_window(bytes(payload), layout, version)
         except Exception as exc:
             self.fail(f"an {WINDOW_TOPIC} message does not decode as {pb.WINDOW_MESSAGE}: {exc}", head.offset, exc)
+        if not self.keep_windows:
+            self.window_partial[int(fields["event_index"])] = bool(fields["partial"])
+            return
         self.windows[int(fields["event_index"])] = (pre, post, bool(fields["partial"]))
 
     def _inputs(self, payload, head: ChunkHead) -> None:

@@ -18,6 +18,7 @@ import numpy as np
 
 from mrac_telemetry import __version__
 from mrac_telemetry.config import Config
+from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.kernel.layout import sample_count
 from mrac_telemetry.record_layout import (
     EV_DWELL_BLOCKED,
@@ -26,7 +27,6 @@ from mrac_telemetry.record_layout import (
     EV_RECOVER,
     EVENT_KIND_NAMES,
     MODE_NAMES,
-    MODE_NORMAL,
     R_DELAY,
     R_IMPLAUSIBLE,
     R_OVERFLOW,
@@ -41,7 +41,8 @@ from mrac_telemetry.telemetry.events import describe
 
 from ..run_log import RunLog
 from . import margins as mg
-from .fault_response import SAMPLE_LEVEL_KINDS, dropout_outcome, dropout_response
+from .fault_response import SAMPLE_LEVEL_KINDS, dropout_outcome
+from .passes import AuditLog, Evidence, Scan, snapshot_states
 
 SCHEMA_VERSION = 1
 INTERVENTION_KINDS = frozenset(RESET_KINDS | {EV_FALLBACK})
@@ -55,9 +56,7 @@ IMPLEMENTATION_BITS = {
     R_OVERRUN: "overrun",
     R_OVERFLOW: "overflow",
 }
-TIMELINE_POINTS = 2000
 WINDOW_POINTS = 401
-NEAR_MISS_FRACTION = 0.95
 PLOT_DECIMALS = 6  # timeline and window values: enough for any plot, a fraction of the bytes
 
 
@@ -117,24 +116,65 @@ def verdict_of(t: float, labels: Sequence[Label], intervention: bool = True) -> 
 
 
 def audit(
-    log: RunLog, config: Config | None = None, *, margins: bool = True, global_horizon: int = mg.GLOBAL_HORIZON
+    log: RunLog | AuditLog,
+    config: Config | None = None,
+    *,
+    margins: bool = True,
+    global_horizon: int = mg.GLOBAL_HORIZON,
+    scan: Scan | None = None,
 ) -> dict[str, Any]:
-    """The audit report of ``log`` (and, with ``config``, its judgement under that config)."""
-    return _Audit(log, config, margins, global_horizon).report()
+    """The audit report of ``log`` (and, with ``config``, its judgement under that config).
+
+    The samples are read in passes of blocks (:mod:`replay.audit.passes`): memory is one block plus
+    the report's own evidence, however long the log. ``scan``: the log's first pass, when done
+    already (:meth:`AuditLog.of_mcap`)."""
+    if isinstance(log, RunLog):
+        log = AuditLog.of(log)
+    new = config if (config is not None and config.hash != log.config.hash) else None
+    if new is not None and log.whole is None:
+        raise ValueError("a new config's shadow and resimulate read the log whole: audit the loaded RunLog")
+    return _Audit(log, new, margins, global_horizon, scan).report()
+
+
+def audit_file(
+    path, config: Config | None = None, *, margins: bool = True, global_horizon: int = mg.GLOBAL_HORIZON
+) -> dict[str, Any]:
+    """The audit report of the log file at ``path``, a simulated MCAP log read chunk by chunk.
+
+    Read whole instead (:func:`replay.loader.load`), as before: a log that is not a simulated MCAP
+    log (a rig log's plant fit and cycle-time percentiles, a seed CSV's forced replay need every
+    sample at once), a damaged one (the whole reader says what was lost), and any log judged under
+    a new config (shadow and resimulate replay the whole log)."""
+    from ..loader import load, log_suffix, resolve_log_path
+
+    path = resolve_log_path(path)
+    if log_suffix(path) == ".mcap" and config is None:
+        streamed = AuditLog.of_mcap(path)
+        if streamed is not None:
+            log, scan = streamed
+            return audit(log, margins=margins, global_horizon=global_horizon, scan=scan)
+    return audit(load(path), config, margins=margins, global_horizon=global_horizon)
 
 
 class _Audit:
-    def __init__(self, log: RunLog, config: Config | None, margins: bool, global_horizon: int):
+    def __init__(self, log: AuditLog, new: Config | None, margins: bool, global_horizon: int, scan: Scan | None):
         self.log = log
+        self.whole = log.whole
         self.cfg = log.config
-        self.new = config if (config is not None and config.hash != log.config.hash) else None
+        self.new = new
         self.want_margins = margins
         self.global_horizon = global_horizon
         self.dt = log.dt
         self.p = log.p
-        self.s = log.samples
-        self.steps = self.s["step"].astype(np.int64)
-        self.contiguous = log.contiguous
+        if scan is None:
+            scan = Scan(self.cfg, log.labels, None if self.whole is None else self.whole.samples.dtype)
+            for block in log.blocks():
+                scan.feed(block)
+            if not scan.monotone:
+                raise LogFormatError("the samples' steps do not increase", path=log.source)
+        self.scan = scan.finish()
+        self.n = scan.n
+        self.contiguous = scan.contiguous
         self.checks: list[dict[str, Any]] = []
         sup = self.cfg.supervisor
         self.n_p = sample_count(sup.persistence_time, self.dt)
@@ -149,17 +189,21 @@ class _Audit:
     def check(self, name: str, ran: bool, detail: str) -> None:
         self.checks.append({"name": name, "ran": bool(ran), "detail": detail})
 
-    def row(self, step: int) -> int | None:
-        """The sample index holding ``step`` (None when that sample is not in the log)."""
-        if step < self.contiguous:
-            return step
-        i = int(np.searchsorted(self.steps, step))
-        return i if i < len(self.steps) and self.steps[i] == step else None
+    def decision_rows(self, index: int) -> np.ndarray:
+        """The samples around decision ``index``: steps step-1 (at least) - n_pre to step + n_post."""
+        return self.evidence.decisions.rows(index, self.scan.dtype)
 
-    def rows_between(self, first: int, last: int) -> slice:
-        a = int(np.searchsorted(self.steps, first, side="left"))
-        b = int(np.searchsorted(self.steps, last, side="right"))
-        return slice(a, b)
+    def read_evidence(self, plan: dict | None) -> None:
+        """The second pass: what the sections and the margin search read from the samples."""
+        ev = self.log.events
+        ranges = {}
+        for i in self.decision_index:
+            step = int(ev[i]["step"])
+            ranges[i] = (min(step - 1, step - self.n_pre), step + self.n_post)
+        self.evidence = Evidence(self.scan, self.p, self.cfg.plant.control_limit, ranges, plan)
+        for block in self.log.blocks():
+            self.evidence.feed(block)
+        self.evidence.finish()
 
     # ------------------------------------------------------------------ sections
 
@@ -167,7 +211,10 @@ class _Audit:
         self.gaps = self.gap_list()
         self.fit = self.identify()
         self.replayed_events = self.csv_replayed_events()
-        margins, fault_margins = self.margin_results()
+        self.fault_list = self.missed_fault_labels()
+        targets = self.margin_targets()
+        self.read_evidence(None if targets is None else self.search.plan(targets))
+        margins, fault_margins = self.margin_results(targets)
         decisions = [self.decision(i, margins.get(f"decision:{i}")) for i in self.decision_index]
         missed = self.missed_faults(fault_margins)
         report = {
@@ -202,7 +249,7 @@ class _Audit:
         declared = log.scenario.get("steps")
         damage = log.damage
         notes = []
-        if self.contiguous < log.steps:
+        if self.contiguous < self.n:
             notes.append(
                 f"samples are contiguous up to step {self.contiguous - 1}; replay and margins cover only those"
             )
@@ -219,8 +266,8 @@ class _Audit:
         lost = 0 if damage is None else int(damage.samples_lost or 0)
         if damage is None and not self.gaps:
             statement = "intact: every declared sample and event is present"
-            if declared is not None and int(declared) != log.steps:
-                statement = f"{log.steps} of {declared} declared samples present"
+            if declared is not None and int(declared) != self.n:
+                statement = f"{self.n} of {declared} declared samples present"
         elif damage is None:
             statement = f"telemetry gaps: {sum(g['samples_lost'] for g in self.gaps)} samples lost (see gaps)"
         else:
@@ -230,10 +277,10 @@ class _Audit:
             "name": display_name(log),
             "format": log.format,
             "source": "simulated" if log.simulated else ("csv" if log.format == "csv" else "rig"),
-            "samples": int(log.steps),
+            "samples": int(self.n),
             "steps_declared": None if declared is None else int(declared),
             "dt": num(self.dt),
-            "duration_s": num((int(self.steps[-1]) + 1) * self.dt) if log.steps else 0.0,
+            "duration_s": num((int(self.scan.last_step) + 1) * self.dt) if self.n else 0.0,
             "scenario": log.scenario.get("name"),
             "seed": None if log.scenario.get("seed") is None else int(log.scenario["seed"]),
             "damage": {
@@ -296,10 +343,8 @@ class _Audit:
                 }
             )
         # steps missing between recorded samples that no gap event names (e.g. a lost chunk)
-        jumps = np.flatnonzero(np.diff(self.steps) > 1)
         named = {(g["step_start"], g["step_end"]) for g in out}
-        for j in jumps:
-            a, b = int(self.steps[j]) + 1, int(self.steps[j + 1]) - 1
+        for a, b in self.scan.jumps:
             if (a, b) not in named:
                 out.append(
                     {
@@ -312,8 +357,8 @@ class _Audit:
                     }
                 )
         declared = self.log.scenario.get("steps")
-        if self.log.damage is not None and declared is not None and self.log.steps:
-            last = int(self.steps[-1])
+        if self.log.damage is not None and declared is not None and self.n:
+            last = int(self.scan.last_step)
             if int(declared) - 1 > last:
                 out.append(
                     {
@@ -334,23 +379,21 @@ class _Audit:
         """The identified plant for logs without the true plant (CSV, rig)."""
         if self.log.simulated:
             return None
-        from mrac_telemetry.errors import LogFormatError
-
         from ..identify import fit_first_order
 
         try:
-            return fit_first_order(self.s[: self.contiguous], self.dt, self.log.source)
+            return fit_first_order(self.whole.samples[: self.contiguous], self.dt, self.log.source)
         except LogFormatError as exc:
             self.check("plant identification", False, f"no identified plant: {exc}")
             return None
 
-    def theta_star(self, row: int | None) -> tuple[np.ndarray | None, str | None]:
-        """θ* = [(a_m - a_p)/b_p, b_m/b_p] of the plant in force (p = 2 only)."""
+    def theta_star(self, row: np.ndarray | None) -> tuple[np.ndarray | None, str | None]:
+        """θ* = [(a_m - a_p)/b_p, b_m/b_p] of the plant in force at the decision's sample ``row`` (p = 2 only)."""
         if self.p != 2:
             return None, None
         rm = self.cfg.reference_model
         if self.log.simulated and row is not None:
-            a_p, b_p = float(self.s["a_p"][row]), float(self.s["b_p"][row])
+            a_p, b_p = float(row["a_p"]), float(row["b_p"])
             source = "true plant"
         elif self.fit is not None:
             a_p, b_p = self.fit.a, self.fit.b
@@ -368,21 +411,29 @@ class _Audit:
             return None
         from ..runner import replay
 
-        return replay(self.log, self.cfg).events
+        return replay(self.whole, self.cfg).events
 
     # ------------------------------------------------------------------ margins
 
-    def margin_results(self):
+    def margin_targets(self) -> list | None:
+        """The margin search's targets (None when margins are not asked for); sets ``self.search``."""
         if not self.want_margins:
-            self.check("margins", False, "not requested (margins=False)")
-            return {}, {}
-        search = mg.MarginSearch(self.log, global_horizon=self.global_horizon)
+            return None
+        self.search = mg.MarginSearch(self.log, self.contiguous, global_horizon=self.global_horizon)
         targets = mg.decision_targets(self.log.events, self.decision_index, self.cfg)
-        self.fault_list = self.missed_fault_labels()
-        for j, label in enumerate(self.fault_list):
+        for j, (_, label) in enumerate(self.fault_list):
             first = int(math.ceil(label.start / self.dt - 1e-9))
             last = int(math.ceil(label.end / self.dt - 1e-9)) - 1
             targets.append(mg.fault_target(j, first, last))
+        return targets
+
+    def margin_results(self, targets):
+        if targets is None:
+            self.check("margins", False, "not requested (margins=False)")
+            return {}, {}
+        search = self.search
+        log, n = self.log, self.contiguous
+        search.supply(self.evidence, lambda steps: snapshot_states(log.blocks(), self.cfg, steps, n), self.scan.dtype)
         results = search.run(targets)
         self.margin_search = search
         dec = {k: v for k, v in results.items() if k.startswith("decision:")}
@@ -397,11 +448,14 @@ class _Audit:
         kind = int(ev["kind"])
         step = int(ev["step"])
         t = float(ev["t"])
-        row = self.row(step)
+        rows = self.decision_rows(index)
+        own = rows[rows["step"] == step]
+        row = own[0] if len(own) else None
+        prev = rows[rows["step"] == step - 1]
         bits = int(ev["reason"])
         terms = np.array(ev["terms"], np.float64)
         if not np.isfinite(terms).all() and row is not None:  # CSV events hold no terms: the samples' (forced replay)
-            terms = np.array([self.s[k][row] for k in TERM_KEYS], np.float64)
+            terms = np.array([row[k] for k in TERM_KEYS], np.float64)
         term_dict = {k: num(v) for k, v in zip(TERM_KEYS, terms)}
         finite_terms = {k: v for k, v in term_dict.items() if v is not None}
         dominant = max(finite_terms, key=finite_terms.get) if finite_terms else None
@@ -448,14 +502,14 @@ class _Audit:
                 "after": _bound_distance(after, lower, upper),
             },
             "jump": self.jump(row, before, after),
-            "bumpless": self.bumpless(ev, row),
+            "bumpless": self.bumpless(ev, row, prev[0] if len(prev) else None),
             "verdict": verdict,
             "label": None if label is None else label.kind,
             "detection_delay_s": None if label is None or verdict == NOT_JUDGED else num(t - label.start),
             "margins": {k: (None if margins is None else margins[k].change) for k in mg.MARGIN_KEYS},
             "margin_search": None if margins is None else {k: margins[k].to_dict() for k in mg.MARGIN_KEYS},
-            **self.trust(step, index),
-            "window": self.window(step),
+            **self.trust(step, index, row is not None),
+            "window": self.window(step, rows[rows["step"] >= step - self.n_pre]),
         }
 
     def jump(self, row, before, after) -> dict[str, Any]:
@@ -483,12 +537,13 @@ class _Audit:
             "improved": bool(va < vb),
         }
 
-    def bumpless(self, ev, row) -> dict[str, Any]:
+    def bumpless(self, ev, row, prev) -> dict[str, Any]:
+        """``row``, ``prev``: the samples of the decision's step and of the step before (None: not in the log)."""
         sup = self.cfg.supervisor
         mode = sup.bumpless if sup.mode == "hybrid" else "none"
         jump = None
-        if row is not None and row > 0 and self.steps[row - 1] == self.steps[row] - 1:
-            jump = num(abs(float(self.s["u_act"][row]) - float(self.s["u_act"][row - 1])))
+        if row is not None and prev is not None:
+            jump = num(abs(float(row["u_act"]) - float(prev["u_act"])))
         limit = sup.control_rate_limit * self.dt if mode == "rate_limit" else None
         within = None if (limit is None or jump is None) else bool(jump <= limit * (1 + 1e-9))
         return {
@@ -499,7 +554,7 @@ class _Audit:
             "within_limit": within,
         }
 
-    def trust(self, step: int, index: int) -> dict[str, Any]:
+    def trust(self, step: int, index: int, present: bool) -> dict[str, Any]:
         """Reduced when the evidence window (persistence window + pre-window) meets a gap or damage."""
         first = step - self.n_p - self.n_pre
         reasons = []
@@ -509,9 +564,9 @@ class _Audit:
                     f"the evidence window (steps {max(first, 0)}-{step}) overlaps a {g['reason']} "
                     f"(steps {g['step_start']}-{g['step_end']}, t = {g['t_start']:.2f}-{g['t_end']:.2f} s)"
                 )
-        if self.row(step) is None:
+        if not present:
             reasons.append("the decision's own sample is not in the log")
-        if index < len(self.log.windows) and self.log.windows[index][2]:
+        if self.log.window_partial(index):
             reasons.append("the recorded event window is cut short")
         return {"trust": "reduced" if reasons else "full", "trust_reason": "; ".join(reasons) if reasons else None}
 
@@ -520,7 +575,7 @@ class _Audit:
         from .timing import timing_section
 
         budget = self.cfg.monitor.overrun_budget * self.dt
-        section = timing_section(self.s, self.dt, budget, decisions, self.n_p + self.n_pre)
+        section = timing_section(self.whole.samples, self.dt, budget, decisions, self.n_p + self.n_pre)
         hit = section["decisions_with_overrun"]
         self.check(
             "timing",
@@ -532,14 +587,14 @@ class _Audit:
         )
         return section
 
-    def window(self, step: int) -> dict[str, Any]:
-        sl = self.rows_between(step - self.n_pre, step + self.n_post)
-        idx = np.arange(sl.start, sl.stop)
+    def window(self, step: int, rows: np.ndarray) -> dict[str, Any]:
+        """``rows``: the samples of steps step - n_pre to step + n_post."""
+        idx = np.arange(len(rows))
         stride = max(1, -(-len(idx) // WINDOW_POINTS))
         if stride > 1:  # keep the decision's own sample
-            anchor = int(np.searchsorted(self.steps[idx], step))
+            anchor = int(np.searchsorted(rows["step"], step))
             idx = idx[(np.arange(len(idx)) - anchor) % stride == 0]
-        s = self.s[idx]
+        s = rows[idx]
         return {
             "stride": stride,
             "t": plot_values(s["t"]),
@@ -557,42 +612,35 @@ class _Audit:
         ev = self.log.events
         return ev["t"][np.isin(ev["kind"], list(INTERVENTION_KINDS))]
 
-    def missed_fault_labels(self) -> list[Label]:
-        """The intervene labels the run did not answer: no intervention inside, or for a dropout its
-        sample-level response (:mod:`replay.audit.fault_response`) not given."""
+    def missed_fault_labels(self) -> list[tuple[int, Label]]:
+        """The intervene labels (index, label) the run did not answer: no intervention inside, or for a
+        dropout its sample-level response (:mod:`replay.audit.fault_response`) not given."""
         times = self.intervention_times()
         ev = self.log.events
         decisions = [(float(t), EVENT_KIND_NAMES.get(int(k), str(k))) for t, k in zip(ev["t"], ev["kind"])]
         n_invalid = max(1, sample_count(self.cfg.supervisor.max_invalid_time, self.dt))
         out = []
-        for label in self.log.labels:
+        for j, label in enumerate(self.log.labels):
             if label.expect != "intervene":
                 continue
             if label.kind in SAMPLE_LEVEL_KINDS:
-                response = dropout_response(self.log.samples, label.start, label.end, self.dt, n_invalid)
+                response = self.scan.dropouts[j].response(n_invalid)
                 if not dropout_outcome(label.start, label.end, response, decisions)[0]:
-                    out.append(label)
+                    out.append((j, label))
             elif not ((times >= label.start) & (times < label.end)).any():
-                out.append(label)
+                out.append((j, label))
         return out
 
     def missed_faults(self, fault_margins: dict) -> list[dict[str, Any]]:
-        labels = getattr(self, "fault_list", None)
-        if labels is None:
-            labels = self.missed_fault_labels()
         out = []
-        for j, label in enumerate(labels):
-            sl = self.rows_between(
-                int(math.ceil(label.start / self.dt - 1e-9)), int(math.ceil(label.end / self.dt - 1e-9)) - 1
-            )
-            J = self.s["J"][sl]
+        for j, (li, label) in enumerate(self.fault_list):
             m = fault_margins.get(f"fault:{j}")
             out.append(
                 {
                     "label": label.kind,
                     "t_start": label.start,
                     "t_end": label.end,
-                    "max_J": num(np.nanmax(J)) if len(J) and np.isfinite(J).any() else None,
+                    "max_J": num(self.scan.peak(li)),
                     "margins": {k: (None if m is None else m[k].change) for k in mg.MARGIN_KEYS},
                     "margin_search": None if m is None else {k: m[k].to_dict() for k in mg.MARGIN_KEYS},
                 }
@@ -600,25 +648,15 @@ class _Audit:
         return out
 
     def near_misses(self) -> list[dict[str, Any]]:
-        """Runs of J > 95 % of J_on in NORMAL mode lasting >= T_p/2 with no decision inside."""
+        """Runs of J > 95 % of J_on in NORMAL mode lasting >= T_p/2 with no decision inside (the scan's runs)."""
         on = self.cfg.supervisor.score_on
-        J = self.s["J"]
-        high = (J > NEAR_MISS_FRACTION * on) & (self.s["mode"] == MODE_NORMAL)
-        high &= np.concatenate(([True], np.diff(self.steps) == 1))  # a run does not bridge a gap
-        min_len = max(1, int(math.ceil(0.5 * self.cfg.supervisor.persistence_time / self.dt - 1e-9)))
         ev = self.log.events
         dec_steps = np.sort(ev["step"][np.isin(ev["kind"], list(DECISION_KINDS))])
         out = []
-        edges = np.diff(np.concatenate(([0], high.astype(np.int8), [0])))
-        starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-        for a, b in zip(starts, ends):  # rows a..b-1
-            if b - a < min_len:
-                continue
-            s0, s1 = int(self.steps[a]), int(self.steps[b - 1])
+        for s0, s1, peak in self.scan.runs:
             i = int(np.searchsorted(dec_steps, s0))
             if i < len(dec_steps) and dec_steps[i] <= s1:
                 continue
-            peak = float(np.nanmax(J[a:b]))
             out.append(
                 {
                     "t_start": s0 * self.dt,
@@ -634,33 +672,25 @@ class _Audit:
     # ------------------------------------------------------------------ run-level
 
     def performance(self) -> dict[str, Any]:
-        """IAE of e and control effort per label interval and outside every label (prefix sums:
-        one pass over the samples however many labels)."""
+        """IAE of e and control effort per label interval (differences of the carried cumulative sums)
+        and outside every label (numpy's pairwise sum of those samples, fed block by block)."""
         dt = self.dt
-        e = np.nan_to_num(np.abs(np.asarray(self.s["e"], np.float64)), nan=0.0, posinf=0.0)
-        u = np.asarray(self.s["u_act"], np.float64)
-        u2 = np.nan_to_num(u * u, nan=0.0, posinf=0.0)
-        ce = np.concatenate(([0.0], np.cumsum(e)))
-        cu = np.concatenate(([0.0], np.cumsum(u2)))
-        inside_any = np.zeros(len(e), bool)
         intervals = []
-        for label in self.log.labels:
-            a = int(np.searchsorted(self.steps, math.ceil(label.start / dt - 1e-9)))
-            b = int(np.searchsorted(self.steps, math.ceil(label.end / dt - 1e-9)))
-            inside_any[a:b] = True
+        for j, label in enumerate(self.log.labels):
+            iae, effort = self.scan.label_sums(j)
             intervals.append(
                 {
                     "name": label.kind,
                     "t_start": label.start,
                     "t_end": label.end,
-                    "iae_e": num((ce[b] - ce[a]) * dt),
-                    "control_effort": num((cu[b] - cu[a]) * dt),
+                    "iae_e": num(iae * dt),
+                    "control_effort": num(effort * dt),
                 }
             )
-        out = ~inside_any
+        ev = self.evidence
         return {
             "intervals": intervals,
-            "outside": {"iae_e": num(float(e[out].sum()) * dt), "control_effort": num(float(u2[out].sum()) * dt)},
+            "outside": {"iae_e": num(ev.iae_out.value * dt), "control_effort": num(ev.effort_out.value * dt)},
             "definitions": {
                 "iae_e": "sum of |e| dt over the recorded samples",
                 "control_effort": "sum of u_act^2 dt over the recorded samples",
@@ -668,38 +698,19 @@ class _Audit:
         }
 
     def timeline(self) -> dict[str, Any]:
-        n = self.log.steps
-        bucket = max(1, -(-n // TIMELINE_POINTS))
-        starts = np.arange(0, n, bucket)
-        s = self.s
-        series_src = {
-            "x": s["x"],
-            "x_m": s["x_m"],
-            "y": s["y"],
-            "e": s["e"],
-            "u_cmd": s["u_cmd"],
-            "u_act": s["u_act"],
-            "u_limit": np.minimum(s["u_limit"], self.cfg.plant.control_limit),
-            "J": s["J"],
-            **{f"theta_{i}": s["theta"][:, i] for i in range(self.p)},
-            "mode": s["mode"].astype(np.float64),
-        }
+        tl = self.evidence.timeline
         series = {}
-        for name, col in series_src.items():
-            col = np.ascontiguousarray(col, np.float64)
-            if n:
-                lo, hi = np.fmin.reduceat(col, starts), np.fmax.reduceat(col, starts)  # NaN-ignoring
-            else:
-                lo = hi = np.zeros(0)
+        for name in tl.names:
+            lo, hi = tl.envelope(name)
             series[name] = {"min": plot_values(lo), "max": plot_values(hi)}
-        return {"t": plot_values(self.steps[starts] * self.dt), "bucket": bucket, "series": series}
+        return {"t": plot_values(tl.steps() * self.dt), "bucket": tl.bucket, "series": series}
 
     def under_new_config(self) -> dict[str, Any]:
         from ..engine import resimulate, shadow
 
         out = {}
         for name, fn in (("shadow", shadow), ("resimulate", resimulate)):
-            rep = fn(self.log, self.new)
+            rep = fn(self.whole, self.new)
             d = rep.diff
             out[name] = {
                 "added": [self.diff_decision(x) for x in d.added],
@@ -770,7 +781,7 @@ class _Audit:
             self.check(
                 "margins",
                 True,
-                f"{search.evaluations} kernel replays over the recorded inputs ({log.contiguous} replayable samples); "
+                f"{search.evaluations} kernel replays over the recorded inputs ({self.contiguous} replayable samples); "
                 f"results by status {dict(sorted(statuses.items()))}, by basis {dict(sorted(bases.items()))}"
                 + csv_note,
             )
@@ -842,7 +853,7 @@ def redacted(report: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def display_name(log: RunLog) -> str:
+def display_name(log) -> str:
     """A run folder's name for its run.mcap / run.rrd, else the log's file name."""
     from pathlib import Path
 

@@ -137,7 +137,7 @@ def _summary(report: dict, folder: Path, files: list[str]) -> dict:
 
 
 def cmd_audit(args: argparse.Namespace) -> int:
-    from .analysis import audit
+    from .analysis import audit, audit_file
 
     if args.compare and args.logs:
         raise AuditUsageError("give either LOG ... or --compare A B, not both")
@@ -148,8 +148,11 @@ def cmd_audit(args: argparse.Namespace) -> int:
         return _compare(args, out)
     summaries = []
     for spec, name in zip(args.logs, _unique([log_name(s) for s in args.logs])):
-        log = _open(spec, args)
-        report = audit(log, _new_config(args, log), margins=not args.no_margins)
+        if spec.startswith(SCENARIO_PREFIX) or _given_config(args) or args.log_config:
+            log = _open(spec, args)
+            report = audit(log, _new_config(args, log), margins=not args.no_margins)
+        else:  # a file: a simulated MCAP log is read chunk by chunk (memory flat in its length)
+            report = audit_file(resolve_log_path(spec), margins=not args.no_margins)
         folder = out / name
         files = write_report(report, folder)
         summaries.append(_summary(report, folder, files))

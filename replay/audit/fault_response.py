@@ -35,8 +35,7 @@ SAMPLE_LEVEL_KINDS = frozenset({"sensor_dropout"})
 
 def label_rows(steps: np.ndarray, start: float, end: float, dt: float) -> np.ndarray:
     """The sample rows whose step lies in the label interval [start, end) (the audit's step rule)."""
-    first = int(math.ceil(start / dt - 1e-9))
-    last = int(math.ceil(end / dt - 1e-9)) - 1
+    first, last = label_steps(start, end, dt)
     return np.flatnonzero((steps >= first) & (steps <= last))
 
 
@@ -56,24 +55,49 @@ class DropoutResponse:
         return self.dropped > 0 and self.flagged == self.dropped and self.adapted == 0
 
 
+def label_steps(start: float, end: float, dt: float) -> tuple[int, int]:
+    """[first, last]: the steps of the label interval [start, end) (the audit's step rule)."""
+    return int(math.ceil(start / dt - 1e-9)), int(math.ceil(end / dt - 1e-9)) - 1
+
+
+class DropoutTally:
+    """The sample-level response to one dropout interval, counted block by block (samples in step order)."""
+
+    def __init__(self, start: float, end: float, dt: float):
+        self.first, self.last = label_steps(start, end, dt)
+        self.dropped = self.flagged = self.adapted = 0
+        self.first_flag_t: float | None = None
+
+    def feed(self, samples: np.ndarray) -> None:
+        steps = np.asarray(samples["step"])
+        part = samples[(steps >= self.first) & (steps <= self.last)]
+        dropped = part[part["dropout"] != 0]
+        flagged = dropped["sensor_invalid"] != 0
+        theta_dot = np.asarray(dropped["theta_dot"]).reshape(len(dropped), -1)
+        self.dropped += len(dropped)
+        self.flagged += int(flagged.sum())
+        self.adapted += int((~np.all(theta_dot == 0.0, axis=1)).sum())
+        if self.first_flag_t is None and flagged.any():
+            self.first_flag_t = float(dropped["t"][flagged][0])
+
+    def response(self, n_invalid: int) -> DropoutResponse:
+        return DropoutResponse(
+            dropped=self.dropped,
+            flagged=self.flagged,
+            adapted=self.adapted,
+            first_flag_t=self.first_flag_t,
+            fallback_required=self.dropped >= n_invalid,
+        )
+
+
 def dropout_response(samples: np.ndarray, start: float, end: float, dt: float, n_invalid: int) -> DropoutResponse:
     """The response to the dropout [start, end) in ``samples`` (a run's structured sample array).
 
     ``n_invalid``: the supervisor's invalid-run length that forces FALLBACK (the kernel's
     ``max(1, ceil(max_invalid_time / dt))``)."""
-    rows = label_rows(np.asarray(samples["step"]), start, end, dt)
-    part = samples[rows]
-    dropped = part[part["dropout"] != 0]
-    flagged = dropped["sensor_invalid"] != 0
-    theta_dot = np.asarray(dropped["theta_dot"]).reshape(len(dropped), -1)
-    adapted = ~np.all(theta_dot == 0.0, axis=1)
-    return DropoutResponse(
-        dropped=len(dropped),
-        flagged=int(flagged.sum()),
-        adapted=int(adapted.sum()),
-        first_flag_t=float(dropped["t"][flagged][0]) if flagged.any() else None,
-        fallback_required=len(dropped) >= n_invalid,
-    )
+    tally = DropoutTally(start, end, dt)
+    tally.feed(samples)
+    return tally.response(n_invalid)
 
 
 def intervals_between(

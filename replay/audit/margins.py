@@ -61,7 +61,6 @@ from mrac_telemetry.record_layout import (
     RESET_KINDS,
 )
 
-from ..run_log import RunLog
 from ._jobs import ANY_INTERVENTION, run_batch
 
 MARGIN_KEYS = ("score_on", "persistence_time", "dwell_time")
@@ -74,6 +73,7 @@ GUESS_FACTOR = 1.25  # the first bracket around a guessed change
 GUESS_CONTRACTIONS = 6
 KIND_CODES = {name: code for code, name in EVENT_KIND_NAMES.items()}
 NEVER = -99  # a target kind no event has: the run just advances the state
+INPUT_NAMES = ("y", "r", "u_limit", "age", "overrun")  # the kernel's recorded inputs (kernel.sweep.Inputs)
 
 
 # ----------------------------------------------------------------------------- parameters
@@ -268,15 +268,17 @@ def _target_search(
 class MarginSearch:
     """Margins of many targets of one log, evaluated in parallel rounds with the kernel."""
 
-    def __init__(self, log: RunLog, global_horizon: int = GLOBAL_HORIZON, precision: float = PRECISION):
+    def __init__(self, log, n: int, global_horizon: int = GLOBAL_HORIZON, precision: float = PRECISION):
+        """``log``: the audited log's head (:class:`replay.audit.passes.AuditLog`: config, events);
+        ``n``: its contiguous prefix. The samples come later: :meth:`plan` says what the search
+        needs from them, :meth:`supply` hands it over (from :class:`replay.audit.passes.Evidence`),
+        and ``snapshots(steps)`` replays the controller states (:func:`replay.audit.passes.snapshot_states`)."""
         self.log = log
         self.cfg = log.config
-        self.n = log.contiguous
+        self.n = n
         self.dt = log.dt
         self.precision = precision
         self.global_horizon = global_horizon
-        s = log.samples
-        self.inputs = tuple(np.ascontiguousarray(s[name][: self.n]) for name in ("y", "r", "u_limit", "age", "overrun"))
         self.base = build_params(self.cfg)
         self.state0 = initial_state(self.cfg, self.base)
         ev = log.events
@@ -285,15 +287,68 @@ class MarginSearch:
         sync &= (ev["reason"] & R_OVERFLOW) == 0
         sync &= ev["step"] < self.n
         self.sync_steps = np.unique(ev["step"][sync]).astype(np.int64)
-        # the last step <= k whose recorded persistence counter is 0 (own logs: the kernel's own
-        # counter; a CSV's is reconstructed, so its replays start at sync decisions only)
-        self.last_zero = None
-        if not log.forced and self.n:
-            zero = np.asarray(s["persistence"][: self.n]) == 0
-            self.last_zero = np.maximum.accumulate(np.where(zero, np.arange(self.n), -1))
+        # k -> the last step <= k whose recorded persistence counter is 0, for the k the targets ask
+        # (own logs: the kernel's own counter; a CSV's is reconstructed, so its replays start at
+        # sync decisions only)
+        self.last_zero: dict[int, int] | None = {} if (not log.forced and self.n) else None
         self.snap_rows: dict[int, int] = {}
         self.pool = self.state0.copy()
         self.evaluations = 0
+        self.inputs: tuple[np.ndarray, ...] = ()
+        self.input_ranges: list[tuple[int, int]] = []
+        self.input_offsets: list[int] = []
+        self.score_windows: dict[str, np.ndarray] = {}
+        self.sample_dtype = None
+        self.snapshots = None
+
+    # ------------------------------------------------------------------ what the search reads
+
+    def plan(self, targets: Iterable[Target]) -> dict[str, Any]:
+        """What the search reads from the samples for ``targets``: ``input_ranges`` (merged [a, b) of
+        steps the replays run over: from each target's sync start to its window's end), ``zero_at``
+        (the steps k of :attr:`last_zero`) and ``score_windows`` (ident -> the closed step range of
+        the recorded score :meth:`guess` reads)."""
+        spans, zero_at, windows = [], [], {}
+        for t in targets:
+            if t.step >= self.n:
+                continue
+            a, b = self.sync_start(t) + 1, min(self.n, t.hi + 1)
+            if a < b:
+                spans.append((a, b))
+            anchor = t.step if t.own_evidence else t.lo
+            if self.last_zero is not None and anchor >= 1:
+                zero_at.append(min(anchor, self.n) - 1)
+            windows[t.ident] = (max(0, t.lo), min(self.n, t.hi + 1) - 1)
+        merged: list[list[int]] = []
+        for a, b in sorted(spans):
+            if merged and a <= merged[-1][1]:
+                merged[-1][1] = max(merged[-1][1], b)
+            else:
+                merged.append([a, b])
+        return {"input_ranges": [tuple(r) for r in merged], "zero_at": zero_at, "score_windows": windows}
+
+    def supply(self, evidence, snapshots, sample_dtype) -> None:
+        """The samples' part the plan asked for (an :class:`replay.audit.passes.Evidence` after its pass),
+        and ``snapshots(steps)``: the recorded config's controller states after those steps."""
+        self.input_ranges = list(evidence.input_ranges)
+        self.input_offsets = list(evidence.input_offsets)
+        self.inputs = tuple(np.ascontiguousarray(evidence.inputs[name]) for name in INPUT_NAMES)
+        if self.last_zero is not None:
+            self.last_zero.update(evidence.last_zero)
+        self.score_windows = {
+            k: np.asarray(evidence.guess.rows(k, sample_dtype)["J"], np.float64) for k in evidence.guess.ranges
+        }
+        self.snapshots = snapshots
+        self.sample_dtype = sample_dtype
+
+    def _input_index(self, k0: np.ndarray, k1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Steps to rows of the gathered inputs (each replay lies inside one merged range)."""
+        if not self.input_ranges:
+            return k0 * 0, k1 * 0
+        starts = np.array([a for a, _ in self.input_ranges], np.int64)
+        r = np.maximum(np.searchsorted(starts, k0, side="right") - 1, 0)
+        shift = np.asarray(self.input_offsets, np.int64)[r] - starts[r]
+        return k0 + shift, k1 + shift
 
     # ------------------------------------------------------------------ where a replay starts
 
@@ -305,15 +360,20 @@ class MarginSearch:
         before the sync start, at which the recorded persistence counter is 0 (for a decision that
         fires on its own persistence evidence: the last such step before the decision, where that
         evidence starts; a raised threshold cannot fire earlier than the recording did)."""
+        sync = self.sync_start(target)
         if target.hi < self.global_horizon:
             return -1, -1
-        anchor = target.lo
-        i = int(np.searchsorted(self.sync_steps, anchor, side="left")) - 1
-        sync = int(self.sync_steps[i]) if i >= 0 else -1
-        quiet_anchor = target.step if target.own_evidence else anchor
+        quiet_anchor = target.step if target.own_evidence else target.lo
         if self.last_zero is None or quiet_anchor < 1:
             return sync, sync
         return sync, max(sync, int(self.last_zero[min(quiet_anchor, self.n) - 1]))
+
+    def sync_start(self, target: Target) -> int:
+        """The step after which the target's replays start at the earliest (-1: step 0)."""
+        if target.hi < self.global_horizon:
+            return -1
+        i = int(np.searchsorted(self.sync_steps, target.lo, side="left")) - 1
+        return int(self.sync_steps[i]) if i >= 0 else -1
 
     def start_for(self, target: Target, key: str, value: float) -> int:
         """A raised value replays from the quiet start: the candidate's persistence counter there
@@ -329,25 +389,7 @@ class MarginSearch:
     def take_snapshots(self, steps: Iterable[int]) -> None:
         """The recorded config's controller state after each of ``steps`` (one sequential replay)."""
         steps = sorted({int(k) for k in steps if k >= 0})
-        states = np.zeros(len(steps), self.state0.dtype)
-        st = self.state0.copy()
-        k = 0
-        one = np.ones(1, np.int64)
-        rows = states.view(np.uint8).reshape(len(states), states.dtype.itemsize)
-        for i, step in enumerate(steps):
-            run_batch(
-                self.base,
-                st,
-                self.inputs,
-                one * k,
-                one * (step + 1),
-                np.full(1, NEVER, np.int32),
-                one * 0,
-                one * 0,
-                self.log.samples.dtype,
-            )
-            rows[i] = st.view(np.uint8)
-            k = step + 1
+        states = self.snapshots(steps) if steps else np.zeros(0, self.state0.dtype)
         self.pool = np.concatenate([self.state0, states])
         self.snap_rows = {step: i + 1 for i, step in enumerate(steps)}
         sync = set(self.sync_steps.tolist())
@@ -373,12 +415,11 @@ class MarginSearch:
         prms = threshold_params(self.base, self.cfg, [j[1] for j in jobs], [j[2] for j in jobs])
         start = np.array([self.start_for(*j) for j in jobs], np.int64)
         states = self.pool[[0 if k < 0 else self.snap_rows[int(k)] for k in start]]
-        k0 = start + 1
         lo = np.array([j[0].lo for j in jobs], np.int64)
         hi = np.array([j[0].hi for j in jobs], np.int64)
-        k1 = np.minimum(self.n, hi + 1)
+        k0, k1 = self._input_index(start + 1, np.minimum(self.n, hi + 1))
         kinds = np.array([j[0].kind for j in jobs], np.int32)
-        found = run_batch(prms, states, self.inputs, k0, k1, kinds, lo, hi, self.log.samples.dtype)
+        found = run_batch(prms, states, self.inputs, k0, k1, kinds, lo, hi, self.sample_dtype)
         self.evaluations += len(jobs)
         targets = [j[0] for j in jobs]
         return np.array([(f >= 0) if t.fault else (f < 0) for t, f in zip(targets, found)], bool)
@@ -434,7 +475,7 @@ class MarginSearch:
         value there), minus J_on; a fault's is searched downward, so its size is J_on minus it."""
         if key != "score_on":
             return None
-        J = np.asarray(self.log.samples["J"][max(0, t.lo) : min(self.n, t.hi + 1)], np.float64)
+        J = self.score_windows[t.ident]
         J = J[np.isfinite(J)]
         n_p = max(1, sample_count(self.cfg.supervisor.persistence_time, self.dt))
         if len(J) < n_p:
