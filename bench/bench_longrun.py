@@ -1,14 +1,15 @@
-"""Long runs in bounded memory (issue 15): peak RSS of ``mrac-telemetry run --out`` for
-1 min and 10 h at 1 kHz, peak RSS of the streaming verify over 1 h and 10 h logs at 1 kHz,
-and the streaming verify's rate (MCAP decoding included) beside the official ``mcap`` reader
-only iterating the same log's sample messages (payloads not decoded).
+"""Long runs in bounded memory (issue 15): peak RSS of ``mrac-telemetry run --out`` for 1 min to
+10 h at 1 kHz, of the streaming verify and of the audit over the logs it wrote, and the streaming
+verify's rate (MCAP decoding included) beside the official ``mcap`` reader only iterating the same
+log's sample messages (payloads not decoded).
 
-Each figure comes from a fresh subprocess reporting its own ``ru_maxrss``. The run
-figures are the CLI as a user calls it (the bias scenario, recommended config, MCAP only):
-the writer drops the samples it cannot keep up with (telemetry.overflow=block is separate
-work), which does not change what the loop holds. The verify logs are recorded with every
-sample (:func:`record_every_sample`: the loop waits between blocks for the writer), so the
-verify replays all of them and must say REPRODUCED. ``--quick`` replaces 10 h by 10 min.
+Each figure comes from a fresh subprocess reporting its own ``ru_maxrss``. The runs are the CLI
+as a user calls it (the bias scenario, recommended config, MCAP only): a simulated run defaults
+to ``telemetry.overflow=block`` (the loop waits for the writer), so every sample is recorded; the
+bench checks the run's summary says 0 dropped, that the verify replays every sample and says
+REPRODUCED, and that the audit read every sample (:func:`replay.audit.analysis.audit_file`, the
+log chunk by chunk). ``--quick`` stops at 1 h (10 min and 1 h show the flatness); the full bench
+adds 10 h.
 """
 
 from __future__ import annotations
@@ -18,16 +19,20 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 FIGURES = [
     ("run_peak_rss_mb_10h_1khz", "run_peak_rss_mb_1min_1khz", "MB", "lower"),
     ("run_peak_rss_mb_1min_1khz", None, "MB", "lower"),
     ("run_peak_rss_mb_10min_1khz", "run_peak_rss_mb_1min_1khz", "MB", "lower"),
-    ("verify_peak_rss_mb_1h_1khz", None, "MB", "lower"),
+    ("run_peak_rss_mb_1h_1khz", "run_peak_rss_mb_1min_1khz", "MB", "lower"),
+    ("verify_peak_rss_mb_1h_1khz", "verify_peak_rss_mb_10min_1khz", "MB", "lower"),
     ("verify_peak_rss_mb_10h_1khz", "verify_peak_rss_mb_1h_1khz", "MB", "lower"),
     ("verify_peak_rss_mb_10min_1khz", None, "MB", "lower"),
+    ("audit_peak_rss_mb_10min_1khz", None, "MB", "lower"),
+    ("audit_peak_rss_mb_1h_1khz", "audit_peak_rss_mb_10min_1khz", "MB", "lower"),
+    ("audit_peak_rss_mb_10h_1khz", "audit_peak_rss_mb_1h_1khz", "MB", "lower"),
+    ("audit_samples_per_s", None, "samples/s", "higher"),
     ("verify_samples_per_s", "verify_raw_read_samples_per_s", "samples/s", "higher"),
     ("verify_raw_read_samples_per_s", None, "samples/s", "higher"),
 ]
@@ -35,71 +40,16 @@ FIGURES = [
 SCENARIO = "bias"
 CONFIG = "recommended"
 
-
-class BlockingConsumer:
-    """Wraps a consumer so the loop waits between blocks until the next block has room.
-
-    Every sample reaches the sinks (no drops); the loop is paced by the writer.
-    """
-
-    def __init__(self, inner, ring_capacity: int, block_size: int):
-        self.inner = inner
-        self.room = ring_capacity - block_size
-
-    def publish(self, ring, start: int, end: int) -> None:
-        self.inner.publish(ring, start, end)
-        while self.inner.consumed() < end - self.room:
-            time.sleep(0.0005)
-
-    def consumed(self) -> int:
-        return self.inner.consumed()
-
-    def add_events(self, events) -> None:
-        self.inner.add_events(events)
-
-
-def record_every_sample(cfg, scenario, out_dir: Path):
-    """``record_run`` (MCAP only, no samples kept) with the loop waiting for the writer."""
-    from mrac_telemetry.loop import ControlLoop
-    from mrac_telemetry.sinks.mcap_sink import McapSink
-    from mrac_telemetry.sinks.read import MCAP_NAME
-    from mrac_telemetry.telemetry.sink import RunInfo
-    from mrac_telemetry.telemetry.writer import TelemetryWriter
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    loop = ControlLoop(cfg)
-    writer = TelemetryWriter(cfg, [McapSink(out_dir / MCAP_NAME)], keep=0)
-    writer.open(RunInfo(cfg, scenario.to_metadata(), scenario.steps, simulated=True))
-    tel = cfg.telemetry
-    try:
-        stats = loop.run(scenario, BlockingConsumer(writer, tel.ring_capacity, tel.block_size))
-    except BaseException:
-        writer.abort()
-        raise
-    writer.finish(
-        stats.samples_written, stats.samples_dropped, loop.ring_control, int(loop.state["mode"][0]), stats.wall_seconds
-    )
-    return stats
-
-
 _CHILD_RUN = """
-import contextlib, io, json, os, resource, sys
+import contextlib, io, json, resource, sys
 from mrac_telemetry.cli import main
-with contextlib.redirect_stdout(io.StringIO()):
+out = io.StringIO()
+with contextlib.redirect_stdout(out):
     code = main(sys.argv[1:])
-print(json.dumps({"code": code, "rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}), file=sys.stderr)
-"""
-
-_CHILD_RECORD = """
-import json, sys
-from pathlib import Path
-from mrac_telemetry.config import builtin
-from mrac_telemetry.scenarios import make_scenario
-from bench.bench_longrun import record_every_sample, SCENARIO, CONFIG
-cfg = builtin(CONFIG).with_overrides({"dt": 0.001})
-stats = record_every_sample(cfg, make_scenario(SCENARIO, cfg, None, sys.argv[2], materialize=False), Path(sys.argv[1]))
-print(json.dumps({"written": stats.samples_written, "dropped": stats.samples_dropped}), file=sys.stderr)
+usage = resource.getrusage(resource.RUSAGE_SELF)
+summary = json.loads(out.getvalue()) if code == 0 else {}
+print(json.dumps({"code": code, "rss_kb": usage.ru_maxrss, "cpu": usage.ru_utime + usage.ru_stime,
+                  "steps": summary.get("steps"), "dropped": summary.get("samples_dropped")}), file=sys.stderr)
 """
 
 _CHILD_VERIFY = """
@@ -110,6 +60,19 @@ report = verify_mcap_streaming(sys.argv[1])
 wall = time.perf_counter() - t0
 print(json.dumps({"status": report.status, "steps": report.steps_checked, "wall": wall,
                   "rss_kb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}), file=sys.stderr)
+"""
+
+_CHILD_AUDIT = """
+import json, resource, sys, time
+from replay.audit.analysis import audit_file
+t0 = time.perf_counter()
+report = audit_file(sys.argv[1])
+wall = time.perf_counter() - t0
+usage = resource.getrusage(resource.RUSAGE_SELF)
+checks = {c["name"]: c["ran"] for c in report["checks"]}
+print(json.dumps({"samples": report["log"]["samples"], "decisions": len(report["decisions"]), "wall": wall,
+                  "cpu": usage.ru_utime + usage.ru_stime, "reproduced": checks.get("replay reproduces the recorded decisions"),
+                  "rss_kb": usage.ru_maxrss}), file=sys.stderr)
 """
 
 # the baseline: the official mcap reader iterating the same log's sample messages, payloads not decoded
@@ -134,7 +97,8 @@ def _child(code: str, *args: str) -> dict:
     return json.loads(proc.stderr.strip().splitlines()[-1])
 
 
-def run_rss_mb(duration: str, out_dir: Path) -> float:
+def run_log(duration: str, out_dir: Path) -> dict:
+    """``run --duration D --out DIR`` in a fresh process: its peak RSS and CPU time; every sample recorded."""
     report = _child(
         _CHILD_RUN,
         "run",
@@ -149,41 +113,52 @@ def run_rss_mb(duration: str, out_dir: Path) -> float:
         "--out",
         str(out_dir),
         "--no-rrd",
+        "--json",
     )
     if report["code"] != 0:
         raise RuntimeError(f"run --duration {duration} exited {report['code']}")
-    return report["rss_kb"] / 1024.0
+    if report["dropped"] != 0:
+        raise RuntimeError(f"run --duration {duration} dropped {report['dropped']} of {report['steps']} samples")
+    return report
 
 
-def verify_figures(duration: str, out_dir: Path) -> dict:
-    recorded = _child(_CHILD_RECORD, str(out_dir), duration)
-    if recorded["dropped"]:
-        raise RuntimeError(f"the {duration} verify log dropped {recorded['dropped']} samples")
+def verify_figures(out_dir: Path, written: int, raw: bool) -> dict:
     report = _child(_CHILD_VERIFY, str(out_dir / "run.mcap"))
-    if report["status"] != "reproduced" or report["steps"] != recorded["written"]:
-        raise RuntimeError(f"the {duration} log did not verify: {report}")
-    raw = _child(_CHILD_RAW_READ, str(out_dir / "run.mcap"))
-    if raw["messages"] != recorded["written"]:
-        raise RuntimeError(f"the official reader found {raw['messages']} sample messages in the {duration} log")
-    report["raw_rate"] = raw["messages"] / raw["wall"]
+    if report["status"] != "reproduced" or report["steps"] != written:
+        raise RuntimeError(f"the log {out_dir} did not verify: {report}")
+    if raw:
+        read = _child(_CHILD_RAW_READ, str(out_dir / "run.mcap"))
+        if read["messages"] != written:
+            raise RuntimeError(f"the official reader found {read['messages']} sample messages in {out_dir}")
+        report["raw_rate"] = read["messages"] / read["wall"]
+    return report
+
+
+def audit_figures(out_dir: Path, written: int) -> dict:
+    report = _child(_CHILD_AUDIT, str(out_dir / "run.mcap"))
+    if report["samples"] != written or not report["reproduced"]:
+        raise RuntimeError(f"the audit of {out_dir} did not read every sample or reproduce its decisions: {report}")
     return report
 
 
 def measure(quick: bool = False) -> dict[str, float]:
-    long_label, long_duration = ("10min", "10min") if quick else ("10h", "10h")
+    durations = ["1min", "10min", "1h"] if quick else ["1min", "10min", "1h", "10h"]
     out: dict[str, float] = {}
     with tempfile.TemporaryDirectory(prefix="bench-longrun-") as tmp:
         tmp = Path(tmp)
-        out["run_peak_rss_mb_1min_1khz"] = run_rss_mb("1min", tmp / "run-1min")
-        out[f"run_peak_rss_mb_{long_label}_1khz"] = run_rss_mb(long_duration, tmp / f"run-{long_label}")
-        for path in (tmp / "run-1min", tmp / f"run-{long_label}"):
-            (path / "run.mcap").unlink(missing_ok=True)
-        rates = []
-        for label in ["10min"] if quick else ["1h", "10h"]:
-            report = verify_figures(label, tmp / f"verify-{label}")
-            out[f"verify_peak_rss_mb_{label}_1khz"] = report["rss_kb"] / 1024.0
-            rates.append((report["steps"] / report["wall"], report["raw_rate"]))
-            (tmp / f"verify-{label}" / "run.mcap").unlink()
-        # the longest log: start-up amortized
-        out["verify_samples_per_s"], out["verify_raw_read_samples_per_s"] = rates[-1]
+        for label in durations:
+            folder = tmp / f"run-{label}"
+            run = run_log(label, folder)
+            out[f"run_peak_rss_mb_{label}_1khz"] = run["rss_kb"] / 1024.0
+            if label != "1min":
+                longest = label == durations[-1]
+                verify = verify_figures(folder, run["steps"], raw=longest)
+                out[f"verify_peak_rss_mb_{label}_1khz"] = verify["rss_kb"] / 1024.0
+                audit = audit_figures(folder, run["steps"])
+                out[f"audit_peak_rss_mb_{label}_1khz"] = audit["rss_kb"] / 1024.0
+                if longest:  # start-up amortized
+                    out["verify_samples_per_s"] = verify["steps"] / verify["wall"]
+                    out["verify_raw_read_samples_per_s"] = verify["raw_rate"]
+                    out["audit_samples_per_s"] = audit["samples"] / audit["wall"]
+            (folder / "run.mcap").unlink(missing_ok=True)
     return out

@@ -122,18 +122,20 @@ def audit(
     margins: bool = True,
     global_horizon: int = mg.GLOBAL_HORIZON,
     scan: Scan | None = None,
+    store: dict[str, int] | None = None,
 ) -> dict[str, Any]:
     """The audit report of ``log`` (and, with ``config``, its judgement under that config).
 
     The samples are read in passes of blocks (:mod:`replay.audit.passes`): memory is one block plus
     the report's own evidence, however long the log. ``scan``: the log's first pass, when done
-    already (:meth:`AuditLog.of_mcap`)."""
+    already (:meth:`AuditLog.of_mcap`). ``store``: ``memory_rows`` and ``segment`` of the margin
+    replays' input store (:class:`replay.audit.passes.InputStore`)."""
     if isinstance(log, RunLog):
         log = AuditLog.of(log)
     new = config if (config is not None and config.hash != log.config.hash) else None
     if new is not None and log.whole is None:
         raise ValueError("a new config's shadow and resimulate read the log whole: audit the loaded RunLog")
-    return _Audit(log, new, margins, global_horizon, scan).report()
+    return _Audit(log, new, margins, global_horizon, scan, store or {}).report()
 
 
 def audit_file(
@@ -157,8 +159,9 @@ def audit_file(
 
 
 class _Audit:
-    def __init__(self, log: AuditLog, new: Config | None, margins: bool, global_horizon: int, scan: Scan | None):
+    def __init__(self, log: AuditLog, new: Config | None, margins: bool, global_horizon: int, scan, store: dict):
         self.log = log
+        self.store = store
         self.whole = log.whole
         self.cfg = log.config
         self.new = new
@@ -189,18 +192,14 @@ class _Audit:
     def check(self, name: str, ran: bool, detail: str) -> None:
         self.checks.append({"name": name, "ran": bool(ran), "detail": detail})
 
-    def decision_rows(self, index: int) -> np.ndarray:
-        """The samples around decision ``index``: steps step-1 (at least) - n_pre to step + n_post."""
-        return self.evidence.decisions.rows(index, self.scan.dtype)
-
     def read_evidence(self, plan: dict | None) -> None:
         """The second pass: what the sections and the margin search read from the samples."""
         ev = self.log.events
-        ranges = {}
+        windows = {}
         for i in self.decision_index:
             step = int(ev[i]["step"])
-            ranges[i] = (min(step - 1, step - self.n_pre), step + self.n_post)
-        self.evidence = Evidence(self.scan, self.p, self.cfg.plant.control_limit, ranges, plan)
+            windows[i] = (step, step - self.n_pre, step + self.n_post, WINDOW_POINTS)
+        self.evidence = Evidence(self.scan, self.p, self.cfg.plant.control_limit, windows, plan, **self.store)
         for block in self.log.blocks():
             self.evidence.feed(block)
         self.evidence.finish()
@@ -208,6 +207,13 @@ class _Audit:
     # ------------------------------------------------------------------ sections
 
     def report(self) -> dict[str, Any]:
+        try:
+            return self._report()
+        finally:
+            if hasattr(self, "evidence"):
+                self.evidence.inputs.close()
+
+    def _report(self) -> dict[str, Any]:
         self.gaps = self.gap_list()
         self.fit = self.identify()
         self.replayed_events = self.csv_replayed_events()
@@ -448,7 +454,7 @@ class _Audit:
         kind = int(ev["kind"])
         step = int(ev["step"])
         t = float(ev["t"])
-        rows = self.decision_rows(index)
+        rows = self.evidence.own.rows(index, self.scan.dtype)
         own = rows[rows["step"] == step]
         row = own[0] if len(own) else None
         prev = rows[rows["step"] == step - 1]
@@ -509,7 +515,7 @@ class _Audit:
             "margins": {k: (None if margins is None else margins[k].change) for k in mg.MARGIN_KEYS},
             "margin_search": None if margins is None else {k: margins[k].to_dict() for k in mg.MARGIN_KEYS},
             **self.trust(step, index, row is not None),
-            "window": self.window(step, rows[rows["step"] >= step - self.n_pre]),
+            "window": self.window(index),
         }
 
     def jump(self, row, before, after) -> dict[str, Any]:
@@ -587,14 +593,12 @@ class _Audit:
         )
         return section
 
-    def window(self, step: int, rows: np.ndarray) -> dict[str, Any]:
-        """``rows``: the samples of steps step - n_pre to step + n_post."""
-        idx = np.arange(len(rows))
-        stride = max(1, -(-len(idx) // WINDOW_POINTS))
-        if stride > 1:  # keep the decision's own sample
-            anchor = int(np.searchsorted(rows["step"], step))
-            idx = idx[(np.arange(len(idx)) - anchor) % stride == 0]
-        s = rows[idx]
+    def window(self, index: int) -> dict[str, Any]:
+        """Decision ``index``'s window: every stride-th sample of steps step - n_pre to step + n_post,
+        the decision's own among them (thinned as it was read, :class:`replay.audit.passes.Evidence`)."""
+        ev = self.evidence
+        stride = ev.strides[index]
+        s = ev.windows.rows(index, self.scan.dtype)
         return {
             "stride": stride,
             "t": plot_values(s["t"]),

@@ -73,7 +73,6 @@ GUESS_FACTOR = 1.25  # the first bracket around a guessed change
 GUESS_CONTRACTIONS = 6
 KIND_CODES = {name: code for code, name in EVENT_KIND_NAMES.items()}
 NEVER = -99  # a target kind no event has: the run just advances the state
-INPUT_NAMES = ("y", "r", "u_limit", "age", "overrun")  # the kernel's recorded inputs (kernel.sweep.Inputs)
 
 
 # ----------------------------------------------------------------------------- parameters
@@ -294,10 +293,8 @@ class MarginSearch:
         self.snap_rows: dict[int, int] = {}
         self.pool = self.state0.copy()
         self.evaluations = 0
-        self.inputs: tuple[np.ndarray, ...] = ()
-        self.input_ranges: list[tuple[int, int]] = []
-        self.input_offsets: list[int] = []
-        self.score_windows: dict[str, np.ndarray] = {}
+        self.inputs = None  # a replay.audit.passes.InputStore
+        self.score_levels: dict[str, float | None] = {}
         self.sample_dtype = None
         self.snapshots = None
 
@@ -306,8 +303,8 @@ class MarginSearch:
     def plan(self, targets: Iterable[Target]) -> dict[str, Any]:
         """What the search reads from the samples for ``targets``: ``input_ranges`` (merged [a, b) of
         steps the replays run over: from each target's sync start to its window's end), ``zero_at``
-        (the steps k of :attr:`last_zero`) and ``score_windows`` (ident -> the closed step range of
-        the recorded score :meth:`guess` reads)."""
+        (the steps k of :attr:`last_zero`), ``score_windows`` (ident -> the closed step range of
+        the recorded score :meth:`guess` reads) and ``score_rank`` (it reads the N_p-th largest there)."""
         spans, zero_at, windows = [], [], {}
         for t in targets:
             if t.step >= self.n:
@@ -325,30 +322,22 @@ class MarginSearch:
                 merged[-1][1] = max(merged[-1][1], b)
             else:
                 merged.append([a, b])
-        return {"input_ranges": [tuple(r) for r in merged], "zero_at": zero_at, "score_windows": windows}
+        return {
+            "input_ranges": [tuple(r) for r in merged],
+            "zero_at": zero_at,
+            "score_windows": windows,
+            "score_rank": max(1, sample_count(self.cfg.supervisor.persistence_time, self.dt)),
+        }
 
     def supply(self, evidence, snapshots, sample_dtype) -> None:
         """The samples' part the plan asked for (an :class:`replay.audit.passes.Evidence` after its pass),
         and ``snapshots(steps)``: the recorded config's controller states after those steps."""
-        self.input_ranges = list(evidence.input_ranges)
-        self.input_offsets = list(evidence.input_offsets)
-        self.inputs = tuple(np.ascontiguousarray(evidence.inputs[name]) for name in INPUT_NAMES)
+        self.inputs = evidence.inputs
         if self.last_zero is not None:
             self.last_zero.update(evidence.last_zero)
-        self.score_windows = {
-            k: np.asarray(evidence.guess.rows(k, sample_dtype)["J"], np.float64) for k in evidence.guess.ranges
-        }
+        self.score_levels = {k: top.kth_largest for k, top in evidence.levels.items()}
         self.snapshots = snapshots
         self.sample_dtype = sample_dtype
-
-    def _input_index(self, k0: np.ndarray, k1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Steps to rows of the gathered inputs (each replay lies inside one merged range)."""
-        if not self.input_ranges:
-            return k0 * 0, k1 * 0
-        starts = np.array([a for a, _ in self.input_ranges], np.int64)
-        r = np.maximum(np.searchsorted(starts, k0, side="right") - 1, 0)
-        shift = np.asarray(self.input_offsets, np.int64)[r] - starts[r]
-        return k0 + shift, k1 + shift
 
     # ------------------------------------------------------------------ where a replay starts
 
@@ -417,12 +406,37 @@ class MarginSearch:
         states = self.pool[[0 if k < 0 else self.snap_rows[int(k)] for k in start]]
         lo = np.array([j[0].lo for j in jobs], np.int64)
         hi = np.array([j[0].hi for j in jobs], np.int64)
-        k0, k1 = self._input_index(start + 1, np.minimum(self.n, hi + 1))
         kinds = np.array([j[0].kind for j in jobs], np.int32)
-        found = run_batch(prms, states, self.inputs, k0, k1, kinds, lo, hi, self.sample_dtype)
+        found = self._replay(prms, states, start + 1, np.minimum(self.n, hi + 1), kinds, lo, hi)
         self.evaluations += len(jobs)
         targets = [j[0] for j in jobs]
         return np.array([(f >= 0) if t.fault else (f < 0) for t, f in zip(targets, found)], bool)
+
+    def _replay(self, prms, states, k0, k1, kinds, lo, hi) -> np.ndarray:
+        """The jobs' replays over the stored inputs, segment by segment (each job's state carried
+        from one segment to the next; a job that found its event stops): the found step per job."""
+        found = np.full(len(prms), -1, np.int64)
+        if not len(prms):
+            return found
+        for first, inputs in self.inputs.segments(int(k0.min()), int(k1.max())):
+            end = first + len(inputs[0])
+            idx = np.flatnonzero((found < 0) & (k0 < end) & (k1 > first))
+            if not len(idx):
+                continue
+            sub = states[idx]
+            found[idx] = run_batch(
+                prms[idx],
+                sub,
+                inputs,
+                np.maximum(k0[idx], first) - first,
+                np.minimum(k1[idx], end) - first,
+                kinds[idx],
+                lo[idx],
+                hi[idx],
+                self.sample_dtype,
+            )
+            states[idx] = sub
+        return found
 
     # ------------------------------------------------------------------ driving
 
@@ -475,12 +489,9 @@ class MarginSearch:
         value there), minus J_on; a fault's is searched downward, so its size is J_on minus it."""
         if key != "score_on":
             return None
-        J = self.score_windows[t.ident]
-        J = J[np.isfinite(J)]
-        n_p = max(1, sample_count(self.cfg.supervisor.persistence_time, self.dt))
-        if len(J) < n_p:
+        level = self.score_levels.get(t.ident)
+        if level is None:  # fewer finite scores in the window than N_p
             return None
-        level = float(np.partition(J, len(J) - n_p)[len(J) - n_p])
         size = abs(level - self.cfg.supervisor.score_on)
         return size if size > 0 else None
 

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.lib.recfunctions import repack_fields
 
 from mrac_telemetry.config import Config
 from mrac_telemetry.errors import LogFormatError
@@ -40,7 +41,10 @@ from .pairwise import PairwiseSum
 BLOCK = 1 << 16  # rows per block of an in-memory log
 NEAR_MISS_FRACTION = 0.95
 TIMELINE_POINTS = 2000
-INPUT_FIELDS = ("y", "r", "u_limit", "age", "overrun")
+INPUT_FIELDS = ("y", "r", "u_limit", "age", "overrun")  # the kernel's recorded inputs (kernel.sweep.Inputs)
+WINDOW_FIELDS = ("step", "t", "e", "u_cmd", "u_act", "u_limit", "J", "theta")  # a decision's plotted window
+INPUT_MEMORY_ROWS = 1 << 21  # margin replay inputs held in memory up to this many rows (~70 MB), else on disk
+INPUT_SEGMENT = 1 << 20  # rows of inputs per replay segment read back from disk
 
 
 # ----------------------------------------------------------------------------- the log
@@ -88,13 +92,13 @@ class AuditLog:
         source = open_mcap_blocks(path, window_flags=True)
         try:
             meta = source.metadata
-            if meta.get("simulated") is not True or meta.get("source") == "rig" or source.journalled:
+            if meta.get("simulated") is not True or meta.get("source") == "rig":
                 return None
             labels = labels_from_metadata(source.scenario.get("labels", ()))
             scan = Scan(source.config, labels)
             for block in source.blocks():
                 scan.feed(block)
-            if source.damaged or not scan.monotone:
+            if source.damaged or source.journalled or not scan.monotone or not scan.n:
                 return None
             events = source.events
             flags = source.window_partial
@@ -181,6 +185,8 @@ class Scan:
         self.monotone = True
         self.jumps: list[tuple[int, int]] = []  # (first, last) missing steps between recorded samples
         self.dtype = dtype  # the samples' (from the first block when not given)
+        self.first_step: int | None = None
+        self._jump_arrays = None
         self.inside = 0
         # performance: the carried cumulative sums at each label's first and end rows
         self._ce = self._cu = 0.0
@@ -203,6 +209,8 @@ class Scan:
             return
         if self.dtype is None:
             self.dtype = block.dtype
+        if self.first_step is None:
+            self.first_step = int(block["step"][0])
         steps = np.asarray(block["step"], np.int64)
         prev = self.last_step
         full = steps if prev is None else np.concatenate(([prev], steps))
@@ -272,6 +280,26 @@ class Scan:
         if run[2] >= self.near_min_len:
             self.runs.append((run[0], run[1], run[3]))
 
+    def present(self, a: int, b: int) -> int:
+        """How many recorded samples have steps in [a, b] (the steps between the first and last
+        recorded ones, less those missing between recorded samples)."""
+        if self.n == 0:
+            return 0
+        a, b = max(a, self.first_step), min(b, self.last_step)
+        if b < a:
+            return 0
+        if self._jump_arrays is None or len(self._jump_arrays[0]) != len(self.jumps):
+            starts = np.array([j[0] for j in self.jumps], np.int64)
+            ends = np.array([j[1] for j in self.jumps], np.int64)
+            self._jump_arrays = (starts, ends, np.concatenate(([0], np.cumsum(ends - starts + 1))))
+        starts, ends, cum = self._jump_arrays
+        i0 = int(np.searchsorted(ends, a))  # the first jump ending at or after a
+        i1 = int(np.searchsorted(starts, b, side="right")) - 1  # the last starting at or before b
+        missing = 0
+        if i1 >= i0:
+            missing = int(cum[i1 + 1] - cum[i0]) - max(0, a - int(starts[i0])) - max(0, int(ends[i1]) - b)
+        return b - a + 1 - missing
+
     @property
     def p(self) -> int:
         return 0 if self.dtype is None else self.dtype["theta"].shape[0]
@@ -300,13 +328,23 @@ class Scan:
 
 
 class RangeRows:
-    """Collects the samples (or some fields) whose steps lie in given closed ranges, from blocks in step order."""
+    """Collects the samples (or some fields) whose steps lie in given closed ranges, from blocks in step order.
 
-    def __init__(self, ranges: dict[Any, tuple[int, int]], fields: Sequence[str] | None = None):
+    ``thin``: key -> (stride, anchor): of a range's rows keep only those whose position in the range
+    is anchor modulo stride (a decision's plotted window)."""
+
+    def __init__(
+        self,
+        ranges: dict[Any, tuple[int, int]],
+        fields: Sequence[str] | None = None,
+        thin: dict[Any, tuple[int, int]] | None = None,
+    ):
         self.order = sorted(ranges, key=lambda k: ranges[k])
         self.ranges = ranges
         self.fields = None if fields is None else list(fields)
+        self.thin = thin or {}
         self.parts: dict[Any, list[np.ndarray]] = {k: [] for k in ranges}
+        self.seen: dict[Any, int] = {k: 0 for k in ranges}
         self._next = 0
         self._open: list = []
 
@@ -321,8 +359,13 @@ class RangeRows:
             if hi >= first:
                 a, b = np.searchsorted(steps, lo), np.searchsorted(steps, hi, side="right")
                 if b > a:
-                    rows = block[a:b]
-                    self.parts[key].append((rows if self.fields is None else rows[self.fields]).copy())
+                    rows = block[a:b] if self.fields is None else block[a:b][self.fields]
+                    if key in self.thin:
+                        stride, anchor = self.thin[key]
+                        at = self.seen[key] + np.arange(b - a)
+                        rows = rows[(at - anchor) % stride == 0]
+                    self.seen[key] += b - a
+                    self.parts[key].append(rows.copy() if self.fields is None else repack_fields(rows))
             if hi > last:
                 still.append(key)
         self._open = still
@@ -331,8 +374,91 @@ class RangeRows:
         """The rows collected for ``key`` (``dtype``: the blocks' sample dtype, for an empty range)."""
         parts = self.parts[key]
         if not parts:
-            return np.zeros(0, dtype if self.fields is None else dtype[self.fields])
+            return np.zeros(0, dtype if self.fields is None else repack_fields(dtype[self.fields]))
         return np.concatenate(parts)
+
+
+class TopValues:
+    """The ``k`` largest finite values seen in a closed step range, and how many finite values it held."""
+
+    def __init__(self, lo: int, hi: int, k: int):
+        self.lo, self.hi, self.k = lo, hi, k
+        self.count = 0
+        self.top = np.zeros(0, np.float64)
+
+    def feed(self, values: np.ndarray) -> None:
+        v = values[np.isfinite(values)]
+        self.count += len(v)
+        top = np.concatenate((self.top, v))
+        if len(top) > self.k:
+            top = np.partition(top, len(top) - self.k)[len(top) - self.k :]
+        self.top = top
+
+    @property
+    def kth_largest(self) -> float | None:
+        """The k-th largest finite value (``np.partition``'s), None when fewer than k."""
+        return float(self.top.min()) if self.count >= self.k else None
+
+
+class InputStore:
+    """The recorded kernel inputs of given disjoint [a, b) step ranges, in memory, or past ``memory_rows``
+    rows in a temporary file read back segment by segment (the margin replays' inputs then cost a
+    segment of memory, however much of the log they cover)."""
+
+    def __init__(self, ranges: Sequence[tuple[int, int]], dtype: np.dtype, memory_rows: int, segment: int):
+        self.ranges = [(int(a), int(b)) for a, b in ranges]
+        self.dtype = np.dtype([(name, dtype[name]) for name in INPUT_FIELDS])
+        self.segment = segment
+        offsets = np.cumsum([0] + [b - a for a, b in self.ranges])
+        self.offsets = [int(o) for o in offsets[:-1]]
+        self.rows = int(offsets[-1])
+        self.file = None
+        if self.rows > memory_rows:
+            import tempfile
+
+            self.file = tempfile.TemporaryFile(prefix="mrac-audit-inputs-")
+            self.data = None
+        else:
+            self.data = np.zeros(self.rows, self.dtype)
+        self._written = 0
+
+    def feed(self, rows: np.ndarray, first: int) -> None:
+        """The contiguous prefix's rows ``rows`` (steps first, first+1, ...), in step order."""
+        last = first + len(rows)
+        for (a, b), off in zip(self.ranges, self.offsets):
+            lo, hi = max(a, first), min(b, last)
+            if lo >= hi:
+                continue
+            part = np.zeros(hi - lo, self.dtype)
+            for name in INPUT_FIELDS:
+                part[name] = rows[name][lo - first : hi - first]
+            if self.file is None:
+                self.data[off + lo - a : off + hi - a] = part
+            else:  # ranges and rows both come in step order: the file is written front to back
+                assert self._written == off + lo - a
+                self.file.write(part.tobytes())
+            self._written = off + hi - a
+
+    def segments(self, start: int, stop: int) -> Iterator[tuple[int, tuple[np.ndarray, ...]]]:
+        """(first step, the inputs as Inputs' column tuple) of consecutive segments covering the stored steps in
+        [start, stop), in step order."""
+        for (a, b), off in zip(self.ranges, self.offsets):
+            lo, hi = max(a, start), min(b, stop)
+            k = lo
+            while k < hi:
+                m = min(self.segment, hi - k)
+                at = off + k - a
+                if self.file is None:
+                    part = self.data[at : at + m]
+                else:
+                    self.file.seek(at * self.dtype.itemsize)
+                    part = np.frombuffer(self.file.read(m * self.dtype.itemsize), self.dtype)
+                yield k, tuple(np.ascontiguousarray(part[name]) for name in INPUT_FIELDS)
+                k += m
+
+    def close(self) -> None:
+        if self.file is not None:
+            self.file.close()
 
 
 class Timeline:
@@ -392,17 +518,21 @@ class Timeline:
 
 
 class Evidence:
-    """Pass 2: the timeline, the sums outside every label, the rows around each decision, and
-    the margin search's inputs, recorded persistence zeros and score windows."""
+    """Pass 2: the timeline, the sums outside every label, the samples at and around each decision
+    (its own and the previous step's whole, its window's plotted rows), and what the margin search
+    asks for (its replays' inputs, the recorded persistence zeros, the score levels)."""
 
     def __init__(
         self,
         scan: Scan,
         p: int,
         control_limit: float,
-        decision_ranges: dict[Any, tuple[int, int]],
+        windows: dict[Any, tuple[int, int, int, int]],
         plan: dict[str, Any] | None = None,
+        memory_rows: int = INPUT_MEMORY_ROWS,
+        segment: int = INPUT_SEGMENT,
     ):
+        """``windows``: key -> (decision step, first and last step of its window, plotted points at most)."""
         self.scan = scan
         self.n_contig = scan.contiguous
         self.intervals = scan.intervals
@@ -410,17 +540,23 @@ class Evidence:
         self.iae_out = PairwiseSum(outside)
         self.effort_out = PairwiseSum(outside)
         self.timeline = Timeline(max(1, -(-scan.n // TIMELINE_POINTS)), p, control_limit)
-        self.decisions = RangeRows(decision_ranges)
+        self.own = RangeRows({k: (step - 1, step) for k, (step, _, _, _) in windows.items()})
+        self.strides: dict[Any, int] = {}
+        thin = {}
+        for key, (step, lo, hi, points) in windows.items():
+            stride = max(1, -(-scan.present(lo, hi) // points))
+            self.strides[key] = stride
+            thin[key] = (stride, scan.present(lo, step - 1))  # the decision's own sample is plotted
+        self.windows = RangeRows({k: (lo, hi) for k, (_, lo, hi, _) in windows.items()}, WINDOW_FIELDS, thin)
         plan = plan or {}
-        self.guess = RangeRows(plan.get("score_windows", {}), ["step", "J"])
+        k = plan.get("score_rank", 1)
+        self.levels = {key: TopValues(lo, hi, k) for key, (lo, hi) in plan.get("score_windows", {}).items()}
+        self._levels = RangeRows(plan.get("score_windows", {}), ["J"])
         self.zero_at = sorted(set(plan.get("zero_at", ())))
         self.last_zero: dict[int, int] = {}
         self._zero = -1
         self._zi = 0
-        self.input_ranges = plan.get("input_ranges", [])
-        self.inputs = {name: np.zeros(sum(b - a for a, b in self.input_ranges), scan.dtype[name]) for name in INPUT_FIELDS}
-        offsets = np.cumsum([0] + [b - a for a, b in self.input_ranges])
-        self.input_offsets = [int(o) for o in offsets[:-1]]
+        self.inputs = InputStore(plan.get("input_ranges", []), scan.dtype, memory_rows, segment)
 
     def feed(self, block: np.ndarray) -> None:
         if not len(block):
@@ -431,8 +567,13 @@ class Evidence:
         self.iae_out.feed(e[out])
         self.effort_out.feed(u2[out])
         self.timeline.feed(block)
-        self.decisions.feed(block, steps)
-        self.guess.feed(block, steps)
+        self.own.feed(block, steps)
+        self.windows.feed(block, steps)
+        self._levels.feed(block, steps)
+        for key, parts in self._levels.parts.items():  # fold each block's scores into the top values at once
+            for part in parts:
+                self.levels[key].feed(np.asarray(part["J"], np.float64))
+            parts.clear()
         first = int(steps[0])
         if first < self.n_contig:  # the contiguous prefix: row = step
             m = min(len(block), self.n_contig - first)
@@ -440,7 +581,7 @@ class Evidence:
 
     def _prefix(self, rows: np.ndarray, first: int) -> None:
         last = first + len(rows) - 1
-        if self.zero_at and self._zi < len(self.zero_at) and self.zero_at[self._zi] <= last:
+        if self._zi < len(self.zero_at):
             lz = np.where(rows["persistence"] == 0, np.arange(first, last + 1), -1)
             lz = np.maximum.accumulate(np.concatenate(([self._zero], lz)))[1:]
             while self._zi < len(self.zero_at) and self.zero_at[self._zi] <= last:
@@ -448,15 +589,7 @@ class Evidence:
                 self.last_zero[k] = int(lz[k - first])
                 self._zi += 1
             self._zero = int(lz[-1])
-        elif self.zero_at:
-            zeros = np.flatnonzero(rows["persistence"] == 0)
-            if len(zeros):
-                self._zero = first + int(zeros[-1])
-        for (a, b), off in zip(self.input_ranges, self.input_offsets):
-            lo, hi = max(a, first), min(b, last + 1)
-            if lo < hi:
-                for name in INPUT_FIELDS:
-                    self.inputs[name][off + lo - a : off + hi - a] = rows[name][lo - first : hi - first]
+        self.inputs.feed(rows, first)
 
     def finish(self) -> Evidence:
         self.timeline.finish()

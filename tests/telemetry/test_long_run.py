@@ -1,10 +1,10 @@
-"""A CI-sized long run: two hours at 100 Hz through ``run --out`` with every sample recorded, verified;
-and peak memory of the run and of the streaming verify flat in the duration (fresh processes).
+"""A CI-sized long run: two hours at 100 Hz through ``run --out`` with every sample recorded, verified
+and audited chunk by chunk; and peak memory of the run and of the streaming verify flat in the duration
+(fresh processes).
 
-Every sample is kept by a sample ring larger than the run (telemetry.ring_capacity = 2^20 >
-720,000): the writer falls behind the loop, and without a blocking overflow policy a smaller
-ring drops samples. The memory tests use the default ring (drops allowed: what the loop and
-the writer hold is the point).
+The run is the CLI's default: a simulated run blocks the loop while the writer catches up
+(telemetry.overflow=block), so the default sample ring records all 720,000 samples although the
+writer falls behind the loop (bench/bench_longrun.py runs the same command for 10 h at 1 kHz).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ def _cli(*args):
 @pytest.fixture(scope="module")
 def two_hour_log(tmp_path_factory):
     out = tmp_path_factory.mktemp("two-hours")
-    proc = _cli(*RUN, "--duration", "2h", "--out", str(out), "--json", "--set", "telemetry.ring_capacity=1048576")
+    proc = _cli(*RUN, "--duration", "2h", "--out", str(out), "--json")
     assert proc.returncode == 0, proc.stderr
     return out / "run.mcap", json.loads(proc.stdout)
 
@@ -66,6 +66,20 @@ def test_two_hours_streaming_verify_reproduced(two_hour_log):
     assert report.status == "reproduced"
     assert report.steps_checked == report.steps_recorded == 720_000
     assert report.recorded_reset_steps and report.reset_steps == report.recorded_reset_steps
+
+
+def test_two_hours_audit_read_chunk_by_chunk(two_hour_log, monkeypatch):
+    """The audit of the 2-h log reads it chunk by chunk (never whole) and explains every recorded decision."""
+    import replay.loader
+    from mrac_telemetry.record_layout import EVENT_KIND_NAMES
+    from replay.audit.analysis import DECISION_KINDS, audit_file
+
+    path, summary = two_hour_log
+    monkeypatch.setattr(replay.loader, "load", lambda *a, **k: pytest.fail("the audit loaded the log whole"))
+    report = audit_file(path, margins=False)
+    assert report["log"]["samples"] == 720_000 and report["log"]["damage"]["intact"]
+    names = {EVENT_KIND_NAMES[k] for k in DECISION_KINDS}
+    assert [d["step"] for d in report["decisions"]] == [e["step"] for e in summary["events"] if e["kind"] in names]
 
 
 _PEAK = """
@@ -98,7 +112,7 @@ def test_run_memory_flat_in_duration(tmp_path):
 def test_streaming_verify_memory_flat_in_length(two_hour_log, tmp_path):
     """The streaming verify of the 2-h log peaks within 100 MB of a 5-min log's."""
     path, _ = two_hour_log
-    proc = _cli(*RUN, "--duration", "5min", "--out", str(tmp_path), "--set", "telemetry.ring_capacity=1048576")
+    proc = _cli(*RUN, "--duration", "5min", "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     short = _peak_mb("verify", str(tmp_path / "run.mcap"))
     long = _peak_mb("verify", str(path))
