@@ -18,7 +18,7 @@ import numpy as np
 
 from mrac_telemetry import __version__
 from mrac_telemetry.config import Config
-from mrac_telemetry.errors import LogFormatError
+from mrac_telemetry.errors import AuditUsageError, LogFormatError
 from mrac_telemetry.kernel.layout import sample_count
 from mrac_telemetry.record_layout import (
     EV_DWELL_BLOCKED,
@@ -134,7 +134,7 @@ def audit(
         log = AuditLog.of(log)
     new = config if (config is not None and config.hash != log.config.hash) else None
     if new is not None and log.whole is None:
-        raise ValueError("a new config's shadow and resimulate read the log whole: audit the loaded RunLog")
+        raise AuditUsageError("a new config's shadow and resimulate read the log whole: audit the loaded RunLog")
     return _Audit(log, new, margins, global_horizon, scan, store or {}).report()
 
 

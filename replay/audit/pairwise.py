@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mrac_telemetry.errors import ArgumentError
 from mrac_telemetry.kernel._jit import jit
 
 LEAF = 128  # numpy's PW_BLOCKSIZE
@@ -108,12 +109,12 @@ class PairwiseSum:
         values = np.ascontiguousarray(values, np.float64)
         self.seen += len(values)
         if self.seen > self.total:
-            raise ValueError(f"{self.seen} values fed to a pairwise sum of {self.total}")
+            raise ArgumentError(f"{self.seen} values fed to a pairwise sum of {self.total}")
         if len(values):
             _feed(values, self._buf, self._sizes, self._phase, self._left, self._ctl, self._result)
 
     @property
     def value(self) -> float:
         if self.seen != self.total:
-            raise ValueError(f"{self.seen} of {self.total} values fed")
+            raise ArgumentError(f"{self.seen} of {self.total} values fed")
         return 0.0 + float(self._result[0]) if self.total else 0.0

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.lib.recfunctions import repack_fields
 
 from mrac_telemetry.config import Config
-from mrac_telemetry.errors import LogFormatError
+from mrac_telemetry.errors import MracTelemetryError
 from mrac_telemetry.record_layout import MODE_NORMAL
 from mrac_telemetry.scenarios import Label
 
@@ -43,8 +43,8 @@ NEAR_MISS_FRACTION = 0.95
 TIMELINE_POINTS = 2000
 INPUT_FIELDS = ("y", "r", "u_limit", "age", "overrun")  # the kernel's recorded inputs (kernel.sweep.Inputs)
 WINDOW_FIELDS = ("step", "t", "e", "u_cmd", "u_act", "u_limit", "J", "theta")  # a decision's plotted window
-INPUT_MEMORY_ROWS = 1 << 21  # margin replay inputs held in memory up to this many rows (~70 MB), else on disk
-INPUT_SEGMENT = 1 << 20  # rows of inputs per replay segment read back from disk
+INPUT_MEMORY_ROWS = 1 << 20  # margin replay inputs held in memory up to this many rows (~35 MB), else on disk
+INPUT_SEGMENT = 1 << 18  # rows of inputs per replay segment read back from disk (~9 MB)
 
 
 # ----------------------------------------------------------------------------- the log
@@ -421,6 +421,7 @@ class InputStore:
         else:
             self.data = np.zeros(self.rows, self.dtype)
         self._written = 0
+        self._buf = None  # one segment read back from the file
 
     def feed(self, rows: np.ndarray, first: int) -> None:
         """The contiguous prefix's rows ``rows`` (steps first, first+1, ...), in step order."""
@@ -451,8 +452,12 @@ class InputStore:
                 if self.file is None:
                     part = self.data[at : at + m]
                 else:
+                    if self._buf is None:
+                        self._buf = np.empty(self.segment, self.dtype)
+                    part = self._buf[:m]
                     self.file.seek(at * self.dtype.itemsize)
-                    part = np.frombuffer(self.file.read(m * self.dtype.itemsize), self.dtype)
+                    if self.file.readinto(part.view(np.uint8)) != part.nbytes:
+                        raise MracTelemetryError("the audit's temporary file of replay inputs was cut short")
                 yield k, tuple(np.ascontiguousarray(part[name]) for name in INPUT_FIELDS)
                 k += m
 
@@ -635,5 +640,5 @@ def snapshot_states(blocks: Iterator[np.ndarray], cfg: Config, steps: Sequence[i
         if i == len(steps):
             break
     if i < len(steps):
-        raise LogFormatError(f"step {steps[i]} is beyond the replayable samples", path="audit")
+        raise MracTelemetryError(f"snapshot step {steps[i]} is beyond the {n} replayable samples")
     return states
