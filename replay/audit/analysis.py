@@ -174,7 +174,8 @@ class _Audit:
             for block in log.blocks():
                 scan.feed(block)
             if not scan.monotone:
-                raise LogFormatError("the samples' steps do not increase", path=log.source)
+                a, b = scan.not_increasing
+                raise LogFormatError(f"the samples' steps do not increase: step {b} follows step {a}", path=log.source)
         self.scan = scan.finish()
         self.n = scan.n
         self.contiguous = scan.contiguous

@@ -183,6 +183,7 @@ class Scan:
         self.contiguous = 0
         self.last_step: int | None = None
         self.monotone = True
+        self.not_increasing: tuple[int, int] | None = None  # the first step not above the one before it
         self.jumps: list[tuple[int, int]] = []  # (first, last) missing steps between recorded samples
         self.dtype = dtype  # the samples' (from the first block when not given)
         self.first_step: int | None = None
@@ -215,8 +216,10 @@ class Scan:
         prev = self.last_step
         full = steps if prev is None else np.concatenate(([prev], steps))
         d = np.diff(full)
-        if (d <= 0).any():
+        back = np.flatnonzero(d <= 0)
+        if len(back) and self.monotone:
             self.monotone = False
+            self.not_increasing = (int(full[back[0]]), int(full[back[0] + 1]))
         for j in np.flatnonzero(d > 1):
             self.jumps.append((int(full[j]) + 1, int(full[j + 1]) - 1))
         if self.contiguous == self.n:

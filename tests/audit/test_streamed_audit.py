@@ -58,3 +58,20 @@ def test_pairwise_sum_refuses_more_values_than_declared():
     total = PairwiseSum(3)
     with pytest.raises(ValueError, match="4 values fed to a pairwise sum of 3"):
         total.feed(np.ones(4))
+
+
+@pytest.mark.parametrize("change, message", [("repeat", "step 99 follows step 99"), ("swap", "step 99 follows step 100")])
+def test_steps_out_of_order_are_refused_by_name(change, message):
+    """A log whose sample steps repeat or go back is refused with a LogFormatError naming the steps."""
+    import attrs
+
+    from mrac_telemetry.errors import LogFormatError
+
+    log = sample_log("bias")
+    samples = log.samples[:200].copy()
+    if change == "repeat":
+        samples["step"][100] = 99
+    else:
+        samples["step"][[99, 100]] = samples["step"][[100, 99]]
+    with pytest.raises(LogFormatError, match=message):
+        audit(attrs.evolve(log, samples=samples), margins=False)
