@@ -79,7 +79,8 @@ def _verify_stream(args: argparse.Namespace):
 def cmd_verify(args: argparse.Namespace) -> int:
     from .engine import verify
 
-    if getattr(args, "stream", False):
+    streamable = getattr(args, "log_config", None) is None and _streamed_mcap(args.log) is not None
+    if args.stream or (streamable and not args.whole):
         report = _verify_stream(args)
         print_json(report.to_dict()) if args.json else print(report.text())
         return EXIT_OK if report.reproduced else EXIT_FAIL
@@ -258,10 +259,17 @@ def register(sub) -> None:
         ),
     )
     _add_log_options(v)
-    v.add_argument(
+    reading = v.add_mutually_exclusive_group()
+    reading.add_argument(
         "--stream",
         action="store_true",
-        help="an .mcap log read and replayed chunk by chunk (memory flat in the log's length)",
+        help="refuse a log that is not .mcap (an .mcap log or run folder is read and replayed chunk by chunk "
+        "by default: memory flat in the log's length; the same report as reading it whole)",
+    )
+    reading.add_argument(
+        "--whole",
+        action="store_true",
+        help="read the log whole before replaying it (the same report; memory grows with the log's length)",
     )
     v.set_defaults(func=cmd_verify)
 
