@@ -150,10 +150,23 @@ class ChunkDecoder:
             raise SchemaError(f"a Message record of {record.size} bytes: it is at least 8 bytes long")
         return cls(record, channel_id, (*_constant_words(record), *record._pieces))
 
-    def decode(self, raw) -> tuple[np.ndarray, np.ndarray] | None:
-        """(sample records, offsets of the other records) of a clean chunk, else None (see the module)."""
+    def capacity(self, raw_size: int) -> int:
+        """The most sample records a chunk of ``raw_size`` uncompressed bytes can hold."""
+        return raw_size // self.record.size
+
+    def decode(self, raw, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+        """(sample records, offsets of the other records) of a clean chunk, else None (see the module).
+
+        ``out``: zeroed records of the layout's dtype, at least :meth:`capacity` of them, to
+        decode into (the records returned are its first ones); a new array when None. A chunk
+        found unclean may have written into ``out``.
+        """
         buf = np.frombuffer(raw, np.uint8)
-        out = np.zeros(len(buf) // self.record.size, self.record.dtype)
+        capacity = self.capacity(len(buf))
+        if out is None:
+            out = np.zeros(capacity, self.record.dtype)
+        elif len(out) < capacity or out.dtype != self.record.dtype or not out.flags.c_contiguous:
+            raise SchemaError(f"{len(out)} records of {out.dtype} cannot take the {capacity} of this chunk")
         others = np.empty(len(buf) // 9 + 1, np.int64)
         result = np.zeros(4, np.int64)
         flat = out.view(np.uint8)

@@ -13,7 +13,10 @@ Choices that matter for a telemetry log:
   (plus the chunks still compressing, see below).
 * Chunks are compressed on two worker threads (zstd releases the GIL) while the next one
   fills, and written in order as they finish: at most ``COMPRESSING`` chunks are in flight,
-  ``flush`` and ``finish`` wait for all of them.
+  ``flush`` and ``finish`` wait for all of them. A sample chunk hands its buffer to the
+  worker (no copy) and the channel fills another one; buffers come back once written.
+  Samples are encoded into the buffer by :mod:`.mcap_encode` (compiled, without the GIL).
+* crc32s are ISA-L's (``isal``: the same polynomial as zlib's, about 5x faster here).
 * Every chunk is flushed to the operating system when written, and zstd frames carry
   their checksum, so a reader detects a damaged chunk instead of decoding garbage.
 """
@@ -23,7 +26,6 @@ from __future__ import annotations
 import io
 import struct
 import threading
-import zlib
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from typing import BinaryIO
@@ -31,11 +33,13 @@ from typing import BinaryIO
 import attrs
 import numpy as np
 import zstandard
+from isal.isal_zlib import crc32
 from mcap import records as mr
 from mcap.data_stream import ReadDataStream, RecordBuilder
 from mcap.opcode import Opcode
 
 from ..errors import ChunkError, ConfigError, RecordError
+from .mcap_encode import MessageEncoder
 from .protobuf import WireLayout
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -127,7 +131,7 @@ class Compressor:
         self._local = threading.local()
 
     def __call__(self, raw) -> tuple[bytes, int]:
-        crc = zlib.crc32(raw)
+        crc = crc32(raw)
         if not self.name:
             return bytes(raw), crc
         zstd = getattr(self._local, "zstd", None)
@@ -138,9 +142,24 @@ class Compressor:
 
 @attrs.define
 class _FixedChannel:
-    layout: WireLayout  # of the whole Message record
-    buffer: np.ndarray  # (capacity, record size) uint8, reused for every chunk
+    encoder: MessageEncoder  # of the whole Message record
+    capacity: int  # records per chunk
+    buffer: np.ndarray = None  # (capacity, record size) uint8, the chunk filling now
+    index: np.ndarray = None  # (capacity, 2) uint64: (log time, offset) of each row, its MessageIndex
     fill: int = 0
+    spare: list = attrs.Factory(list)  # (buffer, index) pairs written out, to fill again
+
+    def next_buffer(self) -> None:
+        if self.spare:
+            self.buffer, self.index = self.spare.pop()
+        else:
+            self.buffer = self.encoder.blank(self.capacity)
+            self.index = np.empty((self.capacity, 2), "<u8")
+        self.fill = 0
+
+    def returned(self, buffer: np.ndarray, index: np.ndarray):
+        """A callable that gives a written chunk's buffer back for filling."""
+        return lambda: self.spare.append((buffer, index))
 
 
 class ChunkWriter:
@@ -188,7 +207,7 @@ class ChunkWriter:
 
     def _write(self, data) -> None:
         self._f.write(data)
-        self._data_crc = zlib.crc32(data, self._data_crc)
+        self._data_crc = crc32(data, self._data_crc)
         self._pos += len(data) if not isinstance(data, np.ndarray) else data.nbytes
 
     def _count(self, channel_id: int, n: int, t0: int, t1: int) -> None:
@@ -225,8 +244,9 @@ class ChunkWriter:
         self._write_record(serialize(channel))
         if layout is not None:
             record = message_layout(layout, channel.id)
-            capacity = max(1, self.chunk_size // record.size)
-            self._fixed[channel.id] = _FixedChannel(record, np.empty((capacity, record.size), np.uint8))
+            fixed = _FixedChannel(MessageEncoder(record), max(1, self.chunk_size // record.size))
+            fixed.next_buffer()
+            self._fixed[channel.id] = fixed
         return channel.id
 
     # ------------------------------------------------------------------ messages
@@ -234,20 +254,15 @@ class ChunkWriter:
     def write_fixed(self, channel_id: int, records: np.ndarray, log_time: np.ndarray, sequence: np.ndarray) -> None:
         """Encode records of a fixed-layout channel straight into its chunk buffer."""
         ch = self._fixed[channel_id]
-        capacity = len(ch.buffer)
         i = 0
         n = len(records)
         while i < n:
-            take = min(capacity - ch.fill, n - i)
-            rows = ch.buffer[ch.fill : ch.fill + take]
-            ch.layout.encode_into(records[i : i + take], rows)
-            head = header_view(rows)
-            head["sequence"] = sequence[i : i + take]
-            head["log_time"] = log_time[i : i + take]
-            head["publish_time"] = log_time[i : i + take]
+            take = min(ch.capacity - ch.fill, n - i)
+            j = i + take
+            ch.encoder.encode(records[i:j], ch.buffer, ch.fill, log_time[i:j], sequence[i:j], ch.index)
             ch.fill += take
-            i += take
-            if ch.fill == capacity:
+            i = j
+            if ch.fill == ch.capacity:
                 self._emit_fixed(channel_id)
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, sequence: int = 0) -> None:
@@ -293,13 +308,12 @@ class ChunkWriter:
         ch = self._fixed[channel_id]
         if ch.fill == 0:
             return
-        rows = ch.buffer[: ch.fill]
-        times = header_view(rows)["log_time"]
-        index = np.empty((ch.fill, 2), "<u8")
-        index[:, 0] = times
-        index[:, 1] = np.arange(ch.fill, dtype=np.uint64) * np.uint64(rows.shape[1])
-        self._write_chunk(rows.reshape(-1), int(times.min()), int(times.max()), {channel_id: index})
-        ch.fill = 0
+        index = ch.index[: ch.fill]
+        times = index[:, 0]
+        raw = ch.buffer[: ch.fill].reshape(-1)
+        release = ch.returned(ch.buffer, ch.index)
+        ch.next_buffer()
+        self._write_chunk(raw, int(times.min()), int(times.max()), {channel_id: index}, release)
         self._emit_misc()  # events of the same period are as crash-safe as their samples
 
     def _emit_misc(self) -> None:
@@ -312,13 +326,15 @@ class ChunkWriter:
         self._misc_range = [None, 0]
         self._write_chunk(raw, lo, hi, indexes)
 
-    def _write_chunk(self, raw, t0: int, t1: int, indexes: dict[int, np.ndarray]) -> None:
-        """Hand the chunk to a compressing worker (``raw`` is copied: its buffer is reused) and
-        write out the chunks ahead of it that are done."""
+    def _write_chunk(self, raw, t0: int, t1: int, indexes: dict[int, np.ndarray], release=None) -> None:
+        """Hand the chunk to a compressing worker and write out the chunks ahead of it that are done.
+
+        ``raw`` (and the indexes) stay untouched until the chunk is written; then ``release()``
+        is called (a sample buffer goes back to its channel).
+        """
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=COMPRESSING, thread_name_prefix="mcap-compress")
-        raw = bytes(raw)
-        self._compressing.append((self._pool.submit(self._compress, raw), t0, t1, indexes, len(raw)))
+        self._compressing.append((self._pool.submit(self._compress, raw), t0, t1, indexes, len(raw), release))
         while self._compressing and (len(self._compressing) > COMPRESSING or self._compressing[0][0].done()):
             self._write_compressed(*self._compressing.popleft())
 
@@ -326,7 +342,9 @@ class ChunkWriter:
         while self._compressing:
             self._write_compressed(*self._compressing.popleft())
 
-    def _write_compressed(self, future, t0: int, t1: int, indexes: dict[int, np.ndarray], raw_size: int) -> None:
+    def _write_compressed(
+        self, future, t0: int, t1: int, indexes: dict[int, np.ndarray], raw_size: int, release=None
+    ) -> None:
         data, crc = future.result()
         compression = self._compress.name.encode()
         start = self._pos
@@ -359,6 +377,8 @@ class ChunkWriter:
                 uncompressed_size=raw_size,
             )
         )
+        if release is not None:
+            release()
         self._f.flush()
 
     def flush(self) -> None:
@@ -419,8 +439,8 @@ class ChunkWriter:
         for g in groups:
             g.write(builder)
         summary = builder.end()
-        crc = zlib.crc32(summary)
-        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offsets_start), crc)
+        crc = crc32(summary)
+        crc = crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offsets_start), crc)
         self._f.write(summary)
         self._f.write(
             serialize(mr.Footer(summary_start=summary_start, summary_offset_start=offsets_start, summary_crc=crc))
@@ -526,7 +546,7 @@ def chunk_payload(buf, head: ChunkHead, dctx: zstandard.ZstdDecompressor, *, che
         raise ChunkError(f"unsupported compression {head.compression!r}")
     if len(raw) != head.uncompressed_size:
         raise ChunkError(f"chunk holds {len(raw)} bytes, its header says {head.uncompressed_size}")
-    if (check_crc or not self_checked) and head.crc and zlib.crc32(raw) != head.crc:
+    if (check_crc or not self_checked) and head.crc and crc32(raw) != head.crc:
         raise ChunkError("chunk crc32 mismatch")
     return raw
 

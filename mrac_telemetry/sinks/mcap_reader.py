@@ -12,7 +12,6 @@ import json
 import mmap
 import struct
 import threading
-import zlib
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -20,6 +19,7 @@ from typing import Any
 
 import numpy as np
 import zstandard
+from isal.isal_zlib import crc32
 from mcap.opcode import Opcode
 
 from ..config import Config
@@ -112,7 +112,7 @@ class _CrcJob:
         with memoryview(buf) as view:
             for lo in range(0, self.end, _CRC_BLOCK):
                 hi = min(self.end, lo + _CRC_BLOCK)
-                crc = zlib.crc32(view[lo:hi], crc)
+                crc = crc32(view[lo:hi], crc)
                 if hi - lo >= mmap.PAGESIZE and isinstance(buf, mmap.mmap):
                     buf.madvise(mmap.MADV_DONTNEED, lo, (hi - lo) // mmap.PAGESIZE * mmap.PAGESIZE)
         self._crc = crc
@@ -150,6 +150,8 @@ class _Reader:
         self.footer_at: int | None = None
         self._out: np.ndarray | None = None  # samples, decoded in place
         self._n = 0
+        self._shared: np.ndarray | None = None  # the sample array the workers decode into (read_chunks)
+        self._limit: int | None = None  # samples may be written below this index (the current chunk's slot end)
         self._messages_read = 0
         self.events: dict[int, np.ndarray] = {}
         self.journal: list[np.ndarray] | None = None  # a rig's /mrac/inputs blocks, None without the channel
@@ -295,7 +297,7 @@ class _Reader:
         if stated == 0:
             self._check("data_section_crc", None, "DataEnd states no crc (0)")
             return
-        # the crc of the whole data section runs beside the chunks' decoding (zlib releases the GIL);
+        # the crc of the whole data section runs beside the chunks' decoding (ISA-L's crc32 releases the GIL);
         # its check and sentence keep the places they would have had here (see _settle_crc)
         self._check("data_section_crc", None, "pending")
         self._crc_pending = _CrcJob(self.buf, offset, stated, len(self.problems))
@@ -364,7 +366,7 @@ class _Reader:
             self._check("summary", False, "summary_start does not follow DataEnd")
             return None
         if start and crc:
-            actual = zlib.crc32(self.buf[start : footer_at + 25])
+            actual = crc32(self.buf[start : footer_at + 25])
             if actual != crc:
                 self._lost(
                     start,
@@ -395,7 +397,7 @@ class _Reader:
         except (struct.error, UnicodeDecodeError, ValueError) as exc:
             self._lost(offset, f"the Attachment record at offset {offset} is malformed ({exc})")
             return
-        if crc and zlib.crc32(body[: p + size]) != crc:
+        if crc and crc32(body[: p + size]) != crc:
             self._lost(offset, f"the attachment {name!r} at offset {offset} fails its crc32: its bytes were altered")
             return
         self.attachments.append((name, data, offset))
@@ -500,9 +502,13 @@ class _Reader:
     # ---------------------------------------------------------------- chunks
 
     def read_chunks(self) -> None:
-        """Decode every chunk in file order into one sample array (see :meth:`_inflated`)."""
-        self._reserve(self._estimate())
-        for head, future in self._inflated():
+        """Decode every chunk in file order into one sample array (see :meth:`_inflated`).
+
+        Each chunk has a slot in that array as large as its bytes can hold samples; the
+        workers decode a clean chunk straight into its slot, and the main thread only moves
+        a chunk's samples down when the slots before it were not filled (event chunks).
+        """
+        for head, future in self._inflated(in_place=True):
             self._take_chunk(head, future)
 
     def iter_sample_blocks(self, after_chunk=None):
@@ -520,35 +526,57 @@ class _Reader:
             if after_chunk is not None:
                 after_chunk(head)
 
-    def _inflated(self):
+    def _inflated(self, in_place: bool = False):
         """(chunk head, future of (raw, decoded samples or None)) in file order; two workers
         decompress and decode ahead.
 
         zstd and the compiled decoder release the GIL, so the workers run in parallel; the
-        main thread only copies decoded blocks into place and walks the event chunks.
+        main thread only moves decoded blocks into place and walks the event chunks. With
+        ``in_place`` (and samples in the current layout) each chunk decodes into its slot of
+        the sample array (see :meth:`read_chunks`).
         """
         decoder = self._sample_decoder()
         local = threading.local()
+        if not all(self_checked(self.buf, head) for head in self.chunks) and self.data_crc_ok is False:
+            self._drop_unverified()
+        slots = [None] * len(self.chunks)
+        self._shared = None
+        if in_place and decoder is not None and decoder.record.dtype == sample_dtype(decoder.record.dtype["theta"].shape[0]):
+            capacities = [decoder.capacity(head.uncompressed_size) for head in self.chunks]
+            self._out = self._shared = np.zeros(sum(capacities), decoder.record.dtype)
+            start = 0
+            for i, capacity in enumerate(capacities):
+                slots[i] = (start, start + capacity)
+                start += capacity
+        elif in_place:
+            self._reserve(self._estimate())
+        shared = self._shared
 
-        def inflate(head: ChunkHead):
+        def inflate(head: ChunkHead, slot):
             if not hasattr(local, "dctx"):  # a decompressor is not shared between threads
                 local.dctx = zstandard.ZstdDecompressor()
             try:
                 raw = chunk_payload(self.buf, head, local.dctx, check_crc=False)
             except ChunkError as exc:
                 return exc, None
-            return raw, None if decoder is None else decoder.decode(raw)
+            if decoder is None:
+                return raw, None
+            return raw, decoder.decode(raw, None if slot is None else shared[slot[0] : slot[1]])
 
-        if not all(self_checked(self.buf, head) for head in self.chunks) and self.data_crc_ok is False:
-            self._drop_unverified()
         with ThreadPoolExecutor(max_workers=2) as pool:
             pending: deque = deque()
-            for head in self.chunks:
-                pending.append((head, pool.submit(inflate, head)))
+            for head, slot in zip(self.chunks, slots):
+                pending.append((head, pool.submit(inflate, head, slot), slot))
                 if len(pending) > 4:
-                    yield pending.popleft()
+                    yield self._entering(*pending.popleft())
             while pending:
-                yield pending.popleft()
+                yield self._entering(*pending.popleft())
+
+    def _entering(self, head: ChunkHead, future, slot):
+        """A chunk handed to the main thread: while the workers fill later slots, its samples
+        may only be written below the end of its own slot."""
+        self._limit = slot[1] if slot is not None and self._out is self._shared else None
+        return head, future
 
     def _drop_unverified(self) -> None:
         """The data section's crc failed: a chunk without a checksum of its own cannot be vouched for."""
@@ -619,9 +647,19 @@ class _Reader:
             self.streamed.append(records)
             self.samples_streamed += len(records)
             return
-        self._reserve(len(records))
-        self._out[self._n : self._n + len(records)] = records
-        self._n += len(records)
+        n = len(records)
+        if self._limit is not None and self._n + n > self._limit:
+            # more samples than the chunk's slot holds (another writer's smaller messages): the
+            # workers still write the later slots of this array, so the samples move to a new one
+            grown = np.zeros(self._n + n + self._estimate(), self._out.dtype)
+            grown[: self._n] = self._out[: self._n]
+            self._out, self._limit = grown, None
+        if n and _address(records) == _address(self._out[self._n :]) and records.dtype == self._out.dtype:
+            self._n += n  # decoded in place
+            return
+        self._reserve(n)
+        self._out[self._n : self._n + n] = records  # numpy copies overlapping ranges as if through a buffer
+        self._n += n
 
     def _sample_channel(self):
         for channel in self.channels.values():
@@ -1051,6 +1089,10 @@ class _Reader:
             samples_lost=samples_lost,
             first_bad_offset=self.first_bad,
         )
+
+
+def _address(array: np.ndarray) -> int:
+    return array.__array_interface__["data"][0]
 
 
 def _one_per_step(samples: np.ndarray) -> np.ndarray:
