@@ -33,16 +33,20 @@ DIGESTS = "mrac/digests"  # per block of samples: first and last step, count, cr
 
 
 def block_digest(rows) -> int:
-    """crc32 of sample records with their padding bytes zeroed (the reader rebuilds padding as zeros)."""
-    import zlib
+    """crc32 of sample records with their padding bytes zeroed (the reader rebuilds padding as zeros).
 
+    Records whose padding is already zero (the kernel's) are summed as they are, without a copy.
+    """
     import numpy as np
+    from isal.isal_zlib import crc32  # zlib's crc32, faster
 
-    clean = np.array(rows, copy=True)
-    for name in clean.dtype.names:
-        if name.startswith("_"):
-            clean[name] = 0
-    return zlib.crc32(np.ascontiguousarray(clean).view(np.uint8))
+    rows = np.ascontiguousarray(rows)
+    padding = [name for name in rows.dtype.names if name.startswith("_")]
+    if any(rows[name].any() for name in padding):
+        rows = rows.copy()
+        for name in padding:
+            rows[name] = 0
+    return crc32(rows.view(np.uint8))
 
 
 # 0xRRGGBBAA

@@ -21,6 +21,7 @@ from ..config import Config
 from ..record_layout import MODE_NAMES, RESET_KINDS, sample_dtype
 from ..telemetry.events import EventWindow, TypedEvent
 from ..telemetry.sink import RunInfo, RunSummary, interruption_statement, source_date_epoch
+from .record_columns import gather
 from .rerun_layout import (
     APP_ID,
     DIGESTS,
@@ -231,58 +232,85 @@ class RerunSink:
 
     def write_samples(self, samples: np.ndarray) -> None:
         i = 0
-        while i < len(samples):
+        same = samples.dtype == self._buffer.dtype and samples.flags.c_contiguous
+        target = self._buffer.view(np.uint8).reshape(len(self._buffer), -1) if same else self._buffer
+        source = samples.view(np.uint8).reshape(len(samples), -1) if same else samples
+        while i < len(samples):  # as bytes when the records are alike (numpy copies records field by field)
             take = min(len(samples) - i, self.flush_rows - self._fill)
-            self._buffer[self._fill : self._fill + take] = samples[i : i + take]
+            target[self._fill : self._fill + take] = source[i : i + take]
             self._fill += take
             i += take
             if self._fill == self.flush_rows:
                 self._flush()
 
     def _flush(self) -> None:
-        if self._send():
-            # send_columns only queues: wait for the file writer so that queued blocks stay bounded, and a
-            # killed run's file holds every block flushed so far (read back by scanning: rerun_reader)
+        """Send the buffered rows once the blocks before them are on disk.
+
+        send_columns only queues: waiting for the file writer keeps the queued blocks bounded
+        (one), and a killed run's file holds every block before the last one sent (read back
+        by scanning: rerun_reader). The wait comes after this block's columns are built, so
+        the SDK writes the previous block while they are.
+        """
+        calls = self._columns()
+        if calls:
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
+            self._queue(calls)
 
     def _send(self) -> bool:
         """Queue the buffered rows (False: there were none)."""
+        calls = self._columns()
+        self._queue(calls)
+        return bool(calls)
+
+    def _queue(self, calls: list) -> None:
+        for entity, index, columns in calls:
+            self.rec.send_columns(entity, indexes=index, columns=columns)
+
+    def _columns(self) -> list:
+        """The send_columns calls of the buffered rows, (entity, indexes, columns) in sending order; the buffer
+        is then free."""
         if self._fill == 0:
-            return False
+            return []
         rows = self._buffer[: self._fill]
         index = self._index(rows["step"])
-        for entity, (fields, _, _) in self._plots.items():
-            values = np.column_stack([_column(rows, f) for f in fields]).astype(np.float64)
-            self.rec.send_columns(entity, indexes=index, columns=rr.Scalars.columns(scalars=values))
+        calls = []
+        archived = _archived(rows.dtype, self._skip)
+        columns, plots = gather(rows, archived, {entity: fields for entity, (fields, _, _) in self._plots.items()})
+        for entity, values in plots.items():
+            calls.append((entity, index, rr.Scalars.columns(scalars=values)))
         limit = np.minimum(rows["u_limit"], self._control_limit)
         limit = np.where(np.isfinite(limit), limit, np.nan)  # no limit at all: no line
         limits = rr.Scalars.columns(scalars=np.column_stack([limit, -limit]))
-        self.rec.send_columns(LIMIT_IN_FORCE, indexes=index, columns=limits)
+        calls.append((LIMIT_IN_FORCE, index, limits))
         mode = rows["mode"]
         change = np.flatnonzero(np.diff(mode)) + 1
         if self._mode is None or mode[0] != self._mode:
             change = np.r_[0, change]
         if len(change):
-            self.rec.send_columns(
-                "lanes/mode",
-                indexes=self._index(rows["step"][change]),
-                columns=rr.StateChange.columns(state=[str(int(m)) for m in mode[change]]),
+            calls.append(
+                (
+                    "lanes/mode",
+                    self._index(rows["step"][change]),
+                    rr.StateChange.columns(state=[str(int(m)) for m in mode[change]]),
+                )
             )
         self._mode = int(mode[-1])
-        self.rec.send_columns(SAMPLES, indexes=index, columns=_archive_columns(rows, skip=self._skip))
+        calls.append((SAMPLES, index, _archive_columns(rows, skip=self._skip, columns=columns)))
         steps = rows["step"]
-        self.rec.send_columns(  # lets the reader find a block whose bytes changed (the .rrd has no checksum)
-            DIGESTS,
-            indexes=self._index(steps[-1:]),
-            columns=rr.AnyValues.columns(
-                first_step=np.array([steps[0]], np.int64),
-                last_step=np.array([steps[-1]], np.int64),
-                count=np.array([len(rows)], np.int64),
-                crc32=np.array([block_digest(rows)], np.int64),
-            ),
+        calls.append(  # lets the reader find a block whose bytes changed (the .rrd has no checksum)
+            (
+                DIGESTS,
+                self._index(steps[-1:]),
+                rr.AnyValues.columns(
+                    first_step=np.array([steps[0]], np.int64),
+                    last_step=np.array([steps[-1]], np.int64),
+                    count=np.array([len(rows)], np.int64),
+                    crc32=np.array([block_digest(rows)], np.int64),
+                ),
+            )
         )
         self._fill = 0
-        return True
+        return calls
 
     def send_source_damage(self, source: str, damage) -> None:
         """Record that this recording was made from a damaged log (``convert --allow-damaged``)."""
@@ -364,13 +392,15 @@ class RerunSink:
         The reader recomputes it over the same prefix, so a changed byte anywhere before
         this property (samples, events, properties, row ids) is damage it can state.
         """
-        import zlib
+        from isal.isal_zlib import crc32  # zlib's crc32, faster
 
         crc = size = 0
         with open(self.path, "rb") as f:  # in blocks: memory stays flat in the run's length
-            while block := f.read(1 << 20):
-                crc = zlib.crc32(block, crc)
-                size += len(block)
+            block = bytearray(1 << 22)
+            while n := f.readinto(block):
+                with memoryview(block)[:n] as view:
+                    crc = crc32(view, crc)
+                size += n
         self.rec.send_property("integrity", rr.AnyValues(prefix_bytes=size, prefix_crc32=crc))
 
     def abort(self) -> None:
@@ -393,21 +423,32 @@ class RerunSink:
             rec.disconnect()
 
 
-def _archive_columns(records: np.ndarray, extra: dict[str, Any] | None = None, skip: set[str] = frozenset()):
+def _archived(dtype: np.dtype, skip=frozenset()) -> list[str]:
+    """The fields of records of ``dtype`` an archive holds: all but padding and ``skip``."""
+    return [name for name in dtype.names if not name.startswith("_") and name not in skip]
+
+
+def _archive_columns(
+    records: np.ndarray, extra: dict[str, Any] | None = None, skip: set[str] = frozenset(), columns=None
+):
     """The fields of ``records`` (but ``skip``) as AnyValues columns: one list per row, p long for vectors.
 
-    The lists are built as Arrow arrays from the numpy columns (no per-row Python objects).
+    The lists are built as Arrow arrays from aligned copies of the fields (Arrow rejects
+    pointers into records; no per-row Python objects): ``columns``, the fields already
+    gathered (:func:`.record_columns.gather`), or gathered here.
     """
     n = len(records)
+    names = _archived(records.dtype, skip)
+    if columns is None:
+        columns, _ = gather(records, names, {})
     arrays: dict[str, Any] = {}
-    for name in records.dtype.names:
-        if name.startswith("_") or name in skip:
-            continue
-        column = records[name]
+    offsets_of: dict[int, Any] = {}
+    for name in names:
+        column = columns[name]
         width = column.shape[1] if column.ndim == 2 else 1
-        offsets = pa.array(np.arange(0, (n + 1) * width, width, dtype=np.int32))
-        values = np.array(column.reshape(-1), copy=True)  # aligned: Arrow rejects pointers into records
-        arrays[name] = pa.ListArray.from_arrays(offsets, pa.array(values))
+        if width not in offsets_of:
+            offsets_of[width] = pa.array(np.arange(0, (n + 1) * width, width, dtype=np.int32))
+        arrays[name] = pa.ListArray.from_arrays(offsets_of[width], pa.array(column.reshape(-1)))
     for name, value in (extra or {}).items():
         arrays[name] = pa.ListArray.from_arrays(pa.array(np.arange(n + 1, dtype=np.int32)), pa.array(value))
     return rr.AnyValues.columns(**arrays)

@@ -1,0 +1,95 @@
+"""Fields of structured records copied out into aligned columns in one compiled pass: :func:`gather`.
+
+Copying each field with numpy walks the whole block once per field (a strided copy per
+field, 30-50 of them for a sample); this walks it once, record by record, moving every
+requested field's bytes to its column (whole 8-byte words where it can). A column is
+either a field's own array (``n`` values, or ``n`` rows of a vector field) or one column
+of a row-major float64 matrix (the Rerun plot series): the copy is the same with another
+stride.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..kernel._jit import jit
+from .mcap_decode import _load8, _store8
+
+_ALIGN = 64
+
+
+@jit
+def _scatter(src, itemsize, n, table, out):
+    """For each record r and table row (source offset, bytes, target offset, target stride):
+    out[target + r * stride : ... + bytes] = record r's bytes at the source offset."""
+    for r in range(n):
+        a = r * itemsize
+        for j in range(table.shape[0]):
+            s = a + table[j, 0]
+            width = table[j, 1]
+            d = table[j, 2] + r * table[j, 3]
+            k = 0
+            while k + 8 <= width:
+                _store8(out, d + k, _load8(src, s + k))
+                k += 8
+            while k < width:
+                out[d + k] = src[s + k]
+                k += 1
+
+
+def _element(dtype: np.dtype, field: str) -> tuple[int, np.dtype]:
+    """(byte offset in the record, dtype) of ``name`` or of one element ``name[i]`` of a vector field."""
+    if field.endswith("]"):
+        name, i = field[:-1].split("[")
+        base, offset = dtype.fields[name][0].base, dtype.fields[name][1]
+        return offset + int(i) * base.itemsize, base
+    return dtype.fields[field][1], dtype.fields[field][0]
+
+
+def gather(records: np.ndarray, fields: list[str], matrices: dict[str, list[str]]):
+    """(columns, matrices): each field of ``fields`` as its own aligned array (shape (n, *field shape)),
+    and each matrix of ``matrices`` (name -> fields or vector elements ``name[i]``, float64 each) as
+    an aligned row-major (n, k) float64 array. A matrix entry of another type is converted by numpy."""
+    records = np.ascontiguousarray(records)
+    dtype, n = records.dtype, len(records)
+    rows, places, size = [], {}, 0
+
+    def reserve(nbytes: int) -> int:
+        nonlocal size
+        at = size
+        size += -(-nbytes // _ALIGN) * _ALIGN
+        return at
+
+    for name in fields:
+        field = dtype.fields[name][0]
+        at = reserve(n * field.itemsize)
+        places[name] = (at, field)
+        rows.append((dtype.fields[name][1], field.itemsize, at, field.itemsize))
+    convert = []
+    for matrix, entries in matrices.items():
+        k = len(entries)
+        at = reserve(n * k * 8)
+        places[matrix] = (at, np.dtype((np.float64, (k,))))
+        for j, entry in enumerate(entries):
+            offset, kind = _element(dtype, entry)
+            if kind == np.float64:
+                rows.append((offset, 8, at + 8 * j, 8 * k))
+            else:
+                convert.append((matrix, j, entry))
+    out = np.empty(size, np.uint8)
+    table = np.array(rows, np.int64).reshape(-1, 4)
+    _scatter(records.view(np.uint8).reshape(-1), dtype.itemsize, n, table, out)
+
+    def view(name):
+        at, field = places[name]
+        return out[at : at + n * field.itemsize].view(field.base).reshape(n, *field.shape)
+
+    columns = {name: view(name) for name in fields}
+    mats = {name: view(name) for name in matrices}
+    for matrix, j, entry in convert:
+        if entry.endswith("]"):
+            name, i = entry[:-1].split("[")
+            mats[matrix][:, j] = records[name][:, int(i)]
+        else:
+            mats[matrix][:, j] = records[entry]
+    return columns, mats
