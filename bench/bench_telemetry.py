@@ -4,7 +4,9 @@ official ``mcap`` writer and reader on the same data beside them; then a one-hou
 
 Baselines: the official ``Writer`` writing the same payload bytes (encoded beforehand, one
 ``add_message`` per sample); the official reader iterating the same file's sample messages
-without decoding their payloads. ``mcap_read`` is :func:`read_mcap` (every sample decoded and
+without decoding their payloads; for the .rrd, the Rerun SDK alone (``rrd_sdk_write``): a
+recording with the same blueprint fed the very ``send_columns`` and ``flush`` calls the sink
+made, their columns built beforehand (what the SDK costs; the sink cannot be faster). ``mcap_read`` is :func:`read_mcap` (every sample decoded and
 gathered, every integrity check); ``mcap_block_read`` the chunk-by-chunk pass streaming verify
 reads with (samples handed out per chunk, the same checks).
 
@@ -28,7 +30,8 @@ FIGURES = [
     ("mcap_write_samples_per_s", "mcap_raw_write_samples_per_s", "samples/s", "higher"),
     ("mcap_read_samples_per_s", "mcap_raw_read_samples_per_s", "samples/s", "higher"),
     ("mcap_block_read_samples_per_s", "mcap_raw_read_samples_per_s", "samples/s", "higher"),
-    ("rrd_write_samples_per_s", None, "samples/s", "higher"),
+    ("rrd_write_samples_per_s", "rrd_sdk_write_samples_per_s", "samples/s", "higher"),
+    ("rrd_sdk_write_samples_per_s", None, "samples/s", "higher"),
     ("mcap_raw_write_samples_per_s", None, "samples/s", "higher"),
     ("mcap_raw_read_samples_per_s", None, "samples/s", "higher"),
     ("hour_run_record_samples_per_s", None, "samples/s", "higher"),
@@ -60,6 +63,17 @@ def _median_rate(n: int, fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return n / statistics.median(times)
+
+
+def _median_rates(n: int, fns: dict, repeats: int) -> dict[str, float]:
+    """Like _median_rate for several functions, their repeats interleaved (same-minute figures)."""
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: n / statistics.median(t) for name, t in times.items()}
 
 
 def _feed(sink, info, samples, block: int) -> None:
@@ -126,6 +140,54 @@ def _block_read(path: Path) -> int:
     return n
 
 
+def _sdk_calls(path: Path, info, samples, block: int) -> list:
+    """The send_columns and flush calls a RerunSink makes for ``samples`` (their columns built)."""
+    from mrac_telemetry.sinks.rerun_sink import RerunSink
+
+    calls = []
+
+    class Recorded:
+        def __init__(self, rec):
+            self._rec = rec
+
+        def send_columns(self, *args, **kwargs):
+            calls.append(("send_columns", args, kwargs))
+            return self._rec.send_columns(*args, **kwargs)
+
+        def flush(self, *args, **kwargs):
+            calls.append(("flush", args, kwargs))
+            return self._rec.flush(*args, **kwargs)
+
+        def __getattr__(self, name):
+            return getattr(self._rec, name)
+
+    sink = RerunSink(path)
+    opened = sink.open
+
+    def open_recorded(run_info):
+        opened(run_info)
+        sink.rec = Recorded(sink.rec)
+
+    sink.open = open_recorded
+    _feed(sink, info, samples, block)
+    return calls
+
+
+def _sdk_write(path: Path, info, calls: list) -> None:
+    """The Rerun SDK alone: a recording saved with the sink's blueprint, fed ``calls`` as they were made."""
+    import rerun as rr
+
+    from mrac_telemetry.sinks.rerun_layout import APP_ID, blueprint
+    from mrac_telemetry.sinks.rerun_sink import FLUSH_TIMEOUT
+
+    rec = rr.RecordingStream(APP_ID, recording_id=info.recording_id, send_properties=False)
+    rec.save(str(path), default_blueprint=blueprint(info))
+    for name, args, kwargs in calls:
+        getattr(rec, name)(*args, **kwargs)
+    rec.flush(timeout_sec=FLUSH_TIMEOUT)
+    rec.disconnect()
+
+
 def throughput(quick: bool) -> dict[str, float]:
     from mrac_telemetry.sinks.mcap_reader import read_mcap
     from mrac_telemetry.sinks.mcap_sink import McapSink
@@ -142,12 +204,15 @@ def throughput(quick: bool) -> dict[str, float]:
             "mcap_write_samples_per_s": _median_rate(
                 len(samples), lambda: _feed(McapSink(fast), info, samples, block), repeats
             ),
-            "rrd_write_samples_per_s": _median_rate(
-                len(samples), lambda: _feed(RerunSink(tmp / "run.rrd"), info, samples, block), repeats
-            ),
             "mcap_read_samples_per_s": _median_rate(len(samples), lambda: read_mcap(fast), repeats),
             "mcap_block_read_samples_per_s": _median_rate(len(samples), lambda: _block_read(fast), repeats),
         }
+        calls = _sdk_calls(tmp / "calls.rrd", info, samples, block)
+        rrd = {
+            "rrd_write_samples_per_s": lambda: _feed(RerunSink(tmp / "run.rrd"), info, samples, block),
+            "rrd_sdk_write_samples_per_s": lambda: _sdk_write(tmp / "sdk.rrd", info, calls),
+        }
+        out.update(_median_rates(len(samples), rrd, repeats))
         raw = tmp / "raw.mcap"
         out["mcap_raw_write_samples_per_s"] = _median_rate(
             raw_n, lambda: _raw_write(raw, samples[:raw_n], cfg), max(1, repeats // 2)

@@ -558,10 +558,12 @@ class _Reader:
             try:
                 raw = chunk_payload(self.buf, head, local.dctx, check_crc=False)
             except ChunkError as exc:
-                return exc, None
+                return exc, None, None
             if decoder is None:
-                return raw, None
-            return raw, decoder.decode(raw, None if slot is None else shared[slot[0] : slot[1]])
+                return raw, None, None
+            if slot is None:
+                return raw, decoder.decode(raw), None
+            return raw, decoder.decode(raw, shared[slot[0] : slot[1]]), slot[0]
 
         with ThreadPoolExecutor(max_workers=2) as pool:
             pending: deque = deque()
@@ -594,7 +596,7 @@ class _Reader:
         )
 
     def _take_chunk(self, head: ChunkHead, future) -> None:
-        raw, decoded = future.result()
+        raw, decoded, start = future.result()
         if isinstance(raw, ChunkError):
             self.chunks_lost += 1
             self.bytes_lost += head.length
@@ -605,7 +607,7 @@ class _Reader:
         elif decoded is not None:  # the compiled walk found a clean chunk: only its other records are left
             records, others = decoded
             if len(records):
-                self._append(records)
+                self._append(records, start)
             for offset in others.tolist():
                 op, length = _RECORD_HEAD.unpack_from(raw, offset)
                 self._record(raw, op, offset, length, head)
@@ -640,7 +642,8 @@ class _Reader:
             grown[: self._n] = self._out[: self._n]
             self._out = grown
 
-    def _append(self, records: np.ndarray) -> None:
+    def _append(self, records: np.ndarray, start: int | None = None) -> None:
+        """Samples of a chunk, in file order; ``start``: where the workers decoded them in the shared array."""
         records = widened_samples(records, self.version())  # one buffer layout; meanings converted in run()
         self._messages_read += len(records)
         if self.streamed is not None:
@@ -654,7 +657,7 @@ class _Reader:
             grown = np.zeros(self._n + n + self._estimate(), self._out.dtype)
             grown[: self._n] = self._out[: self._n]
             self._out, self._limit = grown, None
-        if n and _address(records) == _address(self._out[self._n :]) and records.dtype == self._out.dtype:
+        if start == self._n and self._out is self._shared:
             self._n += n  # decoded in place
             return
         self._reserve(n)
@@ -1089,10 +1092,6 @@ class _Reader:
             samples_lost=samples_lost,
             first_bad_offset=self.first_bad,
         )
-
-
-def _address(array: np.ndarray) -> int:
-    return array.__array_interface__["data"][0]
 
 
 def _one_per_step(samples: np.ndarray) -> np.ndarray:

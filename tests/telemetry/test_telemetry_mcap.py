@@ -296,3 +296,50 @@ def test_broken_record_in_a_complete_file_is_bridged_by_the_summary(seed_recordi
     assert same_bytes(run.events, seed_recording.reference.events)
     assert run.damage.statement.startswith(f"the record at offset {index_at} is damaged")
     assert run.damage.samples_lost == 0
+
+
+def _short_sample(data: bytes) -> bytes:
+    """A sample message as a writer that leaves out zero fields serializes it (the same sample, fewer bytes)."""
+    msg = pb.message_class(pb.SAMPLE_MESSAGE).FromString(data)
+    for field in msg.DESCRIPTOR.fields:
+        if field.has_presence and getattr(msg, field.name) == 0:
+            msg.ClearField(field.name)
+    return msg.SerializeToString()
+
+
+def test_samples_beyond_a_chunks_slot_still_read_in_order(seed_recording, tmp_path):
+    """A chunk of sample messages shorter than the fixed layout holds more samples than its slot of the
+    sample array: they, and the chunks decoded in place after them, read bit-identically."""
+    from mrac_telemetry.sinks.mcap_format import ChunkWriter
+
+    reference = seed_recording.reference.samples
+    short = 3000  # more than one chunk's slot (1 MiB / 464 bytes)
+    path = tmp_path / "short.mcap"
+    with open(seed_recording.mcap, "rb") as src, open(path, "wb") as dst:
+        reader = make_reader(src)
+        summary = reader.get_summary()
+        w = ChunkWriter(dst)
+        ids = {}
+        for cid, channel in sorted(summary.channels.items()):
+            schema = summary.schemas[channel.schema_id]
+            sid = w.add_schema(schema.name, schema.encoding, schema.data)
+            layout = pb.sample_layout(2) if channel.topic == SAMPLE_TOPIC else None
+            ids[cid] = w.add_channel(channel.topic, channel.message_encoding, sid, dict(channel.metadata), layout)
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, dict(m.metadata))
+        sizes = []
+        for _, channel, msg in reader.iter_messages():
+            if channel.topic != SAMPLE_TOPIC:
+                w.add_message(ids[channel.id], msg.log_time, msg.data, msg.sequence)
+            elif msg.sequence < short:
+                data = _short_sample(msg.data)
+                sizes.append(len(data) - len(msg.data))
+                w.add_message(ids[channel.id], msg.log_time, data, msg.sequence)
+        w.flush()  # the short samples' chunk before the fixed-layout ones
+        rest = reference[short:]
+        steps = rest["step"].astype(np.uint64)
+        w.write_fixed(ids[1], rest, steps * np.uint64(round(seed_recording.cfg.dt * 1e9)), steps.astype(np.uint32))
+        w.finish()
+    assert max(sizes) < 0  # every short sample is shorter than the layout
+    run = read_mcap(path)
+    assert same_bytes(run.samples, reference)
