@@ -614,8 +614,8 @@ class TelemetryConfig:
     )
     mcap_compression: str = attrs.field(
         default="zstd",
-        validator=choice("zstd", "none"),
-        metadata=doc("MCAP chunk compression", "-"),
+        validator=choice("zstd", "lz4", "none"),
+        metadata=doc("MCAP chunk compression (lz4: reads about twice as fast, files about 20% larger)", "-"),
     )
     # What a simulated loop does when its sinks fall behind: wait for them between blocks
     # (``block``: nothing is lost; a simulation has no deadline) or drop and count samples

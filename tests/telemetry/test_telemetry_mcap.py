@@ -343,3 +343,45 @@ def test_samples_beyond_a_chunks_slot_still_read_in_order(seed_recording, tmp_pa
     assert max(sizes) < 0  # every short sample is shorter than the layout
     run = read_mcap(path)
     assert same_bytes(run.samples, reference)
+
+
+@pytest.fixture(scope="module")
+def lz4_recording(tmp_path_factory):
+    """The seed run recorded with lz4 chunk compression (small chunks: several of them)."""
+    from telemetry.telemetry_support import Recording
+
+    from mrac_telemetry.config import builtin
+    from mrac_telemetry.loop import simulate
+    from mrac_telemetry.scenarios import make_scenario
+    from mrac_telemetry.telemetry.recorder import record_run
+
+    cfg = builtin("seed").with_overrides({"telemetry.mcap_compression": "lz4", "telemetry.mcap_chunk_size": 65536})
+    scenario = make_scenario("seed", cfg)
+    folder = tmp_path_factory.mktemp("lz4")
+    return Recording(cfg, scenario, simulate(cfg, scenario), record_run(cfg, scenario, folder, rrd=False), folder)
+
+
+def test_an_lz4_log_reads_bit_identically_with_both_readers(lz4_recording):
+    """Chunks compressed with lz4: the official reader (crcs validated) and read_mcap read every sample."""
+    with open(lz4_recording.mcap, "rb") as f:
+        assert {c.compression for c in make_reader(f).get_summary().chunk_indexes} == {"lz4"}
+    run = read_mcap(lz4_recording.mcap)
+    assert run.damage is None
+    assert same_bytes(run.samples, lz4_recording.reference.samples)
+    assert same_bytes(official_records(lz4_recording.mcap, SAMPLE_TOPIC, run.samples.dtype), run.samples)
+
+
+def test_a_flipped_byte_in_an_lz4_chunk_is_caught(lz4_recording, tmp_path):
+    """lz4 frames carry no checksum: the chunk's crc32 catches a changed byte, and only that chunk is lost."""
+    data = bytearray(lz4_recording.mcap.read_bytes())
+    with open(lz4_recording.mcap, "rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[2]
+    data[chunk.chunk_start_offset + chunk.chunk_length - 100] ^= 0x01
+    path = tmp_path / "flipped.mcap"
+    path.write_bytes(bytes(data))
+    run = read_mcap(path)
+    assert run.damage.chunks_lost == 1
+    assert f"the chunk at offset {chunk.chunk_start_offset} is damaged" in run.damage.statement
+    reference = lz4_recording.reference.samples
+    assert 0 < len(run.samples) < len(reference)
+    assert same_bytes(run.samples, reference[np.isin(reference["step"], run.samples["step"])])
