@@ -244,17 +244,10 @@ class RerunSink:
                 self._flush()
 
     def _flush(self) -> None:
-        """Send the buffered rows once the blocks before them are on disk.
-
-        send_columns only queues: waiting for the file writer keeps the queued blocks bounded
-        (one), and a killed run's file holds every block before the last one sent (read back
-        by scanning: rerun_reader). The wait comes after this block's columns are built, so
-        the SDK writes the previous block while they are.
-        """
-        calls = self._columns()
-        if calls:
+        if self._send():
+            # send_columns only queues: wait for the file writer so that queued blocks stay bounded, and a
+            # killed run's file holds every block flushed so far (read back by scanning: rerun_reader)
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
-            self._queue(calls)
 
     def _send(self) -> bool:
         """Queue the buffered rows (False: there were none)."""
