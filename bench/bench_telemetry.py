@@ -12,6 +12,8 @@ reads with (samples handed out per chunk, the same checks).
 
 Data: the seed scenario at dt = 1 ms (120,000 samples of p = 2). Rates are samples per
 second including file open, summary and close; the median of the repeats is reported.
+``*_zstd_fast``: the same with ``telemetry.mcap_level = -1`` (zstd's fastest level but one;
+files about 1% larger; the default stays 1).
 """
 
 from __future__ import annotations
@@ -24,16 +26,20 @@ import time
 import tracemalloc
 from pathlib import Path
 
+import attrs
 import numpy as np
 
 FIGURES = [
     ("mcap_write_samples_per_s", "mcap_raw_write_samples_per_s", "samples/s", "higher"),
     ("mcap_read_samples_per_s", "mcap_raw_read_samples_per_s", "samples/s", "higher"),
     ("mcap_block_read_samples_per_s", "mcap_raw_read_samples_per_s", "samples/s", "higher"),
+    ("mcap_write_samples_per_s_zstd_fast", "mcap_raw_write_samples_per_s", "samples/s", "higher"),
+    ("mcap_read_samples_per_s_zstd_fast", "mcap_raw_read_samples_per_s", "samples/s", "higher"),
     ("rrd_write_samples_per_s", "rrd_sdk_write_samples_per_s", "samples/s", "higher"),
     ("rrd_sdk_write_samples_per_s", None, "samples/s", "higher"),
     ("mcap_raw_write_samples_per_s", None, "samples/s", "higher"),
     ("mcap_raw_read_samples_per_s", None, "samples/s", "higher"),
+    ("mcap_zstd_fast_size_ratio", None, "x", "lower"),
     ("hour_run_record_samples_per_s", None, "samples/s", "higher"),
     ("hour_run_rss_growth_mb", None, "MB", "lower"),
     ("hour_run_peak_rss_mb", None, "MB", "lower"),
@@ -213,6 +219,13 @@ def throughput(quick: bool) -> dict[str, float]:
             "rrd_sdk_write_samples_per_s": lambda: _sdk_write(tmp / "sdk.rrd", info, calls),
         }
         out.update(_median_rates(len(samples), rrd, repeats))
+        fast_info = attrs.evolve(info, config=cfg.with_overrides({"telemetry.mcap_level": -1}))
+        quick_file = tmp / "zstd-fast.mcap"
+        out["mcap_write_samples_per_s_zstd_fast"] = _median_rate(
+            len(samples), lambda: _feed(McapSink(quick_file), fast_info, samples, block), repeats
+        )
+        out["mcap_read_samples_per_s_zstd_fast"] = _median_rate(len(samples), lambda: read_mcap(quick_file), repeats)
+        out["mcap_zstd_fast_size_ratio"] = quick_file.stat().st_size / fast.stat().st_size
         raw = tmp / "raw.mcap"
         out["mcap_raw_write_samples_per_s"] = _median_rate(
             raw_n, lambda: _raw_write(raw, samples[:raw_n], cfg), max(1, repeats // 2)

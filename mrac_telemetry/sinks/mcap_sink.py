@@ -57,11 +57,12 @@ def _json_values(data: dict[str, Any]) -> dict[str, str]:
 class McapSink:
     """Writes one run to an MCAP file with bounded memory (one chunk buffer per kind).
 
-    zstd level 1: on noisy float telemetry it is about twice as fast as level 3 for files
-    about 5% larger, and compression is what bounds the writer.
+    zstd at ``telemetry.mcap_level`` (``level`` overrides it), 1 by default: on noisy float
+    telemetry it is about 1.5x as fast as level 3 for files about 5% larger, and compression
+    is what bounds the writer (see the config key for the fast negative levels).
     """
 
-    def __init__(self, path: str | Path, *, level: int = 1):
+    def __init__(self, path: str | Path, *, level: int | None = None):
         self.path = Path(path)
         self.level = level
         self._writer: ChunkWriter | None = None
@@ -80,7 +81,7 @@ class McapSink:
             self._file,
             chunk_size=tel.mcap_chunk_size,
             compression=tel.mcap_compression,
-            level=self.level,
+            level=tel.mcap_level if self.level is None else self.level,
             library=f"mrac-telemetry {__version__}",
         )
         layout = pb.sample_layout(info.p)

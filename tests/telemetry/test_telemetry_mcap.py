@@ -345,9 +345,10 @@ def test_samples_beyond_a_chunks_slot_still_read_in_order(seed_recording, tmp_pa
     assert same_bytes(run.samples, reference)
 
 
-@pytest.fixture(scope="module")
-def lz4_recording(tmp_path_factory):
-    """The seed run recorded with lz4 chunk compression (small chunks: several of them)."""
+@pytest.fixture(scope="module", params=[("lz4", 1), ("zstd", -1)], ids=["lz4", "zstd-fast"])
+def lz4_recording(request, tmp_path_factory):
+    """The seed run recorded with lz4 chunk compression, or zstd at a fast (negative) level (small
+    chunks: several of them)."""
     from telemetry.telemetry_support import Recording
 
     from mrac_telemetry.config import builtin
@@ -355,16 +356,20 @@ def lz4_recording(tmp_path_factory):
     from mrac_telemetry.scenarios import make_scenario
     from mrac_telemetry.telemetry.recorder import record_run
 
-    cfg = builtin("seed").with_overrides({"telemetry.mcap_compression": "lz4", "telemetry.mcap_chunk_size": 65536})
+    compression, level = request.param
+    cfg = builtin("seed").with_overrides(
+        {"telemetry.mcap_compression": compression, "telemetry.mcap_level": level, "telemetry.mcap_chunk_size": 65536}
+    )
     scenario = make_scenario("seed", cfg)
-    folder = tmp_path_factory.mktemp("lz4")
+    folder = tmp_path_factory.mktemp(compression)
     return Recording(cfg, scenario, simulate(cfg, scenario), record_run(cfg, scenario, folder, rrd=False), folder)
 
 
 def test_an_lz4_log_reads_bit_identically_with_both_readers(lz4_recording):
-    """Chunks compressed with lz4: the official reader (crcs validated) and read_mcap read every sample."""
+    """Chunks compressed with lz4 (or zstd -1): the official reader (crcs validated) and read_mcap read every sample."""
     with open(lz4_recording.mcap, "rb") as f:
-        assert {c.compression for c in make_reader(f).get_summary().chunk_indexes} == {"lz4"}
+        compressions = {c.compression for c in make_reader(f).get_summary().chunk_indexes}
+    assert compressions == {lz4_recording.cfg.telemetry.mcap_compression}
     run = read_mcap(lz4_recording.mcap)
     assert run.damage is None
     assert same_bytes(run.samples, lz4_recording.reference.samples)
@@ -372,7 +377,7 @@ def test_an_lz4_log_reads_bit_identically_with_both_readers(lz4_recording):
 
 
 def test_a_flipped_byte_in_an_lz4_chunk_is_caught(lz4_recording, tmp_path):
-    """lz4 frames carry no checksum: the chunk's crc32 catches a changed byte, and only that chunk is lost."""
+    """A changed byte is caught (lz4 frames carry no checksum: by the chunk's crc32), and only its chunk is lost."""
     data = bytearray(lz4_recording.mcap.read_bytes())
     with open(lz4_recording.mcap, "rb") as f:
         chunk = make_reader(f).get_summary().chunk_indexes[2]
