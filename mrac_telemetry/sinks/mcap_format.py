@@ -578,10 +578,14 @@ def chunk_payload(buf, head: ChunkHead, dctx: zstandard.ZstdDecompressor, *, che
 
 
 def _lz4_payload(data, size: int) -> bytes:
-    """One whole lz4 frame of at most ``size`` bytes decompressed (ChunkError when it is not that)."""
+    """One whole lz4 frame of at most ``size`` bytes decompressed (ChunkError when it is not that).
+
+    At most one byte more than ``size`` is produced (then the caller's length check fails): a
+    damaged frame cannot make the reader allocate what it claims.
+    """
     frame = lz4.frame.LZ4FrameDecompressor()
     try:
-        raw = frame.decompress(bytes(data), max_length=size)
+        raw = frame.decompress(bytes(data), max_length=size + 1)
     except RuntimeError as exc:
         raise ChunkError(f"lz4: {exc}") from exc
     if not frame.eof or frame.unused_data:
