@@ -57,13 +57,6 @@ def _colors(values) -> np.ndarray:
     return np.array(values, dtype=np.uint32)  # a plain list of 3-4 ints reads as one color
 
 
-def _column(samples: np.ndarray, field: str) -> np.ndarray:
-    if field.endswith("]"):
-        name, i = field[:-1].split("[")
-        return samples[name][:, int(i)]
-    return samples[field]
-
-
 #: Recording streams whose file writer died: never disconnected (that would hang), never collected.
 _DEAD: list = []
 
