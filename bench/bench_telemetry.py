@@ -6,13 +6,14 @@ Baselines: the official ``Writer`` writing the same payload bytes (encoded befor
 ``add_message`` per sample); the official reader iterating the same file's sample messages
 without decoding their payloads; for the .rrd, the Rerun SDK alone (``rrd_sdk_write``): a
 recording with the same blueprint fed the very ``send_columns`` and ``flush`` calls the sink
-made, their columns built beforehand (what the SDK costs; the sink cannot be faster). ``mcap_read`` is :func:`read_mcap` (every sample decoded and
-gathered, every integrity check); ``mcap_block_read`` the chunk-by-chunk pass streaming verify
-reads with (samples handed out per chunk, the same checks).
+made, their columns built beforehand (what the SDK costs; the sink cannot be faster).
+``mcap_read`` is :func:`read_mcap` (every sample decoded and gathered, every integrity check);
+``mcap_block_read`` the chunk-by-chunk pass streaming verify reads with (samples handed out
+per chunk, the same checks).
 
 Data: the seed scenario at dt = 1 ms (120,000 samples of p = 2). Rates are samples per
 second including file open, summary and close; the median of the repeats is reported.
-``*_zstd_fast``: the same with ``telemetry.mcap_level = -1`` (zstd's fastest level but one;
+``*_zstd_fast``: the same with ``telemetry.mcap_level = -1`` (a fast zstd level;
 files about 1% larger; the default stays 1).
 """
 

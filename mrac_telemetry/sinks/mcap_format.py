@@ -526,7 +526,9 @@ def chunk_head(buf, offset: int) -> ChunkHead:
     if compression == "lz4":
         stated = _lz4_content_size(bytes(buf[data_offset : data_offset + min(dlen, 19)]))
         if stated is not None and stated != usize:
-            raise ChunkError(f"the chunk at offset {offset}: its lz4 frame holds {stated} bytes, its header says {usize}")
+            raise ChunkError(
+                f"the chunk at offset {offset}: its lz4 frame holds {stated} bytes, its header says {usize}"
+            )
     return ChunkHead(offset, 9 + length, t0, t1, usize, crc, compression, data_offset, dlen)
 
 

@@ -527,8 +527,8 @@ class _Reader:
                 after_chunk(head)
 
     def _inflated(self, in_place: bool = False):
-        """(chunk head, future of (raw, decoded samples or None)) in file order; two workers
-        decompress and decode ahead.
+        """(chunk head, future of (raw, decoded samples or None, their start in the shared array or None))
+        in file order; two workers decompress and decode ahead.
 
         zstd and the compiled decoder release the GIL, so the workers run in parallel; the
         main thread only moves decoded blocks into place and walks the event chunks. With
@@ -541,7 +541,8 @@ class _Reader:
             self._drop_unverified()
         slots = [None] * len(self.chunks)
         self._shared = None
-        if in_place and decoder is not None and decoder.record.dtype == sample_dtype(decoder.record.dtype["theta"].shape[0]):
+        current = decoder is not None and decoder.record.dtype == sample_dtype(decoder.record.dtype["theta"].shape[0])
+        if in_place and current:
             capacities = [decoder.capacity(head.uncompressed_size) for head in self.chunks]
             self._out = self._shared = np.zeros(sum(capacities), decoder.record.dtype)
             start = 0
