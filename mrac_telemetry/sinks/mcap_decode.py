@@ -71,9 +71,11 @@ _load2, _ = _unaligned(2)
 def _sample_message(raw, p, record, out, q):
     """Check the constant words of the sample message at ``p`` and move its values to out[q:]; False when a word differs."""
     offsets, masks, values, p8, p4, p1 = record
-    for j in range(offsets.shape[0]):
-        if _load8(raw, p + offsets[j]) & masks[j] != values[j]:
-            return False
+    differ = np.uint64(0)
+    for j in range(offsets.shape[0]):  # no branch per word: the differences are gathered, then tested once
+        differ |= (_load8(raw, p + offsets[j]) ^ values[j]) & masks[j]
+    if differ:
+        return False
     for j in range(p8.shape[0]):
         _store8(out, q + p8[j, 0], _load8(raw, p + p8[j, 1]))
     for j in range(p4.shape[0]):
