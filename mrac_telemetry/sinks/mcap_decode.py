@@ -71,9 +71,11 @@ _load2, _ = _unaligned(2)
 def _sample_message(raw, p, record, out, q):
     """Check the constant words of the sample message at ``p`` and move its values to out[q:]; False when a word differs."""
     offsets, masks, values, p8, p4, p1 = record
-    for j in range(offsets.shape[0]):
-        if _load8(raw, p + offsets[j]) & masks[j] != values[j]:
-            return False
+    differ = np.uint64(0)
+    for j in range(offsets.shape[0]):  # no branch per word: the differences are gathered, then tested once
+        differ |= (_load8(raw, p + offsets[j]) ^ values[j]) & masks[j]
+    if differ:
+        return False
     for j in range(p8.shape[0]):
         _store8(out, q + p8[j, 0], _load8(raw, p + p8[j, 1]))
     for j in range(p4.shape[0]):
@@ -150,10 +152,23 @@ class ChunkDecoder:
             raise SchemaError(f"a Message record of {record.size} bytes: it is at least 8 bytes long")
         return cls(record, channel_id, (*_constant_words(record), *record._pieces))
 
-    def decode(self, raw) -> tuple[np.ndarray, np.ndarray] | None:
-        """(sample records, offsets of the other records) of a clean chunk, else None (see the module)."""
+    def capacity(self, raw_size: int) -> int:
+        """The most sample records a chunk of ``raw_size`` uncompressed bytes can hold."""
+        return raw_size // self.record.size
+
+    def decode(self, raw, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+        """(sample records, offsets of the other records) of a clean chunk, else None (see the module).
+
+        ``out``: zeroed records of the layout's dtype, at least :meth:`capacity` of them, to
+        decode into (the records returned are its first ones); a new array when None. A chunk
+        found unclean may have written into ``out``.
+        """
         buf = np.frombuffer(raw, np.uint8)
-        out = np.zeros(len(buf) // self.record.size, self.record.dtype)
+        capacity = self.capacity(len(buf))
+        if out is None:
+            out = np.zeros(capacity, self.record.dtype)
+        elif len(out) < capacity or out.dtype != self.record.dtype or not out.flags.c_contiguous:
+            raise SchemaError(f"{len(out)} records of {out.dtype} cannot take the {capacity} of this chunk")
         others = np.empty(len(buf) // 9 + 1, np.int64)
         result = np.zeros(4, np.int64)
         flat = out.view(np.uint8)

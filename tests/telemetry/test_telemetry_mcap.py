@@ -296,3 +296,97 @@ def test_broken_record_in_a_complete_file_is_bridged_by_the_summary(seed_recordi
     assert same_bytes(run.events, seed_recording.reference.events)
     assert run.damage.statement.startswith(f"the record at offset {index_at} is damaged")
     assert run.damage.samples_lost == 0
+
+
+def _short_sample(data: bytes) -> bytes:
+    """A sample message as a writer that leaves out zero fields serializes it (the same sample, fewer bytes)."""
+    msg = pb.message_class(pb.SAMPLE_MESSAGE).FromString(data)
+    for field in msg.DESCRIPTOR.fields:
+        if field.has_presence and getattr(msg, field.name) == 0:
+            msg.ClearField(field.name)
+    return msg.SerializeToString()
+
+
+def test_samples_beyond_a_chunks_slot_still_read_in_order(seed_recording, tmp_path):
+    """A chunk of sample messages shorter than the fixed layout holds more samples than its slot of the
+    sample array: they, and the chunks decoded in place after them, read bit-identically."""
+    from mrac_telemetry.sinks.mcap_format import ChunkWriter
+
+    reference = seed_recording.reference.samples
+    short = 3000  # more than one chunk's slot (1 MiB / 464 bytes)
+    path = tmp_path / "short.mcap"
+    with open(seed_recording.mcap, "rb") as src, open(path, "wb") as dst:
+        reader = make_reader(src)
+        summary = reader.get_summary()
+        w = ChunkWriter(dst)
+        ids = {}
+        for cid, channel in sorted(summary.channels.items()):
+            schema = summary.schemas[channel.schema_id]
+            sid = w.add_schema(schema.name, schema.encoding, schema.data)
+            layout = pb.sample_layout(2) if channel.topic == SAMPLE_TOPIC else None
+            ids[cid] = w.add_channel(channel.topic, channel.message_encoding, sid, dict(channel.metadata), layout)
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, dict(m.metadata))
+        sizes = []
+        for _, channel, msg in reader.iter_messages():
+            if channel.topic != SAMPLE_TOPIC:
+                w.add_message(ids[channel.id], msg.log_time, msg.data, msg.sequence)
+            elif msg.sequence < short:
+                data = _short_sample(msg.data)
+                sizes.append(len(data) - len(msg.data))
+                w.add_message(ids[channel.id], msg.log_time, data, msg.sequence)
+        w.flush()  # the short samples' chunk before the fixed-layout ones
+        rest = reference[short:]
+        steps = rest["step"].astype(np.uint64)
+        w.write_fixed(ids[1], rest, steps * np.uint64(round(seed_recording.cfg.dt * 1e9)), steps.astype(np.uint32))
+        w.finish()
+    assert max(sizes) < 0  # every short sample is shorter than the layout
+    run = read_mcap(path)
+    assert same_bytes(run.samples, reference)
+
+
+@pytest.fixture(scope="module", params=[("lz4", 1), ("zstd", -1)], ids=["lz4", "zstd-fast"])
+def lz4_recording(request, tmp_path_factory):
+    """The seed run recorded with lz4 chunk compression, or zstd at a fast (negative) level (small
+    chunks: several of them)."""
+    from telemetry.telemetry_support import Recording
+
+    from mrac_telemetry.config import builtin
+    from mrac_telemetry.loop import simulate
+    from mrac_telemetry.scenarios import make_scenario
+    from mrac_telemetry.telemetry.recorder import record_run
+
+    compression, level = request.param
+    cfg = builtin("seed").with_overrides(
+        {"telemetry.mcap_compression": compression, "telemetry.mcap_level": level, "telemetry.mcap_chunk_size": 65536}
+    )
+    scenario = make_scenario("seed", cfg)
+    folder = tmp_path_factory.mktemp(compression)
+    return Recording(cfg, scenario, simulate(cfg, scenario), record_run(cfg, scenario, folder, rrd=False), folder)
+
+
+def test_an_lz4_log_reads_bit_identically_with_both_readers(lz4_recording):
+    """Chunks compressed with lz4 (or zstd -1): the official reader (crcs validated) and read_mcap read every sample."""
+    with open(lz4_recording.mcap, "rb") as f:
+        compressions = {c.compression for c in make_reader(f).get_summary().chunk_indexes}
+    assert compressions == {lz4_recording.cfg.telemetry.mcap_compression}
+    run = read_mcap(lz4_recording.mcap)
+    assert run.damage is None
+    assert same_bytes(run.samples, lz4_recording.reference.samples)
+    assert same_bytes(official_records(lz4_recording.mcap, SAMPLE_TOPIC, run.samples.dtype), run.samples)
+
+
+def test_a_flipped_byte_in_an_lz4_chunk_is_caught(lz4_recording, tmp_path):
+    """A changed byte is caught (lz4 frames carry no checksum: by the chunk's crc32), and only its chunk is lost."""
+    data = bytearray(lz4_recording.mcap.read_bytes())
+    with open(lz4_recording.mcap, "rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[2]
+    data[chunk.chunk_start_offset + chunk.chunk_length - 100] ^= 0x01
+    path = tmp_path / "flipped.mcap"
+    path.write_bytes(bytes(data))
+    run = read_mcap(path)
+    assert run.damage.chunks_lost == 1
+    assert f"the chunk at offset {chunk.chunk_start_offset} is damaged" in run.damage.statement
+    reference = lz4_recording.reference.samples
+    assert 0 < len(run.samples) < len(reference)
+    assert same_bytes(run.samples, reference[np.isin(reference["step"], run.samples["step"])])
