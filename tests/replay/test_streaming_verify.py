@@ -98,13 +98,29 @@ def _cli(*args):
 
 
 def test_cli_stream_matches_whole():
-    """replay verify --stream prints the whole-log verify's JSON, also under --set."""
+    """replay verify --stream (and its default on .mcap) prints the --whole verify's JSON, also under --set."""
     log = str(SAMPLE_LOGS / "bias" / "run.mcap")
     for extra in ([], ["--set", "supervisor.score_on=0.5"]):
         streamed = _cli("replay", "verify", "--stream", log, "--json", *extra)
-        whole = _cli("replay", "verify", log, "--json", *extra)
+        whole = _cli("replay", "verify", "--whole", log, "--json", *extra)
         assert streamed.returncode == whole.returncode
         assert streamed.stdout == whole.stdout
+
+
+@pytest.mark.parametrize("target", ["bias/run.mcap", "bias"])
+def test_cli_verify_streams_mcap_by_default(monkeypatch, capsys, target):
+    """replay verify on an .mcap file or run folder never loads the log whole unless --whole is given."""
+    import replay.loader
+    from mrac_telemetry.cli import main
+
+    def whole_load(*args, **kwargs):
+        raise AssertionError("the log was loaded whole")
+
+    monkeypatch.setattr(replay.loader, "load", whole_load)
+    assert main(["replay", "verify", str(SAMPLE_LOGS / target)]) == 0
+    assert "steps checked: 10000 of 10000" in capsys.readouterr().out
+    with pytest.raises(AssertionError, match="loaded whole"):
+        main(["replay", "verify", "--whole", str(SAMPLE_LOGS / target)])
 
 
 def test_cli_stream_refuses_other_formats():
