@@ -129,9 +129,12 @@ class StepController:
         loop = self._loop
         if record_to is not None:  # 32 bytes per entry: the default 2^20 costs 32 MiB, resident
             loop.inputs = aligned_zeros(_journal_capacity(input_journal), INPUT_DTYPE)
-            # written once here so that its pages are mapped now: a stalled writer's drops then cost the
-            # step a store each, not a page fault every 128 steps inside the caller's deadline
-            loop.inputs.view(np.uint8)[:] = 0
+        # every ring written once here so that its pages are mapped now (numpy asks for transparent huge
+        # pages: the step's first pass through a fresh sample ring took a fault, 2 MiB zeroed, every ~6,300
+        # steps, and one every 128 steps of a stalled writer's journal), not inside the caller's deadline:
+        # measured 525 against 352 ns per call of a recording step over a fresh ring (bench_kernel)
+        for ring in (loop.ring, loop.events, loop.inputs):
+            ring.view(np.uint8)[:] = 0
         klass = _step_class(loop.sample_dtype)
         self._kernel = klass(
             loop.params,

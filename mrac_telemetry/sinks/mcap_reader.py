@@ -33,7 +33,15 @@ from ..record_layout import (
     widened_samples,
 )
 from ..telemetry.decoded_log import Damage, DecodedLog
-from ..telemetry.log_checks import StepWatch, checked_labels, declared_problems, metadata_problems, step_problems
+from ..telemetry.log_checks import (
+    StepWatch,
+    carries_window,
+    checked_labels,
+    declared_problems,
+    metadata_problems,
+    step_problems,
+    window_kinds,
+)
 from ..telemetry.schema_upgrade import upgraded_samples
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
 from . import protobuf as pb
@@ -790,8 +798,13 @@ class _Reader:
             self.problems.append(f"events {_ranges(missing)} are missing")
         windows = []
         absent = []
+        kinds, _ = window_kinds(meta)
         for i in indices:
-            if i in self.windows:
+            if not carries_window(kinds, self.events[i]["kind"][0]):
+                if i in self.windows:
+                    self.problems.append(f"event {i} (a kind the log records no windows for) has windows")
+                windows.append(None)  # by design: the log records no windows for this kind (a rig's overruns)
+            elif i in self.windows:
                 pre, post, partial = self.windows[i]
                 windows.append(
                     (
@@ -872,8 +885,10 @@ class _Reader:
         if indices and indices != list(range(indices[-1] + 1)):
             missing = [i for i in range(indices[-1] + 1) if i not in self.events]
             self.problems.append(f"events {_ranges(missing)} are missing")
-        if self.windows_skipped != len(indices):
-            self.problems.append(f"{self.windows_skipped} event windows for {len(indices)} events")
+        kinds, _ = window_kinds(meta)
+        windowed = sum(carries_window(kinds, self.events[i]["kind"][0]) for i in indices)
+        if self.windows_skipped != windowed:
+            self.problems.append(f"{self.windows_skipped} event windows for {windowed} events")
         summary, _ = self._closing_checks(meta, config, self.samples_streamed, gaps)
         if isinstance((summary or {}).get("interrupted"), dict):
             self.problems.append(interruption_statement(summary["interrupted"]))

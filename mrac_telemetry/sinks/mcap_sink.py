@@ -91,6 +91,9 @@ class McapSink:
         log_schema = w.add_schema(pb.LOG_MESSAGE, "protobuf", pb.schema_data(pb.LOG_MESSAGE))
         limits_schema = w.add_schema(pb.LIMITS_MESSAGE, "protobuf", pb.schema_data(pb.LIMITS_MESSAGE))
         self._samples = w.add_channel(SAMPLE_TOPIC, "protobuf", sample_schema, meta, layout=layout)
+        # the compiled encoder loaded now, on the opening thread: at a rig writer's first block it held
+        # the GIL ~70 ms (numba's cache load) while the caller's loop waited for its turns
+        layout.encode(np.zeros(1, layout.dtype))
         self._events = w.add_channel(EVENT_TOPIC, "protobuf", event_schema, meta)
         self._windows = w.add_channel(WINDOW_TOPIC, "protobuf", window_schema, meta)
         self._log = w.add_channel(LOG_TOPIC, "protobuf", log_schema)

@@ -30,7 +30,8 @@ def write_rrd(run: DecodedLog, path: str | Path, *, block: int = FLUSH_ROWS) -> 
         source=str(meta.get("source", "recording")),
         started_at=str(meta.get("started_at", "")),
         versions=dict(meta.get("versions", {})),
-        extra={key: meta[key] for key in ("rig",) if key in meta},  # a rig log's statement travels with it
+        # a rig log's statement, and which events carry windows, travel with it
+        extra={key: meta[key] for key in ("rig", "window_kinds") if key in meta},
         log_time_origin_ns=int(meta.get("log_time_origin_ns", 0) or 0),
     )
     sink = RerunSink(path)
@@ -44,7 +45,7 @@ def write_rrd(run: DecodedLog, path: str | Path, *, block: int = FLUSH_ROWS) -> 
     for i, record in enumerate(run.events):
         event = typed_event(i, record, run.config)
         sink.write_event(event)
-        if i < len(run.windows):
+        if i < len(run.windows) and run.windows[i] is not None:
             # re-cut from the samples this recording holds (as its reader does), so that a
             # damaged source's windows never claim samples the recording lacks
             k = int(record["step"])

@@ -23,7 +23,14 @@ from ..errors import ConfigError, LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, INPUT_DTYPE, SCHEMA_VERSIONS_READ, sample_dtype
 from ..telemetry.decoded_log import Damage, DecodedLog
 from ..telemetry.events import EventWindow
-from ..telemetry.log_checks import checked_labels, declared_problems, metadata_problems, step_problems
+from ..telemetry.log_checks import (
+    carries_window,
+    checked_labels,
+    declared_problems,
+    metadata_problems,
+    step_problems,
+    window_kinds,
+)
 from ..telemetry.schema_upgrade import upgraded_samples
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
 from .rerun_layout import DIGESTS, EVENTS, INPUTS, SAMPLES, WINDOWS, block_digest, plot_entities, plotted_fields
@@ -442,12 +449,15 @@ def _check_integrity(prop, buf: bytes, footerless: bool, problems: list[str], ch
 
 def _windows(
     samples: np.ndarray, events: np.ndarray, table, meta, path: Path, problems: list[str]
-) -> list[tuple[np.ndarray, np.ndarray, bool]]:
+) -> list[tuple[np.ndarray, np.ndarray, bool] | None]:
     """Re-cut each event's windows from the samples, checked against the counts the writer recorded.
 
     The writer cut its windows from the same kept samples by the same step ranges, so the
     re-cut windows are the written ones; a count that differs means the file is inconsistent.
+    An event whose kind the log records no windows for (``window_kinds``) has None, and a count
+    recorded for one is an inconsistency too.
     """
+    kinds, _ = window_kinds(meta)
     pre = int(meta.get("pre_window_samples", 0))
     post = int(meta.get("post_window_samples", 0))
     counts = {}
@@ -459,6 +469,11 @@ def _windows(
     steps = samples["step"]
     out = []
     for i, ev in enumerate(events):
+        if not carries_window(kinds, ev["kind"]):
+            if i in counts:
+                problems.append(f"entity {WINDOWS}: event {i} (a kind the log records no windows for) has windows")
+            out.append(None)
+            continue
         k = int(ev["step"])
         a, b, c = np.searchsorted(steps, [k - pre, k, k + post], "left")
         window = EventWindow(samples[a:b].copy(), samples[b:c].copy(), pre, post)

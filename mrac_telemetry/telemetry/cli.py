@@ -85,7 +85,7 @@ def event_rows(run) -> list[dict]:
 
     windows = run.windows or [(None, None, False)] * len(run.events)
     rows = []
-    for i, (ev, (_, _, partial)) in enumerate(zip(run.events, windows)):
+    for i, (ev, window) in enumerate(zip(run.events, windows)):
         typed = typed_event(i, ev, run.config)
         rows.append(
             {
@@ -102,7 +102,7 @@ def event_rows(run) -> list[dict]:
                 "persistence_s": typed.persistence_s,
                 "dwell_s": None if math.isinf(typed.dwell_s) else typed.dwell_s,
                 "description": typed.description,
-                "window_partial": bool(partial),
+                "window_partial": None if window is None else bool(window[2]),  # None: the log keeps none for it
             }
         )
     return rows
@@ -126,8 +126,8 @@ def cmd_events(args: argparse.Namespace) -> int:
             )
         )
         return EXIT_OK if run.damage is None else EXIT_USAGE  # as the listing: a damaged log's is not whole
-    for ev, (_pre, _post, partial) in zip(run.events, run.windows or [(None, None, False)] * len(run.events)):
-        note = " [window partial]" if partial else ""
+    for ev, window in zip(run.events, run.windows or [(None, None, False)] * len(run.events)):
+        note = " [window partial]" if window is not None and window[2] else ""
         print(f"step {int(ev['step']):>8}  t={float(ev['t']):9.2f} s  {describe(ev, run.config)}{note}")
     if not decisions:
         steps = len(run.samples)

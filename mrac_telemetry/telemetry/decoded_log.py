@@ -34,7 +34,8 @@ class DecodedLog:
 
     samples: structured array of ``record_layout.sample_dtype(p)``, in step order;
     events: structured array of ``record_layout.EVENT_DTYPE`` (kernel event records);
-    windows: per event index, (pre_window_samples, post_window_samples, partial: bool);
+    windows: per event index, (pre_window_samples, post_window_samples, partial: bool), or None for an
+    event whose kind the log records no windows for (its run record's ``window_kinds``: a rig's decisions only);
     config: the run's Config rebuilt from the recorded TOML (its hash is checked);
     scenario: the scenario metadata dict (name, seed, dt, steps, labels, actuator_tau, sensor_tau);
     metadata: everything else recorded (versions, wall-clock start, source, drop counts);
@@ -51,7 +52,7 @@ class DecodedLog:
     config: Config
     scenario: dict[str, Any]
     metadata: dict[str, Any] = attrs.field(factory=dict)
-    windows: list[tuple[np.ndarray, np.ndarray, bool]] = attrs.field(factory=list)
+    windows: list[tuple[np.ndarray, np.ndarray, bool] | None] = attrs.field(factory=list)
     gaps: list[tuple[int, int]] = attrs.field(factory=list)
     damage: Damage | None = None
     journal: np.ndarray | None = None

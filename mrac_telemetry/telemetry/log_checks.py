@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ..record_layout import EVENT_KIND_NAMES
 from ..scenarios import EXPECTATIONS
 
 #: Keys of the run record and the types their JSON values must have (bool is not an int here).
@@ -72,11 +73,35 @@ def _keys_problems(record: dict[str, Any], keys: dict[str, tuple[type, ...]], wh
     return out
 
 
+def window_kinds(run: dict[str, Any]) -> tuple[frozenset[int] | None, list[str]]:
+    """The event kinds whose pre/post windows the log holds (the run record's ``window_kinds``), and
+    sentences on a malformed value.
+
+    None: every event's, as in every log written before the key (a simulated run's still). A rig
+    records windows for the supervisor's decisions only (:mod:`.rig`).
+    """
+    if "window_kinds" not in run:
+        return None, []
+    names = run["window_kinds"]
+    codes = {name: code for code, name in EVENT_KIND_NAMES.items()}
+    if not isinstance(names, list) or not all(isinstance(name, str) and name in codes for name in names):
+        return None, [
+            f"the run record key 'window_kinds' is {names!r:.80}, expected a list of event kind names "
+            "(every event's windows are expected)"
+        ]
+    return frozenset(codes[name] for name in names), []
+
+
+def carries_window(kinds: frozenset[int] | None, kind: int) -> bool:
+    """Whether an event of ``kind`` has windows in a log whose :func:`window_kinds` are ``kinds``."""
+    return kinds is None or int(kind) in kinds
+
+
 def metadata_problems(
     run: dict[str, Any], summary: dict[str, Any] | None, config, scenario: dict[str, Any]
 ) -> list[str]:
     """What is wrong with the run record and summary, and where they contradict config or scenario."""
-    out = _keys_problems(run, RUN_KEYS, "the run record")
+    out = _keys_problems(run, RUN_KEYS, "the run record") + window_kinds(run)[1]
     if summary is not None:
         out += _keys_problems(summary, SUMMARY_KEYS, "the summary")
     expect = {

@@ -13,6 +13,10 @@ fields are NaN or 0), the actuator limit in force is ``plant.control_limit`` onl
 (``u_limit`` = inf) and the measurement age 0. What it does hold are the kernel's inputs
 (y, r, u_limit, age and the overrun flag, with ``elapsed``, the caller's measured cycle
 time that set it), so ``replay verify`` re-runs the kernel on them bit for bit.
+
+Pre/post sample windows are cut for the supervisor's decisions only (``window_kinds`` in the run
+record, which the readers follow: an overrun's or gap's window is None, not missing); a simulated
+run's log keeps windows for every event, as before.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from ..config import Config
 from ..errors import ConfigError, TelemetryError
 from ..loop import ControlLoop
 from ..output_paths import check_run_folder, clear_partials, commit_run
-from ..record_layout import EV_TELEMETRY_GAP
+from ..record_layout import DECISION_KINDS, EV_TELEMETRY_GAP, EVENT_KIND_NAMES
 from ..rings import RING_DROPPED, RING_HEAD
 from ..scenarios import Label
 from ..sinks.read import partial_path
@@ -45,6 +49,10 @@ RIG_LACKS = {
     "true_state": ["x", "x_actuator", "x_sensor"],
     "exogenous_inputs": ["a_p", "b_p", "bias", "noise", "disturbance", "dropout", "delay"],
 }
+#: The event kinds a rig log cuts pre/post windows for: the supervisor's decisions. An overrun, gap or
+#: sensor flag has none: its evidence is the samples themselves, and cutting 2 s + 2 s windows (1.3 MB
+#: at 1 kHz) per overrun on the writer thread made the caller's next cycles late, and so more overruns.
+RIG_WINDOW_KINDS = DECISION_KINDS
 #: nice value the writer thread is lowered to (best effort: Linux sets it per thread)
 WRITER_NICE = 10
 
@@ -168,7 +176,7 @@ class RigRecorder:
         clear_partials(self.out_dir)
         self._names, sinks = _file_sinks(self.out_dir, self.rrd, True)
         loop = self.loop
-        writer = TelemetryWriter(self.cfg, sinks)
+        writer = TelemetryWriter(self.cfg, sinks, window_kinds=RIG_WINDOW_KINDS)
         writer.follow(
             loop.ring,
             loop.ring_control,
@@ -200,14 +208,19 @@ class RigRecorder:
                 ),
             },
             "simulated_writer_stall": None if self.stall is None else attrs.asdict(self.stall),
+            "windows_statement": (
+                "pre/post sample windows are recorded for the supervisor's decisions only (window_kinds); "
+                "overruns, telemetry gaps and sensor flags have none (their samples are all in the log)"
+            ),
         }
+        window_kinds = sorted(EVENT_KIND_NAMES[kind] for kind in RIG_WINDOW_KINDS)
         info = RunInfo(
             self.cfg,
             rig_scenario(self.cfg, self.name, self.labels),
             None,
             simulated=False,
             source=RIG_SOURCE,
-            extra={"rig": rig},
+            extra={"rig": rig, "window_kinds": window_kinds},
         )
         try:
             writer.open(info)

@@ -17,7 +17,8 @@ every sample for the caller (``keep``) is optional.
 
 A rig's externally driven step (:mod:`.rig`) has no driver between blocks: after
 :meth:`TelemetryWriter.follow` the writer thread itself reads the kernel's ring heads every
-``poll`` seconds, drains the event ring, and releases ring slots by moving the ring's tail.
+``poll`` to ``latency`` seconds (about when a batch waits, at the rate it sees), drains the event
+ring, and releases ring slots by moving the ring's tail.
 The step never waits for it (a full ring drops and counts, as above). The sample encoders
 (compiled, ``nogil``) and zstd run without the GIL; between sink calls the thread gives the
 GIL back at once (``sleep(0)``); inside a sink call's own Python code (the Rerun sink's
@@ -57,8 +58,13 @@ from .sink import RunInfo, RunSummary, Sink
 class TelemetryWriter:
     """Consumes the ring on a background thread and feeds every sink."""
 
-    def __init__(self, cfg: Config, sinks: Sequence[Sink], *, keep: int = 0):
+    def __init__(
+        self, cfg: Config, sinks: Sequence[Sink], *, keep: int = 0, window_kinds: frozenset[int] | None = None
+    ):
+        """``window_kinds``: the event kinds whose pre/post windows are cut and written (None: every event's);
+        the run record must say so (``window_kinds``, :func:`.log_checks.window_kinds`) for the readers."""
         self.cfg = cfg
+        self.window_kinds = window_kinds
         self.sinks = list(sinks)
         self.block = cfg.telemetry.block_size
         dtype = sample_dtype(cfg.adaptation.dimension)
@@ -83,6 +89,7 @@ class TelemetryWriter:
         self._batch = 1  # live mode: samples worth a round of sink calls ...
         self._latency = 0.0  # ... or seconds since the last round
         self._last_round = 0.0
+        self._rate_mark = (0.0, 0)  # live mode: (monotonic time, ring head) at the last wake
         self._stall = None
         self.events_lost = 0  # live mode: events overwritten in the kernel's ring before the writer took them
         self.stalled_seconds = 0.0  # live mode: how long the stall hook held the thread
@@ -278,7 +285,7 @@ class TelemetryWriter:
         try:
             self._opened.wait()
             while True:
-                self._wake.wait(self._poll)
+                self._wake.wait(self._poll if self._live is None else self._live_sleep())
                 self._wake.clear()
                 if self._live is not None:
                     self._take_live()
@@ -353,6 +360,22 @@ class TelemetryWriter:
             return True
         return False
 
+    def _live_sleep(self) -> float:
+        """Live mode: seconds until about a batch of samples waits (at the rate seen since the last wake),
+        within [poll, latency], and no longer than it takes to fill a quarter of the event ring.
+
+        Every wake takes the GIL: from a caller's loop that is running, a turn costs it the writer's
+        Python time plus two thread switches. Polling every ``poll`` (5 ms) took 200 turns a second
+        from a 1 kHz rig for a round every quarter of a second."""
+        now = time.monotonic()
+        then, seen = self._rate_mark
+        self._rate_mark = (now, self._published)
+        rate = (self._published - seen) / (now - then) if now > then else 0.0
+        if rate <= 0.0:
+            return min(self._latency, 10 * self._poll)
+        room = min(self._batch - (self._published - self._consumed), len(self._live[2]) // 4)
+        return min(self._latency, max(self._poll, room / rate))
+
     def _stall_once(self) -> None:
         stall, self._stall = self._stall, None
         start = time.monotonic()
@@ -370,6 +393,8 @@ class TelemetryWriter:
             self._records.append(event.record)
             for sink in self.sinks:
                 sink.write_event(event)
+            if self.window_kinds is not None and event.kind not in self.window_kinds:
+                continue
             self._pending[event.index] = event
             for index, window in self._cutter.add_event(event.index, event.step):
                 self._emit_window(index, window)

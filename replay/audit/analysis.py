@@ -511,7 +511,8 @@ class _Audit:
                 )
         if self.row(step) is None:
             reasons.append("the decision's own sample is not in the log")
-        if index < len(self.log.windows) and self.log.windows[index][2]:
+        window = self.log.windows[index] if index < len(self.log.windows) else None
+        if window is not None and window[2]:
             reasons.append("the recorded event window is cut short")
         return {"trust": "reduced" if reasons else "full", "trust_reason": "; ".join(reasons) if reasons else None}
 

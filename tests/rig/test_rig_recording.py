@@ -8,7 +8,8 @@ from conftest import OVERRUN_STEPS, STEPS
 from rig_support import BIAS_WINDOW, drive
 
 from mrac_telemetry.errors import OutputPathError, TelemetryError
-from mrac_telemetry.record_layout import EV_OVERRUN, RESET_KINDS
+from mrac_telemetry.record_layout import DECISION_KINDS, EV_OVERRUN, EVENT_KIND_NAMES, RESET_KINDS
+from mrac_telemetry.sinks.mcap_sink import WINDOW_TOPIC
 from mrac_telemetry.step_api import StepController
 from replay.engine import resimulate, verify
 from replay.loader import load
@@ -54,6 +55,31 @@ def test_rig_log_records_elapsed_and_overrun(rig_run):
     assert np.flatnonzero(log.samples["overrun"]).tolist() == list(OVERRUN_STEPS)
     overrun_events = log.events[log.events["kind"] == EV_OVERRUN]["step"].tolist()
     assert overrun_events == [3000, 4200, 7000]  # one per run of overrunning cycles
+
+
+def test_rig_log_writes_windows_for_decisions_only(rig_run):
+    """The rig's MCAP holds one window message per decision and none for its overruns, and says so."""
+    from mcap.reader import make_reader
+
+    log = load(rig_run[0] / "run.mcap")
+    decisions = np.flatnonzero(np.isin(log.events["kind"], list(DECISION_KINDS)))
+    with open(rig_run[0] / "run.mcap", "rb") as f:
+        written = sum(1 for _ in make_reader(f).iter_messages(topics=[WINDOW_TOPIC]))
+    assert len(decisions) > 0 and written == len(decisions)
+    assert sorted(log.metadata["window_kinds"]) == sorted(EVENT_KIND_NAMES[k] for k in DECISION_KINDS)
+
+
+@pytest.mark.parametrize("name", ["run.mcap", "run.rrd"])
+def test_rig_log_readers_know_which_events_carry_windows(rig_run, name):
+    """Both readers return no window for an overrun (not a missing one: the log is intact) and whole ones for decisions."""
+    log = load(rig_run[0] / name)
+    assert log.damage is None, log.damage
+    kinds = log.events["kind"]
+    overruns = np.flatnonzero(kinds == EV_OVERRUN)
+    decisions = np.flatnonzero(np.isin(kinds, list(DECISION_KINDS)))
+    assert len(overruns) == 3 and len(decisions) > 0
+    assert all(log.windows[i] is None for i in overruns)
+    assert all(len(log.windows[i][0]) and len(log.windows[i][1]) for i in decisions)
 
 
 def test_bias_is_detected(rig_run):
@@ -103,3 +129,12 @@ def test_exception_closes_files_with_the_loss_stated(rig_cfg, tmp_path):
         assert "RuntimeError: rig lost" in log.damage.statement, log.damage
         report = verify(log)
         assert report.status == "incomplete" and report.steps_checked == 500, report.text()
+
+
+@pytest.mark.parametrize("value", ["overrun", ["freeze", "no_such_kind"], [4], None])
+def test_malformed_window_kinds_is_a_problem(value):
+    """A run record whose window_kinds is not a list of kind names is reported, and every event's windows expected."""
+    from mrac_telemetry.telemetry.log_checks import window_kinds
+
+    kinds, problems = window_kinds({"window_kinds": value})
+    assert kinds is None and len(problems) == 1 and "'window_kinds'" in problems[0]
