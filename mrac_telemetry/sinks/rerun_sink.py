@@ -92,9 +92,15 @@ def _leave_without_rerun_teardown() -> None:
 class RerunSink:
     """Streams one run into an .rrd file (bounded buffer of ``flush_rows`` samples)."""
 
-    def __init__(self, path: str | Path, *, flush_rows: int = FLUSH_ROWS):
+    def __init__(self, path: str | Path, *, flush_rows: int = FLUSH_ROWS, defer_events: bool = False):
+        """``defer_events`` (a rig's writer thread): events are sent with the next block of samples, in one
+        batch, not one by one: an event's columns cost ~1 ms of Python (the GIL held), which made the
+        caller's next cycle late, an overrun, whose event cost another; batched, the cost is one per
+        flush. The file then holds an event once it holds the samples up to it, as a killed run's does."""
         self.path = Path(path)
         self.flush_rows = flush_rows
+        self.defer_events = defer_events
+        self._deferred: list[TypedEvent] = []
         self.rec = None
 
     # ---------------------------------------------------------------- setup
@@ -240,7 +246,8 @@ class RerunSink:
                 self._flush()
 
     def _flush(self) -> None:
-        if self._send():
+        sent = self._send()
+        if self._send_deferred() or sent:
             # send_columns only queues: wait for the file writer so that queued blocks stay bounded, and a
             # killed run's file holds every block flushed so far (read back by scanning: rerun_reader)
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
@@ -297,23 +304,45 @@ class RerunSink:
         )
 
     def write_event(self, event: TypedEvent) -> None:
-        ev = event.record
+        if self.defer_events:
+            self._deferred.append(event)
+        else:
+            self._send_events([event])
+
+    def _send_deferred(self) -> bool:
+        """Send the deferred events (False: there were none)."""
+        if not self._deferred:
+            return False
+        events, self._deferred = self._deferred, []
+        self._send_events(events)
+        return True
+
+    def _send_events(self, events: list[TypedEvent]) -> None:
+        ev = np.concatenate([event.record for event in events])
         index = self._index(ev["step"])
         self.rec.send_columns(
             "events",
             indexes=index,
             columns=rr.TextLog.columns(
-                text=[f"t={event.t_ns / 1e9:.2f} s {event.description}"], level=[event.severity]
+                text=[f"t={event.t_ns / 1e9:.2f} s {event.description}" for event in events],
+                level=[event.severity for event in events],
             ),
         )
-        extra = {"index": np.array([event.index], np.int64), "description": [event.description]}
+        extra = {
+            "index": np.array([event.index for event in events], np.int64),
+            "description": [event.description for event in events],
+        }
         self.rec.send_columns(EVENTS, indexes=index, columns=_archive_columns(ev, extra))
-        if event.kind in RESET_KINDS:
+        resets = ev[np.isin(ev["kind"], list(RESET_KINDS))]
+        if len(resets):
+            index = self._index(resets["step"])
             self.rec.send_columns(
-                "plots/score/resets", indexes=index, columns=rr.Scalars.columns(scalars=ev["score"].astype(np.float64))
+                "plots/score/resets", indexes=index, columns=rr.Scalars.columns(scalars=resets["score"].astype(np.float64))
             )
             self.rec.send_columns(
-                "plots/theta/resets", indexes=index, columns=rr.Scalars.columns(scalars=ev["theta_after"][:, : self._p])
+                "plots/theta/resets",
+                indexes=index,
+                columns=rr.Scalars.columns(scalars=resets["theta_after"][:, : self._p]),
             )
 
     def write_inputs(self, inputs: np.ndarray, lost: int) -> None:
@@ -383,6 +412,7 @@ class RerunSink:
             # normally, so a library caller (or a test runner) keeps its own exit code.
             try:
                 self._send()
+                self._send_deferred()
                 rec.flush(timeout_sec=ABORT_TIMEOUT)
             except Exception:
                 _leave_without_rerun_teardown()

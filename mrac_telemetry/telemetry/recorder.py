@@ -16,8 +16,9 @@ from .stop import StopSignals, signal_name
 from .writer import TelemetryWriter
 
 
-def _file_sinks(out_dir: Path, rrd: bool, mcap: bool) -> tuple[list[str], list[Sink]]:
-    """The run's file names and their sinks, each writing its ``.partial`` file."""
+def _file_sinks(out_dir: Path, rrd: bool, mcap: bool, *, live: bool = False) -> tuple[list[str], list[Sink]]:
+    """The run's file names and their sinks, each writing its ``.partial`` file (``live``: a rig's, whose
+    Rerun sink sends events with its sample blocks)."""
     names: list[str] = []
     sinks: list[Sink] = []
     if mcap:
@@ -29,7 +30,7 @@ def _file_sinks(out_dir: Path, rrd: bool, mcap: bool) -> tuple[list[str], list[S
         from ..sinks.rerun_sink import RerunSink  # imports the Rerun SDK only when needed
 
         names.append(RRD_NAME)
-        sinks.append(RerunSink(partial_path(out_dir / RRD_NAME)))
+        sinks.append(RerunSink(partial_path(out_dir / RRD_NAME), defer_events=live))
     return names, sinks
 
 

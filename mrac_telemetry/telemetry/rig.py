@@ -174,7 +174,7 @@ class RigRecorder:
 
     def open(self) -> None:
         clear_partials(self.out_dir)
-        self._names, sinks = _file_sinks(self.out_dir, self.rrd, True)
+        self._names, sinks = _file_sinks(self.out_dir, self.rrd, True, live=True)
         loop = self.loop
         writer = TelemetryWriter(self.cfg, sinks, window_kinds=RIG_WINDOW_KINDS)
         writer.follow(
