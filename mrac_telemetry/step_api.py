@@ -132,7 +132,7 @@ class StepController:
         # every ring written once here so that its pages are mapped now (numpy asks for transparent huge
         # pages: the step's first pass through a fresh sample ring took a fault, 2 MiB zeroed, every ~6,300
         # steps, and one every 128 steps of a stalled writer's journal), not inside the caller's deadline:
-        # measured 525 against 352 ns per call of a recording step over a fresh ring (bench_kernel)
+        # the bench's recording loop measured 525 ns of CPU per call over a fresh ring, 352 over a written one
         for ring in (loop.ring, loop.events, loop.inputs):
             ring.view(np.uint8)[:] = 0
         klass = _step_class(loop.sample_dtype)
