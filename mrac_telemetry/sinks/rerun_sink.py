@@ -337,7 +337,9 @@ class RerunSink:
         if len(resets):
             index = self._index(resets["step"])
             self.rec.send_columns(
-                "plots/score/resets", indexes=index, columns=rr.Scalars.columns(scalars=resets["score"].astype(np.float64))
+                "plots/score/resets",
+                indexes=index,
+                columns=rr.Scalars.columns(scalars=resets["score"].astype(np.float64)),
             )
             self.rec.send_columns(
                 "plots/theta/resets",
