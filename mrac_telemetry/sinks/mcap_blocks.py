@@ -23,7 +23,7 @@ import numpy as np
 
 from ..errors import LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
-from ..telemetry.log_checks import StepWatch
+from ..telemetry.log_checks import StepWatch, carries_window, window_kinds
 from ..telemetry.schema_upgrade import upgraded_samples
 from .mcap_reader import _Reader
 
@@ -135,12 +135,17 @@ class McapBlocks:
         return self._reader.checked_scenario or {}
 
     @property
-    def window_partial(self) -> list[bool]:
+    def window_partial(self) -> list[bool | None]:
         """After a pass opened with ``window_flags``: per event (in index order), its window's partial
-        flag (True for a window that was not written, as the whole reader returns it)."""
+        flag (True for a window that was not written, as the whole reader returns it; None for an
+        event of a kind the log keeps no windows for, :func:`~..telemetry.log_checks.window_kinds`)."""
         self._require_done()
         flags = self._reader.window_flags or {}
-        return [flags.get(i, True) for i in sorted(self._reader.events)]
+        kinds, _ = window_kinds(self.metadata)
+        return [
+            flags.get(i, True) if carries_window(kinds, self._reader.events[i]["kind"][0]) else None
+            for i in sorted(self._reader.events)
+        ]
 
     @property
     def damage(self):

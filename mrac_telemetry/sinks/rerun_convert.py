@@ -11,6 +11,7 @@ from ..config import Config
 from ..record_layout import sample_dtype
 from ..telemetry.decoded_log import DecodedLog
 from ..telemetry.events import EventWindow
+from ..telemetry.log_checks import carries_window, window_kinds
 from ..telemetry.sink import RunInfo, RunSummary
 from .rerun_sink import FLUSH_ROWS, RerunSink
 
@@ -31,7 +32,10 @@ def write_rrd(run: DecodedLog, path: str | Path, *, block: int = FLUSH_ROWS) -> 
     steps = run.samples["step"]
     pre, post = _window_lengths(run.metadata)
     windows = []
-    for record in run.events[: len(run.windows)]:
+    for record, window in zip(run.events, run.windows):
+        if window is None:  # an event of a kind the log keeps no windows for (a rig's overruns)
+            windows.append(None)
+            continue
         # re-cut from the samples this recording holds (as its reader does), so that a
         # damaged source's windows never claim samples the recording lacks
         k = int(record["step"])
@@ -110,6 +114,8 @@ class _WindowCutter:
         self.sink, self.config, self.events = sink, config, events
         self.pre, self.post = _window_lengths(meta)
         self.ks = events["step"].astype(np.int64)
+        kinds, _ = window_kinds(meta)
+        self.windowed = np.array([carries_window(kinds, kind) for kind in events["kind"]], bool)
         self.parts: dict[int, tuple[list, list]] = {}
         self.next = 0  # the next event to send
         self.dtype = sample_dtype(config.adaptation.dimension)
@@ -119,7 +125,7 @@ class _WindowCutter:
             return
         steps = rows["step"]
         lo, hi = int(steps[0]), int(steps[-1])
-        for i in np.flatnonzero((self.ks - self.pre <= hi) & (self.ks + self.post > lo)):
+        for i in np.flatnonzero(self.windowed & (self.ks - self.pre <= hi) & (self.ks + self.post > lo)):
             k = int(self.ks[i])
             a, b, c = np.searchsorted(steps, [k - self.pre, k, k + self.post], "left")
             pre, post = self.parts.setdefault(int(i), ([], []))
@@ -138,9 +144,11 @@ class _WindowCutter:
         pre, post = self.parts.pop(i, ([], []))
         event = typed_event(i, self.events[i], self.config)
         self.sink.write_event(event)
+        self.next += 1
+        if not self.windowed[i]:  # an event of a kind the log keeps no windows for (a rig's overruns)
+            return
         window = EventWindow(_joined(pre, self.dtype), _joined(post, self.dtype), self.pre, self.post)
         self.sink.write_window(event, window)
-        self.next += 1
 
 
 def _drained(source):
@@ -169,7 +177,8 @@ def _run_info(meta, scenario, config, held: int) -> RunInfo:
         source=str(meta.get("source", "recording")),
         started_at=str(meta.get("started_at", "")),
         versions=dict(meta.get("versions", {})),
-        extra={key: meta[key] for key in ("rig",) if key in meta},  # a rig log's statement travels with it
+        # a rig log's statement, and which events carry windows, travel with it
+        extra={key: meta[key] for key in ("rig", "window_kinds") if key in meta},
         log_time_origin_ns=int(meta.get("log_time_origin_ns", 0) or 0),
     )
 
@@ -185,7 +194,7 @@ def _close(sink: RerunSink, meta, config, events, windows, gaps, held: int, firs
             continue
         event = typed_event(i, record, config)
         sink.write_event(event)
-        if i < len(windows):
+        if i < len(windows) and windows[i] is not None:
             sink.write_window(event, EventWindow(windows[i][0], windows[i][1], pre, post))
     s = meta.get("summary", {})
     sink.close(

@@ -94,12 +94,13 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
 @attrs.frozen(eq=False)
 class EventListing:
-    """What ``events`` shows of a log: its events, each window's partial flag, the samples held, the damage."""
+    """What ``events`` shows of a log: its events, each window's partial flag (None for an event of a kind
+    the log keeps no windows for), the samples held, the damage."""
 
     source: str
     config: Config
     events: np.ndarray
-    window_partial: list[bool]
+    window_partial: list[bool | None]
     steps: int
     damage: Damage | None
 
@@ -128,7 +129,7 @@ def event_listing(path) -> EventListing:
         finally:
             source.close()
     run = read_log(path)
-    partial = [w[2] for w in run.windows] if run.windows else [False] * len(run.events)
+    partial = [None if w is None else bool(w[2]) for w in run.windows] if run.windows else [False] * len(run.events)
     return EventListing(run.source, run.config, run.events, partial, len(run.samples), run.damage)
 
 
@@ -154,7 +155,7 @@ def event_rows(run) -> list[dict]:
                 "persistence_s": typed.persistence_s,
                 "dwell_s": None if math.isinf(typed.dwell_s) else typed.dwell_s,
                 "description": typed.description,
-                "window_partial": bool(partial),
+                "window_partial": partial,  # None: the log keeps no window for this kind of event
             }
         )
     return rows

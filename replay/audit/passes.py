@@ -79,7 +79,7 @@ class AuditLog:
             "events": log.events,
             "name": log.name,
             "p": log.p,
-            "partial": [bool(w[2]) for w in windows],
+            "partial": [w is not None and bool(w[2]) for w in windows],
         }
         return cls(head, lambda: log.iter_blocks(block), log)
 
@@ -141,7 +141,7 @@ class AuditLog:
 
     def window_partial(self, index: int) -> bool:
         """The recorded window of event ``index`` is cut short."""
-        return index < len(self.partial) and self.partial[index]
+        return index < len(self.partial) and bool(self.partial[index])
 
 
 # ----------------------------------------------------------------------------- pass 1: the scan
