@@ -1,8 +1,11 @@
-"""Where a shared sweep's time goes: ``python -m bench.profile_sweep [--threads N] [--repeats N]``.
+"""Where a shared sweep's time goes: ``python -m bench.profile_sweep [--repeats N]``.
 
-Times the benchmark grid's sweep (see :mod:`bench.bench_sweep`) by phase -- base
-trajectories (``advance_groups``), members (``advance_members``), regrouping, and the rest
-(Python between blocks) -- best of the repeats, and prints the kernel's work counts.
+Times the benchmark grid's sweep (see :mod:`bench.bench_sweep`) on one thread (one shard),
+best of the repeats, in wall and CPU time, as the production run does it (one compiled call of
+:func:`~mrac_telemetry.kernel.sweep.shared_blocks`), then by phase: the same compiled
+pieces called block by block from here -- regrouping (``regroup``), base trajectories
+(``block_bases``) and members (``block_members``) -- and prints the kernel's work counts
+with the cost per base step and per configuration-sample.
 """
 
 from __future__ import annotations
@@ -11,60 +14,66 @@ import argparse
 import time
 
 
-def profile(threads: int | None = None, repeats: int = 10) -> tuple[dict[str, float], dict[str, int]]:
-    import numba
+def _phased_run(sweep, inputs) -> dict[str, float]:
+    """``sweep``'s run (a :class:`replay.shared_sweep.SharedSweep`), block by block, with each
+    phase's CPU time (this thread's: the machine is shared, wall time is not the kernel's)."""
+    from mrac_telemetry.kernel.sweep import DUE, block_bases, block_members, regroup
 
-    import replay.shared_sweep as kernel_sweep  # the driver's names for the compiled blocks
-    from replay.sweep import parameter_records, run_kernel
+    work, cfg, dec = sweep.work, sweep.cfg, sweep.dec
+    spent = {"regroup": 0.0, "groups": 0.0, "members": 0.0}
+    n = len(inputs.y)
+    for k0 in range(0, n, sweep.block):
+        k1 = min(n, k0 + sweep.block)
+        t0 = time.thread_time()
+        if work.sharing.state[DUE] == 1:
+            regroup(work.sharing, cfg, work.groups)
+            work.sharing.state[DUE] = 0
+        t1 = time.thread_time()
+        block_bases(work, inputs, k0, k1)
+        t2 = time.thread_time()
+        block_members(work, cfg, inputs, k0, k1, dec)
+        t3 = time.thread_time()
+        spent["regroup"] += t1 - t0
+        spent["groups"] += t2 - t1
+        spent["members"] += t3 - t2
+    return spent
+
+
+def profile(repeats: int = 10) -> tuple[dict[str, float], dict[str, int]]:
+    from mrac_telemetry.kernel.sweep import Inputs
+    from replay.shared_sweep import SharedSweep
+    from replay.sweep import DECISION_CAPACITY, parameter_records
 
     from .bench_sweep import seed_inputs, threshold_grid
 
-    if threads:
-        numba.set_num_threads(threads)
     cfg, dtype, inputs = seed_inputs()
+    inputs = Inputs(*inputs)
     prms, states = parameter_records(threshold_grid(cfg))
-    run_kernel(prms[:4], states[:4].copy(), tuple(a[:64] for a in inputs), dtype)  # compile
-    spent = {"groups": 0.0, "members": 0.0, "regroup": 0.0}
-
-    def timed(name, fn):
-        def wrapper(*args):
-            t0 = time.perf_counter()
-            out = fn(*args)
-            spent[name] += time.perf_counter() - t0
-            return out
-
-        return wrapper
-
-    originals = (kernel_sweep.advance_groups, kernel_sweep.advance_members, kernel_sweep.SharedSweep.regroup)
-    kernel_sweep.advance_groups = timed("groups", originals[0])
-    kernel_sweep.advance_members = timed("members", originals[1])
-    kernel_sweep.SharedSweep.regroup = timed("regroup", originals[2])
-    best = {name: float("inf") for name in (*spent, "total")}
-    try:
-        for _ in range(repeats):
-            for name in spent:
-                spent[name] = 0.0
-            t0 = time.perf_counter()
-            dec = run_kernel(prms, states.copy(), inputs, dtype)
-            total = time.perf_counter() - t0
-            for name in spent:
-                best[name] = min(best[name], spent[name])
-            best["total"] = min(best["total"], total)
-    finally:
-        kernel_sweep.advance_groups, kernel_sweep.advance_members, kernel_sweep.SharedSweep.regroup = originals
-    return best, dec.stats
+    best = {name: float("inf") for name in ("run", "run_cpu", "setup", "regroup", "groups", "members")}
+    # wall for the run; CPU (this thread's) for the run and the phases
+    for _ in range(repeats + 1):  # the first compiles (or loads) the pieces
+        t0 = time.perf_counter()
+        sweep = SharedSweep(prms, states.copy(), dtype, DECISION_CAPACITY)
+        t1, c1 = time.perf_counter(), time.thread_time()
+        sweep.run(inputs)
+        t2, c2 = time.perf_counter(), time.thread_time()
+        stats = sweep.stats
+        phased = _phased_run(SharedSweep(prms, states.copy(), dtype, DECISION_CAPACITY), inputs)
+        for name, seconds in {"setup": t1 - t0, "run": t2 - t1, "run_cpu": c2 - c1, **phased}.items():
+            best[name] = min(best[name], seconds)
+    return best, stats
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.profile_sweep", description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=None, help="numba threads (default: all cores)")
     parser.add_argument("--repeats", type=int, default=10)
     args = parser.parse_args(argv)
-    best, stats = profile(args.threads, args.repeats)
+    best, stats = profile(args.repeats)
     for name, seconds in best.items():
         print(f"{name:10s} {seconds * 1e3:8.1f} ms (best of {args.repeats})")
-    print(f"{'python':10s} {(best['total'] - best['groups'] - best['members'] - best['regroup']) * 1e3:8.1f} ms")
-    print(f"base step  {best['groups'] / max(1, stats['base_steps']) * 1e9:8.1f} ns wall")
+    cfg_samples = stats["full_steps"] + stats["light_steps"]
+    print(f"base step  {best['groups'] / max(1, stats['base_steps']) * 1e9:8.1f} ns CPU")
+    print(f"cfg-sample {best['run_cpu'] / max(1, cfg_samples) * 1e9:8.2f} ns CPU (whole run)")
     for name, count in stats.items():
         print(f"{name:20s} {count:12,d}")
     return 0

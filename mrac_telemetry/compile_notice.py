@@ -35,9 +35,12 @@ ESTIMATE_S = {
         name: SWEEP_ESTIMATE_S
         for name in (
             "sweep_block",
-            "advance_groups",
+            "shared_blocks",
+            "regroup",
+            "canonical_keys",
+            "block_bases",
             "advance_group",
-            "advance_members",
+            "block_members",
             "advance_unit",
             "form_units",
             "prepare_block",

@@ -1,14 +1,26 @@
-"""Host side of the compiled threshold sweep: the per-configuration buffers of both drivers
-and :class:`SharedSweep`, which drives the shared-trajectory kernels of
-:mod:`mrac_telemetry.kernel.sweep` block by block (grouping, regrouping, work units).
+"""Host side of the compiled threshold sweep: the per-configuration buffers of both drivers,
+:class:`SharedSweep`, which lays out the arrays of the shared-trajectory kernel of
+:mod:`mrac_telemetry.kernel.sweep` and runs it, and :func:`sweep_shared`, which runs
+independent shards of the configurations on several threads.
 
-No math here: every step, score and decision is the kernel's; this module only decides
-which configurations share a base and hands the kernel's compiled blocks their arrays.
+No math here: every step, score and decision is the kernel's; this module only builds the
+ids that say which configurations may share a base and hands the compiled loop its arrays.
+
+Threads. The shared driver's blocks are short (a few hundred steps, about a millisecond of
+work), and each depends on the one before. Run as parallel regions, every block ended on a
+barrier: with another process on one of two cores each block waited for the thread that
+process had preempted, and two threads swept slower than one. Now each thread runs a shard
+(a contiguous run of configurations) as one compiled call over the whole log, nogil, with
+no barrier but the end: a thread that gets less CPU delays only its own shard. Decisions
+are unchanged (a configuration's decisions never depend on whom it shares a base with);
+the cost is sharing across shards (a trajectory two shards both follow runs once in each).
 """
 
 from __future__ import annotations
 
 import math
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -24,26 +36,39 @@ from mrac_telemetry.kernel.sweep import (
     SEED_GATE_FIELDS,
     SHARED_FIELDS,
     SNAPSHOT_EVERY,
+    TALLY,
     TRACE_DTYPE,
-    BlockView,
+    BlockBuffers,
     ClassKeys,
     Configs,
     DecisionRows,
     Groups,
+    SharedWork,
+    Sharing,
     SortScratch,
     Units,
-    advance_groups,
-    advance_members,
     canonical_rows,
-    finish_block,
-    form_units,
-    prepare_block,
     row_hashes,
+    shared_blocks,
 )
 from mrac_telemetry.record_layout import EVENT_DTYPE
 
-# members are handed to the threads in chunks this large (their costs differ a hundredfold)
-MEMBER_CHUNK = 16
+# steps per block: members that detach run full steps until their block ends, and a block
+# end is where detached members regroup (longer blocks: more full steps; shorter: more
+# regroupings and base snapshots; 256 measured best on the benchmark grid)
+BLOCK = 256
+# Shards per thread, taken from a queue: configurations differ a lot in cost (on the
+# benchmark grid, the half with the lower score_on costs 4x the other), and a thread that
+# gets less CPU (another process on its core) should take fewer shards. More shards cost
+# sharing: measured on the benchmark grid, 2, 4, 8 and 16 shards cost 0.98, 1.08, 1.15 and
+# 1.44 times the CPU of one sweep, with the costliest shard 77, 55, 31 and 21 % of it; on
+# two threads 4 and 8 shards end about together (~0.55 of one sweep), 4 for less CPU.
+SHARDS_PER_THREAD = 2
+# a shard has at least this many configuration-samples of work (~5 ms at the sweep's
+# speed: a shard's setup and the sharing lost across shards are then small against it)
+MIN_SHARD_WORK = 1_000_000
+# the compiled loop returns to the host every this many steps when there is a progress bar
+PROGRESS_STEPS = 16 * BLOCK
 
 
 def _word_index(dtype: np.dtype, names, p: int | None = None) -> np.ndarray:
@@ -161,158 +186,161 @@ def _unit_rows(n: int) -> Units:
 
 class SharedSweep:
     """Shared-trajectory sweep of many configurations over one input stream (see
-    :mod:`mrac_telemetry.kernel.sweep`)."""
+    :mod:`mrac_telemetry.kernel.sweep`): the kernel's arrays for them, and :meth:`run`."""
 
-    def __init__(self, prms: np.ndarray, states: np.ndarray, sample_dtype: np.dtype, capacity: int, block: int = 256):
+    def __init__(
+        self,
+        prms: np.ndarray,
+        states: np.ndarray,
+        sample_dtype: np.dtype,
+        capacity: int,
+        block: int = BLOCK,
+        sig: np.ndarray | None = None,
+        dec: DecisionRows | None = None,
+    ):
+        """``sig``: the signature words (default: from these records); ``dec``: decision rows
+        to fill (default: new ones of ``capacity``), as the shards of one sweep fill slices of one."""
         n = len(prms)
         self.n = n
         self.block = block
-        self.cfg, self.dec = config_rows(prms, states, sample_dtype, capacity)
-        self.detached_at = np.full(n, -1, np.int64)
+        self.cfg, own_dec = config_rows(prms, states, sample_dtype, capacity)
+        self.dec = own_dec if dec is None else dec
         prm_words = self.cfg.prm_words
-        # work units and the class representatives (at most one unit per configuration)
-        self.keys = ClassKeys(
+        keys = ClassKeys(
             seed_class_id=equal_row_ids(prm_words[:, SEED_CLASS_WORDS]),
             alarm_free_id=equal_row_ids(prm_words[:, ALARM_FREE_WORDS]),
             seed_supervised=prms["supervisor"] == SUP_SEED,
         )
-        self.units = _unit_rows(n)
-        self.sort = SortScratch(
+        sort = SortScratch(
             slot_start=np.zeros(n + 1, np.int64),
             bucket=np.zeros(n, np.int64),
             in_class=np.zeros(n, np.int64),
             key_hi=np.zeros(n, np.int64),
             key_lo=np.zeros(n, np.int64),
         )
-        self.action_id = equal_row_ids(prm_words[:, ACTION_WORDS])
-        self.score_id = equal_row_ids(prm_words[:, SCORE_WORDS])
-        self.signature_words = signature_words(int(prms["p"].max()))
-        # groups: a group has at least two members, so n // 2 of them can exist at once
-        g = max(1, n // 2)
-        self.base_words = words(base_params(prms))
-        self.groups = _group_rows(g, sample_dtype)
-        self.gprm_words = words(self.groups.prm)
-        self.g_action = np.full(g, -1, np.int64)
-        self.g_score = np.full(g, -1, np.int64)
-        self.trace = np.empty((g, block), TRACE_DTYPE)  # every field is written before it is read
-        snapshots = -(-block // SNAPSHOT_EVERY)
-        self.gsnap = np.empty((g, snapshots, STATE_DTYPE.itemsize // 8), np.uint64)
-        self.group_of = np.full(n, -1, np.int64)  # group id per configuration, -1: detached
-        self.free = list(range(g - 1, -1, -1))
-        self.live: list[int] = []
-        self.regroup_due = True
-        self.stats = {
-            "full_steps": 0,
-            "light_steps": 0,
-            "class_steps": 0,
-            "base_steps": 0,
-            "rebuild_steps": 0,
-            "groups_formed": 0,
-        }
-
-    # ----------------------------------------------------------------------- grouping
-
-    def _keys(self, rows: np.ndarray, action: np.ndarray) -> np.ndarray:
-        """Rows of 64-bit words that are equal exactly when two controllers can share a trajectory."""
-        return np.concatenate([rows[:, self.signature_words], action.astype(np.uint64)[:, None]], axis=1)
-
-    def regroup(self) -> None:
-        """Join detached configurations to groups with the same state; merge equal groups."""
-        detached = np.flatnonzero(self.group_of < 0)
-        live = np.array(self.live, np.int64)
-        n_live = len(live)
-        if len(detached) == 0 and n_live < 2:
-            return
-        keys = np.ascontiguousarray(
-            np.concatenate(
-                [
-                    self._keys(self.groups.st_words[live], self.g_action[live]),
-                    self._keys(self.cfg.states_words[detached], self.action_id[detached]),
-                ]
-            )
+        g = max(1, n // 2)  # a group has at least two members, so n // 2 of them can exist at once
+        groups = _group_rows(g, sample_dtype)
+        buffers = BlockBuffers(
+            snap=np.empty((g, -(-block // SNAPSHOT_EVERY), STATE_DTYPE.itemsize // 8), np.uint64),
+            trace=np.empty((g, block), TRACE_DTYPE),  # every field is written before it is read
+            group_slot=np.empty(n, np.int64),
+            use_base=np.empty(n, np.uint8),
+            detached_at=np.full(n, -1, np.int64),
         )
-        canon = equal_row_ids(keys)
-        # rows are the live groups, then the detached: a row's canonical row is a group if any
-        # group has its key, the first such group
-        g_canon, d_canon = canon[:n_live], canon[n_live:]
-        merged = np.flatnonzero(g_canon != np.arange(n_live))
-        if len(merged):  # two groups on one trajectory: one base suffices
-            target = np.arange(len(self.groups.prm))
-            target[live[merged]] = live[g_canon[merged]]
-            attached = self.group_of >= 0
-            self.group_of[attached] = target[self.group_of[attached]]
-        joins = d_canon < n_live
-        self.group_of[detached[joins]] = live[d_canon[joins]]
-        rest, rest_keys = detached[~joins], d_canon[~joins]
-        if len(rest):
-            order = np.argsort(rest_keys, kind="stable")
-            keys_sorted = rest_keys[order]
-            bounds = np.flatnonzero(np.diff(keys_sorted)) + 1
-            for members in np.split(rest[order], bounds):
-                if len(members) >= 2 and self.free:
-                    self.group_of[members] = self._create(int(members[0]))
-        live_now = set(np.unique(self.group_of[self.group_of >= 0]).tolist())
-        for g in set(self.live) - live_now:
-            self.free.append(g)
-        self.live = sorted(live_now)
+        sharing = _sharing_rows(prms, groups, signature_words(int(prms["p"].max())) if sig is None else sig)
+        self.work = SharedWork(sharing, buffers, groups, keys, _unit_rows(n), sort)
 
-    def _create(self, c: int) -> int:
-        g = self.free.pop()
-        self.gprm_words[g] = self.base_words[c]
-        self.groups.st_words[g] = self.cfg.states_words[c]
-        self.groups.ectl[g] = 0
-        self.g_action[g] = self.action_id[c]
-        self.g_score[g] = self.score_id[c]
-        self.stats["groups_formed"] += 1
-        return g
-
-    def classes(self, block: BlockView) -> tuple[Units, int]:
-        """This block's work units (see :func:`~mrac_telemetry.kernel.sweep.form_units`), their
-        arrays cut to the number of units, and the number of classes among them."""
-        n_units, n_classes = form_units(block, self.cfg, self.keys, self.units, self.sort)
-        units = self.units._replace(first=self.units.first[:n_units], size=self.units.size[:n_units])
-        return units, n_classes
-
-    # ----------------------------------------------------------------------- stepping
-
-    def _block_view(self, active: np.ndarray, k0: int, k1: int, group_slot, use_base) -> BlockView:
-        slots = max(1, len(active))
-        return BlockView(
-            active=active,
-            snap=self.gsnap[:slots],
-            trace=self.trace[:slots, : k1 - k0],
-            group_slot=group_slot,
-            use_base=use_base,
-            detached_at=self.detached_at,
-        )
+    @property
+    def stats(self) -> dict[str, int]:
+        """The work done so far: steps by kind (full, light, rebuild, class, base) and groups formed."""
+        return dict(zip(TALLY, self.work.sharing.tally.tolist()))
 
     def run(self, inputs, progress=None) -> None:
-        """Sweep every configuration over ``inputs`` (:data:`~mrac_telemetry.kernel.sweep.Inputs`)."""
+        """Sweep every configuration over ``inputs`` (:data:`~mrac_telemetry.kernel.sweep.Inputs`):
+        one compiled call, or one per PROGRESS_STEPS steps with a progress bar."""
         n = len(inputs.y)
-        slot_of_group = np.full(len(self.groups.prm), -1, np.int64)
-        group_slot = np.empty(self.n, np.int64)
-        use_base = np.empty(self.n, np.uint8)
-        counts = np.zeros(3, np.int64)  # full, light, rebuild steps
-        for k0 in range(0, n, self.block):
-            k1 = min(n, k0 + self.block)
-            if self.regroup_due:  # only a detachment creates new chances to share
-                self.regroup()
-                self.regroup_due = False
-            active = np.array(self.live, np.int64)
-            slot_of_group[:] = -1
-            slot_of_group[active] = np.arange(len(active))
-            block = self._block_view(active, k0, k1, group_slot, use_base)
-            prepare_block(self.group_of, slot_of_group, self.score_id, self.g_score, block)
-            if len(active):
-                advance_groups(self.groups, block, inputs, k0, k1)
-            units, n_classes = self.classes(block)
-            with numba.parallel_chunksize(MEMBER_CHUNK):
-                advance_members(units, self.cfg, self.groups, block, inputs, k0, k1, self.dec)
-            self.stats["class_steps"] += int((self.units.rep_end[:n_classes] - k0).sum())
-            self.stats["base_steps"] += (k1 - k0) * len(active)
-            if finish_block(k0, k1, self.group_of, block, counts):
-                self.regroup_due = True
+        chunk = n if progress is None else PROGRESS_STEPS - PROGRESS_STEPS % self.block
+        for k0 in range(0, n, max(1, chunk)):
+            k1 = min(n, k0 + chunk)
+            shared_blocks(self.work, self.cfg, inputs, k0, k1, self.block, self.dec)
             if progress is not None:
                 progress.update((k1 - k0) * self.n)
-        for name, count in zip(("full_steps", "light_steps", "rebuild_steps"), counts.tolist()):
-            self.stats[name] += count
+
+
+def _sharing_rows(prms: np.ndarray, groups: Groups, sig: np.ndarray) -> Sharing:
+    n, g = len(prms), len(groups.prm)
+    table = 1 << max(4, int(2 * (n + g) - 1).bit_length())  # a power of two >= 2 (n + g)
+    prm_words = words(prms)
+    return Sharing(
+        group_of=np.full(n, -1, np.int64),
+        action_id=equal_row_ids(prm_words[:, ACTION_WORDS]),
+        score_id=equal_row_ids(prm_words[:, SCORE_WORDS]),
+        base_words=words(base_params(prms)),
+        gprm_words=words(groups.prm),
+        g_action=np.full(g, -1, np.int64),
+        g_score=np.full(g, -1, np.int64),
+        slot_of_group=np.full(g, -1, np.int64),
+        mark=np.zeros(g, np.int64),
+        live=np.zeros(g, np.int64),
+        free=np.arange(g - 1, -1, -1, dtype=np.int64),  # popped from the end: group 0 first
+        sig=np.ascontiguousarray(sig, np.int64),
+        rows=np.zeros(n + g, np.int64),
+        canon=np.zeros(n + g, np.int64),
+        made=np.zeros(n + g, np.int64),
+        table=np.full(table, -1, np.int64),
+        table_hash=np.zeros(table, np.uint64),
+        state=np.array([0, g, 1], np.int64),  # LIVE, FREE, DUE: nothing grouped yet
+        tally=np.zeros(len(TALLY), np.int64),
+    )
+
+
+def shard_bounds(n: int, samples: int, threads: int) -> list[tuple[int, int]]:
+    """Contiguous shards [lo, hi) of n configurations: SHARDS_PER_THREAD per thread on several
+    threads, fewer when a shard would hold less than MIN_SHARD_WORK configuration-samples (the
+    work decides, not only the cores), one on one thread (all the sharing there is)."""
+    shards = 1 if threads <= 1 else max(1, min(threads * SHARDS_PER_THREAD, n, n * samples // MIN_SHARD_WORK))
+    cuts = [i * n // shards for i in range(shards + 1)]
+    return list(zip(cuts[:-1], cuts[1:]))
+
+
+class _LockedProgress:
+    """One progress object updated from several shard threads."""
+
+    def __init__(self, progress):
+        self._progress = progress
+        self._lock = threading.Lock()
+
+    def update(self, n: int) -> None:
+        with self._lock:
+            self._progress.update(n)
+
+
+def sweep_shared(
+    prms, states, sample_dtype, capacity: int, inputs, progress=None, shards: int | None = None
+) -> tuple[DecisionRows, dict[str, int]]:
+    """Every configuration over ``inputs`` by shared trajectories: (decision rows, work counts).
+
+    The configurations are cut into independent shards (contiguous runs, each a
+    :class:`SharedSweep` of its own: one compiled call over the whole log, nogil), which
+    numba's thread count of threads (``NUMBA_NUM_THREADS``, ``numba.set_num_threads``; the
+    calling thread one of them) take from a queue until none is left. ``shards``: how many
+    (default: :func:`shard_bounds`). Decisions do not depend on either. ``states`` is
+    advanced in place.
+    """
+    n = len(prms)
+    threads = numba.get_num_threads()
+    if shards is None:
+        bounds = shard_bounds(n, len(inputs.y), threads)
+    else:
+        count = max(1, min(shards, n))
+        bounds = [(i * n // count, (i + 1) * n // count) for i in range(count)]
+    sig = signature_words(int(prms["p"].max()))
+    dec = DecisionRows(
+        step=np.full((n, capacity), -1, np.int64),
+        kind=np.zeros((n, capacity), np.int32),
+        reason=np.zeros((n, capacity), np.uint32),
+        count=np.zeros(n, np.int64),
+    )
+    sweeps = [
+        SharedSweep(prms[lo:hi], states[lo:hi], sample_dtype, 0, sig=sig, dec=DecisionRows(*(a[lo:hi] for a in dec)))
+        for lo, hi in bounds
+    ]
+    if len(sweeps) == 1 or threads <= 1:
+        for sweep in sweeps:
+            sweep.run(inputs, progress)
+    else:
+        locked = None if progress is None else _LockedProgress(progress)
+        queue = iter(sweeps)  # next() on a shared iterator: each shard is taken once (under the GIL)
+
+        def take_shards():
+            for sweep in queue:
+                sweep.run(inputs, locked)
+
+        helpers = min(threads, len(sweeps)) - 1
+        with ThreadPoolExecutor(helpers, thread_name_prefix="sweep-shard") as pool:
+            others = [pool.submit(take_shards) for _ in range(helpers)]
+            take_shards()  # the calling thread is one of the threads
+            for f in others:
+                f.result()
+    stats = {name: sum(s.stats[name] for s in sweeps) for name in TALLY}
+    return dec, stats

@@ -46,7 +46,7 @@ from mrac_telemetry.kernel.sweep import Inputs, sweep_block
 from mrac_telemetry.record_layout import EVENT_KIND_NAMES, INTERVENTION_KINDS, RESET_KINDS
 
 from .run_log import RunLog
-from .shared_sweep import SharedSweep, config_rows
+from .shared_sweep import config_rows, sweep_shared
 
 INTERVENTION_CODES = np.array(sorted(INTERVENTION_KINDS), np.int32)
 DECISION_CAPACITY = 256
@@ -271,19 +271,26 @@ def sweep_log(
 
 
 def run_kernel(
-    prms, states, inputs, sample_dtype, progress=None, capacity: int = DECISION_CAPACITY, method: str = "shared"
+    prms,
+    states,
+    inputs,
+    sample_dtype,
+    progress=None,
+    capacity: int = DECISION_CAPACITY,
+    method: str = "shared",
+    shards: int | None = None,
 ) -> SweepDecisions:
     """The compiled sweep: ``shared`` trajectories (default) or every configuration on its own
     (``bruteforce``, the reference); both give the same decisions bit for bit. ``inputs``:
-    the recorded y, r, u_limit, age and overrun (:data:`~mrac_telemetry.kernel.sweep.Inputs`)."""
+    the recorded y, r, u_limit, age and overrun (:data:`~mrac_telemetry.kernel.sweep.Inputs`).
+    ``shards``: the shared sweep's independent shards, one thread each (default: from the
+    thread count and the work, see :func:`replay.shared_sweep.sweep_shared`)."""
     if method not in METHODS:
         raise ConfigError(f"unknown sweep method {method!r} (expected one of {', '.join(METHODS)})")
     inputs = Inputs(*inputs)
     n = len(inputs.y)
     if method == "shared":
-        sw = SharedSweep(prms, states, sample_dtype, capacity)
-        sw.run(inputs, progress)
-        dec, stats = sw.dec, sw.stats
+        dec, stats = sweep_shared(prms, states, sample_dtype, capacity, inputs, progress, shards)
     else:
         cfg, dec = config_rows(prms, states, sample_dtype, capacity)
         for k0 in range(0, n, BLOCK):

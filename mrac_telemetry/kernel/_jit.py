@@ -20,7 +20,7 @@ kernel instead of compiling it again, and a read-only install caches like any ot
 this project's functions are placed there; other numba code in the process keeps numba's
 own cache locations.
 
-The parallel loops (the threshold sweep) run many short parallel regions. OpenMP's default
+The parallel loops (the reference threshold sweep, the audit's jobs) run many short parallel regions. OpenMP's default
 lets a thread that reaches a region's end spin for a while before it sleeps: on a machine
 whose cores are shared with other work, the spinning thread takes the CPU from the very
 thread it waits for, and the sweep on two threads ran ~3x slower than on one. Passive

@@ -1,13 +1,14 @@
-"""Compiled threshold sweep: many parameter records over one recorded input stream, in
-parallel over configurations (open loop: the recorded y, r, u_limit, age and overrun
-drive every configuration, as in a shadow replay).
+"""Compiled threshold sweep: many parameter records over one recorded input stream (open
+loop: the recorded y, r, u_limit, age and overrun drive every configuration, as in a
+shadow replay).
 
 Two drivers, one result (the decisions of every configuration, bit for bit):
 
 * :func:`sweep_block` -- every configuration runs the kernel's step on its own state
   record every step (the reference);
-* the shared driver (:class:`replay.shared_sweep.SharedSweep`, the host side; here its
-  compiled blocks) -- configurations whose controller states coincide share one
+* the shared driver (:func:`shared_blocks`, one compiled call for a whole sweep; its host
+  side, which lays out the arrays and runs shards of the configurations on several
+  threads, is :mod:`replay.shared_sweep`) -- configurations whose controller states coincide share one
   trajectory. Between two supervisor events, the state of a controller evolves the same
   for every configuration that differs only in decision thresholds, score weights and
   normalizers, and event-only settings (``DECISION_FIELDS``, ``SCORE_FIELDS``,
@@ -43,8 +44,12 @@ counted, not stored), :data:`Groups` (one group base per row), :data:`BlockView`
 block's active groups and each configuration's place in them), :data:`Units`,
 :data:`ClassKeys` and :data:`SortScratch` (the work units of :func:`form_units`).
 
+The reference driver runs in parallel over configurations (a ``prange``); the shared
+driver's blocks run one after the other on the calling thread (:func:`shared_blocks`):
+its parallelism is the host's shards, never a parallel region per block.
+
 The step is inlined into the loops that run it (:func:`_full_steps`, :func:`advance_group`);
-each parallel loop calls one such compiled function per item, since a step inlined into a
+the loops over items call one such compiled function per item, since a step inlined into a
 ``prange`` body compiles for minutes.
 """
 
@@ -293,17 +298,6 @@ def copy_words(dst, src):
         dst[b] = src[b]
 
 
-@parallel_jit
-def advance_groups(groups, block, inp, k0, k1):
-    """Run each active group's base step k0..k1-1 and record what its members need.
-
-    block.snap[a, j] receives the group's state entering step k0 + j * SNAPSHOT_EVERY, from
-    which a detaching member rebuilds the state entering its own step.
-    """
-    for a in numba.prange(block.active.shape[0]):
-        advance_group(np.int64(a), groups, block, inp, k0, k1)
-
-
 @inline_jit
 def _trace_step(t, k, rec, s, flag):
     """What the members read of the base's step k: its monitor values and shared counters."""
@@ -324,9 +318,9 @@ def _trace_step(t, k, rec, s, flag):
     t["last_reset_time"] = s["last_reset_time"]
 
 
-@jit  # the parallel loops call one compiled function per item: their own bodies stay small
+@jit  # one compiled function per item: the block's loops over items stay small
 def advance_group(a, groups, block, inp, k0, k1):
-    """One group's base over k0..k1-1 (see :func:`advance_groups`)."""
+    """Active group a's base step k0..k1-1, recording what its members need (see :func:`block_bases`)."""
     g = block.active[a]
     q = groups.prm[g]
     s = groups.st[g]
@@ -426,29 +420,9 @@ def _member_steps(c, ks, cfg, groups, block, inp, k0, k1, dec):
     _full_steps(q, s, inp, k, k1, rec, ev, ctl, c, dec)
 
 
-@parallel_jit
-def advance_members(units, cfg, groups, block, inp, k0, k1, dec):
-    """Every configuration over k0..k1-1: light steps while attached to a group, full steps otherwise.
-
-    Work comes in :data:`Units`: unit u is units.members[first[u] : first[u] + size[u]]. A
-    unit of one is a configuration on its own. A larger unit is a *class* (see
-    :func:`form_units`): seed-supervised members of one group whose supervisors evolve
-    alike until one of them fires. Its representative (units.rep_prm[u], the members'
-    parameters with their smallest persistence and dwell times, so it fires no later than
-    any of them) runs the light steps for all; at the step where it would act (rep_end[u])
-    each member takes the shared counters and goes on alone.
-
-    block.group_slot[c]: index into block.active (and block.trace, block.snap) of c's group,
-    -1 when detached. block.detached_at[c] receives the step at which c left its group in
-    this block (-1: it did not).
-    """
-    for u in numba.prange(units.first.shape[0]):
-        advance_unit(np.int64(u), units, cfg, groups, block, inp, k0, k1, dec)
-
-
-@jit  # called from the parallel loop (see advance_group)
+@jit  # see advance_group
 def advance_unit(u, units, cfg, groups, block, inp, k0, k1, dec):
-    """Work unit u over k0..k1-1 (see :func:`advance_members`)."""
+    """Work unit u over k0..k1-1 (see :func:`block_members`)."""
     first = units.first[u]
     size = units.size[u]
     ks = k0
@@ -677,6 +651,264 @@ def _rows_equal(words, a, b):
         if words[a, j] != words[b, j]:
             return False
     return True
+
+
+# ----------------------------------------------------------------------- the block loop
+# The shared driver's bookkeeping between blocks, compiled with the blocks so that a whole
+# sweep (or a shard of one) is a single compiled call: no Python, GIL or thread barrier
+# between its blocks (see replay.shared_sweep).
+#
+# Sharing -- per configuration c: group_of[c] (its group, -1: detached), action_id[c] and
+# score_id[c] (equal for configurations equal on ACTION_FIELDS / SCORE_FIELDS), base_words[c]
+# (its parameters as a group base, in 64-bit words); per group g: gprm_words[g] (the base's
+# parameter words), g_action[g] and g_score[g] (its template's ids), slot_of_group[g] (its
+# slot in this block, -1: none), mark[g] (scratch); live[:state[LIVE]] the live groups in
+# ascending order, free[:state[FREE]] the free group ids (a stack); sig: the state words a
+# trajectory is shared on (see replay.shared_sweep.signature_words); regroup's scratch rows,
+# canon, made (n + g entries) and table, table_hash (a power of two >= 2 (n + g) entries);
+# state[DUE]: a member left its group in the last block; tally: the work counts (TALLY).
+Sharing = namedtuple(
+    "Sharing",
+    [
+        "group_of",
+        "action_id",
+        "score_id",
+        "base_words",
+        "gprm_words",
+        "g_action",
+        "g_score",
+        "slot_of_group",
+        "mark",
+        "live",
+        "free",
+        "sig",
+        "rows",
+        "canon",
+        "made",
+        "table",
+        "table_hash",
+        "state",
+        "tally",
+    ],
+)
+LIVE, FREE, DUE = 0, 1, 2  # indices into Sharing.state
+TALLY = ("full_steps", "light_steps", "rebuild_steps", "class_steps", "base_steps", "groups_formed")
+FULL, LIGHT, REBUILD, CLASS, BASE, FORMED = range(len(TALLY))  # indices into Sharing.tally (finish_block: the first 3)
+# the block's buffers: snap and trace (one row per group), group_slot, use_base and
+# detached_at (one entry per configuration); see BlockView
+BlockBuffers = namedtuple("BlockBuffers", ["snap", "trace", "group_slot", "use_base", "detached_at"])
+# everything a shared sweep keeps besides the configurations' own rows (Configs, DecisionRows)
+SharedWork = namedtuple("SharedWork", ["sharing", "buffers", "groups", "keys", "units", "sort"])
+
+
+@inline_jit
+def _key_word(sh, cfg, groups, r, n_live, j):
+    """Word j of regroup's row r's key: the state's sig words, then the action id. Rows below
+    n_live are the live groups sh.rows[r], the others the detached configurations sh.rows[r]."""
+    i = sh.rows[r]
+    if j == sh.sig.shape[0]:
+        return np.uint64(sh.g_action[i]) if r < n_live else np.uint64(sh.action_id[i])
+    return groups.st_words[i, sh.sig[j]] if r < n_live else cfg.states_words[i, sh.sig[j]]
+
+
+@inline_jit
+def _key_hash(sh, cfg, groups, r, n_live):
+    """FNV-1a over row r's key words, then a final mix (the table's slot takes the low bits)."""
+    h = np.uint64(14695981039346656037)
+    for j in range(sh.sig.shape[0] + 1):
+        h = (h ^ _key_word(sh, cfg, groups, r, n_live, j)) * np.uint64(1099511628211)
+    h ^= h >> np.uint64(33)
+    h *= np.uint64(0xFF51AFD7ED558CCD)
+    return h ^ (h >> np.uint64(33))
+
+
+@inline_jit
+def _keys_equal(sh, cfg, groups, a, b, n_live):
+    for j in range(sh.sig.shape[0] + 1):
+        if _key_word(sh, cfg, groups, a, n_live, j) != _key_word(sh, cfg, groups, b, n_live, j):
+            return False
+    return True
+
+
+@jit
+def canonical_keys(sh, cfg, groups, m, n_live):
+    """sh.canon[r] = the first of regroup's rows 0..m-1 whose key equals row r's: an
+    open-addressing table of the rows seen, keys compared word by word (exact whatever the hash)."""
+    table = sh.table
+    mask = table.shape[0] - 1
+    for i in range(table.shape[0]):
+        table[i] = -1
+    for r in range(m):
+        h = _key_hash(sh, cfg, groups, r, n_live)
+        slot = np.int64(h & np.uint64(mask))
+        lead = r
+        while table[slot] >= 0:
+            t = table[slot]
+            if sh.table_hash[slot] == h and _keys_equal(sh, cfg, groups, t, r, n_live):
+                lead = t
+                break
+            slot = (slot + 1) & mask
+        if lead == r:
+            table[slot] = r
+            sh.table_hash[slot] = h
+        sh.canon[r] = lead
+
+
+@inline_jit
+def _create_group(sh, cfg, groups, c):
+    """A free group with configuration c as its template (its base parameters and state)."""
+    top = sh.state[FREE] - 1
+    g = sh.free[top]
+    sh.state[FREE] = top
+    copy_words(sh.gprm_words[g], sh.base_words[c])
+    copy_words(groups.st_words[g], cfg.states_words[c])
+    groups.ectl[g, 0] = 0
+    groups.ectl[g, 1] = 0
+    sh.g_action[g] = sh.action_id[c]
+    sh.g_score[g] = sh.score_id[c]
+    sh.tally[FORMED] += 1
+    return g
+
+
+@inline_jit
+def _collect_live(sh, n_live_before):
+    """The groups that have members become sh.live (ascending); the old ones left empty are freed."""
+    mark = sh.mark
+    for g in range(mark.shape[0]):
+        mark[g] = 0
+    for c in range(sh.group_of.shape[0]):
+        if sh.group_of[c] >= 0:
+            mark[sh.group_of[c]] = 1
+    for a in range(n_live_before):
+        g = sh.rows[a]
+        if mark[g] == 0:
+            sh.free[sh.state[FREE]] = g
+            sh.state[FREE] += 1
+    n_live = 0
+    for g in range(mark.shape[0]):
+        if mark[g] == 1:
+            sh.live[n_live] = g
+            n_live += 1
+    sh.state[LIVE] = n_live
+
+
+@jit
+def regroup(sh, cfg, groups):
+    """Join detached configurations to the live group with their key (its state's sig words
+    and its action id), merge live groups that share a key into the first of them (one base
+    suffices), and make each set of two or more detached configurations that share a key
+    (and no group's) a group, its first member the template, while free groups last.
+
+    Rows (sh.rows) are the live groups, then the detached configurations in ascending order:
+    a row's canonical row (see :func:`canonical_keys`) is a group whenever a group has its key.
+    """
+    n = sh.group_of.shape[0]
+    n_live = sh.state[LIVE]
+    rows = sh.rows
+    m = n_live
+    for c in range(n):
+        if sh.group_of[c] < 0:
+            rows[m] = c
+            m += 1
+    if m == n_live and n_live < 2:
+        return
+    for a in range(n_live):
+        rows[a] = sh.live[a]
+    canonical_keys(sh, cfg, groups, m, n_live)
+    canon = sh.canon
+    for a in range(n_live):  # mark: the group each live group merges into (itself if none)
+        sh.mark[rows[a]] = rows[canon[a]]
+    for c in range(n):
+        if sh.group_of[c] >= 0:
+            sh.group_of[c] = sh.mark[sh.group_of[c]]
+    made = sh.made  # per leading detached row: first its set's size, then its new group (-1: none)
+    for r in range(n_live, m):
+        made[r] = 0
+    for r in range(n_live, m):
+        if canon[r] >= n_live:
+            made[canon[r]] += 1
+    for r in range(n_live, m):  # ascending: a set's leader (its first row) comes before its other rows
+        lead = canon[r]
+        if lead < n_live:
+            sh.group_of[rows[r]] = rows[lead]
+        elif lead == r:
+            made[r] = _create_group(sh, cfg, groups, rows[r]) if made[r] >= 2 and sh.state[FREE] > 0 else -1
+            sh.group_of[rows[r]] = made[r]
+        else:
+            sh.group_of[rows[r]] = made[lead]
+    _collect_live(sh, n_live)
+
+
+@inline_jit
+def _block_view(sh, buf, k0, k1):
+    n_live = sh.state[LIVE]
+    slots = max(1, n_live)
+    return BlockView(
+        sh.live[:n_live], buf.snap[:slots], buf.trace[:slots, : k1 - k0], buf.group_slot, buf.use_base, buf.detached_at
+    )
+
+
+@jit
+def block_bases(work, inp, k0, k1):
+    """Open block k0..k1-1 (each configuration's slot in the live groups, see
+    :func:`prepare_block`) and run every live group's base over it (:func:`advance_group`).
+
+    block.snap[a, j] receives group slot a's state entering step k0 + j * SNAPSHOT_EVERY, from
+    which a detaching member rebuilds the state entering its own step.
+    """
+    sh = work.sharing
+    for g in range(sh.slot_of_group.shape[0]):
+        sh.slot_of_group[g] = -1
+    for a in range(sh.state[LIVE]):
+        sh.slot_of_group[sh.live[a]] = a
+    block = _block_view(sh, work.buffers, k0, k1)
+    prepare_block(sh.group_of, sh.slot_of_group, sh.score_id, sh.g_score, block)
+    for a in range(sh.state[LIVE]):
+        advance_group(np.int64(a), work.groups, block, inp, k0, k1)
+    sh.tally[BASE] += (k1 - k0) * sh.state[LIVE]
+
+
+@jit
+def block_members(work, cfg, inp, k0, k1, dec):
+    """Every configuration over block k0..k1-1 (after :func:`block_bases`): light steps while
+    attached to a group, full steps otherwise; then detach those that left (state[DUE]).
+
+    Work comes in :data:`Units` (:func:`form_units`): unit u is units.members[first[u] :
+    first[u] + size[u]]. A unit of one is a configuration on its own. A larger unit is a
+    *class*: seed-supervised members of one group whose supervisors evolve alike until one
+    of them fires. Its representative (units.rep_prm[u], the members' parameters with their
+    smallest persistence and dwell times, so it fires no later than any of them) runs the
+    light steps for all; at the step where it would act (rep_end[u]) each member takes the
+    shared counters and goes on alone.
+
+    block.group_slot[c]: index into block.active (and block.trace, block.snap) of c's group,
+    -1 when detached. block.detached_at[c] receives the step at which c left its group in
+    this block (-1: it did not).
+    """
+    sh = work.sharing
+    block = _block_view(sh, work.buffers, k0, k1)
+    units = work.units
+    n_units, n_classes = form_units(block, cfg, work.keys, units, work.sort)
+    for u in range(n_units):
+        advance_unit(np.int64(u), units, cfg, work.groups, block, inp, k0, k1, dec)
+    for u in range(n_classes):
+        sh.tally[CLASS] += units.rep_end[u] - k0
+    if finish_block(k0, k1, sh.group_of, block, sh.tally):
+        sh.state[DUE] = 1
+
+
+@jit
+def shared_blocks(work, cfg, inp, k_begin, k_end, block_len, dec):
+    """The shared driver over steps k_begin..k_end-1 in blocks of block_len (k_begin a
+    multiple of it): regroup when a member left in the last block, then the block's bases
+    and members. ``work``: :data:`SharedWork`."""
+    for k0 in range(k_begin, k_end, block_len):
+        k1 = min(k_end, k0 + block_len)
+        if work.sharing.state[DUE] == 1:  # only a detachment creates new chances to share
+            regroup(work.sharing, cfg, work.groups)
+            work.sharing.state[DUE] = 0
+        block_bases(work, inp, k0, k1)
+        block_members(work, cfg, inp, k0, k1, dec)
 
 
 ACTION_FIELDS = tuple(n for n in PARAM_DTYPE.names if n not in DECISION_FIELDS + SCORE_FIELDS + EVENT_ONLY_FIELDS)

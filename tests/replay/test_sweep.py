@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from mrac_telemetry.errors import ConfigError
 from mrac_telemetry.kernel import sweep as K
 from mrac_telemetry.kernel.layout import PARAM_DTYPE, STATE_DTYPE
+from mrac_telemetry.record_layout import sample_dtype
 from mrac_telemetry.scenarios import Label
 from replay import shared_sweep
 from replay.engine import shadow
@@ -128,6 +129,74 @@ def test_shared_equals_bruteforce_benchmark_grid(seed_log, seed_config):
     brute = sweep_log(seed_log, configs, method="bruteforce")
     assert same_decisions(shared, brute)
     assert shared.stats["class_steps"] > 0 and shared.stats["rebuild_steps"] > 0
+
+
+def test_shards_give_the_reference_decisions(seed_log, seed_config):
+    """Independent shards of the configurations on their own threads, and a progress bar's
+    chunked run, give the per-configuration reference's decisions bit for bit."""
+
+    class Counter:
+        done = 0
+
+        def update(self, n):
+            self.done += n
+
+    configs = threshold_grid(seed_config)
+    prms, states = parameter_records(configs)
+    inputs = tuple(np.ascontiguousarray(seed_log.samples[n]) for n in ("y", "r", "u_limit", "age", "overrun"))
+    dtype = seed_log.samples.dtype
+    brute = run_kernel(prms, states.copy(), inputs, dtype, method="bruteforce")
+    one = run_kernel(prms, states.copy(), inputs, dtype, shards=1)
+    progress = Counter()
+    three = run_kernel(prms, states.copy(), inputs, dtype, progress=progress, shards=3)
+    assert same_decisions(one, brute) and same_decisions(three, brute)
+    assert three.stats != one.stats  # three shards really ran apart (other groups, other work)
+    assert progress.done == len(configs) * len(inputs[0])
+
+
+def _sweep_of(configs, theta):
+    """A SharedSweep of ``configs`` before its first block, configuration c's theta[0] set to theta[c]."""
+    prms, states = parameter_records(configs)
+    states["theta"][:, 0] = theta
+    return shared_sweep.SharedSweep(prms, states, sample_dtype(2), 4)
+
+
+def _regroup(sweep) -> list[int]:
+    K.regroup(sweep.work.sharing, sweep.cfg, sweep.work.groups)
+    return sweep.work.sharing.group_of.tolist()
+
+
+def test_regroup_forms_groups_and_merges_groups_on_one_key(seed_config):
+    """Detached configurations with one state form a group (free groups in order); live groups
+    whose bases come to one state merge into the first."""
+    sweep = _sweep_of([seed_config] * 6, [0.5, 0.5, 0.5, 0.7, 0.7, 0.7])
+    assert _regroup(sweep) == [0, 0, 0, 1, 1, 1]
+    groups = sweep.work.groups
+    groups.st_words[1] = groups.st_words[0]
+    assert _regroup(sweep) == [0] * 6
+    assert sweep.work.sharing.state[K.LIVE] == 1 and sweep.stats["groups_formed"] == 2
+
+
+def test_regroup_rejoins_and_keeps_actions_apart(seed_config):
+    """A detached configuration joins the group of its state, two detached ones on a new state
+    form a group, and one whose action parameters differ never shares, whatever its state."""
+    other = seed_config.with_overrides({"adaptation.gamma": [3.0, 3.0]})
+    sweep = _sweep_of([seed_config] * 5 + [other], [0.5] * 6)
+    assert _regroup(sweep) == [0] * 5 + [-1]
+    sharing, states = sweep.work.sharing, sweep.cfg.states
+    sharing.group_of[2:5] = -1
+    states["theta"][3:5, 0] = 0.9
+    assert _regroup(sweep) == [0, 0, 0, 1, 1, -1]
+
+
+def test_regroup_forms_no_group_without_a_free_one(seed_config):
+    """Two groups of two use up four configurations' groups: a pair that leaves them for a new
+    common state stays detached."""
+    sweep = _sweep_of([seed_config] * 4, [0.5, 0.5, 0.7, 0.7])
+    assert _regroup(sweep) == [0, 0, 1, 1]
+    sweep.work.sharing.group_of[[1, 3]] = -1
+    sweep.cfg.states["theta"][[1, 3], 0] = 0.9
+    assert _regroup(sweep) == [0, -1, 1, -1]
 
 
 def test_sweep_through_overflow(seed_log, seed_config):
