@@ -67,8 +67,10 @@ SHARDS_PER_THREAD = 2
 # a shard has at least this many configuration-samples of work (~5 ms at the sweep's
 # speed: a shard's setup and the sharing lost across shards are then small against it)
 MIN_SHARD_WORK = 1_000_000
-# the compiled loop returns to the host every this many steps when there is a progress bar
-PROGRESS_STEPS = 16 * BLOCK
+# the compiled loop returns to the host every this many steps (a progress bar moves, an
+# interrupt stops every shard; the call's own cost, ~0.1 ms, is then under 1 % of the work
+# from about 20 configurations on)
+CHUNK_STEPS = 64 * BLOCK
 
 
 def _word_index(dtype: np.dtype, names, p: int | None = None) -> np.ndarray:
@@ -235,12 +237,14 @@ class SharedSweep:
         """The work done so far: steps by kind (full, light, rebuild, class, base) and groups formed."""
         return dict(zip(TALLY, self.work.sharing.tally.tolist()))
 
-    def run(self, inputs, progress=None) -> None:
-        """Sweep every configuration over ``inputs`` (:data:`~mrac_telemetry.kernel.sweep.Inputs`):
-        one compiled call, or one per PROGRESS_STEPS steps with a progress bar."""
+    def run(self, inputs, progress=None, stop: threading.Event | None = None) -> None:
+        """Sweep every configuration over ``inputs`` (:data:`~mrac_telemetry.kernel.sweep.Inputs`),
+        CHUNK_STEPS steps per compiled call; ``stop`` set: return at the next chunk's start."""
         n = len(inputs.y)
-        chunk = n if progress is None else PROGRESS_STEPS - PROGRESS_STEPS % self.block
-        for k0 in range(0, n, max(1, chunk)):
+        chunk = CHUNK_STEPS - CHUNK_STEPS % self.block
+        for k0 in range(0, n, chunk):
+            if stop is not None and stop.is_set():
+                return
             k1 = min(n, k0 + chunk)
             shared_blocks(self.work, self.cfg, inputs, k0, k1, self.block, self.dec)
             if progress is not None:
@@ -331,10 +335,15 @@ def sweep_shared(
     else:
         locked = None if progress is None else _LockedProgress(progress)
         queue = iter(sweeps)  # next() on a shared iterator: each shard is taken once (under the GIL)
+        stop = threading.Event()  # set when a thread fails or the caller is interrupted: the others stop
 
         def take_shards():
-            for sweep in queue:
-                sweep.run(inputs, locked)
+            try:
+                for sweep in queue:
+                    sweep.run(inputs, locked, stop)
+            except BaseException:
+                stop.set()
+                raise
 
         helpers = min(threads, len(sweeps)) - 1
         with ThreadPoolExecutor(helpers, thread_name_prefix="sweep-shard") as pool:

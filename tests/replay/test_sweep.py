@@ -131,27 +131,49 @@ def test_shared_equals_bruteforce_benchmark_grid(seed_log, seed_config):
     assert shared.stats["class_steps"] > 0 and shared.stats["rebuild_steps"] > 0
 
 
-def test_shards_give_the_reference_decisions(seed_log, seed_config):
-    """Independent shards of the configurations on their own threads, and a progress bar's
-    chunked run, give the per-configuration reference's decisions bit for bit."""
+class _Progress:
+    """Counts the configuration-samples reported; the report number ``fail_at`` raises (once)."""
 
-    class Counter:
-        done = 0
+    def __init__(self, fail_at=None):
+        self.done = 0
+        self.calls = 0
+        self.fail_at = fail_at
 
-        def update(self, n):
-            self.done += n
+    def update(self, n):
+        self.calls += 1
+        if self.calls == self.fail_at:
+            raise RuntimeError("progress failed")
+        self.done += n
 
+
+def _seed_inputs(log):
+    return tuple(np.ascontiguousarray(log.samples[n]) for n in ("y", "r", "u_limit", "age", "overrun"))
+
+
+def test_shards_give_the_reference_decisions(seed_log, seed_config, monkeypatch):
+    """Independent shards of the configurations on their own threads, each run in several
+    compiled calls (its state carried between them), give the reference's decisions bit for bit."""
+    monkeypatch.setattr(shared_sweep, "CHUNK_STEPS", 4 * shared_sweep.BLOCK)
     configs = threshold_grid(seed_config)
     prms, states = parameter_records(configs)
-    inputs = tuple(np.ascontiguousarray(seed_log.samples[n]) for n in ("y", "r", "u_limit", "age", "overrun"))
-    dtype = seed_log.samples.dtype
+    inputs, dtype = _seed_inputs(seed_log), seed_log.samples.dtype
     brute = run_kernel(prms, states.copy(), inputs, dtype, method="bruteforce")
     one = run_kernel(prms, states.copy(), inputs, dtype, shards=1)
-    progress = Counter()
+    progress = _Progress()
     three = run_kernel(prms, states.copy(), inputs, dtype, progress=progress, shards=3)
     assert same_decisions(one, brute) and same_decisions(three, brute)
     assert three.stats != one.stats  # three shards really ran apart (other groups, other work)
-    assert progress.done == len(configs) * len(inputs[0])
+    assert progress.done == len(configs) * len(inputs[0]) and progress.calls == 3 * 12
+
+
+def test_a_failing_shard_stops_every_shard(seed_log, seed_config, monkeypatch):
+    """An error in one shard's thread reaches the caller, and the other shards stop at their next chunk."""
+    monkeypatch.setattr(shared_sweep, "CHUNK_STEPS", shared_sweep.BLOCK)
+    prms, states = parameter_records(threshold_grid(seed_config))
+    progress = _Progress(fail_at=3)
+    with pytest.raises(RuntimeError, match="progress failed"):
+        run_kernel(prms, states, _seed_inputs(seed_log), seed_log.samples.dtype, progress=progress, shards=3)
+    assert progress.calls < 47  # a shard has 47 chunks: no other shard went on to its end
 
 
 def _sweep_of(configs, theta):
