@@ -6,6 +6,11 @@ best of the repeats, in wall and CPU time, as the production run does it (one co
 pieces called block by block from here -- regrouping (``regroup``), base trajectories
 (``block_bases``) and members (``block_members``) -- and prints the kernel's work counts
 with the cost per base step and per configuration-sample.
+
+Then the threads: the production call (:func:`replay.sweep.run_kernel`) on one thread and
+on all of numba's, alternating, each thread's CPU time over the shards it took. The
+largest is the *CPU makespan*, the wall time the sweep would take with a core per thread:
+on a machine other work keeps busy, wall time says more about the others than the sweep.
 """
 
 from __future__ import annotations
@@ -64,6 +69,45 @@ def profile(repeats: int = 10) -> tuple[dict[str, float], dict[str, int]]:
     return best, stats
 
 
+def thread_cpu(repeats: int = 10) -> dict[int, tuple[float, list[float]]]:
+    """Per thread count (1, numba's): the best CPU makespan and that run's CPU per thread."""
+    import threading
+
+    import numba
+
+    import replay.shared_sweep as host
+    from replay.sweep import parameter_records, run_kernel
+
+    from .bench_sweep import seed_inputs, threshold_grid
+
+    cfg, dtype, inputs = seed_inputs()
+    prms, states = parameter_records(threshold_grid(cfg))
+    spent: dict[str, float] = {}
+    original = host.SharedSweep.run
+
+    def run(sweep, *args):
+        t0 = time.thread_time()
+        original(sweep, *args)
+        name = threading.current_thread().name
+        spent[name] = spent.get(name, 0.0) + time.thread_time() - t0
+
+    counts = sorted({1, numba.config.NUMBA_NUM_THREADS})
+    best: dict[int, tuple[float, list[float]]] = {t: (float("inf"), []) for t in counts}
+    host.SharedSweep.run = run
+    try:
+        for _ in range(repeats):
+            for threads in counts:
+                numba.set_num_threads(threads)
+                spent.clear()
+                run_kernel(prms, states.copy(), inputs, dtype)
+                if max(spent.values()) < best[threads][0]:
+                    best[threads] = (max(spent.values()), sorted(spent.values(), reverse=True))
+    finally:
+        host.SharedSweep.run = original
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    return best
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.profile_sweep", description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=10)
@@ -76,6 +120,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"cfg-sample {best['run_cpu'] / max(1, cfg_samples) * 1e9:8.2f} ns CPU (whole run)")
     for name, count in stats.items():
         print(f"{name:20s} {count:12,d}")
+    for threads, (makespan, per_thread) in thread_cpu(args.repeats).items():
+        rate = cfg_samples / makespan
+        cpus = " + ".join(f"{t * 1e3:.1f}" for t in per_thread)
+        print(
+            f"{threads} thread(s): CPU makespan {makespan * 1e3:6.1f} ms ({rate:.3g} cfg-samples/s), threads {cpus} ms"
+        )
     return 0
 
 
