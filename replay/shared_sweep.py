@@ -9,9 +9,10 @@ ids that say which configurations may share a base and hands the compiled loop i
 Threads. The shared driver's blocks are short (a few hundred steps, about a millisecond of
 work), and each depends on the one before. Run as parallel regions, every block ended on a
 barrier: with another process on one of two cores each block waited for the thread that
-process had preempted, and two threads swept slower than one. Now each thread runs a shard
-(a contiguous run of configurations) as one compiled call over the whole log, nogil, with
-no barrier but the end: a thread that gets less CPU delays only its own shard. Decisions
+process had preempted, and two threads swept slower than one. Now each thread runs whole
+shards (contiguous runs of configurations, taken from a queue), each in compiled calls of
+CHUNK_STEPS steps, nogil, with no barrier but the end: a thread that gets less CPU delays
+only its own shard and takes fewer of them. Decisions
 are unchanged (a configuration's decisions never depend on whom it shares a base with);
 the cost is sharing across shards (a trajectory two shards both follow runs once in each).
 """
@@ -305,7 +306,7 @@ def sweep_shared(
     """Every configuration over ``inputs`` by shared trajectories: (decision rows, work counts).
 
     The configurations are cut into independent shards (contiguous runs, each a
-    :class:`SharedSweep` of its own: one compiled call over the whole log, nogil), which
+    :class:`SharedSweep` of its own, compiled and nogil between its chunks), which
     numba's thread count of threads (``NUMBA_NUM_THREADS``, ``numba.set_num_threads``; the
     calling thread one of them) take from a queue until none is left. ``shards``: how many
     (default: :func:`shard_bounds`). Decisions do not depend on either. ``states`` is

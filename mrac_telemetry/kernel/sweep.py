@@ -6,9 +6,10 @@ Two drivers, one result (the decisions of every configuration, bit for bit):
 
 * :func:`sweep_block` -- every configuration runs the kernel's step on its own state
   record every step (the reference);
-* the shared driver (:func:`shared_blocks`, one compiled call for a whole sweep; its host
-  side, which lays out the arrays and runs shards of the configurations on several
-  threads, is :mod:`replay.shared_sweep`) -- configurations whose controller states coincide share one
+* the shared driver (:func:`shared_blocks`, one compiled call for a whole sweep or a chunk
+  of its steps; its host side, which lays out the arrays and runs shards of the
+  configurations on several threads, is :mod:`replay.shared_sweep`) -- configurations whose
+  controller states coincide share one
   trajectory. Between two supervisor events, the state of a controller evolves the same
   for every configuration that differs only in decision thresholds, score weights and
   normalizers, and event-only settings (``DECISION_FIELDS``, ``SCORE_FIELDS``,
@@ -654,9 +655,9 @@ def _rows_equal(words, a, b):
 
 
 # ----------------------------------------------------------------------- the block loop
-# The shared driver's bookkeeping between blocks, compiled with the blocks so that a whole
-# sweep (or a shard of one) is a single compiled call: no Python, GIL or thread barrier
-# between its blocks (see replay.shared_sweep).
+# The shared driver's bookkeeping between blocks, compiled with the blocks so that a sweep
+# (a shard of one, a chunk of its steps) is a single compiled call: no Python, GIL or thread
+# barrier between its blocks (see replay.shared_sweep).
 #
 # Sharing -- per configuration c: group_of[c] (its group, -1: detached), action_id[c] and
 # score_id[c] (equal for configurations equal on ACTION_FIELDS / SCORE_FIELDS), base_words[c]
