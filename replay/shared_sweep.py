@@ -62,9 +62,11 @@ BLOCK = 256
 # benchmark grid, the half with the lower score_on costs 4x the other), and a thread that
 # gets less CPU (another process on its core) should take fewer shards. More shards cost
 # sharing: measured on the benchmark grid, 2, 4, 8 and 16 shards cost 0.98, 1.08, 1.15 and
-# 1.44 times the CPU of one sweep, with the costliest shard 77, 55, 31 and 21 % of it; on
-# two threads 4 and 8 shards end about together (~0.55 of one sweep), 4 for less CPU.
-SHARDS_PER_THREAD = 2
+# 1.44 times the CPU of one sweep, with the costliest shard 77, 55, 31 and 21 % of it. On
+# two idle cores 4 and 8 shards end about together (~0.55 of one sweep); with one core
+# shared with another process, 8 end at ~0.77 of one sweep whichever thread is slowed,
+# 4 at ~0.74 or ~1.1, as the costliest shard lands on the full or the shared core.
+SHARDS_PER_THREAD = 4
 # a shard has at least this many configuration-samples of work (~5 ms at the sweep's
 # speed: a shard's setup and the sharing lost across shards are then small against it)
 MIN_SHARD_WORK = 1_000_000
