@@ -13,8 +13,8 @@ per chunk, the same checks).
 
 Data: the seed scenario at dt = 1 ms (120,000 samples of p = 2). Rates are samples per
 second including file open, summary and close; the median of the repeats is reported.
-``*_zstd_fast``: the same with ``telemetry.mcap_level = -1`` (a fast zstd level;
-files about 1% larger; the default stays 1).
+The files are written at the default ``telemetry.mcap_level`` (-1, a fast zstd level);
+``*_zstd_1``: the same at level 1 (the default before; files about 1% smaller).
 """
 
 from __future__ import annotations
@@ -34,13 +34,13 @@ FIGURES = [
     ("mcap_write_samples_per_s", "mcap_raw_write_samples_per_s", "samples/s", "higher"),
     ("mcap_read_samples_per_s", "mcap_raw_read_samples_per_s", "samples/s", "higher"),
     ("mcap_block_read_samples_per_s", "mcap_raw_read_samples_per_s", "samples/s", "higher"),
-    ("mcap_write_samples_per_s_zstd_fast", "mcap_raw_write_samples_per_s", "samples/s", "higher"),
-    ("mcap_read_samples_per_s_zstd_fast", "mcap_raw_read_samples_per_s", "samples/s", "higher"),
+    ("mcap_write_samples_per_s_zstd_1", "mcap_raw_write_samples_per_s", "samples/s", "higher"),
+    ("mcap_read_samples_per_s_zstd_1", "mcap_raw_read_samples_per_s", "samples/s", "higher"),
     ("rrd_write_samples_per_s", "rrd_sdk_write_samples_per_s", "samples/s", "higher"),
     ("rrd_sdk_write_samples_per_s", None, "samples/s", "higher"),
     ("mcap_raw_write_samples_per_s", None, "samples/s", "higher"),
     ("mcap_raw_read_samples_per_s", None, "samples/s", "higher"),
-    ("mcap_zstd_fast_size_ratio", None, "x", "lower"),
+    ("mcap_zstd_1_size_ratio", None, "x", "lower"),
     ("hour_run_record_samples_per_s", None, "samples/s", "higher"),
     ("hour_run_rss_growth_mb", None, "MB", "lower"),
     ("hour_run_peak_rss_mb", None, "MB", "lower"),
@@ -220,13 +220,13 @@ def throughput(quick: bool) -> dict[str, float]:
             "rrd_sdk_write_samples_per_s": lambda: _sdk_write(tmp / "sdk.rrd", info, calls),
         }
         out.update(_median_rates(len(samples), rrd, repeats))
-        fast_info = attrs.evolve(info, config=cfg.with_overrides({"telemetry.mcap_level": -1}))
-        quick_file = tmp / "zstd-fast.mcap"
-        out["mcap_write_samples_per_s_zstd_fast"] = _median_rate(
-            len(samples), lambda: _feed(McapSink(quick_file), fast_info, samples, block), repeats
+        level1_info = attrs.evolve(info, config=cfg.with_overrides({"telemetry.mcap_level": 1}))
+        quick_file = tmp / "zstd-1.mcap"
+        out["mcap_write_samples_per_s_zstd_1"] = _median_rate(
+            len(samples), lambda: _feed(McapSink(quick_file), level1_info, samples, block), repeats
         )
-        out["mcap_read_samples_per_s_zstd_fast"] = _median_rate(len(samples), lambda: read_mcap(quick_file), repeats)
-        out["mcap_zstd_fast_size_ratio"] = quick_file.stat().st_size / fast.stat().st_size
+        out["mcap_read_samples_per_s_zstd_1"] = _median_rate(len(samples), lambda: read_mcap(quick_file), repeats)
+        out["mcap_zstd_1_size_ratio"] = quick_file.stat().st_size / fast.stat().st_size
         raw = tmp / "raw.mcap"
         out["mcap_raw_write_samples_per_s"] = _median_rate(
             raw_n, lambda: _raw_write(raw, samples[:raw_n], cfg), max(1, repeats // 2)

@@ -5,7 +5,7 @@ On a shared machine wall clocks say little; CPU time (all threads of the process
 at 1 kHz) it prints each path's CPU time and rate beside its baseline measured the same way
 in the same process: the fast MCAP writer and the official writer, ``read_mcap`` / the block
 pass and the official reader, the RerunSink and the Rerun SDK alone (the sink's own calls).
-``*_zstd_fast``: written and read at ``telemetry.mcap_level = -1``. Then the reader's parts
+``*_zstd_1``: written and read at ``telemetry.mcap_level = 1`` (the default is -1). Then the reader's parts
 on one thread: decompressing every chunk, the compiled decode into place, the data-section
 crc32; and zstd at other levels and lz4 on the same chunks (the compression figures behind
 the default, see :class:`~mrac_telemetry.sinks.mcap_format.Compressor`).
@@ -53,12 +53,12 @@ def paths(repeats: int) -> dict[str, float]:
         tmp = Path(tmp)
         fast = tmp / "fast.mcap"
         calls = bt._sdk_calls(tmp / "calls.rrd", info, samples, block)
-        quick = tmp / "zstd-fast.mcap"
-        fast_info = attrs.evolve(info, config=cfg.with_overrides({"telemetry.mcap_level": -1}))
+        quick = tmp / "zstd-1.mcap"
+        level1_info = attrs.evolve(info, config=cfg.with_overrides({"telemetry.mcap_level": 1}))
         out = {
             "mcap_write": _best(lambda: bt._feed(McapSink(fast), info, samples, block), repeats),
-            "mcap_write_zstd_fast": _best(lambda: bt._feed(McapSink(quick), fast_info, samples, block), repeats),
-            "mcap_read_zstd_fast": _best(lambda: read_mcap(quick), repeats),
+            "mcap_write_zstd_1": _best(lambda: bt._feed(McapSink(quick), level1_info, samples, block), repeats),
+            "mcap_read_zstd_1": _best(lambda: read_mcap(quick), repeats),
             "mcap_raw_write": _best(lambda: bt._raw_write(tmp / "raw.mcap", samples, cfg), 1),
             "mcap_read": _best(lambda: read_mcap(fast), repeats),
             "mcap_block_read": _best(lambda: bt._block_read(fast), repeats),
@@ -120,9 +120,7 @@ def reader_parts(path: Path, repeats: int) -> dict[str, float]:
         packed = [compress(raw) for raw in samples]
         share = sum(len(raw) for raw in samples) / sum(len(raw) for raw in raws)
         parts[f"{name}: compress"] = _best(lambda c=compress: [c(raw) for raw in samples], repeats, thread) / share
-        parts[f"{name}: decompress"] = (
-            _best(lambda d=decompress, p=packed: [d(x) for x in p], repeats, thread) / share
-        )
+        parts[f"{name}: decompress"] = _best(lambda d=decompress, p=packed: [d(x) for x in p], repeats, thread) / share
         parts[f"{name}: MB"] = sum(map(len, packed)) / share / 1e6
     return parts
 
@@ -137,8 +135,8 @@ def main() -> None:
         ("mcap_write", "mcap_raw_write"),
         ("mcap_read", "mcap_raw_read"),
         ("mcap_block_read", "mcap_raw_read"),
-        ("mcap_write_zstd_fast", "mcap_raw_write"),
-        ("mcap_read_zstd_fast", "mcap_raw_read"),
+        ("mcap_write_zstd_1", "mcap_raw_write"),
+        ("mcap_read_zstd_1", "mcap_raw_read"),
         ("rrd_write", "rrd_sdk_write"),
     ]:
         print(

@@ -618,11 +618,12 @@ class TelemetryConfig:
         metadata=doc("MCAP chunk compression (lz4: reads about twice as fast, files about 20% larger)", "-"),
     )
     # zstd's level for the MCAP chunks. Left out of the canonical form at its default, so older
-    # configs keep their hash. Negative levels are zstd's fast ones: -1 compresses about 30% and
-    # decompresses about 2x faster than 1 on sample chunks, for files about 1% larger
-    # (python -m bench.profile_telemetry); 1 stays the default: the same run gives the same file.
+    # configs keep their hash (the level changes the file's bytes, never what it holds). Negative
+    # levels are zstd's fast ones: -1 compresses about 30% and decompresses about 2x faster than 1
+    # on sample chunks, for files about 1% larger (python -m bench.profile_telemetry), so it is
+    # the default: the writer keeps up with a faster loop and verify reads faster.
     mcap_level: int = attrs.field(
-        default=1,
+        default=-1,
         validator=integer(("a zstd level in -7..19", lambda v: -7 <= v <= 19)),
         metadata={**doc("zstd level of the MCAP chunks (negative: faster, larger)", "-"), "omit_default": True},
     )

@@ -57,9 +57,9 @@ def _json_values(data: dict[str, Any]) -> dict[str, str]:
 class McapSink:
     """Writes one run to an MCAP file with bounded memory (one chunk buffer per kind).
 
-    zstd at ``telemetry.mcap_level`` (``level`` overrides it), 1 by default: on noisy float
-    telemetry it is about 1.5x as fast as level 3 for files about 5% larger, and compression
-    is what bounds the writer (see the config key for the fast negative levels).
+    zstd at ``telemetry.mcap_level`` (``level`` overrides it), -1 by default: on noisy float
+    telemetry compression is what bounds the writer, and -1 is about 1.3x as fast as level 1
+    (2x as fast as 3) for files about 1% larger (see the config key).
     """
 
     def __init__(self, path: str | Path, *, level: int | None = None):

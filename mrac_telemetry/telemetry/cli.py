@@ -123,9 +123,7 @@ def event_listing(path) -> EventListing:
                 blocks.close()  # the reader's decode workers stop before its file is closed
             if not source.damaged:
                 events = source.events
-                return EventListing(
-                    str(path), source.config, events, source.window_partial, source.samples_read, None
-                )
+                return EventListing(str(path), source.config, events, source.window_partial, source.samples_read, None)
         finally:
             source.close()
     run = read_log(path)

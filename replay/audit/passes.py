@@ -196,7 +196,9 @@ class Scan:
             for j, label in enumerate(self.labels)
             if label.expect == "intervene" and label.kind in SAMPLE_LEVEL_KINDS
         }
-        self.peak_J: dict[int, list] = {j: [0, False, None] for j, x in enumerate(self.labels) if x.expect == "intervene"}
+        self.peak_J: dict[int, list] = {
+            j: [0, False, None] for j, x in enumerate(self.labels) if x.expect == "intervene"
+        }
         sup = cfg.supervisor
         self._high_level = NEAR_MISS_FRACTION * sup.score_on
         self.near_min_len = max(1, int(math.ceil(0.5 * sup.persistence_time / self.dt - 1e-9)))

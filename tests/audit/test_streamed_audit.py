@@ -60,7 +60,9 @@ def test_pairwise_sum_refuses_more_values_than_declared():
         total.feed(np.ones(4))
 
 
-@pytest.mark.parametrize("change, message", [("repeat", "step 99 follows step 99"), ("swap", "step 99 follows step 100")])
+@pytest.mark.parametrize(
+    "change, message", [("repeat", "step 99 follows step 99"), ("swap", "step 99 follows step 100")]
+)
 def test_steps_out_of_order_are_refused_by_name(change, message):
     """A log whose sample steps repeat or go back is refused with a LogFormatError naming the steps."""
     import attrs
