@@ -63,8 +63,9 @@ def _wait_polling(consumer: SampleConsumer, seq: int) -> bool:
     return True
 
 
-class _EventKeeper:
-    """What both synchronous consumers share: every event kept, consumption reported at once."""
+class EventKeeper:
+    """What the synchronous consumers share: every event kept, consumption reported at once
+    (a subclass sets ``_events = []`` and ``_consumed`` as it takes the samples)."""
 
     _consumed = 0
 
@@ -81,7 +82,7 @@ class _EventKeeper:
         return np.concatenate(self._events)
 
 
-class Collector(_EventKeeper):
+class Collector(EventKeeper):
     """Synchronous consumer that keeps every sample and event in memory."""
 
     def __init__(self, steps: int, dtype: np.dtype):
@@ -100,7 +101,7 @@ class Collector(_EventKeeper):
         self._consumed = end
 
 
-class SummaryCollector(_EventKeeper):
+class SummaryCollector(EventKeeper):
     """Synchronous consumer for long runs: keeps every event and only the most recent sample."""
 
     def __init__(self, dtype: np.dtype):

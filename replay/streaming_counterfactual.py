@@ -26,7 +26,7 @@ import attrs
 import numpy as np
 
 from mrac_telemetry.config import Config
-from mrac_telemetry.loop import ControlLoop
+from mrac_telemetry.loop import ControlLoop, EventKeeper
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, sample_dtype
 from mrac_telemetry.scenarios import ExoSource, Label, Scenario
 from mrac_telemetry.sinks.read import resolve_log_path
@@ -172,7 +172,7 @@ class _RecordedInputs:
         return left, first
 
 
-class _TrajectoryCompare:
+class _TrajectoryCompare(EventKeeper):
     """The loop's consumer: each published sample beside its recording (queued by the inputs' fill),
     nothing kept but the events and the first differences."""
 
@@ -186,16 +186,6 @@ class _TrajectoryCompare:
         self.flag_step: int | None = None
         self._events: list[np.ndarray] = []
         self._consumed = 0
-
-    def consumed(self) -> int:
-        return self._consumed
-
-    def add_events(self, events: np.ndarray) -> None:
-        self._events.append(events)
-
-    @property
-    def events(self) -> np.ndarray:
-        return _concat(self._events)
 
     def publish(self, ring: np.ndarray, start: int, end: int) -> None:
         cap = len(ring)
