@@ -177,6 +177,8 @@ class ChunkDecoder:
         if status != _CLEAN or stop != len(buf):
             return None
         others = others[:count]
-        if count and np.isin(buf[others], _SETUP).any():
-            return None
+        if count:
+            ops = buf[others]
+            if ((ops == _SETUP[0]) | (ops == _SETUP[1])).any():  # np.isin's sorting costs more than the chunk's rest
+                return None
         return out[:samples], others

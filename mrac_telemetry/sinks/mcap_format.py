@@ -554,11 +554,21 @@ def chunk_payload(buf, head: ChunkHead, dctx: zstandard.ZstdDecompressor, *, che
     """The uncompressed records of a chunk; raises ChunkError when it is damaged.
 
     The chunk's crc32 is checked when asked, and always unless the data is a zstd frame
-    with its own content checksum (then zstd has already proved the bytes).
+    with its own content checksum (then zstd has already proved the bytes). ``buf`` may be a
+    memoryview of the file: the compressed bytes are then read in place, not copied, and the
+    slice is released before this returns (the caller can release the view once no call runs).
     """
     if head.data_offset + head.data_length > len(buf):
         raise ChunkError("chunk data runs past the end of the file")
     data = buf[head.data_offset : head.data_offset + head.data_length]
+    try:
+        return _payload(data, head, dctx, check_crc)
+    finally:
+        if isinstance(data, memoryview):
+            data.release()
+
+
+def _payload(data, head: ChunkHead, dctx: zstandard.ZstdDecompressor, check_crc: bool) -> bytes:
     self_checked = False
     if head.compression == "zstd":
         self_checked = len(data) > 4 and bool(data[4] & 0x04)  # frame header: Content_Checksum_flag

@@ -161,6 +161,7 @@ class _Reader:
         self._shared: np.ndarray | None = None  # the sample array the workers decode into (read_chunks)
         self._limit: int | None = None  # samples may be written below this index (the current chunk's slot end)
         self._messages_read = 0
+        self._next_step: int | None = 0  # the step after the samples so far when they are 0, 1, 2, ... (else None)
         self.events: dict[int, np.ndarray] = {}
         self.journal: list[np.ndarray] | None = None  # a rig's /mrac/inputs blocks, None without the channel
         self.journal_lost = 0
@@ -517,9 +518,16 @@ class _Reader:
         Each chunk has a slot in that array as large as its bytes can hold samples; the
         workers decode a clean chunk straight into its slot, and the main thread only moves
         a chunk's samples down when the slots before it were not filled (event chunks).
+        The workers read the compressed bytes through a view of the file, not a copy; the
+        pass is closed (its workers done) before the view is released, whatever happens.
         """
-        for head, future in self._inflated(in_place=True):
-            self._take_chunk(head, future)
+        with memoryview(self.buf) as view:
+            chunks = self._inflated(in_place=True, view=view)
+            try:
+                for head, future in chunks:
+                    self._take_chunk(head, future)
+            finally:
+                chunks.close()
 
     def iter_sample_blocks(self, after_chunk=None):
         """Public block iteration: the samples of each chunk in file order, handed out, not gathered.
@@ -536,16 +544,19 @@ class _Reader:
             if after_chunk is not None:
                 after_chunk(head)
 
-    def _inflated(self, in_place: bool = False):
-        """(chunk head, future of (raw, decoded samples or None, their start in the shared array or None))
-        in file order; two workers decompress and decode ahead.
+    def _inflated(self, in_place: bool = False, view: memoryview | None = None):
+        """(chunk head, future of (raw, decoded samples or None, their start in the shared array or None,
+        their steps' span)) in file order; two workers decompress and decode ahead.
 
         zstd and the compiled decoder release the GIL, so the workers run in parallel; the
         main thread only moves decoded blocks into place and walks the event chunks. With
         ``in_place`` (and samples in the current layout) each chunk decodes into its slot of
-        the sample array (see :meth:`read_chunks`).
+        the sample array (see :meth:`read_chunks`), and the workers also say whether its steps
+        run one by one (:func:`_step_span`). ``view``: the file as the workers read it (default
+        the mapping itself).
         """
         decoder = self._sample_decoder()
+        source = self.buf if view is None else view
         local = threading.local()
         if not all(self_checked(self.buf, head) for head in self.chunks) and self.data_crc_ok is False:
             self._drop_unverified()
@@ -567,14 +578,15 @@ class _Reader:
             if not hasattr(local, "dctx"):  # a decompressor is not shared between threads
                 local.dctx = zstandard.ZstdDecompressor()
             try:
-                raw = chunk_payload(self.buf, head, local.dctx, check_crc=False)
+                raw = chunk_payload(source, head, local.dctx, check_crc=False)
             except ChunkError as exc:
-                return exc, None, None
+                return exc, None, None, None
             if decoder is None:
-                return raw, None, None
+                return raw, None, None, None
             if slot is None:
-                return raw, decoder.decode(raw), None
-            return raw, decoder.decode(raw, shared[slot[0] : slot[1]]), slot[0]
+                return raw, decoder.decode(raw), None, None
+            decoded = decoder.decode(raw, shared[slot[0] : slot[1]])
+            return raw, decoded, slot[0], None if decoded is None else _step_span(decoded[0])
 
         with ThreadPoolExecutor(max_workers=2) as pool:
             pending: deque = deque()
@@ -607,7 +619,7 @@ class _Reader:
         )
 
     def _take_chunk(self, head: ChunkHead, future) -> None:
-        raw, decoded, start = future.result()
+        raw, decoded, start, span = future.result()
         if isinstance(raw, ChunkError):
             self.chunks_lost += 1
             self.bytes_lost += head.length
@@ -618,7 +630,7 @@ class _Reader:
         elif decoded is not None:  # the compiled walk found a clean chunk: only its other records are left
             records, others = decoded
             if len(records):
-                self._append(records, start)
+                self._append(records, start, span)
             for offset in others.tolist():
                 op, length = _RECORD_HEAD.unpack_from(raw, offset)
                 self._record(raw, op, offset, length, head)
@@ -653,8 +665,13 @@ class _Reader:
             grown[: self._n] = self._out[: self._n]
             self._out = grown
 
-    def _append(self, records: np.ndarray, start: int | None = None) -> None:
-        """Samples of a chunk, in file order; ``start``: where the workers decoded them in the shared array."""
+    def _append(self, records: np.ndarray, start: int | None = None, span: tuple[int, int] | None = None) -> None:
+        """Samples of a chunk, in file order; ``start``: where the workers decoded them in the shared array;
+        ``span``: their first and last step when they run one by one (None: not known, see :attr:`_counted`)."""
+        if span is None or span[0] != self._next_step:
+            self._next_step = None
+        elif self._next_step is not None:
+            self._next_step = span[1] + 1
         records = widened_samples(records, self.version())  # one buffer layout; meanings converted in run()
         self._messages_read += len(records)
         if self.streamed is not None:
@@ -831,8 +848,11 @@ class _Reader:
             for r in block
             if r["kind"] == EV_TELEMETRY_GAP
         ]
-        self._step_check(step_problems(samples["step"], gaps_seen), len(samples))
-        if len(samples) > 1 and not (np.diff(samples["step"]) > 0).all():
+        if self._counted(len(samples)):  # steps 0, 1, ..., n-1 as the workers found them: nothing to say
+            self._step_check([], len(samples))
+        else:
+            self._step_check(step_problems(samples["step"], gaps_seen), len(samples))
+        if len(samples) > 1 and not self._counted(len(samples)) and not (np.diff(samples["step"]) > 0).all():
             samples, conflicting = _one_per_step(samples)
             if conflicting:
                 self.problems.append(
@@ -888,6 +908,16 @@ class _Reader:
             journal=self._journal(),
             journal_lost=self.journal_lost,
         )
+
+    def _counted(self, held: int) -> bool:
+        """The ``held`` samples gathered have steps 0, 1, ..., held - 1 in order, by the chunks' spans alone.
+
+        Every chunk appended said its steps run one by one from the step after the previous
+        chunk's last (:func:`_step_span`), the first from 0: then the whole array's steps are
+        exactly that range, which :func:`step_problems` accepts without a sentence, and the
+        main thread need not walk 120k strided steps again after the workers have.
+        """
+        return self._next_step is not None and self._next_step == held
 
     def _step_check(self, order: list[str], held: int) -> None:
         self.problems += order
@@ -1114,6 +1144,20 @@ class _Reader:
             samples_lost=samples_lost,
             first_bad_offset=self.first_bad,
         )
+
+
+def _step_span(records: np.ndarray) -> tuple[int, int] | None:
+    """(first, last) step of a chunk's samples when each step is the one before plus 1, else None.
+
+    Run on a worker beside the decode, while the chunk's records are still in cache.
+    """
+    if not len(records):
+        return None
+    steps = records["step"]
+    first, last = int(steps[0]), int(steps[-1])
+    if last - first != len(steps) - 1 or (len(steps) > 1 and not (np.diff(steps) == 1).all()):
+        return None
+    return first, last
 
 
 def _one_per_step(samples: np.ndarray) -> np.ndarray:

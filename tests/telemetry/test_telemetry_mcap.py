@@ -390,3 +390,62 @@ def test_a_flipped_byte_in_an_lz4_chunk_is_caught(lz4_recording, tmp_path):
     reference = lz4_recording.reference.samples
     assert 0 < len(run.samples) < len(reference)
     assert same_bytes(run.samples, reference[np.isin(reference["step"], run.samples["step"])])
+
+
+def _rewritten(seed_recording, path, samples) -> None:
+    """The seed recording with its sample messages replaced by ``samples`` (fixed layout, in place decoding)."""
+    from mrac_telemetry.sinks.mcap_format import ChunkWriter
+
+    with open(seed_recording.mcap, "rb") as src, open(path, "wb") as dst:
+        reader = make_reader(src)
+        summary = reader.get_summary()
+        w = ChunkWriter(dst)
+        ids = {}
+        for cid, channel in sorted(summary.channels.items()):
+            schema = summary.schemas[channel.schema_id]
+            sid = w.add_schema(schema.name, schema.encoding, schema.data)
+            layout = pb.sample_layout(2) if channel.topic == SAMPLE_TOPIC else None
+            ids[cid] = w.add_channel(channel.topic, channel.message_encoding, sid, dict(channel.metadata), layout)
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, dict(m.metadata))
+        for _, channel, msg in reader.iter_messages():
+            if channel.topic != SAMPLE_TOPIC:
+                w.add_message(ids[channel.id], msg.log_time, msg.data, msg.sequence)
+        times = np.arange(len(samples), dtype=np.uint64) * np.uint64(round(seed_recording.cfg.dt * 1e9))
+        w.write_fixed(ids[1], samples, times, np.arange(len(samples), dtype=np.uint32))
+        w.finish()
+
+
+@pytest.mark.parametrize(
+    "change, sentence",
+    [
+        ("swap", "samples are out of file order"),  # a chunk's first, last step and count as if in order
+        ("repeat", "samples repeat steps already read"),
+        ("drop", "steps between 0 and"),  # across chunks: the next chunk starts one step late
+    ],
+)
+def test_steps_wrong_inside_clean_chunks_are_stated(change, sentence, seed_recording, tmp_path):
+    """Steps out of order, repeated or missing inside chunks the compiled walk takes as clean are stated."""
+    samples = seed_recording.reference.samples.copy()
+    if change == "swap":
+        samples["step"][[1000, 1001]] = samples["step"][[1001, 1000]]
+    elif change == "repeat":
+        samples["step"][1000] = samples["step"][999]
+        samples["step"][1001] = samples["step"][1002] - 1  # the chunk still spans as many steps as samples
+    else:
+        samples = np.delete(samples, 2500)
+    path = tmp_path / f"{change}.mcap"
+    _rewritten(seed_recording, path, samples)
+    run = read_mcap(path)
+    check = run.metadata["checks"]["step_continuity"]
+    assert check["passed"] is False and sentence in check["detail"]
+    assert run.damage is not None and sentence in run.damage.statement
+
+
+def test_clean_rewritten_chunks_pass_the_step_check(seed_recording, tmp_path):
+    """The rewritten log with its samples unchanged passes the step check (the cases above differ only in steps)."""
+    path = tmp_path / "same.mcap"
+    _rewritten(seed_recording, path, seed_recording.reference.samples)
+    run = read_mcap(path)
+    assert run.metadata["checks"]["step_continuity"]["passed"] is True
+    assert same_bytes(run.samples, seed_recording.reference.samples)
