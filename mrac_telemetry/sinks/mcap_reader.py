@@ -14,6 +14,7 @@ import struct
 import threading
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -642,8 +643,7 @@ class _Reader:
         channel = self._sample_channel()
         if channel is None:
             return None
-        layout = pb.sample_layout(self._p(channel), self.version())
-        return ChunkDecoder.of(message_layout(layout, channel.id), channel.id)
+        return _chunk_decoder(self._p(channel), self.version(), channel.id)
 
     def _estimate(self) -> int:
         """An upper bound of the sample count: every chunk byte as sample messages."""
@@ -1144,6 +1144,13 @@ class _Reader:
             samples_lost=samples_lost,
             first_bad_offset=self.first_bad,
         )
+
+
+@cache
+def _chunk_decoder(p: int, version: int, channel_id: int) -> ChunkDecoder:
+    """The compiled walk for sample messages of dimension ``p`` and ``version`` on ``channel_id``
+    (built once: its constant words take longer to find than a small log to read)."""
+    return ChunkDecoder.of(message_layout(pb.sample_layout(p, version), channel_id), channel_id)
 
 
 def _step_span(records: np.ndarray) -> tuple[int, int] | None:
