@@ -176,7 +176,7 @@ class ChunkDecoder:
         samples, count, stop, status = (int(v) for v in result)
         if status != _CLEAN or stop != len(buf):
             return None
-        others = others[:count]
+        others = others[:count].copy()  # not a view: the room for every record is freed here, on this thread
         if count:
             ops = buf[others]
             if ((ops == _SETUP[0]) | (ops == _SETUP[1])).any():  # np.isin's sorting costs more than the chunk's rest

@@ -584,10 +584,16 @@ class _Reader:
                 return exc, None, None, None
             if decoder is None:
                 return raw, None, None, None
+            decoded = decoder.decode(raw, None if slot is None else shared[slot[0] : slot[1]])
+            if decoded is None:
+                return raw, None, None, None
+            if not len(decoded[1]):  # nothing left for the main thread to read in the chunk's bytes: freed here,
+                # so this thread's next chunk reuses the memory; held until the main thread took the chunk, the
+                # freed buffers were given back to the kernel and ~2,000 pages a read were faulted in and zeroed anew
+                raw = b""
             if slot is None:
-                return raw, decoder.decode(raw), None, None
-            decoded = decoder.decode(raw, shared[slot[0] : slot[1]])
-            return raw, decoded, slot[0], None if decoded is None else _step_span(decoded[0])
+                return raw, decoded, None, None
+            return raw, decoded, slot[0], _step_span(decoded[0])
 
         with ThreadPoolExecutor(max_workers=2) as pool:
             pending: deque = deque()
