@@ -5,19 +5,110 @@ matrix G_k are exponentially weighted (E and G depend on the measurements alone,
 on the controller's state: the two halves of a step, see :mod:`.controller`); B_theta is the normalized boundary proximity;
 lambda_min(G) is closed-form for p = 2 and cyclic Jacobi on preallocated scratch for
 p up to 8. Expressions keep the seed's evaluation order.
+
+R and S decay geometrically while nothing drives them (R in HOLD and FALLBACK, where theta
+does not move; S while the actuator is unsaturated) and settle in the subnormal range: the
+rounding of beta * m for a small significand m gives m back. x86 then takes a microcode
+assist (~150 cycles) for each arithmetic operation on a subnormal, and a loop parked in
+FALLBACK paid ~60 ns per step, forever, for R alone (the externally driven step: 110 ns
+instead of 50). :func:`decay` and :func:`sqrt_exact` compute those cases from the
+significand in integer and normal-range arithmetic, giving the IEEE result bit for bit
+(flush-to-zero would change the recorded R and S).
 """
 
 from __future__ import annotations
 
 import math
 
+import numba
+import numpy as np
 from numba.core import types
-from numba.extending import overload
+from numba.extending import intrinsic, overload
 
 from ..record_layout import R_TERM_BOUNDARY, R_TERM_ERROR, R_TERM_EXCITATION, R_TERM_RATE, R_TERM_SATURATION
 from ._jit import helper_jit
 
 JACOBI_SWEEPS = 12
+
+SMALLEST_NORMAL = 2.2250738585072014e-308  # 2^-1022: below it (and above 0) a float64 is subnormal
+_TWO_M537 = 2.0**-537  # sqrt(2^-1074), the scale of a subnormal's significand
+_SPLIT = 134217729.0  # 2^27 + 1: Veltkamp's split of a float64 into two 26-bit halves
+
+
+@intrinsic
+def _bits_of(typingctx, x):
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], context.get_value_type(types.int64))
+
+    return types.int64(types.float64), codegen
+
+
+@intrinsic
+def _float_of_bits(typingctx, n):
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], context.get_value_type(types.float64))
+
+    return types.float64(types.int64), codegen
+
+
+if numba.config.DISABLE_JIT:
+
+    def _bits_of(x):
+        return int(np.float64(x).view(np.int64))
+
+    def _float_of_bits(n):
+        return float(np.int64(n).view(np.float64))
+
+
+@helper_jit
+def _product_error(a, b, product):
+    """a * b - product exactly, for product = fl(a * b) in the normal range (Dekker's TwoProduct)."""
+    c = _SPLIT * a
+    a_hi = c - (c - a)
+    a_lo = a - a_hi
+    c = _SPLIT * b
+    b_hi = c - (c - b)
+    b_lo = b - b_hi
+    return ((a_hi * b_hi - product) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo
+
+
+@helper_jit
+def _scaled_subnormal(factor, x):
+    """fl(factor * x) for a positive subnormal x and 0 <= factor < 1, without subnormal arithmetic.
+
+    x = m * 2^-1074 with m its bit pattern, and so is every float below 2^-1022 (2^-1022 itself,
+    reached by rounding up, is 2^52 too): the IEEE product is round-half-even(factor * m) * 2^-1074.
+    y = fl(factor * m) < 2^52 decides that rounding unless it is a tie (monotone rounding, and every
+    half-integer below 2^52 is a float64); a tie goes by the sign of the exact error of y."""
+    m = float(_bits_of(x))
+    y = factor * m
+    whole = math.floor(y)
+    fraction = y - whole
+    if fraction > 0.5:
+        whole += 1.0
+    elif fraction == 0.5:
+        error = _product_error(factor, m, y)
+        if error > 0.0 or (error == 0.0 and whole % 2.0 == 1.0):
+            whole += 1.0
+    return _float_of_bits(np.int64(whole))
+
+
+@helper_jit
+def decay(beta, x, drive):
+    """beta * x + (1 - beta) * drive, bit for bit; a subnormal x with drive 0 takes no slow path."""
+    if drive == 0.0 and 0.0 < x < SMALLEST_NORMAL and 0.0 <= beta < 1.0:
+        # (1 - beta) * 0 is +0 and adding +0 to fl(beta * x) >= 0 changes nothing
+        return _scaled_subnormal(beta, x)
+    return beta * x + (1.0 - beta) * drive
+
+
+@helper_jit
+def sqrt_exact(x):
+    """math.sqrt(x) bit for bit; a positive subnormal x is taken as sqrt(m) * 2^-537 (m its bit pattern:
+    x = m * 2^-1074, and scaling by a power of two commutes with the rounding of a normal result)."""
+    if 0.0 < x < SMALLEST_NORMAL:
+        return math.sqrt(float(_bits_of(x))) * _TWO_M537
+    return math.sqrt(x)
 
 
 @helper_jit
@@ -131,9 +222,9 @@ def update_state_monitors(q, st, theta_dot, u_cmd, u_act, p):
     rate_sq = 0.0
     for i in range(p):
         rate_sq = rate_sq + theta_dot[i] * theta_dot[i]
-    st["R"] = br * st["R"] + (1.0 - br) * rate_sq
+    st["R"] = decay(br, st["R"], rate_sq)
     saturated = 1.0 if abs(u_cmd - u_act) > q["saturation_tolerance"] else 0.0
-    st["S"] = bs * st["S"] + (1.0 - bs) * saturated
+    st["S"] = decay(bs, st["S"], saturated)
     return saturated
 
 
@@ -163,7 +254,7 @@ def signal_terms(q, E, lam, terms):
 def state_score(q, R, B, S, terms):
     """J from terms[0] and terms[4] already formed (:func:`signal_terms`) and the boundary,
     rate and saturation terms formed here; see :func:`score`."""
-    rate_metric = math.sqrt(R) / q["rate_scale"]
+    rate_metric = sqrt_exact(R) / q["rate_scale"]
     terms[1] = q["w_boundary"] * B
     terms[2] = q["w_rate"] * rate_metric
     terms[3] = q["w_saturation"] * S
