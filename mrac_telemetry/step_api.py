@@ -12,9 +12,9 @@ or, recording the rig run as a log that ``replay verify``, ``resimulate`` and ``
     print(ctl.summary.text())     # samples written, dropped, gaps (close() returns it too)
 
 Each call runs :func:`mrac_telemetry.kernel.loops.external_step` (the same controller step
-as the simulation and replay) on preallocated state. The controller state and rings are
-held by a compiled ``jitclass`` whose method is called through its compiled entry point:
-no Python-side type dispatch and no NRT allocation per call. ``elapsed`` is the caller's
+as the simulation and replay) on preallocated state, called through its compiled entry point
+with the buffers bound once (no Python-side type dispatch, no NRT allocation, the GIL held:
+see :data:`~.kernel._jit.python_entry_jit`); the entry point is cached like the rest of the kernel. ``elapsed`` is the caller's
 own measurement of its previous cycle; more than ``monitor.overrun_budget * dt`` flags a
 timing overrun for the sample; both are recorded in the sample (``elapsed``, ``overrun``).
 
@@ -27,20 +27,18 @@ refuses.
 
 from __future__ import annotations
 
-from functools import cache
+from functools import partial
 from pathlib import Path
 
 import numba
 import numpy as np
-from numba.experimental import jitclass
 
 from .config import Config
 from .errors import ConfigError, TelemetryError
 from .kernel.buffers import aligned_zeros
-from .kernel.layout import PARAM_DTYPE, STATE_DTYPE
 from .kernel.loops import external_step
 from .loop import ControlLoop
-from .record_layout import EVENT_DTYPE, INPUT_DTYPE
+from .record_layout import INPUT_DTYPE
 from .rings import INPUT_JOURNAL_CAPACITY, RING_DROPPED, drain
 
 
@@ -48,52 +46,6 @@ def _journal_capacity(value) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < 1 or value & (value - 1):
         raise ConfigError(f"input_journal must be a power of two >= 1 (entries of 32 bytes; got {value!r})")
     return value
-
-
-@cache
-def _step_class(sample_dtype: np.dtype):
-    spec = [
-        ("params", numba.from_dtype(PARAM_DTYPE)[::1]),
-        ("state", numba.from_dtype(STATE_DTYPE)[::1]),
-        ("ring", numba.from_dtype(sample_dtype)[::1]),
-        ("ring_control", numba.int64[::1]),
-        ("events", numba.from_dtype(EVENT_DTYPE)[::1]),
-        ("event_control", numba.int64[::1]),
-        ("scratch", numba.from_dtype(sample_dtype)[::1]),
-        ("inputs", numba.from_dtype(INPUT_DTYPE)[::1]),
-        ("input_control", numba.int64[::1]),
-    ]
-
-    @jitclass(spec)
-    class StepKernel:
-        def __init__(self, params, state, ring, ring_control, events, event_control, scratch, inputs, input_control):
-            self.params = params
-            self.state = state
-            self.ring = ring
-            self.ring_control = ring_control
-            self.events = events
-            self.event_control = event_control
-            self.scratch = scratch
-            self.inputs = inputs
-            self.input_control = input_control
-
-        def step(self, y, r, elapsed):
-            return external_step(
-                self.params,
-                self.state,
-                y,
-                r,
-                elapsed,
-                self.ring,
-                self.ring_control,
-                self.events,
-                self.event_control,
-                self.scratch,
-                self.inputs,
-                self.input_control,
-            )
-
-    return StepKernel
 
 
 class StepController:
@@ -135,8 +87,7 @@ class StepController:
         # the bench's recording loop measured 525 ns of CPU per call over a fresh ring, 352 over a written one
         for ring in (loop.ring, loop.events, loop.inputs):
             ring.view(np.uint8)[:] = 0
-        klass = _step_class(loop.sample_dtype)
-        self._kernel = klass(
+        buffers = (
             loop.params,
             loop.state,
             loop.ring,
@@ -147,12 +98,12 @@ class StepController:
             loop.inputs,
             loop.input_control,
         )
-        method = klass.class_type.jit_methods["step"]
         from . import compile_notice
 
-        compile_notice.enable()  # the first StepController of an install compiles for ~15 s
-        self._kernel.step(0.0, 0.0, 0.0)  # compile, then start over from the initial state
-        self._entry = method.overloads[method.signatures[0]].entry_point
+        compile_notice.enable()  # the first StepController of an install compiles the step
+        external_step(*buffers, 0.0, 0.0, 0.0)  # compile or load, then start over from the initial state
+        signature = tuple(numba.typeof(b) for b in buffers) + (numba.float64,) * 3
+        self._step = partial(external_step.overloads[signature].entry_point, *buffers)
         self.reset()
         if record_to is not None:
             from .telemetry.rig import RigRecorder, writer_stall
@@ -175,7 +126,7 @@ class StepController:
 
     def step(self, y: float, r: float, elapsed: float = 0.0) -> float:
         """Advance one sample with measurement ``y`` and reference ``r``; return the applied u."""
-        return self._entry(self._kernel, y, r, elapsed)
+        return self._step(y, r, elapsed)
 
     @property
     def steps(self) -> int:

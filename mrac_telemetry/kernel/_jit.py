@@ -119,6 +119,10 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 _OPTIONS = {"nogil": True, "error_model": "numpy", "_nrt": False}
 jit = numba.njit(cache=True, **_OPTIONS)
+# an entry point that Python calls for ~100 ns of work (the externally driven step) keeps the GIL:
+# releasing and taking it back cost ~37 ns per call, and a thread waiting for it (the rig's writer)
+# would take it at each release, the caller then waiting for it to come back
+python_entry_jit = numba.njit(cache=True, **{**_OPTIONS, "nogil": False})
 
 
 class _CompiledCallersOnly(CPUDispatcher):

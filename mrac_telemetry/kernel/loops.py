@@ -31,7 +31,7 @@ from ..rings import (
     RING_HEAD,
     RING_TAIL,
 )
-from ._jit import helper_jit, jit
+from ._jit import helper_jit, jit, python_entry_jit
 from .controller import Signals, StepInput, _code, _controller_step, begin_event, controller_step, record_dimension
 from .plant import advance, measure
 
@@ -139,13 +139,16 @@ def _journal_input(inputs, ictl, k, y, r, elapsed):
         ictl[INPUT_LOST] += 1
 
 
-@jit
-def external_step(prm, st, y, r, elapsed, ring, rctl, events, ectl, scratch, inputs, ictl):
+@python_entry_jit
+def external_step(prm, st, ring, rctl, events, ectl, scratch, inputs, ictl, y, r, elapsed):
     """One externally driven step (a rig's own I/O): returns u_act.
 
     ``elapsed`` is the caller's measured duration of the previous cycle in seconds; more
     than overrun_budget * dt flags a timing overrun for this sample. A dropped sample's
-    inputs go to the journal ``inputs`` (see the module doc).
+    inputs go to the journal ``inputs`` (see the module doc). The buffers come first and the
+    step's inputs last, so that Python binds the buffers once (``functools.partial``) and
+    calls this entry point itself: no jitclass, whose method passed the nine arrays on at
+    ~90 ns per call (a reference count taken and released on each) and compiled in every process.
     """
     q = prm[0]
     s = st[0]
