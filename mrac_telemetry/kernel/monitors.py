@@ -26,7 +26,7 @@ from numba.core import types
 from numba.extending import intrinsic, overload
 
 from ..record_layout import R_TERM_BOUNDARY, R_TERM_ERROR, R_TERM_EXCITATION, R_TERM_RATE, R_TERM_SATURATION
-from ._jit import helper_jit
+from ._jit import helper_jit, inline_jit
 
 JACOBI_SWEEPS = 12
 
@@ -213,7 +213,7 @@ def update_signal_monitors(q, st, e, phi, use_signal, p):
     st["lambda_min"] = lambda_min(G, p, st["jacobi"])
 
 
-@helper_jit
+@inline_jit  # with decay's check it outgrew LLVM's inlining threshold: called, the step took ~5 ns more
 def update_state_monitors(q, st, theta_dot, u_cmd, u_act, p):
     """Advance R and S by one sample (they advance on invalid samples too); returns the
     saturation indicator of this sample (0.0 or 1.0)."""
