@@ -66,7 +66,7 @@ _state = {
 
 def _cached(dispatcher) -> bool:
     """True for a function numba keeps on disk (the kernel's ``cache=True``): a wrapper compiled
-    in every process, such as the step API's jitclass method, is not a first-run compile."""
+    in every process (an uncached jitclass method, a test's own loop) is not a first-run compile."""
     return type(getattr(dispatcher, "_cache", None)).__name__ not in ("NullCache", "NoneType")
 
 
