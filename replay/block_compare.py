@@ -2,7 +2,8 @@
 
 Verify compares every recorded block with its replay. Per field in numpy that is a pass
 (and a temporary) per field per block; here one compiled pass over the records' 32-bit
-lanes, masked to the compared fields' bytes, finds the first row that differs in any bit
+lanes from the first to the last that holds compared bytes (the others are not read: the
+plant check's fields are a fifth of the record, together), masked to those bytes, finds the first row that differs in any bit
 (NaN payloads included) and stops there. Which field and value differ is then asked of
 :func:`replay.engine.first_sample_divergence` on that one block, so the sentences stay its own.
 """
@@ -17,6 +18,7 @@ from mrac_telemetry.errors import SchemaError
 from mrac_telemetry.kernel._jit import jit
 
 _MASKS: dict[tuple[np.dtype, tuple[str, ...]], np.ndarray] = {}
+_SPANS: dict[tuple[np.dtype, tuple[str, ...]], tuple[int, np.ndarray]] = {}
 
 
 def field_mask(dtype: np.dtype, fields: Sequence[str]) -> np.ndarray:
@@ -32,6 +34,18 @@ def field_mask(dtype: np.dtype, fields: Sequence[str]) -> np.ndarray:
     return mask
 
 
+def compared_span(dtype: np.dtype, fields: Sequence[str]) -> tuple[int, np.ndarray]:
+    """(first lane, masks of the lanes from it to the last nonzero one) of :func:`field_mask`."""
+    key = (dtype, tuple(fields))
+    span = _SPANS.get(key)
+    if span is None:
+        mask = field_mask(dtype, fields)
+        where = np.flatnonzero(mask)
+        lo, hi = (int(where[0]), int(where[-1]) + 1) if len(where) else (0, 0)
+        span = _SPANS[key] = (lo, mask[lo:hi].copy())
+    return span
+
+
 @jit
 def _first_masked_difference(a, b, mask):
     """First row i where (a[i] ^ b[i]) & mask has a bit set, else -1 (a, b: uint32 lanes, one row per record)."""
@@ -42,6 +56,23 @@ def _first_masked_difference(a, b, mask):
         if acc:
             return i
     return -1
+
+
+@jit
+def _first_masked_difference_in(a, b, lo, masks):
+    """:func:`_first_masked_difference` over lanes lo .. lo + len(masks) only (the rest of each row is not read)."""
+    for i in range(a.shape[0]):
+        acc = np.uint32(0)
+        for j in range(masks.shape[0]):
+            acc |= (a[i, lo + j] ^ b[i, lo + j]) & masks[j]
+        if acc:
+            return i
+    return -1
+
+
+def record_bytes(records: np.ndarray) -> np.ndarray:
+    """A C-contiguous record array as its bytes, one row per record (a view)."""
+    return records.view(np.uint8).reshape(len(records), records.dtype.itemsize)
 
 
 def _lanes(records: np.ndarray) -> np.ndarray | None:
@@ -63,6 +94,10 @@ def first_differing_row(rec: np.ndarray, new: np.ndarray, fields: Sequence[str])
             return _per_field(rec, new, fields)
     if b is None:
         b = _lanes(np.ascontiguousarray(new))
+    lo, masks = compared_span(rec.dtype, fields)
+    if 2 * len(masks) < a.shape[1]:  # a part of the record (the plant's fields): only its lanes are read
+        return int(_first_masked_difference_in(a, b, lo, masks))
+    # most of it: whole rows, which vectorize better (measured 33 against 58 ns a row for the controller's fields)
     return int(_first_masked_difference(a, b, field_mask(rec.dtype, fields)))
 
 

@@ -19,10 +19,12 @@ from typing import Any
 import numpy as np
 
 from mrac_telemetry.config import Config
+from mrac_telemetry.kernel._jit import jit
 from mrac_telemetry.kernel.layout import build_params, initial_state
 from mrac_telemetry.kernel.loops import replay_block
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
 from mrac_telemetry.rings import EVENT_CONTROL_WORDS
+from mrac_telemetry.telemetry.log_checks import first_break
 
 from .block_compare import first_differing_row
 from .engine import (
@@ -81,8 +83,7 @@ class _BlockVerifier:
         if self.next_step is not None or not len(block):
             return
         steps = block["step"]
-        bad = np.flatnonzero(steps != np.arange(self.n, self.n + len(block)))
-        m = int(bad[0]) if len(bad) else len(block)
+        m = int(first_break(steps, self.n)) if steps.dtype == np.int64 else _first_break(steps, self.n)
         if m < len(block):
             self.next_step = int(steps[m])
         if m:
@@ -104,19 +105,45 @@ class _BlockVerifier:
             if d is not None:
                 k = d.step + self.n
                 self.divergence = Divergence(k, k * self.dt, d.signal, d.recorded, d.replayed)
-        rec_j, new_j = rec["J"], out["J"]
-        both = np.isfinite(rec_j) & np.isfinite(new_j)
-        if both.any():
-            dev = float(np.abs(rec_j[both] - new_j[both]).max())
+        dev, both, mismatch, events = _tally(rec["J"], out["J"], rec["events"])
+        if both:
+            dev = float(dev)
             self.deviation = dev if self.deviation is None else max(self.deviation, dev)
-        if (np.isfinite(rec_j) != np.isfinite(new_j)).any():
-            self.finite_mismatch = True
-        self.per_step_events += int(np.asarray(rec["events"], np.int64).sum())
+        self.finite_mismatch = self.finite_mismatch or bool(mismatch)
+        self.per_step_events += int(events)
         self._seen(rec, out)
         self.n += m
 
     def _seen(self, rec: np.ndarray, out: np.ndarray) -> None:
         """Each replayed block beside its recording, before ``n`` moves past it (for subclasses)."""
+
+
+@jit
+def _tally(rec_j, new_j, events):
+    """One pass over a replayed block: (max |rec_j - new_j| where both are finite, whether any is,
+    whether any row is finite in one and not the other, the recorded per-step event counts summed)."""
+    dev = 0.0
+    both = False
+    mismatch = False
+    total = 0
+    for i in range(rec_j.shape[0]):
+        a, b = rec_j[i], new_j[i]
+        fa, fb = np.isfinite(a), np.isfinite(b)
+        if fa and fb:
+            d = abs(a - b)
+            if not both or d > dev:
+                dev = d
+            both = True
+        elif fa != fb:
+            mismatch = True
+        total += events[i]
+    return dev, both, mismatch, total
+
+
+def _first_break(steps: np.ndarray, first: int) -> int:
+    """:func:`first_break` for steps of another integer type (numpy)."""
+    bad = np.flatnonzero(steps != np.arange(first, first + len(steps)))
+    return int(bad[0]) if len(bad) else len(steps)
 
 
 def verify_blocks(

@@ -3,14 +3,20 @@
 :func:`replay.engine.verify` re-runs the recorded config's closed loop on the recorded
 exogenous inputs and compares every plant field bit for bit. Here the same compiled loop
 (:func:`mrac_telemetry.kernel.loops.simulate_block`) runs as the recorded blocks arrive: each
-block's inputs are written into an anonymous mapping indexed by step (the kernel reads
-``exo[k]``), the pages behind are given back, and the block's plant fields are compared.
-Memory is one block, however long the log.
+block's inputs are copied (one compiled pass, :func:`copy_exo`) into a buffer of one block,
+reused, the loop runs over it, and the block's plant fields are compared. Memory is one block,
+however long the log.
+
+The loop is driven over the buffer's own indices (0..m), not the log's steps: the kernel reads
+``exo[k]`` and writes ``k`` only into the ring record's step and time and into a telemetry-gap
+event, none of them compared here (the ring never fills: it is drained after every
+``telemetry.block_size`` steps, and a ring smaller than that is refused). A buffer indexed by
+the log's step would be a mapping as long as the log whose every page is faulted in once
+(measured 0.11 us of 0.25 per sample on this carry's thread, with the per-field copies).
 """
 
 from __future__ import annotations
 
-import mmap
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor, wait
 from typing import Any
@@ -19,6 +25,7 @@ import numpy as np
 
 from mrac_telemetry.config import Config
 from mrac_telemetry.errors import TelemetryError
+from mrac_telemetry.kernel._jit import jit
 from mrac_telemetry.kernel.buffers import place
 from mrac_telemetry.kernel.layout import build_plant
 from mrac_telemetry.kernel.loops import simulate_block
@@ -31,7 +38,6 @@ from .engine import Divergence, _check, first_sample_divergence
 from .run_log import EXO_FIELDS, PADDING_FIELDS, SIMULATION_FIELDS
 
 PLANT_FIELDS = tuple(f for f in SIMULATION_FIELDS if f not in PADDING_FIELDS)
-RELEASE_BYTES = 16 << 20
 AHEAD = 4  # blocks the caller may run ahead of the carry's own thread (bounded memory)
 
 
@@ -42,9 +48,8 @@ class PlantCarry:
         self.cfg = cfg
         self.loop = ControlLoop(cfg)
         self.pp, self.ps = place(*build_plant(cfg, actuator_tau, sensor_tau))
-        self._map = mmap.mmap(-1, max(steps, 1) * EXO_DTYPE.itemsize)
-        self.exo = np.frombuffer(self._map, EXO_DTYPE)
-        self._released = 0
+        self.steps = max(steps, 1)  # the samples the log declares: more are not re-simulated
+        self.exo = np.zeros(0, EXO_DTYPE)
         self.k = 0
         self.divergence: Divergence | None = None
         self.too_long = False
@@ -58,42 +63,35 @@ class PlantCarry:
     def feed(self, rec: np.ndarray) -> None:
         """The next contiguous recorded samples (steps k, k+1, ...)."""
         k0, m = self.k, len(rec)
-        if not self.open or k0 + m > len(self.exo):
+        if not self.open or k0 + m > self.steps:
             self.too_long = self.too_long or self.divergence is None
             return
-        rows = self.exo[k0 : k0 + m]
-        for name in EXO_FIELDS:
-            rows[name] = rec[name]
+        if len(self.exo) < m:
+            self.exo = np.zeros(m, EXO_DTYPE)
+        copy_exo(rec, self.exo)
         loop, block = self.loop, self.cfg.telemetry.block_size
         i = 0
         while i < m:
             end = min(m, i + block)
             loop.ring_control[RING_TAIL] = loop.ring_control[RING_HEAD]
             loop.event_control[EVENT_TAIL] = loop.event_control[EVENT_HEAD]  # events are verify's, not this check's
-            reached = (
-                simulate_block(
-                    loop.params,
-                    loop.state,
-                    self.pp,
-                    self.ps,
-                    self.exo,
-                    k0 + i,
-                    k0 + end,
-                    loop.ring,
-                    loop.ring_control,
-                    loop.events,
-                    loop.event_control,
-                    loop.scratch,
-                )
-                - k0
+            reached = simulate_block(
+                loop.params,
+                loop.state,
+                self.pp,
+                self.ps,
+                self.exo,
+                i,
+                end,
+                loop.ring,
+                loop.ring_control,
+                loop.events,
+                loop.event_control,
+                loop.scratch,
             )
             self._compare(rec, i, reached, k0)
             i = reached
         self.k += m
-        end = (self.k * EXO_DTYPE.itemsize) // mmap.PAGESIZE * mmap.PAGESIZE
-        if end - self._released >= RELEASE_BYTES:
-            self._map.madvise(mmap.MADV_DONTNEED, self._released, end - self._released)
-            self._released = end
 
     def submit(self, rec: np.ndarray) -> None:
         """:meth:`feed` on the carry's own thread, at most ``AHEAD`` blocks behind the caller.
@@ -136,7 +134,7 @@ class PlantCarry:
     def check(self) -> tuple[Divergence | None, dict[str, Any]]:
         self.settle()
         if self.too_long and self.divergence is None:
-            detail = f"not run: the log holds more samples than the {len(self.exo)} it declares"
+            detail = f"not run: the log holds more samples than the {self.steps} it declares"
             return None, {"plant_resimulation": _check(False, None, detail)}
         detail = "every plant field bit-identical" if self.divergence is None else self.divergence.text()
         return self.divergence, {"plant_resimulation": _check(True, self.divergence is None, detail)}
@@ -147,5 +145,26 @@ class PlantCarry:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
-        del self.exo
-        self._map.close()
+        self.exo = np.zeros(0, EXO_DTYPE)
+
+
+@jit
+def copy_exo(rec, exo):
+    """exo[i]'s fields (:data:`EXO_FIELDS`) from rec[i], for every row of ``rec``: one compiled pass."""
+    for i in range(rec.shape[0]):
+        src, dst = rec[i], exo[i]
+        dst["r"] = src["r"]
+        dst["bias"] = src["bias"]
+        dst["noise"] = src["noise"]
+        dst["disturbance"] = src["disturbance"]
+        dst["a_p"] = src["a_p"]
+        dst["b_p"] = src["b_p"]
+        dst["u_limit"] = src["u_limit"]
+        dst["age"] = src["age"]
+        dst["dropout"] = src["dropout"]
+        dst["overrun"] = src["overrun"]
+        dst["delay"] = src["delay"]
+
+
+# copy_exo names the fields: a field added to the inputs must be added there too
+assert EXO_FIELDS == ("r", "bias", "noise", "disturbance", "a_p", "b_p", "u_limit", "age", "dropout", "overrun", "delay")

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ..kernel._jit import jit
 from ..record_layout import EVENT_KIND_NAMES
 from ..scenarios import EXPECTATIONS
 
@@ -218,9 +219,13 @@ class StepWatch:
         self.holes: list[tuple[int, int]] = []  # (first missing step, count)
 
     def feed(self, steps: np.ndarray) -> None:
-        steps = np.asarray(steps, np.int64)
         if not len(steps):
             return
+        follows = 0 if self.last is None else self.last + 1
+        if steps.dtype == np.int64 and first_break(steps, follows) == len(steps):
+            self.last = follows + len(steps) - 1  # the usual block: the next steps in order, nothing to note
+            return
+        steps = np.asarray(steps, np.int64)
         joined = steps if self.last is None else np.concatenate(([self.last], steps))
         if self.last is None and steps[0] > 0:  # a hole before the first step of the log counts too
             self.holes.append((0, int(steps[0])))
@@ -251,6 +256,15 @@ class StepWatch:
                 f"(first missing step {int(missing[0])}): samples removed from the file"
             )
         return out
+
+
+@jit
+def first_break(steps, first):
+    """The first i where steps[i] != first + i, else len(steps) (one compiled pass, any stride)."""
+    for i in range(steps.shape[0]):
+        if steps[i] != first + i:
+            return i
+    return steps.shape[0]
 
 
 def _expand(ranges) -> np.ndarray:
