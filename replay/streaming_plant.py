@@ -9,8 +9,8 @@ however long the log.
 
 The loop is driven over the buffer's own indices (0..m), not the log's steps: the kernel reads
 ``exo[k]`` and writes ``k`` only into the ring record's step and time and into a telemetry-gap
-event, none of them compared here (the ring never fills: it is drained after every
-``telemetry.block_size`` steps, and a ring smaller than that is refused). A buffer indexed by
+event, none of them compared here (the ring never fills: it holds :data:`STRIDE` records
+and is read back after every call of that many steps). A buffer indexed by
 the log's step would be a mapping as long as the log whose every page is faulted in once
 (measured 0.11 us of 0.25 per sample on this carry's thread, with the per-field copies).
 """
@@ -26,7 +26,7 @@ import numpy as np
 from mrac_telemetry.config import Config
 from mrac_telemetry.errors import TelemetryError
 from mrac_telemetry.kernel._jit import jit
-from mrac_telemetry.kernel.buffers import place
+from mrac_telemetry.kernel.buffers import aligned_zeros, place
 from mrac_telemetry.kernel.layout import build_plant
 from mrac_telemetry.kernel.loops import simulate_block
 from mrac_telemetry.loop import ControlLoop
@@ -38,6 +38,7 @@ from .engine import Divergence, _check, first_sample_divergence
 from .run_log import EXO_FIELDS, PADDING_FIELDS, SIMULATION_FIELDS
 
 PLANT_FIELDS = tuple(f for f in SIMULATION_FIELDS if f not in PADDING_FIELDS)
+STRIDE = 1024  # steps per loop call: the ring of that many records (340 kB) stays in the core's cache
 AHEAD = 4  # blocks the caller may run ahead of the carry's own thread (bounded memory)
 
 
@@ -48,6 +49,9 @@ class PlantCarry:
         self.cfg = cfg
         self.loop = ControlLoop(cfg)
         self.pp, self.ps = place(*build_plant(cfg, actuator_tau, sensor_tau))
+        # the loop's own ring (telemetry.ring_capacity, 22 MB by default) would be written through
+        # from end to end; this one is read back right after each call, while it is still in cache
+        self.ring = aligned_zeros(STRIDE, self.loop.sample_dtype)
         self.steps = max(steps, 1)  # the samples the log declares: more are not re-simulated
         self.exo = np.zeros(0, EXO_DTYPE)
         self.k = 0
@@ -69,10 +73,10 @@ class PlantCarry:
         if len(self.exo) < m:
             self.exo = np.zeros(m, EXO_DTYPE)
         copy_exo(rec, self.exo)
-        loop, block = self.loop, self.cfg.telemetry.block_size
+        loop = self.loop
         i = 0
         while i < m:
-            end = min(m, i + block)
+            end = min(m, i + STRIDE)
             loop.ring_control[RING_TAIL] = loop.ring_control[RING_HEAD]
             loop.event_control[EVENT_TAIL] = loop.event_control[EVENT_HEAD]  # events are verify's, not this check's
             reached = simulate_block(
@@ -83,7 +87,7 @@ class PlantCarry:
                 self.exo,
                 i,
                 end,
-                loop.ring,
+                self.ring,
                 loop.ring_control,
                 loop.events,
                 loop.event_control,
@@ -112,13 +116,13 @@ class PlantCarry:
 
     def _compare(self, rec: np.ndarray, i: int, reached: int, k0: int) -> None:
         """The plant fields of rec[i:reached] against what the loop just wrote into its ring (read in place)."""
-        ring, control = self.loop.ring, self.loop.ring_control
+        ring, control = self.ring, self.loop.ring_control
         tail, head = int(control[RING_TAIL]), int(control[RING_HEAD])
         control[RING_TAIL] = head
         if self.divergence is not None:
             return
         if head - tail != reached - i:
-            raise TelemetryError("the plant check's ring dropped samples")  # capacity < block: a config bug
+            raise TelemetryError("the plant check's ring dropped samples")  # more steps a call than it holds: a bug
         start = tail & (len(ring) - 1)
         cut = min(head - tail, len(ring) - start)  # the ring wraps after this many
         for lo, new in ((0, ring[start : start + cut]), (cut, ring[: head - tail - cut])):
