@@ -10,9 +10,10 @@ however long the log.
 The loop is driven over the buffer's own indices (0..m), not the log's steps: the kernel reads
 ``exo[k]`` and writes ``k`` only into the ring record's step and time and into a telemetry-gap
 event, none of them compared here (the ring never fills: it holds :data:`STRIDE` records
-and is read back after every call of that many steps). A buffer indexed by
-the log's step would be a mapping as long as the log whose every page is faulted in once
-(measured 0.11 us of 0.25 per sample on this carry's thread, with the per-field copies).
+and is read back after every call of that many steps). The inputs copied field by field in
+numpy into a mapping as long as the log, indexed by step and faulted in page by page, cost
+0.11 us of the carry's 0.25 per sample (1 kHz log, measured); copy_exo into this buffer costs
+a few hundredths.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from mrac_telemetry.rings import EVENT_HEAD, EVENT_TAIL, RING_HEAD, RING_TAIL
 
 from .block_compare import first_differing_row
 from .engine import Divergence, _check, first_sample_divergence
-from .run_log import EXO_FIELDS, PADDING_FIELDS, SIMULATION_FIELDS
+from .run_log import PADDING_FIELDS, SIMULATION_FIELDS
 
 PLANT_FIELDS = tuple(f for f in SIMULATION_FIELDS if f not in PADDING_FIELDS)
 STRIDE = 1024  # steps per loop call: the ring of that many records (340 kB) stays in the core's cache
@@ -154,7 +155,8 @@ class PlantCarry:
 
 @jit
 def copy_exo(rec, exo):
-    """exo[i]'s fields (:data:`EXO_FIELDS`) from rec[i], for every row of ``rec``: one compiled pass."""
+    """exo[i]'s fields (:data:`replay.run_log.EXO_FIELDS`, named here: numba needs the names as literals) from rec[i],
+    for every row of ``rec``: one compiled pass (tests/replay/test_streaming_passes.py holds it to EXO_FIELDS)."""
     for i in range(rec.shape[0]):
         src, dst = rec[i], exo[i]
         dst["r"] = src["r"]
@@ -168,7 +170,3 @@ def copy_exo(rec, exo):
         dst["dropout"] = src["dropout"]
         dst["overrun"] = src["overrun"]
         dst["delay"] = src["delay"]
-
-
-# copy_exo names the fields: a field added to the inputs must be added there too
-assert EXO_FIELDS == ("r", "bias", "noise", "disturbance", "a_p", "b_p", "u_limit", "age", "dropout", "overrun", "delay")
