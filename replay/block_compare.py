@@ -2,9 +2,9 @@
 
 Verify compares every recorded block with its replay. Per field in numpy that is a pass
 (and a temporary) per field per block; here one compiled pass over the records' 32-bit
-lanes from the first to the last that holds compared bytes (the others are not read: the
-plant check's fields are a fifth of the record, together), masked to those bytes, finds the first row that differs in any bit
-(NaN payloads included) and stops there. Which field and value differ is then asked of
+lanes, masked to the compared fields' bytes, finds the first row that differs in any bit
+(NaN payloads included) and stops there. Fields that fill a small part of the record (the
+plant check's, a fifth of it, side by side) are compared over their lanes only. Which field and value differ is then asked of
 :func:`replay.engine.first_sample_divergence` on that one block, so the sentences stay its own.
 """
 
@@ -68,11 +68,6 @@ def _first_masked_difference_in(a, b, lo, masks):
         if acc:
             return i
     return -1
-
-
-def record_bytes(records: np.ndarray) -> np.ndarray:
-    """A C-contiguous record array as its bytes, one row per record (a view)."""
-    return records.view(np.uint8).reshape(len(records), records.dtype.itemsize)
 
 
 def _lanes(records: np.ndarray) -> np.ndarray | None:
