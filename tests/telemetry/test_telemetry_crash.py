@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -58,6 +59,11 @@ def killed(tmp_path_factory):
     return path
 
 
+# how the official reader stops at a cut: an McapError, or struct.error when the cut falls inside a
+# record's fixed-width field (its ReadDataStream unpacks the short read)
+CUT = (McapError, struct.error)
+
+
 def official_scan(path):
     """What the official non-seeking reader gets before it hits the cut: chunk count, sample payloads."""
     chunks, samples, channels = 0, [], {}
@@ -65,7 +71,7 @@ def official_scan(path):
         try:
             for record in StreamReader(f, emit_chunks=True, validate_crcs=True).records:
                 chunks += isinstance(record, Chunk)
-        except McapError:
+        except CUT:
             pass  # the official reader stops at the end of the intact records
     with open(path, "rb") as f:
         try:
@@ -74,7 +80,7 @@ def official_scan(path):
                     channels[record.id] = record.topic
                 elif isinstance(record, Message) and channels.get(record.channel_id) == SAMPLE_TOPIC:
                     samples.append(record.data)
-        except McapError:
+        except CUT:
             pass
     return chunks, samples
 
