@@ -307,26 +307,33 @@ def _short_sample(data: bytes) -> bytes:
     return msg.SerializeToString()
 
 
+def _copy_writer(src, dst):
+    """The official reader on ``src`` and a project ChunkWriter on ``dst`` holding src's schemas, channels
+    (the sample channel with its fixed layout) and metadata; (reader, writer, src channel id -> dst id)."""
+    from mrac_telemetry.sinks.mcap_format import ChunkWriter
+
+    reader = make_reader(src)
+    summary = reader.get_summary()
+    w = ChunkWriter(dst)
+    ids = {}
+    for cid, channel in sorted(summary.channels.items()):
+        schema = summary.schemas[channel.schema_id]
+        sid = w.add_schema(schema.name, schema.encoding, schema.data)
+        layout = pb.sample_layout(2) if channel.topic == SAMPLE_TOPIC else None
+        ids[cid] = w.add_channel(channel.topic, channel.message_encoding, sid, dict(channel.metadata), layout)
+    for m in reader.iter_metadata():
+        w.add_metadata(m.name, dict(m.metadata))
+    return reader, w, ids
+
+
 def test_samples_beyond_a_chunks_slot_still_read_in_order(seed_recording, tmp_path):
     """A chunk of sample messages shorter than the fixed layout holds more samples than its slot of the
     sample array: they, and the chunks decoded in place after them, read bit-identically."""
-    from mrac_telemetry.sinks.mcap_format import ChunkWriter
-
     reference = seed_recording.reference.samples
     short = 3000  # more than one chunk's slot (1 MiB / 464 bytes)
     path = tmp_path / "short.mcap"
     with open(seed_recording.mcap, "rb") as src, open(path, "wb") as dst:
-        reader = make_reader(src)
-        summary = reader.get_summary()
-        w = ChunkWriter(dst)
-        ids = {}
-        for cid, channel in sorted(summary.channels.items()):
-            schema = summary.schemas[channel.schema_id]
-            sid = w.add_schema(schema.name, schema.encoding, schema.data)
-            layout = pb.sample_layout(2) if channel.topic == SAMPLE_TOPIC else None
-            ids[cid] = w.add_channel(channel.topic, channel.message_encoding, sid, dict(channel.metadata), layout)
-        for m in reader.iter_metadata():
-            w.add_metadata(m.name, dict(m.metadata))
+        reader, w, ids = _copy_writer(src, dst)
         sizes = []
         for _, channel, msg in reader.iter_messages():
             if channel.topic != SAMPLE_TOPIC:
@@ -394,20 +401,8 @@ def test_a_flipped_byte_in_an_lz4_chunk_is_caught(lz4_recording, tmp_path):
 
 def _rewritten(seed_recording, path, samples) -> None:
     """The seed recording with its sample messages replaced by ``samples`` (fixed layout, in place decoding)."""
-    from mrac_telemetry.sinks.mcap_format import ChunkWriter
-
     with open(seed_recording.mcap, "rb") as src, open(path, "wb") as dst:
-        reader = make_reader(src)
-        summary = reader.get_summary()
-        w = ChunkWriter(dst)
-        ids = {}
-        for cid, channel in sorted(summary.channels.items()):
-            schema = summary.schemas[channel.schema_id]
-            sid = w.add_schema(schema.name, schema.encoding, schema.data)
-            layout = pb.sample_layout(2) if channel.topic == SAMPLE_TOPIC else None
-            ids[cid] = w.add_channel(channel.topic, channel.message_encoding, sid, dict(channel.metadata), layout)
-        for m in reader.iter_metadata():
-            w.add_metadata(m.name, dict(m.metadata))
+        reader, w, ids = _copy_writer(src, dst)
         for _, channel, msg in reader.iter_messages():
             if channel.topic != SAMPLE_TOPIC:
                 w.add_message(ids[channel.id], msg.log_time, msg.data, msg.sequence)
