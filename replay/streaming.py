@@ -83,7 +83,7 @@ class _BlockVerifier:
         if self.next_step is not None or not len(block):
             return
         steps = block["step"]
-        m = int(first_break(steps, self.n)) if steps.dtype == np.int64 else _first_break(steps, self.n)
+        m = first_break(steps, self.n)
         if m < len(block):
             self.next_step = int(steps[m])
         if m:
@@ -138,12 +138,6 @@ def _tally(rec_j, new_j, events):
             mismatch = True
         total += events[i]
     return dev, both, mismatch, total
-
-
-def _first_break(steps: np.ndarray, first: int) -> int:
-    """:func:`first_break` for steps of another integer type (numpy)."""
-    bad = np.flatnonzero(steps != np.arange(first, first + len(steps)))
-    return int(bad[0]) if len(bad) else len(steps)
 
 
 def verify_blocks(

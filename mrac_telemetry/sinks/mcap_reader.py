@@ -39,6 +39,7 @@ from ..telemetry.log_checks import (
     carries_window,
     checked_labels,
     declared_problems,
+    first_break,
     metadata_problems,
     step_problems,
     window_kinds,
@@ -1168,7 +1169,8 @@ def _step_span(records: np.ndarray) -> tuple[int, int] | None:
         return None
     steps = records["step"]
     first, last = int(steps[0]), int(steps[-1])
-    if last - first != len(steps) - 1 or (len(steps) > 1 and not (np.diff(steps) == 1).all()):
+    # the span in Python ints first: first + i cannot wrap in the compiled pass then
+    if last - first != len(steps) - 1 or first_break(steps, first) != len(steps):
         return None
     return first, last
 

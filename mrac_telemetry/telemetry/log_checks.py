@@ -222,7 +222,7 @@ class StepWatch:
         if not len(steps):
             return
         follows = 0 if self.last is None else self.last + 1
-        if steps.dtype == np.int64 and first_break(steps, follows) == len(steps):
+        if first_break(steps, follows) == len(steps):
             self.last = follows + len(steps) - 1  # the usual block: the next steps in order, nothing to note
             return
         steps = np.asarray(steps, np.int64)
@@ -258,9 +258,17 @@ class StepWatch:
         return out
 
 
+def first_break(steps: np.ndarray, first: int) -> int:
+    """The first i where steps[i] != first + i, else len(steps): one compiled pass (any stride) for
+    int64 steps, numpy for another integer type."""
+    if steps.dtype == np.int64:
+        return int(_first_break_int64(steps, first))
+    bad = np.flatnonzero(steps != np.arange(first, first + len(steps)))
+    return int(bad[0]) if len(bad) else len(steps)
+
+
 @jit
-def first_break(steps, first):
-    """The first i where steps[i] != first + i, else len(steps) (one compiled pass, any stride)."""
+def _first_break_int64(steps, first):
     for i in range(steps.shape[0]):
         if steps[i] != first + i:
             return i

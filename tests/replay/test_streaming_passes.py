@@ -52,7 +52,8 @@ def test_copy_exo_copies_every_input_field():
     ids=["in order", "a hole", "a step before", "empty"],
 )
 def test_first_break_finds_the_first_step_out_of_sequence(steps, first, expected):
-    """first_break names the first step that is not first + i, also on a strided column."""
+    """first_break names the first step that is not first + i, on a strided int64 column and on uint32 steps."""
     block = np.zeros(len(steps), sample_dtype(2))
     block["step"] = steps
     assert first_break(block["step"], first) == expected
+    assert first_break(np.array(steps, np.uint32), first) == expected
