@@ -87,9 +87,10 @@ def thread_cpu(repeats: int = 10) -> dict[int, tuple[float, list[float]]]:
 
     def run(sweep, *args):
         t0 = time.thread_time()
-        original(sweep, *args)
+        done = original(sweep, *args)
         name = threading.current_thread().name
         spent[name] = spent.get(name, 0.0) + time.thread_time() - t0
+        return done
 
     counts = sorted({1, numba.config.NUMBA_NUM_THREADS})
     best: dict[int, tuple[float, list[float]]] = {t: (float("inf"), []) for t in counts}

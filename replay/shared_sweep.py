@@ -10,11 +10,14 @@ Threads. The shared driver's blocks are short (a few hundred steps, about a mill
 work), and each depends on the one before. Run as parallel regions, every block ended on a
 barrier: with another process on one of two cores each block waited for the thread that
 process had preempted, and two threads swept slower than one. Now each thread runs whole
-shards (contiguous runs of configurations, taken from a queue), each in compiled calls of
-CHUNK_STEPS steps, nogil, with no barrier but the end: a thread that gets less CPU delays
-only its own shard and takes fewer of them. Decisions
-are unchanged (a configuration's decisions never depend on whom it shares a base with);
-the cost is sharing across shards (a trajectory two shards both follow runs once in each).
+shards (contiguous runs of configurations, taken from a :class:`ShardQueue`), each in
+compiled calls of CHUNK_STEPS steps, nogil, with no barrier but the end. A thread that
+finds the queue empty halts the running shard with the most work left at its next block
+start and takes half its configurations (their states settled from their group bases,
+:meth:`SharedSweep.settle`), so the threads end together whatever the configurations cost
+and whatever CPU each thread gets. Decisions are unchanged (a configuration's decisions
+never depend on whom it shares a base with, nor on where its shard was split); the cost
+is sharing across shards (a trajectory two shards both follow runs once in each).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from mrac_telemetry.kernel.layout import PARAM_DTYPE, STATE_DTYPE, SUP_SEED
 from mrac_telemetry.kernel.sweep import (
     ACTION_FIELDS,
     DECISION_FIELDS,
+    DUE,
     EVENT_RING,
     SCORE_FIELDS,
     SEED_ALARM_FIELDS,
@@ -58,15 +62,14 @@ from mrac_telemetry.record_layout import EVENT_DTYPE
 # end is where detached members regroup (longer blocks: more full steps; shorter: more
 # regroupings and base snapshots; 256 measured best on the benchmark grid)
 BLOCK = 256
-# Shards per thread, taken from a queue: configurations differ a lot in cost (on the
-# benchmark grid, the half with the lower score_on costs 4x the other), and a thread that
-# gets less CPU (another process on its core) should take fewer shards. More shards cost
-# sharing: measured on the benchmark grid, 2, 4, 8 and 16 shards cost 0.98, 1.08, 1.15 and
-# 1.44 times the CPU of one sweep, with the costliest shard 77, 55, 31 and 21 % of it. On
-# two idle cores 4 and 8 shards end about together (~0.55 of one sweep); with one core
-# shared with another process, 8 end at ~0.77 of one sweep whichever thread is slowed,
-# 4 at ~0.74 or ~1.1, as the costliest shard lands on the full or the shared core.
-SHARDS_PER_THREAD = 4
+# Shards per thread to begin with. More shards cost sharing: measured on the benchmark grid
+# (one thread, best of 7), 2, 4, 8 and 16 shards cost 1.02, 1.15, 1.25 and 1.5 times the
+# CPU of one sweep. Configurations differ a lot in cost (there, the half with the lower
+# score_on costs 3.5x the other) and threads in the CPU they get (another process on a
+# core), so the threads end together by splitting running shards (ShardQueue), not by
+# cutting many shards up front: one per thread keeps the most sharing, and a split late in
+# the sweep loses sharing only over the steps left.
+SHARDS_PER_THREAD = 1
 # a shard has at least this many configuration-samples of work (~5 ms at the sweep's
 # speed: a shard's setup and the sharing lost across shards are then small against it)
 MIN_SHARD_WORK = 1_000_000
@@ -74,6 +77,10 @@ MIN_SHARD_WORK = 1_000_000
 # interrupt stops every shard; the call's own cost, ~0.1 ms, is then under 1 % of the work
 # from about 20 configurations on)
 CHUNK_STEPS = 64 * BLOCK
+# a running shard is split for an idle thread while it has at least this many
+# configuration-samples left (about a millisecond of one thread's work: below it, the
+# split's own cost and the sharing it loses outweigh the idle time it saves)
+MIN_SPLIT_WORK = 100_000
 
 
 def _word_index(dtype: np.dtype, names, p: int | None = None) -> np.ndarray:
@@ -202,12 +209,19 @@ class SharedSweep:
         block: int = BLOCK,
         sig: np.ndarray | None = None,
         dec: DecisionRows | None = None,
+        start: int = 0,
     ):
         """``sig``: the signature words (default: from these records); ``dec``: decision rows
-        to fill (default: new ones of ``capacity``), as the shards of one sweep fill slices of one."""
+        to fill (default: new ones of ``capacity``), as the shards of one sweep fill slices of one;
+        ``start``: the first step to run (a block start; ``states`` then hold every
+        configuration's whole state entering it, see :meth:`settle`)."""
         n = len(prms)
         self.n = n
         self.block = block
+        if start % block:
+            raise ValueError(f"a sweep starts at a block start, not at step {start} (block {block})")
+        # [halt request, step reached]: see kernel.sweep.shared_blocks
+        self.control = np.array([0, start], np.int64)
         self.cfg, own_dec = config_rows(prms, states, sample_dtype, capacity)
         self.dec = own_dec if dec is None else dec
         prm_words = self.cfg.prm_words
@@ -240,18 +254,70 @@ class SharedSweep:
         """The work done so far: steps by kind (full, light, rebuild, class, base) and groups formed."""
         return dict(zip(TALLY, self.work.sharing.tally.tolist()))
 
-    def run(self, inputs, progress=None, stop: threading.Event | None = None) -> None:
-        """Sweep every configuration over ``inputs`` (:data:`~mrac_telemetry.kernel.sweep.Inputs`),
-        CHUNK_STEPS steps per compiled call; ``stop`` set: return at the next chunk's start."""
+    @property
+    def k(self) -> int:
+        """The next step to run (another thread may read it while this sweep runs)."""
+        return int(self.control[1])
+
+    def halt(self) -> None:
+        """Make the running sweep return at its next block start (from any thread)."""
+        self.control[0] = 1
+
+    def run(self, inputs, progress=None, stop: threading.Event | None = None) -> bool:
+        """Sweep every configuration from step :attr:`k` to the end of ``inputs``
+        (:data:`~mrac_telemetry.kernel.sweep.Inputs`), CHUNK_STEPS steps per compiled call.
+        Returns True at the end; False when ``stop`` was set (checked at each chunk's start)
+        or :meth:`halt` was called (the sweep then stands at a block start, halt cleared)."""
         n = len(inputs.y)
         chunk = CHUNK_STEPS - CHUNK_STEPS % self.block
-        for k0 in range(0, n, chunk):
+        while self.k < n:
             if stop is not None and stop.is_set():
-                return
-            k1 = min(n, k0 + chunk)
-            shared_blocks(self.work, self.cfg, inputs, k0, k1, self.block, self.dec)
-            if progress is not None:
+                return False
+            k0 = self.k
+            k1 = shared_blocks(self.work, self.cfg, inputs, k0, min(n, k0 + chunk), self.block, self.dec, self.control)
+            if progress is not None and k1 > k0:
                 progress.update((k1 - k0) * self.n)
+            if self.control[0] != 0:
+                self.control[0] = 0
+                if k1 < n:
+                    return False
+        return True
+
+    def settle(self, first: int = 0) -> None:
+        """Give configurations first.. their whole state in their own rows (at a block start):
+        an attached member's shared fields (SHARED_FIELDS, the signature words) are its group
+        base's; its private counters are its own already. The rows then hold what the
+        reference driver's would (scratch fields aside, which every step writes before it
+        reads), so a new sweep of them goes on with the same decisions."""
+        group_of = self.work.sharing.group_of
+        attached = first + np.flatnonzero(group_of[first:] >= 0)
+        sig = self.work.sharing.sig
+        self.cfg.states_words[np.ix_(attached, sig)] = self.work.groups.st_words[np.ix_(group_of[attached], sig)]
+
+    def keep(self, m: int) -> None:
+        """Go on with the first m configurations only (at a block start; :meth:`settle` the
+        others first if they go on elsewhere). Their groups, bases and counts stay as they
+        are; the regroup this forces at the next block frees the groups left without members.
+        The first m keep their ids (each is the first row equal to it, so below m)."""
+
+        def head(rows):
+            return type(rows)(*(a[:m] for a in rows))
+
+        work = self.work
+        sh = work.sharing._replace(
+            group_of=work.sharing.group_of[:m],
+            action_id=work.sharing.action_id[:m],
+            score_id=work.sharing.score_id[:m],
+            base_words=work.sharing.base_words[:m],
+        )
+        sh.state[DUE] = 1
+        buffers = work.buffers._replace(
+            group_slot=work.buffers.group_slot[:m],
+            use_base=work.buffers.use_base[:m],
+            detached_at=work.buffers.detached_at[:m],
+        )
+        self.work = work._replace(sharing=sh, buffers=buffers, keys=head(work.keys))
+        self.cfg, self.dec, self.n = head(self.cfg), head(self.dec), m
 
 
 def _sharing_rows(prms: np.ndarray, groups: Groups, sig: np.ndarray) -> Sharing:
@@ -302,6 +368,135 @@ class _LockedProgress:
             self._progress.update(n)
 
 
+class _Shard:
+    """Configurations [lo, hi) of a sweep from step ``start``; ``sweep`` once a thread has
+    built it (None while it builds)."""
+
+    __slots__ = ("lo", "hi", "start", "sweep")
+
+    def __init__(self, lo: int, hi: int, start: int):
+        self.lo, self.hi, self.start = lo, hi, start
+        self.sweep: SharedSweep | None = None
+
+
+class ShardQueue:
+    """The shards of one sweep, for several threads (work stealing).
+
+    Each thread takes shards (:meth:`take`) until none is left. Then a thread that asks for
+    work halts the running shard with the most work left (at its next block start, within
+    about a millisecond) and its owner hands half of that shard's configurations back
+    (:meth:`split`): the threads end together, however unequally the configurations cost
+    and however much CPU each thread gets (another process on its core). A split settles
+    the shard's states (:meth:`SharedSweep.settle`), so decisions do not depend on where
+    or whether shards split.
+    """
+
+    def __init__(self, build, bounds, samples: int, block: int):
+        """``build(lo, hi, start)``: the :class:`SharedSweep` of configurations [lo, hi) from
+        step start; ``bounds``: the first shards; ``samples``: the steps of the sweep."""
+        self._build = build
+        self._cond = threading.Condition()
+        self._pending = [_Shard(lo, hi, 0) for lo, hi in reversed(bounds)]  # popped from the end
+        self._running: list[_Shard] = []
+        self._samples = samples
+        self._block = block
+        self.sweeps: list[SharedSweep] = []  # every sweep built (their work counts add up)
+        self.stop = threading.Event()
+
+    def _splittable(self, shard: _Shard) -> bool:
+        if shard.sweep is None or shard.hi - shard.lo < 2:
+            return False
+        left = self._samples - shard.sweep.k
+        return left >= 2 * self._block and left * (shard.hi - shard.lo) >= MIN_SPLIT_WORK
+
+    def take(self) -> _Shard | None:
+        """The next shard for the calling thread, built (None: the sweep is done or stopped)."""
+        with self._cond:
+            while not self._pending:
+                if self.stop.is_set():
+                    return None
+                victims = [s for s in self._running if self._splittable(s)]
+                if victims:
+                    max(victims, key=lambda s: (self._samples - s.sweep.k) * (s.hi - s.lo)).sweep.halt()
+                elif all(s.sweep is not None for s in self._running):
+                    return None  # what runs is too little to split: this thread is done
+                self._cond.wait()  # a split, a shard built, or a shard finished
+            shard = self._pending.pop()
+            self._running.append(shard)
+        return self._built(shard)
+
+    def _built(self, shard: _Shard) -> _Shard:
+        sweep = self._build(shard.lo, shard.hi, shard.start)  # outside the lock: threads build at once
+        with self._cond:
+            shard.sweep = sweep
+            self.sweeps.append(sweep)
+            self._cond.notify_all()
+        return shard
+
+    def split(self, shard: _Shard) -> _Shard:
+        """For the thread whose shard halted: the shard to go on with, its first half when
+        the shard was still worth splitting (the second then waits in the queue)."""
+        with self._cond:
+            if self.stop.is_set() or not self._splittable(shard):
+                self._cond.notify_all()  # whoever asked looks again
+                return shard
+            sweep = shard.sweep
+            m = (shard.hi - shard.lo) // 2
+            sweep.settle(m)
+            sweep.keep(m)  # the owner goes on at once: no rebuild, its half's groups intact
+            self._pending.append(_Shard(shard.lo + m, shard.hi, sweep.k))
+            shard.hi = shard.lo + m
+            self._cond.notify_all()
+        return shard
+
+    def finished(self, shard: _Shard) -> None:
+        with self._cond:
+            self._running.remove(shard)
+            self._cond.notify_all()
+
+    def abort(self) -> None:
+        """Stop every thread: the running shards halt at their next block start."""
+        with self._cond:
+            self.stop.set()
+            for shard in self._running:
+                if shard.sweep is not None:
+                    shard.sweep.halt()
+            self._cond.notify_all()
+
+    def work(self, inputs, progress=None) -> None:
+        """One thread's part: shards until none is left (an error stops every thread)."""
+        try:
+            while (shard := self.take()) is not None:
+                while not shard.sweep.run(inputs, progress, self.stop):
+                    if self.stop.is_set():
+                        return
+                    shard = self.split(shard)
+                self.finished(shard)
+        except BaseException:
+            self.abort()
+            raise
+
+
+def shard_builder(prms, states, sample_dtype, capacity: int):
+    """The decision rows of a sharded sweep of these configurations, and ``build(lo, hi,
+    start)``: the :class:`SharedSweep` of configurations [lo, hi) from step start, on rows
+    [lo, hi) of ``states`` (advanced in place) and of the decision rows."""
+    n = len(prms)
+    sig = signature_words(int(prms["p"].max()))
+    dec = DecisionRows(
+        step=np.full((n, capacity), -1, np.int64),
+        kind=np.zeros((n, capacity), np.int32),
+        reason=np.zeros((n, capacity), np.uint32),
+        count=np.zeros(n, np.int64),
+    )
+
+    def build(lo: int, hi: int, start: int) -> SharedSweep:
+        rows = DecisionRows(*(a[lo:hi] for a in dec))
+        return SharedSweep(prms[lo:hi], states[lo:hi], sample_dtype, 0, sig=sig, dec=rows, start=start)
+
+    return dec, build
+
+
 def sweep_shared(
     prms, states, sample_dtype, capacity: int, inputs, progress=None, shards: int | None = None
 ) -> tuple[DecisionRows, dict[str, int]]:
@@ -310,9 +505,10 @@ def sweep_shared(
     The configurations are cut into independent shards (contiguous runs, each a
     :class:`SharedSweep` of its own, compiled and nogil between its chunks), which
     numba's thread count of threads (``NUMBA_NUM_THREADS``, ``numba.set_num_threads``; the
-    calling thread one of them) take from a queue until none is left. ``shards``: how many
-    (default: :func:`shard_bounds`). Decisions do not depend on either. ``states`` is
-    advanced in place.
+    calling thread one of them) take from a :class:`ShardQueue`, splitting running shards
+    when none is left. ``shards``: how many to begin with (default: :func:`shard_bounds`).
+    Decisions depend on neither. ``states`` is advanced in place (an attached member's
+    shared fields are left in its group's base unless its shard was split).
     """
     n = len(prms)
     threads = numba.get_num_threads()
@@ -321,38 +517,17 @@ def sweep_shared(
     else:
         count = max(1, min(shards, n))
         bounds = [(i * n // count, (i + 1) * n // count) for i in range(count)]
-    sig = signature_words(int(prms["p"].max()))
-    dec = DecisionRows(
-        step=np.full((n, capacity), -1, np.int64),
-        kind=np.zeros((n, capacity), np.int32),
-        reason=np.zeros((n, capacity), np.uint32),
-        count=np.zeros(n, np.int64),
-    )
-    sweeps = [
-        SharedSweep(prms[lo:hi], states[lo:hi], sample_dtype, 0, sig=sig, dec=DecisionRows(*(a[lo:hi] for a in dec)))
-        for lo, hi in bounds
-    ]
-    if len(sweeps) == 1 or threads <= 1:
-        for sweep in sweeps:
-            sweep.run(inputs, progress)
+    dec, build = shard_builder(prms, states, sample_dtype, capacity)
+    queue = ShardQueue(build, bounds, len(inputs.y), BLOCK)
+    if threads <= 1:
+        queue.work(inputs, progress)  # one thread: the shards one after the other, nobody to split for
     else:
         locked = None if progress is None else _LockedProgress(progress)
-        queue = iter(sweeps)  # next() on a shared iterator: each shard is taken once (under the GIL)
-        stop = threading.Event()  # set when a thread fails or the caller is interrupted: the others stop
-
-        def take_shards():
-            try:
-                for sweep in queue:
-                    sweep.run(inputs, locked, stop)
-            except BaseException:
-                stop.set()
-                raise
-
-        helpers = min(threads, len(sweeps)) - 1
+        helpers = threads - 1
         with ThreadPoolExecutor(helpers, thread_name_prefix="sweep-shard") as pool:
-            others = [pool.submit(take_shards) for _ in range(helpers)]
-            take_shards()  # the calling thread is one of the threads
+            others = [pool.submit(queue.work, inputs, locked) for _ in range(helpers)]
+            queue.work(inputs, locked)  # the calling thread is one of the threads
             for f in others:
                 f.result()
-    stats = {name: sum(s.stats[name] for s in sweeps) for name in TALLY}
+    stats = {name: sum(s.stats[name] for s in queue.sweeps) for name in TALLY}
     return dec, stats

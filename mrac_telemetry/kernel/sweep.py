@@ -899,17 +899,28 @@ def block_members(work, cfg, inp, k0, k1, dec):
 
 
 @jit
-def shared_blocks(work, cfg, inp, k_begin, k_end, block_len, dec):
+def shared_blocks(work, cfg, inp, k_begin, k_end, block_len, dec, control):
     """The shared driver over steps k_begin..k_end-1 in blocks of block_len (k_begin a
     multiple of it): regroup when a member left in the last block, then the block's bases
-    and members. ``work``: :data:`SharedWork`."""
+    and members. ``work``: :data:`SharedWork`.
+
+    ``control`` (two int64 words, shared with the host's other threads): each block start
+    is written into control[1] (how far the sweep is, for a thread that looks for work to
+    take over), and the call returns at the first block start at which control[0] is
+    nonzero (set by another thread while this call runs: the host then splits or stops the
+    sweep there). Returns the step reached (k_end when control[0] stayed 0)."""
     for k0 in range(k_begin, k_end, block_len):
+        control[1] = k0
+        if control[0] != 0:
+            return k0
         k1 = min(k_end, k0 + block_len)
         if work.sharing.state[DUE] == 1:  # only a detachment creates new chances to share
             regroup(work.sharing, cfg, work.groups)
             work.sharing.state[DUE] = 0
         block_bases(work, inp, k0, k1)
         block_members(work, cfg, inp, k0, k1, dec)
+    control[1] = k_end
+    return k_end
 
 
 ACTION_FIELDS = tuple(n for n in PARAM_DTYPE.names if n not in DECISION_FIELDS + SCORE_FIELDS + EVENT_ONLY_FIELDS)

@@ -4,6 +4,8 @@ equal the per-configuration reference, grid files, scoring, Pareto front, baseli
 from __future__ import annotations
 
 import ast
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +22,7 @@ from mrac_telemetry.scenarios import Label
 from replay import shared_sweep
 from replay.engine import shadow
 from replay.sweep import (
+    DECISION_CAPACITY,
     SweepDecisions,
     baselines,
     candidates_from_spec,
@@ -163,7 +166,8 @@ def test_shards_give_the_reference_decisions(seed_log, seed_config, monkeypatch)
     three = run_kernel(prms, states.copy(), inputs, dtype, progress=progress, shards=3)
     assert same_decisions(one, brute) and same_decisions(three, brute)
     assert three.stats != one.stats  # three shards really ran apart (other groups, other work)
-    assert progress.done == len(configs) * len(inputs[0]) and progress.calls == 3 * 12
+    # 12 chunks a shard, more when a shard is split for an idle thread (its halted call reports too)
+    assert progress.done == len(configs) * len(inputs[0]) and progress.calls >= 3 * 12
 
 
 def test_a_failing_shard_stops_every_shard(seed_log, seed_config, monkeypatch):
@@ -174,6 +178,49 @@ def test_a_failing_shard_stops_every_shard(seed_log, seed_config, monkeypatch):
     with pytest.raises(RuntimeError, match="progress failed"):
         run_kernel(prms, states, _seed_inputs(seed_log), seed_log.samples.dtype, progress=progress, shards=3)
     assert progress.calls < 47  # a shard has 47 chunks: no other shard went on to its end
+
+
+def _split_mid_sweep(prms, states, inputs, dtype, at_block):
+    """One shard run to block ``at_block``, where a second thread asking for work halts it and
+    takes its second half (ShardQueue, step by step); both halves then run to the end.
+    Returns (decisions, the stolen shard, whether members of the stolen half were attached
+    to a group at the split, so that its settled states came from group bases)."""
+    n, k = len(prms), at_block * shared_sweep.BLOCK
+    dec, build = shared_sweep.shard_builder(prms, states, dtype, DECISION_CAPACITY)
+    queue = shared_sweep.ShardQueue(build, [(0, n)], len(inputs.y), shared_sweep.BLOCK)
+    mine = queue.take()
+    assert mine.sweep.run(K.Inputs(*(a[:k] for a in inputs)))
+    attached = bool((mine.sweep.work.sharing.group_of[n // 2 :] >= 0).any())
+    taken = []
+    thief = threading.Thread(target=lambda: taken.append(queue.take()))
+    thief.start()
+    deadline = time.monotonic() + 30
+    while mine.sweep.control[0] == 0 and time.monotonic() < deadline:
+        time.sleep(0.001)
+    assert not mine.sweep.run(inputs)  # halted where it stood
+    mine = queue.split(mine)
+    thief.join(30)
+    assert (mine.lo, mine.hi) == (0, n // 2)
+    assert taken[0].sweep.run(inputs) and mine.sweep.run(inputs)
+    decisions = SweepDecisions(dec.step, dec.kind, dec.reason, dec.count, len(inputs.y), {})
+    return decisions, taken[0], attached
+
+
+@pytest.mark.parametrize("case", ["seed grid", "hybrid"])
+def test_a_shard_split_mid_sweep_gives_the_reference_decisions(seed_log, seed_config, fault_logs, recommended, case):
+    """A running shard halted at a block start and cut in two (the stolen half's states settled
+    from its group bases, the kept half going on with its groups) gives the reference's decisions."""
+    if case == "seed grid":
+        log, configs = seed_log, threshold_grid(seed_config)
+    else:
+        log, configs = fault_logs["dropout"], random_configs(recommended, 48, seed=5, hybrid=True)
+    prms, states = parameter_records(configs)
+    inputs, dtype = K.Inputs(*_seed_inputs(log)), log.samples.dtype
+    brute = run_kernel(prms, states.copy(), inputs, dtype, method="bruteforce")
+    split, stolen, attached = _split_mid_sweep(prms, states.copy(), inputs, dtype, at_block=20)
+    assert (stolen.lo, stolen.hi, stolen.start) == (len(configs) // 2, len(configs), 20 * shared_sweep.BLOCK)
+    assert attached
+    assert same_decisions(split, brute)
 
 
 def _sweep_of(configs, theta):
