@@ -1,7 +1,8 @@
 """Threshold sweep throughput in configuration·samples per second over the seed run.
 
 * ``sweep_cfg_samples_per_s`` -- the production sweep (``replay.sweep.run_kernel``, shared
-  trajectories, compiled, one shard of the configurations per thread) for a 1,000-point grid of the
+  trajectories, compiled, one shard of the configurations per thread, split for a thread left
+  without work) for a 1,000-point grid of the
   decision thresholds (J_on x J_off x T_p x T_d = 10 x 2 x 10 x 5) over the seed run;
 * ``sweep_bruteforce_cfg_samples_per_s`` -- the same grid, every configuration running its
   own full controller step every sample (the reference driver);
