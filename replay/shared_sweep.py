@@ -519,11 +519,12 @@ def sweep_shared(
         bounds = [(i * n // count, (i + 1) * n // count) for i in range(count)]
     dec, build = shard_builder(prms, states, sample_dtype, capacity)
     queue = ShardQueue(build, bounds, len(inputs.y), BLOCK)
-    if threads <= 1:
+    # a thread more than there are shards finds work only by splitting: none for a sweep too small to split
+    helpers = min(threads, n, max(len(bounds), n * len(inputs.y) // MIN_SPLIT_WORK)) - 1
+    if helpers <= 0:
         queue.work(inputs, progress)  # one thread: the shards one after the other, nobody to split for
     else:
         locked = None if progress is None else _LockedProgress(progress)
-        helpers = threads - 1
         with ThreadPoolExecutor(helpers, thread_name_prefix="sweep-shard") as pool:
             others = [pool.submit(queue.work, inputs, locked) for _ in range(helpers)]
             queue.work(inputs, locked)  # the calling thread is one of the threads

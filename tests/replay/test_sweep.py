@@ -223,6 +223,24 @@ def test_a_shard_split_mid_sweep_gives_the_reference_decisions(seed_log, seed_co
     assert same_decisions(split, brute)
 
 
+def test_a_shard_cut_down_drops_the_groups_it_left(seed_log, seed_config):
+    """A sweep cut down to its first configuration stops running the bases of groups only the
+    others were in (a regroup at its next block), and that configuration keeps its decisions."""
+    prms, states = parameter_records(threshold_grid(seed_config))
+    inputs, dtype = K.Inputs(*_seed_inputs(seed_log)), seed_log.samples.dtype
+    brute = run_kernel(prms[:1], states[:1].copy(), inputs, dtype, method="bruteforce")
+    sweep = shared_sweep.SharedSweep(prms, states.copy(), dtype, DECISION_CAPACITY)
+    k = 20 * shared_sweep.BLOCK
+    sweep.run(K.Inputs(*(a[:k] for a in inputs)))
+    assert sweep.work.sharing.state[K.LIVE] > 1
+    sweep.keep(1)
+    sweep.run(K.Inputs(*(a[: k + shared_sweep.BLOCK] for a in inputs)))
+    assert sweep.work.sharing.state[K.LIVE] <= 1
+    assert sweep.run(inputs)
+    kept = SweepDecisions(*sweep.dec, len(inputs.y), {})
+    assert same_decisions(kept, brute)
+
+
 def _sweep_of(configs, theta):
     """A SharedSweep of ``configs`` before its first block, configuration c's theta[0] set to theta[c]."""
     prms, states = parameter_records(configs)
