@@ -81,6 +81,10 @@ CHUNK_STEPS = 64 * BLOCK
 # configuration-samples left (about a millisecond of one thread's work: below it, the
 # split's own cost and the sharing it loses outweigh the idle time it saves)
 MIN_SPLIT_WORK = 100_000
+# a thread this many blocks from the end of its shard asks for the next split ahead
+# (ShardQueue.ask_ahead): the shard it halts answers at its next block start, by when
+# the asking thread is about to need the work
+AHEAD_BLOCKS = 2
 
 
 def _word_index(dtype: np.dtype, names, p: int | None = None) -> np.ndarray:
@@ -263,23 +267,25 @@ class SharedSweep:
         """Make the running sweep return at its next block start (from any thread)."""
         self.control[0] = 1
 
-    def run(self, inputs, progress=None, stop: threading.Event | None = None) -> bool:
-        """Sweep every configuration from step :attr:`k` to the end of ``inputs``
-        (:data:`~mrac_telemetry.kernel.sweep.Inputs`), CHUNK_STEPS steps per compiled call.
-        Returns True at the end; False when ``stop`` was set (checked at each chunk's start)
-        or :meth:`halt` was called (the sweep then stands at a block start, halt cleared)."""
-        n = len(inputs.y)
+    def run(self, inputs, progress=None, stop: threading.Event | None = None, until: int | None = None) -> bool:
+        """Sweep every configuration from step :attr:`k` to step ``until`` (default: the end of
+        ``inputs``, :data:`~mrac_telemetry.kernel.sweep.Inputs`), CHUNK_STEPS steps per
+        compiled call. Returns True there; False when ``stop`` was set (checked at each chunk's
+        start) or :meth:`halt` was called (the sweep then stands at a block start, halt cleared)."""
+        end = len(inputs.y) if until is None else until
+        if end % self.block and end != len(inputs.y):
+            raise ValueError(f"a sweep stops at a block start or at the end, not at step {end} (block {self.block})")
         chunk = CHUNK_STEPS - CHUNK_STEPS % self.block
-        while self.k < n:
+        while self.k < end:
             if stop is not None and stop.is_set():
                 return False
             k0 = self.k
-            k1 = shared_blocks(self.work, self.cfg, inputs, k0, min(n, k0 + chunk), self.block, self.dec, self.control)
+            k1 = shared_blocks(self.work, self.cfg, inputs, k0, min(end, k0 + chunk), self.block, self.dec, self.control)
             if progress is not None and k1 > k0:
                 progress.update((k1 - k0) * self.n)
             if self.control[0] != 0:
                 self.control[0] = 0
-                if k1 < n:
+                if k1 < end:
                     return False
         return True
 
@@ -463,14 +469,40 @@ class ShardQueue:
                     shard.sweep.halt()
             self._cond.notify_all()
 
+    def ask_ahead(self, shard: _Shard) -> None:
+        """For the thread of ``shard``, near its end: when no shard waits, halt the running one
+        with the most work left now, so that its second half waits in the queue by the time
+        this thread asks for work (the split's latency, a block of that shard, is hidden)."""
+        with self._cond:
+            if self._pending:
+                return
+            victims = [s for s in self._running if s is not shard and self._splittable(s)]
+            if victims:
+                max(victims, key=lambda s: (self._samples - s.sweep.k) * (s.hi - s.lo)).sweep.halt()
+
+    def _run(self, shard: _Shard, inputs, progress) -> _Shard | None:
+        """Run ``shard`` to the end, splitting it when halted; the shard as it ended (None: stopped)."""
+        # the block start AHEAD_BLOCKS blocks from the end: from there on, ask ahead once
+        ahead = self._block * max(0, (self._samples - 1) // self._block + 1 - AHEAD_BLOCKS)
+        asked = False
+        while True:
+            until = ahead if not asked and shard.sweep.k < ahead else self._samples
+            if shard.sweep.run(inputs, progress, self.stop, until):
+                if until == self._samples:
+                    return shard
+                self.ask_ahead(shard)
+                asked = True
+            elif self.stop.is_set():
+                return None
+            else:
+                shard = self.split(shard)
+
     def work(self, inputs, progress=None) -> None:
         """One thread's part: shards until none is left (an error stops every thread)."""
         try:
             while (shard := self.take()) is not None:
-                while not shard.sweep.run(inputs, progress, self.stop):
-                    if self.stop.is_set():
-                        return
-                    shard = self.split(shard)
+                if (shard := self._run(shard, inputs, progress)) is None:
+                    return
                 self.finished(shard)
         except BaseException:
             self.abort()
