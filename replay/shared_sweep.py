@@ -149,7 +149,7 @@ def config_rows(
         states=states,
         states_words=words(states),
         scratch=np.zeros(n, sample_dtype),
-        events=np.zeros((n, EVENT_RING), EVENT_DTYPE),
+        events=np.empty((n, EVENT_RING), EVENT_DTYPE),  # a slot is read only after begin_event filled it
         ectl=np.zeros((n, 2), np.int64),
     )
     dec = DecisionRows(
@@ -180,7 +180,7 @@ def _group_rows(g: int, sample_dtype: np.dtype) -> Groups:
         st=gst,
         st_words=words(gst),
         rec=np.zeros(g, sample_dtype),
-        ev=np.zeros((g, EVENT_RING), EVENT_DTYPE),
+        ev=np.empty((g, EVENT_RING), EVENT_DTYPE),  # as Configs.events
         ectl=np.zeros((g, 2), np.int64),
     )
 
