@@ -392,9 +392,10 @@ class ShardQueue:
     work halts the running shard with the most work left (at its next block start, within
     about a millisecond) and its owner hands half of that shard's configurations back
     (:meth:`split`): the threads end together, however unequally the configurations cost
-    and however much CPU each thread gets (another process on its core). A split settles
-    the shard's states (:meth:`SharedSweep.settle`), so decisions do not depend on where
-    or whether shards split.
+    and however much CPU each thread gets (another process on its core). A thread near the
+    end of its shard asks for that split ahead (:meth:`ask_ahead`), so that the half waits
+    in the queue when the thread gets there. A split settles the leaving half's states
+    (:meth:`SharedSweep.settle`), so decisions do not depend on where or whether shards split.
     """
 
     def __init__(self, build, bounds, samples: int, block: int):
