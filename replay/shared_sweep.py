@@ -29,7 +29,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numba
 import numpy as np
 
-from mrac_telemetry.errors import SchemaError
+from mrac_telemetry.errors import ArgumentError, SchemaError
 from mrac_telemetry.kernel.layout import PARAM_DTYPE, STATE_DTYPE, SUP_SEED
 from mrac_telemetry.kernel.sweep import (
     ACTION_FIELDS,
@@ -223,7 +223,7 @@ class SharedSweep:
         self.n = n
         self.block = block
         if start % block:
-            raise ValueError(f"a sweep starts at a block start, not at step {start} (block {block})")
+            raise ArgumentError(f"a sweep starts at a block start, not at step {start} (block {block})")
         # [halt request, step reached]: see kernel.sweep.shared_blocks
         self.control = np.array([0, start], np.int64)
         self.cfg, own_dec = config_rows(prms, states, sample_dtype, capacity)
@@ -274,7 +274,7 @@ class SharedSweep:
         start) or :meth:`halt` was called (the sweep then stands at a block start, halt cleared)."""
         end = len(inputs.y) if until is None else until
         if end % self.block and end != len(inputs.y):
-            raise ValueError(f"a sweep stops at a block start or at the end, not at step {end} (block {self.block})")
+            raise ArgumentError(f"a sweep stops at a block start or at the end, not at step {end} (block {self.block})")
         chunk = CHUNK_STEPS - CHUNK_STEPS % self.block
         while self.k < end:
             if stop is not None and stop.is_set():
