@@ -280,7 +280,9 @@ class SharedSweep:
             if stop is not None and stop.is_set():
                 return False
             k0 = self.k
-            k1 = shared_blocks(self.work, self.cfg, inputs, k0, min(end, k0 + chunk), self.block, self.dec, self.control)
+            k1 = shared_blocks(
+                self.work, self.cfg, inputs, k0, min(end, k0 + chunk), self.block, self.dec, self.control
+            )
             if progress is not None and k1 > k0:
                 progress.update((k1 - k0) * self.n)
             if self.control[0] != 0:
