@@ -364,6 +364,32 @@ def shard_bounds(n: int, samples: int, threads: int) -> list[tuple[int, int]]:
     return list(zip(cuts[:-1], cuts[1:]))
 
 
+def split_point(group_of: np.ndarray) -> int:
+    """Where to cut a shard of n configurations (``group_of``: each one's group, -1: none)
+    in two, [0, m) and [m, n): in the middle third, where the fewest groups of two or more
+    members have members on both sides (such a group runs its base in both halves, or leaves
+    a lone member to full steps); of equal cuts, the nearest the middle. Groups follow the
+    trajectories, not the configurations' order: on the benchmark grid, cutting at n // 2
+    broke about half of a shard's groups."""
+    n = len(group_of)
+    lo = max(1, n // 3)
+    hi = max(lo, min(n - 1, n - n // 3))
+    broken = np.zeros(n + 2, np.int64)  # broken[m]: groups cut at m, from +1 at first + 1 and -1 at last + 1
+    members = np.flatnonzero(group_of >= 0)
+    if len(members):
+        groups = group_of[members]
+        order = np.lexsort((members, groups))
+        members, groups = members[order], groups[order]
+        starts = np.flatnonzero(np.r_[True, groups[1:] != groups[:-1]])
+        ends = np.r_[starts[1:], len(members)] - 1
+        several = ends > starts
+        np.add.at(broken, members[starts[several]] + 1, 1)
+        np.add.at(broken, members[ends[several]] + 1, -1)
+    cuts = np.arange(lo, hi + 1)
+    cost = np.cumsum(broken)[cuts]
+    return int(cuts[np.lexsort((np.abs(cuts - n // 2), cost))[0]])
+
+
 class _LockedProgress:
     """One progress object updated from several shard threads."""
 
@@ -450,7 +476,7 @@ class ShardQueue:
                 self._cond.notify_all()  # whoever asked looks again
                 return shard
             sweep = shard.sweep
-            m = (shard.hi - shard.lo) // 2
+            m = split_point(sweep.work.sharing.group_of)
             sweep.settle(m)
             sweep.keep(m)  # the owner goes on at once: no rebuild, its half's groups intact
             self._pending.append(_Shard(shard.lo + m, shard.hi, sweep.k))

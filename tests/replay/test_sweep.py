@@ -190,7 +190,8 @@ def _split_mid_sweep(prms, states, inputs, dtype, at_block):
     queue = shared_sweep.ShardQueue(build, [(0, n)], len(inputs.y), shared_sweep.BLOCK)
     mine = queue.take()
     assert mine.sweep.run(K.Inputs(*(a[:k] for a in inputs)))
-    attached = bool((mine.sweep.work.sharing.group_of[n // 2 :] >= 0).any())
+    cut = shared_sweep.split_point(mine.sweep.work.sharing.group_of)
+    attached = bool((mine.sweep.work.sharing.group_of[cut:] >= 0).any())
     taken = []
     thief = threading.Thread(target=lambda: taken.append(queue.take()))
     thief.start()
@@ -200,7 +201,7 @@ def _split_mid_sweep(prms, states, inputs, dtype, at_block):
     assert not mine.sweep.run(inputs)  # halted where it stood
     mine = queue.split(mine)
     thief.join(30)
-    assert (mine.lo, mine.hi) == (0, n // 2)
+    assert (mine.lo, mine.hi, taken[0].hi) == (0, taken[0].lo, n) and n // 3 <= mine.hi <= n - n // 3
     assert taken[0].sweep.run(inputs) and mine.sweep.run(inputs)
     decisions = SweepDecisions(dec.step, dec.kind, dec.reason, dec.count, len(inputs.y), {})
     return decisions, taken[0], attached
@@ -218,9 +219,24 @@ def test_a_shard_split_mid_sweep_gives_the_reference_decisions(seed_log, seed_co
     inputs, dtype = K.Inputs(*_seed_inputs(log)), log.samples.dtype
     brute = run_kernel(prms, states.copy(), inputs, dtype, method="bruteforce")
     split, stolen, attached = _split_mid_sweep(prms, states.copy(), inputs, dtype, at_block=20)
-    assert (stolen.lo, stolen.hi, stolen.start) == (len(configs) // 2, len(configs), 20 * shared_sweep.BLOCK)
+    assert (stolen.hi, stolen.start) == (len(configs), 20 * shared_sweep.BLOCK)
     assert attached
     assert same_decisions(split, brute)
+
+
+@pytest.mark.parametrize(
+    "group_of, cut",
+    [
+        ([0, 0, 1, 1, 2, 2, 3, 3, -1], 4),  # the one cut in the middle third that breaks no group
+        ([5, 5, 5, 7, 7, 7, 7, 7, 7], 3),  # off the middle, to keep both groups whole
+        ([0, 1, 0, 1, 0, 1], 3),  # every cut breaks both: the middle
+        ([-1] * 9, 4),  # no groups: the middle
+        ([0, 0], 1),  # two configurations: one each
+    ],
+)
+def test_split_point_breaks_the_fewest_groups(group_of, cut):
+    """A shard is cut in its middle third where the fewest groups of two or more have members on both sides."""
+    assert shared_sweep.split_point(np.array(group_of, np.int64)) == cut
 
 
 def test_a_shard_cut_down_drops_the_groups_it_left(seed_log, seed_config):
