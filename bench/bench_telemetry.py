@@ -185,10 +185,11 @@ def _sdk_write(path: Path, info, calls: list) -> None:
     import rerun as rr
 
     from mrac_telemetry.sinks.rerun_layout import APP_ID, blueprint
-    from mrac_telemetry.sinks.rerun_sink import FLUSH_TIMEOUT
+    from mrac_telemetry.sinks.rerun_sink import FLUSH_TIMEOUT, _sdk_footer_warning_dropped
 
     rec = rr.RecordingStream(APP_ID, recording_id=info.recording_id, send_properties=False)
-    rec.save(str(path), default_blueprint=blueprint(info))
+    with _sdk_footer_warning_dropped():  # saved as the sink saves
+        rec.save(str(path), default_blueprint=blueprint(info), write_footer=False)
     for name, args, kwargs in calls:
         getattr(rec, name)(*args, **kwargs)
     rec.flush(timeout_sec=FLUSH_TIMEOUT)

@@ -1,8 +1,8 @@
 """Fields of structured records copied out into aligned columns in one compiled pass: :func:`gather`.
 
 Copying each field with numpy walks the whole block once per field (a strided copy per
-field, 30-50 of them for a sample); this walks it once, record by record, moving every
-requested field's bytes to its column (whole 8-byte words where it can). A column is
+field, 30-50 of them for a sample); this walks it once, a tile of records at a time, moving
+every requested field's bytes to its column (whole 8-byte words where it can). A column is
 either a field's own array (``n`` values, or ``n`` rows of a vector field) or one column
 of a row-major float64 matrix (the Rerun plot series): the copy is the same with another
 stride.
@@ -18,23 +18,34 @@ from .mcap_decode import _load8, _store8
 _ALIGN = 64
 
 
+_TILE = 256  # records per pass: a tile (85 kB of samples) stays in L2 while each field is copied out of it
+
+
 @jit
 def _scatter(src, itemsize, n, table, out):
     """For each record r and table row (source offset, bytes, target offset, target stride):
-    out[target + r * stride : ... + bytes] = record r's bytes at the source offset."""
-    for r in range(n):
-        a = r * itemsize
+    out[target + r * stride : ... + bytes] = record r's bytes at the source offset.
+
+    Field by field within tiles of records: each inner loop is one field's strided copy
+    (8-byte words without a width loop, the common case), and the tile is read from cache."""
+    for lo in range(0, n, _TILE):
+        hi = min(lo + _TILE, n)
         for j in range(table.shape[0]):
-            s = a + table[j, 0]
-            width = table[j, 1]
-            d = table[j, 2] + r * table[j, 3]
-            k = 0
-            while k + 8 <= width:
-                _store8(out, d + k, _load8(src, s + k))
-                k += 8
-            while k < width:
-                out[d + k] = src[s + k]
-                k += 1
+            offset, width, target, stride = table[j, 0], table[j, 1], table[j, 2], table[j, 3]
+            if width == 8:
+                for r in range(lo, hi):
+                    _store8(out, target + r * stride, _load8(src, r * itemsize + offset))
+                continue
+            for r in range(lo, hi):
+                s = r * itemsize + offset
+                d = target + r * stride
+                k = 0
+                while k + 8 <= width:
+                    _store8(out, d + k, _load8(src, s + k))
+                    k += 8
+                while k < width:
+                    out[d + k] = src[s + k]
+                    k += 1
 
 
 def _element(dtype: np.dtype, field: str) -> tuple[int, np.dtype]:
@@ -46,10 +57,13 @@ def _element(dtype: np.dtype, field: str) -> tuple[int, np.dtype]:
     return dtype.fields[field][1], dtype.fields[field][0]
 
 
-def gather(records: np.ndarray, fields: list[str], matrices: dict[str, list[str]]):
+def gather(records: np.ndarray, fields: list[str], matrices: dict[str, list[str]], allocate=None):
     """(columns, matrices): each field of ``fields`` as its own aligned array (shape (n, *field shape)),
     and each matrix of ``matrices`` (name -> fields or vector elements ``name[i]``, float64 each) as
-    an aligned row-major (n, k) float64 array. A matrix entry of another type is converted by numpy."""
+    an aligned row-major (n, k) float64 array. A matrix entry of another type is converted by numpy.
+
+    ``allocate`` (nbytes -> writable uint8 array, 64-byte aligned), where the columns are placed
+    (default: a numpy array)."""
     records = np.ascontiguousarray(records)
     dtype, n = records.dtype, len(records)
     rows, places, size = [], {}, 0
@@ -76,7 +90,7 @@ def gather(records: np.ndarray, fields: list[str], matrices: dict[str, list[str]
                 rows.append((offset, 8, at + 8 * j, 8 * k))
             else:
                 convert.append((matrix, j, entry))
-    out = np.empty(size, np.uint8)
+    out = np.empty(size, np.uint8) if allocate is None else allocate(size)
     table = np.array(rows, np.int64).reshape(-1, 4)
     _scatter(records.view(np.uint8).reshape(-1), dtype.itemsize, n, table, out)
 

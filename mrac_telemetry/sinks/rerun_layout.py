@@ -26,6 +26,9 @@ from ..telemetry.sink import RunInfo
 
 APP_ID = "mrac_telemetry"
 SAMPLES = "mrac/samples"
+#: The component of SAMPLES holding a sample's fields no plot holds: a list of one struct per row (older
+#: recordings hold one AnyValues column per field instead; the reader reads both)
+RECORD = "record"
 EVENTS = "mrac/events"
 WINDOWS = "mrac/windows"
 INPUTS = "mrac/inputs"  # a rig's journalled kernel inputs of dropped samples (only in a log that dropped some)

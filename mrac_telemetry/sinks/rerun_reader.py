@@ -33,7 +33,17 @@ from ..telemetry.log_checks import (
 )
 from ..telemetry.schema_upgrade import upgraded_samples
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
-from .rerun_layout import DIGESTS, EVENTS, INPUTS, SAMPLES, WINDOWS, block_digest, plot_entities, plotted_fields
+from .rerun_layout import (
+    DIGESTS,
+    EVENTS,
+    INPUTS,
+    RECORD,
+    SAMPLES,
+    WINDOWS,
+    block_digest,
+    plot_entities,
+    plotted_fields,
+)
 
 RRD_MAGIC = b"RRF2"
 _RRD_HEADER = 12  # FourCC, version, encoding options
@@ -133,7 +143,10 @@ def _sorted(table):
 
 
 def _records(table, dtype: np.dtype, path: Path, entity: str, skip: set[str] = frozenset()) -> np.ndarray:
-    """Rebuild records from an archive table (one list value per scalar field, n per vector)."""
+    """Rebuild records from an archive table: one ``record`` column of one struct per row (the sample archive
+    since 0.41's fast sink), or one column per field (one list value per scalar field, n per vector)."""
+    if RECORD in table.column_names:
+        return _struct_records(table, dtype, path, entity, skip)
     out = np.zeros(table.num_rows, dtype)
     for name in dtype.names:
         if name.startswith("_") or name in skip:
@@ -147,6 +160,30 @@ def _records(table, dtype: np.dtype, path: Path, entity: str, skip: set[str] = f
         if len(values) != width * table.num_rows or not (np.diff(offsets) == width).all():
             raise LogFormatError(f"entity {entity} column {name!r}: expected {width} value(s) per row", path=str(path))
         out[name] = values.reshape(out[name].shape)
+    return out
+
+
+def _struct_records(table, dtype: np.dtype, path: Path, entity: str, skip: set[str]) -> np.ndarray:
+    """Records from the ``record`` column: a list of one struct per row, a vector field a fixed-size list."""
+    out = np.zeros(table.num_rows, dtype)
+    column = table.column(RECORD).combine_chunks()
+    if not pa.types.is_struct(column.type.value_type) or not (np.diff(column.offsets.to_numpy()) == 1).all():
+        raise LogFormatError(f"entity {entity} column {RECORD!r}: expected one struct per row", path=str(path))
+    records = column.flatten()
+    for name in dtype.names:
+        if name.startswith("_") or name in skip:
+            continue
+        if records.type.get_field_index(name) < 0:
+            raise LogFormatError(f"entity {entity} has no field {name!r} in its {RECORD!r} column", path=str(path))
+        field = records.field(name)
+        shape = dtype.fields[name][0].shape
+        if shape:
+            if not pa.types.is_fixed_size_list(field.type) or field.type.list_size != shape[0]:
+                raise LogFormatError(
+                    f"entity {entity} field {name!r}: expected {shape[0]} value(s) per row", path=str(path)
+                )
+            field = field.flatten()
+        out[name] = field.to_numpy(zero_copy_only=False).reshape(out[name].shape)
     return out
 
 

@@ -2,14 +2,25 @@
 
 Samples go out with ``send_columns``, one multi-series entity per panel of
 :mod:`.rerun_layout`, ``FLUSH_ROWS`` rows per call. The plot entities plus
-``mrac/samples`` (the fields no plot shows, as ``AnyValues`` columns) hold every field of
-every sample, bit for bit; ``mrac/events`` every field of every event record; the
-recording properties hold the config TOML and hash, the scenario and the run metadata.
+``mrac/samples`` (the fields no plot shows, in one ``record`` column: a struct per row)
+hold every field of every sample, bit for bit; ``mrac/events`` every field of every event
+record; the recording properties hold the config TOML and hash, the scenario and the run
+metadata.
+
+Speed: the SDK's file writer (one thread: Arrow IPC, LZ4, write) is the bottleneck, so a
+block's columns are built while the writer is on the previous block, in Arrow's own memory
+(:class:`_Block`), and are as few as the layout allows (one struct column, not one column
+per field). The file has no footer (the SDK's chunk manifest grows in memory with the run):
+it is a plain stream, read by scanning, as the reproducible form always was.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +44,7 @@ from .rerun_layout import (
     LIMIT_IN_FORCE_COLOR,
     LIMIT_IN_FORCE_NAMES,
     MODE_COLORS,
+    RECORD,
     RED,
     RESET_COLOR,
     SAMPLES,
@@ -47,7 +59,9 @@ from .rerun_layout import (
     theta_colors,
 )
 
-FLUSH_ROWS = 16384  # per send_columns: fewer, larger chunks keep the SDK's per-chunk memory small in long runs
+#: Rows per send_columns. Two blocks are in memory at once (one queued in the SDK, the next being built):
+#: together no more than the one block of 16384 rows the sink held before it overlapped them.
+FLUSH_ROWS = 8192
 #: Seconds a flush may wait for the SDK's file writer: a writer that died (disk full) must not hang the run.
 FLUSH_TIMEOUT = 120.0
 ABORT_TIMEOUT = 5.0
@@ -67,8 +81,6 @@ def _leave_without_rerun_teardown() -> None:
     The exit code is the one the command returned (``cli_support.last_exit_code``), else 1.
     """
     import atexit
-    import os
-    import sys
 
     def leave() -> None:
         for stream in (sys.stdout, sys.stderr):
@@ -81,6 +93,29 @@ def _leave_without_rerun_teardown() -> None:
 
     rr.unregister_shutdown()
     atexit.register(leave)  # runs before the interpreter's teardown collects the streams
+
+
+_FOOTER_WARNING = b"write_footer=false"
+
+
+@contextlib.contextmanager
+def _sdk_footer_warning_dropped():
+    """Stderr (the file descriptor: the SDK's Rust logger writes there) without the SDK's warning that a file
+    without footer has no manifest; anything else written meanwhile is passed on when the block ends."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as captured:
+        os.dup2(captured.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            captured.seek(0)
+            kept = [line for line in captured.read().splitlines(keepends=True) if _FOOTER_WARNING not in line]
+            if kept:
+                sys.stderr.flush()
+                os.write(2, b"".join(kept))
 
 
 class RerunSink:
@@ -109,12 +144,22 @@ class RerunSink:
         self._mode = None
         self._plots = plot_entities(self._p, info.simulated)
         self._skip = plotted_fields(self._plots)  # the archive holds only what no plot holds
+        self._archived = _archived(self._buffer.dtype, self._skip)
+        self._plot_fields = {entity: fields for entity, (fields, _, _) in self._plots.items()}
+        self._record = _any_value_descriptor(RECORD)
+        self._offsets: dict[int, pa.Buffer] = {}  # list offsets of a full block, by values per row
+        self._queued = False
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # the id follows from the run (reproducible with SOURCE_DATE_EPOCH); the SDK's own start-time
         # property is the clock, so it is left out when the log must be reproducible
         self._epoch = source_date_epoch()
         rec = self.rec = rr.RecordingStream(APP_ID, recording_id=info.recording_id, send_properties=self._epoch is None)
-        rec.save(str(self.path), default_blueprint=blueprint(info))  # reproducible: close() rewrites the file
+        with _sdk_footer_warning_dropped():  # reproducible: close() rewrites the file
+            # no footer: the SDK builds it from per-chunk metadata kept for the whole run (RSS grew by ~6 kB
+            # per block, 0.36 GB in 10 h); the file is a plain stream, as the reproducible form always was
+            rec.save(str(self.path), default_blueprint=blueprint(info), write_footer=False)
+        self._crc_file = open(self.path, "rb")  # noqa: SIM115 (read as the file grows, closed in close())
+        self._crc, self._crc_at, self._crc_block = 0, 0, bytearray(1 << 20)
         scenario = info.scenario
         rec.send_recording_name(f"{scenario.get('name', 'run')} / {cfg.name} {cfg.hash[:8]}")
         toml = cfg.to_toml()
@@ -243,11 +288,19 @@ class RerunSink:
                 self._flush()
 
     def _flush(self) -> None:
-        sent = self._send()
-        if self._send_deferred() or sent:
-            # send_columns only queues: wait for the file writer so that queued blocks stay bounded, and a
-            # killed run's file holds every block flushed so far (read back by scanning: rerun_reader)
+        # The block is built while the SDK's file writer may still be on the previous one (the other
+        # core), and only then is that one waited for: at most one block is queued, and its arrays are
+        # Arrow's own memory (released by the writer without the GIL, see _Block). A killed run's file
+        # holds every block but the last one or two flushed (read back by scanning: rerun_reader).
+        calls = self._columns()
+        events, self._deferred = self._deferred, []
+        if self._queued:
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT)
+        self._queue(calls)
+        if events:
+            self._send_events(events)
+        self._queued = bool(calls or events)
+        self._crc_written()  # what the writer has written so far, while it writes this block
 
     def _send(self) -> bool:
         """Queue the buffered rows (False: there were none)."""
@@ -265,16 +318,20 @@ class RerunSink:
         if self._fill == 0:
             return []
         rows = self._buffer[: self._fill]
-        index = self._index(rows["step"])
-        calls = []
-        archived = _archived(rows.dtype, self._skip)
-        columns, plots = gather(rows, archived, {entity: fields for entity, (fields, _, _) in self._plots.items()})
-        for entity, values in plots.items():
-            calls.append((entity, index, rr.Scalars.columns(scalars=values)))
-        limit = np.minimum(rows["u_limit"], self._control_limit)
-        limit = np.where(np.isfinite(limit), limit, np.nan)  # no limit at all: no line
-        limits = rr.Scalars.columns(scalars=np.column_stack([limit, -limit]))
-        calls.append((LIMIT_IN_FORCE, index, limits))
+        n = len(rows)
+        block = _Block(n, self._offsets if n == self.flush_rows else {})
+        steps = block.empty(n, np.int64)
+        steps[:] = rows["step"]
+        times = block.empty(n, np.int64)
+        np.multiply(steps, self._dt_ns, out=times)  # exact integer ns
+        limit = block.empty((n, 2), np.float64)
+        np.minimum(rows["u_limit"], self._control_limit, out=limit[:, 0])
+        limit[~np.isfinite(limit[:, 0]), 0] = np.nan  # no limit at all: no line
+        np.negative(limit[:, 0], out=limit[:, 1])
+        columns, plots = gather(rows, self._archived, self._plot_fields, allocate=block.empty_bytes)
+        index = [_Index("step", block.values(steps)), _Index("t", block.values(times, pa.duration("ns")))]
+        calls = [(entity, index, [block.scalars(values)]) for entity, values in plots.items()]
+        calls.append((LIMIT_IN_FORCE, index, [block.scalars(limit)]))
         mode = rows["mode"]
         change = np.flatnonzero(np.diff(mode)) + 1
         if self._mode is None or mode[0] != self._mode:
@@ -288,17 +345,18 @@ class RerunSink:
                 )
             )
         self._mode = int(mode[-1])
-        calls.append((SAMPLES, index, _archive_columns(rows, skip=self._skip, columns=columns)))
-        steps = rows["step"]
+        calls.append((SAMPLES, index, [_Column(self._record, block.records(columns, self._archived))]))
+        digest = block_digest(rows)
+        del columns, plots, steps, times, limit  # numpy views of the block's memory: the arrays hold it now
         calls.append(  # lets the reader find a block whose bytes changed (the .rrd has no checksum)
             (
                 DIGESTS,
-                self._index(steps[-1:]),
+                self._index(rows["step"][-1:]),
                 rr.AnyValues.columns(
-                    first_step=np.array([steps[0]], np.int64),
-                    last_step=np.array([steps[-1]], np.int64),
-                    count=np.array([len(rows)], np.int64),
-                    crc32=np.array([block_digest(rows)], np.int64),
+                    first_step=np.array([rows["step"][0]], np.int64),
+                    last_step=np.array([rows["step"][-1]], np.int64),
+                    count=np.array([n], np.int64),
+                    crc32=np.array([digest], np.int64),
                 ),
             )
         )
@@ -409,16 +467,22 @@ class RerunSink:
         The reader recomputes it over the same prefix, so a changed byte anywhere before
         this property (samples, events, properties, row ids) is damage it can state.
         """
+        self._crc_written()
+        self._crc_file.close()
+        self.rec.send_property("integrity", rr.AnyValues(prefix_bytes=self._crc_at, prefix_crc32=self._crc))
+
+    def _crc_written(self) -> None:
+        """Extend the crc32 over the bytes the SDK's writer has added to the file since the last call.
+
+        The writer only appends: every byte already in the file is final, whatever it is writing now.
+        """
         from isal.isal_zlib import crc32  # zlib's crc32, faster
 
-        crc = size = 0
-        with open(self.path, "rb") as f:  # in blocks: memory stays flat in the run's length
-            block = bytearray(1 << 22)
-            while n := f.readinto(block):
-                with memoryview(block)[:n] as view:
-                    crc = crc32(view, crc)
-                size += n
-        self.rec.send_property("integrity", rr.AnyValues(prefix_bytes=size, prefix_crc32=crc))
+        f, block = self._crc_file, self._crc_block
+        while n := f.readinto(block):  # to the current end, in blocks: memory stays flat
+            with memoryview(block)[:n] as view:
+                self._crc = crc32(view, self._crc)
+            self._crc_at += n
 
     def abort(self) -> None:
         """Stop without a summary: what was sent is flushed if the SDK's writer still can, briefly."""
@@ -438,7 +502,115 @@ class RerunSink:
                 return
             finally:
                 self.rec = None
+                self._crc_file.close()
             rec.disconnect()
+
+
+class _Index:
+    """A timeline column as send_columns takes it, its Arrow array built once per block."""
+
+    __slots__ = ("name", "array")
+
+    def __init__(self, name: str, array: pa.Array):
+        self.name, self.array = name, array
+
+    def timeline_name(self) -> str:
+        return self.name
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+class _Column:
+    """A component column as send_columns takes it, its list array built once (the SDK's own ComponentColumn
+    wraps its values in a new ListArray on every call)."""
+
+    __slots__ = ("descriptor", "array")
+
+    def __init__(self, descriptor, array: pa.Array):
+        self.descriptor, self.array = descriptor, array
+
+    def component_descriptor(self):
+        return self.descriptor
+
+    def as_arrow_array(self) -> pa.Array:
+        return self.array
+
+
+_SCALARS = []  # the descriptor of Scalars:scalars, once
+
+
+def _scalars_descriptor():
+    if not _SCALARS:
+        _SCALARS.append(next(iter(rr.Scalars.columns(scalars=np.zeros((1, 1))))).descriptor)
+    return _SCALARS[0]
+
+
+def _any_value_descriptor(name: str):
+    """The descriptor rr.AnyValues.columns gives a column ``name``."""
+    return next(iter(rr.AnyValues.columns(**{name: np.zeros(1)}))).descriptor
+
+
+class _Block:
+    """One block's columns in memory of Arrow's pool, handed to the SDK as Arrow arrays over it.
+
+    Arrays over numpy memory (pa.array of an ndarray) hold the ndarray: the SDK's writer thread
+    releases each one under the GIL, waiting for the loop thread that holds it; over Arrow's own
+    buffers the release needs no GIL, so the writer runs beside the next block's building.
+    """
+
+    def __init__(self, n: int, offsets: dict[int, pa.Buffer]):
+        self.n = n
+        self._offsets = offsets  # shared by the blocks of one length (never written after it is made)
+        self._buffers: list[tuple[int, pa.Buffer]] = []
+
+    def empty_bytes(self, nbytes: int) -> np.ndarray:
+        buffer = pa.allocate_buffer(max(nbytes, 1))  # 64-byte aligned
+        view = np.frombuffer(buffer, np.uint8)[:nbytes]
+        self._buffers.append((view.ctypes.data, buffer))
+        return view
+
+    def empty(self, shape, dtype) -> np.ndarray:
+        dtype = np.dtype(dtype)
+        return self.empty_bytes(int(np.prod(shape)) * dtype.itemsize).view(dtype).reshape(shape)
+
+    def values(self, view: np.ndarray, type=None) -> pa.Array:
+        """The Arrow array over a contiguous ``view`` of this block's memory (no copy)."""
+        at = view.ctypes.data
+        for base, buffer in self._buffers:
+            if base <= at and at + view.nbytes <= base + buffer.size:
+                data = buffer.slice(at - base, view.nbytes)
+                return pa.Array.from_buffers(type or pa.from_numpy_dtype(view.dtype), view.size, [None, data])
+        raise ValueError("not a view of this block's memory")
+
+    def lists(self, view: np.ndarray) -> pa.Array:
+        """``view`` (n rows of ``width`` values) as an Arrow list array: one list of ``width`` values per row."""
+        values = self.values(view)
+        offsets = self._offsets_of(view.size // self.n)
+        return pa.Array.from_buffers(pa.list_(values.type), self.n, [None, offsets], children=[values])
+
+    def _offsets_of(self, width: int) -> pa.Buffer:
+        """List offsets of ``n`` rows of ``width`` values each."""
+        offsets = self._offsets.get(width)
+        if offsets is None:
+            offsets = pa.allocate_buffer(4 * (self.n + 1))
+            np.frombuffer(offsets, np.int32)[:] = np.arange(0, (self.n + 1) * width, width, dtype=np.int32)
+            self._offsets[width] = offsets
+        return offsets
+
+    def records(self, columns: dict[str, np.ndarray], names: list[str]) -> pa.Array:
+        """The fields ``names`` of ``columns`` as one Arrow list array, a list of one struct per row (a vector
+        field as a fixed-size list): one column and one offsets buffer instead of one per field."""
+        children = []
+        for name in names:
+            column = columns[name]
+            values = self.values(column.reshape(-1))
+            children.append(values if column.ndim == 1 else pa.FixedSizeListArray.from_arrays(values, column.shape[1]))
+        records = pa.StructArray.from_arrays(children, names=names)
+        return pa.Array.from_buffers(pa.list_(records.type), self.n, [None, self._offsets_of(1)], children=[records])
+
+    def scalars(self, view: np.ndarray) -> _Column:
+        return _Column(_scalars_descriptor(), self.lists(view))
 
 
 def _archived(dtype: np.dtype, skip=frozenset()) -> list[str]:

@@ -35,10 +35,28 @@ def truncated(scenario: Scenario, steps: int) -> Scenario:
 
 
 def rrd_verify(path) -> subprocess.CompletedProcess:
+    """`rerun rrd verify`: every message decodes and every chunk is well formed. A recording has no footer
+    (the SDK's manifest of every chunk, built in memory over the whole run; RerunSink leaves it out so that
+    memory stays flat), so the footer check is off: the file is a plain stream, read by scanning."""
     exe = shutil.which("rerun")
     return subprocess.run(
-        [exe, "rrd", "verify", str(path)], capture_output=True, text=True, env=dict(os.environ, CI="1")
+        [exe, "rrd", "verify", "--check-footers", "false", str(path)],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, CI="1"),
     )
+
+
+def rrd_chunks(path) -> list:
+    """Every chunk of a recording, read by scanning (the SDK's lazy ``store()`` needs the footer a recording
+    leaves out; without one the SDK warns that the file is of the legacy format)."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="RRD file has no footer")
+        return list(RrdReader(str(path)).stream().to_chunks())
 
 
 def same_bytes(a: np.ndarray, b: np.ndarray) -> bool:

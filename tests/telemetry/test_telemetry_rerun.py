@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
-from telemetry.telemetry_support import rrd_verify, same_bytes
+from telemetry.telemetry_support import rrd_chunks, rrd_verify, same_bytes
 
 from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.sinks.mcap_reader import read_mcap
@@ -43,6 +43,7 @@ def test_rerun_verifies_the_recording(which, request):
     assert result.returncode == 0, result.stderr
 
 
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
 def test_recording_embeds_its_blueprint(seed_recording):
     """The .rrd carries the layout, so the viewer opens with the panels."""
     reader = RrdReader(str(seed_recording.rrd))
@@ -53,7 +54,7 @@ def test_plot_entities_hold_the_plotted_signals(seed_recording):
     """The score panel's J series is the J of every sample, against the exact integer-ns time."""
     import pyarrow as pa
 
-    chunks = RrdReader(str(seed_recording.rrd)).store().stream().to_chunks()
+    chunks = rrd_chunks(seed_recording.rrd)
     batches = [c.to_record_batch() for c in chunks if c.entity_path == "/plots/score/J" and not c.is_static]
     table = pa.Table.from_batches(batches).sort_by("step")
     samples = seed_recording.reference.samples

@@ -10,8 +10,8 @@ import numpy as np
 import pyarrow as pa
 import pytest
 import rerun.blueprint as rrb
-from rerun.chunk import RrdReader
 from support import ROOT
+from telemetry.telemetry_support import rrd_chunks
 
 from mrac_telemetry.cli import main
 from mrac_telemetry.config import builtin
@@ -38,7 +38,7 @@ def _time_series_views(blueprint: rrb.Blueprint) -> list:
 def _static_lines(rrd, entity: str) -> dict:
     """The static SeriesLines of ``entity`` in ``rrd``: {"names": [...], "colors": [...]}."""
     out = {}
-    for chunk in RrdReader(str(rrd)).store().stream().to_chunks():
+    for chunk in rrd_chunks(rrd):
         if chunk.entity_path != entity or not chunk.is_static:
             continue
         batch = chunk.to_record_batch()
@@ -51,7 +51,7 @@ def _static_lines(rrd, entity: str) -> dict:
 
 
 def _series(rrd, entity: str) -> tuple[np.ndarray, np.ndarray]:
-    chunks = RrdReader(str(rrd)).store().stream().to_chunks()
+    chunks = rrd_chunks(rrd)
     table = pa.Table.from_batches([c.to_record_batch() for c in chunks if c.entity_path == entity and not c.is_static])
     table = table.sort_by("step")
     column = table.column("Scalars:scalars").combine_chunks()
@@ -122,7 +122,7 @@ def test_reset_markers_do_not_share_the_score_on_colour():
 
 def test_ground_truth_lane_has_no_label_after_its_bar():
     """A ground-truth interval's 'off' state is labelled blank (no stray '-' after the bar)."""
-    for chunk in RrdReader(str(SATURATION / "run.rrd")).store().stream().to_chunks():
+    for chunk in rrd_chunks(SATURATION / "run.rrd"):
         if chunk.entity_path.startswith("/lanes/truth/") and chunk.is_static:
             batch = chunk.to_record_batch()
             labels = [batch.column(c).to_pylist()[0] for c in batch.schema.names if c.endswith(":labels")][0]
