@@ -99,7 +99,8 @@ PANELS = (
     Panel("plots/monitors", "Monitors", f"E, B, λmin, S [{DIMENSIONLESS}]; R [1/s]"),
 )
 
-# the limit in force, min(u_limit, control_limit), drawn as +/- lines (u_limit drops in a saturation fault)
+# the limit in force, min(u_limit, control_limit), drawn as +/- lines (u_limit drops in a saturation fault);
+# sent at its breakpoints only (the archive holds u_limit itself): the same lines, a few points per block
 LIMIT_IN_FORCE = "plots/control/u_limit"
 LIMIT_IN_FORCE_NAMES = ["+u_limit (in force)", "-u_limit (in force)"]
 

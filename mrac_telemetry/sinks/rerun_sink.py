@@ -147,6 +147,8 @@ class RerunSink:
         self._archived = _archived(self._buffer.dtype, self._skip)
         self._plot_fields = {entity: fields for entity, (fields, _, _) in self._plots.items()}
         self._record = _any_value_descriptor(RECORD)
+        self._digests = {name: _any_value_descriptor(name) for name in ("first_step", "last_step", "count", "crc32")}
+        self._state = next(iter(rr.StateChange.columns(state=["0"]))).descriptor
         self._offsets: dict[int, pa.Buffer] = {}  # list offsets of a full block, by values per row
         self._queued = False
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -324,44 +326,48 @@ class RerunSink:
         steps[:] = rows["step"]
         times = block.empty(n, np.int64)
         np.multiply(steps, self._dt_ns, out=times)  # exact integer ns
-        limit = block.empty((n, 2), np.float64)
-        np.minimum(rows["u_limit"], self._control_limit, out=limit[:, 0])
-        limit[~np.isfinite(limit[:, 0]), 0] = np.nan  # no limit at all: no line
-        np.negative(limit[:, 0], out=limit[:, 1])
         columns, plots = gather(rows, self._archived, self._plot_fields, allocate=block.empty_bytes)
         index = [_Index("step", block.values(steps)), _Index("t", block.values(times, pa.duration("ns")))]
         calls = [(entity, index, [block.scalars(values)]) for entity, values in plots.items()]
-        calls.append((LIMIT_IN_FORCE, index, [block.scalars(limit)]))
+        calls.append(self._limit_in_force(rows))
         mode = rows["mode"]
         change = np.flatnonzero(np.diff(mode)) + 1
         if self._mode is None or mode[0] != self._mode:
             change = np.r_[0, change]
         if len(change):
-            calls.append(
-                (
-                    "lanes/mode",
-                    self._index(rows["step"][change]),
-                    rr.StateChange.columns(state=[str(int(m)) for m in mode[change]]),
-                )
-            )
+            states = pa.array([str(int(m)) for m in mode[change]], pa.utf8())
+            calls.append(("lanes/mode", self._owned_index(rows["step"][change]), [_owned_column(self._state, states)]))
         self._mode = int(mode[-1])
         calls.append((SAMPLES, index, [_Column(self._record, block.records(columns, self._archived))]))
         digest = block_digest(rows)
-        del columns, plots, steps, times, limit  # numpy views of the block's memory: the arrays hold it now
+        del columns, plots, steps, times  # numpy views of the block's memory: the arrays hold it now
+        digests = {"first_step": rows["step"][0], "last_step": rows["step"][-1], "count": n, "crc32": digest}
         calls.append(  # lets the reader find a block whose bytes changed (the .rrd has no checksum)
             (
                 DIGESTS,
-                self._index(rows["step"][-1:]),
-                rr.AnyValues.columns(
-                    first_step=np.array([rows["step"][0]], np.int64),
-                    last_step=np.array([rows["step"][-1]], np.int64),
-                    count=np.array([n], np.int64),
-                    crc32=np.array([digest], np.int64),
-                ),
+                self._owned_index(rows["step"][-1:]),
+                [_owned_column(self._digests[k], pa.array([int(v)], pa.int64())) for k, v in digests.items()],
             )
         )
         self._fill = 0
         return calls
+
+    def _owned_index(self, steps: np.ndarray) -> list[_Index]:
+        """The two timelines of ``steps`` in Arrow's memory (see _Block: none of a block's arrays is numpy's)."""
+        steps = np.asarray(steps, np.int64)
+        return [_Index("step", _owned(steps)), _Index("t", _owned(steps * self._dt_ns, pa.duration("ns")))]
+
+    def _limit_in_force(self, rows: np.ndarray) -> tuple:
+        """The send_columns call of +/- min(u_limit, control_limit) at its breakpoints: the block's first and
+        last rows and both rows around each change. Drawn as lines, they are the very polyline of one
+        point per sample (between breakpoints the value is constant), at a few points per block."""
+        limit = np.minimum(rows["u_limit"], self._control_limit)
+        limit = np.where(np.isfinite(limit), limit, np.nan)  # no limit at all: no line
+        change = np.flatnonzero(limit[1:].view(np.int64) != limit[:-1].view(np.int64))  # bitwise: NaN too
+        keep = np.unique(np.concatenate([[0, len(rows) - 1], change, change + 1]))
+        values = _owned(np.column_stack([limit[keep], -limit[keep]]).reshape(-1))
+        scalars = _owned_column(_scalars_descriptor(), values, width=2)
+        return LIMIT_IN_FORCE, self._owned_index(rows["step"][keep]), [scalars]
 
     def send_source_damage(self, source: str, damage) -> None:
         """Record that this recording was made from a damaged log (``convert --allow-damaged``)."""
@@ -549,6 +555,20 @@ def _scalars_descriptor():
 def _any_value_descriptor(name: str):
     """The descriptor rr.AnyValues.columns gives a column ``name``."""
     return next(iter(rr.AnyValues.columns(**{name: np.zeros(1)}))).descriptor
+
+
+def _owned(values: np.ndarray, type=None) -> pa.Array:
+    """A copy of the 1-d array ``values`` in Arrow's memory (see _Block)."""
+    buffer = pa.allocate_buffer(max(values.nbytes, 1))
+    np.frombuffer(buffer, values.dtype, count=len(values))[:] = values
+    return pa.Array.from_buffers(type or pa.from_numpy_dtype(values.dtype), len(values), [None, buffer])
+
+
+def _owned_column(descriptor, values: pa.Array, width: int = 1) -> _Column:
+    """``values`` as a column of lists of ``width`` values, its offsets in Arrow's memory."""
+    n = len(values) // width
+    offsets = _owned(np.arange(0, (n + 1) * width, width, dtype=np.int32))
+    return _Column(descriptor, pa.Array.from_buffers(pa.list_(values.type), n, [None, offsets.buffers()[1]], children=[values]))
 
 
 class _Block:

@@ -71,13 +71,15 @@ def test_every_plot_names_its_unit_and_time_axis():
 
 
 def test_control_panel_draws_the_limit_in_force():
-    """The control view holds +/- min(u_limit, control_limit) per sample; it drops in the saturation fault."""
+    """The control view's +/- lines, drawn through their breakpoints, are min(u_limit, control_limit) at every
+    sample; the limit drops in the saturation fault."""
     run = read_rrd(SATURATION / "run.rrd")
     steps, values = _series(SATURATION / "run.rrd", "/" + rerun_layout.LIMIT_IN_FORCE)
     assert rerun_layout.LIMIT_IN_FORCE.startswith("plots/control/")
     expected = np.minimum(run.samples["u_limit"], run.config.plant.control_limit)
-    assert np.array_equal(steps, run.samples["step"])
-    assert np.array_equal(values[:, 0], expected) and np.array_equal(values[:, 1], -expected)
+    assert len(steps) < len(run.samples) // 10  # breakpoints, not one point per sample
+    drawn = [np.interp(run.samples["step"], steps, values[:, j]) for j in (0, 1)]  # the viewer's polyline
+    assert np.array_equal(drawn[0], expected) and np.array_equal(drawn[1], -expected)
     assert values[:, 0].min() < run.config.plant.control_limit  # the fault's lower limit is drawn
     names = _static_lines(SATURATION / "run.rrd", "/" + rerun_layout.LIMIT_IN_FORCE)["names"]
     assert names == rerun_layout.LIMIT_IN_FORCE_NAMES
