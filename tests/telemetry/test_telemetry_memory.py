@@ -49,3 +49,27 @@ def test_writer_memory_is_flat_in_run_length(tmp_path):
     short = traced_peak(cfg, attrs.evolve(base, exo=exo[:30_000].copy()), tmp_path / "short")
     long = traced_peak(cfg, attrs.evolve(base, exo=exo[:150_000].copy()), tmp_path / "long")
     assert long - short < 5_000_000
+
+
+def test_rerun_sink_frees_each_block_once_written(tmp_path, monkeypatch):
+    """The block columns RerunSink hands the SDK live in Arrow's memory (tracemalloc does not see it): after
+    each block of a 12-block run, Arrow holds only the block just queued (the one before is written, freed)."""
+    import pyarrow as pa
+
+    from mrac_telemetry.record_layout import sample_dtype
+    from mrac_telemetry.sinks import rerun_sink
+
+    held = []
+    flush = rerun_sink.RerunSink._flush
+
+    def watched(self):
+        flush(self)
+        held.append(pa.total_allocated_bytes())
+
+    monkeypatch.setattr(rerun_sink.RerunSink, "_flush", watched)
+    cfg = HYBRID.with_overrides({"dt": 0.001, "telemetry.pre_window": 0.1, "telemetry.post_window": 0.1})
+    base = make_scenario("nominal", cfg)
+    steps = 12 * rerun_sink.FLUSH_ROWS
+    record_run(cfg, attrs.evolve(base, exo=np.tile(base.exo, 2)[:steps].copy()), tmp_path, keep_samples=False)
+    block = rerun_sink.FLUSH_ROWS * sample_dtype(2).itemsize
+    assert len(held) >= 12 and max(held) < 1.5 * block, [round(h / block, 2) for h in held]
