@@ -157,8 +157,8 @@ class RerunSink:
         self._epoch = source_date_epoch()
         rec = self.rec = rr.RecordingStream(APP_ID, recording_id=info.recording_id, send_properties=self._epoch is None)
         with _sdk_footer_warning_dropped():  # reproducible: close() rewrites the file
-            # no footer: the SDK builds it from per-chunk metadata kept for the whole run (RSS grew by ~6 kB
-            # per block, 0.36 GB in 10 h); the file is a plain stream, as the reproducible form always was
+            # no footer: the SDK builds it from per-chunk metadata kept for the whole run (RSS grew by ~9 kB
+            # per chunk, 68 MB in 12 M samples); the file is a plain stream, as the reproducible form always was
             rec.save(str(self.path), default_blueprint=blueprint(info), write_footer=False)
         self._crc_file = open(self.path, "rb")  # noqa: SIM115 (read as the file grows, closed in close())
         self._crc, self._crc_at, self._crc_block = 0, 0, bytearray(1 << 20)
@@ -293,7 +293,7 @@ class RerunSink:
         # The block is built while the SDK's file writer may still be on the previous one (the other
         # core), and only then is that one waited for: at most one block is queued, and its arrays are
         # Arrow's own memory (released by the writer without the GIL, see _Block). A killed run's file
-        # holds every block but the last one or two flushed (read back by scanning: rerun_reader).
+        # holds every block but the one still queued (read back by scanning: rerun_reader).
         calls = self._columns()
         events, self._deferred = self._deferred, []
         if self._queued:
@@ -568,7 +568,8 @@ def _owned_column(descriptor, values: pa.Array, width: int = 1) -> _Column:
     """``values`` as a column of lists of ``width`` values, its offsets in Arrow's memory."""
     n = len(values) // width
     offsets = _owned(np.arange(0, (n + 1) * width, width, dtype=np.int32))
-    return _Column(descriptor, pa.Array.from_buffers(pa.list_(values.type), n, [None, offsets.buffers()[1]], children=[values]))
+    lists = pa.Array.from_buffers(pa.list_(values.type), n, [None, offsets.buffers()[1]], children=[values])
+    return _Column(descriptor, lists)
 
 
 class _Block:
