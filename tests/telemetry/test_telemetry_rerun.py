@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 from telemetry.telemetry_support import rrd_chunks, rrd_verify, same_bytes
@@ -52,8 +55,6 @@ def test_recording_embeds_its_blueprint(seed_recording):
 
 def test_plot_entities_hold_the_plotted_signals(seed_recording):
     """The score panel's J series is the J of every sample, against the exact integer-ns time."""
-    import pyarrow as pa
-
     chunks = rrd_chunks(seed_recording.rrd)
     batches = [c.to_record_batch() for c in chunks if c.entity_path == "/plots/score/J" and not c.is_static]
     table = pa.Table.from_batches(batches).sort_by("step")
@@ -92,3 +93,40 @@ def test_non_rrd_file_is_rejected(tmp_path):
     path.write_bytes(b"not an rrd at all" * 10)
     with pytest.raises(LogFormatError, match=rf"^{path}: not a readable \.rrd file: "):
         read_rrd(path)
+
+
+def test_sample_archive_is_one_struct_column(seed_recording):
+    """mrac/samples holds the unplotted fields as one `record` column (a struct per row), not a column per field."""
+    batches = [c.to_record_batch() for c in rrd_chunks(seed_recording.rrd) if c.entity_path == "/mrac/samples"]
+    components = {
+        field.name
+        for batch in batches
+        for field in batch.schema
+        if (field.metadata or {}).get(b"rerun:kind") != b"index" and field.name != "rerun.controls.RowId"
+    }
+    assert components == {"record"}
+    assert batches[0].column("record").type.value_type.get_field_index("e") >= 0
+
+
+@pytest.mark.parametrize(
+    "drop, phi_width, message",
+    [
+        ("e", 2, "has no field 'e' in its 'record' column"),
+        (None, 3, "field 'phi': expected 2 value"),
+    ],
+)
+def test_struct_archive_with_a_wrong_field_is_refused(drop, phi_width, message):
+    """A `record` column missing a field, or with a vector field of another width, raises naming the field."""
+    from mrac_telemetry.sinks.rerun_reader import _records
+
+    dtype = np.dtype([("step", "<i8"), ("e", "<f8"), ("phi", "<f8", (2,))])
+    record = {
+        "step": pa.array([1], pa.int64()),
+        "e": pa.array([0.5]),
+        "phi": pa.FixedSizeListArray.from_arrays(pa.array([1.0] * phi_width), phi_width),
+    }
+    record.pop(drop, None)
+    struct = pa.StructArray.from_arrays(list(record.values()), names=list(record))
+    table = pa.table({"record": pa.ListArray.from_arrays(pa.array([0, 1], pa.int32()), struct)})
+    with pytest.raises(LogFormatError, match=message):
+        _records(table, dtype, Path("x.rrd"), "mrac/samples")
