@@ -596,13 +596,13 @@ class _Block:
         return self.empty_bytes(int(np.prod(shape)) * dtype.itemsize).view(dtype).reshape(shape)
 
     def values(self, view: np.ndarray, type=None) -> pa.Array:
-        """The Arrow array over a contiguous ``view`` of this block's memory (no copy)."""
+        """The Arrow array over a contiguous ``view`` of this block's memory (no copy; a copy of anything else)."""
         at = view.ctypes.data
         for base, buffer in self._buffers:
-            if base <= at and at + view.nbytes <= base + buffer.size:
+            if view.flags.c_contiguous and base <= at and at + view.nbytes <= base + buffer.size:
                 data = buffer.slice(at - base, view.nbytes)
                 return pa.Array.from_buffers(type or pa.from_numpy_dtype(view.dtype), view.size, [None, data])
-        raise ValueError("not a view of this block's memory")
+        return _owned(np.ascontiguousarray(view).reshape(-1), type)
 
     def lists(self, view: np.ndarray) -> pa.Array:
         """``view`` (n rows of ``width`` values) as an Arrow list array: one list of ``width`` values per row."""
