@@ -5,8 +5,9 @@ official ``mcap`` writer and reader on the same data beside them; then a one-hou
 Baselines: the official ``Writer`` writing the same payload bytes (encoded beforehand, one
 ``add_message`` per sample); the official reader iterating the same file's sample messages
 without decoding their payloads; for the .rrd, the Rerun SDK alone (``rrd_sdk_write``): a
-recording with the same blueprint fed the very ``send_columns`` and ``flush`` calls the sink
-made, their columns built beforehand (what the SDK costs; the sink cannot be faster).
+recording with the same blueprint, saved as the sink saves (no footer), fed the very
+``send_columns`` and ``flush`` calls the sink made, their columns built beforehand, one after
+the other (what the SDK costs; the sink builds a block while the SDK writes the previous one).
 ``mcap_read`` is :func:`read_mcap` (every sample decoded and gathered, every integrity check);
 ``mcap_block_read`` the chunk-by-chunk pass streaming verify reads with (samples handed out
 per chunk, the same checks).
