@@ -206,7 +206,9 @@ class RerunSink:
             ),
             static=True,
         )
-        self.rec.flush()  # the run's properties on disk first: a file cut later still says what it holds
+        # the run's properties reach the file first: the first block's flush waits for them (written while the
+        # block is built), so a file cut after it still says what it holds
+        self._queued = True
 
     def _index(self, steps: np.ndarray):
         steps = np.asarray(steps, np.int64)
