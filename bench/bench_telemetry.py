@@ -5,8 +5,9 @@ official ``mcap`` writer and reader on the same data beside them; then a one-hou
 Baselines: the official ``Writer`` writing the same payload bytes (encoded beforehand, one
 ``add_message`` per sample); the official reader iterating the same file's sample messages
 without decoding their payloads; for the .rrd, the Rerun SDK alone (``rrd_sdk_write``): a
-recording with the same blueprint fed the very ``send_columns`` and ``flush`` calls the sink
-made, their columns built beforehand (what the SDK costs; the sink cannot be faster).
+recording with the same blueprint, saved as the sink saves (no footer), fed the very
+``send_columns`` and ``flush`` calls the sink made, their columns built beforehand, one after
+the other (what the SDK costs; the sink builds a block while the SDK writes the previous one).
 ``mcap_read`` is :func:`read_mcap` (every sample decoded and gathered, every integrity check);
 ``mcap_block_read`` the chunk-by-chunk pass streaming verify reads with (samples handed out
 per chunk, the same checks).
@@ -185,10 +186,11 @@ def _sdk_write(path: Path, info, calls: list) -> None:
     import rerun as rr
 
     from mrac_telemetry.sinks.rerun_layout import APP_ID, blueprint
-    from mrac_telemetry.sinks.rerun_sink import FLUSH_TIMEOUT
+    from mrac_telemetry.sinks.rerun_sink import FLUSH_TIMEOUT, _sdk_footer_warning_dropped
 
     rec = rr.RecordingStream(APP_ID, recording_id=info.recording_id, send_properties=False)
-    rec.save(str(path), default_blueprint=blueprint(info))
+    with _sdk_footer_warning_dropped():  # saved as the sink saves
+        rec.save(str(path), default_blueprint=blueprint(info), write_footer=False)
     for name, args, kwargs in calls:
         getattr(rec, name)(*args, **kwargs)
     rec.flush(timeout_sec=FLUSH_TIMEOUT)

@@ -26,6 +26,9 @@ from ..telemetry.sink import RunInfo
 
 APP_ID = "mrac_telemetry"
 SAMPLES = "mrac/samples"
+#: The component of SAMPLES holding a sample's fields no plot holds: a list of one struct per row (older
+#: recordings hold one AnyValues column per field instead; the reader reads both)
+RECORD = "record"
 EVENTS = "mrac/events"
 WINDOWS = "mrac/windows"
 INPUTS = "mrac/inputs"  # a rig's journalled kernel inputs of dropped samples (only in a log that dropped some)
@@ -96,7 +99,8 @@ PANELS = (
     Panel("plots/monitors", "Monitors", f"E, B, λmin, S [{DIMENSIONLESS}]; R [1/s]"),
 )
 
-# the limit in force, min(u_limit, control_limit), drawn as +/- lines (u_limit drops in a saturation fault)
+# the limit in force, min(u_limit, control_limit), drawn as +/- lines (u_limit drops in a saturation fault);
+# sent at its breakpoints only (the archive holds u_limit itself): the same lines, a few points per block
 LIMIT_IN_FORCE = "plots/control/u_limit"
 LIMIT_IN_FORCE_NAMES = ["+u_limit (in force)", "-u_limit (in force)"]
 
