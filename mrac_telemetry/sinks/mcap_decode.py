@@ -19,6 +19,8 @@ what is wrong and where.
 
 from __future__ import annotations
 
+import threading
+
 import attrs
 import numpy as np
 from llvmlite import ir
@@ -69,13 +71,19 @@ _load2, _ = _unaligned(2)
 
 @jit
 def _sample_message(raw, p, record, out, q):
-    """Check the constant words of the sample message at ``p`` and move its values to out[q:]; False when a word differs."""
-    offsets, masks, values, p8, p4, p1 = record
+    """Check the constant words of the sample message at ``p`` and move its values to out[q:]; False when a word differs.
+
+    Every byte of the record at out[q:] is written (the bytes no value fills get zeros first), so
+    ``out`` may hold anything before.
+    """
+    offsets, masks, values, zeros, p8, p4, p1 = record
     differ = np.uint64(0)
     for j in range(offsets.shape[0]):  # no branch per word: the differences are gathered, then tested once
         differ |= (_load8(raw, p + offsets[j]) ^ values[j]) & masks[j]
     if differ:
         return False
+    for j in range(zeros.shape[0]):  # before the values: a zero word may span a value's bytes, which then overwrite it
+        _store8(out, q + zeros[j], np.uint64(0))
     for j in range(p8.shape[0]):
         _store8(out, q + p8[j, 0], _load8(raw, p + p8[j, 1]))
     for j in range(p4.shape[0]):
@@ -138,6 +146,21 @@ def _constant_words(record: WireLayout) -> tuple[np.ndarray, np.ndarray, np.ndar
     return np.array(offsets, np.int64), np.array(masks, np.uint64), np.array(values, np.uint64)
 
 
+def _zero_words(record: WireLayout, p8: np.ndarray, p4: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """Offsets of 8-byte words inside a sample record that cover every byte no value piece writes
+    (padding, an enum's high bytes): written as zeros, the record needs no zeroed memory."""
+    itemsize = record.dtype.itemsize
+    filled = np.zeros(itemsize, bool)
+    for pieces, width in ((p8, 8), (p4, 4), (p1, 1)):
+        for start in pieces[:, 0]:
+            filled[start : start + width] = True
+    words: list[int] = []
+    for byte in np.flatnonzero(~filled).tolist():
+        if not words or byte >= words[-1] + 8:
+            words.append(min(byte, itemsize - 8))
+    return np.array(words, np.int64)
+
+
 @attrs.frozen(eq=False)
 class ChunkDecoder:
     """The compiled walk of chunks holding Message records of one fixed-layout channel."""
@@ -148,9 +171,13 @@ class ChunkDecoder:
 
     @classmethod
     def of(cls, record: WireLayout, channel_id: int) -> ChunkDecoder:
-        if record.size < 8:  # the constant words are 8 bytes inside the record
-            raise SchemaError(f"a Message record of {record.size} bytes: it is at least 8 bytes long")
-        return cls(record, channel_id, (*_constant_words(record), *record._pieces))
+        if record.size < 8 or record.dtype.itemsize < 8:  # the constant and zero words are 8 bytes inside each
+            raise SchemaError(
+                f"a Message record of {record.size} bytes, a sample record of {record.dtype.itemsize}: "
+                "both are at least 8 bytes long"
+            )
+        pieces = record._pieces
+        return cls(record, channel_id, (*_constant_words(record), _zero_words(record, *pieces), *pieces))
 
     def capacity(self, raw_size: int) -> int:
         """The most sample records a chunk of ``raw_size`` uncompressed bytes can hold."""
@@ -159,26 +186,41 @@ class ChunkDecoder:
     def decode(self, raw, out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
         """(sample records, offsets of the other records) of a clean chunk, else None (see the module).
 
-        ``out``: zeroed records of the layout's dtype, at least :meth:`capacity` of them, to
-        decode into (the records returned are its first ones); a new array when None. A chunk
-        found unclean may have written into ``out``.
+        ``out``: records of the layout's dtype (any contents: every byte of a decoded record is
+        written), at least :meth:`capacity` of them, to decode into (the records returned are
+        its first ones); a new array when None. A chunk found unclean may have written into ``out``.
         """
         buf = np.frombuffer(raw, np.uint8)
         capacity = self.capacity(len(buf))
         if out is None:
-            out = np.zeros(capacity, self.record.dtype)
+            out = np.empty(capacity, self.record.dtype)
         elif len(out) < capacity or out.dtype != self.record.dtype or not out.flags.c_contiguous:
             raise SchemaError(f"{len(out)} records of {out.dtype} cannot take the {capacity} of this chunk")
-        others = np.empty(len(buf) // 9 + 1, np.int64)
-        result = np.zeros(4, np.int64)
+        others, result = _scratch(len(buf) // 9 + 1)
         flat = out.view(np.uint8)
         _walk_chunk(buf, self.channel_id, self.record.size, self.words, flat, out.dtype.itemsize, others, result)
         samples, count, stop, status = (int(v) for v in result)
         if status != _CLEAN or stop != len(buf):
             return None
-        others = others[:count].copy()  # not a view: the room for every record is freed here, on this thread
+        others = others[:count].copy()  # not a view of this thread's scratch, which its next chunk reuses
         if count:
             ops = buf[others]
             if ((ops == _SETUP[0]) | (ops == _SETUP[1])).any():  # np.isin's sorting costs more than the chunk's rest
                 return None
         return out[:samples], others
+
+
+_THREAD = threading.local()
+_SCRATCH_KEPT = 1 << 22  # offsets (32 MB): room for a 36 MB chunk's records
+
+
+def _scratch(records: int) -> tuple[np.ndarray, np.ndarray]:
+    """This thread's room for ``records`` other-record offsets and the walk's result, kept from chunk to
+    chunk (a new 0.9 MB array per 1 MB chunk was memory the allocator handed back and faulted in again)."""
+    others = getattr(_THREAD, "others", None)
+    if others is not None and len(others) >= records:
+        return others, _THREAD.result
+    others, result = np.empty(records, np.int64), np.zeros(4, np.int64)
+    if records <= _SCRATCH_KEPT:  # another writer's huge chunk: its room is not kept
+        _THREAD.others, _THREAD.result = others, result
+    return others, result

@@ -64,6 +64,7 @@ from .mcap_format import (
     split_message,
 )
 from .mcap_sink import EVENT_TOPIC, INPUTS_TOPIC, SAMPLE_TOPIC, WINDOW_TOPIC
+from .recycled import recycled_records
 
 _FOOTER = struct.Struct("<BQQQI")
 _DATA_SECTION_OPS = frozenset(
@@ -567,7 +568,9 @@ class _Reader:
         current = decoder is not None and decoder.record.dtype == sample_dtype(decoder.record.dtype["theta"].shape[0])
         if in_place and current:
             capacities = [decoder.capacity(head.uncompressed_size) for head in self.chunks]
-            self._out = self._shared = np.zeros(sum(capacities), decoder.record.dtype)
+            # the workers write every byte of the samples they decode: the array need not be zeroed, and a
+            # log read after another is decoded into memory the process holds (fresh pages cost more, see recycled)
+            self._out = self._shared = recycled_records(sum(capacities), decoder.record.dtype)
             start = 0
             for i, capacity in enumerate(capacities):
                 slots[i] = (start, start + capacity)
@@ -585,7 +588,11 @@ class _Reader:
                 return exc, None, None, None
             if decoder is None:
                 return raw, None, None, None
-            decoded = decoder.decode(raw, None if slot is None else shared[slot[0] : slot[1]])
+            if slot is None:  # a block handed out: recycled once its user lets go of it
+                out = recycled_records(decoder.capacity(head.uncompressed_size), decoder.record.dtype)
+            else:
+                out = shared[slot[0] : slot[1]]
+            decoded = decoder.decode(raw, out)
             if decoded is None:
                 return raw, None, None, None
             if not len(decoded[1]):  # nothing left for the main thread to read in the chunk's bytes: freed here,

@@ -137,3 +137,14 @@ def test_an_empty_chunk_has_no_samples():
     """A chunk without records decodes to no samples and no other records."""
     samples, others = _decoder().decode(b"")
     assert len(samples) == 0 and len(others) == 0
+
+
+@pytest.mark.parametrize("p", [1, 2, 3])
+def test_every_byte_of_a_decoded_record_is_written(p):
+    """Records decoded into memory full of ones equal the records written: padding and an enum's high
+    bytes are zeroed by the walk, so the reader may decode into recycled memory."""
+    records = _records(40, p)
+    out = np.empty(len(records) + 3, records.dtype)
+    out.view(np.uint8)[:] = 0xFF
+    samples, _ = _decoder(p).decode(_sample_messages(records).tobytes(), out)
+    assert samples.tobytes() == records.tobytes()
