@@ -1,0 +1,74 @@
+"""The pool the MCAP reader decodes samples into: memory is handed out again only once nothing refers to it."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+
+from mrac_telemetry.record_layout import sample_dtype
+from mrac_telemetry.sinks.mcap_blocks import open_mcap_blocks
+from mrac_telemetry.sinks.mcap_reader import read_mcap
+from mrac_telemetry.sinks.recycled import RecycledMemory
+
+DTYPE = sample_dtype(2)
+
+
+def test_memory_in_use_is_not_handed_out_again():
+    """While an array (or a view of it) is alive, a second request gets other memory."""
+    pool = RecycledMemory(1 << 24)
+    first = pool.records(100, DTYPE)
+    view = first[10:20]["theta"]
+    del first
+    second = pool.records(100, DTYPE)
+    assert not np.shares_memory(view, second)
+
+
+def test_memory_no_longer_referred_to_is_handed_out_again():
+    """Once its last array is gone, the same buffer serves the next request of a size it fits."""
+    pool = RecycledMemory(1 << 24)
+    first = pool.records(100, DTYPE)
+    address = first.__array_interface__["data"][0]
+    del first
+    again = pool.records(90, DTYPE)
+    assert again.__array_interface__["data"][0] == address
+    assert pool.held_bytes() == pool.unused_bytes() + again.base.nbytes
+
+
+def test_a_request_beyond_the_kept_bytes_is_an_ordinary_array():
+    """The pool keeps at most its bound: a larger array is not held once dropped."""
+    pool = RecycledMemory(1 << 16)
+    big = pool.records(1000, DTYPE)
+    assert len(big) == 1000 and pool.held_bytes() == 0
+
+
+def test_a_recycled_array_is_an_ordinary_writable_array():
+    """Handed-out records are writable and pickle to their values alone."""
+    pool = RecycledMemory(1 << 24)
+    records = pool.records(5, DTYPE)
+    records["step"] = np.arange(5)
+    copy = pickle.loads(pickle.dumps(records))
+    assert copy.tobytes() == records.tobytes() and copy.flags.writeable
+
+
+def test_a_log_kept_is_not_overwritten_by_the_next_read(fault_recording, seed_recording):
+    """Samples of a read still held keep their values while other logs are read (wholly and by blocks)."""
+    kept = read_mcap(seed_recording.mcap).samples  # the larger log: the next one's samples would fit its memory
+    before = kept.tobytes()
+    for _ in range(2):
+        read_mcap(fault_recording.mcap)
+        source = open_mcap_blocks(fault_recording.mcap)
+        try:
+            blocks = list(source.blocks())
+        finally:
+            source.close()
+        assert sum(len(b) for b in blocks) > 0
+    assert kept.tobytes() == before
+
+
+def test_a_log_read_again_reads_the_same_bytes(seed_recording):
+    """A read into recycled memory returns exactly the samples of a read into fresh memory."""
+    first = read_mcap(seed_recording.mcap).samples.tobytes()
+    again = read_mcap(seed_recording.mcap).samples
+    assert again.tobytes() == first
+    assert again.tobytes() == seed_recording.reference.samples.tobytes()
