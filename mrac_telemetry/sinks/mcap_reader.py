@@ -105,15 +105,20 @@ def _fits(buf, offset: int, size: int) -> int | None:
 _CRC_BLOCK = 1 << 24
 
 
+_KEPT_MAPPED = 256 << 20  # a whole read of a file up to this size keeps the pages the crc mapped (see _CrcJob)
+
+
 class _CrcJob:
     """crc32 of buf[:end] on a thread of its own; ``slot``: where its sentence goes among the problems.
 
-    The pages it has read are given back as it goes: resident memory stays one block however
-    long the file (a whole-file read maps the chunks again as it decodes them).
+    With ``release`` the pages it has read are given back as it goes: resident memory stays one
+    block however long the file (the chunks' decode maps them again). A whole read of a smaller
+    file keeps them (its samples take more memory than the file): the workers then find the
+    chunks mapped instead of faulting every page in a second time (measured: 2.5 ms of 48 a read).
     """
 
-    def __init__(self, buf, end: int, stated: int, slot: int):
-        self.end, self.stated, self.slot = end, stated, slot
+    def __init__(self, buf, end: int, stated: int, slot: int, release: bool = True):
+        self.end, self.stated, self.slot, self.release = end, stated, slot, release
         self._crc = 0
         self._thread = threading.Thread(target=self._run, args=(buf,), name="mcap-data-crc", daemon=True)
         self._thread.start()
@@ -124,7 +129,7 @@ class _CrcJob:
             for lo in range(0, self.end, _CRC_BLOCK):
                 hi = min(self.end, lo + _CRC_BLOCK)
                 crc = crc32(view[lo:hi], crc)
-                if hi - lo >= mmap.PAGESIZE and isinstance(buf, mmap.mmap):
+                if self.release and hi - lo >= mmap.PAGESIZE and isinstance(buf, mmap.mmap):
                     buf.madvise(mmap.MADV_DONTNEED, lo, (hi - lo) // mmap.PAGESIZE * mmap.PAGESIZE)
         self._crc = crc
 
@@ -153,6 +158,7 @@ class _Reader:
         self.data_end: int | None = None  # offset of the DataEnd record
         self._data_crc_ok: bool | None = None  # None: not checked (no DataEnd, or crc 0)
         self._crc_pending: _CrcJob | None = None
+        self.release_crc_pages = True  # the data crc's pass gives the file's pages back (see _CrcJob)
         self.stats = None
         self.summary_ok = False  # a summary section was found and its crc matched (or was 0)
         self.chunk_index_offsets: list[int] | None = None
@@ -314,7 +320,7 @@ class _Reader:
         # the crc of the whole data section runs beside the chunks' decoding (ISA-L's crc32 releases the GIL);
         # its check and sentence keep the places they would have had here (see _settle_crc)
         self._check("data_section_crc", None, "pending")
-        self._crc_pending = _CrcJob(self.buf, offset, stated, len(self.problems))
+        self._crc_pending = _CrcJob(self.buf, offset, stated, len(self.problems), self.release_crc_pages)
 
     @property
     def data_crc_ok(self) -> bool | None:
@@ -1225,6 +1231,7 @@ def read_mcap(path: str | Path) -> DecodedLog:
             raise LogFormatError("the file is empty", path=str(path))
         buf = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
         reader = _Reader(path, buf)
+        reader.release_crc_pages = size > _KEPT_MAPPED
         try:
             reader.scan()
             reader.read_chunks()
