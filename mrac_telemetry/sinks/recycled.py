@@ -16,8 +16,10 @@ of a buffer never show.
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
+import weakref
 
 import numpy as np
 
@@ -38,6 +40,13 @@ class RecycledMemory:
     def __init__(self, kept_bytes: int = KEPT_BYTES):
         self.kept_bytes = kept_bytes
         self._buffers: list[np.ndarray] = []
+        self._lock = threading.Lock()
+        alive = weakref.ref(self)  # the fork hook does not keep a pool (and its buffers) alive
+        os.register_at_fork(after_in_child=lambda: alive() is not None and alive()._forked())
+
+    def _forked(self) -> None:
+        """A forked child starts with an empty pool and a free lock (another thread may have held it)."""
+        self._buffers = []
         self._lock = threading.Lock()
 
     def records(self, n: int, dtype) -> np.ndarray:

@@ -72,3 +72,18 @@ def test_a_log_read_again_reads_the_same_bytes(seed_recording):
     again = read_mcap(seed_recording.mcap).samples
     assert again.tobytes() == first
     assert again.tobytes() == seed_recording.reference.samples.tobytes()
+
+
+def test_a_forked_child_starts_with_an_empty_pool():
+    """After fork the child's pool holds nothing (its lock may have been held by a parent thread)."""
+    import os
+
+    pool = RecycledMemory(1 << 24)
+    pool.records(10, DTYPE)  # a buffer the parent's pool holds, unused once dropped
+    read, write = os.pipe()
+    child = os.fork()
+    if child == 0:  # pragma: no cover - runs in the child
+        os.write(write, str(pool.held_bytes()).encode())
+        os._exit(0)
+    os.waitpid(child, 0)
+    assert pool.held_bytes() > 0 and os.read(read, 64) == b"0"
