@@ -16,6 +16,7 @@ of a buffer never show.
 
 from __future__ import annotations
 
+import mmap
 import os
 import sys
 import threading
@@ -24,6 +25,7 @@ import weakref
 import numpy as np
 
 KEPT_BYTES = 256 << 20
+SMALL_PAGES_FROM = 4 << 20  # numpy's own threshold for asking for huge pages
 _GRAIN = 1 << 16  # buffer sizes are rounded up to this, so a chunk a little larger still fits
 
 
@@ -72,7 +74,7 @@ class RecycledMemory:
 
     def _new(self, size: int) -> np.ndarray:
         size = -(-size // _GRAIN) * _GRAIN
-        buf = np.empty(size, np.uint8)
+        buf = fresh_bytes(size)
         if size > self.kept_bytes:
             return buf
         while self.held_bytes() + size > self.kept_bytes and self._drop_one_unused():
@@ -102,6 +104,20 @@ class RecycledMemory:
         """Give the unused buffers back (those in use leave the pool and are freed with their last array)."""
         with self._lock:
             self._buffers.clear()
+
+
+def fresh_bytes(size: int) -> np.ndarray:
+    """``size`` new bytes; from :data:`SMALL_PAGES_FROM` on, in 4 kB pages (numpy asks for 2 MB pages).
+
+    Measured here on the first read of a 40 MB log in a fresh process: in 2 MB pages 53-1,119 ms,
+    up to 520 ms of it in the kernel zeroing pages the host had to fault in; in 4 kB pages 73-142 ms.
+    Recycled memory faults neither way.
+    """
+    if size < SMALL_PAGES_FROM:
+        return np.empty(size, np.uint8)
+    memory = mmap.mmap(-1, size, flags=mmap.MAP_PRIVATE)  # private: a forked child does not share it
+    memory.madvise(mmap.MADV_NOHUGEPAGE)
+    return np.frombuffer(memory, np.uint8)  # views of it have this array as their base (the pool counts them)
 
 
 POOL = RecycledMemory()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pickle
 
 import numpy as np
+import pytest
 
 from mrac_telemetry.record_layout import sample_dtype
 from mrac_telemetry.sinks.mcap_blocks import open_mcap_blocks
@@ -14,23 +15,28 @@ from mrac_telemetry.sinks.recycled import RecycledMemory
 DTYPE = sample_dtype(2)
 
 
-def test_memory_in_use_is_not_handed_out_again():
+SIZES = pytest.mark.parametrize("n", [100, 20_000], ids=["small", "in 4 kB pages"])  # below, above SMALL_PAGES_FROM
+
+
+@SIZES
+def test_memory_in_use_is_not_handed_out_again(n):
     """While an array (or a view of it) is alive, a second request gets other memory."""
     pool = RecycledMemory(1 << 24)
-    first = pool.records(100, DTYPE)
+    first = pool.records(n, DTYPE)
     view = first[10:20]["theta"]
     del first
-    second = pool.records(100, DTYPE)
+    second = pool.records(n, DTYPE)
     assert not np.shares_memory(view, second)
 
 
-def test_memory_no_longer_referred_to_is_handed_out_again():
+@SIZES
+def test_memory_no_longer_referred_to_is_handed_out_again(n):
     """Once its last array is gone, the same buffer serves the next request of a size it fits."""
     pool = RecycledMemory(1 << 24)
-    first = pool.records(100, DTYPE)
+    first = pool.records(n, DTYPE)
     address = first.__array_interface__["data"][0]
     del first
-    again = pool.records(90, DTYPE)
+    again = pool.records(n - 10, DTYPE)
     assert again.__array_interface__["data"][0] == address
     assert pool.held_bytes() == pool.unused_bytes() + again.base.nbytes
 
