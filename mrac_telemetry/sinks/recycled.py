@@ -109,11 +109,12 @@ class RecycledMemory:
 def fresh_bytes(size: int) -> np.ndarray:
     """``size`` new bytes; from :data:`SMALL_PAGES_FROM` on, in 4 kB pages (numpy asks for 2 MB pages).
 
-    Measured here on the first read of a 40 MB log in a fresh process: in 2 MB pages 53-1,119 ms,
-    up to 520 ms of it in the kernel zeroing pages the host had to fault in; in 4 kB pages 73-142 ms.
-    Recycled memory faults neither way.
+    Measured here on the first read of the 40 MB bench log in a fresh process (two series of 12
+    and 15 processes): in 2 MB pages 53-1,119 and 38-316 ms, up to 520 ms of it in the kernel
+    zeroing huge pages the host had to fault in; in 4 kB pages 73-142 and 37-70 ms. Recycled
+    memory faults neither way.
     """
-    if size < SMALL_PAGES_FROM:
+    if size < SMALL_PAGES_FROM or not hasattr(mmap, "MADV_NOHUGEPAGE"):
         return np.empty(size, np.uint8)
     memory = mmap.mmap(-1, size, flags=mmap.MAP_PRIVATE)  # private: a forked child does not share it
     memory.madvise(mmap.MADV_NOHUGEPAGE)
