@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import json
 import mmap
+import os
 import struct
 import threading
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import wait as wait_all
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -109,7 +111,8 @@ _KEPT_MAPPED = 256 << 20  # a whole read of a file up to this size keeps the pag
 
 
 class _CrcJob:
-    """crc32 of buf[:end] on a thread of its own; ``slot``: where its sentence goes among the problems.
+    """crc32 of buf[:end] on the process's crc thread (:func:`_pool`); ``slot``: where its sentence goes
+    among the problems.
 
     With ``release`` the pages it has read are given back as it goes: resident memory stays one
     block however long the file (the chunks' decode maps them again). A whole read of a smaller
@@ -119,11 +122,9 @@ class _CrcJob:
 
     def __init__(self, buf, end: int, stated: int, slot: int, release: bool = True):
         self.end, self.stated, self.slot, self.release = end, stated, slot, release
-        self._crc = 0
-        self._thread = threading.Thread(target=self._run, args=(buf,), name="mcap-data-crc", daemon=True)
-        self._thread.start()
+        self._future = _pool("mcap-data-crc", 1).submit(self._run, buf)
 
-    def _run(self, buf) -> None:
+    def _run(self, buf) -> int:
         crc = 0
         with memoryview(buf) as view:
             for lo in range(0, self.end, _CRC_BLOCK):
@@ -131,11 +132,38 @@ class _CrcJob:
                 crc = crc32(view[lo:hi], crc)
                 if self.release and hi - lo >= mmap.PAGESIZE and isinstance(buf, mmap.mmap):
                     buf.madvise(mmap.MADV_DONTNEED, lo, (hi - lo) // mmap.PAGESIZE * mmap.PAGESIZE)
-        self._crc = crc
+        return crc
 
     def result(self) -> int:
-        self._thread.join()
-        return self._crc
+        return self._future.result()
+
+
+_POOLS: dict[str, ThreadPoolExecutor] = {}
+_POOLS_LOCK = threading.Lock()
+_DECODING = 2  # threads that decompress and decode chunks
+
+
+def _pool(name: str, workers: int) -> ThreadPoolExecutor:
+    """The process's threads named ``name``, started on first use and kept: a read starting its own
+    threads waited for each to be scheduled before its first chunk (1-3 ms a read on a busy machine)."""
+    pool = _POOLS.get(name)
+    if pool is None:
+        with _POOLS_LOCK:
+            pool = _POOLS.get(name)
+            if pool is None:
+                pool = _POOLS[name] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=name)
+    return pool
+
+
+def _forked() -> None:
+    """Threads do not survive a fork: a child starts its own pools (and a free lock)."""
+    global _POOLS_LOCK
+    _POOLS.clear()
+    _POOLS_LOCK = threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forked)
+_DECOMPRESSORS = threading.local()  # a zstd decompressor is not shared between threads; each worker keeps its own
 
 
 class _Reader:
@@ -566,7 +594,6 @@ class _Reader:
         """
         decoder = self._sample_decoder()
         source = self.buf if view is None else view
-        local = threading.local()
         if not all(self_checked(self.buf, head) for head in self.chunks) and self.data_crc_ok is False:
             self._drop_unverified()
         slots = [None] * len(self.chunks)
@@ -586,10 +613,11 @@ class _Reader:
         shared = self._shared
 
         def inflate(head: ChunkHead, slot):
-            if not hasattr(local, "dctx"):  # a decompressor is not shared between threads
-                local.dctx = zstandard.ZstdDecompressor()
+            dctx = getattr(_DECOMPRESSORS, "dctx", None)
+            if dctx is None:
+                dctx = _DECOMPRESSORS.dctx = zstandard.ZstdDecompressor()
             try:
-                raw = chunk_payload(source, head, local.dctx, check_crc=False)
+                raw = chunk_payload(source, head, dctx, check_crc=False)
             except ChunkError as exc:
                 return exc, None, None, None
             if decoder is None:
@@ -609,14 +637,21 @@ class _Reader:
                 return raw, decoded, None, None
             return raw, decoded, slot[0], _step_span(decoded[0])
 
-        with ThreadPoolExecutor(max_workers=2) as pool:
-            pending: deque = deque()
+        pool = _pool("mcap-decode", _DECODING)
+        pending: deque = deque()
+        submitted = []
+        try:
             for head, slot in zip(self.chunks, slots):
-                pending.append((head, pool.submit(inflate, head, slot), slot))
+                submitted.append(pool.submit(inflate, head, slot))
+                pending.append((head, submitted[-1], slot))
                 if len(pending) > 4:
                     yield self._entering(*pending.popleft())
             while pending:
                 yield self._entering(*pending.popleft())
+        finally:  # a pass left early: no chunk of it may still be read (the view is released) or written (the array)
+            for future in submitted:
+                future.cancel()
+            wait_all(submitted)
 
     def _entering(self, head: ChunkHead, future, slot):
         """A chunk handed to the main thread: while the workers fill later slots, its samples
