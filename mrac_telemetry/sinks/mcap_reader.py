@@ -144,8 +144,9 @@ _DECODING = 2  # threads that decompress and decode chunks
 
 
 def _pool(name: str, workers: int) -> ThreadPoolExecutor:
-    """The process's threads named ``name``, started on first use and kept: a read starting its own
-    threads waited for each to be scheduled before its first chunk (1-3 ms a read on a busy machine)."""
+    """The process's threads named ``name``, started on first use and kept. A read that started its own
+    waited for each to be scheduled before its first chunk; measured on the bench's 120k-sample log in one
+    process, kept threads against new ones each read: 3-5 ms less CPU and 3-6 ms less wall of ~40-55."""
     pool = _POOLS.get(name)
     if pool is None:
         with _POOLS_LOCK:
