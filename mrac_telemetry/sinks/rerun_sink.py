@@ -21,6 +21,7 @@ import json
 import os
 import sys
 import tempfile
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -96,26 +97,37 @@ def _leave_without_rerun_teardown() -> None:
 
 
 _FOOTER_WARNING = b"write_footer=false"
+#: File descriptor 2 is process-wide: sinks opened on two threads at once must not interleave their redirections
+#: (the second would save the first's temporary file as "stderr" and leave it there).
+_STDERR_REDIRECT = threading.Lock()
 
 
 @contextlib.contextmanager
 def _sdk_footer_warning_dropped():
     """Stderr (the file descriptor: the SDK's Rust logger writes there) without the SDK's warning that a file
-    without footer has no manifest; anything else written meanwhile is passed on when the block ends."""
-    sys.stderr.flush()
-    saved = os.dup(2)
-    with tempfile.TemporaryFile() as captured:
-        os.dup2(captured.fileno(), 2)
+    without footer has no manifest; anything else written meanwhile is passed on when the block ends.
+    Without a file descriptor 2 (a daemon closed it) there is nothing to filter: the block runs as is."""
+    with _STDERR_REDIRECT:
+        if sys.stderr is not None:
+            sys.stderr.flush()
         try:
+            saved = os.dup(2)
+        except OSError:
             yield
-        finally:
-            os.dup2(saved, 2)
-            os.close(saved)
-            captured.seek(0)
-            kept = [line for line in captured.read().splitlines(keepends=True) if _FOOTER_WARNING not in line]
-            if kept:
-                sys.stderr.flush()
-                os.write(2, b"".join(kept))
+            return
+        with tempfile.TemporaryFile() as captured:
+            os.dup2(captured.fileno(), 2)
+            try:
+                yield
+            finally:
+                os.dup2(saved, 2)
+                os.close(saved)
+                captured.seek(0)
+                kept = [line for line in captured.read().splitlines(keepends=True) if _FOOTER_WARNING not in line]
+                if kept:
+                    if sys.stderr is not None:
+                        sys.stderr.flush()
+                    os.write(2, b"".join(kept))
 
 
 class RerunSink:

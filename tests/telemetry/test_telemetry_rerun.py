@@ -130,3 +130,51 @@ def test_struct_archive_with_a_wrong_field_is_refused(drop, phi_width, message):
     table = pa.table({"record": pa.ListArray.from_arrays(pa.array([0, 1], pa.int32()), struct)})
     with pytest.raises(LogFormatError, match=message):
         _records(table, dtype, Path("x.rrd"), "mrac/samples")
+
+
+def test_stderr_redirections_do_not_interleave():
+    """A second sink opening while a first is inside its stderr redirection waits, and fd 2 is the original after."""
+    import os
+    import threading
+
+    from mrac_telemetry.sinks.rerun_sink import _sdk_footer_warning_dropped
+
+    original = os.fstat(2).st_ino
+    inside, release, second_in = threading.Event(), threading.Event(), threading.Event()
+
+    def first():
+        with _sdk_footer_warning_dropped():
+            inside.set()
+            release.wait(10)
+
+    def second():
+        inside.wait(10)
+        with _sdk_footer_warning_dropped():
+            second_in.set()
+
+    threads = [threading.Thread(target=first), threading.Thread(target=second)]
+    for t in threads:
+        t.start()
+    inside.wait(10)
+    entered_early = second_in.wait(0.3)
+    release.set()
+    for t in threads:
+        t.join(10)
+    assert not entered_early and second_in.is_set()
+    assert os.fstat(2).st_ino == original
+
+
+def test_sink_opens_without_a_stderr_descriptor(tmp_path):
+    """With file descriptor 2 closed (a daemon), the redirection around the SDK's save runs the block as is."""
+    import subprocess
+    import sys
+
+    code = (  # closed after the imports: an import opening a file would take the lowest free descriptor, 2
+        "import os\n"
+        "from mrac_telemetry.sinks.rerun_sink import _sdk_footer_warning_dropped\n"
+        "os.close(2)\n"
+        "with _sdk_footer_warning_dropped():\n"
+        "    print('ran')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ran"
