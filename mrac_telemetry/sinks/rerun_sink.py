@@ -222,13 +222,6 @@ class RerunSink:
         # block is built), so a file cut after it still says what it holds
         self._queued = True
 
-    def _index(self, steps: np.ndarray):
-        steps = np.asarray(steps, np.int64)
-        return [
-            rr.TimeColumn("step", sequence=steps),
-            rr.TimeColumn("t", duration=(steps * self._dt_ns).astype("timedelta64[ns]")),  # exact integer ns
-        ]
-
     def _constant_lines(self, cfg: Config, steps: int) -> None:
         """Thresholds and bounds as two-point lines spanning the run."""
         ends = np.array([0, max(steps - 1, 1)])
@@ -258,7 +251,7 @@ class RerunSink:
             )
             self.rec.send_columns(
                 entity,
-                indexes=self._index(ends),
+                indexes=self._owned_index(ends),
                 columns=rr.Scalars.columns(scalars=np.array([values, values], np.float64)),
             )
 
@@ -285,7 +278,7 @@ class RerunSink:
             )
             steps = [round(label["start"] / info.config.dt), round(label["end"] / info.config.dt)]
             self.rec.send_columns(
-                entity, indexes=self._index(steps), columns=rr.StateChange.columns(state=["on", "off"])
+                entity, indexes=self._owned_index(steps), columns=rr.StateChange.columns(state=["on", "off"])
             )
 
     # ---------------------------------------------------------------- stream
@@ -366,9 +359,10 @@ class RerunSink:
         self._fill = 0
         return calls
 
-    def _owned_index(self, steps: np.ndarray) -> list[_Index]:
-        """The two timelines of ``steps`` in Arrow's memory (see _Block: none of a block's arrays is numpy's)."""
-        steps = np.asarray(steps, np.int64)
+    def _owned_index(self, steps) -> list[_Index]:
+        """The two timelines of ``steps`` (step; t, exact integer ns) in Arrow's memory (see _Block: none of a
+        block's arrays is numpy's)."""
+        steps = np.asarray(steps, np.int64).reshape(-1)  # an event record's step is one row: a list of one
         return [_Index("step", _owned(steps)), _Index("t", _owned(steps * self._dt_ns, pa.duration("ns")))]
 
     def _limit_in_force(self, rows: np.ndarray) -> tuple:
@@ -411,7 +405,7 @@ class RerunSink:
 
     def _send_events(self, events: list[TypedEvent]) -> None:
         ev = np.concatenate([event.record for event in events])
-        index = self._index(ev["step"])
+        index = self._owned_index(ev["step"])
         self.rec.send_columns(
             "events",
             indexes=index,
@@ -427,7 +421,7 @@ class RerunSink:
         self.rec.send_columns(EVENTS, indexes=index, columns=_archive_columns(ev, extra))
         resets = ev[np.isin(ev["kind"], list(RESET_KINDS))]
         if len(resets):
-            index = self._index(resets["step"])
+            index = self._owned_index(resets["step"])
             self.rec.send_columns(
                 "plots/score/resets",
                 indexes=index,
@@ -444,12 +438,14 @@ class RerunSink:
         each row with the inputs the full journal had lost by then (a block of none is in the run summary)."""
         if len(inputs):
             extra = {"inputs_lost": np.full(len(inputs), lost, np.int64)}
-            self.rec.send_columns(INPUTS, indexes=self._index(inputs["step"]), columns=_archive_columns(inputs, extra))
+            self.rec.send_columns(
+                INPUTS, indexes=self._owned_index(inputs["step"]), columns=_archive_columns(inputs, extra)
+            )
 
     def write_window(self, event: TypedEvent, window: EventWindow) -> None:
         self.rec.send_columns(
             WINDOWS,
-            indexes=self._index(event.record["step"]),
+            indexes=self._owned_index(event.record["step"]),
             columns=rr.AnyValues.columns(
                 event_index=np.array([event.index], np.int64),
                 pre_count=np.array([len(window.pre)], np.int64),
@@ -466,7 +462,7 @@ class RerunSink:
         if self.info.steps is None:
             self._constant_lines(self.info.config, summary.samples_written + summary.samples_dropped)
         if summary.interrupted is not None:  # the closing line of the event log
-            index = self._index([int(summary.interrupted["at_step"])])
+            index = self._owned_index([int(summary.interrupted["at_step"])])
             text = interruption_statement(summary.interrupted)
             self.rec.send_columns("events", indexes=index, columns=rr.TextLog.columns(text=[text], level=["WARN"]))
         self.rec.send_property("summary", rr.AnyValues(summary_json=json.dumps(summary.to_dict(), sort_keys=True)))
@@ -578,11 +574,15 @@ def _owned(values: np.ndarray, type=None) -> pa.Array:
     return pa.Array.from_buffers(type or pa.from_numpy_dtype(values.dtype), len(values), [None, buffer])
 
 
+def _list_offsets(n: int, width: int) -> pa.Buffer:
+    """The int32 offsets, in Arrow's memory, of ``n`` lists of ``width`` values each."""
+    return _owned(np.arange(0, (n + 1) * width, width, dtype=np.int32)).buffers()[1]
+
+
 def _owned_column(descriptor, values: pa.Array, width: int = 1) -> _Column:
     """``values`` as a column of lists of ``width`` values, its offsets in Arrow's memory."""
     n = len(values) // width
-    offsets = _owned(np.arange(0, (n + 1) * width, width, dtype=np.int32))
-    lists = pa.Array.from_buffers(pa.list_(values.type), n, [None, offsets.buffers()[1]], children=[values])
+    lists = pa.Array.from_buffers(pa.list_(values.type), n, [None, _list_offsets(n, width)], children=[values])
     return _Column(descriptor, lists)
 
 
@@ -628,9 +628,7 @@ class _Block:
         """List offsets of ``n`` rows of ``width`` values each."""
         offsets = self._offsets.get(width)
         if offsets is None:
-            offsets = pa.allocate_buffer(4 * (self.n + 1))
-            np.frombuffer(offsets, np.int32)[:] = np.arange(0, (self.n + 1) * width, width, dtype=np.int32)
-            self._offsets[width] = offsets
+            offsets = self._offsets[width] = _list_offsets(self.n, width)
         return offsets
 
     def records(self, columns: dict[str, np.ndarray], names: list[str]) -> pa.Array:
@@ -653,19 +651,15 @@ def _archived(dtype: np.dtype, skip=frozenset()) -> list[str]:
     return [name for name in dtype.names if not name.startswith("_") and name not in skip]
 
 
-def _archive_columns(
-    records: np.ndarray, extra: dict[str, Any] | None = None, skip: set[str] = frozenset(), columns=None
-):
-    """The fields of ``records`` (but ``skip``) as AnyValues columns: one list per row, p long for vectors.
+def _archive_columns(records: np.ndarray, extra: dict[str, Any] | None = None):
+    """The fields of ``records`` as AnyValues columns: one list per row, p long for vectors.
 
-    The lists are built as Arrow arrays from aligned copies of the fields (Arrow rejects
-    pointers into records; no per-row Python objects): ``columns``, the fields already
-    gathered (:func:`.record_columns.gather`), or gathered here.
+    The lists are built as Arrow arrays from aligned copies of the fields gathered by
+    :func:`.record_columns.gather` (Arrow rejects pointers into records; no per-row Python objects).
     """
     n = len(records)
-    names = _archived(records.dtype, skip)
-    if columns is None:
-        columns, _ = gather(records, names, {})
+    names = _archived(records.dtype)
+    columns, _ = gather(records, names, {})
     arrays: dict[str, Any] = {}
     offsets_of: dict[int, Any] = {}
     for name in names:
