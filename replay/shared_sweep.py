@@ -444,16 +444,21 @@ class ShardQueue:
         left = self._samples - shard.sweep.k
         return left >= 2 * self._block and left * (shard.hi - shard.lo) >= MIN_SPLIT_WORK
 
+    def _halt_busiest(self, besides: _Shard | None = None) -> bool:
+        """Halt the running shard (but ``besides``) with the most configuration-samples left that is
+        worth splitting; False when there is none. Called with the lock held."""
+        victims = [s for s in self._running if s is not besides and self._splittable(s)]
+        if victims:
+            max(victims, key=lambda s: (self._samples - s.sweep.k) * (s.hi - s.lo)).sweep.halt()
+        return bool(victims)
+
     def take(self) -> _Shard | None:
         """The next shard for the calling thread, built (None: the sweep is done or stopped)."""
         with self._cond:
             while not self._pending:
                 if self.stop.is_set():
                     return None
-                victims = [s for s in self._running if self._splittable(s)]
-                if victims:
-                    max(victims, key=lambda s: (self._samples - s.sweep.k) * (s.hi - s.lo)).sweep.halt()
-                elif all(s.sweep is not None for s in self._running):
+                if not self._halt_busiest() and all(s.sweep is not None for s in self._running):
                     return None  # what runs is too little to split: this thread is done
                 self._cond.wait()  # a split, a shard built, or a shard finished
             shard = self._pending.pop()
@@ -503,11 +508,8 @@ class ShardQueue:
         with the most work left now, so that its second half waits in the queue by the time
         this thread asks for work (the split's latency, a block of that shard, is hidden)."""
         with self._cond:
-            if self._pending:
-                return
-            victims = [s for s in self._running if s is not shard and self._splittable(s)]
-            if victims:
-                max(victims, key=lambda s: (self._samples - s.sweep.k) * (s.hi - s.lo)).sweep.halt()
+            if not self._pending:
+                self._halt_busiest(besides=shard)
 
     def _run(self, shard: _Shard, inputs, progress) -> _Shard | None:
         """Run ``shard`` to the end, splitting it when halted; the shard as it ended (None: stopped)."""

@@ -724,10 +724,7 @@ class _Reader:
     def _append(self, records: np.ndarray, start: int | None = None, span: tuple[int, int] | None = None) -> None:
         """Samples of a chunk, in file order; ``start``: where the workers decoded them in the shared array;
         ``span``: their first and last step when they run one by one (None: not known, see :attr:`_counted`)."""
-        if span is None or span[0] != self._next_step:
-            self._next_step = None
-        elif self._next_step is not None:
-            self._next_step = span[1] + 1
+        self._next_step = span[1] + 1 if span is not None and span[0] == self._next_step else None
         records = widened_samples(records, self.version())  # one buffer layout; meanings converted in run()
         self._messages_read += len(records)
         if self.streamed is not None:
