@@ -154,13 +154,24 @@ def _records(table, dtype: np.dtype, path: Path, entity: str, skip: set[str] = f
         if name not in table.column_names:
             raise LogFormatError(f"entity {entity} has no column {name!r}", path=str(path))
         column = table.column(name).combine_chunks()
-        values = column.values.to_numpy(zero_copy_only=False)
         width = dtype.fields[name][0].shape[0] if dtype.fields[name][0].shape else 1
         offsets = column.offsets.to_numpy()
-        if len(values) != width * table.num_rows or not (np.diff(offsets) == width).all():
+        if len(column.values) != width * table.num_rows or not (np.diff(offsets) == width).all():
             raise LogFormatError(f"entity {entity} column {name!r}: expected {width} value(s) per row", path=str(path))
-        out[name] = values.reshape(out[name].shape)
+        _place(out, name, column.values, entity, path)
     return out
+
+
+def _place(out: np.ndarray, name: str, values: pa.Array, entity: str, path: Path) -> None:
+    """``values`` (every row's, flat) into field ``name`` of ``out``, when they are of the field's own type
+    and none is null (a null read as NaN, or a float cast to an integer field, would change a value)."""
+    expected = pa.from_numpy_dtype(out.dtype.fields[name][0].base)
+    if values.type != expected or values.null_count:
+        found = f"{values.null_count} null value(s)" if values.type == expected else f"type {values.type}"
+        raise LogFormatError(
+            f"entity {entity} field {name!r}: expected {expected} values, found {found}", path=str(path)
+        )
+    out[name] = values.to_numpy(zero_copy_only=False).reshape(out[name].shape)
 
 
 def _struct_records(table, dtype: np.dtype, path: Path, entity: str, skip: set[str]) -> np.ndarray:
@@ -183,7 +194,7 @@ def _struct_records(table, dtype: np.dtype, path: Path, entity: str, skip: set[s
                     f"entity {entity} field {name!r}: expected {shape[0]} value(s) per row", path=str(path)
                 )
             field = field.flatten()
-        out[name] = field.to_numpy(zero_copy_only=False).reshape(out[name].shape)
+        _place(out, name, field, entity, path)
     return out
 
 

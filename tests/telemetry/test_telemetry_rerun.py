@@ -178,3 +178,21 @@ def test_sink_opens_without_a_stderr_descriptor(tmp_path):
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == "ran"
+
+
+@pytest.mark.parametrize(
+    "e_values, message",
+    [
+        (pa.array([None], pa.float64()), "field 'e': expected double values, found 1 null"),
+        (pa.array([1], pa.int64()), "field 'e': expected double values, found type int64"),
+    ],
+)
+def test_archive_values_of_another_type_or_null_are_refused(e_values, message):
+    """A null, or a value of another type than the field's, in an archive is refused naming the field."""
+    from mrac_telemetry.sinks.rerun_reader import _records
+
+    dtype = np.dtype([("step", "<i8"), ("e", "<f8")])
+    struct = pa.StructArray.from_arrays([pa.array([1], pa.int64()), e_values], names=["step", "e"])
+    table = pa.table({"record": pa.ListArray.from_arrays(pa.array([0, 1], pa.int32()), struct)})
+    with pytest.raises(LogFormatError, match=message):
+        _records(table, dtype, Path("x.rrd"), "mrac/samples")
