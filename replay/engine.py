@@ -173,18 +173,16 @@ def first_sample_divergence(
 
 def first_event_divergence(rec: np.ndarray, new: np.ndarray) -> str | None:
     """None when the two event lists are bit-identical, else a sentence naming the first difference."""
-    from mrac_telemetry.record_layout import EVENT_DTYPE, EVENT_KIND_NAMES
+    from mrac_telemetry.record_layout import EVENT_KIND_NAMES
 
     for i in range(min(len(rec), len(new))):
         a, b = rec[i], new[i]
-        for name in EVENT_DTYPE.names:
-            x = np.ascontiguousarray(np.asarray(a[name]))
-            y = np.ascontiguousarray(np.asarray(b[name]))
-            if x.tobytes() != y.tobytes():
-                return (
-                    f"event {i} ({EVENT_KIND_NAMES.get(int(a['kind']), a['kind'])} at step {int(a['step'])}) "
-                    f"differs in {name}: recorded {np.asarray(a[name]).tolist()!r}, replayed {np.asarray(b[name]).tolist()!r}"
-                )
+        name = _event_field_difference(a, b)
+        if name is not None:
+            return (
+                f"event {i} ({EVENT_KIND_NAMES.get(int(a['kind']), a['kind'])} at step {int(a['step'])}) "
+                f"differs in {name}: recorded {np.asarray(a[name]).tolist()!r}, replayed {np.asarray(b[name]).tolist()!r}"
+            )
     if len(rec) != len(new):
         longer, which = (rec, "recorded") if len(rec) > len(new) else (new, "replayed")
         ev = longer[min(len(rec), len(new))]
@@ -193,6 +191,34 @@ def first_event_divergence(rec: np.ndarray, new: np.ndarray) -> str | None:
             f"{EVENT_KIND_NAMES.get(int(ev['kind']), ev['kind'])} at step {int(ev['step'])}"
         )
     return None
+
+
+def _event_field_difference(a, b) -> str | None:
+    """The first field in which two event records differ bit for bit, or None."""
+    from mrac_telemetry.record_layout import EVENT_DTYPE
+
+    for name in EVENT_DTYPE.names:
+        x = np.ascontiguousarray(np.asarray(a[name]))
+        y = np.ascontiguousarray(np.asarray(b[name]))
+        if x.tobytes() != y.tobytes():
+            return name
+    return None
+
+
+def _unrecorded_events(rec: np.ndarray, new: np.ndarray) -> tuple[list[int], list[int]] | None:
+    """When ``rec`` is ``new`` with some events taken out (every record bit-identical to its match, in
+    order): the indices into ``new`` it skips before its last record, and those after it; else None.
+    Greedy matching is exact: such a match exists iff matching each record to its earliest possible
+    event finds one."""
+    skipped, j = [], 0
+    for a in rec:
+        while j < len(new) and _event_field_difference(a, new[j]) is not None:
+            skipped.append(j)
+            j += 1
+        if j == len(new):
+            return None
+        j += 1
+    return skipped, list(range(j, len(new)))
 
 
 def _coverage(log: RunLog, n: int) -> list[str]:
@@ -450,7 +476,7 @@ def verify_report(
     unverifiable = int((rec_events["step"] >= n).sum())
     declared = facts.declared
     checks = dict(facts.checks)
-    checks.update(_verify_checks(facts.forced, rec_events, outcome, n, declared, unverifiable))
+    checks.update(_verify_checks(facts.forced, rec_events, outcome, n, declared, unverifiable, facts.damage))
     checks.update(outcome.extra_checks)
     if declared is not None and declared > n:
         notes.append(f"{declared - n} of the {declared} steps the log declares were not checked")
@@ -560,7 +586,7 @@ def _check(ran: bool, passed: bool | None, detail: str) -> dict[str, Any]:
     return {"ran": ran, "passed": passed if ran else None, "detail": detail}
 
 
-def _verify_checks(forced: bool, rec_events: np.ndarray, outcome: Outcome, n: int, declared, unverifiable):
+def _verify_checks(forced: bool, rec_events: np.ndarray, outcome: Outcome, n: int, declared, unverifiable, damage):
     """What verify itself checked, by name: the replay, the events, and the counts the log declares."""
     divergence, event_mismatch = outcome.divergence, outcome.event_mismatch
     in_range = int((rec_events["step"] < n).sum())
@@ -581,11 +607,14 @@ def _verify_checks(forced: bool, rec_events: np.ndarray, outcome: Outcome, n: in
         "beyond_replay": _check(True, unverifiable == 0, f"{unverifiable} recorded events beyond the replayed samples"),
     }
     if not forced:
+        # a damaged log's replayed events with no record (own_log_event_mismatch stated them) are counted
+        unrecorded = len(outcome.replayed.events) - in_range if damage is not None and event_mismatch is None else 0
         out["per_step_event_counts"] = _check(
             n > 0,
-            outcome.per_step_events == in_range,
+            outcome.per_step_events == in_range + unrecorded,
             f"the samples count {outcome.per_step_events} events in steps 0-{n - 1}, "
-            f"{in_range} event records are there",
+            f"{in_range} event records are there"
+            + (f", {unrecorded} replayed events have none in the damaged log" if unrecorded else ""),
         )
     return out
 
@@ -593,22 +622,31 @@ def _verify_checks(forced: bool, rec_events: np.ndarray, outcome: Outcome, n: in
 def own_log_event_mismatch(
     rec_events: np.ndarray, replayed_events: np.ndarray, n: int, damage, divergence: Divergence | None, notes: list[str]
 ) -> str | None:
-    """An own log (MCAP, RRD, memory): the first difference between recorded and replayed events, or None."""
+    """An own log (MCAP, RRD, memory): the first difference between recorded and replayed events, or None.
+
+    A damaged log can keep samples whose event records are lost (event records travel in chunks of
+    their own). When every sample replayed bit for bit, its per-step event counts included, the
+    replayed events the file has no record of are stated, not called a divergence, provided every
+    record that is there matches a replayed event in order, and no more are skipped before the last
+    record than the reader found missing (``damage.events_missing``); after it, a cut tail may hold any.
+    """
     in_range = rec_events[rec_events["step"] < n]
     event_mismatch = first_event_divergence(in_range, replayed_events)
-    lost_tail = len(replayed_events) - len(in_range)
-    if event_mismatch is not None and damage is not None and lost_tail > 0 and divergence is None:
-        # Event records travel in chunks written after their samples, so a cut file can
-        # keep samples whose events are lost. The samples' per-step event counts (compared
-        # bit for bit above) still vouch for the replayed events beyond the last record.
-        if first_event_divergence(in_range, replayed_events[: len(in_range)]) is None:
-            last = int(in_range["step"][-1]) if len(in_range) else -1
-            notes.append(
-                f"{lost_tail} replayed event(s) after step {last} have no record in the damaged log "
-                "(lost with its tail); the intact samples' per-step event counts match them"
-            )
-            event_mismatch = None
-    return event_mismatch
+    if event_mismatch is None or damage is None or divergence is not None:
+        return event_mismatch
+    unrecorded = _unrecorded_events(in_range, replayed_events)
+    if unrecorded is None or len(unrecorded[0]) > damage.events_missing:
+        return event_mismatch
+    interior, tail = unrecorded
+    skipped = interior + tail
+    steps = ", ".join(str(int(replayed_events["step"][j])) for j in skipped[:8]) + (", ..." if len(skipped) > 8 else "")
+    where = "lost with the damaged part of the file" if interior else "lost with its tail"
+    notes.append(
+        f"{len(skipped)} replayed event(s) (at steps {steps}) have no record in the damaged log ({where}); "
+        f"the {len(in_range)} records there match the other replayed events in order, and the intact samples' "
+        "per-step event counts match them all"
+    )
+    return None
 
 
 def _verify_csv(

@@ -182,6 +182,7 @@ class _Reader:
         self.problems: list[str] = []
         self.bytes_lost = 0
         self.chunks_lost = 0
+        self.events_missing = 0  # event records whose index is absent below the last one read
         self.first_bad: int | None = None
         self.complete = False  # the data section ended with DataEnd
         self.data_end: int | None = None  # offset of the DataEnd record
@@ -916,6 +917,7 @@ class _Reader:
         events = np.concatenate([self.events[i] for i in indices]) if indices else np.zeros(0, EVENT_DTYPE)
         missing = [i for i in range(indices[-1] + 1) if i not in self.events] if indices else []
         if missing:
+            self.events_missing = len(missing)
             self.problems.append(f"events {_ranges(missing)} are missing")
         windows = []
         absent = []
@@ -1018,6 +1020,7 @@ class _Reader:
         indices = sorted(self.events)
         if indices and indices != list(range(indices[-1] + 1)):
             missing = [i for i in range(indices[-1] + 1) if i not in self.events]
+            self.events_missing = len(missing)
             self.problems.append(f"events {_ranges(missing)} are missing")
         kinds, _ = window_kinds(meta)
         windowed = sum(carries_window(kinds, self.events[i]["kind"][0]) for i in indices)
@@ -1195,6 +1198,7 @@ class _Reader:
             bytes_lost=self.bytes_lost,
             chunks_lost=self.chunks_lost,
             samples_lost=samples_lost,
+            events_missing=self.events_missing,
             first_bad_offset=self.first_bad,
         )
 

@@ -91,6 +91,7 @@ def _chunks(path: Path, problems: list[str]):
             f"not a readable .rrd file: its first bytes are {got!r}, not the FourCC {RRD_MAGIC!r}", path=str(path)
         )
     clean, closed = _complete_messages(buf)
+    prefix = path  # a cut file's complete messages are read from a temporary copy of them
     try:
         if closed:
             return RrdReader(str(path)).store().stream().to_chunks(), buf, False
@@ -104,13 +105,13 @@ def _chunks(path: Path, problems: list[str]):
 
         with warnings.catch_warnings(), tempfile.TemporaryDirectory(prefix="mrac-rrd-prefix-") as tmp:
             warnings.simplefilter("ignore")  # "legacy format" warning: a stream without manifest
-            prefix = path
             if not footerless:  # the reader refuses a message cut in the middle: read the complete ones
                 prefix = Path(tmp) / "prefix.rrd"
                 prefix.write_bytes(buf[:clean])
             return RrdReader(str(prefix)).stream().to_chunks(), buf, footerless
-    except Exception as exc:  # the Rust reader names the problem; keep its words
-        raise LogFormatError(f"not a readable .rrd file: {exc}", path=str(path)) from None
+    except Exception as exc:  # the Rust reader names the problem; keep its words, of the user's file
+        words = str(exc).replace(str(prefix), str(path))
+        raise LogFormatError(f"not a readable .rrd file: {words}", path=str(path)) from None
 
 
 def _tables(path: Path, problems: list[str]):

@@ -26,6 +26,7 @@ class Damage:
     chunks_lost: int = 0
     samples_lost: int | None = None  # None when the count is unknowable
     first_bad_offset: int | None = None
+    events_missing: int = 0  # event records the reader knows are lost: indices absent below the last one read
 
 
 @attrs.frozen(eq=False)

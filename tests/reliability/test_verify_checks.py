@@ -98,3 +98,73 @@ def test_convert_of_an_intact_log_carries_no_damage(tmp_path):
     run = read_rrd(out)
     assert run.damage is None
     assert run.metadata["checks"]["integrity_crc"]["passed"] and run.metadata["checks"]["sample_digests"]["passed"]
+
+
+# ---------------------------------------------------------------------------- event records lost, samples intact
+
+
+def _events_only_chunk_damaged(tmp_path):
+    """The bias sample log with its first chunk of event records unreadable (its record length off by 2)."""
+    from mcap.reader import make_reader
+
+    src = c.SAMPLE_LOGS / "bias" / "run.mcap"
+    with open(src, "rb") as f:
+        summary = make_reader(f).get_summary()
+    topics = {ch.id: ch.topic for ch in summary.channels.values()}
+    start = next(
+        ci.chunk_start_offset
+        for ci in summary.chunk_indexes
+        if "/mrac/event" in {topics[k] for k in ci.message_index_offsets}
+        and "/mrac/sample" not in {topics[k] for k in ci.message_index_offsets}
+    )
+    data = bytearray(src.read_bytes())
+    data[start + 1] ^= 0x02
+    out = tmp_path / "run.mcap"
+    out.write_bytes(bytes(data))
+    return out
+
+
+def test_lost_event_records_leave_verify_incomplete_not_diverged(tmp_path):
+    """A log whose samples are intact but some event records are lost is INCOMPLETE, the lost ones stated."""
+    from replay.engine import verify
+    from replay.loader import load
+
+    report = verify(load(_events_only_chunk_damaged(tmp_path)))
+    assert report.status == "incomplete" and report.event_mismatch is None, report.event_mismatch
+    assert any("have no record in the damaged log" in note for note in report.notes), report.notes
+    assert report.checks["per_step_event_counts"]["passed"], report.checks["per_step_event_counts"]
+
+
+def _events(steps):
+    from mrac_telemetry.record_layout import EVENT_DTYPE
+
+    ev = np.zeros(len(steps), EVENT_DTYPE)
+    ev["step"] = steps
+    ev["kind"] = 1
+    return ev
+
+
+@pytest.mark.parametrize(
+    ("recorded", "replayed", "missing", "damaged", "expect_mismatch"),
+    [
+        ([5, 9], [1, 5, 9], 1, True, False),  # one lost before the records, the reader counted it
+        ([1, 9], [1, 5, 9], 1, True, False),  # one lost between them
+        ([1, 5], [1, 5, 9], 0, True, False),  # a cut tail: any number after the last record
+        ([9], [1, 5, 9], 1, True, True),  # two skipped before the last record, one counted missing
+        ([1, 5, 9], [1, 5, 9, 12], 0, False, True),  # an intact log: every replayed event needs its record
+        ([1, 7], [1, 5, 9], 1, True, True),  # a record that matches no replayed event
+        ([1, 5, 9, 12], [1, 5, 9], 0, True, True),  # more records than replayed events
+    ],
+)
+def test_replayed_events_without_record_are_accepted_only_as_counted_losses(
+    recorded, replayed, missing, damaged, expect_mismatch
+):
+    """Recorded events must be the replayed ones in order, with skips only where the damage lost records."""
+    from mrac_telemetry.telemetry.decoded_log import Damage
+    from replay.engine import own_log_event_mismatch
+
+    damage = Damage("test damage", events_missing=missing) if damaged else None
+    notes: list[str] = []
+    mismatch = own_log_event_mismatch(_events(recorded), _events(replayed), 100, damage, None, notes)
+    assert (mismatch is not None) == expect_mismatch, (mismatch, notes)
+    assert bool(notes) == (not expect_mismatch and damaged)

@@ -95,6 +95,25 @@ def test_non_rrd_file_is_rejected(tmp_path):
         read_rrd(path)
 
 
+def test_a_cut_rrd_that_fails_to_decode_names_the_users_file(tmp_path):
+    """A cut .rrd is read through a temporary copy of its complete messages: a decode error names the file given."""
+    data = (Path(__file__).resolve().parents[2] / "sample_logs" / "bias" / "run.rrd").read_bytes()[:-7]
+    path = tmp_path / "cut.rrd"
+    for offset in range(len(data) // 2, len(data) - 4096, 4099):  # a byte flip the Rust decoder refuses
+        damaged = bytearray(data)
+        damaged[offset] ^= 0xFF
+        path.write_bytes(bytes(damaged))
+        try:
+            read_rrd(path)
+        except LogFormatError as exc:
+            message = str(exc)
+            if "Failed to read RRD file" in message:
+                break
+    else:
+        pytest.fail("no byte flip in the second half of the file made the Rust reader fail")
+    assert "mrac-rrd-prefix" not in message and f"Failed to read RRD file at {path}" in message, message
+
+
 def test_sample_archive_is_one_struct_column(seed_recording):
     """mrac/samples holds the unplotted fields as one `record` column (a struct per row), not a column per field."""
     batches = [c.to_record_batch() for c in rrd_chunks(seed_recording.rrd) if c.entity_path == "/mrac/samples"]
