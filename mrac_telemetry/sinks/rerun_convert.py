@@ -8,6 +8,7 @@ import attrs
 import numpy as np
 
 from ..config import Config
+from ..errors import LogFormatError
 from ..record_layout import sample_dtype
 from ..telemetry.decoded_log import DecodedLog
 from ..telemetry.events import EventWindow
@@ -90,20 +91,37 @@ def write_rrd_streamed(log: IntactMcap, path: str | Path, *, block: int = FLUSH_
     sink.open(_run_info(meta, log.scenario, config, log.held))
     samples = open_mcap_blocks(log.path)
     try:
+        written = 0
         for rows in reblock(_drained(samples), block):
             sink.write_samples(rows)
+            written += len(rows)
+        _same_as_first_pass(samples, written, log, "its samples")
     finally:
         samples.close()
     windows = _WindowCutter(sink, meta, config, events)
     again = open_mcap_blocks(log.path)
     try:
+        seen = 0
         for rows in _drained(again):
             windows.feed(rows)
+            seen += len(rows)
+        _same_as_first_pass(again, seen, log, "the event windows")
     finally:
         again.close()
     windows.finish()
     _close(sink, meta, config, events, [], log.gaps, log.held, first=len(events))
     return Path(path)
+
+
+def _same_as_first_pass(source, held: int, log: IntactMcap, what: str) -> None:
+    """A later pass over the file saw what the first did (intact, as many samples), or the file changed."""
+    if source.damaged or held != log.held:
+        found = f"damaged ({source.damage.statement})" if source.damaged else f"holding {held} samples"
+        raise LogFormatError(
+            f"the log changed while it was converted: the first pass found it intact with {log.held} samples, "
+            f"the pass for {what} found it {found}; nothing was written",
+            path=str(log.path),
+        )
 
 
 class _WindowCutter:

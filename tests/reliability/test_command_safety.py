@@ -331,3 +331,23 @@ def test_canonical_rrd_cut_at_a_message_boundary_is_damaged(canonical_rrd, tmp_p
     log = read_rrd(cut)  # the recording store and its properties come first: the cut file still reads
     assert log.damage is not None, "a canonical .rrd cut at a message boundary read as complete"
     assert "neither footer nor integrity property" in log.damage.statement
+
+
+@pytest.mark.parametrize("change", ["another-intact-log", "a-flipped-sample-byte"])
+def test_convert_refuses_a_log_that_changes_between_its_passes(change, tmp_path):
+    """convert reads an intact log in three passes: a file changed after the first is refused, not mixed."""
+    from mrac_telemetry.errors import LogFormatError
+    from mrac_telemetry.sinks.rerun_convert import intact_mcap, write_rrd_streamed
+
+    log = tmp_path / "run.mcap"
+    log.write_bytes((c.SAMPLE_LOGS / "bias" / "run.mcap").read_bytes())
+    first = intact_mcap(log)
+    assert first is not None
+    if change == "another-intact-log":
+        log.write_bytes((c.SAMPLE_LOGS / "seed" / "run.mcap").read_bytes())
+    else:
+        data = bytearray(log.read_bytes())
+        data[len(data) // 3] ^= 0xFF
+        log.write_bytes(bytes(data))
+    with pytest.raises(LogFormatError, match="the log changed while it was converted"):
+        write_rrd_streamed(first, tmp_path / "run.rrd")
