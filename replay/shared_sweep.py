@@ -23,6 +23,7 @@ is sharing across shards (a trajectory two shards both follow runs once in each)
 from __future__ import annotations
 
 import math
+import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
@@ -560,6 +561,40 @@ def shard_builder(prms, states, sample_dtype, capacity: int):
     return dec, build
 
 
+PIN_ENV = "MRAC_SWEEP_PIN"  # "0": leave the sweep's threads where the scheduler puts them
+
+
+def thread_cpus(threads: int) -> list[int] | None:
+    """A CPU of its own for each of ``threads`` sweep threads, when the process may use exactly as many
+    CPUs (Linux), else None (and with ``MRAC_SWEEP_PIN=0``).
+
+    Why: beside a CPU-bound process, the scheduler may stack both threads of a 2-CPU sweep on one
+    CPU and leave the other process the other: 2 tasks against 1 either way, so its balancer sees
+    nothing to move, and the sweep gets one CPU of two, worse than one thread alone. With a CPU
+    each, the thread beside the other process gets half a CPU and the shard queue hands its work
+    to the thread that has a whole one.
+    """
+    if os.environ.get(PIN_ENV, "1") == "0" or not hasattr(os, "sched_getaffinity"):
+        return None
+    allowed = sorted(os.sched_getaffinity(0))
+    return allowed if threads > 1 and len(allowed) == threads else None
+
+
+def _on_cpu(cpu: int | None, work, *args) -> None:
+    """``work(*args)`` with the calling thread on ``cpu`` (None: where it is), its CPU mask restored after."""
+    if cpu is None:
+        return work(*args)
+    before = os.sched_getaffinity(0)
+    try:
+        os.sched_setaffinity(0, {cpu})  # pid 0: the calling thread only
+    except OSError:  # a CPU taken away meanwhile (cpusets): run unpinned
+        return work(*args)
+    try:
+        return work(*args)
+    finally:
+        os.sched_setaffinity(0, before)
+
+
 def sweep_shared(
     prms, states, sample_dtype, capacity: int, inputs, progress=None, shards: int | None = None
 ) -> tuple[DecisionRows, dict[str, int]]:
@@ -588,9 +623,10 @@ def sweep_shared(
         queue.work(inputs, progress)  # one thread: the shards one after the other, nobody to split for
     else:
         locked = None if progress is None else _LockedProgress(progress)
+        cpus = thread_cpus(helpers + 1) or [None] * (helpers + 1)
         with ThreadPoolExecutor(helpers, thread_name_prefix="sweep-shard") as pool:
-            others = [pool.submit(queue.work, inputs, locked) for _ in range(helpers)]
-            queue.work(inputs, locked)  # the calling thread is one of the threads
+            others = [pool.submit(_on_cpu, cpus[i + 1], queue.work, inputs, locked) for i in range(helpers)]
+            _on_cpu(cpus[0], queue.work, inputs, locked)  # the calling thread is one of the threads
             for f in others:
                 f.result()
     stats = {name: sum(s.stats[name] for s in queue.sweeps) for name in TALLY}

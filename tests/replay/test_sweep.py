@@ -4,6 +4,7 @@ equal the per-configuration reference, grid files, scoring, Pareto front, baseli
 from __future__ import annotations
 
 import ast
+import os
 import threading
 import time
 from pathlib import Path
@@ -168,6 +169,43 @@ def test_shards_give_the_reference_decisions(seed_log, seed_config, monkeypatch)
     assert three.stats != one.stats  # three shards really ran apart (other groups, other work)
     # 12 chunks a shard, more when a shard is split for an idle thread (its halted call reports too)
     assert progress.done == len(configs) * len(inputs[0]) and progress.calls >= 3 * 12
+
+
+def test_a_pinned_call_runs_on_its_cpu_and_restores_the_mask():
+    """_on_cpu runs its work on the one CPU given and gives the calling thread its CPU mask back."""
+    before = os.sched_getaffinity(0)
+    seen = []
+    shared_sweep._on_cpu(max(before), lambda: seen.append(os.sched_getaffinity(0)))
+    assert seen == [{max(before)}] and os.sched_getaffinity(0) == before
+
+
+def test_sweep_threads_get_a_cpu_each_only_when_they_match_the_cpus(monkeypatch):
+    """One CPU per thread when there are as many threads as allowed CPUs; none otherwise or with MRAC_SWEEP_PIN=0."""
+    allowed = sorted(os.sched_getaffinity(0))
+    assert shared_sweep.thread_cpus(len(allowed)) == (allowed if len(allowed) > 1 else None)
+    assert shared_sweep.thread_cpus(len(allowed) + 1) is None
+    monkeypatch.setenv(shared_sweep.PIN_ENV, "0")
+    assert shared_sweep.thread_cpus(len(allowed)) is None
+
+
+def test_sharded_sweep_threads_run_on_cpus_of_their_own(seed_log, seed_config, monkeypatch):
+    """In a threaded sweep each thread's shards run on the CPU thread_cpus gives it; the caller's mask comes back."""
+    import numba
+
+    work = shared_sweep.ShardQueue.work
+    masks = {}
+
+    def recording(queue, *args):
+        masks[threading.get_native_id()] = frozenset(os.sched_getaffinity(0))
+        return work(queue, *args)
+
+    monkeypatch.setattr(shared_sweep.ShardQueue, "work", recording)
+    before = os.sched_getaffinity(0)
+    prms, states = parameter_records(threshold_grid(seed_config))
+    run_kernel(prms, states, _seed_inputs(seed_log), seed_log.samples.dtype, shards=3)
+    cpus = shared_sweep.thread_cpus(numba.get_num_threads())
+    expected = {frozenset({c}) for c in cpus} if cpus else {frozenset(before)}
+    assert set(masks.values()) == expected and os.sched_getaffinity(0) == before, masks
 
 
 def test_a_failing_shard_stops_every_shard(seed_log, seed_config, monkeypatch):
