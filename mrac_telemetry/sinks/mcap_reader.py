@@ -204,7 +204,8 @@ class _Reader:
         self.journal: list[np.ndarray] | None = None  # a rig's /mrac/inputs blocks, None without the channel
         self.journal_lost = 0
         self.windows: dict[int, tuple[np.ndarray, np.ndarray, bool]] = {}
-        self.streamed: list[np.ndarray] | None = None  # iter_sample_blocks: samples handed out, not gathered
+        # iter_sample_blocks: samples handed out, not gathered, each with its steps' span (_step_span)
+        self.streamed: list[tuple[np.ndarray, tuple[int, int] | None]] | None = None
         self.samples_streamed = 0
         self.keep_windows = True
         self.windows_skipped = 0
@@ -568,7 +569,10 @@ class _Reader:
                 chunks.close()
 
     def iter_sample_blocks(self, after_chunk=None):
-        """Public block iteration: the samples of each chunk in file order, handed out, not gathered.
+        """Public block iteration: (the samples of each chunk, their steps' span) in file order, handed out,
+        not gathered. The span is (first, last) step when the steps run one by one, as the worker that decoded
+        the chunk found them while they were in its cache (:func:`_step_span`); None when they do not, or
+        when the chunk was not decoded by the compiled walk (then nothing is known of its steps).
 
         Events are gathered as :meth:`read_chunks` gathers them, windows only counted.
         ``after_chunk(head)`` is called once a chunk is consumed (to give its pages back).
@@ -589,8 +593,8 @@ class _Reader:
         zstd and the compiled decoder release the GIL, so the workers run in parallel; the
         main thread only moves decoded blocks into place and walks the event chunks. With
         ``in_place`` (and samples in the current layout) each chunk decodes into its slot of
-        the sample array (see :meth:`read_chunks`), and the workers also say whether its steps
-        run one by one (:func:`_step_span`). ``view``: the file as the workers read it (default
+        the sample array (see :meth:`read_chunks`). Either way the workers also say whether its
+        steps run one by one (:func:`_step_span`). ``view``: the file as the workers read it (default
         the mapping itself).
         """
         decoder = self._sample_decoder()
@@ -634,19 +638,21 @@ class _Reader:
                 # so this thread's next chunk reuses the memory; held until the main thread took the chunk, the
                 # freed buffers were given back to the kernel and ~2,000 pages a read were faulted in and zeroed anew
                 raw = b""
-            if slot is None:
-                return raw, decoded, None, None
-            return raw, decoded, slot[0], _step_span(decoded[0])
+            return raw, decoded, None if slot is None else slot[0], _step_span(decoded[0])
 
         pool = _pool("mcap-decode", _DECODING)
         pending: deque = deque()
-        submitted = []
+        # the futures that may still be running; a finished one is let go of: it holds its chunk's samples,
+        # and a list of every future had held every block of a streamed pass (memory as long as the log)
+        submitted: deque = deque()
         try:
             for head, slot in zip(self.chunks, slots):
                 submitted.append(pool.submit(inflate, head, slot))
                 pending.append((head, submitted[-1], slot))
                 if len(pending) > 4:
                     yield self._entering(*pending.popleft())
+                    while submitted and submitted[0].done():
+                        submitted.popleft()
             while pending:
                 yield self._entering(*pending.popleft())
         finally:  # a pass left early: no chunk of it may still be read (the view is released) or written (the array)
@@ -728,7 +734,7 @@ class _Reader:
         records = widened_samples(records, self.version())  # one buffer layout; meanings converted in run()
         self._messages_read += len(records)
         if self.streamed is not None:
-            self.streamed.append(records)
+            self.streamed.append((records, span))
             self.samples_streamed += len(records)
             return
         n = len(records)

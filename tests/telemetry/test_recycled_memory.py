@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pickle
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.recycled import RecycledMemory
 
 DTYPE = sample_dtype(2)
+SAMPLE_LOG = Path(__file__).resolve().parents[2] / "sample_logs" / "bias" / "run.mcap"  # nine chunks
 
 
 SIZES = pytest.mark.parametrize("n", [100, 20_000], ids=["small", "in 4 kB pages"])  # below, above SMALL_PAGES_FROM
@@ -70,6 +72,25 @@ def test_a_log_kept_is_not_overwritten_by_the_next_read(fault_recording, seed_re
             source.close()
         assert sum(len(b) for b in blocks) > 0
     assert kept.tobytes() == before
+
+
+def test_a_block_pass_lets_go_of_the_blocks_it_handed_out():
+    """A block the consumer dropped is freed while the pass goes on (nothing of the pass keeps it): memory
+    stays a few chunks, however long the log."""
+    import gc
+    import weakref
+
+    source = open_mcap_blocks(SAMPLE_LOG)
+    try:
+        blocks = source.blocks()
+        first = weakref.ref(next(blocks))
+        for _ in range(4):  # the workers decode up to five chunks ahead: past them, every chunk's future is done
+            next(blocks)
+        gc.collect()
+        assert first() is None
+        blocks.close()
+    finally:
+        source.close()
 
 
 def test_a_log_read_again_reads_the_same_bytes(seed_recording):
