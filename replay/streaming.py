@@ -20,13 +20,14 @@ import numpy as np
 
 from mrac_telemetry.config import Config
 from mrac_telemetry.kernel._jit import jit
+from mrac_telemetry.kernel.controller import controller_step
 from mrac_telemetry.kernel.layout import build_params, initial_state
-from mrac_telemetry.kernel.loops import replay_block
+from mrac_telemetry.kernel.loops import EVENT_HEADROOM, replay_block
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
-from mrac_telemetry.rings import EVENT_CONTROL_WORDS
+from mrac_telemetry.rings import EVENT_CONTROL_WORDS, EVENT_HEAD, EVENT_TAIL
 from mrac_telemetry.telemetry.log_checks import first_break
 
-from .block_compare import first_differing_row
+from .block_compare import _lanes, compared_span, first_differing_row
 from .engine import (
     CONTROLLER_FIELDS,
     OWN_LOG_CRITERION,
@@ -73,19 +74,23 @@ class _BlockVerifier:
         self.recorded = 0  # samples seen
         self.next_step: int | None = None  # the step of the first sample after the contiguous prefix
         self.divergence: Divergence | None = None
-        self.deviation: float | None = None
-        self.finite_mismatch = False
-        self.per_step_events = 0  # the replayed samples' recorded per-step event counts, summed
+        self._score = np.zeros(1, np.float64)  # the score deviation so far (see deviation)
+        self._counts = np.zeros(4, np.int64)  # indexed by _BOTH_FINITE, _FINITE_MISMATCH, _EVENTS, _FIRST_DIFFERENCE
         self._out: np.ndarray | None = None
 
-    def feed(self, block: np.ndarray) -> None:
+    def feed(self, block: np.ndarray, in_sequence: bool = False) -> None:
+        """The next recorded block; ``in_sequence``: its source found every block so far, this one included,
+        to hold the steps 0, 1, 2, ... in order (their steps are not read again)."""
         self.recorded += len(block)
         if self.next_step is not None or not len(block):
             return
-        steps = block["step"]
-        m = first_break(steps, self.n)
-        if m < len(block):
-            self.next_step = int(steps[m])
+        if in_sequence:  # every block so far contiguous from step 0: this one continues the prefix
+            m = len(block)
+        else:
+            steps = block["step"]
+            m = first_break(steps, self.n)
+            if m < len(block):
+                self.next_step = int(steps[m])
         if m:
             self._replay(block[:m])
             if self.plant is not None:
@@ -96,26 +101,119 @@ class _BlockVerifier:
         if self._out is None or len(self._out) < m or self._out.dtype != rec.dtype:
             self._out = np.zeros(max(m, DEFAULT_BLOCK), rec.dtype)
         out = self._out[:m]  # every compared field is written by the kernel: no clearing needed
-        i = 0
-        while i < m:
-            i = replay_block(self.prm, self.state, rec, i, m, out, self.events, self.ectl)
-            _drain(self.events, self.ectl, self.kept)
-        if self.divergence is None and first_differing_row(rec, out, self.fields) >= 0:
+        a, b = _lanes(rec), _lanes(out)
+        if a is None or b is None:
+            differs = self._replay_then_compare(rec, out)
+        else:
+            differs = self._replay_compared(rec, out, a, b)
+        if differs:
             d = first_sample_divergence(rec, out, self.fields, m, self.dt)
             if d is not None:
                 k = d.step + self.n
                 self.divergence = Divergence(k, k * self.dt, d.signal, d.recorded, d.replayed)
-        dev, both, mismatch, events = _tally(rec["J"], out["J"], rec["events"])
-        if both:
-            dev = float(dev)
-            self.deviation = dev if self.deviation is None else max(self.deviation, dev)
-        self.finite_mismatch = self.finite_mismatch or bool(mismatch)
-        self.per_step_events += int(events)
         self._seen(rec, out)
         self.n += m
 
+    def _replay_compared(self, rec: np.ndarray, out: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
+        """The block replayed, compared and tallied in one compiled pass (:func:`_replay_compared`): whether
+        a compared field differs in some row (asked only while no divergence is known)."""
+        lo, masks = compared_span(rec.dtype, self.fields)
+        score, counts = self._score, self._counts
+        counts[_FIRST_DIFFERENCE] = -1
+        compare = self.divergence is None
+        i, m = 0, len(rec)
+        while i < m:
+            i = _replay_compared(
+                self.prm, self.state, rec, i, m, out, self.events, self.ectl, a, b, lo, masks, compare, score, counts
+            )
+            _drain(self.events, self.ectl, self.kept)
+        return compare and counts[_FIRST_DIFFERENCE] >= 0
+
+    def _replay_then_compare(self, rec: np.ndarray, out: np.ndarray) -> bool:
+        """Records that are no whole number of 32-bit lanes: the kernel's replay, then the compare and tally."""
+        i, m = 0, len(rec)
+        while i < m:
+            i = replay_block(self.prm, self.state, rec, i, m, out, self.events, self.ectl)
+            _drain(self.events, self.ectl, self.kept)
+        dev, both, mismatch, events = _tally(rec["J"], out["J"], rec["events"])
+        score, counts = self._score, self._counts
+        if both and (not counts[_BOTH_FINITE] or dev > score[0]):
+            score[0] = dev
+        counts[_BOTH_FINITE] |= both
+        counts[_FINITE_MISMATCH] |= mismatch
+        counts[_EVENTS] += events
+        return self.divergence is None and first_differing_row(rec, out, self.fields) >= 0
+
+    @property
+    def deviation(self) -> float | None:
+        """max |recorded J - replayed J| over the rows where both are finite (None: no such row yet)."""
+        return float(self._score[0]) if self._counts[_BOTH_FINITE] else None
+
+    @property
+    def finite_mismatch(self) -> bool:
+        """Some row's J is finite in the recording and not in the replay, or the other way round."""
+        return bool(self._counts[_FINITE_MISMATCH])
+
+    @property
+    def per_step_events(self) -> int:
+        """The replayed samples' recorded per-step event counts, summed."""
+        return int(self._counts[_EVENTS])
+
     def _seen(self, rec: np.ndarray, out: np.ndarray) -> None:
         """Each replayed block beside its recording, before ``n`` moves past it (for subclasses)."""
+
+
+_BOTH_FINITE, _FINITE_MISMATCH, _EVENTS, _FIRST_DIFFERENCE = range(4)
+
+
+@jit
+def _replay_compared(prm, st, rec, i0, m, out, events, ectl, a, b, lo, masks, compare, score, counts):
+    """:func:`~mrac_telemetry.kernel.loops.replay_block` over rows i0..m-1 (the kernel's controller step per row,
+    the same event headroom: returns the row reached), each row compared with its recording while it is in cache.
+
+    ``a``, ``b``: ``rec`` and ``out`` as 32-bit lanes; with ``compare``, counts[_FIRST_DIFFERENCE] becomes the
+    first row whose lanes lo .. lo + len(masks) differ under ``masks`` in any bit (it stays -1 when none does),
+    as :func:`replay.block_compare.first_differing_row` finds it. :func:`_tally`'s running sums are carried in
+    score[0] and counts (one pass over the records instead of three: the replay, the compare, the tally).
+    """
+    q = prm[0]
+    s = st[0]
+    limit = events.shape[0] - EVENT_HEADROOM
+    dev = score[0]
+    both = counts[_BOTH_FINITE] != 0
+    mismatch = counts[_FINITE_MISMATCH] != 0
+    total = counts[_EVENTS]
+    first = counts[_FIRST_DIFFERENCE]
+    reached = m
+    for i in range(i0, m):
+        if ectl[EVENT_HEAD] - ectl[EVENT_TAIL] > limit:
+            reached = i
+            break
+        src = rec[i]
+        new = out[i]
+        controller_step(q, s, src["y"], src["r"], src["u_limit"], src["age"], src["overrun"], new, events, ectl)
+        if compare and first < 0:
+            acc = np.uint32(0)
+            for j in range(masks.shape[0]):
+                acc |= (a[i, lo + j] ^ b[i, lo + j]) & masks[j]
+            if acc:
+                first = i
+        x, y = src["J"], new["J"]
+        fx, fy = np.isfinite(x), np.isfinite(y)
+        if fx and fy:
+            d = abs(x - y)
+            if not both or d > dev:
+                dev = d
+            both = True
+        elif fx != fy:
+            mismatch = True
+        total += src["events"]
+    score[0] = dev
+    counts[_BOTH_FINITE] = both
+    counts[_FINITE_MISMATCH] = mismatch
+    counts[_EVENTS] = total
+    counts[_FIRST_DIFFERENCE] = first
+    return reached
 
 
 @jit
@@ -150,6 +248,7 @@ def verify_blocks(
     gaps: Sequence[tuple[int, int]] | Callable[[], Sequence[tuple[int, int]]] = (),
     plant: Callable[[int], tuple[Divergence | None, dict[str, Any]]] | PlantCarry | None = None,
     not_run: tuple[str, ...] = (),
+    in_sequence: Callable[[], bool] | None = None,
 ) -> VerifyReport:
     """Verify an own log given as consecutive sample blocks and its recorded events.
 
@@ -157,14 +256,16 @@ def verify_blocks(
     (a chunked reader meets the event records, and runs its integrity checks, on its way
     through the file). ``plant`` makes the plant re-simulation check: ``plant(n)`` on a log in
     memory, or a :class:`PlantCarry` fed block by block; without it the check is reported as not
-    run and named among those ``not_run`` (the status cannot be REPRODUCED then).
+    run and named among those ``not_run`` (the status cannot be REPRODUCED then). ``in_sequence``,
+    asked after each block is drawn: whether every block so far held the steps 0, 1, 2, ... in order
+    (a chunked reader's :attr:`~mrac_telemetry.sinks.mcap_blocks.McapBlocks.in_sequence`).
     Status, notes and checks are :func:`replay.engine.verify_report`'s.
     """
     cfg = log_config if config is None else config
     fields = compared_fields(CONTROLLER_FIELDS, log_config, cfg)
     run = _BlockVerifier(cfg, plant if isinstance(plant, PlantCarry) else None, fields)
     for block in blocks:
-        run.feed(block)
+        run.feed(block, in_sequence is not None and in_sequence())
     if isinstance(plant, PlantCarry):
         plant.settle()
     facts = facts() if callable(facts) else facts
@@ -260,6 +361,7 @@ def verify_mcap_streaming(path: str | Path, config: Config | None = None) -> Ver
             config=config,
             gaps=lambda: source.gaps,
             plant=plant,
+            in_sequence=lambda: source.in_sequence,
         )
         damaged = source.damaged or source.journalled
     finally:

@@ -34,7 +34,7 @@ from mrac_telemetry.loop import ControlLoop
 from mrac_telemetry.record_layout import EXO_DTYPE
 from mrac_telemetry.rings import EVENT_HEAD, EVENT_TAIL, RING_HEAD, RING_TAIL
 
-from .block_compare import first_differing_row
+from .block_compare import _lanes, compared_span, first_differing_row
 from .engine import Divergence, _check, first_sample_divergence
 from .run_log import PADDING_FIELDS, SIMULATION_FIELDS
 
@@ -60,6 +60,7 @@ class PlantCarry:
         self.too_long = False
         self._pool: ThreadPoolExecutor | None = None
         self._pending: deque = deque()
+        self._stride = np.zeros(2, np.int64)  # _simulate_compared: the stride it stopped at
 
     @property
     def open(self) -> bool:
@@ -75,6 +76,11 @@ class PlantCarry:
             self.exo = np.zeros(m, EXO_DTYPE)
         copy_exo(rec, self.exo)
         loop = self.loop
+        a, b = _lanes(rec), _lanes(self.ring)
+        if a is not None and b is not None:
+            self._feed_compiled(rec, a, b, k0)
+            self.k += m
+            return
         i = 0
         while i < m:
             end = min(m, i + STRIDE)
@@ -97,6 +103,33 @@ class PlantCarry:
             self._compare(rec, i, reached, k0)
             i = reached
         self.k += m
+
+    def _feed_compiled(self, rec: np.ndarray, a: np.ndarray, b: np.ndarray, k0: int) -> None:
+        """The loop and the comparison of every stride in one compiled call (:func:`_simulate_compared`); the
+        stride where a plant field differs is compared again by :meth:`_compare`, which says how."""
+        loop = self.loop
+        lo, masks = compared_span(rec.dtype, PLANT_FIELDS)
+        stride = self._stride
+        reached = _simulate_compared(
+            loop.params,
+            loop.state,
+            self.pp,
+            self.ps,
+            self.exo,
+            len(rec),
+            self.ring,
+            loop.ring_control,
+            loop.events,
+            loop.event_control,
+            loop.scratch,
+            a,
+            b,
+            lo,
+            masks,
+            stride,
+        )
+        if reached < len(rec):  # a stride whose samples the ring does not hold, or that differs
+            self._compare(rec, int(stride[0]), int(stride[1]), k0)
 
     def submit(self, rec: np.ndarray) -> None:
         """:meth:`feed` on the carry's own thread, at most ``AHEAD`` blocks behind the caller.
@@ -151,6 +184,44 @@ class PlantCarry:
             self._pool.shutdown(wait=True)
             self._pool = None
         self.exo = np.zeros(0, EXO_DTYPE)
+
+
+@jit
+def _simulate_compared(params, state, pp, ps, exo, m, ring, rctl, events, ectl, scratch, a, b, lo, masks, stride):
+    """:meth:`PlantCarry.feed`'s loop over exo[0:m]: :func:`~mrac_telemetry.kernel.loops.simulate_block` a
+    stride at a time into ``ring``, each stride's records compared with the recorded rows right after (``a``,
+    ``b``: the recorded rows and the ring as 32-bit lanes, compared over lanes lo .. lo + len(masks) under
+    ``masks``, as :func:`replay.block_compare.first_differing_row` compares them).
+
+    Returns m when every stride matched; else the start of the stride that did not (the ring holds fewer
+    records than steps run, or a record differs), with stride[:] = (its start, the step it reached) and the
+    ring's tail left before its records, for :meth:`PlantCarry._compare` to judge and word.
+    """
+    size = ring.shape[0]
+    i = 0
+    while i < m:
+        end = min(m, i + STRIDE)
+        rctl[RING_TAIL] = rctl[RING_HEAD]
+        ectl[EVENT_TAIL] = ectl[EVENT_HEAD]  # events are verify's, not this check's
+        reached = simulate_block(params, state, pp, ps, exo, i, end, ring, rctl, events, ectl, scratch)
+        tail = rctl[RING_TAIL]
+        held = rctl[RING_HEAD] - tail
+        same = held == reached - i
+        t = 0
+        while same and t < held:
+            r = (tail + t) & (size - 1)
+            acc = np.uint32(0)
+            for j in range(masks.shape[0]):
+                acc |= (a[i + t, lo + j] ^ b[r, lo + j]) & masks[j]
+            same = acc == 0
+            t += 1
+        if not same:
+            stride[0] = i
+            stride[1] = reached
+            return i
+        rctl[RING_TAIL] = rctl[RING_HEAD]
+        i = reached
+    return m
 
 
 @jit

@@ -41,7 +41,9 @@ def release_pages(buf: mmap.mmap, released: int, upto: int, at_least: int = RELE
 
 class McapBlocks:
     """``blocks()`` yields sample arrays in file order; after it, ``events``, ``gaps``, ``checks``
-    (the reader's integrity checks, run on what went by) and ``damaged``."""
+    (the reader's integrity checks, run on what went by) and ``damaged``. During it, ``in_sequence``
+    says whether every block so far held the steps 0, 1, 2, ... in order (a consumer need not check
+    them again)."""
 
     def __init__(self, path: str | Path, *, window_flags: bool = False):
         self.path = Path(path)
@@ -65,6 +67,7 @@ class McapBlocks:
             raise
         self._steps = StepWatch()
         self._span: tuple[int, int] | None = None  # the first and last step read
+        self.in_sequence = True  # every block yielded so far held the steps 0, 1, 2, ... one after the other
         self.checks: dict | None = None
 
     def _open(self) -> None:
@@ -100,11 +103,12 @@ class McapBlocks:
         """Samples chunk by chunk (the reader's :meth:`~.mcap_reader._Reader.iter_sample_blocks`)."""
         with self._unexpected_as_damage():
             version = self._reader.version()
-            for block in self._reader.iter_sample_blocks(lambda head: self._release(head.offset)):
-                self._steps.feed(block["step"])
+            for block, span in self._reader.iter_sample_blocks(lambda head: self._release(head.offset)):
+                self.in_sequence = self._steps.feed(block["step"], span) and self.in_sequence
                 if len(block):
-                    first = int(block["step"][0]) if self._span is None else self._span[0]
-                    self._span = (first, int(block["step"][-1]))
+                    if span is None:
+                        span = (int(block["step"][0]), int(block["step"][-1]))
+                    self._span = (span[0] if self._span is None else self._span[0], span[1])
                 yield upgraded_samples(block, version, self.config, str(self.path))
             self.checks = self._reader.streamed_checks(self.metadata, self.config, self._steps)
 

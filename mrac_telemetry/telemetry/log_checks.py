@@ -218,13 +218,21 @@ class StepWatch:
         self.places = 0
         self.holes: list[tuple[int, int]] = []  # (first missing step, count)
 
-    def feed(self, steps: np.ndarray) -> None:
+    def feed(self, steps: np.ndarray, span: tuple[int, int] | None = None) -> bool:
+        """The next block's steps; True when they are the steps that follow, in order (the usual block).
+
+        ``span``: (first, last) of ``steps`` when the caller already knows they run one by one (a
+        reader's worker checked them while they were in its cache): then they are not read again.
+        """
         if not len(steps):
-            return
+            return True
         follows = 0 if self.last is None else self.last + 1
+        if span is not None and span[0] == follows and span[1] - span[0] == len(steps) - 1:
+            self.last = span[1]
+            return True
         if first_break(steps, follows) == len(steps):
             self.last = follows + len(steps) - 1  # the usual block: the next steps in order, nothing to note
-            return
+            return True
         steps = np.asarray(steps, np.int64)
         joined = steps if self.last is None else np.concatenate(([self.last], steps))
         if self.last is None and steps[0] > 0:  # a hole before the first step of the log counts too
@@ -238,6 +246,7 @@ class StepWatch:
         for i in np.flatnonzero(d > 1):
             self.holes.append((int(joined[i]) + 1, int(d[i]) - 1))
         self.last = int(joined.max())
+        return False
 
     def problems(self, gaps: list[tuple[int, int]]) -> list[str]:
         out = []
