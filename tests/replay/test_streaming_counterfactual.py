@@ -163,6 +163,25 @@ def test_streamed_counterfactuals_of_a_gapped_log_stop_at_its_gap(gapped, overri
         assert streamed.to_dict() == whole.to_dict() and streamed.text() == whole.text()
 
 
+def test_streamed_verify_of_a_gapped_log_stops_at_its_gap(gapped):
+    """The chunked verify of a log with a gap: past the gap the blocks are no longer in sequence, the replay
+    stops where the whole verify's does, and the report is the whole one's."""
+    from mrac_telemetry.sinks.mcap_blocks import open_mcap_blocks
+    from replay.engine import verify
+    from replay.streaming import verify_mcap_streaming
+
+    path, log = gapped
+    source = open_mcap_blocks(path)
+    try:
+        seen = [source.in_sequence for _ in source.blocks()]
+    finally:
+        source.close()
+    assert seen[0] and not seen[-1]
+    streamed = verify_mcap_streaming(path)
+    assert streamed.steps_checked == log.contiguous
+    assert streamed.to_dict() == verify(log).to_dict()
+
+
 def test_column_blocks_of_a_gapped_log_are_its_columns(gapped):
     """A log with a gap: the column blocks hold every recorded sample, no loss statement (the gap is recorded)."""
     path, log = gapped

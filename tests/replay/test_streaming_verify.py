@@ -178,13 +178,19 @@ def test_plant_check_not_run_is_said_and_not_reproduced(sample_logs):
     ],
 )
 @pytest.mark.parametrize("block", [1, 3, 8])
-def test_step_watch_says_what_step_problems_says(steps, gaps, block):
-    """StepWatch in blocks says what step_problems says; out of order only its first sentence (the rest needs all)."""
+@pytest.mark.parametrize("spans", [False, True], ids=["steps read", "spans from the workers"])
+def test_step_watch_says_what_step_problems_says(steps, gaps, block, spans):
+    """StepWatch in blocks says what step_problems says, from the steps or from the spans the reader's workers
+    found; out of order only its first sentence (the rest needs all)."""
+    from mrac_telemetry.record_layout import sample_dtype
+    from mrac_telemetry.sinks.mcap_reader import _step_span
     from mrac_telemetry.telemetry.log_checks import StepWatch, step_problems
 
     watch = StepWatch()
     for i in range(0, len(steps), block):
-        watch.feed(np.array(steps[i : i + block]))
+        records = np.zeros(len(steps[i : i + block]), sample_dtype(2))
+        records["step"] = steps[i : i + block]
+        watch.feed(records["step"], _step_span(records) if spans else None)
     expected = step_problems(np.array(steps), gaps)
     in_order = bool((np.diff(steps) > 0).all())
     assert watch.problems(gaps) == (expected if in_order else expected[:1])
