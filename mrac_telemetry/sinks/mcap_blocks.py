@@ -55,6 +55,7 @@ class McapBlocks:
             self._file.close()
             raise LogFormatError("the file is empty", path=str(self.path))
         self._buf = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
+        self._pass: Iterator[np.ndarray] | None = None  # the running blocks() pass
         self._released = 0
         self._reader = _Reader(self.path, self._buf)
         if window_flags:  # each event window's partial flag is kept (the events listing shows it)
@@ -101,15 +102,23 @@ class McapBlocks:
 
     def blocks(self) -> Iterator[np.ndarray]:
         """Samples chunk by chunk (the reader's :meth:`~.mcap_reader._Reader.iter_sample_blocks`)."""
+        self._pass = self._blocks()
+        return self._pass
+
+    def _blocks(self) -> Iterator[np.ndarray]:
         with self._unexpected_as_damage():
             version = self._reader.version()
-            for block, span in self._reader.iter_sample_blocks(lambda head: self._release(head.offset)):
-                self.in_sequence = self._steps.feed(block["step"], span) and self.in_sequence
-                if len(block):
-                    if span is None:
-                        span = (int(block["step"][0]), int(block["step"][-1]))
-                    self._span = (span[0] if self._span is None else self._span[0], span[1])
-                yield upgraded_samples(block, version, self.config, str(self.path))
+            chunks = self._reader.iter_sample_blocks(lambda head: self._release(head.offset))
+            try:
+                for block, span in chunks:
+                    self.in_sequence = self._steps.feed(block["step"], span) and self.in_sequence
+                    if len(block):
+                        if span is None:
+                            span = (int(block["step"][0]), int(block["step"][-1]))
+                        self._span = (span[0] if self._span is None else self._span[0], span[1])
+                    yield upgraded_samples(block, version, self.config, str(self.path))
+            finally:
+                chunks.close()  # its workers done and its view of the mapping released, whatever happened
             self.checks = self._reader.streamed_checks(self.metadata, self.config, self._steps)
 
     @property
@@ -192,6 +201,9 @@ class McapBlocks:
             raise LogFormatError("the samples have not all been read yet", path=str(self.path))
 
     def close(self) -> None:
+        if self._pass is not None:  # a pass left early (an error in its consumer): its view of the mapping goes first
+            self._pass.close()
+            self._pass = None
         self._reader.close()
         self._buf.close()
         self._file.close()

@@ -579,12 +579,20 @@ class _Reader:
         After the pass, :meth:`streamed_checks` runs the integrity checks on what went by.
         """
         self.streamed, self.keep_windows = [], False
-        for head, future in self._inflated():
-            self._take_chunk(head, future)
-            yield from self.streamed
-            self.streamed.clear()
-            if after_chunk is not None:
-                after_chunk(head)
+        # the workers read the compressed bytes through a view of the mapping: a slice of the mapping itself is a
+        # copy, made holding the GIL, its page faults too (the main thread waited for them); the pass is closed
+        # (its workers done) before the view is released, as in read_chunks
+        with memoryview(self.buf) as view:
+            chunks = self._inflated(view=view)
+            try:
+                for head, future in chunks:
+                    self._take_chunk(head, future)
+                    yield from self.streamed
+                    self.streamed.clear()
+                    if after_chunk is not None:
+                        after_chunk(head)
+            finally:
+                chunks.close()
 
     def _inflated(self, in_place: bool = False, view: memoryview | None = None):
         """(chunk head, future of (raw, decoded samples or None, their start in the shared array or None,

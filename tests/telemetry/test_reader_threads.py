@@ -34,6 +34,16 @@ def test_a_block_pass_left_early_does_not_stop_the_next_read(seed_recording):
     assert read_mcap(seed_recording.mcap).samples.tobytes() == seed_recording.reference.samples.tobytes()
 
 
+def test_a_block_pass_abandoned_mid_way_closes_with_its_source(seed_recording):
+    """A pass its consumer left without closing it (an error mid-way) is closed with the source: its workers
+    stop and its view of the file's mapping is released, so the mapping closes."""
+    source = open_mcap_blocks(seed_recording.mcap)
+    blocks = source.blocks()
+    next(blocks)
+    source.close()
+    assert read_mcap(seed_recording.mcap).samples.tobytes() == seed_recording.reference.samples.tobytes()
+
+
 def test_a_forked_child_reads_with_threads_of_its_own(seed_recording):
     """After a read in the parent, a forked child (which has none of its threads) still reads a log."""
     read_mcap(seed_recording.mcap)
