@@ -19,7 +19,7 @@ Every replayed and re-simulated block is compared with its recording afterwards 
 work that did not reproduce the log would prove nothing. Then the scaling of decompress + decode on two
 threads against one (wall time, the same chunks, each thread with its own buffers; best of three each) says
 what two cores give for the heaviest step (memory bandwidth: a core's share of it is not doubled); a control
-(crc32 of a block that stays in each core's cache) says whether both cores were free while it ran.
+(compiled arithmetic that touches no memory) says whether both cores were free while it ran.
 
 The bound: decompress + decode on two threads take ``(zstd + decode) / S`` of wall time with both cores
 busy, every other step is shared between the two cores perfectly, and no chain can be faster than its one
@@ -231,23 +231,29 @@ def _inflate_all(log: _Log, heads, raw_size: int, n_records: int) -> float:
     return time.thread_time() - t0
 
 
-def _crc_loop(block: bytes, times: int) -> None:
-    for _ in range(times):
-        crc32(block)
+def _spin(n: int) -> float:
+    """Arithmetic only (one register), compiled, the GIL released: the control's work."""
+    x = 0.0
+    for _ in range(n):
+        x = x * 0.999999 + 1.0
+    return x
 
 
-def _control_scaling(repeats: int) -> float:
-    """Two threads against one on work that stays in each core's cache (crc32 of 64 kB, over and over, the GIL
-    released): about 2 when both cores were free for this process, less when something else ran on one."""
-    block = bytes(range(256)) * 256
+def _control_scaling(repeats: int, n: int = 100_000_000) -> float:
+    """Two threads against one on work that touches no memory (:func:`_spin`): about 2 when both cores were free
+    for this process, less when something else ran on one."""
+    import numba
+
+    spin = numba.njit(nogil=True)(_spin)
+    spin(1)
     one, two = [], []
     with ThreadPoolExecutor(2) as pool:
         for _ in range(repeats):
             t0 = time.perf_counter()
-            pool.submit(_crc_loop, block, 4000).result()
+            pool.submit(spin, 2 * n).result()
             one.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
-            list(pool.map(lambda _: _crc_loop(block, 2000), (0, 1)))
+            list(pool.map(spin, (n, n)))
             two.append(time.perf_counter() - t0)
     return min(one) / min(two)
 
@@ -360,7 +366,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     control = figures["control_2thread_speedup"]
     print(
-        f"  control (crc of 64 kB in cache) on 2 threads: x{control:.2f}"
+        f"  control (arithmetic, no memory) on 2 threads: x{control:.2f}"
         + ("" if control >= 1.8 else "  -- a core was busy with other work: the scaling above is not this machine's")
     )
     print(
