@@ -157,6 +157,31 @@ def test_carried_plant_check_finds_the_whole_verifys_divergence(sample_logs, fie
     assert _carried(tampered).to_dict() == whole
 
 
+@pytest.mark.parametrize("field", [None, "J", "x"], ids=["intact", "controller field", "plant field"])
+def test_records_not_in_one_piece_verify_as_whole(sample_logs, field):
+    """Blocks whose records are strided in memory (no 32-bit lane view: the replay, compare and tally as separate
+    passes) decide as the whole verify does, divergences included."""
+    from replay.engine import LogFacts
+    from replay.streaming import verify_blocks
+    from replay.streaming_plant import PlantCarry
+
+    log = sample_logs[SAMPLE_LOGS / "bias" / "run.mcap"]
+    samples = log.samples.copy()
+    if field is not None:
+        samples[field][7001] += 1
+    spread = np.zeros((len(samples), 2), samples.dtype)
+    spread[:, 0] = samples
+    blocks = (spread[i : i + 4096, 0] for i in range(0, len(samples), 4096))
+    carry = PlantCarry(log.config, log.declared_steps, 0.0, 0.0)
+    try:
+        report = verify_blocks(blocks, log.events, log.config, LogFacts.of(log), gaps=log.gaps, plant=carry)
+    finally:
+        carry.close()
+    whole = verify(attrs.evolve(log, samples=samples)).to_dict()
+    assert whole["status"] == ("reproduced" if field is None else "diverged")
+    assert report.to_dict() == whole
+
+
 def test_plant_check_not_run_is_said_and_not_reproduced(sample_logs):
     """Without the plant check a streaming verify says it did not run and does not claim REPRODUCED."""
     log = sample_logs[SAMPLE_LOGS / "bias" / "run.mcap"]
