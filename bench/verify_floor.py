@@ -172,7 +172,16 @@ def chunk_steps(log: _Log, heads=None) -> dict[str, float | int]:
         i = 0
         while i < m:
             i = _timed(
-                times["replay"], replay_block, verifier.prm, verifier.state, rec, i, m, out, verifier.events, verifier.ectl
+                times["replay"],
+                replay_block,
+                verifier.prm,
+                verifier.state,
+                rec,
+                i,
+                m,
+                out,
+                verifier.events,
+                verifier.ectl,
             )
             _drain(verifier.events, verifier.ectl, verifier.kept)
         verifier.kept.clear()

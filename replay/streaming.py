@@ -118,16 +118,16 @@ class _BlockVerifier:
         """The block replayed, compared and tallied in one compiled pass (:func:`_replay_compared`): whether
         a compared field differs in some row (asked only while no divergence is known)."""
         lo, masks = compared_span(rec.dtype, self.fields)
-        score, counts = self._score, self._counts
-        counts[_FIRST_DIFFERENCE] = -1
+        sums = (self._score, self._counts)
+        self._counts[_FIRST_DIFFERENCE] = -1
         compare = self.divergence is None
         i, m = 0, len(rec)
         while i < m:
             i = _replay_compared(
-                self.prm, self.state, rec, i, m, out, self.events, self.ectl, a, b, lo, masks, compare, score, counts
+                self.prm, self.state, rec, i, m, out, self.events, self.ectl, (a, b, lo, masks), compare, sums
             )
             _drain(self.events, self.ectl, self.kept)
-        return compare and counts[_FIRST_DIFFERENCE] >= 0
+        return compare and self._counts[_FIRST_DIFFERENCE] >= 0
 
     def _replay_then_compare(self, rec: np.ndarray, out: np.ndarray) -> bool:
         """Records that are no whole number of 32-bit lanes: the kernel's replay, then the compare and tally."""
@@ -167,15 +167,18 @@ _BOTH_FINITE, _FINITE_MISMATCH, _EVENTS, _FIRST_DIFFERENCE = range(4)
 
 
 @jit
-def _replay_compared(prm, st, rec, i0, m, out, events, ectl, a, b, lo, masks, compare, score, counts):
+def _replay_compared(prm, st, rec, i0, m, out, events, ectl, lanes, compare, sums):
     """:func:`~mrac_telemetry.kernel.loops.replay_block` over rows i0..m-1 (the kernel's controller step per row,
     the same event headroom: returns the row reached), each row compared with its recording while it is in cache.
 
-    ``a``, ``b``: ``rec`` and ``out`` as 32-bit lanes; with ``compare``, counts[_FIRST_DIFFERENCE] becomes the
-    first row whose lanes lo .. lo + len(masks) differ under ``masks`` in any bit (it stays -1 when none does),
-    as :func:`replay.block_compare.first_differing_row` finds it. :func:`_tally`'s running sums are carried in
-    score[0] and counts (one pass over the records instead of three: the replay, the compare, the tally).
+    ``lanes``: (``rec`` and ``out`` as 32-bit lanes, lo, masks); with ``compare``, counts[_FIRST_DIFFERENCE]
+    becomes the first row whose lanes lo .. lo + len(masks) differ under ``masks`` in any bit (it stays -1 when
+    none does), as :func:`replay.block_compare.first_differing_row` finds it. ``sums``: (score, counts), where
+    :func:`_tally`'s running sums are carried (one pass over the records instead of three: the replay, the
+    compare, the tally).
     """
+    a, b, lo, masks = lanes
+    score, counts = sums
     q = prm[0]
     s = st[0]
     limit = events.shape[0] - EVENT_HEADROOM

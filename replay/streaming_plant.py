@@ -122,11 +122,7 @@ class PlantCarry:
             loop.events,
             loop.event_control,
             loop.scratch,
-            a,
-            b,
-            lo,
-            masks,
-            stride,
+            (a, b, lo, masks, stride),
         )
         if reached < len(rec):  # a stride whose samples the ring does not hold, or that differs
             self._compare(rec, int(stride[0]), int(stride[1]), k0)
@@ -187,16 +183,18 @@ class PlantCarry:
 
 
 @jit
-def _simulate_compared(params, state, pp, ps, exo, m, ring, rctl, events, ectl, scratch, a, b, lo, masks, stride):
+def _simulate_compared(params, state, pp, ps, exo, m, ring, rctl, events, ectl, scratch, compared):
     """:meth:`PlantCarry.feed`'s loop over exo[0:m]: :func:`~mrac_telemetry.kernel.loops.simulate_block` a
-    stride at a time into ``ring``, each stride's records compared with the recorded rows right after (``a``,
-    ``b``: the recorded rows and the ring as 32-bit lanes, compared over lanes lo .. lo + len(masks) under
-    ``masks``, as :func:`replay.block_compare.first_differing_row` compares them).
+    stride at a time into ``ring``, each stride's records compared with the recorded rows right after
+    (``compared``: (a, b, lo, masks, stride); ``a``, ``b``: the recorded rows and the ring as 32-bit lanes,
+    compared over lanes lo .. lo + len(masks) under ``masks``, as :func:`replay.block_compare.first_differing_row`
+    compares them).
 
     Returns m when every stride matched; else the start of the stride that did not (the ring holds fewer
     records than steps run, or a record differs), with stride[:] = (its start, the step it reached) and the
     ring's tail left before its records, for :meth:`PlantCarry._compare` to judge and word.
     """
+    a, b, lo, masks, stride = compared
     size = ring.shape[0]
     i = 0
     while i < m:
