@@ -14,7 +14,7 @@ from mrac_telemetry.kernel.loops import replay_block
 from mrac_telemetry.kernel.sweep import DECISION_FIELDS as SUPERVISOR_DECISION_FIELDS
 from mrac_telemetry.kernel.sweep import SCORE_FIELDS as SUPERVISOR_SCORE_FIELDS
 from mrac_telemetry.record_layout import EVENT_DTYPE
-from mrac_telemetry.rings import EVENT_CONTROL_WORDS, drain
+from mrac_telemetry.rings import EVENT_CONTROL_WORDS, RING_HEAD, RING_TAIL, drain
 
 # parameter fields that change only what the monitors report and what the supervisor
 # decides, never the estimate between decisions: a config that differs from the log's only
@@ -50,6 +50,8 @@ EVENT_RING = 1024  # drained after every block (the kernel returns early when it
 
 
 def _drain(events, ectl, keep: list) -> None:
+    if ectl[RING_HEAD] == ectl[RING_TAIL]:  # the usual case: nothing to move (an empty drain costs ~27 us)
+        return
     drained = drain(events, ectl)
     if len(drained):
         keep.append(drained)
