@@ -41,7 +41,9 @@ def release_pages(buf: mmap.mmap, released: int, upto: int, at_least: int = RELE
 
 class McapBlocks:
     """``blocks()`` yields sample arrays in file order; after it, ``events``, ``gaps``, ``checks``
-    (the reader's integrity checks, run on what went by) and ``damaged``."""
+    (the reader's integrity checks, run on what went by) and ``damaged``. During it, ``in_sequence``
+    says whether every block so far held the steps 0, 1, 2, ... in order (a consumer need not check
+    them again)."""
 
     def __init__(self, path: str | Path, *, window_flags: bool = False):
         self.path = Path(path)
@@ -53,6 +55,7 @@ class McapBlocks:
             self._file.close()
             raise LogFormatError("the file is empty", path=str(self.path))
         self._buf = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ)
+        self._pass: Iterator[np.ndarray] | None = None  # the running blocks() pass
         self._released = 0
         self._reader = _Reader(self.path, self._buf)
         if window_flags:  # each event window's partial flag is kept (the events listing shows it)
@@ -65,6 +68,7 @@ class McapBlocks:
             raise
         self._steps = StepWatch()
         self._span: tuple[int, int] | None = None  # the first and last step read
+        self.in_sequence = True  # every block yielded so far held the steps 0, 1, 2, ... one after the other
         self.checks: dict | None = None
 
     def _open(self) -> None:
@@ -98,14 +102,23 @@ class McapBlocks:
 
     def blocks(self) -> Iterator[np.ndarray]:
         """Samples chunk by chunk (the reader's :meth:`~.mcap_reader._Reader.iter_sample_blocks`)."""
+        self._pass = self._blocks()
+        return self._pass
+
+    def _blocks(self) -> Iterator[np.ndarray]:
         with self._unexpected_as_damage():
             version = self._reader.version()
-            for block in self._reader.iter_sample_blocks(lambda head: self._release(head.offset)):
-                self._steps.feed(block["step"])
-                if len(block):
-                    first = int(block["step"][0]) if self._span is None else self._span[0]
-                    self._span = (first, int(block["step"][-1]))
-                yield upgraded_samples(block, version, self.config, str(self.path))
+            chunks = self._reader.iter_sample_blocks(lambda head: self._release(head.offset))
+            try:
+                for block, span in chunks:
+                    self.in_sequence = self._steps.feed(block["step"], span) and self.in_sequence
+                    if len(block):
+                        if span is None:
+                            span = (int(block["step"][0]), int(block["step"][-1]))
+                        self._span = (span[0] if self._span is None else self._span[0], span[1])
+                    yield upgraded_samples(block, version, self.config, str(self.path))
+            finally:
+                chunks.close()  # its workers done and its view of the mapping released, whatever happened
             self.checks = self._reader.streamed_checks(self.metadata, self.config, self._steps)
 
     @property
@@ -188,6 +201,9 @@ class McapBlocks:
             raise LogFormatError("the samples have not all been read yet", path=str(self.path))
 
     def close(self) -> None:
+        if self._pass is not None:  # a pass left early (an error in its consumer): its view of the mapping goes first
+            self._pass.close()
+            self._pass = None
         self._reader.close()
         self._buf.close()
         self._file.close()

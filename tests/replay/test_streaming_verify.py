@@ -157,6 +157,31 @@ def test_carried_plant_check_finds_the_whole_verifys_divergence(sample_logs, fie
     assert _carried(tampered).to_dict() == whole
 
 
+@pytest.mark.parametrize("field", [None, "J", "x"], ids=["intact", "controller field", "plant field"])
+def test_records_not_in_one_piece_verify_as_whole(sample_logs, field):
+    """Blocks whose records are strided in memory (no 32-bit lane view: the replay, compare and tally as separate
+    passes) decide as the whole verify does, divergences included."""
+    from replay.engine import LogFacts
+    from replay.streaming import verify_blocks
+    from replay.streaming_plant import PlantCarry
+
+    log = sample_logs[SAMPLE_LOGS / "bias" / "run.mcap"]
+    samples = log.samples.copy()
+    if field is not None:
+        samples[field][7001] += 1
+    spread = np.zeros((len(samples), 2), samples.dtype)
+    spread[:, 0] = samples
+    blocks = (spread[i : i + 4096, 0] for i in range(0, len(samples), 4096))
+    carry = PlantCarry(log.config, log.declared_steps, 0.0, 0.0)
+    try:
+        report = verify_blocks(blocks, log.events, log.config, LogFacts.of(log), gaps=log.gaps, plant=carry)
+    finally:
+        carry.close()
+    whole = verify(attrs.evolve(log, samples=samples)).to_dict()
+    assert whole["status"] == ("reproduced" if field is None else "diverged")
+    assert report.to_dict() == whole
+
+
 def test_plant_check_not_run_is_said_and_not_reproduced(sample_logs):
     """Without the plant check a streaming verify says it did not run and does not claim REPRODUCED."""
     log = sample_logs[SAMPLE_LOGS / "bias" / "run.mcap"]
@@ -178,13 +203,19 @@ def test_plant_check_not_run_is_said_and_not_reproduced(sample_logs):
     ],
 )
 @pytest.mark.parametrize("block", [1, 3, 8])
-def test_step_watch_says_what_step_problems_says(steps, gaps, block):
-    """StepWatch in blocks says what step_problems says; out of order only its first sentence (the rest needs all)."""
+@pytest.mark.parametrize("spans", [False, True], ids=["steps read", "spans from the workers"])
+def test_step_watch_says_what_step_problems_says(steps, gaps, block, spans):
+    """StepWatch in blocks says what step_problems says, from the steps or from the spans the reader's workers
+    found; out of order only its first sentence (the rest needs all)."""
+    from mrac_telemetry.record_layout import sample_dtype
+    from mrac_telemetry.sinks.mcap_reader import _step_span
     from mrac_telemetry.telemetry.log_checks import StepWatch, step_problems
 
     watch = StepWatch()
     for i in range(0, len(steps), block):
-        watch.feed(np.array(steps[i : i + block]))
+        records = np.zeros(len(steps[i : i + block]), sample_dtype(2))
+        records["step"] = steps[i : i + block]
+        watch.feed(records["step"], _step_span(records) if spans else None)
     expected = step_problems(np.array(steps), gaps)
     in_order = bool((np.diff(steps) > 0).all())
     assert watch.problems(gaps) == (expected if in_order else expected[:1])
