@@ -29,7 +29,7 @@ from numba import types
 from numba.extending import intrinsic
 
 from ..errors import SchemaError
-from ..kernel._jit import jit
+from ..kernel._jit import inline_jit, jit
 from .protobuf import WireLayout
 
 _MESSAGE = int(Opcode.MESSAGE)
@@ -69,17 +69,19 @@ _load4, _store4 = _unaligned(4)
 _load2, _ = _unaligned(2)
 
 
-@jit
+@inline_jit  # inlined into the walk: a call passed its ~60 words of arrays on the stack per message
 def _sample_message(raw, p, record, out, q):
     """Check the constant words of the sample message at ``p`` and move its values to out[q:]; False when a word differs.
 
     Every byte of the record at out[q:] is written (the bytes no value fills get zeros first), so
     ``out`` may hold anything before.
     """
-    offsets, masks, values, zeros, p8, p4, p1 = record
-    differ = np.uint64(0)
-    for j in range(offsets.shape[0]):  # no branch per word: the differences are gathered, then tested once
-        differ |= (_load8(raw, p + offsets[j]) ^ values[j]) & masks[j]
+    masks, values, tail, tail_mask, tail_value, zeros, p8, p4, p1 = record
+    # the message's consecutive words, each masked to its constant bytes: a loop LLVM vectorizes (the
+    # differences gathered, then tested once), then the word that ends the message when its size is no multiple of 8
+    differ = (_load8(raw, p + tail) ^ tail_value) & tail_mask
+    for j in range(masks.shape[0]):
+        differ |= (_load8(raw, p + 8 * j) ^ values[j]) & masks[j]
     if differ:
         return False
     for j in range(zeros.shape[0]):  # before the values: a zero word may span a value's bytes, which then overwrite it
@@ -128,22 +130,22 @@ def _walk_chunk(raw, channel_id, size, record, out, itemsize, others, result):
     result[3] = status
 
 
-def _constant_words(record: WireLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(offset, mask, value) of 8-byte words inside the record that cover every constant byte."""
-    offsets, masks, values = [], [], []
-    template = record.template.tobytes()
-    consts = sorted(int(c) for c in record.const_idx)
-    i = 0
-    while i < len(consts):
-        start = min(consts[i], record.size - 8)
-        mask = bytearray(8)
-        while i < len(consts) and consts[i] < start + 8:
-            mask[consts[i] - start] = 0xFF
-            i += 1
-        offsets.append(start)
-        masks.append(int.from_bytes(mask, "little"))
-        values.append(int.from_bytes(template[start : start + 8], "little") & masks[-1])
-    return np.array(offsets, np.int64), np.array(masks, np.uint64), np.array(values, np.uint64)
+def _constant_words(record: WireLayout) -> tuple[np.ndarray, np.ndarray, int, np.uint64, np.uint64]:
+    """The record's constant bytes as masks of its words: (mask, value) of each whole 8-byte word at 0, 8,
+    16, ..., and (offset, mask, value) of the word that ends the record (its bytes past the last whole
+    word; a zero mask when the size is a multiple of 8). Every constant byte is under a mask."""
+    constant = np.zeros(record.size, np.uint8)
+    constant[record.const_idx] = 0xFF
+    template = record.template & constant
+    whole = record.size // 8 * 8
+    masks = constant[:whole].view("<u8").astype(np.uint64)
+    values = template[:whole].view("<u8").astype(np.uint64)
+    tail = record.size - 8
+    tail_bytes = np.zeros(8, np.uint8)
+    tail_bytes[whole - tail :] = constant[whole:]
+    tail_mask = np.uint64(tail_bytes.view("<u8")[0])
+    tail_value = np.uint64(template[tail:].view("<u8")[0]) & tail_mask
+    return masks, values, tail, tail_mask, tail_value
 
 
 def _zero_words(record: WireLayout, p8: np.ndarray, p4: np.ndarray, p1: np.ndarray) -> np.ndarray:

@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import json
 import mmap
-import os
 import struct
 import threading
 from collections import deque
-from concurrent.futures import ThreadPoolExecutor
 from concurrent.futures import wait as wait_all
 from functools import cache
 from pathlib import Path
@@ -58,6 +56,7 @@ from .mcap_format import (
     chunk_head,
     chunk_payload,
     iter_records,
+    kept_pool,
     message_layout,
     opcode_name,
     parse,
@@ -67,6 +66,7 @@ from .mcap_format import (
 )
 from .mcap_sink import EVENT_TOPIC, INPUTS_TOPIC, SAMPLE_TOPIC, WINDOW_TOPIC
 from .recycled import recycled_records
+from .zstd_into import decompressed_into_scratch
 
 _FOOTER = struct.Struct("<BQQQI")
 _DATA_SECTION_OPS = frozenset(
@@ -111,8 +111,8 @@ _KEPT_MAPPED = 256 << 20  # a whole read of a file up to this size keeps the pag
 
 
 class _CrcJob:
-    """crc32 of buf[:end] on the process's crc thread (:func:`_pool`); ``slot``: where its sentence goes
-    among the problems.
+    """crc32 of buf[:end] on the process's crc thread (:func:`~.mcap_format.kept_pool`); ``slot``: where its
+    sentence goes among the problems.
 
     With ``release`` the pages it has read are given back as it goes: resident memory stays one
     block however long the file (the chunks' decode maps them again). A whole read of a smaller
@@ -122,7 +122,7 @@ class _CrcJob:
 
     def __init__(self, buf, end: int, stated: int, slot: int, release: bool = True):
         self.end, self.stated, self.slot, self.release = end, stated, slot, release
-        self._future = _pool("mcap-data-crc", 1).submit(self._run, buf)
+        self._future = kept_pool("mcap-data-crc", 1).submit(self._run, buf)
 
     def _run(self, buf) -> int:
         crc = 0
@@ -138,32 +138,7 @@ class _CrcJob:
         return self._future.result()
 
 
-_POOLS: dict[str, ThreadPoolExecutor] = {}
-_POOLS_LOCK = threading.Lock()
 _DECODING = 2  # threads that decompress and decode chunks
-
-
-def _pool(name: str, workers: int) -> ThreadPoolExecutor:
-    """The process's threads named ``name``, started on first use and kept. A read that started its own
-    waited for each to be scheduled before its first chunk; measured on the bench's 120k-sample log in one
-    process, kept threads against new ones each read: 3-5 ms less CPU and 3-6 ms less wall of ~40-55."""
-    pool = _POOLS.get(name)
-    if pool is None:
-        with _POOLS_LOCK:
-            pool = _POOLS.get(name)
-            if pool is None:
-                pool = _POOLS[name] = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=name)
-    return pool
-
-
-def _forked() -> None:
-    """Threads do not survive a fork: a child starts its own pools (and a free lock)."""
-    global _POOLS_LOCK
-    _POOLS.clear()
-    _POOLS_LOCK = threading.Lock()
-
-
-os.register_at_fork(after_in_child=_forked)
 _DECOMPRESSORS = threading.local()  # a zstd decompressor is not shared between threads; each worker keeps its own
 
 
@@ -614,13 +589,18 @@ class _Reader:
         shared = self._shared
 
         def inflate(head: ChunkHead, slot):
-            dctx = getattr(_DECOMPRESSORS, "dctx", None)
-            if dctx is None:
-                dctx = _DECOMPRESSORS.dctx = zstandard.ZstdDecompressor()
-            try:
-                raw = chunk_payload(source, head, dctx, check_crc=False)
-            except ChunkError as exc:
-                return exc, None, None, None
+            # a clean chunk decompresses into this thread's scratch (see zstd_into), which the main thread never
+            # sees: what it reads of the chunk's bytes is a copy; the ordinary way says what is wrong with another
+            raw = None if decoder is None else decompressed_into_scratch(source, head)
+            scratch = raw is not None
+            if raw is None:
+                dctx = getattr(_DECOMPRESSORS, "dctx", None)
+                if dctx is None:
+                    dctx = _DECOMPRESSORS.dctx = zstandard.ZstdDecompressor()
+                try:
+                    raw = chunk_payload(source, head, dctx, check_crc=False)
+                except ChunkError as exc:
+                    return exc, None, None, None
             if decoder is None:
                 return raw, None, None, None
             if slot is None:  # a block handed out: recycled once its user lets go of it
@@ -629,16 +609,18 @@ class _Reader:
                 out = shared[slot[0] : slot[1]]
             decoded = decoder.decode(raw, out)
             if decoded is None:
-                return raw, None, None, None
+                return bytes(raw) if scratch else raw, None, None, None
             if not len(decoded[1]):  # nothing left for the main thread to read in the chunk's bytes: freed here,
                 # so this thread's next chunk reuses the memory; held until the main thread took the chunk, the
                 # freed buffers were given back to the kernel and ~2,000 pages a read were faulted in and zeroed anew
                 raw = b""
+            elif scratch:
+                raw = bytes(raw)
             if slot is None:
                 return raw, decoded, None, None
             return raw, decoded, slot[0], _step_span(decoded[0])
 
-        pool = _pool("mcap-decode", _DECODING)
+        pool = kept_pool("mcap-decode", _DECODING)
         pending: deque = deque()
         submitted = []
         try:

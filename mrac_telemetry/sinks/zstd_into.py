@@ -1,0 +1,115 @@
+"""A clean zstd chunk decompressed into memory its thread keeps: :func:`decompressed_into_scratch`.
+
+``zstandard``'s ``decompress`` returns a new bytes object per chunk: 1 MB of memory the
+allocator hands out anew each time, written by zstd and read once by the decoder. Decompressed
+by the system's libzstd (through ctypes, without the GIL) into a buffer each thread keeps, the
+chunk lands in memory that is still in this core's cache, and the decoder reads it from there.
+Measured on the bench's 120k-sample log, one thread, zstd and the compiled decode of every
+chunk: 30-35 ms of CPU against 38-45 ms.
+
+This is only a fast path for chunks that prove themselves: a zstd frame that states its
+content size (the chunk header's) and carries its checksum (libzstd checks it). Anything else
+-- no libzstd, another compression, a frame without size or checksum, any error, a size that
+differs -- gives None, and the reader takes :func:`~.mcap_format.chunk_payload`, which says
+what is wrong. Whenever this path succeeds that one returns the same bytes: it decompresses the
+first frame only, and libzstd fails on anything after that frame but empty or skippable frames.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import threading
+
+import numpy as np
+import zstandard
+
+from .mcap_format import ChunkHead
+
+SCRATCH_KEPT = 64 << 20  # a larger chunk (another writer's) goes the ordinary way
+_LIBRARY = "libzstd.so.1"
+_UNLOADED = object()
+_lib = _UNLOADED
+_LOCK = threading.Lock()
+_THREAD = threading.local()
+
+
+def _library():
+    """The system's libzstd with the two calls this module makes declared, or None where there is none."""
+    global _lib
+    if _lib is _UNLOADED:
+        with _LOCK:
+            if _lib is _UNLOADED:
+                try:
+                    lib = ctypes.CDLL(_LIBRARY)  # a CDLL call releases the GIL
+                    lib.ZSTD_createDCtx.restype = ctypes.c_void_p
+                    lib.ZSTD_createDCtx.argtypes = []
+                    lib.ZSTD_freeDCtx.restype = ctypes.c_size_t
+                    lib.ZSTD_freeDCtx.argtypes = [ctypes.c_void_p]
+                    lib.ZSTD_decompressDCtx.restype = ctypes.c_size_t
+                    lib.ZSTD_decompressDCtx.argtypes = [
+                        ctypes.c_void_p,
+                        ctypes.c_void_p,
+                        ctypes.c_size_t,
+                        ctypes.c_void_p,
+                        ctypes.c_size_t,
+                    ]
+                except (OSError, AttributeError):
+                    lib = None
+                _lib = lib
+    return _lib
+
+
+class _Context:
+    """This thread's libzstd decompression context and scratch buffer (freed with the thread)."""
+
+    def __init__(self, lib):
+        self.lib = lib
+        self.dctx = lib.ZSTD_createDCtx()
+        self.scratch = np.empty(0, np.uint8)
+
+    def room(self, size: int) -> np.ndarray:
+        if len(self.scratch) < size:
+            self.scratch = np.empty(size, np.uint8)
+        return self.scratch
+
+    def __del__(self):
+        if self.dctx:
+            self.lib.ZSTD_freeDCtx(self.dctx)
+
+
+def _context() -> _Context | None:
+    context = getattr(_THREAD, "context", None)
+    if context is None:
+        lib = _library()
+        if lib is None:
+            return None
+        context = _THREAD.context = _Context(lib)
+        if not context.dctx:
+            return None
+    return context
+
+
+def decompressed_into_scratch(buf, head: ChunkHead) -> np.ndarray | None:
+    """The uncompressed records of a clean, self-checked zstd chunk as a view of this thread's scratch (valid
+    until this thread's next call), or None when this path does not apply or fails (see the module)."""
+    size, start, length = head.uncompressed_size, head.data_offset, head.data_length
+    if head.compression != "zstd" or size > SCRATCH_KEPT or length < 18 or start + length > len(buf):
+        return None
+    if not buf[start + 4] & 0x04:  # no content checksum: the chunk's crc32 proves the bytes, on the ordinary way
+        return None
+    try:
+        stated = zstandard.frame_content_size(bytes(buf[start : start + 18]))
+    except zstandard.ZstdError:
+        return None
+    if stated != size:
+        return None
+    context = _context()
+    if context is None:
+        return None
+    out = context.room(size)
+    src = np.frombuffer(buf, np.uint8, count=length, offset=start)
+    try:
+        got = context.lib.ZSTD_decompressDCtx(context.dctx, out.ctypes.data, size, src.ctypes.data, length)
+    finally:
+        del src  # no view of the file may outlive the call: the reader releases its view after the pass
+    return out[:size] if got == size else None
