@@ -1,4 +1,5 @@
-"""The MCAP reader's worker threads: started once per process, kept across reads, started anew in a forked child."""
+"""The MCAP reader's and writer's worker threads: started once per process, kept across files, started anew in a
+forked child."""
 
 from __future__ import annotations
 
@@ -9,6 +10,8 @@ import threading
 
 from mrac_telemetry.sinks.mcap_blocks import open_mcap_blocks
 from mrac_telemetry.sinks.mcap_reader import read_mcap
+from mrac_telemetry.sinks.mcap_sink import McapSink
+from mrac_telemetry.telemetry.sink import RunInfo, RunSummary
 
 
 def _reader_threads() -> set[int]:
@@ -22,6 +25,28 @@ def test_a_second_read_runs_on_the_threads_of_the_first(seed_recording):
     again = read_mcap(seed_recording.mcap)
     assert first and _reader_threads() == first
     assert again.samples.tobytes() == seed_recording.reference.samples.tobytes()
+
+
+def _compress_threads() -> set[int]:
+    return {t.ident for t in threading.enumerate() if t.name.startswith("mcap-compress")}
+
+
+def _write(path, recording) -> None:
+    samples = recording.reference.samples
+    sink = McapSink(path)
+    sink.open(RunInfo(recording.cfg, recording.scenario.to_metadata(), len(samples), simulated=True))
+    sink.write_samples(samples)
+    sink.close(RunSummary(len(samples), 0, 0, 0, 0.0))
+
+
+def test_a_second_file_is_compressed_on_the_threads_of_the_first(seed_recording, tmp_path):
+    """A writer starts no threads of its own: the compressing threads of one file serve the next, which reads
+    back whole."""
+    _write(tmp_path / "first.mcap", seed_recording)
+    first = _compress_threads()
+    _write(tmp_path / "second.mcap", seed_recording)
+    assert first and _compress_threads() == first
+    assert read_mcap(tmp_path / "second.mcap").samples.tobytes() == seed_recording.reference.samples.tobytes()
 
 
 def test_a_block_pass_left_early_does_not_stop_the_next_read(seed_recording):
