@@ -12,8 +12,9 @@ Choices that matter for a telemetry log:
   after every sample chunk, so a crash loses at most the messages of one chunk period
   (plus the chunks still compressing, see below).
 * Chunks are compressed on two worker threads (zstd releases the GIL) while the next one
-  fills, and written in order as they finish: at most ``COMPRESSING`` chunks are in flight,
-  ``flush`` and ``finish`` wait for all of them. A sample chunk hands its buffer to the
+  fills, and written in order as they finish: at most ``IN_FLIGHT`` chunks are in flight
+  (two more than the threads, so a thread finding its chunk done has the next one waiting
+  while the loop thread fills another), ``flush`` and ``finish`` wait for all of them. A sample chunk hands its buffer to the
   worker (no copy) and the channel fills another one; buffers come back once written.
   Samples are encoded into the buffer by :mod:`.mcap_encode` (compiled, without the GIL).
 * crc32s are ISA-L's (``isal``: the same polynomial as zlib's, about 5x faster here).
@@ -50,7 +51,8 @@ MESSAGE_HEADER = 31  # opcode u8, length u64, channel u16, sequence u32, log_tim
 _CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompressed size, crc
 _MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")
 _RECORD_HEAD = struct.Struct("<BQ")
-COMPRESSING = 2  # chunks compressed ahead of the file (each on a worker thread)
+COMPRESSING = 2  # threads that compress chunks
+IN_FLIGHT = 4  # chunks handed to them and not yet written (2 in flight: the bench's write 3-8% slower)
 
 _POOLS: dict[str, ThreadPoolExecutor] = {}
 _POOLS_LOCK = threading.Lock()
@@ -385,7 +387,7 @@ class ChunkWriter:
         """
         pool = kept_pool("mcap-compress", COMPRESSING)
         self._compressing.append((pool.submit(self._compress, raw), t0, t1, indexes, len(raw), release))
-        while self._compressing and (len(self._compressing) > COMPRESSING or self._compressing[0][0].done()):
+        while self._compressing and (len(self._compressing) > IN_FLIGHT or self._compressing[0][0].done()):
             self._write_compressed(*self._compressing.popleft())
 
     def _write_compressed_all(self) -> None:

@@ -48,7 +48,9 @@ def test_frames_without_content_after_the_first_give_the_first_frames_bytes(afte
     """An empty or skippable frame after the chunk's frame: both ways read the first frame's bytes."""
     data = _FRAME + after
     fast = decompressed_into_scratch(data, _head(data))
-    assert fast is not None and fast.tobytes() == _RAW == chunk_payload(data, _head(data), zstandard.ZstdDecompressor(), check_crc=False)
+    assert fast is not None and fast.tobytes() == _RAW == chunk_payload(
+        data, _head(data), zstandard.ZstdDecompressor(), check_crc=False
+    )
 
 
 NOT_TAKEN = {
