@@ -13,7 +13,12 @@ the other (what the SDK costs; the sink builds a block while the SDK writes the 
 per chunk, the same checks).
 
 Data: the seed scenario at dt = 1 ms (120,000 samples of p = 2). Rates are samples per
-second including file open, summary and close; the median of the repeats is reported.
+second including file open, summary and close; the median of the repeats is reported. Each
+repeat of an MCAP write writes a new file (the one before it deleted outside the timing), as a
+recording does: rewritten over the same path, the file was truncated at open, and ext4 starts
+writing back a file truncated and rewritten as soon as it is closed (``auto_da_alloc``), so the
+next repeat's truncation waited for that write-back (measured here: 2 ms of CPU and up to 27 ms
+of wall per truncation) and the reads after the writes ran beside it.
 The files are written at the default ``telemetry.mcap_level`` (-1, a fast zstd level);
 ``*_zstd_1``: the same at level 1 (the default before; files about 1% smaller).
 """
@@ -82,6 +87,22 @@ def _median_rates(n: int, fns: dict, repeats: int) -> dict[str, float]:
             fn()
             times[name].append(time.perf_counter() - t0)
     return {name: n / statistics.median(t) for name, t in times.items()}
+
+
+def _median_write_rate(n: int, write, folder: Path, name: str, repeats: int) -> tuple[float, Path]:
+    """Like _median_rate for ``write(path)`` into a new file each repeat, the one before deleted outside the
+    timing (see the module); the rate and the last file written."""
+    times = []
+    previous = None
+    for i in range(repeats):
+        path = folder / f"{name}-{i}.mcap"
+        t0 = time.perf_counter()
+        write(path)
+        times.append(time.perf_counter() - t0)
+        if previous is not None:
+            previous.unlink()
+        previous = path
+    return n / statistics.median(times), previous
 
 
 def _feed(sink, info, samples, block: int) -> None:
@@ -208,11 +229,11 @@ def throughput(quick: bool) -> dict[str, float]:
     raw_n = 30_000 if quick else len(samples)
     with tempfile.TemporaryDirectory(prefix="bench-telemetry-") as tmp:
         tmp = Path(tmp)
-        fast = tmp / "fast.mcap"
+        rate, fast = _median_write_rate(
+            len(samples), lambda path: _feed(McapSink(path), info, samples, block), tmp, "fast", repeats
+        )
         out = {
-            "mcap_write_samples_per_s": _median_rate(
-                len(samples), lambda: _feed(McapSink(fast), info, samples, block), repeats
-            ),
+            "mcap_write_samples_per_s": rate,
             "mcap_read_samples_per_s": _median_rate(len(samples), lambda: read_mcap(fast), repeats),
             "mcap_block_read_samples_per_s": _median_rate(len(samples), lambda: _block_read(fast), repeats),
         }
@@ -223,15 +244,13 @@ def throughput(quick: bool) -> dict[str, float]:
         }
         out.update(_median_rates(len(samples), rrd, repeats))
         level1_info = attrs.evolve(info, config=cfg.with_overrides({"telemetry.mcap_level": 1}))
-        quick_file = tmp / "zstd-1.mcap"
-        out["mcap_write_samples_per_s_zstd_1"] = _median_rate(
-            len(samples), lambda: _feed(McapSink(quick_file), level1_info, samples, block), repeats
+        out["mcap_write_samples_per_s_zstd_1"], quick_file = _median_write_rate(
+            len(samples), lambda path: _feed(McapSink(path), level1_info, samples, block), tmp, "zstd-1", repeats
         )
         out["mcap_read_samples_per_s_zstd_1"] = _median_rate(len(samples), lambda: read_mcap(quick_file), repeats)
         out["mcap_zstd_1_size_ratio"] = quick_file.stat().st_size / fast.stat().st_size
-        raw = tmp / "raw.mcap"
-        out["mcap_raw_write_samples_per_s"] = _median_rate(
-            raw_n, lambda: _raw_write(raw, samples[:raw_n], cfg), max(1, repeats // 2)
+        out["mcap_raw_write_samples_per_s"], _ = _median_write_rate(
+            raw_n, lambda path: _raw_write(path, samples[:raw_n], cfg), tmp, "raw", max(1, repeats // 2)
         )
         if _official_samples(fast, 2).tobytes() != samples.tobytes() or read_mcap(fast).samples.tobytes() != (
             samples.tobytes()
