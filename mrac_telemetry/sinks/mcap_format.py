@@ -185,8 +185,9 @@ class Compressor:
         self.name = "" if compression == "none" else compression
         self.level = level
 
-    def __call__(self, raw) -> tuple[bytes, int]:
-        crc = crc32(raw)
+    def __call__(self, raw, crc: int | None = None) -> tuple[bytes, int]:
+        """(compressed bytes, crc32 of ``raw``); ``crc``: that crc when the caller has it already."""
+        crc = crc32(raw) if crc is None else crc
         if not self.name:
             return bytes(raw), crc
         if self.name == "lz4":
@@ -201,6 +202,7 @@ class _FixedChannel:
     buffer: np.ndarray = None  # (capacity, record size) uint8, the chunk filling now
     index: np.ndarray = None  # (capacity, 2) uint64: (log time, offset) of each row, its MessageIndex
     fill: int = 0
+    crc: int = 0  # crc32 of the rows filled so far
     spare: list = attrs.Factory(list)  # (buffer, index) pairs written out, to fill again
 
     def next_buffer(self) -> None:
@@ -210,6 +212,7 @@ class _FixedChannel:
             self.buffer = self.encoder.blank(self.capacity)
             self.index = np.empty((self.capacity, 2), "<u8")
         self.fill = 0
+        self.crc = 0
 
     def returned(self, buffer: np.ndarray, index: np.ndarray):
         """A callable that gives a written chunk's buffer back for filling."""
@@ -313,6 +316,9 @@ class ChunkWriter:
             take = min(ch.capacity - ch.fill, n - i)
             j = i + take
             ch.encoder.encode(records[i:j], ch.buffer, ch.fill, log_time[i:j], sequence[i:j], ch.index)
+            # the chunk's crc grows here, over rows still in this core's cache: the compressing threads, which
+            # bound the writer, need not read the chunk once more for it
+            ch.crc = crc32(ch.buffer[ch.fill : ch.fill + take], ch.crc)
             ch.fill += take
             i = j
             if ch.fill == ch.capacity:
@@ -365,8 +371,9 @@ class ChunkWriter:
         times = index[:, 0]
         raw = ch.buffer[: ch.fill].reshape(-1)
         release = ch.returned(ch.buffer, ch.index)
+        crc = ch.crc
         ch.next_buffer()
-        self._write_chunk(raw, int(times.min()), int(times.max()), {channel_id: index}, release)
+        self._write_chunk(raw, int(times.min()), int(times.max()), {channel_id: index}, release, crc)
         self._emit_misc()  # events of the same period are as crash-safe as their samples
 
     def _emit_misc(self) -> None:
@@ -379,14 +386,16 @@ class ChunkWriter:
         self._misc_range = [None, 0]
         self._write_chunk(raw, lo, hi, indexes)
 
-    def _write_chunk(self, raw, t0: int, t1: int, indexes: dict[int, np.ndarray], release=None) -> None:
+    def _write_chunk(
+        self, raw, t0: int, t1: int, indexes: dict[int, np.ndarray], release=None, crc: int | None = None
+    ) -> None:
         """Hand the chunk to a compressing worker and write out the chunks ahead of it that are done.
 
         ``raw`` (and the indexes) stay untouched until the chunk is written; then ``release()``
-        is called (a sample buffer goes back to its channel).
+        is called (a sample buffer goes back to its channel). ``crc``: raw's crc32 when known.
         """
         pool = kept_pool("mcap-compress", COMPRESSING)
-        self._compressing.append((pool.submit(self._compress, raw), t0, t1, indexes, len(raw), release))
+        self._compressing.append((pool.submit(self._compress, raw, crc), t0, t1, indexes, len(raw), release))
         while self._compressing and (len(self._compressing) > IN_FLIGHT or self._compressing[0][0].done()):
             self._write_compressed(*self._compressing.popleft())
 
