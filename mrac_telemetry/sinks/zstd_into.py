@@ -7,10 +7,10 @@ chunk lands in memory that is still in this core's cache, and the decoder reads 
 Measured on the bench's 120k-sample log, one thread, zstd and the compiled decode of every
 chunk: 30-35 ms of CPU against 38-45 ms.
 
-This is only a fast path for chunks that prove themselves: a zstd frame that states its
-content size (the chunk header's) and carries its checksum (libzstd checks it). Anything else
--- no libzstd, another compression, a frame without size or checksum, any error, a size that
-differs -- gives None, and the reader takes :func:`~.mcap_format.chunk_payload`, which says
+This is only a fast path for chunks that prove themselves: data that starts with a zstd frame
+(not a skippable one) that states its content size (the chunk header's) and carries its
+checksum (libzstd checks it). Anything else -- no libzstd, another compression, a frame
+without size or checksum, any error, a size that differs -- gives None, and the reader takes :func:`~.mcap_format.chunk_payload`, which says
 what is wrong. Whenever this path succeeds that one returns the same bytes: it decompresses the
 first frame only, and libzstd fails on anything after that frame but empty or skippable frames.
 """
@@ -25,6 +25,7 @@ import zstandard
 
 from .mcap_format import ChunkHead
 
+_FRAME_MAGIC = b"\x28\xb5\x2f\xfd"
 SCRATCH_KEPT = 64 << 20  # a larger chunk (another writer's) goes the ordinary way
 _LIBRARY = "libzstd.so.1"
 _UNLOADED = object()
@@ -94,6 +95,8 @@ def decompressed_into_scratch(buf, head: ChunkHead) -> np.ndarray | None:
     until this thread's next call), or None when this path does not apply or fails (see the module)."""
     size, start, length = head.uncompressed_size, head.data_offset, head.data_length
     if head.compression != "zstd" or size > SCRATCH_KEPT or length < 18 or start + length > len(buf):
+        return None
+    if bytes(buf[start : start + 4]) != _FRAME_MAGIC:  # a skippable frame first, or no frame at all
         return None
     if not buf[start + 4] & 0x04:  # no content checksum: the chunk's crc32 proves the bytes, on the ordinary way
         return None

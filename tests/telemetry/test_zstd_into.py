@@ -66,6 +66,8 @@ NOT_TAKEN = {
     "a header size the frame does not state": (_FRAME, "zstd", len(_RAW) + 1),
     "the frame cut short": (_FRAME[:-3], "zstd", len(_RAW)),
     "another compression": (_RAW, "", len(_RAW)),
+    # its size field's low byte has the bit a frame's checksum flag would be: chunk_payload refuses the chunk
+    "a skippable frame first": (b"\x50\x2a\x4d\x18" + (12).to_bytes(4, "little") + bytes(12), "zstd", 0),
 }
 
 
