@@ -26,7 +26,7 @@ import zstandard
 from .mcap_format import ChunkHead
 
 _FRAME_MAGIC = b"\x28\xb5\x2f\xfd"
-SCRATCH_KEPT = 64 << 20  # a larger chunk (another writer's) goes the ordinary way
+SCRATCH_KEPT = 16 << 20  # a larger chunk (another writer's) goes the ordinary way: a thread keeps at most this
 _LIBRARY = "libzstd.so.1"
 _UNLOADED = object()
 _lib = _UNLOADED
