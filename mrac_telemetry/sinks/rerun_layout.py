@@ -18,13 +18,19 @@ from __future__ import annotations
 import uuid
 from typing import NamedTuple
 
+import numpy as np
+import rerun as rr
 import rerun.blueprint as rrb
+from rerun.blueprint.encodings import ComponentSourceKind, VisualizerComponentMapping
 
 from ..config import PARAMETER_NAMES
 from ..record_layout import TERM_NAMES
 from ..telemetry.sink import RunInfo
 
 APP_ID = "mrac_telemetry"
+#: The one timeline: step * dt_ns as a duration (exact integer ns). Recordings of earlier writers carry a "step"
+#: sequence timeline on every entity as well (the reader reads both; a record's step is also one of its fields)
+TIMELINE = "t"
 SAMPLES = "mrac/samples"
 #: The component of SAMPLES holding a sample's fields no plot holds: a list of one struct per row (older
 #: recordings hold one AnyValues column per field instead; the reader reads both)
@@ -40,7 +46,6 @@ def block_digest(rows) -> int:
 
     Records whose padding is already zero (the kernel's) are summed as they are, without a copy.
     """
-    import numpy as np
     from isal.isal_zlib import crc32  # zlib's crc32, faster
 
     rows = np.ascontiguousarray(rows)
@@ -149,21 +154,58 @@ def plot_entities(p: int, simulated: bool) -> dict[str, tuple[list[str], list[st
     }
 
 
+def plot_component(entity: str) -> str:
+    """The component of SAMPLES holding the series of the plot entity ``entity`` (one list of them per row): its
+    panel's, ``plots:<panel>``. (Recordings of earlier writers hold them on the plot entity itself, as
+    ``Scalars:scalars``; the reader reads both.)"""
+    return PLOT_ARCHETYPE + ":" + _panel(entity).origin.split("/", 1)[1]
+
+
+PLOT_ARCHETYPE = "plots"
+
+
+def _panel(entity: str) -> Panel:
+    """The panel whose view shows ``entity`` (entities live under their panel's origin)."""
+    return next(panel for panel in PANELS if entity == panel.origin or entity.startswith(panel.origin + "/"))
+
+
 def plotted_fields(plots) -> set[str]:
     """Sample fields the plot entities hold in full (vectors are plotted component by component)."""
     return {f.split("[")[0] for fields, _, _ in plots.values() for f in fields}
 
 
 def blueprint(info: RunInfo) -> rrb.Blueprint:
-    """The layout embedded in every recording: six plot panels, the state lanes, the event log."""
+    """The layout embedded in every recording: six plot panels, the state lanes, the event log.
+
+    A panel draws the entities under its origin (limits, thresholds, bounds, reset markers) and its
+    sample series, which are a component of SAMPLES (:func:`plot_component`): one chunk per block
+    holds every series of every panel and the archive, so the file carries one set of row ids and
+    times per block instead of one per plot. Its lines take their names and colors from the view.
+    """
     inf = rrb.TimeRangeBoundary.infinite()
     whole = rrb.TimeAxis(view_range=rrb.TimeRange(start=inf, end=inf))  # x axis = whole run
-    ranges = [rrb.VisibleTimeRange(tl, start=inf, end=inf) for tl in ("t", "step")]
+    ranges = [rrb.VisibleTimeRange(TIMELINE, start=inf, end=inf)]
+    plots = plot_entities(info.p, info.simulated)
 
     def series(panel: Panel):
+        lines = [
+            rr.SeriesLines(names=names, colors=np.array(colors, np.uint32)).visualizer(
+                mappings=[
+                    VisualizerComponentMapping(
+                        target="Scalars:scalars",
+                        source_kind=ComponentSourceKind.SourceComponent,
+                        source_component=plot_component(entity),
+                    )
+                ]
+            )
+            for entity, (_, names, colors) in plots.items()
+            if _panel(entity) == panel
+        ]
         return rrb.TimeSeriesView(
             origin=panel.origin,
             name=panel.name,
+            contents=["$origin/**", "/" + SAMPLES],
+            overrides={"/" + SAMPLES: lines},  # only these: the archive's other components are not drawn
             time_ranges=ranges,
             axis_x=whole,
             plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True),
@@ -178,7 +220,7 @@ def blueprint(info: RunInfo) -> rrb.Blueprint:
             rrb.TextLogView(origin="events", name="Events"),
             row_shares=[8, 2, 2],  # the plots' legends (the theta panel's has 3p + p entries) fit uncut
         ),
-        rrb.TimePanel(timeline="t", play_state="paused", state="collapsed"),
+        rrb.TimePanel(timeline=TIMELINE, play_state="paused", state="collapsed"),
         collapse_panels=True,
     )
     _stable_ids(layout.root_container, "root")

@@ -22,7 +22,7 @@ from ..config import Config
 from ..errors import ConfigError, LogFormatError
 from ..record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE, INPUT_DTYPE, SCHEMA_VERSIONS_READ, sample_dtype
 from ..telemetry.decoded_log import Damage, DecodedLog
-from ..telemetry.events import EventWindow
+from ..telemetry.events import EventWindow, dt_ns
 from ..telemetry.log_checks import (
     carries_window,
     checked_labels,
@@ -39,8 +39,10 @@ from .rerun_layout import (
     INPUTS,
     RECORD,
     SAMPLES,
+    TIMELINE,
     WINDOWS,
     block_digest,
+    plot_component,
     plot_entities,
     plotted_fields,
 )
@@ -138,6 +140,28 @@ def _tables(path: Path, problems: list[str]):
     return static, tables, buf, footerless
 
 
+def _with_steps(tables: dict, dt: int, path: Path) -> dict:
+    """Every table with its ``index:step``: the step timeline of recordings that have one, else their time
+    on the t timeline over ``dt`` ns (the writer's t is step * dt exactly; a remainder is damage)."""
+    out = {}
+    for entity, table in tables.items():
+        if "index:step" not in table.column_names and f"index:{TIMELINE}" in table.column_names:
+            times = table.column(f"index:{TIMELINE}").combine_chunks()
+            if times.null_count:
+                raise LogFormatError(f"entity {entity}: a row without a time on timeline {TIMELINE}", path=str(path))
+            steps, rest = np.divmod(times.cast(pa.int64()).to_numpy(), dt)
+            if rest.any():
+                at = int(np.flatnonzero(rest)[0])
+                raise LogFormatError(
+                    f"entity {entity} row {at}: time {int(times[at].cast(pa.int64()).as_py())} ns on timeline "
+                    f"{TIMELINE} is not a whole number of steps of {dt} ns",
+                    path=str(path),
+                )
+            table = table.append_column("index:step", pa.array(steps, pa.int64()))
+        out[entity] = table
+    return out
+
+
 def _sorted(table):
     return table.sort_by([("index:step", "ascending")])
 
@@ -199,19 +223,23 @@ def _struct_records(table, dtype: np.dtype, path: Path, entity: str, skip: set[s
 
 
 def _samples(tables, dtype: np.dtype, simulated: bool, path: Path, problems: list[str]) -> np.ndarray:
-    """Sample records from the archive entity plus the plot entities that hold the other fields.
+    """Sample records from the archive entity, whose chunks hold every plot's series too (one component per
+    plot, :func:`.rerun_layout.plot_component`); recordings of earlier writers hold the series on the plot
+    entities, as ``Scalars:scalars``.
 
-    Every entity holds each step once; a file cut short can hold a block's plot rows without
-    its archive rows (or the reverse): only the steps every entity holds are returned, and
-    the rest is stated.
+    There, every entity holds each step once; a file cut short can hold a block's plot rows
+    without its archive rows (or the reverse): only the steps every entity holds are returned,
+    and the rest is stated.
     """
     if "/" + SAMPLES not in tables:
         return np.zeros(0, dtype)
     plots = plot_entities(dtype["theta"].shape[0], simulated)
     sorted_tables = {SAMPLES: _sorted(tables["/" + SAMPLES])}
-    for entity in plots:
-        table = tables.get("/" + entity)
-        sorted_tables[entity] = _sorted(table) if table is not None else None
+    together = any(plot_component(entity) in sorted_tables[SAMPLES].column_names for entity in plots)
+    if not together:
+        for entity in plots:
+            table = tables.get("/" + entity)
+            sorted_tables[entity] = _sorted(table) if table is not None else None
     common = None
     for entity, table in sorted_tables.items():
         steps = np.zeros(0, np.int64) if table is None else table.column("index:step").to_numpy()
@@ -230,14 +258,22 @@ def _samples(tables, dtype: np.dtype, simulated: bool, path: Path, problems: lis
                 sorted_tables[entity] = table.filter(pa.array(keep))
     samples = _records(sorted_tables[SAMPLES], dtype, path, SAMPLES, skip=plotted_fields(plots))
     for entity, (fields, _, _) in plots.items():
-        table = sorted_tables[entity]
         if len(samples) == 0:
             break
-        column = table.column("Scalars:scalars").combine_chunks()
+        holder, name = (SAMPLES, plot_component(entity)) if together else (entity, "Scalars:scalars")
+        table = sorted_tables[holder]
+        if name not in table.column_names:
+            raise LogFormatError(f"entity {holder} has no column {name!r}", path=str(path))
+        column = table.column(name).combine_chunks()
+        if not (np.diff(column.offsets.to_numpy()) == len(fields)).all():
+            raise LogFormatError(f"entity {holder} column {name!r}: expected {len(fields)} scalars per row", path=str(path))
+        if column.values.type != pa.float64() or column.values.null_count:
+            found = f"{column.values.null_count} null value(s)" if column.values.type == pa.float64() else column.type
+            raise LogFormatError(
+                f"entity {holder} column {name!r}: expected float64 scalars, found {found}", path=str(path)
+            )
         values = column.values.to_numpy(zero_copy_only=False)
-        if len(values) != len(fields) * len(samples):
-            raise LogFormatError(f"entity {entity}: expected {len(fields)} scalars per row", path=str(path))
-        values = values.reshape(len(samples), len(fields))
+        values = values[column.offsets[0].as_py() :][: len(fields) * len(samples)].reshape(len(samples), len(fields))
         for j, field in enumerate(fields):
             if field.endswith("]"):
                 name, i = field[:-1].split("[")
@@ -291,6 +327,7 @@ def read_rrd(path: str | Path) -> DecodedLog:
     detail = "; ".join(found) or "run record, summary, config agree"
     checks["metadata"] = {"ran": True, "passed": not found, "detail": detail}
     problems += found
+    tables = _with_steps(tables, dt_ns(config.dt), path)
     schema = _sample_schema(meta, path)
     dtype = sample_dtype(config.adaptation.dimension, schema)
     samples = _samples(tables, dtype, bool(meta.get("simulated", False)), path, problems)

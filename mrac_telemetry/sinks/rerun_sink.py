@@ -49,12 +49,14 @@ from .rerun_layout import (
     RED,
     RESET_COLOR,
     SAMPLES,
+    TIMELINE,
     TRUTH_COLORS,
     WINDOWS,
     block_digest,
     blueprint,
     lighter,
     parameter_names,
+    plot_component,
     plot_entities,
     plotted_fields,
     theta_colors,
@@ -158,6 +160,7 @@ class RerunSink:
         self._skip = plotted_fields(self._plots)  # the archive holds only what no plot holds
         self._archived = _archived(self._buffer.dtype, self._skip)
         self._plot_fields = {entity: fields for entity, (fields, _, _) in self._plots.items()}
+        self._plot_columns = {entity: _plot_descriptor(plot_component(entity)) for entity in self._plots}
         self._record = _any_value_descriptor(RECORD)
         self._digests = {name: _any_value_descriptor(name) for name in ("first_step", "last_step", "count", "crc32")}
         self._state = next(iter(rr.StateChange.columns(state=["0"]))).descriptor
@@ -191,8 +194,6 @@ class RerunSink:
         rec.send_property(
             "config", rr.TextDocument(f"```toml\n{toml}```\n\nsha256 `{cfg.hash}`", media_type="text/markdown")
         )
-        for entity, (_, names, colors) in self._plots.items():
-            rec.log(entity, rr.SeriesLines(names=names, colors=_colors(colors)), static=True)
         self._control_limit = cfg.plant.control_limit
         rec.log(
             LIMIT_IN_FORCE,
@@ -329,14 +330,14 @@ class RerunSink:
         rows = self._buffer[: self._fill]
         n = len(rows)
         block = _Block(n, self._offsets if n == self.flush_rows else {})
-        steps = block.empty(n, np.int64)
-        steps[:] = rows["step"]
         times = block.empty(n, np.int64)
-        np.multiply(steps, self._dt_ns, out=times)  # exact integer ns
+        np.multiply(rows["step"], self._dt_ns, out=times)  # exact integer ns
         columns, plots = gather(rows, self._archived, self._plot_fields, allocate=block.empty_bytes)
-        index = [_Index("step", block.values(steps)), _Index("t", block.values(times, pa.duration("ns")))]
-        calls = [(entity, index, [block.scalars(values)]) for entity, values in plots.items()]
-        calls.append(self._limit_in_force(rows))
+        index = [_Index(TIMELINE, block.values(times, pa.duration("ns")))]
+        # one chunk: the archive and every plot's series (the blueprint's views draw them from here)
+        archive = [_Column(self._record, block.records(columns, self._archived))]
+        archive += [_Column(self._plot_columns[entity], block.lists(values)) for entity, values in plots.items()]
+        calls = [(SAMPLES, index, archive), self._limit_in_force(rows)]
         mode = rows["mode"]
         change = np.flatnonzero(np.diff(mode)) + 1
         if self._mode is None or mode[0] != self._mode:
@@ -345,9 +346,8 @@ class RerunSink:
             states = pa.array([str(int(m)) for m in mode[change]], pa.utf8())
             calls.append(("lanes/mode", self._owned_index(rows["step"][change]), [_owned_column(self._state, states)]))
         self._mode = int(mode[-1])
-        calls.append((SAMPLES, index, [_Column(self._record, block.records(columns, self._archived))]))
         digest = block_digest(rows)
-        del columns, plots, steps, times  # numpy views of the block's memory: the arrays hold it now
+        del columns, plots, times  # numpy views of the block's memory: the arrays hold it now
         digests = {"first_step": rows["step"][0], "last_step": rows["step"][-1], "count": n, "crc32": digest}
         calls.append(  # lets the reader find a block whose bytes changed (the .rrd has no checksum)
             (
@@ -360,10 +360,10 @@ class RerunSink:
         return calls
 
     def _owned_index(self, steps) -> list[_Index]:
-        """The two timelines of ``steps`` (step; t, exact integer ns) in Arrow's memory (see _Block: none of a
+        """The timeline of ``steps`` (t, exact integer ns: step * dt_ns) in Arrow's memory (see _Block: none of a
         block's arrays is numpy's)."""
         steps = np.asarray(steps, np.int64).reshape(-1)  # an event record's step is one row: a list of one
-        return [_Index("step", _owned(steps)), _Index("t", _owned(steps * self._dt_ns, pa.duration("ns")))]
+        return [_Index(TIMELINE, _owned(steps * self._dt_ns, pa.duration("ns")))]
 
     def _limit_in_force(self, rows: np.ndarray) -> tuple:
         """The send_columns call of +/- min(u_limit, control_limit) at its breakpoints: the block's first and
@@ -562,6 +562,12 @@ def _scalars_descriptor():
     return _SCALARS[0]
 
 
+def _plot_descriptor(component: str):
+    """The descriptor of a plot's series in SAMPLES: ``component`` of the plots archetype (see rerun_layout)."""
+    archetype, name = component.split(":")
+    return next(iter(rr.DynamicArchetype.columns(archetype=archetype, components={name: np.zeros(1)}))).descriptor
+
+
 def _any_value_descriptor(name: str):
     """The descriptor rr.AnyValues.columns gives a column ``name``."""
     return next(iter(rr.AnyValues.columns(**{name: np.zeros(1)}))).descriptor
@@ -641,9 +647,6 @@ class _Block:
             children.append(values if column.ndim == 1 else pa.FixedSizeListArray.from_arrays(values, column.shape[1]))
         records = pa.StructArray.from_arrays(children, names=names)
         return pa.Array.from_buffers(pa.list_(records.type), self.n, [None, self._offsets_of(1)], children=[records])
-
-    def scalars(self, view: np.ndarray) -> _Column:
-        return _Column(_scalars_descriptor(), self.lists(view))
 
 
 def _archived(dtype: np.dtype, skip=frozenset()) -> list[str]:

@@ -13,6 +13,7 @@ from telemetry.telemetry_support import rrd_chunks, rrd_verify, same_bytes
 from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.rerun_convert import write_rrd
+from mrac_telemetry.sinks.rerun_layout import TIMELINE, plot_component, plot_entities
 from mrac_telemetry.sinks.rerun_reader import read_rrd
 from mrac_telemetry.telemetry.events import cut_windows
 
@@ -53,14 +54,28 @@ def test_recording_embeds_its_blueprint(seed_recording):
     assert [b.application_id for b in reader.blueprints()] == ["mrac_telemetry"]
 
 
-def test_plot_entities_hold_the_plotted_signals(seed_recording):
-    """The score panel's J series is the J of every sample, against the exact integer-ns time."""
+def test_sample_chunks_hold_the_plotted_signals(seed_recording):
+    """The score panel's J series (a component of mrac/samples) is the J of every sample, against the exact
+    integer-ns time of the one timeline."""
     chunks = rrd_chunks(seed_recording.rrd)
-    batches = [c.to_record_batch() for c in chunks if c.entity_path == "/plots/score/J" and not c.is_static]
-    table = pa.Table.from_batches(batches).sort_by("step")
+    batches = [c.to_record_batch() for c in chunks if c.entity_path == "/mrac/samples" and not c.is_static]
+    table = pa.Table.from_batches(batches).sort_by("t")
     samples = seed_recording.reference.samples
-    assert np.array_equal(table.column("Scalars:scalars").combine_chunks().values.to_numpy(), samples["J"])
+    score = table.column(plot_component("plots/score/J")).combine_chunks()
+    assert score.type.value_type == pa.float64() and np.array_equal(score.values.to_numpy(), samples["J"])
     assert np.array_equal(table.column("t").cast(pa.int64()).to_numpy(), samples["step"] * 10_000_000)
+
+
+def test_every_chunk_has_the_one_timeline(seed_recording):
+    """Every temporal chunk is on timeline t alone (no step timeline: the step is t / dt_ns and a record field)."""
+    timelines = {
+        field.name
+        for chunk in rrd_chunks(seed_recording.rrd)
+        if not chunk.is_static
+        for field in chunk.to_record_batch().schema
+        if (field.metadata or {}).get(b"rerun:kind") == b"index"
+    }
+    assert timelines == {TIMELINE}
 
 
 def test_converted_mcap_is_the_same_recording(fault_recording, tmp_path):
@@ -96,7 +111,8 @@ def test_non_rrd_file_is_rejected(tmp_path):
 
 
 def test_sample_archive_is_one_struct_column(seed_recording):
-    """mrac/samples holds the unplotted fields as one `record` column (a struct per row), not a column per field."""
+    """mrac/samples holds the unplotted fields as one `record` column (a struct per row), not a column per field,
+    beside one column per plot."""
     batches = [c.to_record_batch() for c in rrd_chunks(seed_recording.rrd) if c.entity_path == "/mrac/samples"]
     components = {
         field.name
@@ -104,7 +120,7 @@ def test_sample_archive_is_one_struct_column(seed_recording):
         for field in batch.schema
         if (field.metadata or {}).get(b"rerun:kind") != b"index" and field.name != "rerun.controls.RowId"
     }
-    assert components == {"record"}
+    assert components == {"record"} | {plot_component(entity) for entity in plot_entities(2, True)}
     assert batches[0].column("record").type.value_type.get_field_index("e") >= 0
 
 

@@ -53,10 +53,24 @@ def _static_lines(rrd, entity: str) -> dict:
 def _series(rrd, entity: str) -> tuple[np.ndarray, np.ndarray]:
     chunks = rrd_chunks(rrd)
     table = pa.Table.from_batches([c.to_record_batch() for c in chunks if c.entity_path == entity and not c.is_static])
-    table = table.sort_by("step")
+    table = table.sort_by("t")
     column = table.column("Scalars:scalars").combine_chunks()
     width = len(column[0])
-    return table.column("step").to_numpy(), column.values.to_numpy(zero_copy_only=False).reshape(-1, width)
+    steps = table.column("t").cast(pa.int64()).to_numpy() // read_rrd(rrd).metadata["dt_ns"]
+    return steps, column.values.to_numpy(zero_copy_only=False).reshape(-1, width)
+
+
+def _plot_lines(entity: str) -> dict:
+    """{"names", "colors"} of the series of plot ``entity``: its panel view's line visualizer drawing them."""
+    found = []
+    for view in _time_series_views(rerun_layout.blueprint(RunInfo(builtin("seed"), {}, 10, simulated=True))):
+        for visualizer in view.visualizer_overrides.get("/" + rerun_layout.SAMPLES, []):
+            (mapping,) = visualizer.mappings
+            if mapping.source_component == rerun_layout.plot_component(entity):
+                batches = visualizer.overrides
+                found.append({str(b.component_descriptor()): b.as_arrow_array().to_pylist() for b in batches})
+    (lines,) = found
+    return {"names": lines["SeriesLines:names"], "colors": lines["SeriesLines:colors"]}
 
 
 def test_every_plot_names_its_unit_and_time_axis():
@@ -85,10 +99,34 @@ def test_control_panel_draws_the_limit_in_force():
     assert names == rerun_layout.LIMIT_IN_FORCE_NAMES
 
 
+@pytest.mark.parametrize("simulated", [True, False])
+def test_every_plot_is_drawn_in_its_panel_from_the_sample_chunks(simulated):
+    """Each plot's series are drawn by one line visualizer of its panel's view, reading the plot's component of
+    mrac/samples, with the plot's names and colours; the archive's other components are drawn nowhere."""
+    info = RunInfo(builtin("seed"), {}, 10, simulated=simulated)
+    drawn = {}
+    for view in _time_series_views(rerun_layout.blueprint(info)):
+        assert set(view.visualizer_overrides) == {"/" + rerun_layout.SAMPLES}
+        for visualizer in view.visualizer_overrides["/" + rerun_layout.SAMPLES]:
+            (mapping,) = visualizer.mappings
+            assert mapping.target.value == "Scalars:scalars"
+            lines = {str(b.component_descriptor()): b.as_arrow_array().to_pylist() for b in visualizer.overrides}
+            drawn[mapping.source_component] = (view.origin, lines["SeriesLines:names"], lines["SeriesLines:colors"])
+    plots = rerun_layout.plot_entities(2, simulated)
+    assert drawn == {
+        rerun_layout.plot_component(entity): (
+            next(p.origin for p in rerun_layout.PANELS if entity.startswith(p.origin)),
+            names,
+            colors,
+        )
+        for entity, (_, names, colors) in plots.items()
+    }
+
+
 def test_theta_components_have_distinct_colours_and_the_seed_names():
     """kx_hat and kr_hat are drawn in different colours; theta_s and bounds in lighter shades of the same."""
     rrd = SATURATION / "run.rrd"
-    estimate = _static_lines(rrd, "/plots/theta/estimate")
+    estimate = _plot_lines("plots/theta/estimate")
     safe = _static_lines(rrd, "/plots/theta/safe")
     bounds = _static_lines(rrd, "/plots/theta/bounds")
     assert [n.split()[0] for n in estimate["names"]] == ["kx_hat", "kr_hat"]
@@ -119,7 +157,7 @@ def test_reset_markers_do_not_share_the_score_on_colour():
     resets = _static_lines(rrd, "/plots/score/resets")
     score_on = thresholds["colors"][thresholds["names"].index("score_on (J_on)")]
     assert resets["colors"][0] != score_on
-    assert resets["colors"][0] not in _static_lines(rrd, "/plots/score/J")["colors"]
+    assert resets["colors"][0] not in _plot_lines("plots/score/J")["colors"]
 
 
 def test_ground_truth_lane_has_no_label_after_its_bar():
