@@ -41,8 +41,9 @@ INPUTS = "mrac/inputs"  # a rig's journalled kernel inputs of dropped samples (o
 DIGESTS = "mrac/digests"  # per block of samples: first and last step, count, crc32 of the records
 
 
-def block_digest(rows) -> int:
-    """crc32 of sample records with their padding bytes zeroed (the reader rebuilds padding as zeros).
+def block_digest(rows, crc: int = 0) -> int:
+    """crc32 of sample records with their padding bytes zeroed (the reader rebuilds padding as zeros), continuing
+    ``crc`` (the crc of the records before them: a block's digest can be summed piece by piece).
 
     Records whose padding is already zero (the kernel's) are summed as they are, without a copy.
     """
@@ -54,7 +55,7 @@ def block_digest(rows) -> int:
         rows = rows.copy()
         for name in padding:
             rows[name] = 0
-    return crc32(rows.view(np.uint8))
+    return crc32(rows.view(np.uint8), crc)
 
 
 # 0xRRGGBBAA

@@ -33,7 +33,7 @@ from ..config import Config
 from ..record_layout import MODE_NAMES, RESET_KINDS, sample_dtype
 from ..telemetry.events import EventWindow, TypedEvent
 from ..telemetry.sink import RunInfo, RunSummary, interruption_statement, source_date_epoch
-from .record_columns import gather
+from .record_columns import ColumnLayout, gather
 from .rerun_layout import (
     APP_ID,
     DIGESTS,
@@ -153,13 +153,15 @@ class RerunSink:
         cfg = info.config
         self._p = info.p
         self._dt_ns = info.dt_ns
-        self._buffer = np.zeros(self.flush_rows, sample_dtype(self._p))
-        self._fill = 0
+        self._dtype = sample_dtype(self._p)
         self._mode = None
         self._plots = plot_entities(self._p, info.simulated)
         self._skip = plotted_fields(self._plots)  # the archive holds only what no plot holds
-        self._archived = _archived(self._buffer.dtype, self._skip)
+        self._archived = _archived(self._dtype, self._skip)
         self._plot_fields = {entity: fields for entity, (fields, _, _) in self._plots.items()}
+        # the block being filled: its columns, gathered straight from the records written (no copy of them)
+        self._layout = ColumnLayout(self._dtype, self._archived, self._plot_fields, self.flush_rows)
+        self._block, self._fill, self._digest = None, 0, 0
         self._plot_columns = {entity: _plot_descriptor(plot_component(entity)) for entity in self._plots}
         self._record = _any_value_descriptor(RECORD)
         self._digests = {name: _any_value_descriptor(name) for name in ("first_step", "last_step", "count", "crc32")}
@@ -285,13 +287,19 @@ class RerunSink:
     # ---------------------------------------------------------------- stream
 
     def write_samples(self, samples: np.ndarray) -> None:
+        if samples.dtype != self._dtype:
+            converted = np.zeros(len(samples), self._dtype)
+            converted[...] = samples  # by position, as numpy assigns records
+            samples = converted
         i = 0
-        same = samples.dtype == self._buffer.dtype and samples.flags.c_contiguous
-        target = self._buffer.view(np.uint8).reshape(len(self._buffer), -1) if same else self._buffer
-        source = samples.view(np.uint8).reshape(len(samples), -1) if same else samples
-        while i < len(samples):  # as bytes when the records are alike (numpy copies records field by field)
+        while i < len(samples):
             take = min(len(samples) - i, self.flush_rows - self._fill)
-            target[self._fill : self._fill + take] = source[i : i + take]
+            piece = samples[i : i + take]
+            if self._block is None:
+                self._block = _Block(self.flush_rows, self._offsets)
+                self._columns_memory = self._block.empty_bytes(self._layout.size)
+            self._layout.scatter(piece, self._columns_memory, self._fill)
+            self._digest = block_digest(piece, self._digest)
             self._fill += take
             i += take
             if self._fill == self.flush_rows:
@@ -327,36 +335,36 @@ class RerunSink:
         is then free."""
         if self._fill == 0:
             return []
-        rows = self._buffer[: self._fill]
-        n = len(rows)
-        block = _Block(n, self._offsets if n == self.flush_rows else {})
+        n, block = self._fill, self._block
+        block.finish(n)
+        columns, plots = self._layout.views(self._columns_memory, n)
+        steps = columns["step"]
         times = block.empty(n, np.int64)
-        np.multiply(rows["step"], self._dt_ns, out=times)  # exact integer ns
-        columns, plots = gather(rows, self._archived, self._plot_fields, allocate=block.empty_bytes)
+        np.multiply(steps, self._dt_ns, out=times)  # exact integer ns
         index = [_Index(TIMELINE, block.values(times, pa.duration("ns")))]
         # one chunk: the archive and every plot's series (the blueprint's views draw them from here)
         archive = [_Column(self._record, block.records(columns, self._archived))]
         archive += [_Column(self._plot_columns[entity], block.lists(values)) for entity, values in plots.items()]
-        calls = [(SAMPLES, index, archive), self._limit_in_force(rows)]
-        mode = rows["mode"]
+        calls = [(SAMPLES, index, archive), self._limit_in_force(steps, columns["u_limit"])]
+        mode = columns["mode"]
         change = np.flatnonzero(np.diff(mode)) + 1
         if self._mode is None or mode[0] != self._mode:
             change = np.r_[0, change]
         if len(change):
             states = pa.array([str(int(m)) for m in mode[change]], pa.utf8())
-            calls.append(("lanes/mode", self._owned_index(rows["step"][change]), [_owned_column(self._state, states)]))
+            calls.append(("lanes/mode", self._owned_index(steps[change]), [_owned_column(self._state, states)]))
         self._mode = int(mode[-1])
-        digest = block_digest(rows)
-        del columns, plots, times  # numpy views of the block's memory: the arrays hold it now
-        digests = {"first_step": rows["step"][0], "last_step": rows["step"][-1], "count": n, "crc32": digest}
+        digests = {"first_step": steps[0], "last_step": steps[-1], "count": n, "crc32": self._digest}
         calls.append(  # lets the reader find a block whose bytes changed (the .rrd has no checksum)
             (
                 DIGESTS,
-                self._owned_index(rows["step"][-1:]),
+                self._owned_index(steps[-1:]),
                 [_owned_column(self._digests[k], pa.array([int(v)], pa.int64())) for k, v in digests.items()],
             )
         )
-        self._fill = 0
+        del columns, plots, steps, times, mode  # numpy views of the block's memory: the arrays hold it now
+        self._block = self._columns_memory = None
+        self._fill, self._digest = 0, 0
         return calls
 
     def _owned_index(self, steps) -> list[_Index]:
@@ -365,17 +373,17 @@ class RerunSink:
         steps = np.asarray(steps, np.int64).reshape(-1)  # an event record's step is one row: a list of one
         return [_Index(TIMELINE, _owned(steps * self._dt_ns, pa.duration("ns")))]
 
-    def _limit_in_force(self, rows: np.ndarray) -> tuple:
+    def _limit_in_force(self, steps: np.ndarray, u_limit: np.ndarray) -> tuple:
         """The send_columns call of +/- min(u_limit, control_limit) at its breakpoints: the block's first and
         last rows and both rows around each change. Drawn as lines, they are the very polyline of one
         point per sample (between breakpoints the value is constant), at a few points per block."""
-        limit = np.minimum(rows["u_limit"], self._control_limit)
+        limit = np.minimum(u_limit, self._control_limit)
         limit = np.where(np.isfinite(limit), limit, np.nan)  # no limit at all: no line
         change = np.flatnonzero(limit[1:].view(np.int64) != limit[:-1].view(np.int64))  # bitwise: NaN too
-        keep = np.unique(np.concatenate([[0, len(rows) - 1], change, change + 1]))
+        keep = np.unique(np.concatenate([[0, len(steps) - 1], change, change + 1]))
         values = _owned(np.column_stack([limit[keep], -limit[keep]]).reshape(-1))
         scalars = _owned_column(_scalars_descriptor(), values, width=2)
-        return LIMIT_IN_FORCE, self._owned_index(rows["step"][keep]), [scalars]
+        return LIMIT_IN_FORCE, self._owned_index(steps[keep]), [scalars]
 
     def send_source_damage(self, source: str, damage) -> None:
         """Record that this recording was made from a damaged log (``convert --allow-damaged``)."""
@@ -562,10 +570,10 @@ def _scalars_descriptor():
     return _SCALARS[0]
 
 
-def _plot_descriptor(component: str):
-    """The descriptor of a plot's series in SAMPLES: ``component`` of the plots archetype (see rerun_layout)."""
-    archetype, name = component.split(":")
-    return next(iter(rr.DynamicArchetype.columns(archetype=archetype, components={name: np.zeros(1)}))).descriptor
+def _plot_descriptor(component: str) -> rr.ComponentDescriptor:
+    """The descriptor of a plot's series in SAMPLES: ``component`` of the plots archetype (see rerun_layout), as
+    rr.DynamicArchetype would make it."""
+    return rr.ComponentDescriptor(component, archetype=component.split(":")[0])
 
 
 def _any_value_descriptor(name: str):
@@ -604,6 +612,11 @@ class _Block:
         self.n = n
         self._offsets = offsets  # shared by the blocks of one length (never written after it is made)
         self._buffers: list[tuple[int, pa.Buffer]] = []
+
+    def finish(self, n: int) -> None:
+        """The block holds ``n`` rows (fewer than it was made for: its arrays are of their first ``n``)."""
+        if n != self.n:
+            self.n, self._offsets = n, {}
 
     def empty_bytes(self, nbytes: int) -> np.ndarray:
         buffer = pa.allocate_buffer(max(nbytes, 1))  # 64-byte aligned
