@@ -15,6 +15,7 @@ are per second. (The viewer's font has no combining hat: names say θ, and kx_ha
 
 from __future__ import annotations
 
+import functools
 import uuid
 from typing import NamedTuple
 
@@ -176,7 +177,14 @@ def plotted_fields(plots) -> set[str]:
 
 
 def blueprint(info: RunInfo) -> rrb.Blueprint:
-    """The layout embedded in every recording: six plot panels, the state lanes, the event log.
+    """The layout embedded in every recording: six plot panels, the state lanes, the event log (one object per
+    estimate dimension and simulated flag: it is the same for every run that shares them)."""
+    return _blueprint(info.p, info.simulated)
+
+
+@functools.cache
+def _blueprint(p: int, simulated: bool) -> rrb.Blueprint:
+    """The layout of :func:`blueprint`.
 
     A panel draws the entities under its origin (limits, thresholds, bounds, reset markers) and its
     sample series, which are a component of SAMPLES (:func:`plot_component`): one chunk per block
@@ -186,7 +194,7 @@ def blueprint(info: RunInfo) -> rrb.Blueprint:
     inf = rrb.TimeRangeBoundary.infinite()
     whole = rrb.TimeAxis(view_range=rrb.TimeRange(start=inf, end=inf))  # x axis = whole run
     ranges = [rrb.VisibleTimeRange(TIMELINE, start=inf, end=inf)]
-    plots = plot_entities(info.p, info.simulated)
+    plots = plot_entities(p, simulated)
 
     def series(panel: Panel):
         lines = [
@@ -234,6 +242,9 @@ _LAYOUT_IDS = uuid.UUID("0c7b9e4e-3f1a-5d6b-9a2e-41f0d8c5b7a3")
 def _stable_ids(node, path: str) -> None:
     """Ids by position in the layout instead of the SDK's uuid4: the same layout is the same bytes."""
     node.id = uuid.uuid5(_LAYOUT_IDS, path)
+    for entity, visualizers in (getattr(node, "visualizer_overrides", None) or {}).items():  # a view's lines
+        for i, visualizer in enumerate(visualizers if isinstance(visualizers, list) else [visualizers]):
+            visualizer.id = uuid.uuid5(_LAYOUT_IDS, f"{path}:{entity}:{i}")
     if isinstance(node, rrb.Container):  # a view's contents are entity queries, not children
         for i, child in enumerate(node.contents):
             _stable_ids(child, f"{path}/{i}")
