@@ -266,7 +266,8 @@ def _samples(tables, dtype: np.dtype, simulated: bool, path: Path, problems: lis
             raise LogFormatError(f"entity {holder} has no column {name!r}", path=str(path))
         column = table.column(name).combine_chunks()
         if not (np.diff(column.offsets.to_numpy()) == len(fields)).all():
-            raise LogFormatError(f"entity {holder} column {name!r}: expected {len(fields)} scalars per row", path=str(path))
+            expected = f"expected {len(fields)} scalars per row"
+            raise LogFormatError(f"entity {holder} column {name!r}: {expected}", path=str(path))
         if column.values.type != pa.float64() or column.values.null_count:
             found = f"{column.values.null_count} null value(s)" if column.values.type == pa.float64() else column.type
             raise LogFormatError(

@@ -212,3 +212,44 @@ def test_archive_values_of_another_type_or_null_are_refused(e_values, message):
     table = pa.table({"record": pa.ListArray.from_arrays(pa.array([0, 1], pa.int32()), struct)})
     with pytest.raises(LogFormatError, match=message):
         _records(table, dtype, Path("x.rrd"), "mrac/samples")
+
+
+def _sample_tables(rrd):
+    """The temporal tables of ``rrd`` as read_rrd sees them (each with its index:step), and its sample dtype."""
+    from mrac_telemetry.record_layout import sample_dtype
+    from mrac_telemetry.sinks.rerun_reader import _tables, _with_steps
+
+    tables = _tables(rrd, [])[1]
+    return _with_steps(tables, 10_000_000, rrd), sample_dtype(2)
+
+
+@pytest.mark.parametrize(
+    "column, message",
+    [
+        (None, "entity mrac/samples has no column 'plots:score'"),
+        (pa.array([[0.5, 0.5]], pa.list_(pa.float64())), "column 'plots:score': expected 1 scalars per row"),
+        (pa.array([[0.5]], pa.list_(pa.float32())), "column 'plots:score': expected float64 scalars, found"),
+        (pa.array([[None]], pa.list_(pa.float64())), "column 'plots:score': expected float64 scalars, found 1 null"),
+    ],
+)
+def test_plot_series_of_another_shape_or_type_are_refused(seed_recording, column, message):
+    """A plot's component of mrac/samples that is missing, of another width or type, or null, raises naming it."""
+    from mrac_telemetry.sinks.rerun_reader import _samples
+
+    tables, dtype = _sample_tables(seed_recording.rrd)
+    table = tables["/mrac/samples"].slice(0, 1)
+    at = table.column_names.index(plot_component("plots/score/J"))
+    name = table.field(at).name
+    tables["/mrac/samples"] = table.remove_column(at) if column is None else table.set_column(at, name, column)
+    with pytest.raises(LogFormatError, match=message):
+        _samples(tables, dtype, True, seed_recording.rrd, [])
+
+
+def test_a_time_between_steps_is_refused():
+    """On a recording with the t timeline alone, a time that is not a whole number of steps raises naming it."""
+    from mrac_telemetry.sinks.rerun_reader import _with_steps
+
+    table = pa.table({"index:t": pa.array([0, 10, 25], pa.duration("ns"))})
+    with pytest.raises(LogFormatError, match="entity /mrac/samples row 2: time 25 ns on timeline t is not a whole"):
+        _with_steps({"/mrac/samples": table}, 10, Path("x.rrd"))
+    assert _with_steps({"/e": table.slice(0, 2)}, 10, Path("x.rrd"))["/e"].column("index:step").to_pylist() == [0, 1]
