@@ -129,7 +129,8 @@ def theta_colors(p: int) -> list[int]:
 
 
 def plot_entities(p: int, simulated: bool) -> dict[str, tuple[list[str], list[str], list[int]]]:
-    """entity -> (sample fields or field[i], series names, colors)."""
+    """plot -> (sample fields or field[i], series names, colors). A plot's key is its entity in recordings of
+    earlier writers and names its component of SAMPLES (:func:`plot_component`) in today's."""
     tracking = (["y", "x_m", "r"], ["y (measured)", "x_m (reference model)", "r (reference)"], [BLUE, ORANGE, GRAY])
     if simulated:
         tracking = tuple(a + [b] for a, b in zip(tracking, ["x", "x (true state)", GREEN], strict=True))

@@ -1,6 +1,7 @@
 """Reads a recording written by :class:`~.rerun_sink.RerunSink` back into records: :func:`read_rrd`.
 
-The plot entities plus ``mrac/samples`` hold every field of every sample, bit for bit;
+``mrac/samples`` (with the plot entities, in recordings of earlier writers) holds every field of every
+sample, bit for bit;
 ``mrac/events`` every field of every event record; the recording properties hold the
 config TOML and hash, the scenario and the run metadata. Event windows are re-cut from
 the samples by step, exactly as the writer cut them (``mrac/windows`` has their counts).

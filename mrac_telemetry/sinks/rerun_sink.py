@@ -1,17 +1,20 @@
 """Streams a run into a Rerun recording (.rrd): plots with a ready layout, and a lossless archive.
 
-Samples go out with ``send_columns``, one multi-series entity per panel of
-:mod:`.rerun_layout`, ``FLUSH_ROWS`` rows per call. The plot entities plus
-``mrac/samples`` (the fields no plot shows, in one ``record`` column: a struct per row)
-hold every field of every sample, bit for bit; ``mrac/events`` every field of every event
+Samples go out with ``send_columns``, ``FLUSH_ROWS`` rows per call, as one chunk of
+``mrac/samples`` on the one timeline ``t``: the fields no plot shows in one ``record``
+column (a struct per row) and each plot's series in a component of its own
+(:func:`.rerun_layout.plot_component`, drawn by the blueprint's views). Together they hold
+every field of every sample, bit for bit; ``mrac/events`` every field of every event
 record; the recording properties hold the config TOML and hash, the scenario and the run
 metadata.
 
-Speed: the SDK's file writer (one thread: Arrow IPC, LZ4, write) is the bottleneck, so a
-block's columns are built while the writer is on the previous block, in Arrow's own memory
-(:class:`_Block`), and are as few as the layout allows (one struct column, not one column
-per field). The file has no footer (the SDK's chunk manifest grows in memory with the run):
-it is a plain stream, read by scanning, as the reproducible form always was.
+Speed: the SDK's file writer (one thread: Arrow IPC, LZ4, write) is the bottleneck, and its
+time goes with the bytes it compresses, so a block is one chunk (one set of row ids, times
+and offsets, not one per plot) and one struct column, not one column per field; its columns
+are gathered straight from the records written into Arrow's own memory (:class:`_Block`)
+while the writer is on the previous block. The file has no footer (the SDK's chunk manifest
+grows in memory with the run): it is a plain stream, read by scanning, as the reproducible
+form always was.
 """
 
 from __future__ import annotations

@@ -8,6 +8,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
+from support import ROOT
 from telemetry.telemetry_support import rrd_chunks, rrd_verify, same_bytes
 
 from mrac_telemetry.errors import LogFormatError
@@ -253,3 +254,17 @@ def test_a_time_between_steps_is_refused():
     with pytest.raises(LogFormatError, match="entity /mrac/samples row 2: time 25 ns on timeline t is not a whole"):
         _with_steps({"/mrac/samples": table}, 10, Path("x.rrd"))
     assert _with_steps({"/e": table.slice(0, 2)}, 10, Path("x.rrd"))["/e"].column("index:step").to_pylist() == [0, 1]
+
+
+def test_recording_of_the_previous_layout_reads_as_a_new_one(tmp_path, monkeypatch):
+    """A recording with plot entities and the step timeline (tests/golden/rrd_layout_2) reads back the very
+    samples and events that the same run recorded now (one chunk per block, t alone) reads back."""
+    from mrac_telemetry.cli import main
+
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
+    args = ["run", "--scenario", "bias", "--config", "recommended", "--duration", "4", "--no-mcap"]
+    assert main([*args, "--out", str(tmp_path)]) == 0
+    then = read_rrd(ROOT / "tests" / "golden" / "rrd_layout_2" / "bias_4s.rrd")
+    now = read_rrd(tmp_path / "run.rrd")
+    assert then.damage is None and now.damage is None and len(then.samples) == 400
+    assert same_bytes(then.samples, now.samples) and same_bytes(then.events, now.events)
