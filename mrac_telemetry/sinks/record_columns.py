@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import SchemaError
 from ..kernel._jit import jit
 from .mcap_decode import _load8, _store8
 
@@ -99,7 +100,7 @@ class ColumnLayout:
         """Rows ``at`` to ``at + len(records)`` of ``out`` (a buffer of :attr:`size` bytes) from ``records``."""
         records = np.ascontiguousarray(records)
         if records.dtype != self.dtype or at + len(records) > self.n:
-            raise ValueError(f"records of {records.dtype} at row {at}: the layout is of {self.n} rows of {self.dtype}")
+            raise SchemaError(f"records of {records.dtype} at row {at}: the layout is of {self.n} rows of {self.dtype}")
         table = self._table
         if at:
             table = table.copy()

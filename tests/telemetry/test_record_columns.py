@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from mrac_telemetry.errors import SchemaError
 from mrac_telemetry.record_layout import sample_dtype
-from mrac_telemetry.sinks.record_columns import gather
+from mrac_telemetry.sinks.record_columns import ColumnLayout, gather
 
 
 def _records(n: int) -> np.ndarray:
@@ -37,3 +39,16 @@ def test_matrices_hold_their_entries_as_float64_columns():
     expected = np.column_stack([records["y"], records["theta"][:, 1], records["step"], records["theta"][:, 0]])
     assert matrices["m"].shape == (257, 4) and matrices["m"].flags.c_contiguous
     assert matrices["m"].tobytes() == expected.astype(np.float64).tobytes()
+
+
+def test_layout_refuses_records_past_its_rows_or_of_another_dtype():
+    """ColumnLayout.scatter writes only inside its buffer: more rows than it holds, or other records, raise."""
+    dtype = np.dtype([("a", "<f8"), ("b", "<i4")])
+    layout = ColumnLayout(dtype, ["a", "b"], {}, 4)
+    out = np.zeros(layout.size, np.uint8)
+    layout.scatter(np.ones(2, dtype), out, 2)
+    assert layout.views(out, 4)[0]["a"].tolist() == [0.0, 0.0, 1.0, 1.0]
+    with pytest.raises(SchemaError, match="at row 3"):
+        layout.scatter(np.ones(2, dtype), out, 3)
+    with pytest.raises(SchemaError, match="the layout is of 4 rows"):
+        layout.scatter(np.ones(1, np.dtype([("a", "<f8")])), out, 0)
