@@ -14,7 +14,8 @@ has this module rewrite the closed file message by message:
 * the blueprint store id becomes one derived from the recording id, and its ``log_time``
   timeline (the SDK's clock) SOURCE_DATE_EPOCH;
 * within each store, data messages are ordered by (entity, static first, first time on
-  each timeline but ``log_time``), ties in file order (the writer thread's own order);
+  each timeline but ``log_time``, column names), ties in file order (the writer thread's own
+  order);
 * chunk payloads are decompressed, their ids patched in place (same lengths) and
   recompressed with pyarrow's LZ4 (a valid LZ4 block: every reader decodes it);
 * the footer is dropped: the file is a plain stream (Rerun reads it by scanning; the
@@ -155,7 +156,10 @@ def _chunk(payload_fields, ids: _Ids) -> tuple[tuple, list]:
     for i, field in enumerate(table.schema):  # timelines, not components of the same name ("step")
         if (field.metadata or {}).get(b"rerun:kind") == b"index" and field.name != "log_time" and table.num_rows:
             times.append((field.name, int(table.column(i).cast(pa.int64())[0].as_py())))
-    key = (entity, 1 if times else 0, tuple(sorted(times)))
+    # the components last: the blueprint logs a view's line visualizer as two chunks of one entity path (its
+    # instruction and its overrides), whose order in the file varies run to run
+    components = tuple(sorted(name for name in table.column_names if name != _ROW_ID))
+    key = (entity, 1 if times else 0, tuple(sorted(times)), components)
     return key, [raw, old_id, values, payload_fields, table]
 
 
