@@ -15,16 +15,23 @@ are per second. (The viewer's font has no combining hat: names say θ, and kx_ha
 
 from __future__ import annotations
 
+import functools
 import uuid
 from typing import NamedTuple
 
+import numpy as np
+import rerun as rr
 import rerun.blueprint as rrb
+from rerun.blueprint.encodings import ComponentSourceKind, VisualizerComponentMapping
 
 from ..config import PARAMETER_NAMES
 from ..record_layout import TERM_NAMES
 from ..telemetry.sink import RunInfo
 
 APP_ID = "mrac_telemetry"
+#: The one timeline: step * dt_ns as a duration (exact integer ns). Recordings of earlier writers carry a "step"
+#: sequence timeline on every entity as well (the reader reads both; a record's step is also one of its fields)
+TIMELINE = "t"
 SAMPLES = "mrac/samples"
 #: The component of SAMPLES holding a sample's fields no plot holds: a list of one struct per row (older
 #: recordings hold one AnyValues column per field instead; the reader reads both)
@@ -35,12 +42,12 @@ INPUTS = "mrac/inputs"  # a rig's journalled kernel inputs of dropped samples (o
 DIGESTS = "mrac/digests"  # per block of samples: first and last step, count, crc32 of the records
 
 
-def block_digest(rows) -> int:
-    """crc32 of sample records with their padding bytes zeroed (the reader rebuilds padding as zeros).
+def block_digest(rows, crc: int = 0) -> int:
+    """crc32 of sample records with their padding bytes zeroed (the reader rebuilds padding as zeros), continuing
+    ``crc`` (the crc of the records before them: a block's digest can be summed piece by piece).
 
     Records whose padding is already zero (the kernel's) are summed as they are, without a copy.
     """
-    import numpy as np
     from isal.isal_zlib import crc32  # zlib's crc32, faster
 
     rows = np.ascontiguousarray(rows)
@@ -49,7 +56,7 @@ def block_digest(rows) -> int:
         rows = rows.copy()
         for name in padding:
             rows[name] = 0
-    return crc32(rows.view(np.uint8))
+    return crc32(rows.view(np.uint8), crc)
 
 
 # 0xRRGGBBAA
@@ -122,7 +129,8 @@ def theta_colors(p: int) -> list[int]:
 
 
 def plot_entities(p: int, simulated: bool) -> dict[str, tuple[list[str], list[str], list[int]]]:
-    """entity -> (sample fields or field[i], series names, colors)."""
+    """plot -> (sample fields or field[i], series names, colors). A plot's key is its entity in recordings of
+    earlier writers and names its component of SAMPLES (:func:`plot_component`) in today's."""
     tracking = (["y", "x_m", "r"], ["y (measured)", "x_m (reference model)", "r (reference)"], [BLUE, ORANGE, GRAY])
     if simulated:
         tracking = tuple(a + [b] for a, b in zip(tracking, ["x", "x (true state)", GREEN], strict=True))
@@ -149,21 +157,65 @@ def plot_entities(p: int, simulated: bool) -> dict[str, tuple[list[str], list[st
     }
 
 
+def plot_component(entity: str) -> str:
+    """The component of SAMPLES holding the series of the plot entity ``entity`` (one list of them per row): its
+    panel's, ``plots:<panel>``. (Recordings of earlier writers hold them on the plot entity itself, as
+    ``Scalars:scalars``; the reader reads both.)"""
+    return PLOT_ARCHETYPE + ":" + _panel(entity).origin.split("/", 1)[1]
+
+
+PLOT_ARCHETYPE = "plots"
+
+
+def _panel(entity: str) -> Panel:
+    """The panel whose view shows ``entity`` (entities live under their panel's origin)."""
+    return next(panel for panel in PANELS if entity == panel.origin or entity.startswith(panel.origin + "/"))
+
+
 def plotted_fields(plots) -> set[str]:
     """Sample fields the plot entities hold in full (vectors are plotted component by component)."""
     return {f.split("[")[0] for fields, _, _ in plots.values() for f in fields}
 
 
 def blueprint(info: RunInfo) -> rrb.Blueprint:
-    """The layout embedded in every recording: six plot panels, the state lanes, the event log."""
+    """The layout embedded in every recording: six plot panels, the state lanes, the event log (one object per
+    estimate dimension and simulated flag: it is the same for every run that shares them)."""
+    return _blueprint(info.p, info.simulated)
+
+
+@functools.cache
+def _blueprint(p: int, simulated: bool) -> rrb.Blueprint:
+    """The layout of :func:`blueprint`.
+
+    A panel draws the entities under its origin (limits, thresholds, bounds, reset markers) and its
+    sample series, which are a component of SAMPLES (:func:`plot_component`): one chunk per block
+    holds every series of every panel and the archive, so the file carries one set of row ids and
+    times per block instead of one per plot. Its lines take their names and colors from the view.
+    """
     inf = rrb.TimeRangeBoundary.infinite()
     whole = rrb.TimeAxis(view_range=rrb.TimeRange(start=inf, end=inf))  # x axis = whole run
-    ranges = [rrb.VisibleTimeRange(tl, start=inf, end=inf) for tl in ("t", "step")]
+    ranges = [rrb.VisibleTimeRange(TIMELINE, start=inf, end=inf)]
+    plots = plot_entities(p, simulated)
 
     def series(panel: Panel):
+        lines = [
+            rr.SeriesLines(names=names, colors=np.array(colors, np.uint32)).visualizer(
+                mappings=[
+                    VisualizerComponentMapping(
+                        target="Scalars:scalars",
+                        source_kind=ComponentSourceKind.SourceComponent,
+                        source_component=plot_component(entity),
+                    )
+                ]
+            )
+            for entity, (_, names, colors) in plots.items()
+            if _panel(entity) == panel
+        ]
         return rrb.TimeSeriesView(
             origin=panel.origin,
             name=panel.name,
+            contents=["$origin/**", "/" + SAMPLES],
+            overrides={"/" + SAMPLES: lines},  # only these: the archive's other components are not drawn
             time_ranges=ranges,
             axis_x=whole,
             plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True),
@@ -178,7 +230,7 @@ def blueprint(info: RunInfo) -> rrb.Blueprint:
             rrb.TextLogView(origin="events", name="Events"),
             row_shares=[8, 2, 2],  # the plots' legends (the theta panel's has 3p + p entries) fit uncut
         ),
-        rrb.TimePanel(timeline="t", play_state="paused", state="collapsed"),
+        rrb.TimePanel(timeline=TIMELINE, play_state="paused", state="collapsed"),
         collapse_panels=True,
     )
     _stable_ids(layout.root_container, "root")
@@ -191,6 +243,9 @@ _LAYOUT_IDS = uuid.UUID("0c7b9e4e-3f1a-5d6b-9a2e-41f0d8c5b7a3")
 def _stable_ids(node, path: str) -> None:
     """Ids by position in the layout instead of the SDK's uuid4: the same layout is the same bytes."""
     node.id = uuid.uuid5(_LAYOUT_IDS, path)
+    for entity, visualizers in (getattr(node, "visualizer_overrides", None) or {}).items():  # a view's lines
+        for i, visualizer in enumerate(visualizers if isinstance(visualizers, list) else [visualizers]):
+            visualizer.id = uuid.uuid5(_LAYOUT_IDS, f"{path}:{entity}:{i}")
     if isinstance(node, rrb.Container):  # a view's contents are entity queries, not children
         for i, child in enumerate(node.contents):
             _stable_ids(child, f"{path}/{i}")

@@ -1,17 +1,20 @@
 """Streams a run into a Rerun recording (.rrd): plots with a ready layout, and a lossless archive.
 
-Samples go out with ``send_columns``, one multi-series entity per panel of
-:mod:`.rerun_layout`, ``FLUSH_ROWS`` rows per call. The plot entities plus
-``mrac/samples`` (the fields no plot shows, in one ``record`` column: a struct per row)
-hold every field of every sample, bit for bit; ``mrac/events`` every field of every event
+Samples go out with ``send_columns``, ``FLUSH_ROWS`` rows per call, as one chunk of
+``mrac/samples`` on the one timeline ``t``: the fields no plot shows in one ``record``
+column (a struct per row) and each plot's series in a component of its own
+(:func:`.rerun_layout.plot_component`, drawn by the blueprint's views). Together they hold
+every field of every sample, bit for bit; ``mrac/events`` every field of every event
 record; the recording properties hold the config TOML and hash, the scenario and the run
 metadata.
 
-Speed: the SDK's file writer (one thread: Arrow IPC, LZ4, write) is the bottleneck, so a
-block's columns are built while the writer is on the previous block, in Arrow's own memory
-(:class:`_Block`), and are as few as the layout allows (one struct column, not one column
-per field). The file has no footer (the SDK's chunk manifest grows in memory with the run):
-it is a plain stream, read by scanning, as the reproducible form always was.
+Speed: the SDK's file writer (one thread: Arrow IPC, LZ4, write) is the bottleneck, and its
+time goes with the bytes it compresses, so a block is one chunk (one set of row ids, times
+and offsets, not one per plot) and one struct column, not one column per field; its columns
+are gathered straight from the records written into Arrow's own memory (:class:`_Block`)
+while the writer is on the previous block. The file has no footer (the SDK's chunk manifest
+grows in memory with the run): it is a plain stream, read by scanning, as the reproducible
+form always was.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from ..config import Config
 from ..record_layout import MODE_NAMES, RESET_KINDS, sample_dtype
 from ..telemetry.events import EventWindow, TypedEvent
 from ..telemetry.sink import RunInfo, RunSummary, interruption_statement, source_date_epoch
-from .record_columns import gather
+from .record_columns import ColumnLayout, gather
 from .rerun_layout import (
     APP_ID,
     DIGESTS,
@@ -49,12 +52,14 @@ from .rerun_layout import (
     RED,
     RESET_COLOR,
     SAMPLES,
+    TIMELINE,
     TRUTH_COLORS,
     WINDOWS,
     block_digest,
     blueprint,
     lighter,
     parameter_names,
+    plot_component,
     plot_entities,
     plotted_fields,
     theta_colors,
@@ -151,13 +156,16 @@ class RerunSink:
         cfg = info.config
         self._p = info.p
         self._dt_ns = info.dt_ns
-        self._buffer = np.zeros(self.flush_rows, sample_dtype(self._p))
-        self._fill = 0
+        self._dtype = sample_dtype(self._p)
         self._mode = None
         self._plots = plot_entities(self._p, info.simulated)
         self._skip = plotted_fields(self._plots)  # the archive holds only what no plot holds
-        self._archived = _archived(self._buffer.dtype, self._skip)
+        self._archived = _archived(self._dtype, self._skip)
         self._plot_fields = {entity: fields for entity, (fields, _, _) in self._plots.items()}
+        # the block being filled: its columns, gathered straight from the records written (no copy of them)
+        self._layout = ColumnLayout(self._dtype, self._archived, self._plot_fields, self.flush_rows)
+        self._block, self._fill, self._digest = None, 0, 0
+        self._plot_columns = {entity: _plot_descriptor(plot_component(entity)) for entity in self._plots}
         self._record = _any_value_descriptor(RECORD)
         self._digests = {name: _any_value_descriptor(name) for name in ("first_step", "last_step", "count", "crc32")}
         self._state = next(iter(rr.StateChange.columns(state=["0"]))).descriptor
@@ -191,8 +199,6 @@ class RerunSink:
         rec.send_property(
             "config", rr.TextDocument(f"```toml\n{toml}```\n\nsha256 `{cfg.hash}`", media_type="text/markdown")
         )
-        for entity, (_, names, colors) in self._plots.items():
-            rec.log(entity, rr.SeriesLines(names=names, colors=_colors(colors)), static=True)
         self._control_limit = cfg.plant.control_limit
         rec.log(
             LIMIT_IN_FORCE,
@@ -284,13 +290,19 @@ class RerunSink:
     # ---------------------------------------------------------------- stream
 
     def write_samples(self, samples: np.ndarray) -> None:
+        if samples.dtype != self._dtype:
+            converted = np.zeros(len(samples), self._dtype)
+            converted[...] = samples  # by position, as numpy assigns records
+            samples = converted
         i = 0
-        same = samples.dtype == self._buffer.dtype and samples.flags.c_contiguous
-        target = self._buffer.view(np.uint8).reshape(len(self._buffer), -1) if same else self._buffer
-        source = samples.view(np.uint8).reshape(len(samples), -1) if same else samples
-        while i < len(samples):  # as bytes when the records are alike (numpy copies records field by field)
+        while i < len(samples):
             take = min(len(samples) - i, self.flush_rows - self._fill)
-            target[self._fill : self._fill + take] = source[i : i + take]
+            piece = samples[i : i + take]
+            if self._block is None:
+                self._block = _Block(self.flush_rows, self._offsets)
+                self._columns_memory = self._block.empty_bytes(self._layout.size)
+            self._layout.scatter(piece, self._columns_memory, self._fill)
+            self._digest = block_digest(piece, self._digest)
             self._fill += take
             i += take
             if self._fill == self.flush_rows:
@@ -326,56 +338,55 @@ class RerunSink:
         is then free."""
         if self._fill == 0:
             return []
-        rows = self._buffer[: self._fill]
-        n = len(rows)
-        block = _Block(n, self._offsets if n == self.flush_rows else {})
-        steps = block.empty(n, np.int64)
-        steps[:] = rows["step"]
+        n, block = self._fill, self._block
+        block.finish(n)
+        columns, plots = self._layout.views(self._columns_memory, n)
+        steps = columns["step"]
         times = block.empty(n, np.int64)
         np.multiply(steps, self._dt_ns, out=times)  # exact integer ns
-        columns, plots = gather(rows, self._archived, self._plot_fields, allocate=block.empty_bytes)
-        index = [_Index("step", block.values(steps)), _Index("t", block.values(times, pa.duration("ns")))]
-        calls = [(entity, index, [block.scalars(values)]) for entity, values in plots.items()]
-        calls.append(self._limit_in_force(rows))
-        mode = rows["mode"]
+        index = [_Index(TIMELINE, block.values(times, pa.duration("ns")))]
+        # one chunk: the archive and every plot's series (the blueprint's views draw them from here)
+        archive = [_Column(self._record, block.records(columns, self._archived))]
+        archive += [_Column(self._plot_columns[entity], block.lists(values)) for entity, values in plots.items()]
+        calls = [(SAMPLES, index, archive), self._limit_in_force(steps, columns["u_limit"])]
+        mode = columns["mode"]
         change = np.flatnonzero(np.diff(mode)) + 1
         if self._mode is None or mode[0] != self._mode:
             change = np.r_[0, change]
         if len(change):
             states = pa.array([str(int(m)) for m in mode[change]], pa.utf8())
-            calls.append(("lanes/mode", self._owned_index(rows["step"][change]), [_owned_column(self._state, states)]))
+            calls.append(("lanes/mode", self._owned_index(steps[change]), [_owned_column(self._state, states)]))
         self._mode = int(mode[-1])
-        calls.append((SAMPLES, index, [_Column(self._record, block.records(columns, self._archived))]))
-        digest = block_digest(rows)
-        del columns, plots, steps, times  # numpy views of the block's memory: the arrays hold it now
-        digests = {"first_step": rows["step"][0], "last_step": rows["step"][-1], "count": n, "crc32": digest}
+        digests = {"first_step": steps[0], "last_step": steps[-1], "count": n, "crc32": self._digest}
         calls.append(  # lets the reader find a block whose bytes changed (the .rrd has no checksum)
             (
                 DIGESTS,
-                self._owned_index(rows["step"][-1:]),
+                self._owned_index(steps[-1:]),
                 [_owned_column(self._digests[k], pa.array([int(v)], pa.int64())) for k, v in digests.items()],
             )
         )
-        self._fill = 0
+        del columns, plots, steps, times, mode  # numpy views of the block's memory: the arrays hold it now
+        self._block = self._columns_memory = None
+        self._fill, self._digest = 0, 0
         return calls
 
     def _owned_index(self, steps) -> list[_Index]:
-        """The two timelines of ``steps`` (step; t, exact integer ns) in Arrow's memory (see _Block: none of a
+        """The timeline of ``steps`` (t, exact integer ns: step * dt_ns) in Arrow's memory (see _Block: none of a
         block's arrays is numpy's)."""
         steps = np.asarray(steps, np.int64).reshape(-1)  # an event record's step is one row: a list of one
-        return [_Index("step", _owned(steps)), _Index("t", _owned(steps * self._dt_ns, pa.duration("ns")))]
+        return [_Index(TIMELINE, _owned(steps * self._dt_ns, pa.duration("ns")))]
 
-    def _limit_in_force(self, rows: np.ndarray) -> tuple:
+    def _limit_in_force(self, steps: np.ndarray, u_limit: np.ndarray) -> tuple:
         """The send_columns call of +/- min(u_limit, control_limit) at its breakpoints: the block's first and
         last rows and both rows around each change. Drawn as lines, they are the very polyline of one
         point per sample (between breakpoints the value is constant), at a few points per block."""
-        limit = np.minimum(rows["u_limit"], self._control_limit)
+        limit = np.minimum(u_limit, self._control_limit)
         limit = np.where(np.isfinite(limit), limit, np.nan)  # no limit at all: no line
         change = np.flatnonzero(limit[1:].view(np.int64) != limit[:-1].view(np.int64))  # bitwise: NaN too
-        keep = np.unique(np.concatenate([[0, len(rows) - 1], change, change + 1]))
+        keep = np.unique(np.concatenate([[0, len(steps) - 1], change, change + 1]))
         values = _owned(np.column_stack([limit[keep], -limit[keep]]).reshape(-1))
         scalars = _owned_column(_scalars_descriptor(), values, width=2)
-        return LIMIT_IN_FORCE, self._owned_index(rows["step"][keep]), [scalars]
+        return LIMIT_IN_FORCE, self._owned_index(steps[keep]), [scalars]
 
     def send_source_damage(self, source: str, damage) -> None:
         """Record that this recording was made from a damaged log (``convert --allow-damaged``)."""
@@ -562,6 +573,12 @@ def _scalars_descriptor():
     return _SCALARS[0]
 
 
+def _plot_descriptor(component: str) -> rr.ComponentDescriptor:
+    """The descriptor of a plot's series in SAMPLES: ``component`` of the plots archetype (see rerun_layout), as
+    rr.DynamicArchetype would make it."""
+    return rr.ComponentDescriptor(component, archetype=component.split(":")[0])
+
+
 def _any_value_descriptor(name: str):
     """The descriptor rr.AnyValues.columns gives a column ``name``."""
     return next(iter(rr.AnyValues.columns(**{name: np.zeros(1)}))).descriptor
@@ -598,6 +615,11 @@ class _Block:
         self.n = n
         self._offsets = offsets  # shared by the blocks of one length (never written after it is made)
         self._buffers: list[tuple[int, pa.Buffer]] = []
+
+    def finish(self, n: int) -> None:
+        """The block holds ``n`` rows (fewer than it was made for: its arrays are of their first ``n``)."""
+        if n != self.n:
+            self.n, self._offsets = n, {}
 
     def empty_bytes(self, nbytes: int) -> np.ndarray:
         buffer = pa.allocate_buffer(max(nbytes, 1))  # 64-byte aligned
@@ -641,9 +663,6 @@ class _Block:
             children.append(values if column.ndim == 1 else pa.FixedSizeListArray.from_arrays(values, column.shape[1]))
         records = pa.StructArray.from_arrays(children, names=names)
         return pa.Array.from_buffers(pa.list_(records.type), self.n, [None, self._offsets_of(1)], children=[records])
-
-    def scalars(self, view: np.ndarray) -> _Column:
-        return _Column(_scalars_descriptor(), self.lists(view))
 
 
 def _archived(dtype: np.dtype, skip=frozenset()) -> list[str]:

@@ -8,11 +8,13 @@ import numpy as np
 import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
+from support import ROOT
 from telemetry.telemetry_support import rrd_chunks, rrd_verify, same_bytes
 
 from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.sinks.mcap_reader import read_mcap
 from mrac_telemetry.sinks.rerun_convert import write_rrd
+from mrac_telemetry.sinks.rerun_layout import TIMELINE, plot_component, plot_entities
 from mrac_telemetry.sinks.rerun_reader import read_rrd
 from mrac_telemetry.telemetry.events import cut_windows
 
@@ -53,14 +55,28 @@ def test_recording_embeds_its_blueprint(seed_recording):
     assert [b.application_id for b in reader.blueprints()] == ["mrac_telemetry"]
 
 
-def test_plot_entities_hold_the_plotted_signals(seed_recording):
-    """The score panel's J series is the J of every sample, against the exact integer-ns time."""
+def test_sample_chunks_hold_the_plotted_signals(seed_recording):
+    """The score panel's J series (a component of mrac/samples) is the J of every sample, against the exact
+    integer-ns time of the one timeline."""
     chunks = rrd_chunks(seed_recording.rrd)
-    batches = [c.to_record_batch() for c in chunks if c.entity_path == "/plots/score/J" and not c.is_static]
-    table = pa.Table.from_batches(batches).sort_by("step")
+    batches = [c.to_record_batch() for c in chunks if c.entity_path == "/mrac/samples" and not c.is_static]
+    table = pa.Table.from_batches(batches).sort_by("t")
     samples = seed_recording.reference.samples
-    assert np.array_equal(table.column("Scalars:scalars").combine_chunks().values.to_numpy(), samples["J"])
+    score = table.column(plot_component("plots/score/J")).combine_chunks()
+    assert score.type.value_type == pa.float64() and np.array_equal(score.values.to_numpy(), samples["J"])
     assert np.array_equal(table.column("t").cast(pa.int64()).to_numpy(), samples["step"] * 10_000_000)
+
+
+def test_every_chunk_has_the_one_timeline(seed_recording):
+    """Every temporal chunk is on timeline t alone (no step timeline: the step is t / dt_ns and a record field)."""
+    timelines = {
+        field.name
+        for chunk in rrd_chunks(seed_recording.rrd)
+        if not chunk.is_static
+        for field in chunk.to_record_batch().schema
+        if (field.metadata or {}).get(b"rerun:kind") == b"index"
+    }
+    assert timelines == {TIMELINE}
 
 
 def test_converted_mcap_is_the_same_recording(fault_recording, tmp_path):
@@ -115,7 +131,8 @@ def test_a_cut_rrd_that_fails_to_decode_names_the_users_file(tmp_path):
 
 
 def test_sample_archive_is_one_struct_column(seed_recording):
-    """mrac/samples holds the unplotted fields as one `record` column (a struct per row), not a column per field."""
+    """mrac/samples holds the unplotted fields as one `record` column (a struct per row), not a column per field,
+    beside one column per plot."""
     batches = [c.to_record_batch() for c in rrd_chunks(seed_recording.rrd) if c.entity_path == "/mrac/samples"]
     components = {
         field.name
@@ -123,7 +140,7 @@ def test_sample_archive_is_one_struct_column(seed_recording):
         for field in batch.schema
         if (field.metadata or {}).get(b"rerun:kind") != b"index" and field.name != "rerun.controls.RowId"
     }
-    assert components == {"record"}
+    assert components == {"record"} | {plot_component(entity) for entity in plot_entities(2, True)}
     assert batches[0].column("record").type.value_type.get_field_index("e") >= 0
 
 
@@ -215,3 +232,58 @@ def test_archive_values_of_another_type_or_null_are_refused(e_values, message):
     table = pa.table({"record": pa.ListArray.from_arrays(pa.array([0, 1], pa.int32()), struct)})
     with pytest.raises(LogFormatError, match=message):
         _records(table, dtype, Path("x.rrd"), "mrac/samples")
+
+
+def _sample_tables(rrd):
+    """The temporal tables of ``rrd`` as read_rrd sees them (each with its index:step), and its sample dtype."""
+    from mrac_telemetry.record_layout import sample_dtype
+    from mrac_telemetry.sinks.rerun_reader import _tables, _with_steps
+
+    tables = _tables(rrd, [])[1]
+    return _with_steps(tables, 10_000_000, rrd), sample_dtype(2)
+
+
+@pytest.mark.parametrize(
+    "column, message",
+    [
+        (None, "entity mrac/samples has no column 'plots:score'"),
+        (pa.array([[0.5, 0.5]], pa.list_(pa.float64())), "column 'plots:score': expected 1 scalars per row"),
+        (pa.array([[0.5]], pa.list_(pa.float32())), "column 'plots:score': expected float64 scalars, found"),
+        (pa.array([[None]], pa.list_(pa.float64())), "column 'plots:score': expected float64 scalars, found 1 null"),
+    ],
+)
+def test_plot_series_of_another_shape_or_type_are_refused(seed_recording, column, message):
+    """A plot's component of mrac/samples that is missing, of another width or type, or null, raises naming it."""
+    from mrac_telemetry.sinks.rerun_reader import _samples
+
+    tables, dtype = _sample_tables(seed_recording.rrd)
+    table = tables["/mrac/samples"].slice(0, 1)
+    at = table.column_names.index(plot_component("plots/score/J"))
+    name = table.field(at).name
+    tables["/mrac/samples"] = table.remove_column(at) if column is None else table.set_column(at, name, column)
+    with pytest.raises(LogFormatError, match=message):
+        _samples(tables, dtype, True, seed_recording.rrd, [])
+
+
+def test_a_time_between_steps_is_refused():
+    """On a recording with the t timeline alone, a time that is not a whole number of steps raises naming it."""
+    from mrac_telemetry.sinks.rerun_reader import _with_steps
+
+    table = pa.table({"index:t": pa.array([0, 10, 25], pa.duration("ns"))})
+    with pytest.raises(LogFormatError, match="entity /mrac/samples row 2: time 25 ns on timeline t is not a whole"):
+        _with_steps({"/mrac/samples": table}, 10, Path("x.rrd"))
+    assert _with_steps({"/e": table.slice(0, 2)}, 10, Path("x.rrd"))["/e"].column("index:step").to_pylist() == [0, 1]
+
+
+def test_recording_of_the_previous_layout_reads_as_a_new_one(tmp_path, monkeypatch):
+    """A recording with plot entities and the step timeline (tests/golden/rrd_layout_2) reads back the very
+    samples and events that the same run recorded now (one chunk per block, t alone) reads back."""
+    from mrac_telemetry.cli import main
+
+    monkeypatch.setenv("SOURCE_DATE_EPOCH", "1700000000")
+    args = ["run", "--scenario", "bias", "--config", "recommended", "--duration", "4", "--no-mcap"]
+    assert main([*args, "--out", str(tmp_path)]) == 0
+    then = read_rrd(ROOT / "tests" / "golden" / "rrd_layout_2" / "bias_4s.rrd")
+    now = read_rrd(tmp_path / "run.rrd")
+    assert then.damage is None and now.damage is None and len(then.samples) == 400
+    assert same_bytes(then.samples, now.samples) and same_bytes(then.events, now.events)
