@@ -200,9 +200,15 @@ class RerunSink:
             "config", rr.TextDocument(f"```toml\n{toml}```\n\nsha256 `{cfg.hash}`", media_type="text/markdown")
         )
         self._control_limit = cfg.plant.control_limit
-        rec.log(
+        rec.log(  # sent at its breakpoints only: drawn as steps, never averaged with a neighbour in one pixel
             LIMIT_IN_FORCE,
-            rr.SeriesLines(names=LIMIT_IN_FORCE_NAMES, colors=_colors([LIMIT_IN_FORCE_COLOR] * 2), widths=[1.5, 1.5]),
+            rr.SeriesLines(
+                names=LIMIT_IN_FORCE_NAMES,
+                colors=_colors([LIMIT_IN_FORCE_COLOR] * 2),
+                widths=[1.5, 1.5],
+                aggregation_policy="off",
+                interpolation_mode="stepafter",
+            ),
             static=True,
         )
         if info.steps is not None:  # a rig's length is known at its end: its lines are drawn in close()
