@@ -135,6 +135,18 @@ def _sdk_footer_warning_dropped():
                     os.write(2, b"".join(kept))
 
 
+def _limit_in_force_lines() -> rr.SeriesLines:
+    """The limit in force's two lines. It is sent at its breakpoints only: drawn as steps, and never
+    averaged with a neighbouring point in one pixel (the viewer's default drew ramps to half-way values)."""
+    return rr.SeriesLines(
+        names=LIMIT_IN_FORCE_NAMES,
+        colors=_colors([LIMIT_IN_FORCE_COLOR] * 2),
+        widths=[1.5, 1.5],
+        aggregation_policy="off",
+        interpolation_mode="stepafter",
+    )
+
+
 class RerunSink:
     """Streams one run into an .rrd file (bounded buffer of ``flush_rows`` samples)."""
 
@@ -200,17 +212,7 @@ class RerunSink:
             "config", rr.TextDocument(f"```toml\n{toml}```\n\nsha256 `{cfg.hash}`", media_type="text/markdown")
         )
         self._control_limit = cfg.plant.control_limit
-        rec.log(  # sent at its breakpoints only: drawn as steps, never averaged with a neighbour in one pixel
-            LIMIT_IN_FORCE,
-            rr.SeriesLines(
-                names=LIMIT_IN_FORCE_NAMES,
-                colors=_colors([LIMIT_IN_FORCE_COLOR] * 2),
-                widths=[1.5, 1.5],
-                aggregation_policy="off",
-                interpolation_mode="stepafter",
-            ),
-            static=True,
-        )
+        rec.log(LIMIT_IN_FORCE, _limit_in_force_lines(), static=True)
         if info.steps is not None:  # a rig's length is known at its end: its lines are drawn in close()
             self._constant_lines(cfg, info.steps)
         self._lanes(info)
