@@ -69,6 +69,7 @@ from .recycled import recycled_records
 from .zstd_into import decompressed_into_scratch
 
 _FOOTER = struct.Struct("<BQQQI")
+_CHANNEL_ID = struct.Struct("<H")  # a MessageIndex record begins with its channel id
 _DATA_SECTION_OPS = frozenset(
     (
         Opcode.HEADER,
@@ -153,6 +154,10 @@ class _Reader:
         self.channels: dict[int, Any] = {}
         self.metadata: dict[str, dict[str, str]] = {}
         self.chunks: list[ChunkHead] = []
+        # each chunk's channels as its MessageIndex records (or the summary's ChunkIndex) name them: a chunk whose
+        # index names no sample channel gets no room in the shared sample array (samples it does hold still count)
+        self.indexed_channels: dict[int, set[int]] = {}
+        self._indexing: int | None = None  # the offset of the last Chunk record walked: its MessageIndex follow
         self.library = ""
         self.problems: list[str] = []
         self.bytes_lost = 0
@@ -293,6 +298,7 @@ class _Reader:
         """Take one data-section record; True when it ends the data section."""
         end = offset + 9 + length
         if op == Opcode.CHUNK:
+            self._indexing = offset
             try:
                 self.chunks.append(chunk_head(self.buf, offset))
             except ChunkError as exc:
@@ -301,6 +307,10 @@ class _Reader:
                 self._lost(offset, f"{exc}: the chunk is not read")
         elif op in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.METADATA, Opcode.HEADER):
             self._register(op, self.buf[offset + 9 : end], offset)
+        elif op == Opcode.MESSAGE_INDEX and self._indexing is not None and length >= 2:
+            self.indexed_channels.setdefault(self._indexing, set()).add(
+                _CHANNEL_ID.unpack_from(self.buf, offset + 9)[0]
+            )
         elif op == Opcode.ATTACHMENT:
             self._attachment(self.buf[offset + 9 : end], offset)
         elif op == Opcode.DATA_END:
@@ -490,6 +500,9 @@ class _Reader:
                 elif op == Opcode.CHUNK_INDEX:
                     index = parse(op, body)
                     offsets.append(index.chunk_start_offset)
+                    self.indexed_channels.setdefault(index.chunk_start_offset, set()).update(
+                        index.message_index_offsets
+                    )
                     if not self.complete and data_end < index.chunk_start_offset:
                         try:
                             self.chunks.append(chunk_head(self.buf, index.chunk_start_offset))
@@ -589,7 +602,7 @@ class _Reader:
         self._shared = None
         current = decoder is not None and decoder.record.dtype == sample_dtype(decoder.record.dtype["theta"].shape[0])
         if in_place and current:
-            capacities = [decoder.capacity(head.uncompressed_size) for head in self.chunks]
+            capacities = [self._sample_room(decoder, head) for head in self.chunks]
             # the workers write every byte of the samples they decode: the array need not be zeroed, and a
             # log read after another is decoded into memory the process holds (fresh pages cost more, see recycled)
             self._out = self._shared = recycled_records(sum(capacities), decoder.record.dtype)
@@ -616,8 +629,11 @@ class _Reader:
                     return exc, None, None, None
             if decoder is None:
                 return raw, None, None, None
+            capacity = decoder.capacity(head.uncompressed_size)
+            if slot is not None and slot[1] - slot[0] < capacity:  # its index named no samples: room of its own
+                slot = None  # (the main thread may then place none below its slot's end: it moves them, see _append)
             if slot is None:  # a block handed out: recycled once its user lets go of it
-                out = recycled_records(decoder.capacity(head.uncompressed_size), decoder.record.dtype)
+                out = recycled_records(capacity, decoder.record.dtype)
             else:
                 out = shared[slot[0] : slot[1]]
             decoded = decoder.decode(raw, out)
@@ -650,6 +666,14 @@ class _Reader:
             for future in submitted:
                 future.cancel()
             wait_all(submitted)
+
+    def _sample_room(self, decoder: ChunkDecoder, head: ChunkHead) -> int:
+        """The sample records a chunk's slot in the shared array holds: none when its index names other channels
+        only (an event chunk), else as many as its bytes can hold."""
+        channels = self.indexed_channels.get(head.offset)
+        if channels is not None and decoder.channel_id not in channels:
+            return 0
+        return decoder.capacity(head.uncompressed_size)
 
     def _entering(self, head: ChunkHead, future, slot):
         """A chunk handed to the main thread: while the workers fill later slots, its samples

@@ -444,3 +444,44 @@ def test_clean_rewritten_chunks_pass_the_step_check(seed_recording, tmp_path):
     run = read_mcap(path)
     assert run.metadata["checks"]["step_continuity"]["passed"] is True
     assert same_bytes(run.samples, seed_recording.reference.samples)
+
+
+def _bias_sample_log():
+    from pathlib import Path
+
+    return Path(__file__).resolve().parents[2] / "sample_logs" / "bias" / "run.mcap"
+
+
+def test_chunks_indexed_without_samples_get_no_room_in_the_sample_array():
+    """A whole read leaves no room in its sample array for a chunk whose index names no sample channel
+    (the event chunks), so the samples of the chunks after it decode in place and nothing is copied."""
+    import mmap
+
+    from mrac_telemetry.sinks import mcap_reader
+
+    with open(_bias_sample_log(), "rb") as f, mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as buf:
+        reader = mcap_reader._Reader(_bias_sample_log(), buf)
+        reader.scan()
+        decoder = reader._sample_decoder()
+        rooms = {head.offset: reader._sample_room(decoder, head) for head in reader.chunks}
+        samples_at = {o for o, channels in reader.indexed_channels.items() if decoder.channel_id in channels}
+        reader.close()
+    assert {o for o, room in rooms.items() if room == 0} == set(rooms) - samples_at != set()
+    assert set(rooms) == set(reader.indexed_channels)  # every chunk of this file is indexed
+
+
+def test_samples_in_a_chunk_its_index_does_not_name_are_still_read(monkeypatch):
+    """An index that names no sample channel for chunks that hold samples (a lying writer) costs speed only:
+    every sample is read, bit for bit as with a true index."""
+    from mrac_telemetry.sinks import mcap_reader
+
+    truth = read_mcap(_bias_sample_log()).samples.tobytes()
+    scan = mcap_reader._Reader.scan
+
+    def lying_scan(self):
+        scan(self)
+        for channels in self.indexed_channels.values():
+            channels.clear()
+
+    monkeypatch.setattr(mcap_reader._Reader, "scan", lying_scan)
+    assert read_mcap(_bias_sample_log()).samples.tobytes() == truth
