@@ -112,8 +112,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     start = parse_start_time(args.start_time) if args.start_time is not None else None
     cfg = config_from_args(args)
     scenario = make_scenario(args.scenario, cfg, args.seed, args.duration, materialize=False)
-    keep = scenario.steps <= KEEP_SAMPLES_BUDGET
-    if args.csv and not keep:
+    # only the seed CSV needs every sample in memory: the summary is the events and the last sample,
+    # and a run folder's samples stream to its sinks (a run of 2 M steps had held ~650 MB for nothing)
+    keep = bool(args.csv)
+    if keep and scenario.steps > KEEP_SAMPLES_BUDGET:
         raise ScenarioError(
             f"--csv keeps every sample in memory: {scenario.steps} steps exceed the budget of "
             f"{KEEP_SAMPLES_BUDGET}; record the run with --out and convert it, or shorten --duration"
