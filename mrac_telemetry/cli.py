@@ -89,6 +89,20 @@ def print_run(result: RunResult, out=None) -> None:
         print(f"Telemetry: {result.stats.samples_dropped} samples dropped (recorded as gap events)", file=out)
 
 
+def _keep_samples(args: argparse.Namespace, scenario) -> bool:
+    """Whether ``run`` keeps every sample in memory: for ``--csv`` only (within KEEP_SAMPLES_BUDGET).
+
+    The summary is the events and the last sample, and a run folder's samples stream to its sinks
+    (a run of 2 M steps had held ~650 MB for nothing).
+    """
+    if args.csv and scenario.steps > KEEP_SAMPLES_BUDGET:
+        raise ScenarioError(
+            f"--csv keeps every sample in memory: {scenario.steps} steps exceed the budget of "
+            f"{KEEP_SAMPLES_BUDGET}; record the run with --out and convert it, or shorten --duration"
+        )
+    return bool(args.csv)
+
+
 def _run_outputs(args: argparse.Namespace) -> Path | None:
     """Check every output of ``run`` before the work starts; returns the run folder (created) or None."""
     inputs = [args.config] if args.config is not None and Path(args.config).is_file() else []
@@ -112,14 +126,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     start = parse_start_time(args.start_time) if args.start_time is not None else None
     cfg = config_from_args(args)
     scenario = make_scenario(args.scenario, cfg, args.seed, args.duration, materialize=False)
-    # only the seed CSV needs every sample in memory: the summary is the events and the last sample,
-    # and a run folder's samples stream to its sinks (a run of 2 M steps had held ~650 MB for nothing)
-    keep = bool(args.csv)
-    if keep and scenario.steps > KEEP_SAMPLES_BUDGET:
-        raise ScenarioError(
-            f"--csv keeps every sample in memory: {scenario.steps} steps exceed the budget of "
-            f"{KEEP_SAMPLES_BUDGET}; record the run with --out and convert it, or shorten --duration"
-        )
+    keep = _keep_samples(args, scenario)
     out = _run_outputs(args)
     if out is not None:
         from .telemetry.recorder import record_run  # MCAP + RRD sinks
