@@ -629,13 +629,7 @@ class _Reader:
                     return exc, None, None, None
             if decoder is None:
                 return raw, None, None, None
-            capacity = decoder.capacity(head.uncompressed_size)
-            if slot is not None and slot[1] - slot[0] < capacity:  # its index named no samples: room of its own
-                slot = None  # (the main thread may then place none below its slot's end: it moves them, see _append)
-            if slot is None:  # a block handed out: recycled once its user lets go of it
-                out = recycled_records(capacity, decoder.record.dtype)
-            else:
-                out = shared[slot[0] : slot[1]]
+            out, slot = _decode_target(decoder, head, slot, shared)
             decoded = decoder.decode(raw, out)
             if decoded is None:
                 return bytes(raw) if scratch else raw, None, None, None
@@ -1221,6 +1215,17 @@ class _Reader:
             events_missing=self.events_missing,
             first_bad_offset=self.first_bad,
         )
+
+
+def _decode_target(decoder: ChunkDecoder, head: ChunkHead, slot, shared):
+    """(the records a chunk's samples are decoded into, the slot they then fill or None): the chunk's slot of
+    the shared array, else memory of its own: a block handed out (recycled once its user lets go of it), or
+    a chunk its index said holds no samples (the main thread then places none below its slot's end: it
+    moves them, see _append)."""
+    capacity = decoder.capacity(head.uncompressed_size)
+    if slot is None or slot[1] - slot[0] < capacity:
+        return recycled_records(capacity, decoder.record.dtype), None
+    return shared[slot[0] : slot[1]], slot
 
 
 @cache
