@@ -201,15 +201,7 @@ def _replay_compared(prm, st, rec, i0, m, out, events, ectl, lanes, compare, sum
                 acc |= (a[i, lo + j] ^ b[i, lo + j]) & masks[j]
             if acc:
                 first = i
-        x, y = src["J"], new["J"]
-        fx, fy = np.isfinite(x), np.isfinite(y)
-        if fx and fy:
-            d = abs(x - y)
-            if not both or d > dev:
-                dev = d
-            both = True
-        elif fx != fy:
-            mismatch = True
+        dev, both, mismatch = _score_row(src["J"], new["J"], dev, both, mismatch)
         total += src["events"]
     score[0] = dev
     counts[_BOTH_FINITE] = both
@@ -228,17 +220,24 @@ def _tally(rec_j, new_j, events):
     mismatch = False
     total = 0
     for i in range(rec_j.shape[0]):
-        a, b = rec_j[i], new_j[i]
-        fa, fb = np.isfinite(a), np.isfinite(b)
-        if fa and fb:
-            d = abs(a - b)
-            if not both or d > dev:
-                dev = d
-            both = True
-        elif fa != fb:
-            mismatch = True
+        dev, both, mismatch = _score_row(rec_j[i], new_j[i], dev, both, mismatch)
         total += events[i]
     return dev, both, mismatch, total
+
+
+@jit
+def _score_row(x, y, dev, both, mismatch):
+    """One row of the score comparison: (the max |x - y| so far where both are finite, whether any row was,
+    whether any row is finite in one and not the other)."""
+    fx, fy = np.isfinite(x), np.isfinite(y)
+    if fx and fy:
+        d = abs(x - y)
+        if not both or d > dev:
+            dev = d
+        both = True
+    elif fx != fy:
+        mismatch = True
+    return dev, both, mismatch
 
 
 def verify_blocks(
