@@ -59,18 +59,27 @@ def _first_masked_difference(a, b, mask):
 
 
 @jit
+def rows_differ(a, i, b, j, lo, masks) -> bool:
+    """Whether row i of ``a`` and row j of ``b`` (uint32 lanes) differ in any bit of lanes lo .. lo + len(masks)
+    under ``masks``: the one row comparison of every compiled pass that compares records as it goes."""
+    acc = np.uint32(0)
+    for k in range(masks.shape[0]):
+        acc |= (a[i, lo + k] ^ b[j, lo + k]) & masks[k]
+    return acc != 0
+
+
+@jit
 def _first_masked_difference_in(a, b, lo, masks):
     """:func:`_first_masked_difference` over lanes lo .. lo + len(masks) only (the rest of each row is not read)."""
     for i in range(a.shape[0]):
-        acc = np.uint32(0)
-        for j in range(masks.shape[0]):
-            acc |= (a[i, lo + j] ^ b[i, lo + j]) & masks[j]
-        if acc:
+        if rows_differ(a, i, b, i, lo, masks):
             return i
     return -1
 
 
-def _lanes(records: np.ndarray) -> np.ndarray | None:
+def as_lanes(records: np.ndarray) -> np.ndarray | None:
+    """Contiguous records as their 32-bit lanes, one row per record; None when a record is no whole number of
+    lanes or the array is not contiguous (the caller then compares another way)."""
     if records.dtype.itemsize % 4 or not records.flags.c_contiguous:
         return None
     return records.view(np.uint32).reshape(len(records), records.dtype.itemsize // 4)
@@ -82,13 +91,13 @@ def first_differing_row(rec: np.ndarray, new: np.ndarray, fields: Sequence[str])
         raise SchemaError(f"blocks of {len(rec)} {rec.dtype} and {len(new)} {new.dtype} records are not comparable")
     if not len(rec):
         return -1
-    a, b = _lanes(rec), _lanes(new)
+    a, b = as_lanes(rec), as_lanes(new)
     if a is None:
-        a = _lanes(np.ascontiguousarray(rec))
+        a = as_lanes(np.ascontiguousarray(rec))
         if a is None:  # a record size that is no whole number of lanes: one field at a time
             return _per_field(rec, new, fields)
     if b is None:
-        b = _lanes(np.ascontiguousarray(new))
+        b = as_lanes(np.ascontiguousarray(new))
     lo, masks = compared_span(rec.dtype, fields)
     if 2 * len(masks) < a.shape[1]:  # a part of the record (the plant's fields): only its lanes are read
         return int(_first_masked_difference_in(a, b, lo, masks))

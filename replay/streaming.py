@@ -27,7 +27,7 @@ from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
 from mrac_telemetry.rings import EVENT_CONTROL_WORDS, EVENT_HEAD, EVENT_TAIL
 from mrac_telemetry.telemetry.log_checks import first_break
 
-from .block_compare import _lanes, compared_span, first_differing_row
+from .block_compare import as_lanes, compared_span, first_differing_row, rows_differ
 from .engine import (
     CONTROLLER_FIELDS,
     OWN_LOG_CRITERION,
@@ -101,7 +101,7 @@ class _BlockVerifier:
         if self._out is None or len(self._out) < m or self._out.dtype != rec.dtype:
             self._out = np.zeros(max(m, DEFAULT_BLOCK), rec.dtype)
         out = self._out[:m]  # every compared field is written by the kernel: no clearing needed
-        a, b = _lanes(rec), _lanes(out)
+        a, b = as_lanes(rec), as_lanes(out)
         if a is None or b is None:
             differs = self._replay_then_compare(rec, out)
         else:
@@ -195,12 +195,8 @@ def _replay_compared(prm, st, rec, i0, m, out, events, ectl, lanes, compare, sum
         src = rec[i]
         new = out[i]
         controller_step(q, s, src["y"], src["r"], src["u_limit"], src["age"], src["overrun"], new, events, ectl)
-        if compare and first < 0:
-            acc = np.uint32(0)
-            for j in range(masks.shape[0]):
-                acc |= (a[i, lo + j] ^ b[i, lo + j]) & masks[j]
-            if acc:
-                first = i
+        if compare and first < 0 and rows_differ(a, i, b, i, lo, masks):
+            first = i
         dev, both, mismatch = _score_row(src["J"], new["J"], dev, both, mismatch)
         total += src["events"]
     score[0] = dev

@@ -34,7 +34,7 @@ from mrac_telemetry.loop import ControlLoop
 from mrac_telemetry.record_layout import EXO_DTYPE
 from mrac_telemetry.rings import EVENT_HEAD, EVENT_TAIL, RING_HEAD, RING_TAIL
 
-from .block_compare import _lanes, compared_span, first_differing_row
+from .block_compare import as_lanes, compared_span, first_differing_row, rows_differ
 from .engine import Divergence, _check, first_sample_divergence
 from .run_log import PADDING_FIELDS, SIMULATION_FIELDS
 
@@ -76,7 +76,7 @@ class PlantCarry:
             self.exo = np.zeros(m, EXO_DTYPE)
         copy_exo(rec, self.exo)
         loop = self.loop
-        a, b = _lanes(rec), _lanes(self.ring)
+        a, b = as_lanes(rec), as_lanes(self.ring)
         if a is not None and b is not None:
             self._feed_compiled(rec, a, b, k0)
             self.k += m
@@ -207,11 +207,7 @@ def _simulate_compared(params, state, pp, ps, exo, m, ring, rctl, events, ectl, 
         same = held == reached - i
         t = 0
         while same and t < held:
-            r = (tail + t) & (size - 1)
-            acc = np.uint32(0)
-            for j in range(masks.shape[0]):
-                acc |= (a[i + t, lo + j] ^ b[r, lo + j]) & masks[j]
-            same = acc == 0
+            same = not rows_differ(a, i + t, b, (tail + t) & (size - 1), lo, masks)
             t += 1
         if not same:
             stride[0] = i
