@@ -17,7 +17,7 @@ def uncompressed_run(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def current_rrd(tmp_path_factory) -> Path:
-    """The seed sample log's .rrd as the current writer writes it (converted from its MCAP).
+    """The seed sample log's .rrd as the current writer writes it (converted from its MCAP), in its reproducible form.
 
     The committed sample .rrd predates the writer's integrity property, so a flipped bit in
     a part no reader decodes (a row id) cannot be told from the original: the contract is
@@ -25,8 +25,14 @@ def current_rrd(tmp_path_factory) -> Path:
     """
     from mrac_telemetry.sinks.mcap_reader import read_mcap
     from mrac_telemetry.sinks.rerun_convert import write_rrd
+    from mrac_telemetry.sinks.rrd_stream import canonicalize
 
-    return write_rrd(read_mcap(c.SAMPLE_LOGS / "seed" / "run.mcap"), tmp_path_factory.mktemp("rrd") / "run.rrd")
+    path = write_rrd(read_mcap(c.SAMPLE_LOGS / "seed" / "run.mcap"), tmp_path_factory.mktemp("rrd") / "run.rrd")
+    # its reproducible form (fixed ids and times, as SOURCE_DATE_EPOCH writes it): the derandomized fuzz then
+    # flips the same bits of the same bytes every run (a fresh recording's random ids changed every compressed
+    # byte, so each run fuzzed another file)
+    canonicalize(path, 1_700_000_000, "reliability")
+    return path
 
 
 @pytest.fixture(scope="session")
