@@ -10,7 +10,6 @@ the samples by step, exactly as the writer cut them (``mrac/windows`` has their 
 from __future__ import annotations
 
 import json
-import struct
 import tempfile
 import zlib
 from pathlib import Path
@@ -47,35 +46,12 @@ from .rerun_layout import (
     plot_entities,
     plotted_fields,
 )
-
-RRD_MAGIC = b"RRF2"
-_RRD_HEADER = 12  # FourCC, version, encoding options
-_MESSAGE = struct.Struct("<QQ")  # kind, payload length
-_MSG_END = 0
-_TRAILER = 32  # manifest offset, manifest length, crc, b"RRF2FOOT", version
+from .rrd_screen import screen_file, write_kept
 
 
-def _complete_messages(buf: bytes) -> tuple[int, bool]:
-    """(end of the last complete message before any End, whether an End message and trailer close the file).
-
-    The RRD stream is a 12-byte header then messages of (kind u64, length u64, payload);
-    a writer that finished adds an End message (the manifest) and a 32-byte trailer.
-    """
-    pos = _RRD_HEADER
-    while pos + _MESSAGE.size <= len(buf):
-        kind, length = _MESSAGE.unpack_from(buf, pos)
-        end = pos + _MESSAGE.size + length
-        if end > len(buf):
-            return pos, False
-        if kind == _MSG_END:
-            return pos, end + _TRAILER == len(buf) and buf[end + 20 : end + 28] == b"RRF2FOOT"
-        pos = end
-    return pos, False
-
-
-def _chunks(path: Path, problems: list[str]):
+def _chunks(path: Path, problems: list[str], lost: dict[str, int]):
     """(chunks, bytes, footerless): every chunk of the recording; a file cut short gives the chunks of its
-    complete messages (loss stated).
+    complete messages, a damaged message is left out (loss stated in ``problems``, counted in ``lost``).
 
     ``footerless``: the file ends exactly after a complete message but has no End message and
     trailer. That is the reproducible form (``SOURCE_DATE_EPOCH``: :func:`.rrd_stream.canonicalize`
@@ -84,33 +60,31 @@ def _chunks(path: Path, problems: list[str]):
     """
     from rerun.chunk import RrdReader
 
-    try:
-        buf = path.read_bytes()
-    except OSError as exc:
-        raise LogFormatError(f"cannot read: {exc.strerror or exc}", path=str(path)) from exc
-    if len(buf) < _RRD_HEADER or buf[:4] != RRD_MAGIC:
-        got = buf[:4]
-        raise LogFormatError(
-            f"not a readable .rrd file: its first bytes are {got!r}, not the FourCC {RRD_MAGIC!r}", path=str(path)
+    screened = screen_file(path)  # the Rust reader aborts the process on some malformed chunks
+    buf, clean, closed, screen = screened.buf, screened.clean, screened.closed, screened.screen
+    problems += screen.rejected
+    footerless = not closed and clean == len(buf)
+    cut = 0 if closed or footerless else len(buf) - clean
+    lost.update(
+        bytes=screen.rejected_bytes + cut,
+        chunks=len(screen.rejected),
+        first=min([start for start, _ in screen.rejected_spans] + ([clean] if cut else []), default=-1),
+    )
+    if cut:
+        problems.append(
+            f"the file is cut short: it ends inside a message or without its closing manifest at offset "
+            f"{clean}; the {len(buf) - clean} bytes after the last complete message are not read"
         )
-    clean, closed = _complete_messages(buf)
-    prefix = path  # a cut file's complete messages are read from a temporary copy of them
+    prefix = path  # what Rust may not see is left out of a temporary copy of the rest
     try:
-        if closed:
+        if closed and not screen.rejected:
             return RrdReader(str(path)).store().stream().to_chunks(), buf, False
-        footerless = clean == len(buf)
-        if not footerless:
-            problems.append(
-                f"the file is cut short: it ends inside a message or without its closing manifest at offset "
-                f"{clean}; the {len(buf) - clean} bytes after the last complete message are not read"
-            )
         import warnings
 
         with warnings.catch_warnings(), tempfile.TemporaryDirectory(prefix="mrac-rrd-prefix-") as tmp:
             warnings.simplefilter("ignore")  # "legacy format" warning: a stream without manifest
-            if not footerless:  # the reader refuses a message cut in the middle: read the complete ones
-                prefix = Path(tmp) / "prefix.rrd"
-                prefix.write_bytes(buf[:clean])
+            if closed or not footerless or screen.rejected:
+                prefix = write_kept(buf, screen, Path(tmp) / "prefix.rrd")
             return RrdReader(str(prefix)).stream().to_chunks(), buf, footerless
     except Exception as exc:  # the Rust reader names the problem; keep its words, of the user's file
         words = str(exc).replace(str(prefix), str(path))
@@ -118,7 +92,9 @@ def _chunks(path: Path, problems: list[str]):
 
 
 def _tables(path: Path, problems: list[str]):
-    chunks, buf, footerless = _chunks(path, problems)
+    """(static rows by entity, temporal tables by entity, the file's bytes, footerless, what was lost)."""
+    lost: dict[str, int] = {}
+    chunks, buf, footerless = _chunks(path, problems, lost)
     static: dict[str, dict[str, Any]] = {}
     temporal: dict[str, list] = {}
     for chunk in chunks:
@@ -139,7 +115,7 @@ def _tables(path: Path, problems: list[str]):
         tables = {entity: pa.Table.from_batches(batches) for entity, batches in temporal.items()}
     except (pa.ArrowException, ValueError) as exc:
         raise LogFormatError(f"the recording's chunks do not agree on their columns: {exc}", path=str(path)) from None
-    return static, tables, buf, footerless
+    return static, tables, buf, footerless, lost
 
 
 def _with_steps(tables: dict, dt: int, path: Path) -> dict:
@@ -308,14 +284,15 @@ def read_rrd(path: str | Path) -> DecodedLog:
     A damaged recording yields what is intact plus a :class:`Damage` statement: a file cut
     short gives back the samples of its complete messages; a failed integrity crc, a run
     record with keys missing, or fewer samples than declared are stated. A file without
-    footer that holds its run summary (the reproducible form) is complete. What cannot be
-    decoded at all raises LogFormatError.
+    footer that holds its run summary (the reproducible form) is complete. A message Rerun's
+    Rust reader could abort the process on is left out and stated (:mod:`.rrd_screen`). What
+    cannot be decoded at all raises LogFormatError.
     """
     path = Path(path)
     if not path.is_file():
         raise LogFormatError("no such file", path=str(path))
     problems: list[str] = []
-    static, tables, buf, footerless = _tables(path, problems)
+    static, tables, buf, footerless, lost = _tables(path, problems)
     meta, scenario, config = _run_record(static, path)
     checks: dict[str, dict[str, Any]] = {}
     _check_integrity(static.get("/__properties/integrity"), buf, footerless, problems, checks)
@@ -350,7 +327,7 @@ def read_rrd(path: str | Path) -> DecodedLog:
         metadata=meta,
         windows=windows,
         gaps=gaps,
-        damage=_damage(problems, meta, samples, events),
+        damage=_damage(problems, lost, meta, samples, events),
         **_journal(tables.get("/" + INPUTS), meta, path),
     )
 
@@ -449,18 +426,20 @@ def _check_counts(samples: np.ndarray, gaps, meta, summary, problems: list[str],
     problems += short
 
 
-def _damage(problems: list[str], meta, samples: np.ndarray, events: np.ndarray) -> Damage | None:
+def _damage(problems: list[str], lost: dict[str, int], meta, samples: np.ndarray, events: np.ndarray) -> Damage | None:
     if not problems:
         return None
     written = meta["summary"].get("samples_written", meta.get("steps"))
-    lost = max(0, int(written) - len(samples)) if isinstance(written, int) else None
+    samples_lost = max(0, int(written) - len(samples)) if isinstance(written, int) else None
     held = f"{len(samples)} samples"
     if len(samples):
         held += f" (steps {int(samples['step'][0])}-{int(samples['step'][-1])})"
     return Damage(
         statement="; ".join(problems) + f"; the recording holds {held} and {len(events)} events",
-        bytes_lost=0,
-        samples_lost=lost,
+        bytes_lost=lost["bytes"],
+        chunks_lost=lost["chunks"],
+        samples_lost=samples_lost,
+        first_bad_offset=lost["first"] if lost["first"] >= 0 else None,
     )
 
 

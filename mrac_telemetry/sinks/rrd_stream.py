@@ -1,6 +1,6 @@
 """Byte-reproducible .rrd files (RRF2 framing): :func:`canonicalize` rewrites a closed recording with every id derived.
 
-(A cut file's complete messages are found by the reader, :func:`.rerun_reader._complete_messages`.)
+(A cut file's complete messages are found by :func:`.rrd_screen.complete_messages`.)
 
 The Rerun SDK stamps a recording with values that differ run to run although the data do
 not: row ids and chunk ids are TUIDs (wall-clock nanoseconds plus a random counter), the
@@ -53,6 +53,8 @@ INTEGRITY_ENTITY = "__properties/integrity"
 def _varint(buf: bytes, i: int) -> tuple[int, int]:
     value = shift = 0
     while True:
+        if i >= len(buf):
+            raise WireFormatError("a protobuf varint runs past the message's end")
         byte = buf[i]
         i += 1
         value |= (byte & 0x7F) << shift
@@ -71,7 +73,7 @@ def _put_varint(value: int) -> bytes:
             return bytes(out)
 
 
-def _fields(buf: bytes) -> list[tuple[int, int, object]]:
+def protobuf_fields(buf: bytes) -> list[tuple[int, int, object]]:
     """(field number, wire type, value) of a protobuf message, in order (varints as int, the rest as bytes)."""
     out = []
     i = 0
@@ -88,7 +90,9 @@ def _fields(buf: bytes) -> list[tuple[int, int, object]]:
             length, i = _varint(buf, i)
             value, i = buf[i : i + length], i + length
         else:
-            raise WireFormatError(f"protobuf wire type {wire}")
+            raise WireFormatError(f"protobuf wire type {wire} at byte {i}")
+        if i > len(buf):  # a field running past the message (a slice would cut it silently)
+            raise WireFormatError(f"protobuf field {number} runs {i - len(buf)} bytes past the message's end")
         out.append((number, wire, value))
     return out
 
@@ -229,15 +233,15 @@ def canonical_bytes(buf: bytes, epoch: int, seed: str) -> bytes:
     blueprint_ids: list[bytes] = []  # in the order they appear (the SDK writes the blueprint store first)
     integrity = []  # the integrity property's chunk: written last, over the rewritten bytes before it
     for kind, payload in messages:
-        fields = _fields(payload)
+        fields = protobuf_fields(payload)
         if kind == _KIND_STORE_INFO:
             info = dict((n, v) for n, _, v in fields)[2]
-            store = dict((n, v) for n, _, v in _fields(info))[2]
+            store = dict((n, v) for n, _, v in protobuf_fields(info))[2]
         elif kind in (_KIND_ARROW, _KIND_BLUEPRINT_ACTIVATION):
             store = dict((n, v) for n, _, v in fields)[1]
         else:
             raise WireFormatError(f"a message of kind {kind}")
-        store_fields = dict((n, v) for n, _, v in _fields(store))
+        store_fields = dict((n, v) for n, _, v in protobuf_fields(store))
         if store_fields.get(1) == 2 and store_fields[2] not in blueprint_ids:  # StoreKind BLUEPRINT
             blueprint_ids.append(store_fields[2])
         entry = stores.setdefault(store, {"info": [], "data": [], "other": []})

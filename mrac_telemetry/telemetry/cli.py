@@ -59,14 +59,29 @@ def convert(mcap_path: Path, rrd_path: Path, *, err=None, allow_damaged: bool = 
     return Path(rrd_path)
 
 
-def recording_for(run: Path, workdir: Path) -> Path:
-    """The .rrd to show for RUN: itself, the folder's run.rrd, or an MCAP converted into ``workdir``."""
+def recording_for(run: Path, workdir: Path, *, err=None) -> Path:
+    """The .rrd to show for RUN: itself, the folder's run.rrd, or an MCAP converted into ``workdir``.
+
+    An .rrd with messages the viewer could crash on (:mod:`..sinks.rrd_screen`) is shown without
+    them, from a copy in ``workdir``; what was left out is printed as a warning.
+    """
     run = resolve_log_path(run, prefer=(RRD_NAME, MCAP_NAME))  # the viewer's own file first
     if run.suffix == ".rrd":
-        return run
+        return _screened_for_viewer(run, workdir, err or sys.stderr)
     if run.suffix == ".mcap":
         return convert(run, workdir / (run.stem + ".rrd"))
     raise LogFormatError("expected an .rrd or .mcap file, or a run folder", path=str(run))
+
+
+def _screened_for_viewer(rrd: Path, workdir: Path, err) -> Path:
+    from ..sinks.rrd_screen import screen_file, write_kept
+
+    screened = screen_file(rrd)
+    if not screened.screen.rejected:
+        return rrd
+    for statement in screened.screen.rejected:
+        print(f"mrac-telemetry: warning: {rrd}: {statement}", file=err)
+    return write_kept(screened.buf, screened.screen, workdir / rrd.name)
 
 
 def cmd_view(args: argparse.Namespace) -> int:

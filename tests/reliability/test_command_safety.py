@@ -304,7 +304,8 @@ def test_canonical_rrd_integrity_covers_every_byte_before_its_own_message(canoni
     """The recorded crc32 is of the canonical bytes up to the integrity message, which is the file's last."""
     import zlib
 
-    from mrac_telemetry.sinks.rerun_reader import _complete_messages, _tables
+    from mrac_telemetry.sinks.rerun_reader import _tables
+    from mrac_telemetry.sinks.rrd_screen import complete_messages
 
     buf = canonical_rrd.read_bytes()
     static = _tables(canonical_rrd, [])[0]
@@ -312,7 +313,7 @@ def test_canonical_rrd_integrity_covers_every_byte_before_its_own_message(canoni
     length, crc = int(prop["prefix_bytes"][0]), int(prop["prefix_crc32"][0])
     (_, last_length) = struct.unpack_from("<QQ", buf, length)
     assert length + 16 + last_length == len(buf), "the integrity message is not the last of the file"
-    assert _complete_messages(buf) == (len(buf), False)
+    assert complete_messages(buf) == (len(buf), False)
     assert zlib.crc32(buf[:length]) == crc
 
 

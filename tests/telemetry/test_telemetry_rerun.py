@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -114,19 +115,15 @@ def test_non_rrd_file_is_rejected(tmp_path):
 def test_a_cut_rrd_that_fails_to_decode_names_the_users_file(tmp_path):
     """A cut .rrd is read through a temporary copy of its complete messages: a decode error names the file given."""
     data = (Path(__file__).resolve().parents[2] / "sample_logs" / "bias" / "run.rrd").read_bytes()[:-7]
+    kind, length = struct.unpack_from("<QQ", data, 12)
+    assert kind == 1, "the recording does not start with its store info"
+    # valid protobuf framing (the screen passes it) that is not a SetStoreInfo: its row id as a varint
+    body = b"\x08\x01"
     path = tmp_path / "cut.rrd"
-    for offset in range(len(data) // 2, len(data) - 4096, 4099):  # a byte flip the Rust decoder refuses
-        damaged = bytearray(data)
-        damaged[offset] ^= 0xFF
-        path.write_bytes(bytes(damaged))
-        try:
-            read_rrd(path)
-        except LogFormatError as exc:
-            message = str(exc)
-            if "Failed to read RRD file" in message:
-                break
-    else:
-        pytest.fail("no byte flip in the second half of the file made the Rust reader fail")
+    path.write_bytes(data[:12] + struct.pack("<QQ", 1, len(body)) + body + data[28 + length :])
+    with pytest.raises(LogFormatError) as err:
+        read_rrd(path)
+    message = str(err.value)
     assert "mrac-rrd-prefix" not in message and f"Failed to read RRD file at {path}" in message, message
 
 
