@@ -141,6 +141,10 @@ def _with_steps(tables: dict, dt: int, path: Path) -> dict:
 
 
 def _sorted(table):
+    """The table in step order (the writer's order already, so the sort is skipped: it copied every column)."""
+    steps = table.column("index:step").to_numpy()
+    if len(steps) < 2 or bool((steps[1:] >= steps[:-1]).all()):  # a stable sort of sorted rows is the identity
+        return table
     return table.sort_by([("index:step", "ascending")])
 
 

@@ -284,3 +284,17 @@ def test_recording_of_the_previous_layout_reads_as_a_new_one(tmp_path, monkeypat
     now = read_rrd(tmp_path / "run.rrd")
     assert then.damage is None and now.damage is None and len(then.samples) == 400
     assert same_bytes(then.samples, now.samples) and same_bytes(then.events, now.events)
+
+
+@pytest.mark.parametrize(
+    ("steps", "copied"), [([0, 1, 1, 2], False), ([2, 0, 1, 3], True)], ids=["in-order", "shuffled"]
+)
+def test_rows_come_back_in_step_order_and_are_copied_only_when_out_of_order(steps, copied):
+    """The reader's step sort returns the table itself when its rows are in step order, a sorted copy otherwise."""
+    from mrac_telemetry.sinks.rerun_reader import _sorted
+
+    table = pa.table({"index:step": pa.array(steps, pa.int64()), "v": pa.array(range(len(steps)), pa.int64())})
+    out = _sorted(table)
+    assert out.column("index:step").to_pylist() == sorted(steps)
+    assert (out is not table) == copied
+    assert out.column("v").to_pylist() == [v for _, v in sorted(zip(steps, range(len(steps))))]
