@@ -13,9 +13,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numba.extending import overload
 
 from mrac_telemetry.errors import SchemaError
 from mrac_telemetry.kernel._jit import jit
+from mrac_telemetry.sinks.mcap_views import wire_row_differs
 
 _MASKS: dict[tuple[np.dtype, tuple[str, ...]], np.ndarray] = {}
 _SPANS: dict[tuple[np.dtype, tuple[str, ...]], tuple[int, np.ndarray]] = {}
@@ -66,6 +68,35 @@ def rows_differ(a, i, b, j, lo, masks) -> bool:
     for k in range(masks.shape[0]):
         acc |= (a[i, lo + k] ^ b[j, lo + k]) & masks[k]
     return acc != 0
+
+
+def row_differs(compared, i, j) -> bool:
+    """Whether row i of one side and row j of the other differ under ``compared``, the comparison of a compiled pass
+    that compares records as it goes: (a, b, lo, masks), two blocks as 32-bit lanes (:func:`rows_differ`); or
+    (raw, size, flat, itemsize, pieces), the bytes of a fixed-stride view of sample messages and of records of the
+    sample layout (:meth:`mrac_telemetry.sinks.mcap_views.WireViews.compared`)."""
+    if len(compared) == 4:
+        a, b, lo, masks = compared
+        return rows_differ(a, i, b, j, lo, masks)
+    raw, size, flat, itemsize, pieces = compared
+    return wire_row_differs(raw, i * size, flat, j * itemsize, pieces)
+
+
+@overload(row_differs, inline="always")
+def _row_differs(compared, i, j):
+    if len(compared) == 4:
+
+        def lanes(compared, i, j):
+            a, b, lo, masks = compared
+            return rows_differ(a, i, b, j, lo, masks)
+
+        return lanes
+
+    def wire(compared, i, j):
+        raw, size, flat, itemsize, pieces = compared
+        return wire_row_differs(raw, i * size, flat, j * itemsize, pieces)
+
+    return wire
 
 
 @jit

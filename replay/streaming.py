@@ -12,6 +12,8 @@ whole-log verify. Blocks come from :meth:`RunLog.iter_blocks` or from a chunked 
 
 from __future__ import annotations
 
+import contextlib
+import gc
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -25,9 +27,10 @@ from mrac_telemetry.kernel.layout import build_params, initial_state
 from mrac_telemetry.kernel.loops import EVENT_HEADROOM, replay_block
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
 from mrac_telemetry.rings import EVENT_CONTROL_WORDS, EVENT_HEAD, EVENT_TAIL
+from mrac_telemetry.sinks.mcap_views import views_of
 from mrac_telemetry.telemetry.log_checks import first_break
 
-from .block_compare import as_lanes, compared_span, first_differing_row, rows_differ
+from .block_compare import as_lanes, compared_span, first_differing_row, row_differs
 from .engine import (
     CONTROLLER_FIELDS,
     OWN_LOG_CRITERION,
@@ -87,7 +90,7 @@ class _BlockVerifier:
         if in_sequence:  # every block so far contiguous from step 0: this one continues the prefix
             m = len(block)
         else:
-            steps = block["step"]
+            steps = np.ascontiguousarray(block["step"])  # a view's steps are strided
             m = first_break(steps, self.n)
             if m < len(block):
                 self.next_step = int(steps[m])
@@ -98,15 +101,20 @@ class _BlockVerifier:
 
     def _replay(self, rec: np.ndarray) -> None:
         m = len(rec)
-        if self._out is None or len(self._out) < m or self._out.dtype != rec.dtype:
-            self._out = np.zeros(max(m, DEFAULT_BLOCK), rec.dtype)
+        views = views_of(rec)  # a fixed-stride view of sample messages: replayed and compared where they lie
+        dtype = rec.dtype if views is None else views.sample_dtype
+        if self._out is None or len(self._out) < m or self._out.dtype != dtype:
+            self._out = np.zeros(max(m, DEFAULT_BLOCK), dtype)
         out = self._out[:m]  # every compared field is written by the kernel: no clearing needed
-        a, b = as_lanes(rec), as_lanes(out)
-        if a is None or b is None:
+        if views is not None:
+            differs = self._replay_compared(rec, out, views.compared(rec, out, self.fields))
+        elif as_lanes(rec) is None or as_lanes(out) is None:
             differs = self._replay_then_compare(rec, out)
         else:
-            differs = self._replay_compared(rec, out, a, b)
+            differs = self._replay_compared(rec, out, (as_lanes(rec), as_lanes(out), *compared_span(rec.dtype, self.fields)))
         if differs:
+            if views is not None:  # the sentences are first_sample_divergence's, on records of the sample layout
+                rec = views.decoded(rec)
             d = first_sample_divergence(rec, out, self.fields, m, self.dt)
             if d is not None:
                 k = d.step + self.n
@@ -114,18 +122,16 @@ class _BlockVerifier:
         self._seen(rec, out)
         self.n += m
 
-    def _replay_compared(self, rec: np.ndarray, out: np.ndarray, a: np.ndarray, b: np.ndarray) -> bool:
-        """The block replayed, compared and tallied in one compiled pass (:func:`_replay_compared`): whether
-        a compared field differs in some row (asked only while no divergence is known)."""
-        lo, masks = compared_span(rec.dtype, self.fields)
+    def _replay_compared(self, rec: np.ndarray, out: np.ndarray, compared: tuple) -> bool:
+        """The block replayed, compared (``compared``: :func:`replay.block_compare.row_differs`'s) and tallied in
+        one compiled pass (:func:`_replay_compared`): whether a compared field differs in some row (asked only
+        while no divergence is known)."""
         sums = (self._score, self._counts)
         self._counts[_FIRST_DIFFERENCE] = -1
         compare = self.divergence is None
         i, m = 0, len(rec)
         while i < m:
-            i = _replay_compared(
-                self.prm, self.state, rec, i, m, out, self.events, self.ectl, (a, b, lo, masks), compare, sums
-            )
+            i = _replay_compared(self.prm, self.state, rec, i, m, out, self.events, self.ectl, compared, compare, sums)
             _drain(self.events, self.ectl, self.kept)
         return compare and self._counts[_FIRST_DIFFERENCE] >= 0
 
@@ -167,17 +173,17 @@ _BOTH_FINITE, _FINITE_MISMATCH, _EVENTS, _FIRST_DIFFERENCE = range(4)
 
 
 @jit
-def _replay_compared(prm, st, rec, i0, m, out, events, ectl, lanes, compare, sums):
+def _replay_compared(prm, st, rec, i0, m, out, events, ectl, compared, compare, sums):
     """:func:`~mrac_telemetry.kernel.loops.replay_block` over rows i0..m-1 (the kernel's controller step per row,
     the same event headroom: returns the row reached), each row compared with its recording while it is in cache.
 
-    ``lanes``: (``rec`` and ``out`` as 32-bit lanes, lo, masks); with ``compare``, counts[_FIRST_DIFFERENCE]
-    becomes the first row whose lanes lo .. lo + len(masks) differ under ``masks`` in any bit (it stays -1 when
-    none does), as :func:`replay.block_compare.first_differing_row` finds it. ``sums``: (score, counts), where
+    ``compared``: how a row of ``rec`` and of ``out`` are compared (:func:`replay.block_compare.row_differs`: as
+    32-bit lanes under masks, or a fixed-stride view's bytes against the records'); with ``compare``,
+    counts[_FIRST_DIFFERENCE] becomes the first row that differs in any bit of the compared fields (it stays -1
+    when none does), as :func:`replay.block_compare.first_differing_row` finds it. ``sums``: (score, counts), where
     :func:`_tally`'s running sums are carried (one pass over the records instead of three: the replay, the
     compare, the tally).
     """
-    a, b, lo, masks = lanes
     score, counts = sums
     q = prm[0]
     s = st[0]
@@ -195,7 +201,7 @@ def _replay_compared(prm, st, rec, i0, m, out, events, ectl, lanes, compare, sum
         src = rec[i]
         new = out[i]
         controller_step(q, s, src["y"], src["r"], src["u_limit"], src["age"], src["overrun"], new, events, ectl)
-        if compare and first < 0 and rows_differ(a, i, b, i, lo, masks):
+        if compare and first < 0 and row_differs(compared, i, i):
             first = i
         dev, both, mismatch = _score_row(src["J"], new["J"], dev, both, mismatch)
         total += src["events"]
@@ -347,12 +353,35 @@ def verify_mcap_streaming(path: str | Path, config: Config | None = None) -> Ver
 
     from .loader import load
 
-    source = open_mcap_blocks(path)
+    with _older_objects_frozen():
+        source = open_mcap_blocks(path)
+        report, damaged = _verified_mcap(source, path, config)
+    return verify(load(path), config) if damaged else report
+
+
+@contextlib.contextmanager
+def _older_objects_frozen():
+    """The objects alive before the streamed pass left out of the garbage collector's passes until it ends.
+
+    The pass's per-chunk objects trigger collections, and each older-generation one walked every object of
+    the process (~116,000 once numba is loaded) holding the GIL: 40-260 ms of a 1.5-3 s pass on the 1 h log,
+    the threads that need the GIL waiting. Frozen (:func:`gc.freeze`), those objects are not walked; what the
+    pass makes (a cold numba compile's garbage included) is still collected. Process-wide while it lasts.
+    """
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
+def _verified_mcap(source, path, config: Config | None) -> tuple[VerifyReport, bool]:
+    """(the streamed pass's report, whether the whole-log verify must judge the log instead)."""
     plant = None
     try:
         plant = _mcap_plant(source, config)
         report = verify_blocks(
-            source.blocks(),
+            source.blocks(views=True),
             lambda: source.events,
             source.config,
             lambda: _mcap_facts(source, path),
@@ -366,7 +395,7 @@ def verify_mcap_streaming(path: str | Path, config: Config | None = None) -> Ver
         if isinstance(plant, PlantCarry):
             plant.close()
         source.close()
-    return verify(load(path), config) if damaged else report
+    return report, damaged
 
 
 def _carried_plant(plant: PlantCarry, n: int, recorded: int, gaps) -> tuple[Divergence | None, dict[str, Any]]:

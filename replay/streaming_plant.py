@@ -4,8 +4,9 @@
 exogenous inputs and compares every plant field bit for bit. Here the same compiled loop
 (:func:`mrac_telemetry.kernel.loops.simulate_block`) runs as the recorded blocks arrive: each
 block's inputs are copied (one compiled pass, :func:`copy_exo`) into a buffer of one block,
-reused, the loop runs over it, and the block's plant fields are compared. Memory is one block,
-however long the log.
+reused, the loop runs over it, and the block's plant fields are compared. A fixed-stride view of
+sample messages (:mod:`mrac_telemetry.sinks.mcap_views`) holds those fields with their types, so
+the loop reads its rows in place, without the copy. Memory is one block, however long the log.
 
 The loop is driven over the buffer's own indices (0..m), not the log's steps: the kernel reads
 ``exo[k]`` and writes ``k`` only into the ring record's step and time and into a telemetry-gap
@@ -33,8 +34,9 @@ from mrac_telemetry.kernel.loops import simulate_block
 from mrac_telemetry.loop import ControlLoop
 from mrac_telemetry.record_layout import EXO_DTYPE
 from mrac_telemetry.rings import EVENT_HEAD, EVENT_TAIL, RING_HEAD, RING_TAIL
+from mrac_telemetry.sinks.mcap_views import views_of
 
-from .block_compare import as_lanes, compared_span, first_differing_row, rows_differ
+from .block_compare import as_lanes, compared_span, first_differing_row, row_differs
 from .engine import Divergence, _check, first_sample_divergence
 from .run_log import PADDING_FIELDS, SIMULATION_FIELDS
 
@@ -72,13 +74,18 @@ class PlantCarry:
         if not self.open or k0 + m > self.steps:
             self.too_long = self.too_long or self.divergence is None
             return
+        views = views_of(rec)
+        if views is not None:  # a fixed-stride view of sample messages: its rows are the loop's inputs and compared
+            self._feed_compiled(rec, rec, views.compared(rec, self.ring, PLANT_FIELDS), k0, views)
+            self.k += m
+            return
         if len(self.exo) < m:
             self.exo = np.zeros(m, EXO_DTYPE)
         copy_exo(rec, self.exo)
         loop = self.loop
         a, b = as_lanes(rec), as_lanes(self.ring)
         if a is not None and b is not None:
-            self._feed_compiled(rec, a, b, k0)
+            self._feed_compiled(rec, self.exo, (a, b, *compared_span(rec.dtype, PLANT_FIELDS)), k0)
             self.k += m
             return
         i = 0
@@ -104,28 +111,29 @@ class PlantCarry:
             i = reached
         self.k += m
 
-    def _feed_compiled(self, rec: np.ndarray, a: np.ndarray, b: np.ndarray, k0: int) -> None:
-        """The loop and the comparison of every stride in one compiled call (:func:`_simulate_compared`); the
-        stride where a plant field differs is compared again by :meth:`_compare`, which says how."""
+    def _feed_compiled(self, rec: np.ndarray, exo: np.ndarray, compared: tuple, k0: int, views=None) -> None:
+        """The loop on the inputs ``exo`` (rows with the fields of EXO_DTYPE: its own layout, or a view's) and the
+        comparison of every stride in one compiled call (:func:`_simulate_compared`; ``compared``:
+        :func:`replay.block_compare.row_differs`'s); the stride where a plant field differs is compared again by
+        :meth:`_compare`, which says how (on ``rec`` decoded when it is a view of ``views``)."""
         loop = self.loop
-        lo, masks = compared_span(rec.dtype, PLANT_FIELDS)
         stride = self._stride
         reached = _simulate_compared(
             loop.params,
             loop.state,
             self.pp,
             self.ps,
-            self.exo,
+            exo,
             len(rec),
             self.ring,
             loop.ring_control,
             loop.events,
             loop.event_control,
             loop.scratch,
-            (a, b, lo, masks, stride),
+            (compared, stride),
         )
         if reached < len(rec):  # a stride whose samples the ring does not hold, or that differs
-            self._compare(rec, int(stride[0]), int(stride[1]), k0)
+            self._compare(rec if views is None else views.decoded(rec), int(stride[0]), int(stride[1]), k0)
 
     def submit(self, rec: np.ndarray) -> None:
         """:meth:`feed` on the carry's own thread, at most ``AHEAD`` blocks behind the caller.
@@ -186,15 +194,15 @@ class PlantCarry:
 def _simulate_compared(params, state, pp, ps, exo, m, ring, rctl, events, ectl, scratch, compared):
     """:meth:`PlantCarry.feed`'s loop over exo[0:m]: :func:`~mrac_telemetry.kernel.loops.simulate_block` a
     stride at a time into ``ring``, each stride's records compared with the recorded rows right after
-    (``compared``: (a, b, lo, masks, stride); ``a``, ``b``: the recorded rows and the ring as 32-bit lanes,
-    compared over lanes lo .. lo + len(masks) under ``masks``, as :func:`replay.block_compare.first_differing_row`
-    compares them).
+    (``compared``: (how a recorded row and a ring record are compared, :func:`replay.block_compare.row_differs`'s:
+    as 32-bit lanes under masks, or a fixed-stride view's bytes against the ring's; stride), as
+    :func:`replay.block_compare.first_differing_row` compares them).
 
     Returns m when every stride matched; else the start of the stride that did not (the ring holds fewer
     records than steps run, or a record differs), with stride[:] = (its start, the step it reached) and the
     ring's tail left before its records, for :meth:`PlantCarry._compare` to judge and word.
     """
-    a, b, lo, masks, stride = compared
+    rows, stride = compared
     size = ring.shape[0]
     i = 0
     while i < m:
@@ -207,7 +215,7 @@ def _simulate_compared(params, state, pp, ps, exo, m, ring, rctl, events, ectl, 
         same = held == reached - i
         t = 0
         while same and t < held:
-            same = not rows_differ(a, i + t, b, (tail + t) & (size - 1), lo, masks)
+            same = not row_differs(rows, i + t, (tail + t) & (size - 1))
             t += 1
         if not same:
             stride[0] = i

@@ -100,15 +100,16 @@ class McapBlocks:
                 path=str(self.path),
             ) from exc
 
-    def blocks(self) -> Iterator[np.ndarray]:
-        """Samples chunk by chunk (the reader's :meth:`~.mcap_reader._Reader.iter_sample_blocks`)."""
-        self._pass = self._blocks()
+    def blocks(self, views: bool = False) -> Iterator[np.ndarray]:
+        """Samples chunk by chunk (the reader's :meth:`~.mcap_reader._Reader.iter_sample_blocks`); with ``views``,
+        a chunk of sample messages only as a view of its bytes (:mod:`.mcap_views`), not decoded."""
+        self._pass = self._blocks(views)
         return self._pass
 
-    def _blocks(self) -> Iterator[np.ndarray]:
+    def _blocks(self, views: bool) -> Iterator[np.ndarray]:
         with self._unexpected_as_damage():
             version = self._reader.version()
-            chunks = self._reader.iter_sample_blocks(lambda head: self._release(head.offset))
+            chunks = self._reader.iter_sample_blocks(lambda head: self._release(head.offset), views)
             try:
                 for block, span in chunks:
                     self.in_sequence = self._steps.feed(block["step"], span) and self.in_sequence

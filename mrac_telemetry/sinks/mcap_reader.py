@@ -65,8 +65,9 @@ from .mcap_format import (
     split_message,
 )
 from .mcap_sink import EVENT_TOPIC, INPUTS_TOPIC, SAMPLE_TOPIC, WINDOW_TOPIC
+from .mcap_views import WireViews, wire_views
 from .recycled import recycled_records
-from .zstd_into import decompressed_into_scratch
+from .zstd_into import decompressed_into, decompressed_into_scratch
 
 _FOOTER = struct.Struct("<BQQQI")
 _CHANNEL_ID = struct.Struct("<H")  # a MessageIndex record begins with its channel id
@@ -557,11 +558,15 @@ class _Reader:
             finally:
                 chunks.close()
 
-    def iter_sample_blocks(self, after_chunk=None):
+    def iter_sample_blocks(self, after_chunk=None, views: bool = False):
         """Public block iteration: (the samples of each chunk, their steps' span) in file order, handed out,
         not gathered. The span is (first, last) step when the steps run one by one, as the worker that decoded
         the chunk found them while they were in its cache (:func:`_step_span`); None when they do not, or
         when the chunk was not decoded by the compiled walk (then nothing is known of its steps).
+
+        With ``views``, a chunk of sample messages only (the recorder's) is handed out as a view of its
+        uncompressed bytes, not decoded (:mod:`.mcap_views`: rows of :attr:`~.mcap_views.WireViews.dtype`,
+        not of the sample layout); the other chunks as without.
 
         Events are gathered as :meth:`read_chunks` gathers them, windows only counted.
         ``after_chunk(head)`` is called once a chunk is consumed (to give its pages back).
@@ -572,7 +577,7 @@ class _Reader:
         # copy, made holding the GIL, its page faults too (the main thread waited for them); the pass is closed
         # (its workers done) before the view is released, as in read_chunks
         with memoryview(self.buf) as view:
-            chunks = self._inflated(view=view)
+            chunks = self._inflated(view=view, views=views)
             try:
                 for head, future in chunks:
                     self._take_chunk(head, future)
@@ -583,7 +588,7 @@ class _Reader:
             finally:
                 chunks.close()
 
-    def _inflated(self, in_place: bool = False, view: memoryview | None = None):
+    def _inflated(self, in_place: bool = False, view: memoryview | None = None, views: bool = False):
         """(chunk head, future of (raw, decoded samples or None, their start in the shared array or None,
         their steps' span)) in file order; two workers decompress and decode ahead.
 
@@ -592,7 +597,7 @@ class _Reader:
         ``in_place`` (and samples in the current layout) each chunk decodes into its slot of
         the sample array (see :meth:`read_chunks`). Either way the workers also say whether its
         steps run one by one (:func:`_step_span`). ``view``: the file as the workers read it (default
-        the mapping itself).
+        the mapping itself). ``views``: see :meth:`iter_sample_blocks`.
         """
         decoder = self._sample_decoder()
         source = self.buf if view is None else view
@@ -613,11 +618,12 @@ class _Reader:
         elif in_place:
             self._reserve(self._estimate())
         shared = self._shared
+        in_view = wire_views(decoder) if views and current and not in_place else None
 
-        def inflate(head: ChunkHead, slot):
+        def inflate(head: ChunkHead, slot, raw=None):
             # a clean chunk decompresses into this thread's scratch (see zstd_into), which the main thread never
             # sees: what it reads of the chunk's bytes is a copy; the ordinary way says what is wrong with another
-            raw = None if decoder is None else decompressed_into_scratch(source, head)
+            raw = decompressed_into_scratch(source, head) if raw is None and decoder is not None else raw
             scratch = raw is not None
             if raw is None:
                 dctx = getattr(_DECOMPRESSORS, "dctx", None)
@@ -641,6 +647,7 @@ class _Reader:
                 raw = bytes(raw)
             return raw, decoded, None if slot is None else slot[0], _step_span(decoded[0])
 
+        work = inflate if in_view is None else _viewing(inflate, in_view, source)
         pool = kept_pool("mcap-decode", _DECODING)
         pending: deque = deque()
         # the futures that may still be running; a finished one is let go of: it holds its chunk's samples,
@@ -648,7 +655,7 @@ class _Reader:
         submitted: deque = deque()
         try:
             for head, slot in zip(self.chunks, slots):
-                submitted.append(pool.submit(inflate, head, slot))
+                submitted.append(pool.submit(work, head, slot))
                 pending.append((head, submitted[-1], slot))
                 if len(pending) > 4:
                     yield self._entering(*pending.popleft())
@@ -1215,6 +1222,33 @@ class _Reader:
             events_missing=self.events_missing,
             first_bad_offset=self.first_bad,
         )
+
+
+def _viewing(inflate, views: WireViews, source):
+    """:meth:`_Reader._inflated`'s ``inflate`` with a chunk of sample messages only viewed, not decoded (:func:`_viewed`);
+    any other chunk is inflated as before, from the bytes already decompressed when there are some."""
+
+    def inflate_viewed(head: ChunkHead, slot):
+        viewed, raw = _viewed(views, source, head)
+        return viewed if viewed is not None else inflate(head, slot, raw)
+
+    return inflate_viewed
+
+
+def _viewed(views: WireViews, source, head: ChunkHead):
+    """(:meth:`_Reader._inflated`'s result for a chunk of sample messages only, its samples a view of its uncompressed
+    bytes, in memory of the process's pool: free again once the view's last user lets go of it, or None for any other
+    chunk, which then goes the decoder's way; the chunk's uncompressed bytes, or None where the fast path of
+    :func:`~.zstd_into.decompressed_into` does not apply)."""
+    raw = decompressed_into(source, head, recycled_records(head.uncompressed_size, np.uint8))
+    viewed = None if raw is None else views.view(raw)
+    if viewed is None:
+        return None, raw
+    rows, span = viewed
+    return (b"", (rows, _NO_OTHERS), None, span), raw
+
+
+_NO_OTHERS = np.zeros(0, np.int64)
 
 
 def _decode_target(decoder: ChunkDecoder, head: ChunkHead, slot, shared):

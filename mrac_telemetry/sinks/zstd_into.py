@@ -116,3 +116,26 @@ def decompressed_into_scratch(buf, head: ChunkHead) -> np.ndarray | None:
     finally:
         del src  # no view of the file may outlive the call: the reader releases its view after the pass
     return out[:size] if got == size else None
+
+
+def decompressed_into(buf, head: ChunkHead, out: np.ndarray) -> np.ndarray | None:
+    """:func:`decompressed_into_scratch` into ``out`` (uint8, at least the chunk's uncompressed size) instead of this
+    thread's scratch: out[:size] when the fast path applies and succeeds, else None (the same conditions)."""
+    size, start, length = head.uncompressed_size, head.data_offset, head.data_length
+    if head.compression != "zstd" or len(out) < size or length < 18 or start + length > len(buf):
+        return None
+    if bytes(buf[start : start + 4]) != _FRAME_MAGIC or not buf[start + 4] & 0x04:
+        return None
+    try:
+        stated = zstandard.frame_content_size(bytes(buf[start : start + 18]))
+    except zstandard.ZstdError:
+        return None
+    context = _context() if stated == size else None
+    if context is None:
+        return None
+    src = np.frombuffer(buf, np.uint8, count=length, offset=start)
+    try:
+        got = context.lib.ZSTD_decompressDCtx(context.dctx, out.ctypes.data, size, src.ctypes.data, length)
+    finally:
+        del src  # no view of the file may outlive the call: the reader releases its view after the pass
+    return out[:size] if got == size else None
