@@ -354,7 +354,7 @@ def verify_mcap_streaming(path: str | Path, config: Config | None = None) -> Ver
     from .loader import load
 
     with _older_objects_frozen():
-        source = open_mcap_blocks(path)
+        source = open_mcap_blocks(path, views=True)
         report, damaged = _verified_mcap(source, path, config)
     return verify(load(path), config) if damaged else report
 
@@ -381,7 +381,7 @@ def _verified_mcap(source, path, config: Config | None) -> tuple[VerifyReport, b
     try:
         plant = _mcap_plant(source, config)
         report = verify_blocks(
-            source.blocks(views=True),
+            source.blocks(),
             lambda: source.events,
             source.config,
             lambda: _mcap_facts(source, path),

@@ -45,7 +45,7 @@ class McapBlocks:
     says whether every block so far held the steps 0, 1, 2, ... in order (a consumer need not check
     them again)."""
 
-    def __init__(self, path: str | Path, *, window_flags: bool = False):
+    def __init__(self, path: str | Path, *, window_flags: bool = False, views: bool = False):
         self.path = Path(path)
         try:
             self._file = open(self.path, "rb")
@@ -60,6 +60,8 @@ class McapBlocks:
         self._reader = _Reader(self.path, self._buf)
         if window_flags:  # each event window's partial flag is kept (the events listing shows it)
             self._reader.window_flags = {}
+        self.views = views
+        self._reader.crc_by_parts = views  # the decode workers read every chunk's pages: they take the crc's parts
         try:
             with self._unexpected_as_damage():
                 self._open()
@@ -100,10 +102,11 @@ class McapBlocks:
                 path=str(self.path),
             ) from exc
 
-    def blocks(self, views: bool = False) -> Iterator[np.ndarray]:
-        """Samples chunk by chunk (the reader's :meth:`~.mcap_reader._Reader.iter_sample_blocks`); with ``views``,
-        a chunk of sample messages only as a view of its bytes (:mod:`.mcap_views`), not decoded."""
-        self._pass = self._blocks(views)
+    def blocks(self, views: bool | None = None) -> Iterator[np.ndarray]:
+        """Samples chunk by chunk (the reader's :meth:`~.mcap_reader._Reader.iter_sample_blocks`); with ``views``
+        (default: as opened), a chunk of sample messages only as a view of its bytes (:mod:`.mcap_views`), not
+        decoded."""
+        self._pass = self._blocks(self.views if views is None else views)
         return self._pass
 
     def _blocks(self, views: bool) -> Iterator[np.ndarray]:
@@ -231,7 +234,9 @@ def reblock(blocks: Iterable[np.ndarray], n: int) -> Iterator[np.ndarray]:
         yield buf[:fill]
 
 
-def open_mcap_blocks(path: str | Path, *, window_flags: bool = False) -> McapBlocks:
+def open_mcap_blocks(path: str | Path, *, window_flags: bool = False, views: bool = False) -> McapBlocks:
     """The log at ``path`` ready for one pass of :meth:`McapBlocks.blocks` (``window_flags``: keep
-    each event window's partial flag, :attr:`McapBlocks.window_partial`)."""
-    return McapBlocks(path, window_flags=window_flags)
+    each event window's partial flag, :attr:`McapBlocks.window_partial`; ``views``: the recorder's chunks
+    handed out as views of their bytes, :mod:`.mcap_views`, and the data crc taken by the decode workers,
+    :mod:`.data_crc`)."""
+    return McapBlocks(path, window_flags=window_flags, views=views)

@@ -47,6 +47,7 @@ from ..telemetry.log_checks import (
 from ..telemetry.schema_upgrade import upgraded_samples
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
 from . import protobuf as pb
+from .data_crc import DataCrcParts
 from .mcap_decode import ChunkDecoder
 from .mcap_format import (
     _RECORD_HEAD,
@@ -170,6 +171,8 @@ class _Reader:
         self._data_crc_ok: bool | None = None  # None: not checked (no DataEnd, or crc 0)
         self._crc_pending: _CrcJob | None = None
         self.release_crc_pages = True  # the data crc's pass gives the file's pages back (see _CrcJob)
+        # the data crc from parts the decode workers take as they go (data_crc.DataCrcParts), not on its own thread
+        self.crc_by_parts = False
         self.stats = None
         self.summary_ok = False  # a summary section was found and its crc matched (or was 0)
         self.chunk_index_offsets: list[int] | None = None
@@ -337,7 +340,11 @@ class _Reader:
         # the crc of the whole data section runs beside the chunks' decoding (ISA-L's crc32 releases the GIL);
         # its check and sentence keep the places they would have had here (see _settle_crc)
         self._check("data_section_crc", None, "pending")
-        self._crc_pending = _CrcJob(self.buf, offset, stated, len(self.problems), self.release_crc_pages)
+        starts = [head.offset for head in self.chunks]
+        if self.crc_by_parts and not self.problems and all(a < b for a, b in zip([0, *starts], [*starts, offset])):
+            self._crc_pending = DataCrcParts(self.buf, offset, stated, len(self.problems), starts)
+        else:
+            self._crc_pending = _CrcJob(self.buf, offset, stated, len(self.problems), self.release_crc_pages)
 
     @property
     def data_crc_ok(self) -> bool | None:
@@ -361,7 +368,7 @@ class _Reader:
 
     def close(self) -> None:
         """Wait for the crc still running (it reads the mapping) before the mapping is closed."""
-        if self._crc_pending is not None:
+        if isinstance(self._crc_pending, _CrcJob):  # parts not combined yet are nobody's work in progress
             self._crc_pending.result()
 
     def _closing(self, summary_start: int):
@@ -618,7 +625,7 @@ class _Reader:
         elif in_place:
             self._reserve(self._estimate())
         shared = self._shared
-        in_view = wire_views(decoder) if views and current and not in_place else None
+        in_view, parts = self._viewing_plan(decoder if views and current and not in_place else None)
 
         def inflate(head: ChunkHead, slot, raw=None):
             # a clean chunk decompresses into this thread's scratch (see zstd_into), which the main thread never
@@ -647,7 +654,7 @@ class _Reader:
                 raw = bytes(raw)
             return raw, decoded, None if slot is None else slot[0], _step_span(decoded[0])
 
-        work = inflate if in_view is None else _viewing(inflate, in_view, source)
+        work = inflate if in_view is None else _viewing(inflate, in_view, source, parts)
         pool = kept_pool("mcap-decode", _DECODING)
         pending: deque = deque()
         # the futures that may still be running; a finished one is let go of: it holds its chunk's samples,
@@ -667,6 +674,17 @@ class _Reader:
             for future in submitted:
                 future.cancel()
             wait_all(submitted)
+
+    def _viewing_plan(self, decoder: ChunkDecoder | None) -> tuple[WireViews | None, DataCrcParts | None]:
+        """(the views of ``decoder``'s chunks, None without one; the data crc's parts for the decode workers to take,
+        :mod:`.data_crc`, None when it is not computed so). When it is but the pass has no views (whose workers
+        take the parts), the crc runs on its own thread after all."""
+        views = None if decoder is None else wire_views(decoder)
+        parts = self._crc_pending if isinstance(self._crc_pending, DataCrcParts) else None
+        if parts is not None and views is None:
+            self._crc_pending = _CrcJob(self.buf, parts.end, parts.stated, parts.slot, self.release_crc_pages)
+            return None, None
+        return views, parts
 
     def _sample_room(self, decoder: ChunkDecoder, head: ChunkHead) -> int:
         """The sample records a chunk's slot in the shared array holds: none when its index names other channels
@@ -1224,11 +1242,14 @@ class _Reader:
         )
 
 
-def _viewing(inflate, views: WireViews, source):
+def _viewing(inflate, views: WireViews, source, parts: DataCrcParts | None):
     """:meth:`_Reader._inflated`'s ``inflate`` with a chunk of sample messages only viewed, not decoded (:func:`_viewed`);
-    any other chunk is inflated as before, from the bytes already decompressed when there are some."""
+    any other chunk is inflated as before, from the bytes already decompressed when there are some. With ``parts``,
+    the data crc's part that begins at each chunk is taken first (its pages then in cache for zstd)."""
 
     def inflate_viewed(head: ChunkHead, slot):
+        if parts is not None:
+            parts.take(source, head.offset)
         viewed, raw = _viewed(views, source, head)
         return viewed if viewed is not None else inflate(head, slot, raw)
 
