@@ -20,6 +20,8 @@ import bisect
 
 from isal.isal_zlib import crc32, crc32_combine
 
+from ..errors import ArgumentError
+
 
 class DataCrcParts:
     """crc32 of buf[:end], as the parts [0, starts[0]), [starts[0], starts[1]), ..., [starts[-1], end);
@@ -28,7 +30,7 @@ class DataCrcParts:
     def __init__(self, buf, end: int, stated: int, slot: int, starts: list[int]):
         bounds = [0, *starts, end]
         if any(b <= a for a, b in zip(bounds, bounds[1:])):
-            raise ValueError(f"the parts' starts must rise strictly between 0 and {end}")
+            raise ArgumentError(f"the parts' starts must rise strictly between 0 and {end}")
         self.buf, self.end, self.stated, self.slot = buf, end, stated, slot
         self._bounds = bounds
         self._parts: list[int | None] = [None] * (len(self._bounds) - 1)

@@ -23,6 +23,7 @@ import threading
 
 import numpy as np
 
+from ..errors import SchemaError, TelemetryError
 from ..kernel._jit import inline_jit, jit
 from .mcap_decode import ChunkDecoder, _load4, _load8
 
@@ -68,7 +69,7 @@ class WireViews:
                 formats.append(field)
                 offsets.append(first[0])
         if "step" not in names:
-            raise ValueError("the sample layout has no step field that reads in place")
+            raise SchemaError("the sample layout has no step field that reads in place")
         return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": self.size})
 
     def view(self, raw: np.ndarray) -> tuple[np.ndarray, tuple[int, int]] | None:
@@ -114,8 +115,8 @@ class WireViews:
     def decoded(self, rows: np.ndarray) -> np.ndarray:
         """The samples of a view decoded into new records of the sample layout (every field)."""
         decoded = self.decoder.decode(np.ascontiguousarray(rows).view(np.uint8))
-        if decoded is None:  # a view is made only of messages the decoder takes
-            raise AssertionError("a fixed-stride view the decoder does not take")
+        if decoded is None:  # a view is made only of messages the decoder takes: a bug
+            raise TelemetryError("a fixed-stride view of sample messages that the decoder does not take")
         return decoded[0]
 
 
