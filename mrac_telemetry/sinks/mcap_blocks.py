@@ -45,7 +45,7 @@ class McapBlocks:
     says whether every block so far held the steps 0, 1, 2, ... in order (a consumer need not check
     them again)."""
 
-    def __init__(self, path: str | Path, *, window_flags: bool = False):
+    def __init__(self, path: str | Path, *, window_flags: bool = False, views: bool = False):
         self.path = Path(path)
         try:
             self._file = open(self.path, "rb")
@@ -60,6 +60,8 @@ class McapBlocks:
         self._reader = _Reader(self.path, self._buf)
         if window_flags:  # each event window's partial flag is kept (the events listing shows it)
             self._reader.window_flags = {}
+        self.views = views
+        self._reader.crc_by_parts = views  # the decode workers read every chunk's pages: they take the crc's parts
         try:
             with self._unexpected_as_damage():
                 self._open()
@@ -100,15 +102,17 @@ class McapBlocks:
                 path=str(self.path),
             ) from exc
 
-    def blocks(self) -> Iterator[np.ndarray]:
-        """Samples chunk by chunk (the reader's :meth:`~.mcap_reader._Reader.iter_sample_blocks`)."""
-        self._pass = self._blocks()
+    def blocks(self, views: bool | None = None) -> Iterator[np.ndarray]:
+        """Samples chunk by chunk (the reader's :meth:`~.mcap_reader._Reader.iter_sample_blocks`); with ``views``
+        (default: as opened), a chunk of sample messages only as a view of its bytes (:mod:`.mcap_views`), not
+        decoded."""
+        self._pass = self._blocks(self.views if views is None else views)
         return self._pass
 
-    def _blocks(self) -> Iterator[np.ndarray]:
+    def _blocks(self, views: bool) -> Iterator[np.ndarray]:
         with self._unexpected_as_damage():
             version = self._reader.version()
-            chunks = self._reader.iter_sample_blocks(lambda head: self._release(head.offset))
+            chunks = self._reader.iter_sample_blocks(lambda head: self._release(head.offset), views)
             try:
                 for block, span in chunks:
                     self.in_sequence = self._steps.feed(block["step"], span) and self.in_sequence
@@ -230,7 +234,9 @@ def reblock(blocks: Iterable[np.ndarray], n: int) -> Iterator[np.ndarray]:
         yield buf[:fill]
 
 
-def open_mcap_blocks(path: str | Path, *, window_flags: bool = False) -> McapBlocks:
+def open_mcap_blocks(path: str | Path, *, window_flags: bool = False, views: bool = False) -> McapBlocks:
     """The log at ``path`` ready for one pass of :meth:`McapBlocks.blocks` (``window_flags``: keep
-    each event window's partial flag, :attr:`McapBlocks.window_partial`)."""
-    return McapBlocks(path, window_flags=window_flags)
+    each event window's partial flag, :attr:`McapBlocks.window_partial`; ``views``: the recorder's chunks
+    handed out as views of their bytes, :mod:`.mcap_views`, and the data crc taken by the decode workers,
+    :mod:`.data_crc`)."""
+    return McapBlocks(path, window_flags=window_flags, views=views)

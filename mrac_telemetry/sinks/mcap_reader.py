@@ -47,6 +47,7 @@ from ..telemetry.log_checks import (
 from ..telemetry.schema_upgrade import upgraded_samples
 from ..telemetry.sink import LOG_FORMAT, interruption_statement
 from . import protobuf as pb
+from .data_crc import DataCrcParts
 from .mcap_decode import ChunkDecoder
 from .mcap_format import (
     _RECORD_HEAD,
@@ -65,8 +66,9 @@ from .mcap_format import (
     split_message,
 )
 from .mcap_sink import EVENT_TOPIC, INPUTS_TOPIC, SAMPLE_TOPIC, WINDOW_TOPIC
+from .mcap_views import WireViews, wire_views
 from .recycled import recycled_records
-from .zstd_into import decompressed_into_scratch
+from .zstd_into import decompressed_into, decompressed_into_scratch
 
 _FOOTER = struct.Struct("<BQQQI")
 _CHANNEL_ID = struct.Struct("<H")  # a MessageIndex record begins with its channel id
@@ -169,6 +171,8 @@ class _Reader:
         self._data_crc_ok: bool | None = None  # None: not checked (no DataEnd, or crc 0)
         self._crc_pending: _CrcJob | None = None
         self.release_crc_pages = True  # the data crc's pass gives the file's pages back (see _CrcJob)
+        # the data crc from parts the decode workers take as they go (data_crc.DataCrcParts), not on its own thread
+        self.crc_by_parts = False
         self.stats = None
         self.summary_ok = False  # a summary section was found and its crc matched (or was 0)
         self.chunk_index_offsets: list[int] | None = None
@@ -336,7 +340,11 @@ class _Reader:
         # the crc of the whole data section runs beside the chunks' decoding (ISA-L's crc32 releases the GIL);
         # its check and sentence keep the places they would have had here (see _settle_crc)
         self._check("data_section_crc", None, "pending")
-        self._crc_pending = _CrcJob(self.buf, offset, stated, len(self.problems), self.release_crc_pages)
+        starts = [head.offset for head in self.chunks]
+        if self.crc_by_parts and not self.problems and all(a < b for a, b in zip([0, *starts], [*starts, offset])):
+            self._crc_pending = DataCrcParts(self.buf, offset, stated, len(self.problems), starts)
+        else:
+            self._crc_pending = _CrcJob(self.buf, offset, stated, len(self.problems), self.release_crc_pages)
 
     @property
     def data_crc_ok(self) -> bool | None:
@@ -360,7 +368,7 @@ class _Reader:
 
     def close(self) -> None:
         """Wait for the crc still running (it reads the mapping) before the mapping is closed."""
-        if self._crc_pending is not None:
+        if isinstance(self._crc_pending, _CrcJob):  # parts not combined yet are nobody's work in progress
             self._crc_pending.result()
 
     def _closing(self, summary_start: int):
@@ -557,11 +565,15 @@ class _Reader:
             finally:
                 chunks.close()
 
-    def iter_sample_blocks(self, after_chunk=None):
+    def iter_sample_blocks(self, after_chunk=None, views: bool = False):
         """Public block iteration: (the samples of each chunk, their steps' span) in file order, handed out,
         not gathered. The span is (first, last) step when the steps run one by one, as the worker that decoded
         the chunk found them while they were in its cache (:func:`_step_span`); None when they do not, or
         when the chunk was not decoded by the compiled walk (then nothing is known of its steps).
+
+        With ``views``, a chunk of sample messages only (the recorder's) is handed out as a view of its
+        uncompressed bytes, not decoded (:mod:`.mcap_views`: rows of :attr:`~.mcap_views.WireViews.dtype`,
+        not of the sample layout); the other chunks as without.
 
         Events are gathered as :meth:`read_chunks` gathers them, windows only counted.
         ``after_chunk(head)`` is called once a chunk is consumed (to give its pages back).
@@ -572,7 +584,7 @@ class _Reader:
         # copy, made holding the GIL, its page faults too (the main thread waited for them); the pass is closed
         # (its workers done) before the view is released, as in read_chunks
         with memoryview(self.buf) as view:
-            chunks = self._inflated(view=view)
+            chunks = self._inflated(view=view, views=views)
             try:
                 for head, future in chunks:
                     self._take_chunk(head, future)
@@ -583,7 +595,7 @@ class _Reader:
             finally:
                 chunks.close()
 
-    def _inflated(self, in_place: bool = False, view: memoryview | None = None):
+    def _inflated(self, in_place: bool = False, view: memoryview | None = None, views: bool = False):
         """(chunk head, future of (raw, decoded samples or None, their start in the shared array or None,
         their steps' span)) in file order; two workers decompress and decode ahead.
 
@@ -592,7 +604,7 @@ class _Reader:
         ``in_place`` (and samples in the current layout) each chunk decodes into its slot of
         the sample array (see :meth:`read_chunks`). Either way the workers also say whether its
         steps run one by one (:func:`_step_span`). ``view``: the file as the workers read it (default
-        the mapping itself).
+        the mapping itself). ``views``: see :meth:`iter_sample_blocks`.
         """
         decoder = self._sample_decoder()
         source = self.buf if view is None else view
@@ -613,11 +625,12 @@ class _Reader:
         elif in_place:
             self._reserve(self._estimate())
         shared = self._shared
+        in_view, parts = self._viewing_plan(decoder if views and current and not in_place else None)
 
-        def inflate(head: ChunkHead, slot):
+        def inflate(head: ChunkHead, slot, raw=None):
             # a clean chunk decompresses into this thread's scratch (see zstd_into), which the main thread never
             # sees: what it reads of the chunk's bytes is a copy; the ordinary way says what is wrong with another
-            raw = None if decoder is None else decompressed_into_scratch(source, head)
+            raw = decompressed_into_scratch(source, head) if raw is None and decoder is not None else raw
             scratch = raw is not None
             if raw is None:
                 dctx = getattr(_DECOMPRESSORS, "dctx", None)
@@ -641,6 +654,7 @@ class _Reader:
                 raw = bytes(raw)
             return raw, decoded, None if slot is None else slot[0], _step_span(decoded[0])
 
+        work = inflate if in_view is None else _viewing(inflate, in_view, source, parts)
         pool = kept_pool("mcap-decode", _DECODING)
         pending: deque = deque()
         # the futures that may still be running; a finished one is let go of: it holds its chunk's samples,
@@ -648,7 +662,7 @@ class _Reader:
         submitted: deque = deque()
         try:
             for head, slot in zip(self.chunks, slots):
-                submitted.append(pool.submit(inflate, head, slot))
+                submitted.append(pool.submit(work, head, slot))
                 pending.append((head, submitted[-1], slot))
                 if len(pending) > 4:
                     yield self._entering(*pending.popleft())
@@ -660,6 +674,17 @@ class _Reader:
             for future in submitted:
                 future.cancel()
             wait_all(submitted)
+
+    def _viewing_plan(self, decoder: ChunkDecoder | None) -> tuple[WireViews | None, DataCrcParts | None]:
+        """(the views of ``decoder``'s chunks, None without one; the data crc's parts for the decode workers to take,
+        :mod:`.data_crc`, None when it is not computed so). When it is but the pass has no views (whose workers
+        take the parts), the crc runs on its own thread after all."""
+        views = None if decoder is None else wire_views(decoder)
+        parts = self._crc_pending if isinstance(self._crc_pending, DataCrcParts) else None
+        if parts is not None and views is None:
+            self._crc_pending = _CrcJob(self.buf, parts.end, parts.stated, parts.slot, self.release_crc_pages)
+            return None, None
+        return views, parts
 
     def _sample_room(self, decoder: ChunkDecoder, head: ChunkHead) -> int:
         """The sample records a chunk's slot in the shared array holds: none when its index names other channels
@@ -1215,6 +1240,36 @@ class _Reader:
             events_missing=self.events_missing,
             first_bad_offset=self.first_bad,
         )
+
+
+def _viewing(inflate, views: WireViews, source, parts: DataCrcParts | None):
+    """:meth:`_Reader._inflated`'s ``inflate`` with a chunk of sample messages only viewed, not decoded (:func:`_viewed`);
+    any other chunk is inflated as before, from the bytes already decompressed when there are some. With ``parts``,
+    the data crc's part that begins at each chunk is taken first (its pages then in cache for zstd)."""
+
+    def inflate_viewed(head: ChunkHead, slot):
+        if parts is not None:
+            parts.take(source, head.offset)
+        viewed, raw = _viewed(views, source, head)
+        return viewed if viewed is not None else inflate(head, slot, raw)
+
+    return inflate_viewed
+
+
+def _viewed(views: WireViews, source, head: ChunkHead):
+    """(:meth:`_Reader._inflated`'s result for a chunk of sample messages only, its samples a view of its uncompressed
+    bytes, in memory of the process's pool: free again once the view's last user lets go of it, or None for any other
+    chunk, which then goes the decoder's way; the chunk's uncompressed bytes, or None where the fast path of
+    :func:`~.zstd_into.decompressed_into` does not apply)."""
+    raw = decompressed_into(source, head, recycled_records(head.uncompressed_size, np.uint8))
+    viewed = None if raw is None else views.view(raw)
+    if viewed is None:
+        return None, raw
+    rows, span = viewed
+    return (b"", (rows, _NO_OTHERS), None, span), raw
+
+
+_NO_OTHERS = np.zeros(0, np.int64)
 
 
 def _decode_target(decoder: ChunkDecoder, head: ChunkHead, slot, shared):
