@@ -6,10 +6,11 @@ gives IEEE division (inf/nan) without Python-style zero checks in the hot path.
 construction. With ``NUMBA_DISABLE_JIT=1`` the same functions run as plain Python.
 
 Numba's on-disk cache only checks the source of the file that defines a function, not of
-the functions it calls in other files: a loop in ``loops.py`` would keep running an old
-``controller.py``. The cache therefore lives in a folder named by a hash of every kernel
-source file and of the files whose constants the kernel compiles in (``COMPILED_IN``: the
-record layouts and the ring control words): :data:`KERNEL_CACHE_DIR`.
+the functions it calls in other files nor of the constants it compiles in from them: a loop
+in ``loops.py`` would keep running an old ``controller.py``, the streamed verify an old row
+comparison of ``block_compare.py``. The cache therefore lives in a folder named by a hash of
+every source file of the two packages (a few ms at import; any edit recompiles, which only a
+developer sees): :data:`KERNEL_CACHE_DIR`.
 
 That folder is in the user's cache (``$XDG_CACHE_HOME`` or ``~/.cache``, then
 ``mrac-telemetry/numba``; under ``$NUMBA_CACHE_DIR`` when the user set it), not in the
@@ -41,16 +42,18 @@ import numba
 from numba.core import caching
 from numba.core.registry import CPUDispatcher
 
-# modules outside kernel/ whose constants the kernel compiles in
-COMPILED_IN = ("record_layout.py", "rings.py")
+# the packages whose functions this policy compiles (mrac_telemetry, replay)
+_PACKAGES = ("mrac_telemetry", "replay")
 
 
 def _kernel_digest() -> str:
-    here = Path(__file__).resolve().parent
+    """A hash of every source file of the packages whose compiled functions share the cache (see the docstring)."""
+    root = Path(__file__).resolve().parents[2]
     digest = hashlib.sha256()
-    for path in sorted(here.glob("*.py")) + [here.parent / name for name in COMPILED_IN]:
-        digest.update(path.name.encode())
-        digest.update(path.read_bytes())
+    for package in _PACKAGES:
+        for path in sorted((root / package).rglob("*.py")):
+            digest.update(path.relative_to(root).as_posix().encode())
+            digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
 
 
@@ -83,9 +86,8 @@ def _kernel_cache_dir() -> str:
 
 
 KERNEL_CACHE_DIR = _kernel_cache_dir()
-# the folder that holds this project's packages (mrac_telemetry, replay)
+# the folder that holds this project's packages
 _PACKAGE_ROOT = Path(__file__).resolve().parents[2]
-_PACKAGES = ("mrac_telemetry", "replay")
 
 
 class _PackageCacheLocator(caching._SourceFileBackedLocatorMixin, caching._CacheLocator):

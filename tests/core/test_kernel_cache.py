@@ -67,3 +67,23 @@ def test_second_install_elsewhere_loads_the_cache(tmp_path):
     assert _cache_hits(first, cache) == 0
     second = _install(tmp_path / "site-b")
     assert _cache_hits(second, cache) == 1
+
+
+def _cache_folder(install: Path, cache: Path) -> str:
+    env = {**os.environ, "PYTHONPATH": str(install), "NUMBA_CACHE_DIR": str(cache)}
+    code = "from mrac_telemetry.kernel._jit import KERNEL_CACHE_DIR; print(KERNEL_CACHE_DIR)"
+    proc = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, cwd=install, timeout=120
+    )
+    assert proc.returncode == 0, proc.stderr
+    return proc.stdout.split()[-1]
+
+
+def test_an_edit_outside_the_kernel_moves_the_cache(tmp_path):
+    """Editing a compiled helper outside kernel/ (the streamed verify's row comparison) names a new cache folder:
+    its callers in other files, whose numba stamps only cover their own file, compile again."""
+    install = _install(tmp_path / "site")
+    before = _cache_folder(install, tmp_path / "cache")
+    with (install / "replay" / "block_compare.py").open("a") as f:
+        f.write("\n# an edit\n")
+    assert _cache_folder(install, tmp_path / "cache") != before
