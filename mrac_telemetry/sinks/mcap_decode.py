@@ -20,6 +20,8 @@ what is wrong and where.
 from __future__ import annotations
 
 import threading
+from functools import cache
+from typing import TYPE_CHECKING
 
 import attrs
 import numpy as np
@@ -30,7 +32,9 @@ from numba.extending import intrinsic
 
 from ..errors import SchemaError
 from ..kernel._jit import inline_jit, jit
-from .protobuf import WireLayout
+
+if TYPE_CHECKING:  # protobuf decodes an event window's samples with rows_at: it imports this module
+    from .protobuf import WireLayout
 
 _MESSAGE = int(Opcode.MESSAGE)
 _MESSAGE_FIELDS = 22  # channel id u16, sequence u32, log_time u64, publish_time u64
@@ -130,12 +134,17 @@ def _walk_chunk(raw, channel_id, size, record, out, itemsize, others, result):
     result[3] = status
 
 
-def _constant_words(record: WireLayout) -> tuple[np.ndarray, np.ndarray, int, np.uint64, np.uint64]:
+def _constant_words(
+    record: WireLayout, varint_bits: bool = False
+) -> tuple[np.ndarray, np.ndarray, int, np.uint64, np.uint64]:
     """The record's constant bytes as masks of its words: (mask, value) of each whole 8-byte word at 0, 8,
     16, ..., and (offset, mask, value) of the word that ends the record (its bytes past the last whole
-    word; a zero mask when the size is a multiple of 8). Every constant byte is under a mask."""
+    word; a zero mask when the size is a multiple of 8). Every constant byte is under a mask; with
+    ``varint_bits`` also the continuation bit of each enum's one-byte varint (which must be clear)."""
     constant = np.zeros(record.size, np.uint8)
     constant[record.const_idx] = 0xFF
+    if varint_bits:
+        constant[record.varints[:, 2]] |= 0x80  # the template holds a zero there
     template = record.template & constant
     whole = record.size // 8 * 8
     masks = constant[:whole].view("<u8").astype(np.uint64)
@@ -210,6 +219,41 @@ class ChunkDecoder:
             if ((ops == _SETUP[0]) | (ops == _SETUP[1])).any():  # np.isin's sorting costs more than the chunk's rest
                 return None
         return out[:samples], others
+
+
+@jit
+def _rows_at(raw, starts, record, out, itemsize):
+    """The fixed-layout row at each raw[starts[i]:] checked and moved into out's record i; the first row that
+    fails, or -1."""
+    for i in range(starts.shape[0]):
+        if not _sample_message(raw, starts[i], record, out, i * itemsize):
+            return i
+    return -1
+
+
+@cache  # a layout is built once (sample_layout is cached): so are its words
+def _row_words(layout: WireLayout) -> tuple:
+    pieces = layout._pieces
+    return (*_constant_words(layout, varint_bits=True), _zero_words(layout, *pieces), *pieces)
+
+
+def rows_at(layout: WireLayout, buf, starts: np.ndarray) -> tuple[np.ndarray, int]:
+    """(records, first bad row or -1) of the payload rows of ``layout`` at the byte offsets ``starts`` of
+    ``buf``, each row whole inside it: what ``layout.decode`` gives of those rows gathered (the same
+    records, bytes and first bad row: a constant byte that differs, or an enum byte that is no one-byte
+    varint), read where they lie in one compiled pass. The nested samples of an event window.
+    """
+    raw = np.frombuffer(buf, np.uint8)
+    starts = np.ascontiguousarray(starts, np.int64)
+    if len(starts) and (starts.min() < 0 or starts.max() > len(raw) - layout.size):
+        raise ValueError(f"a row at offsets {starts.min()}..{starts.max()} runs past the {len(raw)} bytes")
+    if layout.size < 8 or layout.dtype.itemsize < 8:  # no whole word inside: gathered and decoded byte by byte
+        return layout.decode(raw[starts[:, None] + np.arange(layout.size)])
+    out = np.empty(len(starts), layout.dtype)  # every byte of a row that decodes is written
+    bad = _rows_at(raw, starts, _row_words(layout), out.view(np.uint8), layout.dtype.itemsize)
+    if bad >= 0:  # as layout.decode leaves them: the rows from the bad one on zero
+        out[bad:] = np.zeros(1, out.dtype)
+    return out, int(bad)
 
 
 _THREAD = threading.local()

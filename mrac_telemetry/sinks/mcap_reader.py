@@ -877,7 +877,7 @@ class _Reader:
         try:
             version = self.version()
             layout = pb.sample_layout(self._p(channel), version)
-            fields, pre, post = pb.decode_window(bytes(payload), layout, version)
+            fields, pre, post = pb.decode_window(payload, layout, version)  # read where it lies, not copied
         except Exception as exc:
             self.fail(f"an {WINDOW_TOPIC} message does not decode as {pb.WINDOW_MESSAGE}: {exc}", head.offset, exc)
         if not self.keep_windows:  # the streaming pass that lists events keeps only each window's partial flag

@@ -50,6 +50,7 @@ from ..record_layout import (
     sample_dtype,
 )
 from ..record_layout import check_schema_version as check_version
+from .mcap_decode import rows_at
 
 FDP = descriptor_pb2.FieldDescriptorProto
 
@@ -398,7 +399,15 @@ def schema_data(message: str, version: int = SAMPLE_SCHEMA_VERSION) -> bytes:
 
 @cache
 def message_class(message: str, data: bytes | None = None, version: int = SAMPLE_SCHEMA_VERSION):
-    """A google.protobuf message class for ``message`` built from schema data (ours of ``version`` by default)."""
+    """A google.protobuf message class for ``message`` built from schema data (ours of ``version`` by default).
+
+    Built once per (message, data, version): a descriptor pool of its own took 0.7 ms, paid per event and
+    per window a log holds."""
+    return _message_class(message, None if data is None else bytes(data), version)
+
+
+@cache
+def _message_class(message: str, data: bytes | None, version: int):
     fds = descriptor_pb2.FileDescriptorSet.FromString(data if data is not None else schema_data(message, version))
     pool = descriptor_pool.DescriptorPool()
     for fd in fds.file:
@@ -723,11 +732,11 @@ def _read_varint(data: bytes, pos: int) -> tuple[int, int]:
         shift += 7
 
 
-def _same_fields_after(data: bytes, pos: int, number: int, size: int, starts: list[int]) -> int:
+def _same_fields_after(data, pos: int, number: int, size: int, starts: list[np.ndarray]) -> int:
     """Past the run of nested samples at ``pos`` that repeat field ``number`` with ``size`` bytes each.
 
     A window holds thousands of them back to back: found in one numpy pass, not a varint at a time.
-    Their value offsets go to ``starts``; returns where the run ends (``pos`` when there is none).
+    Their value offsets go to ``starts`` (as one array); returns where the run ends (``pos`` when there is none).
     """
     prefix = np.frombuffer(varint(number << 3 | 2) + varint(size), np.uint8)
     stride = len(prefix) + size
@@ -737,15 +746,16 @@ def _same_fields_after(data: bytes, pos: int, number: int, size: int, starts: li
     rows = np.frombuffer(data, np.uint8, count * stride, pos).reshape(count, stride)
     same = (rows[:, : len(prefix)] == prefix).all(axis=1)
     run = count if same.all() else int(np.argmin(same))
-    starts.extend(range(pos + len(prefix), pos + run * stride, stride))
+    starts.append(np.arange(pos + len(prefix), pos + run * stride, stride, dtype=np.int64))
     return pos + run * stride
 
 
 def decode_window(
-    data: bytes, layout: WireLayout, version: int = SAMPLE_SCHEMA_VERSION
+    data, layout: WireLayout, version: int = SAMPLE_SCHEMA_VERSION
 ) -> tuple[dict, np.ndarray, np.ndarray]:
-    """(header fields, pre records, post records) of an ``mrac.EventWindow`` message."""
-    spans: dict[int, list[int]] = {WINDOW_PRE: [], WINDOW_POST: []}
+    """(header fields, pre records, post records) of an ``mrac.EventWindow`` message (bytes, or any buffer:
+    the records returned are copies, not views of it)."""
+    spans: dict[int, list[np.ndarray]] = {WINDOW_PRE: [], WINDOW_POST: []}
     rest = bytearray()
     pos = 0
     while pos < len(data):
@@ -763,7 +773,7 @@ def decode_window(
             if number in spans:
                 if length != layout.size:
                     raise WireFormatError(f"window sample of {length} bytes, expected {layout.size}")
-                spans[number].append(pos)
+                spans[number].append(np.array([pos], np.int64))
                 pos += length
                 pos = _same_fields_after(data, pos, number, layout.size, spans[number])
                 continue
@@ -773,17 +783,15 @@ def decode_window(
         if pos > len(data):
             raise WireFormatError("field runs past the end of the message")
         rest += data[start:pos]
-    header = message_class(WINDOW_MESSAGE, version=version).FromString(bytes(rest))
+    header = _message_class(WINDOW_MESSAGE, None, version).FromString(bytes(rest))
     buf = np.frombuffer(data, np.uint8)
     windows = []
     for number in (WINDOW_PRE, WINDOW_POST):
-        starts = np.array(spans[number], np.int64)
-        rows = (  # whole rows gathered (each one contiguous), not byte by byte
-            np.lib.stride_tricks.sliding_window_view(buf, layout.size)[starts]
-            if len(starts)
-            else np.zeros((0, layout.size), np.uint8)
-        )
-        records, bad = layout.decode(rows)
+        starts = np.concatenate(spans[number]) if spans[number] else np.zeros(0, np.int64)
+        if len(starts) and starts[-1] > len(buf) - layout.size:  # the last sample cut: IndexError, as gathered
+            records, bad = layout.decode(np.lib.stride_tricks.sliding_window_view(buf, layout.size)[starts])
+        else:  # decoded where they lie (in order: each start past the one before)
+            records, bad = rows_at(layout, buf, starts)
         if bad >= 0:
             raise WireFormatError(f"window sample {bad} is not in the fixed mrac.Sample layout")
         windows.append(records)

@@ -11,6 +11,8 @@ from telemetry.telemetry_support import same_bytes
 
 from mrac_telemetry.record_layout import EVENT_DTYPE, sample_dtype
 from mrac_telemetry.sinks import protobuf as pb
+from mrac_telemetry.sinks.mcap_decode import rows_at
+from mrac_telemetry.sinks.mcap_sink import WINDOW_TOPIC
 
 
 def random_records(data: bytes, p: int) -> np.ndarray:
@@ -166,3 +168,57 @@ def test_window_fields_in_another_order_decode_the_same(seed_recording):
     assert same_bytes(pre, samples[100:120]) and same_bytes(post, samples[120:130])
     parsed = pb.message_class(pb.WINDOW_MESSAGE).FromString(shuffled)
     assert [m.step for m in parsed.pre] == list(range(100, 120))
+
+
+def _gathered(layout, buf: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, int]:
+    """The reference: the rows copied out, then the layout's byte-by-byte decoder."""
+    return layout.decode(buf[starts[:, None] + np.arange(layout.size)])
+
+
+@pytest.mark.parametrize(
+    "p, schema, damage",
+    [(p, s, d) for p, s in [(1, 1), (2, 2), (3, 2)] for d in ("none", "tag", "enum", "last") if (s, d) != (1, "enum")],
+)  # schema 1 has no enum field
+def test_rows_at_decodes_as_the_gathering_decoder(p, schema, damage):
+    """Rows read where they lie give the gathering decoder's records, bytes and first bad row, damaged or not."""
+    layout = pb.sample_layout(p, schema)
+    rng = np.random.default_rng(p)
+    records = np.frombuffer(rng.bytes(7 * sample_dtype(p, schema).itemsize), sample_dtype(p, schema)).copy()
+    for name in records.dtype.names:
+        if name.startswith("_"):
+            records[name] = 0
+        elif name in layout.varint_names:
+            records[name] &= pb.ONE_BYTE_VARINT
+    gaps = np.array([3, 0, 5, 1, 0, 2, 4])  # bytes between the rows: at every alignment
+    starts = np.cumsum(gaps + np.r_[0, np.full(6, layout.size)])
+    buf = rng.integers(0, 256, starts[-1] + layout.size + 3, dtype=np.uint8)
+    for row, start in zip(layout.encode(records), starts):
+        buf[start : start + layout.size] = row
+    row = 6 if damage == "last" else 3
+    if damage in ("tag", "last"):
+        buf[starts[row] + layout.const_idx[row * 7 % len(layout.const_idx)]] ^= 0x10
+    elif damage == "enum":
+        buf[starts[row] + layout.varints[0, 2]] |= 0x80
+    got, bad = rows_at(layout, buf, starts)
+    want, want_bad = _gathered(layout, buf, starts)
+    assert bad == want_bad == (-1 if damage == "none" else row)
+    assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
+
+
+def test_the_windows_of_a_recorded_log_decode_as_gathered(fault_recording):
+    """Every window message of a recorded log: the compiled decode gives the gathered rows' records bit for bit."""
+    from mcap.reader import make_reader
+
+    layout = pb.sample_layout(fault_recording.cfg.adaptation.dimension)
+    with open(fault_recording.mcap, "rb") as f:
+        payloads = [m.data for _, _, m in make_reader(f).iter_messages(topics=[WINDOW_TOPIC])]
+    assert payloads
+    prefix = len(pb.varint(pb.WINDOW_PRE << 3 | 2) + pb.varint(layout.size))
+    for data in payloads:
+        _, pre, post = pb.decode_window(memoryview(data), layout)
+        buf = np.frombuffer(data, np.uint8)
+        first = len(data) - (len(pre) + len(post)) * (prefix + layout.size) + prefix
+        starts = first + (prefix + layout.size) * np.arange(len(pre) + len(post))
+        want, bad = _gathered(layout, buf, starts)
+        assert bad == -1 and len(pre) + len(post) > 0
+        assert pre.tobytes() + post.tobytes() == want.tobytes()
