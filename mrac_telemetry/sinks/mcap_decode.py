@@ -3,9 +3,13 @@
 The uncompressed chunk is walked record by record (opcode, length, channel id) in numba;
 every Message of the sample channel has each of its constant bytes checked against the
 channel's wire template (tags, packed lengths, widened zeros, the record's own opcode,
-length and channel id) and its values gathered straight into the sample records. Bytes
-move as whole 8-, 4- and 1-byte words (unaligned loads and stores: a record of 457 bytes
-sits at every alignment in a chunk); the constant bytes are checked as masked 8-byte words. Records
+length and channel id) and its values gathered straight into the sample records. The
+constant bytes are checked as masked 8-byte words (unaligned loads: a record of 457 bytes
+sits at every alignment in a chunk). On a CPU with AVX-512 VBMI the values move as the
+record's 64-byte blocks, each one vpermt2b of 128 bytes of the message (6 per sample of
+p = 2, against 51 pieces; measured on the bench's chunks, one thread: 8-10 ms against
+12-16 ms for 120k samples); elsewhere, and for a layout whose blocks do not fit, as 8-, 4-
+and 1-byte pieces. Both write every byte of the record, the same bytes. Records
 of other channels (events, windows, log lines) are only located: the reader handles them
 in Python, they are few. The layout comes from :mod:`.protobuf`'s description of the
 sample (:func:`~.protobuf.sample_layout` behind :func:`~.mcap_format.message_layout`), so a
@@ -24,13 +28,15 @@ from functools import cache
 from typing import TYPE_CHECKING
 
 import attrs
+import numba
 import numpy as np
-from llvmlite import ir
+from llvmlite import binding, ir
 from mcap.opcode import Opcode
 from numba import types
-from numba.extending import intrinsic
+from numba.core import cgutils
+from numba.extending import intrinsic, overload
 
-from ..errors import SchemaError
+from ..errors import SchemaError, WireFormatError
 from ..kernel._jit import inline_jit, jit
 
 if TYPE_CHECKING:  # protobuf decodes an event window's samples with rows_at: it imports this module
@@ -72,15 +78,92 @@ _load8, _store8 = _unaligned(8)
 _load4, _store4 = _unaligned(4)
 _load2, _ = _unaligned(2)
 
+_BLOCK = ir.VectorType(ir.IntType(8), 64)
+_PERMUTE = "llvm.x86.avx512.vpermi2var.qi.512"  # vpermt2b: 64 bytes picked from two 64-byte registers
+
+
+def _host_permutes_bytes() -> bool:
+    """numba compiles for this host's CPU, and it has AVX-512 VBMI (vpermt2b) and BW."""
+    if numba.config.CPU_NAME or numba.config.CPU_FEATURES:  # another target: its features are not known here
+        return False
+    features = binding.get_host_cpu_features()
+    return bool(features.get("avx512vbmi") and features.get("avx512bw"))
+
+
+HOST_PERMUTES_BYTES = _host_permutes_bytes()
+
+
+def _block_at(context, builder, aty, array, index):
+    data = context.make_array(aty)(context, builder, array).data
+    return builder.bitcast(builder.gep(data, [index]), _BLOCK.as_pointer())
+
+
+@intrinsic
+def _permuted_block(typingctx, raw, at, table, row, out, to):
+    """out[to : to + 64] = the 128 bytes raw[at : at + 128] permuted by table[128 row :][:64], and-ed with
+    table[128 row + 64 :][:64] (zero where no byte of the message goes). Compiled only on a host with
+    AVX-512 VBMI (HOST_PERMUTES_BYTES)."""
+
+    def codegen(context, builder, signature, args):
+        raw_v, at_v, table_v, row_v, out_v, to_v = args
+        raw_t, _, table_t, _, out_t, _ = signature.args
+        sixty_four = ir.Constant(at_v.type, 64)
+        low = builder.load(_block_at(context, builder, raw_t, raw_v, at_v), align=1)
+        high = builder.load(_block_at(context, builder, raw_t, raw_v, builder.add(at_v, sixty_four)), align=1)
+        start = builder.mul(row_v, ir.Constant(row_v.type, 128))
+        index = builder.load(_block_at(context, builder, table_t, table_v, start), align=1)
+        keep = builder.load(_block_at(context, builder, table_t, table_v, builder.add(start, sixty_four)), align=1)
+        permute = cgutils.get_or_insert_function(builder.module, ir.FunctionType(_BLOCK, [_BLOCK] * 3), _PERMUTE)
+        value = builder.and_(builder.call(permute, [low, index, high]), keep)
+        builder.store(value, _block_at(context, builder, out_t, out_v, to_v), align=1)
+        return context.get_dummy_value()
+
+    return types.void(raw, types.intp, table, types.intp, out, types.intp), codegen
+
+
+_BLOCKS = 8  # the length of a record's words with its values as permuted blocks (else 9: _record_words)
+
+
+def _move_values(raw, p, record, out, q):
+    """The values of the message at raw[p:] into the record at out[q:], every byte of the record written
+    (compiled only: the body is its overload's)."""
+
+
+@overload(_move_values, inline="always")
+def _move_values_compiled(raw, p, record, out, q):
+    """By the form of ``record``: 64-byte blocks, each permuted from 128 bytes of the message (vpermt2b,
+    _BLOCKS long), or zero words then 8-, 4- and 1-byte pieces."""
+    if len(record) == _BLOCKS:
+
+        def blocks(raw, p, record, out, q):
+            offsets, bases, table = record[5], record[6], record[7]
+            for j in range(offsets.shape[0]):
+                _permuted_block(raw, p + bases[j], table, j, out, q + offsets[j])
+
+        return blocks
+
+    def words(raw, p, record, out, q):
+        zeros, p8, p4, p1 = record[5], record[6], record[7], record[8]
+        for j in range(zeros.shape[0]):  # before the values: a zero word may span a value's bytes, which then overwrite it
+            _store8(out, q + zeros[j], np.uint64(0))
+        for j in range(p8.shape[0]):
+            _store8(out, q + p8[j, 0], _load8(raw, p + p8[j, 1]))
+        for j in range(p4.shape[0]):
+            _store4(out, q + p4[j, 0], _load4(raw, p + p4[j, 1]))
+        for j in range(p1.shape[0]):
+            out[q + p1[j, 0]] = raw[p + p1[j, 1]]
+
+    return words
+
 
 @inline_jit  # inlined into the walk: a call passed its ~60 words of arrays on the stack per message
 def _sample_message(raw, p, record, out, q):
     """Check the constant words of the sample message at ``p`` and move its values to out[q:]; False when a word differs.
 
-    Every byte of the record at out[q:] is written (the bytes no value fills get zeros first), so
-    ``out`` may hold anything before.
+    Every byte of the record at out[q:] is written (the bytes no value fills get zeros), so
+    ``out`` may hold anything before. ``record``: the words of :func:`_record_words`.
     """
-    masks, values, tail, tail_mask, tail_value, zeros, p8, p4, p1 = record
+    masks, values, tail, tail_mask, tail_value = record[0], record[1], record[2], record[3], record[4]
     # the message's consecutive words, each masked to its constant bytes: a loop LLVM vectorizes (the
     # differences gathered, then tested once), then the word that ends the message when its size is no multiple of 8
     differ = (_load8(raw, p + tail) ^ tail_value) & tail_mask
@@ -88,14 +171,7 @@ def _sample_message(raw, p, record, out, q):
         differ |= (_load8(raw, p + 8 * j) ^ values[j]) & masks[j]
     if differ:
         return False
-    for j in range(zeros.shape[0]):  # before the values: a zero word may span a value's bytes, which then overwrite it
-        _store8(out, q + zeros[j], np.uint64(0))
-    for j in range(p8.shape[0]):
-        _store8(out, q + p8[j, 0], _load8(raw, p + p8[j, 1]))
-    for j in range(p4.shape[0]):
-        _store4(out, q + p4[j, 0], _load4(raw, p + p4[j, 1]))
-    for j in range(p1.shape[0]):
-        out[q + p1[j, 0]] = raw[p + p1[j, 1]]
+    _move_values(raw, p, record, out, q)
     return True
 
 
@@ -172,23 +248,61 @@ def _zero_words(record: WireLayout, p8: np.ndarray, p4: np.ndarray, p1: np.ndarr
     return np.array(words, np.int64)
 
 
+def _permuted_blocks(record: WireLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The sample record as 64-byte blocks, each permuted from 128 bytes of the message: (block offsets in the
+    record, their windows' offsets in the message, the flat table of (64 indices, 64 keep masks) per block);
+    None when the record is shorter than a block, the message than a window, or a block's bytes come from
+    further apart. The blocks cover the record (the last one ends at its end, overlapping the one before:
+    both write the same bytes there); a byte no value fills is kept zero."""
+    itemsize, size = record.dtype.itemsize, record.size
+    if itemsize < 64 or size < 128:
+        return None
+    source = np.full(itemsize, -1, np.int64)  # the message byte each record byte comes from
+    for pieces, width in zip(record._pieces, (8, 4, 1)):
+        for at, start in pieces.tolist():
+            source[at : at + width] = np.arange(start, start + width)
+    offsets = list(range(0, itemsize - 63, 64)) + ([itemsize - 64] if itemsize % 64 else [])
+    bases, table = [], []
+    for offset in offsets:
+        block = source[offset : offset + 64]
+        filled = block >= 0
+        low, high = (int(block[filled].min()), int(block[filled].max())) if filled.any() else (0, 0)
+        base = max(0, min(low, size - 128))
+        if high >= base + 128:
+            return None
+        bases.append(base)
+        table.append(np.concatenate([np.where(filled, block - base, 0), np.where(filled, 0xFF, 0)]))
+    return np.array(offsets, np.int64), np.array(bases, np.int64), np.array(table, np.uint8).reshape(-1)
+
+
+def _record_words(record: WireLayout, blocks: bool, varint_bits: bool = False) -> tuple:
+    """The words :func:`_sample_message` takes: the constant words, then the values as permuted blocks
+    (``blocks`` and a layout they fit) or as zero words and value pieces."""
+    permuted = _permuted_blocks(record) if blocks else None
+    if permuted is not None:
+        return (*_constant_words(record, varint_bits), *permuted)
+    pieces = record._pieces
+    return (*_constant_words(record, varint_bits), _zero_words(record, *pieces), *pieces)
+
+
 @attrs.frozen(eq=False)
 class ChunkDecoder:
     """The compiled walk of chunks holding Message records of one fixed-layout channel."""
 
     record: WireLayout  # of the whole Message record (mcap_format.message_layout)
     channel_id: int
-    words: tuple = attrs.field(repr=False)  # constant words and value pieces, as _sample_message takes them
+    words: tuple = attrs.field(repr=False)  # constant words and value blocks or pieces (_record_words)
 
     @classmethod
-    def of(cls, record: WireLayout, channel_id: int) -> ChunkDecoder:
+    def of(cls, record: WireLayout, channel_id: int, blocks: bool = True) -> ChunkDecoder:
+        """``blocks``: the values moved as permuted 64-byte blocks where the host (AVX-512 VBMI) and the
+        layout allow, else as 8-, 4- and 1-byte pieces; the same bytes either way."""
         if record.size < 8 or record.dtype.itemsize < 8:  # the constant and zero words are 8 bytes inside each
             raise SchemaError(
                 f"a Message record of {record.size} bytes, a sample record of {record.dtype.itemsize}: "
                 "both are at least 8 bytes long"
             )
-        pieces = record._pieces
-        return cls(record, channel_id, (*_constant_words(record), _zero_words(record, *pieces), *pieces))
+        return cls(record, channel_id, _record_words(record, blocks and HOST_PERMUTES_BYTES))
 
     def capacity(self, raw_size: int) -> int:
         """The most sample records a chunk of ``raw_size`` uncompressed bytes can hold."""
@@ -232,9 +346,8 @@ def _rows_at(raw, starts, record, out, itemsize):
 
 
 @cache  # a layout is built once (sample_layout is cached): so are its words
-def _row_words(layout: WireLayout) -> tuple:
-    pieces = layout._pieces
-    return (*_constant_words(layout, varint_bits=True), _zero_words(layout, *pieces), *pieces)
+def _row_words(layout: WireLayout, blocks: bool) -> tuple:
+    return _record_words(layout, blocks, varint_bits=True)
 
 
 def rows_at(layout: WireLayout, buf, starts: np.ndarray) -> tuple[np.ndarray, int]:
@@ -246,11 +359,11 @@ def rows_at(layout: WireLayout, buf, starts: np.ndarray) -> tuple[np.ndarray, in
     raw = np.frombuffer(buf, np.uint8)
     starts = np.ascontiguousarray(starts, np.int64)
     if len(starts) and (starts.min() < 0 or starts.max() > len(raw) - layout.size):
-        raise ValueError(f"a row at offsets {starts.min()}..{starts.max()} runs past the {len(raw)} bytes")
+        raise WireFormatError(f"a row at offsets {starts.min()}..{starts.max()} runs past the {len(raw)} bytes")
     if layout.size < 8 or layout.dtype.itemsize < 8:  # no whole word inside: gathered and decoded byte by byte
         return layout.decode(raw[starts[:, None] + np.arange(layout.size)])
     out = np.empty(len(starts), layout.dtype)  # every byte of a row that decodes is written
-    bad = _rows_at(raw, starts, _row_words(layout), out.view(np.uint8), layout.dtype.itemsize)
+    bad = _rows_at(raw, starts, _row_words(layout, HOST_PERMUTES_BYTES), out.view(np.uint8), layout.dtype.itemsize)
     if bad >= 0:  # as layout.decode leaves them: the rows from the bad one on zero
         out[bad:] = np.zeros(1, out.dtype)
     return out, int(bad)

@@ -9,7 +9,7 @@ from mcap.data_stream import RecordBuilder
 
 from mrac_telemetry.record_layout import sample_dtype
 from mrac_telemetry.sinks import protobuf as pb
-from mrac_telemetry.sinks.mcap_decode import ChunkDecoder
+from mrac_telemetry.sinks.mcap_decode import HOST_PERMUTES_BYTES, ChunkDecoder
 from mrac_telemetry.sinks.mcap_format import MESSAGE_HEADER, header_view, message_layout
 
 SAMPLE_CHANNEL = 1
@@ -47,15 +47,21 @@ def _other_message(channel: int = OTHER_CHANNEL, data: bytes = b"event") -> byte
     return builder.end()
 
 
-def _decoder(p: int = 2) -> ChunkDecoder:
-    return ChunkDecoder.of(message_layout(pb.sample_layout(p), SAMPLE_CHANNEL), SAMPLE_CHANNEL)
+def _decoder(p: int = 2, blocks: bool = True) -> ChunkDecoder:
+    decoder = ChunkDecoder.of(message_layout(pb.sample_layout(p), SAMPLE_CHANNEL), SAMPLE_CHANNEL, blocks)
+    assert (len(decoder.words) == 8) == (blocks and HOST_PERMUTES_BYTES)  # the form asked for is the one tested
+    return decoder
 
 
+MOVES = pytest.mark.parametrize("blocks", [False, True], ids=["pieces", "blocks"])  # blocks: where the host has VBMI
+
+
+@MOVES
 @pytest.mark.parametrize("p", [1, 2, 3])
-def test_a_chunk_of_sample_messages_decodes_to_the_records(p):
+def test_a_chunk_of_sample_messages_decodes_to_the_records(p, blocks):
     """A chunk that is an array of sample messages gives back every record, bit for bit."""
     records = _records(300, p)
-    samples, others = _decoder(p).decode(_sample_messages(records).tobytes())
+    samples, others = _decoder(p, blocks).decode(_sample_messages(records).tobytes())
     assert samples.tobytes() == records.tobytes()
     assert len(others) == 0
 
@@ -139,12 +145,13 @@ def test_an_empty_chunk_has_no_samples():
     assert len(samples) == 0 and len(others) == 0
 
 
+@MOVES
 @pytest.mark.parametrize("p", [1, 2, 3])
-def test_every_byte_of_a_decoded_record_is_written(p):
+def test_every_byte_of_a_decoded_record_is_written(p, blocks):
     """Records decoded into memory full of ones equal the records written: padding and an enum's high
     bytes are zeroed by the walk, so the reader may decode into recycled memory."""
     records = _records(40, p)
     out = np.empty(len(records) + 3, records.dtype)
     out.view(np.uint8)[:] = 0xFF
-    samples, _ = _decoder(p).decode(_sample_messages(records).tobytes(), out)
+    samples, _ = _decoder(p, blocks).decode(_sample_messages(records).tobytes(), out)
     assert samples.tobytes() == records.tobytes()
