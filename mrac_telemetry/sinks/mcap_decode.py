@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import threading
 from functools import cache
-from typing import TYPE_CHECKING
+from typing import Any
 
 import attrs
 import numba
@@ -39,8 +39,8 @@ from numba.extending import intrinsic, overload
 from ..errors import SchemaError, WireFormatError
 from ..kernel._jit import inline_jit, jit
 
-if TYPE_CHECKING:  # protobuf decodes an event window's samples with rows_at: it imports this module
-    from .protobuf import WireLayout
+# a protobuf.WireLayout; not imported: protobuf decodes an event window's samples with rows_at, importing this module
+Layout = Any
 
 _MESSAGE = int(Opcode.MESSAGE)
 _MESSAGE_FIELDS = 22  # channel id u16, sequence u32, log_time u64, publish_time u64
@@ -211,7 +211,7 @@ def _walk_chunk(raw, channel_id, size, record, out, itemsize, others, result):
 
 
 def _constant_words(
-    record: WireLayout, varint_bits: bool = False
+    record: Layout, varint_bits: bool = False
 ) -> tuple[np.ndarray, np.ndarray, int, np.uint64, np.uint64]:
     """The record's constant bytes as masks of its words: (mask, value) of each whole 8-byte word at 0, 8,
     16, ..., and (offset, mask, value) of the word that ends the record (its bytes past the last whole
@@ -233,7 +233,7 @@ def _constant_words(
     return masks, values, tail, tail_mask, tail_value
 
 
-def _zero_words(record: WireLayout, p8: np.ndarray, p4: np.ndarray, p1: np.ndarray) -> np.ndarray:
+def _zero_words(record: Layout, p8: np.ndarray, p4: np.ndarray, p1: np.ndarray) -> np.ndarray:
     """Offsets of 8-byte words inside a sample record that cover every byte no value piece writes
     (padding, an enum's high bytes): written as zeros, the record needs no zeroed memory."""
     itemsize = record.dtype.itemsize
@@ -248,7 +248,7 @@ def _zero_words(record: WireLayout, p8: np.ndarray, p4: np.ndarray, p1: np.ndarr
     return np.array(words, np.int64)
 
 
-def _permuted_blocks(record: WireLayout) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def _permuted_blocks(record: Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The sample record as 64-byte blocks, each permuted from 128 bytes of the message: (block offsets in the
     record, their windows' offsets in the message, the flat table of (64 indices, 64 keep masks) per block);
     None when the record is shorter than a block, the message than a window, or a block's bytes come from
@@ -275,7 +275,7 @@ def _permuted_blocks(record: WireLayout) -> tuple[np.ndarray, np.ndarray, np.nda
     return np.array(offsets, np.int64), np.array(bases, np.int64), np.array(table, np.uint8).reshape(-1)
 
 
-def _record_words(record: WireLayout, blocks: bool, varint_bits: bool = False) -> tuple:
+def _record_words(record: Layout, blocks: bool, varint_bits: bool = False) -> tuple:
     """The words :func:`_sample_message` takes: the constant words, then the values as permuted blocks
     (``blocks`` and a layout they fit) or as zero words and value pieces."""
     permuted = _permuted_blocks(record) if blocks else None
@@ -289,12 +289,12 @@ def _record_words(record: WireLayout, blocks: bool, varint_bits: bool = False) -
 class ChunkDecoder:
     """The compiled walk of chunks holding Message records of one fixed-layout channel."""
 
-    record: WireLayout  # of the whole Message record (mcap_format.message_layout)
+    record: Layout  # of the whole Message record (mcap_format.message_layout)
     channel_id: int
     words: tuple = attrs.field(repr=False)  # constant words and value blocks or pieces (_record_words)
 
     @classmethod
-    def of(cls, record: WireLayout, channel_id: int, blocks: bool = True) -> ChunkDecoder:
+    def of(cls, record: Layout, channel_id: int, blocks: bool = True) -> ChunkDecoder:
         """``blocks``: the values moved as permuted 64-byte blocks where the host (AVX-512 VBMI) and the
         layout allow, else as 8-, 4- and 1-byte pieces; the same bytes either way."""
         if record.size < 8 or record.dtype.itemsize < 8:  # the constant and zero words are 8 bytes inside each
@@ -346,11 +346,11 @@ def _rows_at(raw, starts, record, out, itemsize):
 
 
 @cache  # a layout is built once (sample_layout is cached): so are its words
-def _row_words(layout: WireLayout, blocks: bool) -> tuple:
+def _row_words(layout: Layout, blocks: bool) -> tuple:
     return _record_words(layout, blocks, varint_bits=True)
 
 
-def rows_at(layout: WireLayout, buf, starts: np.ndarray) -> tuple[np.ndarray, int]:
+def rows_at(layout: Layout, buf, starts: np.ndarray) -> tuple[np.ndarray, int]:
     """(records, first bad row or -1) of the payload rows of ``layout`` at the byte offsets ``starts`` of
     ``buf``, each row whole inside it: what ``layout.decode`` gives of those rows gathered (the same
     records, bytes and first bad row: a constant byte that differs, or an enum byte that is no one-byte
