@@ -498,14 +498,12 @@ class _Reader:
                 if op == Opcode.STATISTICS:
                     self.stats = parse(op, body)
                 elif op == Opcode.CHUNK_INDEX:
-                    index = parse(op, body)
-                    offsets.append(index.chunk_start_offset)
-                    self.indexed_channels.setdefault(index.chunk_start_offset, set()).update(
-                        index.message_index_offsets
-                    )
-                    if not self.complete and data_end < index.chunk_start_offset:
+                    chunk_start, channels = _chunk_index(body)
+                    offsets.append(chunk_start)
+                    self.indexed_channels.setdefault(chunk_start, set()).update(channels)
+                    if not self.complete and data_end < chunk_start:
                         try:
-                            self.chunks.append(chunk_head(self.buf, index.chunk_start_offset))
+                            self.chunks.append(chunk_head(self.buf, chunk_start))
                         except ChunkError as exc:
                             self.chunks_lost += 1
                             self._lost(data_end, f"the summary's chunk index points at a bad chunk: {exc}")
@@ -1215,6 +1213,27 @@ class _Reader:
             events_missing=self.events_missing,
             first_bad_offset=self.first_bad,
         )
+
+
+_CHUNK_INDEX_HEAD = struct.Struct("<QQQQI")  # start and end time, chunk start offset, chunk length, offsets' bytes
+_INDEX_ENTRY = struct.Struct("<HQ")  # a channel id and its MessageIndex offset
+
+
+def _chunk_index(body) -> tuple[int, dict[int, int]]:
+    """(chunk start offset, MessageIndex offsets by channel id) of a ChunkIndex record's body: unpacked in
+    place when its fields are whole (what the official parser then returns; ~1 ms of a 56-chunk summary's
+    Python), else by that parser, which says what is malformed."""
+    n = len(body)
+    if n >= _CHUNK_INDEX_HEAD.size:
+        _, _, start, _, entries = _CHUNK_INDEX_HEAD.unpack_from(body, 0)
+        end = _CHUNK_INDEX_HEAD.size + entries  # then the MessageIndex length, the compression, two sizes
+        if entries % _INDEX_ENTRY.size == 0 and end + 12 <= n:
+            (name,) = struct.unpack_from("<I", body, end + 8)
+            if end + 12 + name + 16 <= n and bytes(body[end + 12 : end + 12 + name]).isascii():
+                channels = dict(_INDEX_ENTRY.iter_unpack(bytes(body[_CHUNK_INDEX_HEAD.size : end])))
+                return start, channels
+    index = parse(Opcode.CHUNK_INDEX, body)
+    return index.chunk_start_offset, index.message_index_offsets
 
 
 def _decode_target(decoder: ChunkDecoder, head: ChunkHead, slot, shared):

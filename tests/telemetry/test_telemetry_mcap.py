@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 
 import numpy as np
 import pytest
@@ -485,3 +486,52 @@ def test_samples_in_a_chunk_its_index_does_not_name_are_still_read(monkeypatch):
 
     monkeypatch.setattr(mcap_reader._Reader, "scan", lying_scan)
     assert read_mcap(_bias_sample_log()).samples.tobytes() == truth
+
+
+def _chunk_index_bodies(path) -> list[bytes]:
+    from mcap.opcode import Opcode
+
+    from mrac_telemetry.sinks.mcap_format import iter_records, read_footer
+
+    buf = path.read_bytes()
+    start = read_footer(buf).summary_start
+    return [buf[o + 9 : o + 9 + n] for op, o, n in iter_records(buf, start) if op == Opcode.CHUNK_INDEX]
+
+
+def _officially(body: bytes):
+    from mcap.opcode import Opcode
+
+    from mrac_telemetry.sinks.mcap_format import parse
+
+    index = parse(Opcode.CHUNK_INDEX, body)
+    return index.chunk_start_offset, index.message_index_offsets
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        lambda b: b,
+        lambda b: b[:-1],  # cut: the uncompressed size runs short
+        lambda b: b[:20],  # cut inside the fixed fields
+        lambda b: b[:32] + (len(b) * 3).to_bytes(4, "little") + b[36:],  # offsets' length past the record
+        lambda b: b[:32] + (int.from_bytes(b[32:36], "little") - 1).to_bytes(4, "little") + b[36:],  # not whole entries
+        lambda b: b + b"trailing",  # bytes after the fields: the official parser ignores them
+    ],
+    ids=["whole", "cut-end", "cut-head", "long-map", "odd-map", "trailing"],
+)
+def test_a_chunk_index_reads_as_the_official_parser_reads_it(seed_recording, change):
+    """Unpacked in place or not, a ChunkIndex gives the official parser's chunk offset and channels, or its error."""
+    from mrac_telemetry.errors import RecordError
+    from mrac_telemetry.sinks.mcap_reader import _chunk_index
+
+    bodies = _chunk_index_bodies(seed_recording.mcap)
+    assert bodies
+    for body in bodies:
+        body = change(body)
+        try:
+            want = _officially(body)
+        except RecordError as exc:
+            with pytest.raises(RecordError, match=re.escape(str(exc))):
+                _chunk_index(body)
+        else:
+            assert _chunk_index(body) == want
