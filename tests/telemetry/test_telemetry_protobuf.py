@@ -222,3 +222,9 @@ def test_the_windows_of_a_recorded_log_decode_as_gathered(fault_recording):
         want, bad = _gathered(layout, buf, starts)
         assert bad == -1 and len(pre) + len(post) > 0
         assert pre.tobytes() + post.tobytes() == want.tobytes()
+
+
+def test_a_message_class_is_built_once_per_schema():
+    """The same message of the same schema is one class (a descriptor pool each call cost 0.7 ms per event)."""
+    assert pb.message_class(pb.WINDOW_MESSAGE, version=2) is pb.message_class(pb.WINDOW_MESSAGE, version=2)
+    assert pb.message_class(pb.EVENT_MESSAGE, version=1) is not pb.message_class(pb.EVENT_MESSAGE, version=2)
