@@ -138,6 +138,11 @@ class _CrcJob:
     def result(self) -> int:
         return self._future.result()
 
+    def matched(self) -> bool:
+        """The crc is computed and is the one stated (False while it runs)."""
+        future = self._future
+        return future.done() and not future.cancelled() and future.exception() is None and future.result() == self.stated
+
 
 _DECODING = 2  # threads that decompress and decode chunks
 _DECOMPRESSORS = threading.local()  # a zstd decompressor is not shared between threads; each worker keeps its own
@@ -611,11 +616,16 @@ class _Reader:
         elif in_place:
             self._reserve(self._estimate())
         shared = self._shared
+        crc_job = self._crc_pending
+
+        def data_proven() -> bool:
+            """The data section's crc32 matched: its chunks' compressed bytes are the ones written (see zstd_into)."""
+            return crc_job.matched() if crc_job is not None else self._data_crc_ok is True
 
         def inflate(head: ChunkHead, slot):
             # a clean chunk decompresses into this thread's scratch (see zstd_into), which the main thread never
             # sees: what it reads of the chunk's bytes is a copy; the ordinary way says what is wrong with another
-            raw = None if decoder is None else decompressed_into_scratch(source, head)
+            raw = None if decoder is None else decompressed_into_scratch(source, head, data_proven())
             scratch = raw is not None
             if raw is None:
                 dctx = getattr(_DECOMPRESSORS, "dctx", None)

@@ -13,6 +13,14 @@ checksum (libzstd checks it). Anything else -- no libzstd, another compression, 
 without size or checksum, any error, a size that differs -- gives None, and the reader takes :func:`~.mcap_format.chunk_payload`, which says
 what is wrong. Whenever this path succeeds that one returns the same bytes: it decompresses the
 first frame only, and libzstd fails on anything after that frame but empty or skippable frames.
+
+The frame's content checksum (xxHash64 of the uncompressed bytes) is a fifth of zstd's time here
+(measured on the bench's 56 chunks, one thread: 20.3 ms with it, 16.5 ms without). Once the
+data section's crc32 has matched, the compressed bytes are the ones written, and zstd makes the
+written content of them: the reader then asks for frames ``proven`` and the checksum is not
+computed (libzstd's ZSTD_d_forceIgnoreChecksum). Before that crc is known, or when it failed or
+there is none, every frame is checked as before; a proven frame that fails still goes the
+ordinary way, which says what is wrong.
 """
 
 from __future__ import annotations
@@ -54,18 +62,30 @@ def _library():
                         ctypes.c_void_p,
                         ctypes.c_size_t,
                     ]
+                    lib.ZSTD_DCtx_setParameter.restype = ctypes.c_size_t
+                    lib.ZSTD_DCtx_setParameter.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_int]
+                    lib.ZSTD_isError.restype = ctypes.c_uint
+                    lib.ZSTD_isError.argtypes = [ctypes.c_size_t]
                 except (OSError, AttributeError):
                     lib = None
                 _lib = lib
     return _lib
 
 
+_IGNORE_CHECKSUM = 1002  # ZSTD_d_forceIgnoreChecksum (ZSTD_d_experimentalParam3, libzstd 1.4.7 on): 1 ignores it
+
+
 class _Context:
-    """This thread's libzstd decompression context and scratch buffer (freed with the thread)."""
+    """This thread's libzstd decompression contexts (one checking each frame's content checksum, one not, when
+    libzstd has that parameter) and scratch buffer (freed with the thread)."""
 
     def __init__(self, lib):
         self.lib = lib
         self.dctx = lib.ZSTD_createDCtx()
+        self.unchecked = lib.ZSTD_createDCtx()
+        if self.unchecked and lib.ZSTD_isError(lib.ZSTD_DCtx_setParameter(self.unchecked, _IGNORE_CHECKSUM, 1)):
+            lib.ZSTD_freeDCtx(self.unchecked)
+            self.unchecked = None
         self.scratch = np.empty(0, np.uint8)
 
     def room(self, size: int) -> np.ndarray:
@@ -74,8 +94,9 @@ class _Context:
         return self.scratch
 
     def __del__(self):
-        if self.dctx:
-            self.lib.ZSTD_freeDCtx(self.dctx)
+        for dctx in (self.dctx, self.unchecked):
+            if dctx:
+                self.lib.ZSTD_freeDCtx(dctx)
 
 
 def _context() -> _Context | None:
@@ -90,9 +111,13 @@ def _context() -> _Context | None:
     return context
 
 
-def decompressed_into_scratch(buf, head: ChunkHead) -> np.ndarray | None:
+def decompressed_into_scratch(buf, head: ChunkHead, proven: bool = False) -> np.ndarray | None:
     """The uncompressed records of a clean, self-checked zstd chunk as a view of this thread's scratch (valid
-    until this thread's next call), or None when this path does not apply or fails (see the module)."""
+    until this thread's next call), or None when this path does not apply or fails (see the module).
+
+    ``proven``: the caller has proved the chunk's compressed bytes are the ones written (the data section's
+    crc32 matched): the frame's content checksum is then not computed again (see the module).
+    """
     size, start, length = head.uncompressed_size, head.data_offset, head.data_length
     if head.compression != "zstd" or size > SCRATCH_KEPT or length < 18 or start + length > len(buf):
         return None
@@ -111,8 +136,9 @@ def decompressed_into_scratch(buf, head: ChunkHead) -> np.ndarray | None:
         return None
     out = context.room(size)
     src = np.frombuffer(buf, np.uint8, count=length, offset=start)
+    dctx = context.unchecked if proven and context.unchecked else context.dctx
     try:
-        got = context.lib.ZSTD_decompressDCtx(context.dctx, out.ctypes.data, size, src.ctypes.data, length)
+        got = context.lib.ZSTD_decompressDCtx(dctx, out.ctypes.data, size, src.ctypes.data, length)
     finally:
         del src  # no view of the file may outlive the call: the reader releases its view after the pass
     return out[:size] if got == size else None

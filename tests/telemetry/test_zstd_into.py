@@ -85,3 +85,35 @@ def test_a_log_reads_the_same_without_libzstd(seed_recording, monkeypatch):
     slow = read_mcap(seed_recording.mcap)
     assert slow.samples.tobytes() == fast.samples.tobytes() == seed_recording.reference.samples.tobytes()
     assert slow.damage == fast.damage is None
+
+
+def test_a_proven_chunk_gives_the_same_bytes(seed_recording, library):
+    """A chunk whose bytes the data crc proved decompresses, checksum not computed, to the very same bytes."""
+    buf = seed_recording.mcap.read_bytes()
+    reader = _Reader(seed_recording.mcap, buf)
+    reader.scan()
+    for head in reader.chunks:
+        checked = decompressed_into_scratch(buf, head).tobytes()
+        assert decompressed_into_scratch(buf, head, proven=True).tobytes() == checked
+
+
+def test_a_proven_frame_does_not_compute_its_checksum(library):
+    """The frame's checksum bytes changed: refused when checked, read when the caller proved the bytes."""
+    data = _flipped(_FRAME, len(_FRAME) - 1)
+    assert decompressed_into_scratch(data, _head(data)) is None
+    proven = decompressed_into_scratch(data, _head(data), proven=True)
+    assert proven is not None and proven.tobytes() == _RAW
+
+
+def test_a_changed_frame_checksum_loses_its_chunk_as_before(seed_recording, tmp_path):
+    """The data crc fails, so no chunk counts as proven: the chunk whose checksum changed is judged and lost."""
+    buf = bytearray(seed_recording.mcap.read_bytes())
+    reader = _Reader(seed_recording.mcap, bytes(buf))
+    reader.scan()
+    head = max(reader.chunks, key=lambda h: h.uncompressed_size)
+    buf[head.data_offset + head.data_length - 1] ^= 0x01  # the last byte of the frame: its content checksum
+    damaged = tmp_path / "run.mcap"
+    damaged.write_bytes(bytes(buf))
+    log = read_mcap(damaged)
+    assert log.damage is not None and log.damage.chunks_lost == 1
+    assert f"the chunk at offset {head.offset} is damaged (zstd:" in log.damage.statement
