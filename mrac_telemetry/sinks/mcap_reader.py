@@ -616,16 +616,12 @@ class _Reader:
         elif in_place:
             self._reserve(self._estimate())
         shared = self._shared
-        crc_job = self._crc_pending
-
-        def data_proven() -> bool:
-            """The data section's crc32 matched: its chunks' compressed bytes are the ones written (see zstd_into)."""
-            return crc_job.matched() if crc_job is not None else self._data_crc_ok is True
+        crc_job = self._crc_pending  # kept: the main thread lets go of it once it has the crc (_settle_crc)
 
         def inflate(head: ChunkHead, slot):
             # a clean chunk decompresses into this thread's scratch (see zstd_into), which the main thread never
             # sees: what it reads of the chunk's bytes is a copy; the ordinary way says what is wrong with another
-            raw = None if decoder is None else decompressed_into_scratch(source, head, data_proven())
+            raw = None if decoder is None else decompressed_into_scratch(source, head, self._data_proven(crc_job))
             scratch = raw is not None
             if raw is None:
                 dctx = getattr(_DECOMPRESSORS, "dctx", None)
@@ -668,6 +664,10 @@ class _Reader:
             for future in submitted:
                 future.cancel()
             wait_all(submitted)
+
+    def _data_proven(self, crc_job: _CrcJob | None) -> bool:
+        """The data section's crc32 matched: its chunks' compressed bytes are the ones written (see zstd_into)."""
+        return crc_job.matched() if crc_job is not None else self._data_crc_ok is True
 
     def _sample_room(self, decoder: ChunkDecoder, head: ChunkHead) -> int:
         """The sample records a chunk's slot in the shared array holds: none when its index names other channels
