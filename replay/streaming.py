@@ -111,7 +111,9 @@ class _BlockVerifier:
         elif as_lanes(rec) is None or as_lanes(out) is None:
             differs = self._replay_then_compare(rec, out)
         else:
-            differs = self._replay_compared(rec, out, (as_lanes(rec), as_lanes(out), *compared_span(rec.dtype, self.fields)))
+            differs = self._replay_compared(
+                rec, out, (as_lanes(rec), as_lanes(out), *compared_span(rec.dtype, self.fields))
+            )
         if differs:
             if views is not None:  # the sentences are first_sample_divergence's, on records of the sample layout
                 rec = views.decoded(rec)

@@ -140,6 +140,13 @@ class _CrcJob:
     def result(self) -> int:
         return self._future.result()
 
+    def matched(self) -> bool:
+        """The crc is computed and is the one stated (False while it runs)."""
+        future = self._future
+        return (
+            future.done() and not future.cancelled() and future.exception() is None and future.result() == self.stated
+        )
+
 
 _DECODING = 2  # threads that decompress and decode chunks
 _DECOMPRESSORS = threading.local()  # a zstd decompressor is not shared between threads; each worker keeps its own
@@ -506,14 +513,12 @@ class _Reader:
                 if op == Opcode.STATISTICS:
                     self.stats = parse(op, body)
                 elif op == Opcode.CHUNK_INDEX:
-                    index = parse(op, body)
-                    offsets.append(index.chunk_start_offset)
-                    self.indexed_channels.setdefault(index.chunk_start_offset, set()).update(
-                        index.message_index_offsets
-                    )
-                    if not self.complete and data_end < index.chunk_start_offset:
+                    chunk_start, channels = _chunk_index(body)
+                    offsets.append(chunk_start)
+                    self.indexed_channels.setdefault(chunk_start, set()).update(channels)
+                    if not self.complete and data_end < chunk_start:
                         try:
-                            self.chunks.append(chunk_head(self.buf, index.chunk_start_offset))
+                            self.chunks.append(chunk_head(self.buf, chunk_start))
                         except ChunkError as exc:
                             self.chunks_lost += 1
                             self._lost(data_end, f"the summary's chunk index points at a bad chunk: {exc}")
@@ -626,11 +631,15 @@ class _Reader:
             self._reserve(self._estimate())
         shared = self._shared
         in_view, parts = self._viewing_plan(decoder if views and current and not in_place else None)
+        # kept: the main thread lets go of it once it has the crc (_settle_crc); the crc taken in parts proves no
+        # chunk before its decompression, so then every chunk's own checksum is checked
+        crc_job = self._crc_pending if isinstance(self._crc_pending, _CrcJob) else None
 
         def inflate(head: ChunkHead, slot, raw=None):
             # a clean chunk decompresses into this thread's scratch (see zstd_into), which the main thread never
             # sees: what it reads of the chunk's bytes is a copy; the ordinary way says what is wrong with another
-            raw = decompressed_into_scratch(source, head) if raw is None and decoder is not None else raw
+            if raw is None and decoder is not None:
+                raw = decompressed_into_scratch(source, head, self._data_proven(crc_job))
             scratch = raw is not None
             if raw is None:
                 dctx = getattr(_DECOMPRESSORS, "dctx", None)
@@ -685,6 +694,10 @@ class _Reader:
             self._crc_pending = _CrcJob(self.buf, parts.end, parts.stated, parts.slot, self.release_crc_pages)
             return None, None
         return views, parts
+
+    def _data_proven(self, crc_job: _CrcJob | None) -> bool:
+        """The data section's crc32 matched: its chunks' compressed bytes are the ones written (see zstd_into)."""
+        return crc_job.matched() if crc_job is not None else self._data_crc_ok is True
 
     def _sample_room(self, decoder: ChunkDecoder, head: ChunkHead) -> int:
         """The sample records a chunk's slot in the shared array holds: none when its index names other channels
@@ -902,7 +915,7 @@ class _Reader:
         try:
             version = self.version()
             layout = pb.sample_layout(self._p(channel), version)
-            fields, pre, post = pb.decode_window(bytes(payload), layout, version)
+            fields, pre, post = pb.decode_window(payload, layout, version)  # read where it lies, not copied
         except Exception as exc:
             self.fail(f"an {WINDOW_TOPIC} message does not decode as {pb.WINDOW_MESSAGE}: {exc}", head.offset, exc)
         if not self.keep_windows:  # the streaming pass that lists events keeps only each window's partial flag
@@ -1270,6 +1283,27 @@ def _viewed(views: WireViews, source, head: ChunkHead):
 
 
 _NO_OTHERS = np.zeros(0, np.int64)
+
+
+_CHUNK_INDEX_HEAD = struct.Struct("<QQQQI")  # start and end time, chunk start offset, chunk length, offsets' bytes
+_INDEX_ENTRY = struct.Struct("<HQ")  # a channel id and its MessageIndex offset
+
+
+def _chunk_index(body) -> tuple[int, dict[int, int]]:
+    """(chunk start offset, MessageIndex offsets by channel id) of a ChunkIndex record's body: unpacked in
+    place when its fields are whole (what the official parser then returns; ~1 ms of a 56-chunk summary's
+    Python), else by that parser, which says what is malformed."""
+    n = len(body)
+    if n >= _CHUNK_INDEX_HEAD.size:
+        _, _, start, _, entries = _CHUNK_INDEX_HEAD.unpack_from(body, 0)
+        end = _CHUNK_INDEX_HEAD.size + entries  # then the MessageIndex length, the compression, two sizes
+        if entries % _INDEX_ENTRY.size == 0 and end + 12 <= n:
+            (name,) = struct.unpack_from("<I", body, end + 8)
+            if end + 12 + name + 16 <= n and bytes(body[end + 12 : end + 12 + name]).isascii():
+                channels = dict(_INDEX_ENTRY.iter_unpack(bytes(body[_CHUNK_INDEX_HEAD.size : end])))
+                return start, channels
+    index = parse(Opcode.CHUNK_INDEX, body)
+    return index.chunk_start_offset, index.message_index_offsets
 
 
 def _decode_target(decoder: ChunkDecoder, head: ChunkHead, slot, shared):
