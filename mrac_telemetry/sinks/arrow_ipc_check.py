@@ -25,6 +25,8 @@ import struct
 
 import pyarrow as pa
 
+from ..errors import WireFormatError
+
 # Schema.fbs: the Type union's tags, and what each allows
 _NULL, _INT, _FLOAT, _BINARY, _UTF8, _BOOL = 1, 2, 3, 4, 5, 6
 _TIMESTAMP, _LIST, _STRUCT, _UNION, _FIXED_BINARY, _FIXED_LIST = 10, 12, 13, 14, 15, 16
@@ -55,14 +57,14 @@ _MAX_DEPTH = 64
 
 
 class Flatbuffer:
-    """Bounds-checked reads of flatbuffer tables (IndexError when a read falls outside the bytes)."""
+    """Bounds-checked reads of flatbuffer tables (WireFormatError when a read falls outside the bytes)."""
 
     def __init__(self, buf: bytes):
         self.buf = buf
 
     def _read(self, fmt: str, at: int):
         if at < 0 or at + struct.calcsize(fmt) > len(self.buf):
-            raise IndexError(f"a flatbuffer read of {fmt!r} at byte {at} is outside its {len(self.buf)} bytes")
+            raise WireFormatError(f"a flatbuffer read of {fmt!r} at byte {at} is outside its {len(self.buf)} bytes")
         return struct.unpack_from(fmt, self.buf, at)[0]
 
     def root(self) -> int:
@@ -89,7 +91,7 @@ class Flatbuffer:
     def count(self, vector: int, item: int) -> int:
         n = self._read("<I", vector)
         if vector + 4 + n * item > len(self.buf):
-            raise IndexError(f"a flatbuffer vector of {n} items runs past its {len(self.buf)} bytes")
+            raise WireFormatError(f"a flatbuffer vector of {n} items runs past its {len(self.buf)} bytes")
         return n
 
     def tables(self, vector: int | None) -> list[int]:
@@ -205,7 +207,7 @@ def _batch_problem(fb: Flatbuffer, batch: int, body: int) -> str | None:
 def ipc_problem(data: bytes) -> str | None:
     """What in the Arrow IPC stream ``data`` arrow-rs could panic on (see the module docstring), or None.
 
-    Raises what pyarrow's message framing raises (ArrowException, OSError) and IndexError on a
+    Raises what pyarrow's message framing raises (ArrowException, OSError) and WireFormatError on a
     flatbuffer that points outside itself.
     """
     reader = pa.ipc.MessageReader.open_stream(pa.py_buffer(data))

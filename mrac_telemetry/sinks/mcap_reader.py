@@ -615,20 +615,8 @@ class _Reader:
         source = self.buf if view is None else view
         if not all(self_checked(self.buf, head) for head in self.chunks) and self.data_crc_ok is False:
             self._drop_unverified()
-        slots = [None] * len(self.chunks)
-        self._shared = None
         current = decoder is not None and decoder.record.dtype == sample_dtype(decoder.record.dtype["theta"].shape[0])
-        if in_place and current:
-            capacities = [self._sample_room(decoder, head) for head in self.chunks]
-            # the workers write every byte of the samples they decode: the array need not be zeroed, and a
-            # log read after another is decoded into memory the process holds (fresh pages cost more, see recycled)
-            self._out = self._shared = recycled_records(sum(capacities), decoder.record.dtype)
-            start = 0
-            for i, capacity in enumerate(capacities):
-                slots[i] = (start, start + capacity)
-                start += capacity
-        elif in_place:
-            self._reserve(self._estimate())
+        slots = self._slots(decoder, in_place, current)
         shared = self._shared
         in_view, parts = self._viewing_plan(decoder if views and current and not in_place else None)
         # kept: the main thread lets go of it once it has the crc (_settle_crc); the crc taken in parts proves no
@@ -683,6 +671,23 @@ class _Reader:
             for future in submitted:
                 future.cancel()
             wait_all(submitted)
+
+    def _slots(self, decoder: ChunkDecoder | None, in_place: bool, current: bool) -> list:
+        """Each chunk's (start, end) in the shared sample array when its samples decode in place, else None."""
+        slots = [None] * len(self.chunks)
+        self._shared = None
+        if in_place and current:
+            capacities = [self._sample_room(decoder, head) for head in self.chunks]
+            # the workers write every byte of the samples they decode: the array need not be zeroed, and a
+            # log read after another is decoded into memory the process holds (fresh pages cost more, see recycled)
+            self._out = self._shared = recycled_records(sum(capacities), decoder.record.dtype)
+            start = 0
+            for i, capacity in enumerate(capacities):
+                slots[i] = (start, start + capacity)
+                start += capacity
+        elif in_place:
+            self._reserve(self._estimate())
+        return slots
 
     def _viewing_plan(self, decoder: ChunkDecoder | None) -> tuple[WireViews | None, DataCrcParts | None]:
         """(the views of ``decoder``'s chunks, None without one; the data crc's parts for the decode workers to take,
