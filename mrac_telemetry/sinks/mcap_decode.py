@@ -78,6 +78,20 @@ _load8, _store8 = _unaligned(8)
 _load4, _store4 = _unaligned(4)
 _load2, _ = _unaligned(2)
 
+
+@inline_jit
+def move_pieces(dst, q, src, a, p8, p4, p1, to):
+    """The 8-, 4- and 1-byte pieces of a piece table from src[a:] to dst[q:]: column ``to`` of each row is the
+    piece's offset in dst, the other its offset in src (a decode moves message to record, an encode back)."""
+    other = 1 - to
+    for j in range(p8.shape[0]):
+        _store8(dst, q + p8[j, to], _load8(src, a + p8[j, other]))
+    for j in range(p4.shape[0]):
+        _store4(dst, q + p4[j, to], _load4(src, a + p4[j, other]))
+    for j in range(p1.shape[0]):
+        dst[q + p1[j, to]] = src[a + p1[j, other]]
+
+
 _BLOCK = ir.VectorType(ir.IntType(8), 64)
 _PERMUTE = "llvm.x86.avx512.vpermi2var.qi.512"  # vpermt2b: 64 bytes picked from two 64-byte registers
 
@@ -143,17 +157,11 @@ def _move_values_compiled(raw, p, record, out, q):
         return blocks
 
     def words(raw, p, record, out, q):
-        zeros, p8, p4, p1 = record[5], record[6], record[7], record[8]
-        for j in range(
-            zeros.shape[0]
-        ):  # before the values: a zero word may span a value's bytes, which then overwrite it
+        zeros = record[5]
+        # the zero words before the values: a zero word may span a value's bytes, which then overwrite it
+        for j in range(zeros.shape[0]):
             _store8(out, q + zeros[j], np.uint64(0))
-        for j in range(p8.shape[0]):
-            _store8(out, q + p8[j, 0], _load8(raw, p + p8[j, 1]))
-        for j in range(p4.shape[0]):
-            _store4(out, q + p4[j, 0], _load4(raw, p + p4[j, 1]))
-        for j in range(p1.shape[0]):
-            out[q + p1[j, 0]] = raw[p + p1[j, 1]]
+        move_pieces(out, q, raw, p, record[6], record[7], record[8], 0)
 
     return words
 

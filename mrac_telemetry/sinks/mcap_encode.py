@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import WireFormatError
 from ..kernel._jit import jit
-from .mcap_decode import _load4, _load8, _store4, _store8
+from .mcap_decode import _store4, _store8, move_pieces
 from .protobuf import WireLayout
 
 _SEQUENCE, _LOG_TIME, _PUBLISH_TIME = 11, 15, 23  # offsets in the Message record (after opcode, length, channel)
@@ -46,12 +46,7 @@ def _encode_messages(src, itemsize, out, row0, size, log_time, sequence, p8, p4,
         _store4(out, q + _SEQUENCE, sequence[i])
         _store8(out, q + _LOG_TIME, t)
         _store8(out, q + _PUBLISH_TIME, t)
-        for j in range(p8.shape[0]):
-            _store8(out, q + p8[j, 1], _load8(src, a + p8[j, 0]))
-        for j in range(p4.shape[0]):
-            _store4(out, q + p4[j, 1], _load4(src, a + p4[j, 0]))
-        for j in range(p1.shape[0]):
-            out[q + p1[j, 1]] = src[a + p1[j, 0]]
+        move_pieces(out, q, src, a, p8, p4, p1, 1)
         index[row0 + i, 0] = t
         index[row0 + i, 1] = q
     return -1
