@@ -368,8 +368,12 @@ def _older_objects_frozen():
     The pass's per-chunk objects trigger collections, and each older-generation one walked every object of
     the process (~116,000 once numba is loaded) holding the GIL: 40-260 ms of a 1.5-3 s pass on the 1 h log,
     the threads that need the GIL waiting. Frozen (:func:`gc.freeze`), those objects are not walked; what the
-    pass makes (a cold numba compile's garbage included) is still collected. Process-wide while it lasts.
+    pass makes (a cold numba compile's garbage included) is still collected. Process-wide while it lasts; a
+    process that froze objects itself (before a fork, say) is left as it is: unfreezing would thaw its objects too.
     """
+    if gc.get_freeze_count():
+        yield
+        return
     gc.freeze()
     try:
         yield

@@ -123,3 +123,22 @@ def test_a_tampered_message_is_judged_as_without_views(monkeypatch, field, offse
     without = _outcome()
     assert with_views == without
     assert isinstance(with_views, str) or with_views["status"] != "reproduced"
+
+
+def test_a_callers_own_frozen_objects_stay_frozen():
+    """The streamed pass's collector freeze does not thaw objects the calling process froze itself."""
+    import gc
+
+    from replay.streaming import _older_objects_frozen
+
+    gc.freeze()
+    try:
+        frozen = gc.get_freeze_count()
+        with _older_objects_frozen():
+            pass
+        assert gc.get_freeze_count() == frozen
+    finally:
+        gc.unfreeze()
+    with _older_objects_frozen():
+        assert gc.get_freeze_count() > 0
+    assert gc.get_freeze_count() == 0
