@@ -10,6 +10,7 @@ from support import AllocationCounter
 from telemetry.telemetry_support import truncated
 
 from mrac_telemetry.config import builtin
+from mrac_telemetry.record_layout import sample_dtype
 from mrac_telemetry.scenarios import make_scenario
 from mrac_telemetry.telemetry.recorder import record_run
 
@@ -41,14 +42,24 @@ def traced_peak(cfg, scenario, folder) -> int:
 
 
 def test_writer_memory_is_flat_in_run_length(tmp_path):
-    """Without keeping samples, a 5x longer run peaks at the same traced memory (keeping them would add 39 MB)."""
+    """Without keeping samples, a 5x longer run peaks higher by at most the MCAP writer's chunks in flight (keeping
+    the 120,000 more samples would add 39 MB).
+
+    The writer holds up to IN_FLIGHT + 1 chunks, each raw and compressed, while its threads compress; how deep
+    that queue gets depends on how the threads are scheduled, and a longer run has more chances to reach it
+    (a fixed 5 MB failed at 6.4 MB on a CI run)."""
+    from mrac_telemetry.sinks.mcap_format import IN_FLIGHT
+
     cfg = HYBRID.with_overrides({"dt": 0.001, "telemetry.pre_window": 0.1, "telemetry.post_window": 0.1})
     base = make_scenario("nominal", cfg)
     exo = np.tile(base.exo, 2)
     traced_peak(cfg, attrs.evolve(base, exo=exo[:1_000].copy()), tmp_path / "warm")
     short = traced_peak(cfg, attrs.evolve(base, exo=exo[:30_000].copy()), tmp_path / "short")
     long = traced_peak(cfg, attrs.evolve(base, exo=exo[:150_000].copy()), tmp_path / "long")
-    assert long - short < 5_000_000
+    in_flight = (IN_FLIGHT + 1) * 2 * cfg.telemetry.mcap_chunk_size
+    kept = (150_000 - 30_000) * sample_dtype(cfg.adaptation.dimension).itemsize
+    assert in_flight < kept / 3  # the bound still tells a writer that keeps its samples from one that does not
+    assert long - short < in_flight
 
 
 def test_rerun_sink_frees_each_block_once_written(tmp_path, monkeypatch):
