@@ -70,20 +70,8 @@ def rows_differ(a, i, b, j, lo, masks) -> bool:
     return acc != 0
 
 
-def row_differs(compared, i, j) -> bool:
-    """Whether row i of one side and row j of the other differ under ``compared``, the comparison of a compiled pass
-    that compares records as it goes: (a, b, lo, masks), two blocks as 32-bit lanes (:func:`rows_differ`); or
-    (raw, size, flat, itemsize, pieces), the bytes of a fixed-stride view of sample messages and of records of the
-    sample layout (:meth:`mrac_telemetry.sinks.mcap_views.WireViews.compared`)."""
-    if len(compared) == 4:
-        a, b, lo, masks = compared
-        return rows_differ(a, i, b, j, lo, masks)
-    raw, size, flat, itemsize, pieces = compared
-    return wire_row_differs(raw, i * size, flat, j * itemsize, pieces)
-
-
-@overload(row_differs, inline="always")
-def _row_differs(compared, i, j):
+def _comparison(compared):
+    """The row comparison for ``compared`` (a tuple, or its numba type: chosen by its length when compiling)."""
     if len(compared) == 4:
 
         def lanes(compared, i, j):
@@ -97,6 +85,19 @@ def _row_differs(compared, i, j):
         return wire_row_differs(raw, i * size, flat, j * itemsize, pieces)
 
     return wire
+
+
+def row_differs(compared, i, j) -> bool:
+    """Whether row i of one side and row j of the other differ under ``compared``, the comparison of a compiled pass
+    that compares records as it goes: (a, b, lo, masks), two blocks as 32-bit lanes (:func:`rows_differ`); or
+    (raw, size, flat, itemsize, pieces), the bytes of a fixed-stride view of sample messages and of records of the
+    sample layout (:meth:`mrac_telemetry.sinks.mcap_views.WireViews.compared`)."""
+    return _comparison(compared)(compared, i, j)
+
+
+@overload(row_differs, inline="always")
+def _row_differs(compared, i, j):
+    return _comparison(compared)
 
 
 @jit

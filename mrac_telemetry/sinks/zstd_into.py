@@ -118,8 +118,18 @@ def decompressed_into_scratch(buf, head: ChunkHead, proven: bool = False) -> np.
     ``proven``: the caller has proved the chunk's compressed bytes are the ones written (the data section's
     crc32 matched): the frame's content checksum is then not computed again (see the module).
     """
+    if head.uncompressed_size > SCRATCH_KEPT:
+        return None
+    return decompressed_into(buf, head, None, proven)
+
+
+def decompressed_into(buf, head: ChunkHead, out: np.ndarray | None, proven: bool = False) -> np.ndarray | None:
+    """:func:`decompressed_into_scratch` into ``out`` (uint8, at least the chunk's uncompressed size; None: this
+    thread's scratch): out[:size] when the fast path applies and succeeds, else None (the same conditions)."""
     size, start, length = head.uncompressed_size, head.data_offset, head.data_length
-    if head.compression != "zstd" or size > SCRATCH_KEPT or length < 18 or start + length > len(buf):
+    if head.compression != "zstd" or length < 18 or start + length > len(buf):
+        return None
+    if out is not None and len(out) < size:
         return None
     if bytes(buf[start : start + 4]) != _FRAME_MAGIC:  # a skippable frame first, or no frame at all
         return None
@@ -129,39 +139,14 @@ def decompressed_into_scratch(buf, head: ChunkHead, proven: bool = False) -> np.
         stated = zstandard.frame_content_size(bytes(buf[start : start + 18]))
     except zstandard.ZstdError:
         return None
-    if stated != size:
-        return None
-    context = _context()
+    context = _context() if stated == size else None
     if context is None:
         return None
-    out = context.room(size)
+    out = context.room(size) if out is None else out
     src = np.frombuffer(buf, np.uint8, count=length, offset=start)
     dctx = context.unchecked if proven and context.unchecked else context.dctx
     try:
         got = context.lib.ZSTD_decompressDCtx(dctx, out.ctypes.data, size, src.ctypes.data, length)
-    finally:
-        del src  # no view of the file may outlive the call: the reader releases its view after the pass
-    return out[:size] if got == size else None
-
-
-def decompressed_into(buf, head: ChunkHead, out: np.ndarray) -> np.ndarray | None:
-    """:func:`decompressed_into_scratch` into ``out`` (uint8, at least the chunk's uncompressed size) instead of this
-    thread's scratch: out[:size] when the fast path applies and succeeds, else None (the same conditions)."""
-    size, start, length = head.uncompressed_size, head.data_offset, head.data_length
-    if head.compression != "zstd" or len(out) < size or length < 18 or start + length > len(buf):
-        return None
-    if bytes(buf[start : start + 4]) != _FRAME_MAGIC or not buf[start + 4] & 0x04:
-        return None
-    try:
-        stated = zstandard.frame_content_size(bytes(buf[start : start + 18]))
-    except zstandard.ZstdError:
-        return None
-    context = _context() if stated == size else None
-    if context is None:
-        return None
-    src = np.frombuffer(buf, np.uint8, count=length, offset=start)
-    try:
-        got = context.lib.ZSTD_decompressDCtx(context.dctx, out.ctypes.data, size, src.ctypes.data, length)
     finally:
         del src  # no view of the file may outlive the call: the reader releases its view after the pass
     return out[:size] if got == size else None
