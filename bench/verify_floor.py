@@ -11,9 +11,11 @@ CPU time of the one thread doing it (``time.thread_time`` around each call, noth
 * ``decode``: the compiled protobuf walk of each decompressed chunk into preallocated sample records;
 * ``replay``: the kernel's controller replay (:func:`mrac_telemetry.kernel.loops.replay_block`) of the
   decoded records, state carried from chunk to chunk;
-* ``plant``: the kernel's closed-loop re-simulation (:func:`~mrac_telemetry.kernel.loops.simulate_block`) on
-  the recorded inputs, a ring of :data:`replay.streaming_plant.STRIDE` records (the copy of the inputs into
-  the loop's input layout is reported, not counted).
+* ``plant``: the plant alone driven by the recorded controller outputs
+  (:func:`~mrac_telemetry.kernel.loops.plant_block`, what :class:`replay.streaming_plant.PlantReplay` runs),
+  :data:`replay.streaming_plant.STRIDE` records at a time. The closed loop's re-simulation
+  (:func:`~mrac_telemetry.kernel.loops.simulate_block`, which the verify runs only on a log the plant replay
+  does not decide) is reported beside it, not counted.
 
 Every replayed and re-simulated block is compared with its recording afterwards (not timed): a floor made of
 work that did not reproduce the log would prove nothing. Then the scaling of decompress + decode on two
@@ -90,10 +92,14 @@ def _decompressor(head, dctx):
                 return reader.readinto(out)
 
         return into, lambda data: dctx.decompress(data, max_output_size=head.uncompressed_size)
-    if head.compression == "lz4":  # lz4's binding has no decompress-into: both are the allocating call
-        return (lambda data, out: len(_lz4_payload(data, head.uncompressed_size))), (
-            lambda data: _lz4_payload(data, head.uncompressed_size)
-        )
+    if head.compression == "lz4":  # lz4's binding has no decompress-into: the allocating call, then a copy
+
+        def lz4_into(data, out):
+            payload = _lz4_payload(data, head.uncompressed_size)
+            out[: len(payload)] = payload
+            return len(payload)
+
+        return lz4_into, lambda data: _lz4_payload(data, head.uncompressed_size)
     return (lambda data, out: out.__setitem__(slice(0, len(data)), data) or len(data)), bytes
 
 
@@ -132,14 +138,14 @@ def read_and_crc(log: _Log) -> tuple[float, float, int]:
 def chunk_steps(log: _Log, heads=None) -> dict[str, float | int]:
     """CPU seconds of zstd, decode, replay and plant over ``heads`` (default every chunk), and the samples
     they covered."""
-    from mrac_telemetry.kernel.loops import replay_block, simulate_block
+    from mrac_telemetry.kernel.loops import plant_block, replay_block, simulate_block
     from mrac_telemetry.record_layout import EXO_DTYPE
     from mrac_telemetry.rings import EVENT_HEAD, EVENT_TAIL, RING_HEAD, RING_TAIL
     from replay.block_compare import first_differing_row
     from replay.engine import CONTROLLER_FIELDS
     from replay.runner import _drain
     from replay.streaming import _BlockVerifier
-    from replay.streaming_plant import PLANT_FIELDS, STRIDE, PlantCarry, copy_exo
+    from replay.streaming_plant import PLANT_FIELDS, PLANT_REPLAY_FIELDS, STRIDE, PlantCarry, PlantReplay, copy_exo
 
     cfg = log.config
     verifier = _BlockVerifier(cfg)  # its parameters, state and event ring: the verify's own set-up
@@ -147,13 +153,16 @@ def chunk_steps(log: _Log, heads=None) -> dict[str, float | int]:
         cfg, 1 << 62, float(log.scenario.get("actuator_tau", 0.0)), float(log.scenario.get("sensor_tau", 0.0))
     )
     loop = plant.loop
+    alone = PlantReplay(cfg, 1 << 62, float(plant.pp[0]["actuator_tau"]), float(plant.pp[0]["sensor_tau"]))
     dctx = zstandard.ZstdDecompressor()
     biggest = max(h.uncompressed_size for h in log.chunks)
     raw = bytearray(biggest)
     records = np.empty(log.decoder.capacity(biggest), log.decoder.record.dtype)
     out = np.empty(len(records), records.dtype)
     exo = np.zeros(len(records), EXO_DTYPE)
-    times: dict[str, list[float]] = {k: [] for k in ("zstd", "zstd_alloc", "decode", "replay", "exo_copy", "plant")}
+    steps = ("zstd", "zstd_alloc", "decode", "replay", "exo_copy", "closed_loop", "plant")
+    times: dict[str, list[float]] = {k: [] for k in steps}
+    alone_out = np.zeros(STRIDE, records.dtype)
     samples = replayed_off = plant_off = 0
     for head in log.chunks if heads is None else heads:
         data = log.compressed(head)
@@ -194,7 +203,7 @@ def chunk_steps(log: _Log, heads=None) -> dict[str, float | int]:
             loop.event_control[EVENT_TAIL] = loop.event_control[EVENT_HEAD]
             tail = int(loop.ring_control[RING_HEAD])
             reached = _timed(
-                times["plant"],
+                times["closed_loop"],
                 simulate_block,
                 loop.params,
                 loop.state,
@@ -213,6 +222,10 @@ def chunk_steps(log: _Log, heads=None) -> dict[str, float | int]:
             new = np.roll(plant.ring, -start)[: reached - i]  # the stride's records in order (the ring may wrap)
             plant_off += first_differing_row(rec[i:reached], new, PLANT_FIELDS) >= 0
             i = reached
+        for i in range(0, m, STRIDE):
+            end = min(m, i + STRIDE)
+            _timed(times["plant"], plant_block, alone.pp, alone.ps, rec, i, end, alone_out)
+            plant_off += first_differing_row(rec[i:end], alone_out[: end - i], PLANT_REPLAY_FIELDS) >= 0
         samples += m
     plant.close()
     result: dict[str, float | int] = {k: sum(v) for k, v in times.items()}
@@ -327,6 +340,7 @@ def floor(path: Path, repeats: int = 3) -> dict[str, float]:
         zstd_into_ns_per_sample=steps["zstd"] / n * 1e9,
         zstd_alloc_ns_per_sample=steps["zstd_alloc"] / n * 1e9,
         exo_copy_ns_per_sample=steps["exo_copy"] / n * 1e9,
+        closed_loop_ns_per_sample=steps["closed_loop"] / n * 1e9,
         cpu_ns_per_sample=sum(ns.values()),
         inflate_1thread_s=scale["one_thread_s"],
         inflate_2threads_s=scale["two_threads_s"],
@@ -365,7 +379,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"  (read: copied {figures['read_copy_ns_per_sample']:.1f}, mapped {figures['read_map_ns_per_sample']:.1f};"
         f" zstd into a buffer {figures['zstd_into_ns_per_sample']:.1f}, allocating {figures['zstd_alloc_ns_per_sample']:.1f};"
-        f" input copy for the plant {figures['exo_copy_ns_per_sample']:.1f}, not counted)"
+        f" the closed loop {figures['closed_loop_ns_per_sample']:.1f} and its input copy"
+        f" {figures['exo_copy_ns_per_sample']:.1f}, not counted)"
     )
     print(f"  sum      {figures['cpu_ns_per_sample']:8.1f} ns/sample CPU")
     print(

@@ -49,7 +49,7 @@ from .engine import (
 )
 from .run_log import RunLog
 from .runner import EVENT_RING, ReplayOutput, _concat, _drain
-from .streaming_plant import PlantCarry
+from .streaming_plant import PlantCarry, PlantReplay
 
 DEFAULT_BLOCK = 1 << 16
 
@@ -60,7 +60,7 @@ class _BlockVerifier:
     def __init__(
         self,
         cfg: Config,
-        plant: PlantCarry | None = None,
+        plant: PlantCarry | PlantReplay | None = None,
         fields: tuple[str, ...] = CONTROLLER_FIELDS,
         dt: float | None = None,
     ):
@@ -252,7 +252,7 @@ def verify_blocks(
     *,
     config: Config | None = None,
     gaps: Sequence[tuple[int, int]] | Callable[[], Sequence[tuple[int, int]]] = (),
-    plant: Callable[[int], tuple[Divergence | None, dict[str, Any]]] | PlantCarry | None = None,
+    plant: Callable[[int], tuple[Divergence | None, dict[str, Any]]] | PlantCarry | PlantReplay | None = None,
     not_run: tuple[str, ...] = (),
     in_sequence: Callable[[], bool] | None = None,
 ) -> VerifyReport:
@@ -269,10 +269,11 @@ def verify_blocks(
     """
     cfg = log_config if config is None else config
     fields = compared_fields(CONTROLLER_FIELDS, log_config, cfg)
-    run = _BlockVerifier(cfg, plant if isinstance(plant, PlantCarry) else None, fields)
+    carried = isinstance(plant, (PlantCarry, PlantReplay))
+    run = _BlockVerifier(cfg, plant if carried else None, fields)
     for block in blocks:
         run.feed(block, in_sequence is not None and in_sequence())
-    if isinstance(plant, PlantCarry):
+    if carried:
         plant.settle()
     facts = facts() if callable(facts) else facts
     n = run.n
@@ -288,8 +289,8 @@ def verify_blocks(
     if plant is None:  # a check the whole verify makes that this pass did not: stated, and no REPRODUCED
         extra = {"plant_resimulation": _check(False, None, PLANT_NOT_STREAMED)}
         not_run = (*not_run, "plant_resimulation")
-    elif isinstance(plant, PlantCarry):
-        plant_divergence, extra = _carried_plant(plant, n, run.recorded, gaps)
+    elif carried:
+        plant_divergence, extra = _carried_plant(plant, n, run.recorded, gaps, run.divergence)
         if divergence is None and plant_divergence is not None:
             divergence = plant_divergence
     else:
@@ -345,8 +346,11 @@ def verify_streaming(log: RunLog, config: Config | None = None, block_size: int 
 def verify_mcap_streaming(path: str | Path, config: Config | None = None) -> VerifyReport:
     """:func:`replay.engine.verify`'s report on an MCAP log, read and replayed chunk by chunk.
 
-    The reader's integrity checks run on what goes by; the plant re-simulation is carried block
-    by block (:class:`replay.streaming_plant.PlantCarry`). A damaged
+    The reader's integrity checks run on what goes by; the plant check is carried block by block: the plant
+    alone on the recorded controller outputs (:class:`replay.streaming_plant.PlantReplay`), which with the
+    controller replay reproducing every field is the closed loop reproducing its plant fields; where either
+    differs, the file is read again with the closed loop re-simulated (:class:`~replay.streaming_plant.PlantCarry`),
+    whose verdict and wording the whole verify's are. A damaged
     file (any integrity check failed, anything lost) is judged by the whole-log verify, whose
     reader says what was lost; so is a rig log with an input journal (its gaps are bridged on the
     whole log, :mod:`replay.journal`: that log is read whole, not chunk by chunk).
@@ -356,8 +360,9 @@ def verify_mcap_streaming(path: str | Path, config: Config | None = None) -> Ver
     from .loader import load
 
     with _older_objects_frozen():
-        source = open_mcap_blocks(path, views=True)
-        report, damaged = _verified_mcap(source, path, config)
+        report, damaged, conclusive = _verified_mcap(open_mcap_blocks(path, views=True), path, config)
+        if not damaged and not conclusive:
+            report, damaged, _ = _verified_mcap(open_mcap_blocks(path, views=True), path, config, closed_loop=True)
     return verify(load(path), config) if damaged else report
 
 
@@ -381,11 +386,12 @@ def _older_objects_frozen():
         gc.unfreeze()
 
 
-def _verified_mcap(source, path, config: Config | None) -> tuple[VerifyReport, bool]:
-    """(the streamed pass's report, whether the whole-log verify must judge the log instead)."""
+def _verified_mcap(source, path, config: Config | None, closed_loop: bool = False) -> tuple[VerifyReport, bool, bool]:
+    """(the streamed pass's report, whether the whole-log verify must judge the log instead, whether its plant check
+    is the closed loop's: False when the plant replay's verdict does not stand for it, see :class:`PlantReplay`)."""
     plant = None
     try:
-        plant = _mcap_plant(source, config)
+        plant = _mcap_plant(source, config, closed_loop)
         report = verify_blocks(
             source.blocks(),
             lambda: source.events,
@@ -398,21 +404,25 @@ def _verified_mcap(source, path, config: Config | None) -> tuple[VerifyReport, b
         )
         damaged = source.damaged or source.journalled
     finally:
-        if isinstance(plant, PlantCarry):
+        if isinstance(plant, (PlantCarry, PlantReplay)):
             plant.close()
         source.close()
-    return report, damaged
+    return report, damaged, not isinstance(plant, PlantReplay) or plant.conclusive
 
 
-def _carried_plant(plant: PlantCarry, n: int, recorded: int, gaps) -> tuple[Divergence | None, dict[str, Any]]:
-    """The whole verify's plant check from what was carried (its conditions, its wording)."""
+def _carried_plant(
+    plant: PlantCarry | PlantReplay, n: int, recorded: int, gaps, controller: Divergence | None
+) -> tuple[Divergence | None, dict[str, Any]]:
+    """The whole verify's plant check from what was carried (its conditions, its wording); ``controller``: the
+    controller replay's first divergence, which a :class:`PlantReplay`'s verdict depends on."""
     if n == 0 or n < recorded or gaps:
         return None, {"plant_resimulation": _check(False, None, "needs every sample, no gap, and the log's own config")}
-    return plant.check()
+    return plant.check(controller) if isinstance(plant, PlantReplay) else plant.check()
 
 
-def _mcap_plant(source, config: Config | None):
-    """How the chunked pass makes the plant check: carried block by block, or not run (the whole verify's reasons)."""
+def _mcap_plant(source, config: Config | None, closed_loop: bool):
+    """How the chunked pass makes the plant check: carried block by block (the plant alone, or with ``closed_loop``
+    the closed loop), or not run (the whole verify's reasons)."""
     from mrac_telemetry.telemetry.log_checks import declared_steps
 
     if source.metadata.get("simulated") is not True:
@@ -431,9 +441,8 @@ def _mcap_plant(source, config: Config | None):
     meta = source.metadata
     steps = declared_steps(meta, meta.get("summary") or None) or 0
     scenario = source.scenario
-    return PlantCarry(
-        source.config, steps, float(scenario.get("actuator_tau", 0.0)), float(scenario.get("sensor_tau", 0.0))
-    )
+    carry = PlantCarry if closed_loop else PlantReplay
+    return carry(source.config, steps, float(scenario.get("actuator_tau", 0.0)), float(scenario.get("sensor_tau", 0.0)))
 
 
 def _mcap_facts(source, path) -> LogFacts:

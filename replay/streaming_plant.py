@@ -15,6 +15,13 @@ and is read back after every call of that many steps). The inputs copied field b
 numpy into a mapping as long as the log, indexed by step and faulted in page by page, cost
 0.11 us of the carry's 0.25 per sample (1 kHz log, measured); copy_exo into this buffer costs
 a few hundredths.
+
+When the controller replay is known to reproduce every controller field, the closed loop need not run
+again: :class:`PlantReplay` runs the plant alone (:func:`mrac_telemetry.kernel.loops.plant_block`) on the
+recorded ``u_act`` and compares what it measures (y) and its state, a fifth of the closed loop's cost. Both
+halves reproducing their fields is the closed loop reproducing its own (the loop's docstring says why); where
+either half differs, that proves nothing about the closed loop's wording, and the caller runs
+:class:`PlantCarry` instead (:attr:`PlantReplay.conclusive`).
 """
 
 from __future__ import annotations
@@ -30,7 +37,7 @@ from mrac_telemetry.errors import TelemetryError
 from mrac_telemetry.kernel._jit import jit
 from mrac_telemetry.kernel.buffers import aligned_zeros, place
 from mrac_telemetry.kernel.layout import build_plant
-from mrac_telemetry.kernel.loops import simulate_block
+from mrac_telemetry.kernel.loops import plant_block, simulate_block
 from mrac_telemetry.loop import ControlLoop
 from mrac_telemetry.record_layout import EXO_DTYPE
 from mrac_telemetry.rings import EVENT_HEAD, EVENT_TAIL, RING_HEAD, RING_TAIL
@@ -41,6 +48,9 @@ from .engine import Divergence, _check, first_sample_divergence
 from .run_log import PADDING_FIELDS, SIMULATION_FIELDS
 
 PLANT_FIELDS = tuple(f for f in SIMULATION_FIELDS if f not in PADDING_FIELDS)
+# what plant_block writes: the measurement and the state (the closed loop's other plant fields are its inputs,
+# copied from the very records they are compared with)
+PLANT_REPLAY_FIELDS = ("y", "x", "x_actuator", "x_sensor")
 STRIDE = 1024  # steps per loop call: the ring of that many records (340 kB) stays in the core's cache
 AHEAD = 4  # blocks the caller may run ahead of the carry's own thread (bounded memory)
 
@@ -188,6 +198,111 @@ class PlantCarry:
             self._pool.shutdown(wait=True)
             self._pool = None
         self.exo = np.zeros(0, EXO_DTYPE)
+
+
+class PlantReplay:
+    """The simulated plant of ``cfg`` driven by the recorded controller outputs, compared block by block.
+
+    The plant half of :class:`PlantCarry`'s check (see the module docstring): its verdict stands for the closed
+    loop's only beside a controller replay that reproduced every controller field (:meth:`check`), and it is
+    :attr:`conclusive` only then and when it reproduced its own fields, or did not run for the same reason the
+    closed loop would not have. Fed in the caller's thread (:meth:`submit` is :meth:`feed`): a fraction of the
+    replay's cost, less than a hand-off to another thread.
+    """
+
+    def __init__(self, cfg: Config, steps: int, actuator_tau: float, sensor_tau: float):
+        self.cfg = cfg
+        self.pp, self.ps = place(*build_plant(cfg, actuator_tau, sensor_tau))
+        self.steps = max(steps, 1)
+        self.k = 0
+        self.divergence: Divergence | None = None
+        self.too_long = False
+        self.conclusive = True
+        self._out: np.ndarray | None = None
+        self._stride = np.zeros(2, np.int64)
+
+    @property
+    def open(self) -> bool:
+        return not self.too_long and self.divergence is None
+
+    def feed(self, rec: np.ndarray) -> None:
+        """The next contiguous recorded samples (steps k, k+1, ...)."""
+        k0, m = self.k, len(rec)
+        if not self.open or k0 + m > self.steps:
+            self.too_long = self.too_long or self.divergence is None
+            return
+        views = views_of(rec)
+        dtype = rec.dtype if views is None else views.sample_dtype
+        if self._out is None or self._out.dtype != dtype:
+            self._out = aligned_zeros(STRIDE, dtype)
+        out = self._out
+        if views is not None:
+            compared = views.compared(rec, out, PLANT_REPLAY_FIELDS)
+        else:
+            a, b = as_lanes(rec), as_lanes(out)
+            compared = None if a is None or b is None else (a, b, *compared_span(dtype, PLANT_REPLAY_FIELDS))
+        if compared is None:  # records strided in memory: a stride at a time, compared in numpy
+            for i in range(0, m, STRIDE):
+                end = min(m, i + STRIDE)
+                plant_block(self.pp, self.ps, rec, i, end, out)
+                if self._differs(rec, i, end, k0):
+                    break
+        elif _plant_replayed(self.pp, self.ps, rec, m, out, (compared, self._stride)) < m:
+            self._differs(rec if views is None else views.decoded(rec), *(int(v) for v in self._stride), k0)
+        self.k += m
+
+    submit = feed
+
+    def _differs(self, rec: np.ndarray, i: int, end: int, k0: int) -> bool:
+        """Whether the fields plant_block wrote for rec[i:end] (out[:end - i]) differ from the recorded ones; the
+        first difference becomes :attr:`divergence`."""
+        recorded, new = rec[i:end], self._out[: end - i]
+        if first_differing_row(recorded, new, PLANT_REPLAY_FIELDS) < 0:
+            return False
+        d = first_sample_divergence(recorded, new, PLANT_REPLAY_FIELDS, len(new), self.cfg.dt)
+        k = d.step + k0 + i
+        self.divergence = Divergence(k, k * self.cfg.dt, d.signal, d.recorded, d.replayed)
+        return True
+
+    def settle(self) -> None:
+        """Nothing runs elsewhere (for the caller's protocol, as :meth:`PlantCarry.settle`)."""
+
+    def check(self, controller: Divergence | None) -> tuple[Divergence | None, dict[str, Any]]:
+        """The closed loop's plant check, given the controller replay's first divergence (None: every controller
+        field reproduced over every sample); :attr:`conclusive` says whether it is that check's verdict."""
+        self.conclusive = controller is None and self.divergence is None
+        if not self.conclusive:  # a ran=False check: no report built from it can say REPRODUCED
+            return None, {"plant_resimulation": _check(False, None, "undecided: the closed loop must run")}
+        if self.too_long:
+            detail = f"not run: the log holds more samples than the {self.steps} it declares"
+            return None, {"plant_resimulation": _check(False, None, detail)}
+        return None, {"plant_resimulation": _check(True, True, "every plant field bit-identical")}
+
+    def close(self) -> None:
+        self._out = None
+
+
+@jit
+def _plant_replayed(pp, ps, rec, m, out, compared):
+    """:meth:`PlantReplay.feed`'s loop over rec[0:m]: :func:`~mrac_telemetry.kernel.loops.plant_block` a stride
+    at a time into ``out``, each stride compared with the recorded rows right after (``compared``: (how a
+    recorded row and a row of ``out`` are compared, :func:`replay.block_compare.row_differs`'s; stride)).
+
+    Returns m when every stride matched; else the start of the stride that did not, with stride[:] = (its start,
+    its end), for :meth:`PlantReplay._differs` to word.
+    """
+    rows, stride = compared
+    i = 0
+    while i < m:
+        end = min(m, i + STRIDE)
+        plant_block(pp, ps, rec, i, end, out)
+        for t in range(end - i):
+            if row_differs(rows, i + t, t):
+                stride[0] = i
+                stride[1] = end
+                return i
+        i = end
+    return m
 
 
 @jit

@@ -107,6 +107,31 @@ def simulate_block(prm, st, pp, ps, exo, k0, k1, ring, rctl, events, ectl, scrat
 
 
 @jit
+def plant_block(pp, ps, inputs, k0, k1, out):
+    """Run the simulated plant alone over rows k0..k1-1 of recorded samples, driven by their recorded ``u_act``.
+
+    :func:`simulate_block`'s step is ``measure`` (the plant gives y), the controller (y and the exogenous
+    inputs give u_act), ``advance`` (u_act moves the plant); the controller's only input from the plant is y,
+    the plant's only input from the controller is u_act. This is the plant's half of that step, the same two
+    calls in the same order: out[i - k0] receives the y it measures from inputs[i]'s exogenous inputs and the
+    state (x, x_actuator, x_sensor) after inputs[i]'s u_act is applied; no other field of ``out`` is written.
+    Where it reproduces every recorded y and state, and :func:`replay_block` (the controller's half, driven by
+    the recorded y) every controller field with u_act among them, the closed loop on the recorded inputs
+    reproduces them too, step by step: each half receives at every step what it would receive from the other.
+    """
+    plant_p = pp[0]
+    plant_s = ps[0]
+    for i in range(k0, k1):
+        ex = inputs[i]
+        rec = out[i - k0]
+        rec["y"] = measure(plant_p, plant_s, ex)
+        advance(plant_p, plant_s, ex["u_act"], ex)
+        rec["x"] = plant_s["x"]
+        rec["x_actuator"] = plant_s["x_actuator"]
+        rec["x_sensor"] = plant_s["x_sensor"]
+
+
+@jit
 def replay_block(prm, st, inputs, k0, k1, out, events, ectl):
     """Re-run the controller over recorded inputs (y, r, u_limit, age, overrun) into ``out``.
 

@@ -10,10 +10,11 @@ from mrac_telemetry.errors import LogFormatError
 from mrac_telemetry.sinks import mcap_reader
 from mrac_telemetry.sinks.mcap_blocks import McapBlocks, open_mcap_blocks
 from mrac_telemetry.sinks.mcap_views import WireViews, views_of
-from replay import streaming
+from replay import streaming, streaming_plant
 from replay.engine import verify
 from replay.loader import load
 from replay.streaming import verify_mcap_streaming
+from replay.streaming_plant import PlantCarry
 
 LOG = ROOT / "sample_logs" / "bias" / "run.mcap"
 STEP = 3000  # a sample inside the log's second chunk
@@ -142,3 +143,34 @@ def test_a_callers_own_frozen_objects_stay_frozen():
     with _older_objects_frozen():
         assert gc.get_freeze_count() > 0
     assert gc.get_freeze_count() == 0
+
+
+def _closed_loops(monkeypatch) -> list[PlantCarry]:
+    """Every closed-loop carry the pass makes, as it goes."""
+    made: list[PlantCarry] = []
+    init = PlantCarry.__init__
+
+    def spy(self, *args):
+        made.append(self)
+        init(self, *args)
+
+    monkeypatch.setattr(streaming_plant.PlantCarry, "__init__", spy)
+    return made
+
+
+def test_an_intact_log_is_decided_without_the_closed_loop(monkeypatch):
+    """An intact simulated log verifies REPRODUCED, as the whole verify says, with no closed loop run."""
+    made = _closed_loops(monkeypatch)
+    report = verify_mcap_streaming(LOG).to_dict()
+    assert report == verify(load(LOG)).to_dict()
+    assert report["status"] == "reproduced" and not made
+
+
+@pytest.mark.parametrize("field", ["y", "u_act", "x", "x_actuator", "x_sensor", "J"])
+def test_a_tampered_field_is_judged_by_the_closed_loop(monkeypatch, field):
+    """One flipped bit in a plant or controller field: the closed loop runs, and the report is the whole verify's."""
+    _tampering(monkeypatch, field, 0)
+    made = _closed_loops(monkeypatch)
+    streamed = verify_mcap_streaming(LOG).to_dict()
+    assert streamed["status"] != "reproduced" and made
+    assert streamed == verify(load(LOG)).to_dict()
