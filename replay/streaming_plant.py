@@ -55,34 +55,58 @@ STRIDE = 1024  # steps per loop call: the ring of that many records (340 kB) sta
 AHEAD = 4  # blocks the caller may run ahead of the carry's own thread (bounded memory)
 
 
-class PlantCarry:
-    """The closed loop of ``cfg`` driven by the recorded inputs, compared block by block."""
+class _CarriedPlantCheck:
+    """What both carried plant checks keep: the simulated plant, the samples the log declares, the step reached,
+    the first divergence."""
 
     def __init__(self, cfg: Config, steps: int, actuator_tau: float, sensor_tau: float):
         self.cfg = cfg
-        self.loop = ControlLoop(cfg)
         self.pp, self.ps = place(*build_plant(cfg, actuator_tau, sensor_tau))
-        # the loop's own ring (telemetry.ring_capacity, 22 MB by default) would be written through
-        # from end to end; this one is read back right after each call, while it is still in cache
-        self.ring = aligned_zeros(STRIDE, self.loop.sample_dtype)
         self.steps = max(steps, 1)  # the samples the log declares: more are not re-simulated
-        self.exo = np.zeros(0, EXO_DTYPE)
         self.k = 0
         self.divergence: Divergence | None = None
         self.too_long = False
-        self._pool: ThreadPoolExecutor | None = None
-        self._pending: deque = deque()
-        self._stride = np.zeros(2, np.int64)  # _simulate_compared: the stride it stopped at
+        self._stride = np.zeros(2, np.int64)  # the compiled pass's stride where it stopped
 
     @property
     def open(self) -> bool:
         return not self.too_long and self.divergence is None
 
+    def _admits(self, m: int) -> bool:
+        """Whether the next ``m`` samples are checked: the check is open and they are within the declared count."""
+        if not self.open or self.k + m > self.steps:
+            self.too_long = self.too_long or self.divergence is None
+            return False
+        return True
+
+    def _diverged(self, recorded: np.ndarray, new: np.ndarray, fields: tuple[str, ...], k0: int) -> bool:
+        """Whether ``fields`` of ``new`` differ from ``recorded`` (whose first sample is step ``k0``); the first
+        difference becomes :attr:`divergence`."""
+        if first_differing_row(recorded, new, fields) < 0:
+            return False
+        d = first_sample_divergence(recorded, new, fields, len(new), self.cfg.dt)
+        k = d.step + k0
+        self.divergence = Divergence(k, k * self.cfg.dt, d.signal, d.recorded, d.replayed)
+        return True
+
+
+class PlantCarry(_CarriedPlantCheck):
+    """The closed loop of ``cfg`` driven by the recorded inputs, compared block by block."""
+
+    def __init__(self, cfg: Config, steps: int, actuator_tau: float, sensor_tau: float):
+        super().__init__(cfg, steps, actuator_tau, sensor_tau)
+        self.loop = ControlLoop(cfg)
+        # the loop's own ring (telemetry.ring_capacity, 22 MB by default) would be written through
+        # from end to end; this one is read back right after each call, while it is still in cache
+        self.ring = aligned_zeros(STRIDE, self.loop.sample_dtype)
+        self.exo = np.zeros(0, EXO_DTYPE)
+        self._pool: ThreadPoolExecutor | None = None
+        self._pending: deque = deque()
+
     def feed(self, rec: np.ndarray) -> None:
         """The next contiguous recorded samples (steps k, k+1, ...)."""
         k0, m = self.k, len(rec)
-        if not self.open or k0 + m > self.steps:
-            self.too_long = self.too_long or self.divergence is None
+        if not self._admits(m):
             return
         views = views_of(rec)
         if views is not None:  # a fixed-stride view of sample messages: its rows are the loop's inputs and compared
@@ -176,11 +200,7 @@ class PlantCarry:
         for lo, new in ((0, ring[start : start + cut]), (cut, ring[: head - tail - cut])):
             if not len(new):
                 continue
-            recorded = rec[i + lo : i + lo + len(new)]
-            if first_differing_row(recorded, new, PLANT_FIELDS) >= 0:
-                d = first_sample_divergence(recorded, new, PLANT_FIELDS, len(new), self.cfg.dt)
-                k = d.step + k0 + i + lo
-                self.divergence = Divergence(k, k * self.cfg.dt, d.signal, d.recorded, d.replayed)
+            if self._diverged(rec[i + lo : i + lo + len(new)], new, PLANT_FIELDS, k0 + i + lo):
                 return
 
     def check(self) -> tuple[Divergence | None, dict[str, Any]]:
@@ -200,7 +220,7 @@ class PlantCarry:
         self.exo = np.zeros(0, EXO_DTYPE)
 
 
-class PlantReplay:
+class PlantReplay(_CarriedPlantCheck):
     """The simulated plant of ``cfg`` driven by the recorded controller outputs, compared block by block.
 
     The plant half of :class:`PlantCarry`'s check (see the module docstring): its verdict stands for the closed
@@ -211,25 +231,14 @@ class PlantReplay:
     """
 
     def __init__(self, cfg: Config, steps: int, actuator_tau: float, sensor_tau: float):
-        self.cfg = cfg
-        self.pp, self.ps = place(*build_plant(cfg, actuator_tau, sensor_tau))
-        self.steps = max(steps, 1)
-        self.k = 0
-        self.divergence: Divergence | None = None
-        self.too_long = False
+        super().__init__(cfg, steps, actuator_tau, sensor_tau)
         self.conclusive = True
         self._out: np.ndarray | None = None
-        self._stride = np.zeros(2, np.int64)
-
-    @property
-    def open(self) -> bool:
-        return not self.too_long and self.divergence is None
 
     def feed(self, rec: np.ndarray) -> None:
         """The next contiguous recorded samples (steps k, k+1, ...)."""
         k0, m = self.k, len(rec)
-        if not self.open or k0 + m > self.steps:
-            self.too_long = self.too_long or self.divergence is None
+        if not self._admits(m):
             return
         views = views_of(rec)
         dtype = rec.dtype if views is None else views.sample_dtype
@@ -254,15 +263,8 @@ class PlantReplay:
     submit = feed
 
     def _differs(self, rec: np.ndarray, i: int, end: int, k0: int) -> bool:
-        """Whether the fields plant_block wrote for rec[i:end] (out[:end - i]) differ from the recorded ones; the
-        first difference becomes :attr:`divergence`."""
-        recorded, new = rec[i:end], self._out[: end - i]
-        if first_differing_row(recorded, new, PLANT_REPLAY_FIELDS) < 0:
-            return False
-        d = first_sample_divergence(recorded, new, PLANT_REPLAY_FIELDS, len(new), self.cfg.dt)
-        k = d.step + k0 + i
-        self.divergence = Divergence(k, k * self.cfg.dt, d.signal, d.recorded, d.replayed)
-        return True
+        """Whether the fields plant_block wrote for rec[i:end] (out[:end - i]) differ from the recorded ones."""
+        return self._diverged(rec[i:end], self._out[: end - i], PLANT_REPLAY_FIELDS, k0 + i)
 
     def settle(self) -> None:
         """Nothing runs elsewhere (for the caller's protocol, as :meth:`PlantCarry.settle`)."""
