@@ -30,7 +30,7 @@ from mrac_telemetry.rings import EVENT_CONTROL_WORDS, EVENT_HEAD, EVENT_TAIL
 from mrac_telemetry.sinks.mcap_views import views_of
 from mrac_telemetry.telemetry.log_checks import first_break
 
-from .block_compare import as_lanes, compared_span, first_differing_row, row_differs
+from .block_compare import as_lanes, compared_span, first_differing_row, row_differs, view_compared
 from .engine import (
     CONTROLLER_FIELDS,
     OWN_LOG_CRITERION,
@@ -107,7 +107,7 @@ class _BlockVerifier:
             self._out = np.zeros(max(m, DEFAULT_BLOCK), dtype)
         out = self._out[:m]  # every compared field is written by the kernel: no clearing needed
         if views is not None:
-            differs = self._replay_compared(rec, out, views.compared(rec, out, self.fields))
+            differs = self._replay_compared(rec, out, view_compared(views, rec, out, self.fields))
         elif as_lanes(rec) is None or as_lanes(out) is None:
             differs = self._replay_then_compare(rec, out)
         else:
@@ -180,7 +180,8 @@ def _replay_compared(prm, st, rec, i0, m, out, events, ectl, compared, compare, 
     the same event headroom: returns the row reached), each row compared with its recording while it is in cache.
 
     ``compared``: how a row of ``rec`` and of ``out`` are compared (:func:`replay.block_compare.row_differs`: as
-    32-bit lanes under masks, or a fixed-stride view's bytes against the records'); with ``compare``,
+    32-bit lanes under masks, or a fixed-stride view's bytes against the records', as permuted 64-byte blocks
+    where the host has them: :func:`replay.block_compare.view_compared`); with ``compare``,
     counts[_FIRST_DIFFERENCE] becomes the first row that differs in any bit of the compared fields (it stays -1
     when none does), as :func:`replay.block_compare.first_differing_row` finds it. ``sums``: (score, counts), where
     :func:`_tally`'s running sums are carried (one pass over the records instead of three: the replay, the

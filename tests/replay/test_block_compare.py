@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from mrac_telemetry.errors import SchemaError
 from mrac_telemetry.record_layout import sample_dtype
-from replay.block_compare import first_differing_row
+from mrac_telemetry.sinks import protobuf as pb
+from mrac_telemetry.sinks.mcap_decode import HOST_PERMUTES_BYTES, ChunkDecoder
+from mrac_telemetry.sinks.mcap_format import header_view, message_layout
+from mrac_telemetry.sinks.mcap_views import wire_views
+from replay.block_compare import first_differing_row, row_differs, view_compared
+from replay.engine import CONTROLLER_FIELDS
 
 
 def _block(n: int = 50) -> np.ndarray:
@@ -94,3 +102,101 @@ def test_a_non_contiguous_block_is_compared_too():
 def test_empty_blocks_do_not_differ():
     """Two empty blocks (a log that holds no sample) have no differing row."""
     assert first_differing_row(_block(0), _block(0), ("J",)) == -1
+
+
+# A fixed-stride view of sample messages against records of the sample layout: view_compared's comparison.
+
+CHANNEL = 1
+
+
+def _records(n: int, p: int) -> np.ndarray:
+    """Samples of random bytes (NaN payloads among them), padding zero, mode an enum's one varint byte."""
+    rng = np.random.default_rng(5)
+    out = np.zeros(n, sample_dtype(p))
+    out.view(np.uint8).reshape(n, -1)[:] = rng.integers(0, 256, (n, out.dtype.itemsize), dtype=np.uint8)
+    for name in out.dtype.names:
+        if name.startswith("_"):
+            out[name] = np.zeros(n, out.dtype)[name]
+    out["step"] = np.arange(n)
+    out["mode"] = rng.integers(0, 128, n)
+    return out
+
+
+def _viewed(records: np.ndarray):
+    """(the layout's views, a view of the records written as sample messages)."""
+    p = records.dtype["theta"].shape[0]
+    layout = message_layout(pb.sample_layout(p), CHANNEL)
+    views = wire_views(ChunkDecoder.of(layout, CHANNEL))
+    raw = layout.encode(records)
+    header_view(raw)["sequence"] = np.arange(len(records))
+    return views, views.view(raw.reshape(-1))[0]
+
+
+@numba.njit
+def _first(compared, n):
+    for i in range(n):
+        if row_differs(compared, i, i):
+            return i
+    return -1
+
+
+def _found(views, rows, records, fields) -> int:
+    compared = view_compared(views, rows, records, tuple(fields))
+    assert len(compared) == (6 if HOST_PERMUTES_BYTES else 5)  # the permuted blocks wherever the host has them
+    return _first(compared, len(rows))
+
+
+@pytest.mark.parametrize("p", [1, 2, 3])
+def test_a_view_and_records_differ_in_every_compared_byte_and_no_other(p):
+    """A byte of a record changed is found at its row exactly when it is a compared field's (mode's high bytes,
+    which the decoder writes as zeros, included); the records written are no difference."""
+    records = _records(4, p)
+    views, rows = _viewed(records)
+    wanted = np.zeros(records.dtype.itemsize, bool)
+    for name in CONTROLLER_FIELDS:
+        field, offset = records.dtype.fields[name][:2]
+        wanted[offset : offset + field.itemsize] = True
+    assert _found(views, rows, records, CONTROLLER_FIELDS) == -1
+    for byte in range(records.dtype.itemsize):
+        changed = records.copy()
+        changed.view(np.uint8).reshape(4, -1)[2, byte] ^= 0x10
+        assert _found(views, rows, changed, CONTROLLER_FIELDS) == (2 if wanted[byte] else -1), byte
+
+
+_RECORDS = _records(12, 2)
+_VIEWS, _ROWS = _viewed(_RECORDS)
+
+
+def _record_bytes(fields) -> list[int]:
+    """The record offsets of every byte of ``fields``."""
+    return [k for name in fields for k in range(*_field_span(name))]
+
+
+def _field_span(name: str) -> tuple[int, int]:
+    field, offset = _RECORDS.dtype.fields[name][:2]
+    return offset, offset + field.itemsize
+
+
+def _message_bytes(fields) -> list[int]:
+    """The message offsets of every value byte of ``fields`` (where the decoder takes each from)."""
+    c8, c4, c1, _ = _VIEWS.pieces(fields)
+    return [w + k for pieces, width in ((c8, 8), (c4, 4), (c1, 1)) for w in pieces[:, 1].tolist() for k in range(width)]
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    chosen=st.sets(st.sampled_from(CONTROLLER_FIELDS), min_size=1),
+    row=st.integers(0, len(_RECORDS) - 1),
+    pick=st.integers(0, 1 << 30),
+    bit=st.integers(0, 7),
+    in_message=st.booleans(),
+)
+def test_a_flipped_bit_in_a_compared_field_is_found_at_its_row(chosen, row, pick, bit, in_message):
+    """One bit flipped in any byte of any compared field of any row, in the message or in the record, is found at
+    that row, whichever fields are compared."""
+    fields = tuple(name for name in CONTROLLER_FIELDS if name in chosen)
+    records = _RECORDS.copy()
+    rows = _ROWS.view(np.uint8).copy().view(_ROWS.dtype)
+    side, offsets = (rows, _message_bytes(fields)) if in_message else (records, _record_bytes(fields))
+    side.view(np.uint8).reshape(len(side), -1)[row, offsets[pick % len(offsets)]] ^= 1 << bit
+    assert _found(_VIEWS, rows, records, fields) == row
