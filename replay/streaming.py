@@ -22,7 +22,7 @@ import numpy as np
 
 from mrac_telemetry.config import Config
 from mrac_telemetry.kernel._jit import jit
-from mrac_telemetry.kernel.controller import controller_step
+from mrac_telemetry.kernel.controller import StepInput, _controller_step, record_dimension
 from mrac_telemetry.kernel.layout import build_params, initial_state
 from mrac_telemetry.kernel.loops import EVENT_HEADROOM, replay_block
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
@@ -30,7 +30,7 @@ from mrac_telemetry.rings import EVENT_CONTROL_WORDS, EVENT_HEAD, EVENT_TAIL
 from mrac_telemetry.sinks.mcap_views import views_of
 from mrac_telemetry.telemetry.log_checks import first_break
 
-from .block_compare import as_lanes, compared_span, first_differing_row, row_differs
+from .block_compare import as_lanes, compared_span, first_differing_row, row_differs, view_compared
 from .engine import (
     CONTROLLER_FIELDS,
     OWN_LOG_CRITERION,
@@ -47,6 +47,7 @@ from .engine import (
     verify,
     verify_report,
 )
+from .read_ahead import prefetch_bytes
 from .run_log import RunLog
 from .runner import EVENT_RING, ReplayOutput, _concat, _drain
 from .streaming_plant import PlantCarry, PlantReplay
@@ -107,7 +108,7 @@ class _BlockVerifier:
             self._out = np.zeros(max(m, DEFAULT_BLOCK), dtype)
         out = self._out[:m]  # every compared field is written by the kernel: no clearing needed
         if views is not None:
-            differs = self._replay_compared(rec, out, views.compared(rec, out, self.fields))
+            differs = self._replay_compared(rec, out, view_compared(views, rec, out, self.fields))
         elif as_lanes(rec) is None or as_lanes(out) is None:
             differs = self._replay_then_compare(rec, out)
         else:
@@ -180,7 +181,8 @@ def _replay_compared(prm, st, rec, i0, m, out, events, ectl, compared, compare, 
     the same event headroom: returns the row reached), each row compared with its recording while it is in cache.
 
     ``compared``: how a row of ``rec`` and of ``out`` are compared (:func:`replay.block_compare.row_differs`: as
-    32-bit lanes under masks, or a fixed-stride view's bytes against the records'); with ``compare``,
+    32-bit lanes under masks, or a fixed-stride view's bytes against the records', as permuted 64-byte blocks
+    where the host has them: :func:`replay.block_compare.view_compared`); with ``compare``,
     counts[_FIRST_DIFFERENCE] becomes the first row that differs in any bit of the compared fields (it stays -1
     when none does), as :func:`replay.block_compare.first_differing_row` finds it. ``sums``: (score, counts), where
     :func:`_tally`'s running sums are carried (one pass over the records instead of three: the replay, the
@@ -196,13 +198,18 @@ def _replay_compared(prm, st, rec, i0, m, out, events, ectl, compared, compare, 
     total = counts[_EVENTS]
     first = counts[_FIRST_DIFFERENCE]
     reached = m
+    fetched = i0 * rec.strides[0]
     for i in range(i0, m):
         if ectl[EVENT_HEAD] - ectl[EVENT_TAIL] > limit:
             reached = i
             break
+        fetched = prefetch_bytes(rec, fetched, i)
         src = rec[i]
         new = out[i]
-        controller_step(q, s, src["y"], src["r"], src["u_limit"], src["age"], src["overrun"], new, events, ectl)
+        inp = StepInput(src["y"], src["r"], src["u_limit"], src["age"], src["overrun"])
+        # controller_step's body inlined: its call passed a dozen arguments on the stack and spilled the loop's
+        # registers (5-7 ns a sample of the main thread's ~60)
+        _controller_step(q, s, inp, new, events, ectl, record_dimension(new), True, True)
         if compare and first < 0 and row_differs(compared, i, i):
             first = i
         dev, both, mismatch = _score_row(src["J"], new["J"], dev, both, mismatch)
