@@ -22,9 +22,10 @@ import numpy as np
 
 from mrac_telemetry.config import Config
 from mrac_telemetry.kernel._jit import jit
+from mrac_telemetry.kernel.buffers import place
 from mrac_telemetry.kernel.controller import StepInput, _controller_step, record_dimension
-from mrac_telemetry.kernel.layout import build_params, initial_state
-from mrac_telemetry.kernel.loops import EVENT_HEADROOM, replay_block
+from mrac_telemetry.kernel.layout import build_params, build_plant, initial_state
+from mrac_telemetry.kernel.loops import EVENT_HEADROOM, plant_step, replay_block
 from mrac_telemetry.record_layout import EV_TELEMETRY_GAP, EVENT_DTYPE
 from mrac_telemetry.rings import EVENT_CONTROL_WORDS, EVENT_HEAD, EVENT_TAIL
 from mrac_telemetry.sinks.mcap_views import views_of
@@ -81,6 +82,8 @@ class _BlockVerifier:
         self._score = np.zeros(1, np.float64)  # the score deviation so far (see deviation)
         self._counts = np.zeros(4, np.int64)  # indexed by _BOTH_FINITE, _FINITE_MISMATCH, _EVENTS, _FIRST_DIFFERENCE
         self._out: np.ndarray | None = None
+        self._no_plant = place(*build_plant(cfg))
+        self._no_plant_control = np.zeros(2, np.int64)  # [on = 0, first row that differs]
 
     def feed(self, block: np.ndarray, in_sequence: bool = False) -> None:
         """The next recorded block; ``in_sequence``: its source found every block so far, this one included,
@@ -97,8 +100,6 @@ class _BlockVerifier:
                 self.next_step = int(steps[m])
         if m:
             self._replay(block[:m])
-            if self.plant is not None:
-                self.plant.submit(block[:m])
 
     def _replay(self, rec: np.ndarray) -> None:
         m = len(rec)
@@ -108,13 +109,21 @@ class _BlockVerifier:
             self._out = np.zeros(max(m, DEFAULT_BLOCK), dtype)
         out = self._out[:m]  # every compared field is written by the kernel: no clearing needed
         if views is not None:
-            differs = self._replay_compared(rec, out, view_compared(views, rec, out, self.fields))
-        elif as_lanes(rec) is None or as_lanes(out) is None:
+            compared = view_compared(views, rec, out, self.fields)
+        elif as_lanes(rec) is not None and as_lanes(out) is not None:
+            compared = (as_lanes(rec), as_lanes(out), *compared_span(rec.dtype, self.fields))
+        else:
+            compared = None
+        # the plant replay's step in the same pass, while each row is in cache (PlantReplay.fused)
+        plant = self.plant.fused(rec, views) if compared is not None and isinstance(self.plant, PlantReplay) else None
+        if compared is None:
             differs = self._replay_then_compare(rec, out)
         else:
-            differs = self._replay_compared(
-                rec, out, (as_lanes(rec), as_lanes(out), *compared_span(rec.dtype, self.fields))
-            )
+            differs = self._replay_compared(rec, out, compared, plant)
+        if plant is not None:
+            self.plant.fused_done(rec, views)
+        elif self.plant is not None:
+            self.plant.submit(rec)
         if differs:
             if views is not None:  # the sentences are first_sample_divergence's, on records of the sample layout
                 rec = views.decoded(rec)
@@ -125,16 +134,20 @@ class _BlockVerifier:
         self._seen(rec, out)
         self.n += m
 
-    def _replay_compared(self, rec: np.ndarray, out: np.ndarray, compared: tuple) -> bool:
+    def _replay_compared(self, rec: np.ndarray, out: np.ndarray, compared: tuple, plant: tuple | None) -> bool:
         """The block replayed, compared (``compared``: :func:`replay.block_compare.row_differs`'s) and tallied in
-        one compiled pass (:func:`_replay_compared`): whether a compared field differs in some row (asked only
-        while no divergence is known)."""
+        one compiled pass (:func:`_replay_compared`), with ``plant`` (:meth:`PlantReplay.fused`) the plant replay
+        too: whether a compared field differs in some row (asked only while no divergence is known)."""
         sums = (self._score, self._counts)
         self._counts[_FIRST_DIFFERENCE] = -1
         compare = self.divergence is None
+        if plant is None:  # the same types as a plant's, switched off: one compiled form of the pass
+            plant = (*self._no_plant, out[:1], compared, self._no_plant_control)
         i, m = 0, len(rec)
         while i < m:
-            i = _replay_compared(self.prm, self.state, rec, i, m, out, self.events, self.ectl, compared, compare, sums)
+            i = _replay_compared(
+                self.prm, self.state, rec, i, m, out, self.events, self.ectl, compared, compare, sums, plant
+            )
             _drain(self.events, self.ectl, self.kept)
         return compare and self._counts[_FIRST_DIFFERENCE] >= 0
 
@@ -176,7 +189,7 @@ _BOTH_FINITE, _FINITE_MISMATCH, _EVENTS, _FIRST_DIFFERENCE = range(4)
 
 
 @jit
-def _replay_compared(prm, st, rec, i0, m, out, events, ectl, compared, compare, sums):
+def _replay_compared(prm, st, rec, i0, m, out, events, ectl, compared, compare, sums, plant):
     """:func:`~mrac_telemetry.kernel.loops.replay_block` over rows i0..m-1 (the kernel's controller step per row,
     the same event headroom: returns the row reached), each row compared with its recording while it is in cache.
 
@@ -186,8 +199,12 @@ def _replay_compared(prm, st, rec, i0, m, out, events, ectl, compared, compare, 
     counts[_FIRST_DIFFERENCE] becomes the first row that differs in any bit of the compared fields (it stays -1
     when none does), as :func:`replay.block_compare.first_differing_row` finds it. ``sums``: (score, counts), where
     :func:`_tally`'s running sums are carried (one pass over the records instead of three: the replay, the
-    compare, the tally).
+    compare, the tally). ``plant``: (plant parameters, plant state, a record, how its plant fields are compared with
+    a recorded row, control words [on, first row that differs]): while on, each row also drives
+    :func:`~mrac_telemetry.kernel.loops.plant_step` (the plant replay) and is compared; the first row that differs
+    turns it off with that row's values left in the record.
     """
+    pp, ps, po, plant_compared, plant_control = plant
     score, counts = sums
     q = prm[0]
     s = st[0]
@@ -212,6 +229,11 @@ def _replay_compared(prm, st, rec, i0, m, out, events, ectl, compared, compare, 
         _controller_step(q, s, inp, new, events, ectl, record_dimension(new), True, True)
         if compare and first < 0 and row_differs(compared, i, i):
             first = i
+        if plant_control[0]:
+            plant_step(pp[0], ps[0], src, po[0])
+            if row_differs(plant_compared, i, 0):
+                plant_control[0] = 0
+                plant_control[1] = i
         dev, both, mismatch = _score_row(src["J"], new["J"], dev, both, mismatch)
         total += src["events"]
     score[0] = dev

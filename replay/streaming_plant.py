@@ -43,7 +43,7 @@ from mrac_telemetry.record_layout import EXO_DTYPE
 from mrac_telemetry.rings import EVENT_HEAD, EVENT_TAIL, RING_HEAD, RING_TAIL
 from mrac_telemetry.sinks.mcap_views import views_of
 
-from .block_compare import as_lanes, compared_span, first_differing_row, row_differs
+from .block_compare import as_lanes, compared_span, first_differing_row, row_differs, view_compared
 from .engine import Divergence, _check, first_sample_divergence
 from .run_log import PADDING_FIELDS, SIMULATION_FIELDS
 
@@ -110,7 +110,7 @@ class PlantCarry(_CarriedPlantCheck):
             return
         views = views_of(rec)
         if views is not None:  # a fixed-stride view of sample messages: its rows are the loop's inputs and compared
-            self._feed_compiled(rec, rec, views.compared(rec, self.ring, PLANT_FIELDS), k0, views)
+            self._feed_compiled(rec, rec, view_compared(views, rec, self.ring, PLANT_FIELDS), k0, views)
             self.k += m
             return
         if len(self.exo) < m:
@@ -234,6 +234,7 @@ class PlantReplay(_CarriedPlantCheck):
         super().__init__(cfg, steps, actuator_tau, sensor_tau)
         self.conclusive = True
         self._out: np.ndarray | None = None
+        self._fused_control = np.zeros(2, np.int64)
 
     def feed(self, rec: np.ndarray) -> None:
         """The next contiguous recorded samples (steps k, k+1, ...)."""
@@ -241,15 +242,12 @@ class PlantReplay(_CarriedPlantCheck):
         if not self._admits(m):
             return
         views = views_of(rec)
-        dtype = rec.dtype if views is None else views.sample_dtype
-        if self._out is None or self._out.dtype != dtype:
-            self._out = aligned_zeros(STRIDE, dtype)
-        out = self._out
+        out = self._rows(rec.dtype if views is None else views.sample_dtype)
         if views is not None:
-            compared = views.compared(rec, out, PLANT_REPLAY_FIELDS)
+            compared = view_compared(views, rec, out, PLANT_REPLAY_FIELDS)
         else:
             a, b = as_lanes(rec), as_lanes(out)
-            compared = None if a is None or b is None else (a, b, *compared_span(dtype, PLANT_REPLAY_FIELDS))
+            compared = None if a is None or b is None else (a, b, *compared_span(out.dtype, PLANT_REPLAY_FIELDS))
         if compared is None:  # records strided in memory: a stride at a time, compared in numpy
             for i in range(0, m, STRIDE):
                 end = min(m, i + STRIDE)
@@ -261,6 +259,41 @@ class PlantReplay(_CarriedPlantCheck):
         self.k += m
 
     submit = feed
+
+    def fused(self, rec: np.ndarray, views) -> tuple | None:
+        """The check of ``rec`` (the next contiguous samples; ``views``: its :class:`WireViews`, None for records)
+        in the controller replay's own compiled pass over them (:func:`replay.streaming._replay_compared`): (plant
+        parameters, plant state, a record the step writes, how its fields are compared with a recorded row,
+        control words [on, the first row that differs or -1]); None when the samples are not checked (the count
+        the log declares passed, a divergence found) or are no whole lanes: then :meth:`feed` checks them. After the
+        pass, :meth:`fused_done`."""
+        if not self._admits(len(rec)):
+            return None
+        out = self._rows(rec.dtype if views is None else views.sample_dtype)[:1]
+        if views is not None:
+            compared = view_compared(views, rec, out, PLANT_REPLAY_FIELDS)
+        else:
+            a, b = as_lanes(rec), as_lanes(out)
+            if a is None or b is None:
+                return None
+            compared = (a, b, *compared_span(rec.dtype, PLANT_REPLAY_FIELDS))
+        self._fused_control[:] = (1, -1)
+        return self.pp, self.ps, out, compared, self._fused_control
+
+    def fused_done(self, rec: np.ndarray, views) -> None:
+        """:meth:`fused`'s samples checked: the row that differed (its values still in the step's record) worded."""
+        i = int(self._fused_control[1])
+        if i >= 0:
+            row = rec[i : i + 1] if views is None else views.decoded(rec[i : i + 1])
+            if not self._diverged(row, self._out[:1], PLANT_REPLAY_FIELDS, self.k + i):
+                raise TelemetryError("the fused plant check saw a difference its wording does not find")  # a bug
+        self.k += len(rec)
+
+    def _rows(self, dtype: np.dtype) -> np.ndarray:
+        """The records plant_block writes, of ``dtype``."""
+        if self._out is None or self._out.dtype != dtype:
+            self._out = aligned_zeros(STRIDE, dtype)
+        return self._out
 
     def _differs(self, rec: np.ndarray, i: int, end: int, k0: int) -> bool:
         """Whether the fields plant_block wrote for rec[i:end] (out[:end - i]) differ from the recorded ones."""

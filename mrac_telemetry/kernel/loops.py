@@ -122,13 +122,18 @@ def plant_block(pp, ps, inputs, k0, k1, out):
     plant_p = pp[0]
     plant_s = ps[0]
     for i in range(k0, k1):
-        ex = inputs[i]
-        rec = out[i - k0]
-        rec["y"] = measure(plant_p, plant_s, ex)
-        advance(plant_p, plant_s, ex["u_act"], ex)
-        rec["x"] = plant_s["x"]
-        rec["x_actuator"] = plant_s["x_actuator"]
-        rec["x_sensor"] = plant_s["x_sensor"]
+        plant_step(plant_p, plant_s, inputs[i], out[i - k0])
+
+
+@helper_jit
+def plant_step(plant_p, plant_s, ex, rec):
+    """:func:`plant_block`'s step: rec's y measured from the recorded sample ``ex``, then ex's u_act applied and
+    the state written to rec (x, x_actuator, x_sensor)."""
+    rec["y"] = measure(plant_p, plant_s, ex)
+    advance(plant_p, plant_s, ex["u_act"], ex)
+    rec["x"] = plant_s["x"]
+    rec["x_actuator"] = plant_s["x_actuator"]
+    rec["x_sensor"] = plant_s["x_sensor"]
 
 
 @jit

@@ -21,9 +21,14 @@ def bias_log():
     return load(ROOT / "sample_logs" / "bias" / "run.mcap")
 
 
-def _reports(log, samples):
-    """verify_blocks' report on ``log`` with ``samples``, the plant check by the plant replay and by the closed
+def _reports(log, samples, strided=False):
+    """verify_blocks' report on ``log`` with ``samples`` (``strided``: as records spread in memory, which the compiled
+    pass does not take: the plant replay then runs on its own), the plant check by the plant replay and by the closed
     loop; and whether the replay's verdict stood (conclusive)."""
+    if strided:
+        spread = np.zeros((len(samples), 2), samples.dtype)
+        spread[:, 0] = samples
+        samples = spread[:, 0]
     out = []
     for carry_type in (PlantReplay, PlantCarry):
         carry = carry_type(log.config, log.declared_steps, 0.0, 0.0)
@@ -59,10 +64,21 @@ def _covers(dtype: np.dtype, name: str, at: int) -> bool:
     return offset <= at < offset + field.itemsize
 
 
-def test_an_intact_log_in_blocks_is_conclusive(bias_log):
+@pytest.mark.parametrize("strided", [False, True], ids=["in the replay's pass", "on its own"])
+def test_an_intact_log_in_blocks_is_conclusive(bias_log, strided):
     """On an intact log the plant replay decides, and decides what the closed loop decides."""
-    replayed, closed, conclusive = _reports(bias_log, bias_log.samples)
+    replayed, closed, conclusive = _reports(bias_log, bias_log.samples, strided)
     assert conclusive and replayed == closed and replayed["status"] == "reproduced"
+
+
+@pytest.mark.parametrize("strided", [False, True], ids=["in the replay's pass", "on its own"])
+@pytest.mark.parametrize("field", PLANT_REPLAY_FIELDS)
+def test_a_changed_plant_field_leaves_the_plant_replay_undecided(bias_log, field, strided):
+    """One changed value of a field the plant replay writes: it is not conclusive, and the closed loop fails."""
+    samples = bias_log.samples.copy()
+    samples[field][7001] += 1e-9
+    replayed, closed, conclusive = _reports(attrs.evolve(bias_log, samples=samples), samples, strided)
+    assert not conclusive and closed["status"] != "reproduced"
 
 
 FIELDS = load(ROOT / "sample_logs" / "bias" / "run.mcap").samples.dtype.names
