@@ -1263,25 +1263,36 @@ class _Reader:
 def _viewing(inflate, views: WireViews, source, parts: DataCrcParts | None):
     """:meth:`_Reader._inflated`'s ``inflate`` with a chunk of sample messages only viewed, not decoded (:func:`_viewed`);
     any other chunk is inflated as before, from the bytes already decompressed when there are some. With ``parts``,
-    the data crc's part that begins at each chunk is taken first (its pages then in cache for zstd)."""
+    the data crc's part that begins at each chunk is taken first (its pages then in cache for zstd), and that crc
+    proves the viewed chunks (:func:`_viewed`)."""
 
     def inflate_viewed(head: ChunkHead, slot):
         if parts is not None:
             parts.take(source, head.offset)
-        viewed, raw = _viewed(views, source, head)
+        viewed, raw = _viewed(views, source, head, parts is not None)
         return viewed if viewed is not None else inflate(head, slot, raw)
 
     return inflate_viewed
 
 
-def _viewed(views: WireViews, source, head: ChunkHead):
+def _viewed(views: WireViews, source, head: ChunkHead, deferred: bool = False):
     """(:meth:`_Reader._inflated`'s result for a chunk of sample messages only, its samples a view of its uncompressed
     bytes, in memory of the process's pool: free again once the view's last user lets go of it, or None for any other
     chunk, which then goes the decoder's way; the chunk's uncompressed bytes, or None where the fast path of
-    :func:`~.zstd_into.decompressed_into` does not apply)."""
-    raw = decompressed_into(source, head, recycled_records(head.uncompressed_size, np.uint8))
+    :func:`~.zstd_into.decompressed_into` does not apply).
+
+    ``deferred``: the data section's crc, taken in parts (:mod:`.data_crc`), covers the chunk's compressed bytes and
+    is checked once the pass ends, before anything it handed out counts (a failed crc makes the log damaged,
+    :attr:`~.mcap_blocks.McapBlocks.damaged`, and the whole-log reader judges it). The frame's content checksum
+    (a fifth of zstd's time, :mod:`.zstd_into`) is then not computed for a chunk that is viewed; the bytes of one that
+    is not go the decoder's way only once they are proven now (the chunk's own crc32 of them), else are decompressed
+    again the ordinary way, which checks and says what is wrong.
+    """
+    raw = decompressed_into(source, head, recycled_records(head.uncompressed_size, np.uint8), deferred)
     viewed = None if raw is None else views.view(raw)
     if viewed is None:
+        if deferred and raw is not None and not (head.crc and crc32(raw) == head.crc):
+            raw = None
         return None, raw
     rows, span = viewed
     return (b"", (rows, _NO_OTHERS), None, span), raw

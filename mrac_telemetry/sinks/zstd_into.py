@@ -20,7 +20,10 @@ data section's crc32 has matched, the compressed bytes are the ones written, and
 written content of them: the reader then asks for frames ``proven`` and the checksum is not
 computed (libzstd's ZSTD_d_forceIgnoreChecksum). Before that crc is known, or when it failed or
 there is none, every frame is checked as before; a proven frame that fails still goes the
-ordinary way, which says what is wrong.
+ordinary way, which says what is wrong. The streamed pass whose decode workers take that crc in
+parts (:mod:`.data_crc`) knows it only at its end: it asks for its viewed chunks unchecked, since
+the log counts as intact only once that crc matched (:func:`~.mcap_reader._viewed`). Measured on
+the 1 h log (1,653 chunks of 1 MB, one thread): 490 us a chunk with the checksum, 404 without.
 """
 
 from __future__ import annotations
