@@ -16,8 +16,6 @@ its place among the problems are the reader's as before.
 
 from __future__ import annotations
 
-import bisect
-
 from isal.isal_zlib import crc32, crc32_combine
 
 from ..errors import ArgumentError
@@ -34,12 +32,13 @@ class DataCrcParts:
         self.buf, self.end, self.stated, self.slot = buf, end, stated, slot
         self._bounds = bounds
         self._parts: list[int | None] = [None] * (len(self._bounds) - 1)
+        self._index = {start: i for i, start in enumerate(bounds[1:-1], 1)}  # a chunk's offset -> its part
 
     def take(self, view, start: int) -> None:
         """The crc of the part that begins at ``start`` (a chunk record's offset), read from ``view`` (the file, or a
         memoryview of it); nothing when no part begins there."""
-        i = bisect.bisect_left(self._bounds, start)
-        if 0 < i < len(self._parts) and self._bounds[i] == start and self._parts[i] is None:
+        i = self._index.get(start)
+        if i is not None and self._parts[i] is None:
             self._parts[i] = crc32(view[start : self._bounds[i + 1]])
 
     def result(self) -> int:

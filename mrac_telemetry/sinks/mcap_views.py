@@ -28,6 +28,7 @@ from ..kernel._jit import inline_jit, jit
 from .mcap_decode import ChunkDecoder, _load4, _load8
 
 _BY_DTYPE: dict[np.dtype, WireViews] = {}
+_INT64_MAX = (1 << 63) - 1
 _LOCK = threading.Lock()
 
 
@@ -80,11 +81,14 @@ class WireViews:
             return None
         if _fixed_stride(raw, self.size, count, self._constants, self._step_at) != count:
             return None
-        rows = raw[: count * self.size].view(self.dtype)
-        first, last = int(rows["step"][0]), int(rows["step"][-1])
-        if last - first != count - 1:  # the steps wrapped past the largest int64
+        # each step is the first plus its index (mod 2**64, as the compiled pass compares them): the span is known
+        # without reading the rows again; made by the constructor, not .view(), whose check of a structured dtype
+        # (numpy's _view_is_safe) is Python: ~1.5 us of the worker's GIL a chunk
+        first = int.from_bytes(raw[self._step_at : self._step_at + 8], "little", signed=True)
+        last = first + count - 1
+        if last > _INT64_MAX:  # the steps wrapped past the largest int64
             return None
-        return rows, (first, last)
+        return np.ndarray(count, self.dtype, raw), (first, last)
 
     def pieces(self, fields: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """:func:`wire_row_differs`'s plan for ``fields``: the (record, wire) offsets of their 8-, 4- and 1-byte value

@@ -91,6 +91,18 @@ def test_anything_but_sample_messages_in_step_order_is_not_viewed(raw):
     assert _views().view(raw) is None
 
 
+@pytest.mark.parametrize(("n", "viewed"), [(10, True), (11, False)], ids=["up to the largest int64", "past it"])
+def test_steps_that_wrap_past_the_largest_int64_are_not_viewed(n, viewed):
+    """Steps one by one up to the largest int64 are viewed with their span; one more wraps (not one by one)."""
+    records = _records(n)
+    first = 2**63 - 10
+    records["step"] = (np.arange(n, dtype=np.uint64) + np.uint64(first)).view(np.int64)
+    got = _views().view(_messages(records).reshape(-1))
+    assert (got is not None) == viewed
+    if viewed:
+        assert got[1] == (first, 2**63 - 1) and got[0]["step"].tolist() == records["step"].tolist()
+
+
 def test_a_changed_value_byte_is_viewed_as_written():
     """Value bytes are not constants: the view holds the changed value (the replay's comparison judges it)."""
     offset = 2 * _SIZE + int(_views().dtype.fields["J"][1])
