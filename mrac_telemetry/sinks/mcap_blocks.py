@@ -238,5 +238,6 @@ def open_mcap_blocks(path: str | Path, *, window_flags: bool = False, views: boo
     """The log at ``path`` ready for one pass of :meth:`McapBlocks.blocks` (``window_flags``: keep
     each event window's partial flag, :attr:`McapBlocks.window_partial`; ``views``: the recorder's chunks
     handed out as views of their bytes, :mod:`.mcap_views`, and the data crc taken by the decode workers,
-    :mod:`.data_crc`)."""
+    :mod:`.data_crc`, which then proves the viewed chunks: their frames' checksums are not computed, so what a
+    pass hands out counts only once :attr:`McapBlocks.damaged` is False after it)."""
     return McapBlocks(path, window_flags=window_flags, views=views)
