@@ -159,6 +159,16 @@ def begin_event(q, st, events, ectl, kind, reason, sig, p):
     return slot
 
 
+@helper_jit  # a decision's path: called, not inlined
+def decision_bits(q, st, sig, override):
+    """The reason bits of a decision on this step's score: the terms that crossed
+    (:func:`crossing_bits` on ``st["terms"]`` and sig.B) and the near-bound override."""
+    bits = crossing_bits(q, st["terms"], sig.B)
+    if override:
+        bits |= R_NEAR_BOUND
+    return bits
+
+
 @helper_jit
 def end_event(q, st, events, slot, u_after, p):
     """Fill what the action changed."""
@@ -270,8 +280,11 @@ def reset_action(q, st, events, ectl, reason, sig, p):
 
 
 @inline_jit  # into the step, and into the sweep's light step (a call costs ~3 ns of 7)
-def _supervise_seed(q, st, events, ectl, sig, bits, p):
-    """The seed's supervisor: leaky persistence counter, hysteresis alarm, dwell, soft reset, freeze."""
+def _supervise_seed(q, st, events, ectl, sig, override, p):
+    """The seed's supervisor: leaky persistence counter, hysteresis alarm, dwell, soft reset, freeze.
+
+    override: the score's near-bound override (0 or 1); a decision's reason bits are formed
+    only when it acts (:func:`decision_bits`)."""
     J = sig.J
     if J > q["score_on"]:
         st["exceed"] += 1
@@ -282,6 +295,7 @@ def _supervise_seed(q, st, events, ectl, sig, bits, p):
     dwell_satisfied = t - st["last_reset_time"] >= q["dwell_time"]
     if (not st["alarm"]) and persistent and dwell_satisfied:
         st["alarm"] = 1
+        bits = decision_bits(q, st, sig, override)
         slot = begin_event(q, st, events, ectl, _code(EV_SOFT_RESET), R_SCORE | bits, sig, _code(p))
         soft_reset(q, st["theta"], q["reset_fraction"], p)
         st["freeze"] = q["n_freeze"]
@@ -313,8 +327,10 @@ def _recover(q, st, events, ectl, sig, bits, p):
 
 
 @inline_jit  # into the step, and into the sweep's light step (a call costs ~3 ns of 7)
-def _supervise_hybrid(q, st, events, ectl, sig, bits, valid, p):
-    """Section 7 state machine: NORMAL -> RESET -> HOLD -> NORMAL | FALLBACK -> HOLD."""
+def _supervise_hybrid(q, st, events, ectl, sig, override, valid, p):
+    """Section 7 state machine: NORMAL -> RESET -> HOLD -> NORMAL | FALLBACK -> HOLD.
+
+    override as for :func:`_supervise_seed`: the reason bits are formed where it acts."""
     J = sig.J
     if J > q["score_on"]:
         st["exceed"] = min(st["exceed"] + 1, COUNT_CAP)
@@ -324,17 +340,18 @@ def _supervise_hybrid(q, st, events, ectl, sig, bits, valid, p):
     dwell_satisfied = st["since_reset"] >= q["n_dwell"]
     below_off = J < q["score_off"]
     if (not valid) and st["invalid_run"] >= q["n_invalid"] and st["mode"] != MODE_FALLBACK:
-        enter_fallback(q, st, events, ectl, R_SENSOR_INVALID | bits, sig, p)
+        enter_fallback(q, st, events, ectl, R_SENSOR_INVALID | decision_bits(q, st, sig, override), sig, p)
     mode = st["mode"]
     if mode == MODE_NORMAL:
         if persistent:
             if dwell_satisfied:
-                reset_action(q, st, events, ectl, R_SCORE | bits, sig, p)
+                reset_action(q, st, events, ectl, R_SCORE | decision_bits(q, st, sig, override), sig, p)
             else:
                 st["alarm"] = 1
             if not dwell_satisfied and not st["blocked_reported"]:
                 # once per dwell period: a score hovering near J_off would otherwise re-arm it often
                 st["blocked_reported"] = 1
+                bits = decision_bits(q, st, sig, override)
                 slot = begin_event(
                     q, st, events, ectl, _code(EV_DWELL_BLOCKED), R_SCORE | R_DWELL | bits, sig, _code(p)
                 )
@@ -342,13 +359,14 @@ def _supervise_hybrid(q, st, events, ectl, sig, bits, valid, p):
     elif mode == MODE_HOLD:
         if st["freeze"] == 0:
             if valid and below_off:
+                bits = decision_bits(q, st, sig, override)
                 slot = begin_event(q, st, events, ectl, _code(EV_MODE_CHANGE), R_SCORE_CLEARED | bits, sig, _code(p))
                 st["mode"] = MODE_NORMAL
                 st["since_switch"] = 0
                 st["exceed"] = 0
                 end_event(q, st, events, slot, sig.u, p)
             else:
-                enter_fallback(q, st, events, ectl, R_HOLD_EXPIRED | bits, sig, p)
+                enter_fallback(q, st, events, ectl, R_HOLD_EXPIRED | decision_bits(q, st, sig, override), sig, p)
     else:
         if valid and below_off:
             st["recovery"] += 1
@@ -356,7 +374,7 @@ def _supervise_hybrid(q, st, events, ectl, sig, bits, valid, p):
             st["recovery"] = 0
         # the dwell time holds for every switch, so FALLBACK and HOLD cannot flap
         if st["recovery"] >= q["n_recovery"] and dwell_satisfied and st["since_switch"] >= q["n_dwell"]:
-            _recover(q, st, events, ectl, sig, bits, p)
+            _recover(q, st, events, ectl, sig, decision_bits(q, st, sig, override), p)
     if st["alarm"] and below_off:
         st["alarm"] = 0
 
@@ -509,14 +527,12 @@ def _condition_events(q, st, events, ectl, sig, reason, overrun, p):
 
 @inline_jit
 def _supervise(q, st, events, ectl, sig, override, valid, p):
-    """The configured supervisor on this step's score, with the score terms that crossed."""
-    bits = crossing_bits(q, st["terms"], sig.B)
-    if override:
-        bits |= R_NEAR_BOUND
+    """The configured supervisor on this step's score; the reasons of a decision (the score
+    terms that crossed) are formed only when it acts: nothing it does changes them before."""
     if q["supervisor"] == SUP_HYBRID:
-        _supervise_hybrid(q, st, events, ectl, sig, bits, valid, p)
+        _supervise_hybrid(q, st, events, ectl, sig, override, valid, p)
     else:
-        _supervise_seed(q, st, events, ectl, sig, bits, p)
+        _supervise_seed(q, st, events, ectl, sig, override, p)
 
 
 @inline_jit
@@ -669,18 +685,18 @@ def controller_step(q, st, y, r, u_limit, age, overrun, rec, events, ectl):
 
 
 @jit
-def supervise_seed(q, st, events, ectl, sig, bits):
+def supervise_seed(q, st, events, ectl, sig, override):
     """The seed's supervisor (see :func:`_supervise_seed`); sig: :data:`Signals`."""
     if q["p"] == 2:
-        _supervise_seed(q, st, events, ectl, sig, bits, 2)
+        _supervise_seed(q, st, events, ectl, sig, override, 2)
     else:
-        _supervise_seed(q, st, events, ectl, sig, bits, q["p"])
+        _supervise_seed(q, st, events, ectl, sig, override, q["p"])
 
 
 @jit
-def supervise_hybrid(q, st, events, ectl, sig, bits, valid):
+def supervise_hybrid(q, st, events, ectl, sig, override, valid):
     """The section-7 state machine (see :func:`_supervise_hybrid`); sig: :data:`Signals`."""
     if q["p"] == 2:
-        _supervise_hybrid(q, st, events, ectl, sig, bits, valid, 2)
+        _supervise_hybrid(q, st, events, ectl, sig, override, valid, 2)
     else:
-        _supervise_hybrid(q, st, events, ectl, sig, bits, valid, q["p"])
+        _supervise_hybrid(q, st, events, ectl, sig, override, valid, q["p"])
