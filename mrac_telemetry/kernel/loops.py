@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ..record_layout import EV_TELEMETRY_GAP, R_TELEMETRY
 from ..rings import (
     EVENT_HEAD,
@@ -81,7 +83,7 @@ def simulate_block(prm, st, pp, ps, exo, k0, k1, ring, rctl, events, ectl, scrat
     for k in range(k0, k1):
         if ectl[EVENT_HEAD] - ectl[EVENT_TAIL] > limit:
             return k
-        ex = exo[k]
+        ex = exo[np.uint64(k)]  # k >= 0: an unsigned index takes no negative-index wraparound
         slot = _claim_slot(ring, rctl)
         kept = slot >= 0
         rec = ring[slot] if kept else scratch[0]
