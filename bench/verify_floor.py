@@ -7,7 +7,9 @@ CPU time of the one thread doing it (``time.thread_time`` around each call, noth
   (``readinto``, 16 MB at a time), or mapped (every page of a fresh mapping faulted in, as the reader maps it);
 * ``crc``: the data section's crc32 (ISA-L, what the reader uses) over the copied buffers;
 * ``zstd``: every chunk decompressed on one thread into a preallocated buffer (``stream_reader.readinto``;
-  the plain ``decompress``, which allocates, is reported beside it and the faster of the two is counted);
+  the plain ``decompress``, which allocates, is reported beside it, and so is libzstd without the frame's content
+  checksum where DataEnd states the data section's crc, which then proves the chunks the verify views: the
+  fastest of them is counted);
 * ``decode``: the compiled protobuf walk of each decompressed chunk into preallocated sample records;
 * ``replay``: the kernel's controller replay (:func:`mrac_telemetry.kernel.loops.replay_block`) of the
   decoded records, state carried from chunk to chunk;
@@ -69,6 +71,9 @@ class _Log:
         self.chunks = list(reader.chunks)
         self.decoder = reader._sample_decoder()
         self.data_end = reader.data_end
+        # DataEnd states the data section's crc32: the streamed verify's data crc then proves the chunks it views,
+        # which are decompressed without their frame checksums (mcap_reader._viewed)
+        self.data_crc_stated = getattr(reader._crc_pending, "stated", 0) != 0
         self.config = self.source.config
         self.scenario = self.source.scenario
         if self.decoder is None or any(h.compression not in ("zstd", "lz4", "") for h in self.chunks):
@@ -141,6 +146,7 @@ def chunk_steps(log: _Log, heads=None) -> dict[str, float | int]:
     from mrac_telemetry.kernel.loops import plant_block, replay_block, simulate_block
     from mrac_telemetry.record_layout import EXO_DTYPE
     from mrac_telemetry.rings import EVENT_HEAD, EVENT_TAIL, RING_HEAD, RING_TAIL
+    from mrac_telemetry.sinks.zstd_into import decompressed_into
     from replay.block_compare import first_differing_row
     from replay.engine import CONTROLLER_FIELDS
     from replay.runner import _drain
@@ -157,10 +163,11 @@ def chunk_steps(log: _Log, heads=None) -> dict[str, float | int]:
     dctx = zstandard.ZstdDecompressor()
     biggest = max(h.uncompressed_size for h in log.chunks)
     raw = bytearray(biggest)
+    unchecked_out = np.zeros(biggest, np.uint8)
     records = np.empty(log.decoder.capacity(biggest), log.decoder.record.dtype)
     out = np.empty(len(records), records.dtype)
     exo = np.zeros(len(records), EXO_DTYPE)
-    steps = ("zstd", "zstd_alloc", "decode", "replay", "exo_copy", "closed_loop", "plant")
+    steps = ("zstd", "zstd_alloc", "zstd_unchecked", "decode", "replay", "exo_copy", "closed_loop", "plant")
     times: dict[str, list[float]] = {k: [] for k in steps}
     alone_out = np.zeros(STRIDE, records.dtype)
     samples = replayed_off = plant_off = 0
@@ -168,6 +175,10 @@ def chunk_steps(log: _Log, heads=None) -> dict[str, float | int]:
         data = log.compressed(head)
         into, alloc = _decompressor(head, dctx)
         _timed(times["zstd_alloc"], alloc, data)
+        if head.compression == "zstd" and log.data_crc_stated:  # the data crc proves the frames: no checksum
+            _timed(times["zstd_unchecked"], decompressed_into, log.buf, head, unchecked_out, True)
+        else:
+            times["zstd_unchecked"].append(float("inf"))
         size = _timed(times["zstd"], into, data, memoryview(raw)[: head.uncompressed_size])
         if size != head.uncompressed_size:
             raise SystemExit(f"chunk at {head.offset}: {size} bytes decompressed, {head.uncompressed_size} stated")
@@ -324,7 +335,7 @@ def floor(path: Path, repeats: int = 3) -> dict[str, float]:
     ns = {
         "read": min(read_s, map_s),
         "crc": crc_s,
-        "zstd": min(steps["zstd"], steps["zstd_alloc"]),
+        "zstd": min(steps["zstd"], steps["zstd_alloc"], steps["zstd_unchecked"]),
         "decode": steps["decode"],
         "replay": steps["replay"],
         "plant": steps["plant"],
@@ -339,6 +350,7 @@ def floor(path: Path, repeats: int = 3) -> dict[str, float]:
         read_map_ns_per_sample=map_s / n * 1e9,
         zstd_into_ns_per_sample=steps["zstd"] / n * 1e9,
         zstd_alloc_ns_per_sample=steps["zstd_alloc"] / n * 1e9,
+        zstd_unchecked_ns_per_sample=steps["zstd_unchecked"] / n * 1e9,
         exo_copy_ns_per_sample=steps["exo_copy"] / n * 1e9,
         closed_loop_ns_per_sample=steps["closed_loop"] / n * 1e9,
         cpu_ns_per_sample=sum(ns.values()),
@@ -378,7 +390,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {key:8s} {figures[key + '_ns_per_sample']:8.1f} ns/sample CPU")
     print(
         f"  (read: copied {figures['read_copy_ns_per_sample']:.1f}, mapped {figures['read_map_ns_per_sample']:.1f};"
-        f" zstd into a buffer {figures['zstd_into_ns_per_sample']:.1f}, allocating {figures['zstd_alloc_ns_per_sample']:.1f};"
+        f" zstd into a buffer {figures['zstd_into_ns_per_sample']:.1f}, allocating {figures['zstd_alloc_ns_per_sample']:.1f},"
+        f" without the frame checksum {figures['zstd_unchecked_ns_per_sample']:.1f};"
         f" the closed loop {figures['closed_loop_ns_per_sample']:.1f} and its input copy"
         f" {figures['exo_copy_ns_per_sample']:.1f}, not counted)"
     )
