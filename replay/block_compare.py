@@ -146,6 +146,16 @@ def view_compared(views: WireViews, rows: np.ndarray, records: np.ndarray, field
     return rows.view(np.uint8), views.size, records.view(np.uint8), records.dtype.itemsize, *plan
 
 
+def comparison(rows: np.ndarray, views: WireViews | None, records: np.ndarray, fields: tuple[str, ...]) -> tuple | None:
+    """:func:`row_differs`'s comparison of ``rows`` (a view of ``views``; with None, records of ``records``' layout) and
+    ``records`` over ``fields``: :func:`view_compared`, or the two as 32-bit lanes; None when either is no whole
+    number of lanes or not contiguous (the caller then compares another way)."""
+    if views is not None:
+        return view_compared(views, rows, records, fields)
+    a, b = as_lanes(rows), as_lanes(records)
+    return None if a is None or b is None else (a, b, *compared_span(rows.dtype, fields))
+
+
 def _pointer(builder, data, index, element):
     return builder.bitcast(builder.gep(data, [index]), element.as_pointer())
 

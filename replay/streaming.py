@@ -31,7 +31,7 @@ from mrac_telemetry.rings import EVENT_CONTROL_WORDS, EVENT_HEAD, EVENT_TAIL
 from mrac_telemetry.sinks.mcap_views import views_of
 from mrac_telemetry.telemetry.log_checks import first_break
 
-from .block_compare import as_lanes, compared_span, first_differing_row, row_differs, view_compared
+from .block_compare import comparison, first_differing_row, row_differs
 from .engine import (
     CONTROLLER_FIELDS,
     OWN_LOG_CRITERION,
@@ -108,12 +108,7 @@ class _BlockVerifier:
         if self._out is None or len(self._out) < m or self._out.dtype != dtype:
             self._out = np.zeros(max(m, DEFAULT_BLOCK), dtype)
         out = self._out[:m]  # every compared field is written by the kernel: no clearing needed
-        if views is not None:
-            compared = view_compared(views, rec, out, self.fields)
-        elif as_lanes(rec) is not None and as_lanes(out) is not None:
-            compared = (as_lanes(rec), as_lanes(out), *compared_span(rec.dtype, self.fields))
-        else:
-            compared = None
+        compared = comparison(rec, views, out, self.fields)
         # the plant replay's step in the same pass, while each row is in cache (PlantReplay.fused)
         plant = self.plant.fused(rec, views) if compared is not None and isinstance(self.plant, PlantReplay) else None
         if compared is None:

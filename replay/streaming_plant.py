@@ -43,7 +43,7 @@ from mrac_telemetry.record_layout import EXO_DTYPE
 from mrac_telemetry.rings import EVENT_HEAD, EVENT_TAIL, RING_HEAD, RING_TAIL
 from mrac_telemetry.sinks.mcap_views import views_of
 
-from .block_compare import as_lanes, compared_span, first_differing_row, row_differs, view_compared
+from .block_compare import as_lanes, compared_span, comparison, first_differing_row, row_differs, view_compared
 from .engine import Divergence, _check, first_sample_divergence
 from .run_log import PADDING_FIELDS, SIMULATION_FIELDS
 
@@ -243,11 +243,7 @@ class PlantReplay(_CarriedPlantCheck):
             return
         views = views_of(rec)
         out = self._rows(rec.dtype if views is None else views.sample_dtype)
-        if views is not None:
-            compared = view_compared(views, rec, out, PLANT_REPLAY_FIELDS)
-        else:
-            a, b = as_lanes(rec), as_lanes(out)
-            compared = None if a is None or b is None else (a, b, *compared_span(out.dtype, PLANT_REPLAY_FIELDS))
+        compared = comparison(rec, views, out, PLANT_REPLAY_FIELDS)
         if compared is None:  # records strided in memory: a stride at a time, compared in numpy
             for i in range(0, m, STRIDE):
                 end = min(m, i + STRIDE)
@@ -270,13 +266,9 @@ class PlantReplay(_CarriedPlantCheck):
         if not self._admits(len(rec)):
             return None
         out = self._rows(rec.dtype if views is None else views.sample_dtype)[:1]
-        if views is not None:
-            compared = view_compared(views, rec, out, PLANT_REPLAY_FIELDS)
-        else:
-            a, b = as_lanes(rec), as_lanes(out)
-            if a is None or b is None:
-                return None
-            compared = (a, b, *compared_span(rec.dtype, PLANT_REPLAY_FIELDS))
+        compared = comparison(rec, views, out, PLANT_REPLAY_FIELDS)
+        if compared is None:
+            return None
         self._fused_control[:] = (1, -1)
         return self.pp, self.ps, out, compared, self._fused_control
 
